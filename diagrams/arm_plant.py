@@ -1,0 +1,110 @@
+"""Adds the paper's arm (from URDF) and its compliant inclined plane to a builder."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from pydrake.geometry import (
+    AddContactMaterial,
+    Box,
+    HalfSpace,
+    IllustrationProperties,
+    ProximityProperties,
+    Rgba,
+    RoleAssign,
+    GeometryInstance,
+    MakePhongIllustrationProperties,
+)
+from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.multibody.parsing import Parser
+from pydrake.multibody.plant import (
+    AddMultibodyPlant,
+    CoulombFriction,
+    MultibodyPlant,
+    MultibodyPlantConfig,
+)
+
+from bounded_force import default_urdf
+from bounded_force.arm_model import GRAVITY, Plane
+
+TOOL_BODY = "tool"
+# Radius of the tool's collision sphere (the URDF's). The half-space is shifted by
+# it along -n, so the sphere's penetration equals the tool point's.
+TOOL_RADIUS = 0.01
+
+
+@dataclass
+class ArmPlant:
+    """Handles later diagrams need."""
+
+    plant: MultibodyPlant
+    scene_graph: object
+    model_instance: object
+    plane: Plane
+    tool_geometry: object  # GeometryId of the tool sphere
+    plane_geometry: object  # GeometryId of the half-space
+    contact_stiffness: float  # N/m, the series combination Drake applies
+
+    @property
+    def tool_frame(self):
+        return self.plant.GetFrameByName(TOOL_BODY, self.model_instance)
+
+
+def _contact_properties(stiffness: float) -> ProximityProperties:
+    props = ProximityProperties()
+    AddContactMaterial(dissipation=0.0, point_stiffness=stiffness,
+                       friction=CoulombFriction(0.0, 0.0), properties=props)
+    return props
+
+
+def add_arm_and_plane(builder, *, urdf_path: str | Path | None = None,
+                      plane: Plane | None = None, time_step: float = 0.0) -> ArmPlant:
+    """Adds a finalized MultibodyPlant with the arm and the plane to `builder`.
+
+    time_step = 0 (the default) is the paper's continuous model with point contact.
+    """
+    plane = plane or Plane()
+    urdf_path = Path(urdf_path) if urdf_path is not None else default_urdf()
+    if not urdf_path.is_file():
+        raise FileNotFoundError(f"urdf_path: no such file: {urdf_path}")
+    if not (np.isfinite(time_step) and time_step >= 0):
+        raise ValueError(f"time_step must be >= 0 s, got {time_step!r}")
+
+    config = MultibodyPlantConfig(time_step=time_step, contact_model="point")
+    if time_step > 0:
+        config.discrete_contact_approximation = "sap"
+    plant, scene_graph = AddMultibodyPlant(config, builder)
+    plant.mutable_gravity_field().set_gravity_vector([0.0, 0.0, -GRAVITY])
+    (model,) = Parser(plant).AddModels(str(urdf_path))
+    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("base", model))
+
+    # Drake combines two point stiffnesses in series, k1 k2 / (k1 + k2); giving each
+    # geometry 2k makes the pair exactly k. Every contact parameter is set, so no
+    # Drake default (penetration allowance, dissipation, friction) fills in.
+    k_each = 2.0 * plane.stiffness
+    R = RotationMatrix(plane.rotation)
+    X_WH = RigidTransform(R, plane.origin - TOOL_RADIUS * plane.normal)
+    plane_geometry = plant.RegisterCollisionGeometry(
+        plant.world_body(), X_WH, HalfSpace(), "inclined_plane", _contact_properties(k_each))
+    patch = Box(0.7, 0.7, 0.004)
+    plant.RegisterVisualGeometry(
+        plant.world_body(), RigidTransform(R, plane.origin - 0.002 * plane.normal), patch,
+        "inclined_plane_patch", np.array([0.3, 0.7, 0.4, 0.6]))
+
+    tool_body = plant.GetBodyByName(TOOL_BODY, model)
+    tool_geoms = plant.GetCollisionGeometriesForBody(tool_body)
+    all_geoms = [g for b in plant.GetBodyIndices(model)
+                 for g in plant.GetCollisionGeometriesForBody(plant.get_body(b))]
+    if len(tool_geoms) != 1 or len(all_geoms) != 1:
+        raise ValueError(
+            f"urdf_path {urdf_path}: the tool sphere must be the only collision geometry "
+            f"(found {len(tool_geoms)} on '{TOOL_BODY}', {len(all_geoms)} in the model)")
+    (tool_geometry,) = tool_geoms
+    scene_graph.AssignRole(plant.get_source_id(), tool_geometry,
+                           _contact_properties(k_each), RoleAssign.kReplace)
+    plant.Finalize()
+    return ArmPlant(plant=plant, scene_graph=scene_graph, model_instance=model,
+                    plane=plane, tool_geometry=tool_geometry, plane_geometry=plane_geometry,
+                    contact_stiffness=k_each * k_each / (k_each + k_each))

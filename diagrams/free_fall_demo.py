@@ -1,0 +1,33 @@
+"""The arm falls under gravity with zero torque from q(0) onto the plane."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from pydrake.geometry import Meshcat
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import ConstantVectorSource
+
+from bounded_force.arm_model import Q0
+from bounded_force.diagrams.arm_plant import add_arm_and_plane
+from bounded_force.diagrams.visualization import add_meshcat, write_recording
+
+
+def run_free_fall(*, duration: float = 2.0, html: str | Path, meshcat: Meshcat | None = None) -> Path:
+    if not duration > 0:
+        raise ValueError(f"duration must be > 0 s, got {duration!r}")
+    builder = DiagramBuilder()
+    handles = add_arm_and_plane(builder)
+    zero = builder.AddSystem(ConstantVectorSource(np.zeros(3)))
+    builder.Connect(zero.get_output_port(), handles.plant.get_actuation_input_port())
+    meshcat = meshcat or Meshcat()
+    visualizer, _ = add_meshcat(builder, handles, meshcat)
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    handles.plant.SetPositions(handles.plant.GetMyMutableContextFromRoot(context), Q0)
+    meshcat.StartRecording(set_visualizations_while_recording=False)
+    simulator.AdvanceTo(duration)
+    return write_recording(meshcat, html)

@@ -1,0 +1,27 @@
+import numpy as np
+import pytest
+
+from bounded_force.arm_model import check_regular, SingularConfigurationError
+
+
+def random_regular_configurations(n, seed=0):
+    """Random q away from the singularities (|sin q3| and the shoulder radius large)."""
+    rng = np.random.default_rng(seed)
+    out = []
+    while len(out) < n:
+        q = rng.uniform(-np.pi, np.pi, 3)
+        if abs(np.sin(q[2])) < 0.1 or abs(np.sin(q[1]) + np.sin(q[1] + q[2])) < 0.1:
+            continue
+        out.append(q)
+    return out
+
+
+@pytest.fixture(scope="module")
+def arm():
+    from pydrake.systems.framework import DiagramBuilder
+    from bounded_force.diagrams.arm_plant import add_arm_and_plane
+
+    builder = DiagramBuilder()
+    handles = add_arm_and_plane(builder)
+    diagram = builder.Build()
+    return handles, diagram
