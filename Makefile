@@ -19,7 +19,7 @@ test: $(STAMP)
 	$(PY) -m pytest -q
 
 reproduce: $(STAMP)
-	$(VENV)/bin/bounded-force reproduce --out $(OUT)
+	$(VENV)/bin/bounded-force demo --html $(OUT)/free_fall.html
 
 bench: $(STAMP)
 	$(PY) benchmarks/run.py

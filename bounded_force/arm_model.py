@@ -203,4 +203,5 @@ class Plane:
     @property
     def stiffness_components(self) -> np.ndarray:
         """The paper's K_e = diag(0, 1000, 1732.05): k times |n| per base axis."""
-        return self.stiffness * np.abs(self.normal)
+        k = self.stiffness * np.abs(self.normal)
+        return np.where(k < 1e-9 * self.stiffness, 0.0, k)  # an exact 0, not round-off

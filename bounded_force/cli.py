@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import json
 import sys
+from pathlib import Path
 
 
 def _demo(args) -> int:
@@ -14,7 +16,58 @@ def _demo(args) -> int:
     return 0
 
 
+def scenario_from_args(args):
+    """The scenario file (default: the paper's) with the command line's overrides."""
+    from bounded_force.scenario import load_scenario, with_overrides
+
+    scenario = load_scenario(args.scenario)
+    return with_overrides(scenario, controller=getattr(args, "controller", None),
+                          t_final=getattr(args, "t_final", None),
+                          actuators=getattr(args, "actuators", None))
+
+
+def run_key(scenario) -> str:
+    return scenario.controller
+
+
+def _run(args) -> int:
+    from bounded_force.diagrams.closed_loop import run
+    from bounded_force.metrics import format_against_paper
+
+    scenario = scenario_from_args(args)
+    meshcat = None
+    if args.html:
+        from pydrake.geometry import Meshcat
+
+        meshcat = Meshcat()
+    result = run(scenario=scenario, meshcat=meshcat, html=args.html)
+    key = run_key(scenario)
+    print(f"run {key}: {result.sim_s:.2f} s simulated in {result.wall_s:.2f} s wall "
+          f"(real-time factor {result.sim_s / result.wall_s:.2f})")
+    print(format_against_paper(result.indices, key))
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(result.indices, indent=2) + "\n")
+        print(f"wrote {args.json}")
+    if args.html:
+        print(f"wrote {args.html}")
+    return 0
+
+
+def _check_tuning(args) -> int:
+    from bounded_force.tuning import check_tuning
+
+    scenario = scenario_from_args(args)
+    report = check_tuning(scenario.gsf, q0=scenario.q0, x_d=scenario.x_d,
+                          plane=scenario.plane.build(), torque_limits=scenario.torque_limits,
+                          margin_deg=args.margin_deg, samples=args.samples, seed=args.seed)
+    print(report.format())
+    return 1 if (args.strict and not report.all_hold) else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
+    from bounded_force.scenario import ACTUATORS, CONTROLLERS
+
     parser = argparse.ArgumentParser(
         prog="bounded-force",
         description="Adaptive force/position control with bounded inputs (GSF), on Drake.")
@@ -25,6 +78,24 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--duration", type=float, default=2.0, help="simulated seconds (2)")
     demo.add_argument("--html", default="results/free_fall.html", help="output HTML file")
     demo.set_defaults(func=_demo)
+
+    run = sub.add_parser("run", help="simulate one scenario and print its Table 2 indices")
+    run.add_argument("--scenario", help="scenario YAML (default: the paper's)")
+    run.add_argument("--controller", choices=CONTROLLERS, help="overrides the scenario's")
+    run.add_argument("--actuators", choices=ACTUATORS, help="overrides the scenario's")
+    run.add_argument("--t-final", type=float, help="horizon in s (overrides the scenario's)")
+    run.add_argument("--json", help="write the indices to this JSON file")
+    run.add_argument("--html", help="write a Meshcat recording of the run to this HTML file")
+    run.set_defaults(func=_run)
+
+    tuning = sub.add_parser("check-tuning", help="evaluate the paper's tuning conditions")
+    tuning.add_argument("--scenario", help="scenario YAML whose gsf parameters to check")
+    tuning.add_argument("--strict", action="store_true", help="exit 1 when a condition fails")
+    tuning.add_argument("--margin-deg", type=float, default=10.0,
+                        help="widening of the task's joint box, deg (10)")
+    tuning.add_argument("--samples", type=int, default=400, help="random samples of the box (400)")
+    tuning.add_argument("--seed", type=int, default=0)
+    tuning.set_defaults(func=_check_tuning)
     return parser
 
 
@@ -32,7 +103,7 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (ValueError, FileNotFoundError) as err:
+    except (ValueError, FileNotFoundError, RuntimeError) as err:
         print(f"bounded-force {args.command}: error: {err}", file=sys.stderr)
         return 2
 

@@ -25,3 +25,12 @@ def arm():
     handles = add_arm_and_plane(builder)
     diagram = builder.Build()
     return handles, diagram
+
+
+@pytest.fixture(scope="session")
+def paper_gsf_run():
+    """The noise-free paper scenario with the GSF controller, 5 s (shared by tests)."""
+    from bounded_force.diagrams.closed_loop import run
+    from bounded_force.scenario import load_scenario
+
+    return run(scenario=load_scenario())

@@ -1,0 +1,107 @@
+"""Table 2's performance indices (SPEC.md 4), from logged samples."""
+
+from __future__ import annotations
+
+import numpy as np
+
+# Table 2 as published (SPEC.md 7): run -> index -> value.
+PAPER_TABLE2 = {
+    "gsf": {"position_error_l2_ts": 0.075, "position_error_l2_ss": 0.022, "force_error_l2_ts": 8.759,
+            "force_error_l2_ss": 0.002, "commanded_torque_linf": [14.59, 68.43, 4.94]},
+    "gsf_noise": {"position_error_l2_ts": 0.068, "position_error_l2_ss": 0.022, "force_error_l2_ts": 7.866,
+                  "force_error_l2_ss": 0.071, "commanded_torque_linf": [14.86, 74.89, 7.15]},
+    "ref17": {"position_error_l2_ts": 0.039, "position_error_l2_ss": 0.021, "force_error_l2_ts": 5.839,
+              "force_error_l2_ss": 0.083, "commanded_torque_linf": [28.63, 518.57, 51.65]},
+    "ref17_noise": {"position_error_l2_ts": 0.042, "position_error_l2_ss": 0.020, "force_error_l2_ts": 7.489,
+                    "force_error_l2_ss": 0.102, "commanded_torque_linf": [29.75, 591.31, 78.35]},
+}
+INDEX_LABELS = {
+    "position_error_l2_ts": "position error L2, TS (m)",
+    "position_error_l2_ss": "position error L2, SS (m)",
+    "force_error_l2_ts": "force error L2, TS (N)",
+    "force_error_l2_ss": "force error L2, SS (N)",
+}
+
+TS = (0.0, 1.0)  # transient window, s
+SS_START = 1.0  # the steady window is [1, t_f]
+
+
+def l2_norm(t, e, t0: float, t1: float) -> float:
+    """||e||_L2 over [t0, t1] = sqrt((1/(t1 - t0)) * integral e^T e dt), trapezoidal.
+
+    t: (N,) sample times; e: (N, k) or (N,) error samples. Samples outside the window
+    are ignored; the window must hold at least two samples.
+    """
+    t = np.asarray(t, dtype=float)
+    e = np.asarray(e, dtype=float).reshape(len(t), -1)
+    if not t1 > t0:
+        raise ValueError(f"window must have t1 > t0, got [{t0}, {t1}]")
+    inside = (t >= t0 - 1e-12) & (t <= t1 + 1e-12)
+    if inside.sum() < 2:
+        raise ValueError(f"window [{t0}, {t1}] s holds fewer than two samples")
+    ti = t[inside]
+    sq = np.sum(e[inside] ** 2, axis=1)
+    return float(np.sqrt(np.trapezoid(sq, ti) / (ti[-1] - ti[0])))
+
+
+def linf_norm(signal) -> np.ndarray:
+    """||tau_i||_Linf = max over the run of |tau_i|, per component."""
+    return np.max(np.abs(np.asarray(signal, dtype=float)), axis=0)
+
+
+def first_contact_time(t, f_normal, threshold: float = 1e-9) -> float | None:
+    """The first sample at which the normal force exceeds `threshold` N (None if never)."""
+    idx = np.flatnonzero(np.asarray(f_normal) > threshold)
+    return float(np.asarray(t)[idx[0]]) if idx.size else None
+
+
+def settling_time(t, signal, target: float, band: float) -> float | None:
+    """The first time after which |signal - target| stays within `band` to the end."""
+    t = np.asarray(t)
+    outside = np.flatnonzero(np.abs(np.asarray(signal) - target) > band)
+    if outside.size == 0:
+        return float(t[0])
+    if outside[-1] == len(t) - 1:
+        return None
+    return float(t[outside[-1] + 1])
+
+
+def table2_indices(t, x, x_d, f_e, f_d, u, tau, normal, t_final: float) -> dict:
+    """The indices of Table 2 and the extra rows, as plain floats and lists."""
+    ex = np.asarray(x) - np.asarray(x_d)
+    ef = np.asarray(f_e) - np.asarray(f_d)
+    f_n = np.asarray(f_e) @ -np.asarray(normal)  # normal push of the robot on the surface
+    return {
+        "position_error_l2_ts": l2_norm(t, ex, *TS),
+        "position_error_l2_ss": l2_norm(t, ex, SS_START, t_final),
+        "force_error_l2_ts": l2_norm(t, ef, *TS),
+        "force_error_l2_ss": l2_norm(t, ef, SS_START, t_final),
+        "commanded_torque_linf": linf_norm(u).tolist(),
+        "applied_torque_linf": linf_norm(tau).tolist(),
+        "peak_contact_force": float(np.max(np.linalg.norm(f_e, axis=1))),
+        "final_contact_force": np.asarray(f_e)[-1].tolist(),
+        "final_normal_force": float(f_n[-1]),
+        "time_to_first_contact": first_contact_time(t, f_n),
+        "force_settling_time": settling_time(t, f_n, float(np.linalg.norm(f_d)),
+                                             0.02 * float(np.linalg.norm(f_d))),
+    }
+
+
+def format_against_paper(indices: dict, run_key: str) -> str:
+    """A two-column text table: this run's indices next to the paper's (Table 2)."""
+    paper = PAPER_TABLE2[run_key]
+    rows = [f"{'index':34s} {'ours':>10s} {'paper':>10s}"]
+    for key, label in INDEX_LABELS.items():
+        rows.append(f"{label:34s} {indices[key]:10.4f} {paper[key]:10.3f}")
+    for i in range(3):
+        rows.append(f"{f'commanded torque {i + 1} Linf (N m)':34s} "
+                    f"{indices['commanded_torque_linf'][i]:10.2f} {paper['commanded_torque_linf'][i]:10.2f}")
+    for i in range(3):
+        rows.append(f"{f'applied torque {i + 1} Linf (N m)':34s} {indices['applied_torque_linf'][i]:10.2f} {'-':>10s}")
+    rows.append(f"{'peak contact force (N)':34s} {indices['peak_contact_force']:10.3f} {'-':>10s}")
+    rows.append(f"{'final normal force (N)':34s} {indices['final_normal_force']:10.4f} {'-':>10s}")
+    for key, label in (("time_to_first_contact", "time to first contact (s)"),
+                       ("force_settling_time", "force settling time, 2 % (s)")):
+        v = indices[key]
+        rows.append(f"{label:34s} {('%10.3f' % v) if v is not None else 'never':>10s} {'-':>10s}")
+    return "\n".join(rows)

@@ -1,0 +1,130 @@
+"""Scenarios as data: a typed `Scenario`, loaded from YAML with yaml_load_typed.
+
+The paper's experiment (SPEC.md 4) is the default and `diagrams/scenarios/paper.yaml`.
+"""
+
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import List
+
+import numpy as np
+from pydrake.common.yaml import yaml_load_typed
+from pydrake.systems.analysis import SimulatorConfig
+
+from bounded_force import arm_model
+from bounded_force.systems.gsf_controller import GsfParams
+
+CONTROLLERS = ("gsf",)
+ACTUATORS = ("paper", "clipped", "ideal")
+
+
+@dataclass
+class PlaneConfig:
+    """The user frame of Eq. (41) and the normal stiffness (SPEC.md 2)."""
+
+    origin: List[float] = field(default_factory=lambda: [0.5, 0.35, -0.49])
+    rotation: List[List[float]] = field(default_factory=lambda: arm_model.Plane().rotation.tolist())
+    stiffness: float = 2000.0  # N/m
+
+    def build(self) -> arm_model.Plane:
+        return arm_model.Plane(origin=np.array(self.origin), rotation=np.array(self.rotation),
+                               stiffness=self.stiffness)
+
+
+def _default_simulator_config() -> SimulatorConfig:
+    return SimulatorConfig(integration_scheme="runge_kutta3", accuracy=1e-4, use_error_control=True,
+                           max_step_size=0.01, target_realtime_rate=0.0,
+                           publish_every_time_step=False)
+
+
+@dataclass
+class Scenario:
+    """Everything one run needs. Angles in degrees, lengths in m, forces in N, time in s."""
+
+    robot_urdf: str = ""  # "" is the packaged urdf/anthropomorphic_3dof.urdf
+    plane: PlaneConfig = field(default_factory=PlaneConfig)
+    q0_deg: List[float] = field(default_factory=lambda: [-10.0, 110.0, -75.0])
+    qdot0: List[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # rad/s
+    x_d: List[float] = field(default_factory=lambda: [0.307, 0.658, -0.335])
+    # f_d is the force of the robot on the surface (SPEC.md 2), 10 N along -n.
+    f_d: List[float] = field(default_factory=lambda: [0.0, 5.0, -8.66])
+    t_final: float = 5.0
+    controller: str = "gsf"
+    gsf: GsfParams = field(default_factory=GsfParams)
+    # "paper": the paper's choice per controller (gsf: clipped by Eq. 2).
+    actuators: str = "paper"
+    torque_limits: List[float] = field(default_factory=lambda: arm_model.TORQUE_LIMITS.tolist())
+    log_period: float = 0.001
+    # Stop with an error when |qdot| exceeds this (rad/s): a diverging run.
+    max_joint_speed: float = 50.0
+    simulator: SimulatorConfig = field(default_factory=_default_simulator_config)
+
+    def validate(self) -> "Scenario":
+        """Raises ValueError naming the first field out of range."""
+        if self.controller not in CONTROLLERS:
+            raise ValueError(f"controller must be one of {', '.join(CONTROLLERS)}; got {self.controller!r}")
+        if self.actuators not in ACTUATORS:
+            raise ValueError(f"actuators must be one of {', '.join(ACTUATORS)}; got {self.actuators!r}")
+        for name in ("q0_deg", "qdot0", "x_d", "f_d", "torque_limits"):
+            v = np.asarray(getattr(self, name), dtype=float)
+            if v.shape != (3,) or not np.all(np.isfinite(v)):
+                raise ValueError(f"{name} must be 3 finite numbers, got {getattr(self, name)!r}")
+        if np.any(np.asarray(self.torque_limits) <= 0):
+            raise ValueError(f"torque_limits must be > 0 N m, got {self.torque_limits}")
+        for name in ("t_final", "log_period", "max_joint_speed"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be > 0, got {v!r}")
+        if self.log_period > self.t_final:
+            raise ValueError(f"log_period ({self.log_period} s) must not exceed t_final ({self.t_final} s)")
+        if self.robot_urdf and not Path(self.robot_urdf).is_file():
+            raise ValueError(f"robot_urdf: no such file: {self.robot_urdf}")
+        self.plane.build()
+        arm_model.check_regular(np.deg2rad(self.q0_deg))
+        self.gsf.validate()
+        if not self.simulator.accuracy > 0:
+            raise ValueError(f"simulator.accuracy must be > 0, got {self.simulator.accuracy}")
+        return self
+
+    @property
+    def q0(self) -> np.ndarray:
+        return np.deg2rad(self.q0_deg)
+
+    @property
+    def actuator_mode(self) -> str:
+        if self.actuators != "paper":
+            return self.actuators
+        return {"gsf": "clipped", "ref17": "ideal"}[self.controller]
+
+
+def paper_scenario_file() -> Path:
+    from importlib.resources import files
+
+    return Path(str(files("bounded_force.diagrams.scenarios") / "paper.yaml"))
+
+
+def load_scenario(filename: str | Path | None = None, *, data: str | None = None) -> Scenario:
+    """Loads and validates a scenario (default: the paper's); keys left out keep defaults.
+
+    Raises FileNotFoundError or ValueError (one line, naming the field).
+    """
+    if filename is None and data is None:
+        filename = paper_scenario_file()
+    if filename is not None and not Path(filename).is_file():
+        raise FileNotFoundError(f"scenario file not found: {filename}")
+    try:
+        scenario = yaml_load_typed(schema=Scenario, filename=str(filename) if filename else None,
+                                   data=data, defaults=Scenario())
+    except (RuntimeError, TypeError, KeyError) as err:
+        where = filename or "scenario"
+        message = " ".join(str(err).split())
+        raise ValueError(f"{where}: {message}") from None
+    return scenario.validate()
+
+
+def with_overrides(scenario: Scenario, **changes) -> Scenario:
+    """A validated copy with top-level fields replaced (None values are ignored)."""
+    changes = {k: v for k, v in changes.items() if v is not None}
+    return dataclasses.replace(scenario, **changes).validate()

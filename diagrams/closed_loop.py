@@ -1,0 +1,160 @@
+"""The closed loop of any scenario: plant + plane + force sensor + controller + actuators
++ loggers (+ Meshcat), and `run(*, scenario)` that simulates it and returns the logs."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
+from pydrake.systems.framework import DiagramBuilder, EventStatus
+from pydrake.systems.primitives import LogVectorOutput
+
+from bounded_force import arm_model
+from bounded_force.metrics import table2_indices
+from bounded_force.scenario import Scenario
+from bounded_force.diagrams.arm_plant import add_arm_and_plane
+from bounded_force.systems.actuator_limit import make_actuators
+from bounded_force.systems.contact_force_sensor import ContactForceSensor
+from bounded_force.systems.gsf_controller import GsfAdaptiveController
+
+
+@dataclass
+class ClosedLoop:
+    diagram: object
+    handles: object  # diagrams.arm_plant.ArmPlant
+    controller: object
+    loggers: dict  # name -> VectorLogSink
+    visualizer: object = None
+
+
+def build_closed_loop(scenario: Scenario, *, meshcat=None) -> ClosedLoop:
+    """Builds the scenario's diagram (validated first)."""
+    scenario.validate()
+    builder = DiagramBuilder()
+    plane = scenario.plane.build()
+    handles = add_arm_and_plane(builder, urdf_path=scenario.robot_urdf or None, plane=plane)
+    plant = handles.plant
+
+    sensor = builder.AddSystem(ContactForceSensor(
+        tool_geometry=handles.tool_geometry, plane_geometry=handles.plane_geometry,
+        stiffness=handles.contact_stiffness))
+    sensor.set_name("contact_force_sensor")
+    builder.Connect(handles.scene_graph.get_query_output_port(), sensor.get_input_port())
+
+    controller = builder.AddSystem(GsfAdaptiveController(
+        scenario.gsf, x_d=scenario.x_d, f_d=scenario.f_d, plane=plane))
+    controller.set_name("gsf_controller")
+    builder.Connect(plant.get_state_output_port(), controller.GetInputPort("state_measured"))
+    builder.Connect(sensor.get_output_port(), controller.GetInputPort("force_measured"))
+
+    actuators = builder.AddSystem(make_actuators(scenario.actuator_mode, scenario.torque_limits))
+    builder.Connect(controller.GetOutputPort("torque_commanded"), actuators.get_input_port())
+    builder.Connect(actuators.get_output_port(), plant.get_actuation_input_port())
+
+    period = scenario.log_period
+    loggers = {
+        "state": LogVectorOutput(plant.get_state_output_port(), builder, period),
+        "contact_force": LogVectorOutput(sensor.get_output_port(), builder, period),
+        "torque_commanded": LogVectorOutput(controller.GetOutputPort("torque_commanded"), builder, period),
+        "torque_applied": LogVectorOutput(actuators.get_output_port(), builder, period),
+        "theta_hat": LogVectorOutput(controller.GetOutputPort("theta_hat"), builder, period),
+    }
+    visualizer = None
+    if meshcat is not None:
+        from bounded_force.diagrams.visualization import add_meshcat
+
+        visualizer, _ = add_meshcat(builder, handles, meshcat)
+    diagram = builder.Build()
+    diagram.set_name(f"closed_loop_{scenario.controller}")
+    return ClosedLoop(diagram, handles, controller, loggers, visualizer)
+
+
+@dataclass
+class Result:
+    """A run's logs (rows are samples) and its Table 2 indices."""
+
+    scenario: Scenario
+    t: np.ndarray
+    q: np.ndarray
+    qdot: np.ndarray
+    x: np.ndarray
+    f_e: np.ndarray
+    u: np.ndarray
+    tau: np.ndarray
+    theta_hat: np.ndarray | None
+    indices: dict = field(default_factory=dict)
+    sim_s: float = 0.0
+    wall_s: float = 0.0
+    num_steps: int = 0
+    num_derivative_evaluations: int = 0
+
+
+class SimulationDiverged(RuntimeError):
+    pass
+
+
+def run(*, scenario: Scenario, meshcat=None, html: str | Path | None = None) -> Result:
+    """Simulates `scenario` over [0, t_final] and returns its logs and indices.
+
+    With `meshcat`, the run is recorded; with `html` too, the recording is written there.
+    """
+    loop = build_closed_loop(scenario, meshcat=meshcat)
+    simulator = Simulator(loop.diagram)
+    ApplySimulatorConfig(scenario.simulator, simulator)
+    context = simulator.get_mutable_context()
+    plant = loop.handles.plant
+    plant_context = plant.GetMyMutableContextFromRoot(context)
+    plant.SetPositions(plant_context, scenario.q0)
+    plant.SetVelocities(plant_context, np.asarray(scenario.qdot0, dtype=float))
+
+    limit = scenario.max_joint_speed
+
+    def monitor(root_context):
+        v = plant.GetVelocities(plant_context)
+        if not np.all(np.isfinite(v)) or np.max(np.abs(v)) > limit:
+            return EventStatus.Failed(
+                loop.diagram, f"diverged: |qdot| = {np.max(np.abs(v)):.3g} rad/s exceeds "
+                              f"max_joint_speed = {limit} rad/s at t = {root_context.get_time():.4f} s")
+        return EventStatus.Succeeded()
+
+    simulator.set_monitor(monitor)
+    if meshcat is not None:
+        meshcat.StartRecording(set_visualizations_while_recording=False)
+    simulator.Initialize()
+    start = time.perf_counter()
+    try:
+        simulator.AdvanceTo(scenario.t_final)
+    except RuntimeError as err:
+        message = str(err)
+        if "diverged" in message or isinstance(err, arm_model.SingularConfigurationError):
+            raise SimulationDiverged(f"simulation stopped: {message}") from None
+        raise
+    wall = time.perf_counter() - start
+    if meshcat is not None and html is not None:
+        from bounded_force.diagrams.visualization import write_recording
+
+        write_recording(meshcat, html)
+
+    logs = {name: logger.FindLog(context) for name, logger in loop.loggers.items()}
+    t = logs["state"].sample_times()
+    state = logs["state"].data().T
+    q, qdot = state[:, :3], state[:, 3:]
+    x = np.array([arm_model.forward_kinematics(qi) for qi in q])
+    f_e = logs["contact_force"].data().T
+    u = logs["torque_commanded"].data().T
+    tau = logs["torque_applied"].data().T
+    theta_hat = logs["theta_hat"].data().T if "theta_hat" in logs else None
+    indices = table2_indices(t, x, scenario.x_d, f_e, scenario.f_d, u, tau,
+                             loop.handles.plane.normal, scenario.t_final)
+    if theta_hat is not None:
+        indices["final_theta_hat"] = theta_hat[-1].tolist()
+    indices["sim_s"] = float(context.get_time())
+    indices["wall_s"] = wall
+    integrator = simulator.get_integrator()
+    return Result(scenario=scenario, t=t, q=q, qdot=qdot, x=x, f_e=f_e, u=u, tau=tau,
+                  theta_hat=theta_hat, indices=indices, sim_s=float(context.get_time()),
+                  wall_s=wall, num_steps=integrator.get_num_steps_taken(),
+                  num_derivative_evaluations=integrator.get_num_derivative_evaluations())

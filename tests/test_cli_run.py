@@ -1,0 +1,34 @@
+import json
+import subprocess
+import sys
+
+import pytest
+
+KEYS = {"position_error_l2_ts", "position_error_l2_ss", "force_error_l2_ts", "force_error_l2_ss",
+        "commanded_torque_linf", "applied_torque_linf", "peak_contact_force",
+        "final_contact_force", "final_theta_hat", "sim_s", "wall_s"}
+
+
+def _cli(*args):
+    return subprocess.run([sys.executable, "-m", "bounded_force.cli", *args],
+                          capture_output=True, text=True)
+
+
+def test_run_gsf_prints_indices_beside_paper_and_writes_json(tmp_path):
+    out = _cli("run", "--controller", "gsf", "--t-final", "1.5", "--json", str(tmp_path / "r.json"))
+    assert out.returncode == 0, out.stderr
+    assert "paper" in out.stdout and "position error L2, TS (m)" in out.stdout
+    data = json.loads((tmp_path / "r.json").read_text())
+    assert KEYS <= set(data)
+    assert len(data["commanded_torque_linf"]) == 3 and len(data["final_theta_hat"]) == 7
+    assert data["sim_s"] == pytest.approx(1.5) and data["wall_s"] > 0
+
+
+@pytest.mark.parametrize("args, message", [
+    (["run", "--controller", "pid"], "invalid choice: 'pid'"),
+    (["run", "--t-final", "-1"], "t_final must be > 0"),
+    (["run", "--scenario", "/no/such.yaml"], "scenario file not found"),
+])
+def test_run_bad_input(args, message):
+    out = _cli(*args)
+    assert out.returncode == 2 and message in out.stderr

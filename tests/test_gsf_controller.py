@@ -1,0 +1,142 @@
+"""The GSF adaptive controller: its bounds (Eqs. 35-38) and the paper's closed loop."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from bounded_force import arm_model as am
+from bounded_force.systems.gsf import linear_tanh_saturation
+from bounded_force.systems.gsf_controller import GsfAdaptiveController, GsfParams, true_parameters
+
+from conftest import random_regular_configurations
+
+X_D = np.array([0.307, 0.658, -0.335])
+F_D = np.array([0.0, 5.0, -8.66])
+T = np.array([50.0, 150.0, 15.0])
+
+
+def _lhs_38(p: GsfParams) -> float:
+    per_axis = np.add(p.M_P, p.M_F) + np.asarray(p.M_D) + np.asarray(p.M_a[4:]) * np.asarray(p.M_e)
+    return float(np.sqrt(np.sum(per_axis ** 2)))
+
+
+def test_table1_lhs_of_eq38_is_96_628():
+    assert _lhs_38(GsfParams()) == pytest.approx(96.628, abs=5e-4)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_u_pfd_and_gravity_term_never_exceed_their_bounds(seed):
+    rng = np.random.default_rng(seed)
+    p = GsfParams()
+    controller = GsfAdaptiveController(p, x_d=X_D, f_d=F_D)
+    B_g = np.array([0.0, sum(p.M_a[:4]), p.M_a[2] + p.M_a[3]])  # Eq. (11)
+    for q in random_regular_configurations(250, seed=seed):
+        qdot = rng.uniform(-10, 10, 3)
+        f_e = rng.uniform(-1000, 1000, 3)
+        phi = rng.normal(0, 1, 7) * np.array([100, 5, 10, 5, 1, 5000, 5000]) * 10 ** rng.uniform(-2, 2)
+        phi[4] = rng.normal()  # the switched-off component: any phi, theta_hat5 stays 0
+        terms = controller.compute(q, qdot, f_e, phi)
+        J = am.jacobian(q)
+        theta_hat = linear_tanh_saturation(phi, p.L_a, p.M_a)
+        u_x = np.linalg.solve(J.T, terms.u)
+        u_pfd = u_x - am.task_gravity_regressor(q) @ theta_hat[:4]  # Eq. (34)
+        assert np.linalg.norm(u_pfd) <= _lhs_38(p) + 1e-9  # Eq. (38)'s left side
+        gravity_term = am.gravity_regressor(q) @ theta_hat[:4]
+        assert np.all(np.abs(gravity_term) <= B_g + 1e-9)  # Eq. (36)
+        # Eq. (37): |u_i| <= ||J_i^T|| ||u_PFD|| + B_gi
+        assert np.all(np.abs(terms.u) <= np.linalg.norm(J, axis=0) * np.linalg.norm(u_pfd) + B_g + 1e-9)
+
+
+def test_regressor_reproduces_gravity_and_contact_with_true_parameters():
+    # Eq. (5)/(33): Y_x theta = g_x + f_e for a tool inside the linear zone of s_e.
+    plane = am.Plane()
+    controller = GsfAdaptiveController(x_d=X_D, f_d=F_D, plane=plane)
+    theta = true_parameters(plane)
+    x_on = plane.origin + plane.rotation @ np.array([0.05, -0.1, -0.002])  # 2 mm inside
+    q = am.inverse_kinematics(x_on)
+    controller.compute(q, np.zeros(3), np.zeros(3), np.zeros(7))
+    Y = controller._Y
+    g_x = np.linalg.solve(am.jacobian(q).T, am.gravity_torque(q))
+    np.testing.assert_allclose(Y @ theta, g_x + plane.force_on_surface(am.forward_kinematics(q)), atol=1e-9)
+
+
+def test_commanded_torque_inside_limits_in_paper_run(paper_gsf_run):
+    r = paper_gsf_run
+    assert len(r.t) == 5001
+    assert np.all(np.abs(r.u) < T), f"max |u| = {np.abs(r.u).max(axis=0)}"
+    np.testing.assert_array_equal(r.u, r.tau)  # the actuator block never clipped
+
+
+def test_force_settles_at_10_N_in_paper_run(paper_gsf_run):
+    r = paper_gsf_run
+    n = am.Plane().normal
+    f_normal = r.f_e @ -n
+    assert f_normal[-1] == pytest.approx(10.0, rel=5e-3)
+    assert np.linalg.norm(r.f_e[-1] - F_D) < 0.01
+    # the only contact force is along the normal
+    np.testing.assert_allclose(r.f_e - np.outer(f_normal, -n), 0.0, atol=1e-9)
+    assert np.all(r.qdot[-100:] < 1e-2)
+
+
+def test_theta_hat_stays_inside_its_bounds(paper_gsf_run):
+    M_a = np.array(GsfParams().M_a)
+    assert np.all(np.abs(paper_gsf_run.theta_hat) < M_a + (M_a == 0) * 1e-300)
+    assert np.all(paper_gsf_run.theta_hat[:, 4] == 0.0)
+
+
+def test_indices_in_the_papers_range(paper_gsf_run):
+    i = paper_gsf_run.indices
+    # Our inertias and friction are not the paper's; its GSF column must still be matched
+    # in kind: same transient scale, small steady error, torques inside T.
+    assert 0.03 < i["position_error_l2_ts"] < 0.15
+    assert i["force_error_l2_ss"] < 0.5
+    assert np.all(np.array(i["commanded_torque_linf"]) < T)
+
+
+@pytest.mark.parametrize("change, field", [
+    (dict(L_P=[20.0, 9.18, 22.5]), "L_P"),
+    (dict(K_P=[650.0, -1.0, 40.0]), "K_P"),
+    (dict(K_D=[1000.0, 150.0]), "K_D"),
+    (dict(Gamma=[1.0] * 6), "Gamma"),
+    (dict(theta_hat0=[60.0, 0.1, 1.2, 0.4, 0.0, 1500.0, 2200.0]), "theta_hat0"),
+    (dict(theta_hat0=[51.0, 0.1, 1.2, 0.4, 0.5, 1500.0, 2200.0]), "theta_hat0"),
+    (dict(epsilon=0.0), "epsilon"),
+    (dict(sample_period=-0.001), "sample_period"),
+    (dict(M_e=[0.0, 0.005, -0.005]), "M_e"),
+])
+def test_bad_parameters_raise_naming_the_field(change, field):
+    with pytest.raises(ValueError, match=field):
+        GsfAdaptiveController(dataclasses.replace(GsfParams(), **change), x_d=X_D, f_d=F_D)
+
+
+def test_bad_targets_raise():
+    with pytest.raises(ValueError, match="x_d"):
+        GsfAdaptiveController(x_d=[0.3, 0.6], f_d=F_D)
+    with pytest.raises(ValueError, match="f_d"):
+        GsfAdaptiveController(x_d=X_D, f_d=[0.0, np.nan, 1.0])
+
+
+def test_output_dependencies():
+    controller = GsfAdaptiveController(x_d=X_D, f_d=F_D)
+    theta = controller.GetOutputPort("theta_hat").get_index()
+    u = controller.GetOutputPort("torque_commanded").get_index()
+    for port in (controller.GetInputPort("state_measured"), controller.GetInputPort("force_measured")):
+        assert not controller.HasDirectFeedthrough(port.get_index(), theta)
+        assert controller.HasDirectFeedthrough(port.get_index(), u)
+
+
+def test_discrete_controller_matches_continuous():
+    from bounded_force.diagrams.closed_loop import run
+    from bounded_force.scenario import load_scenario
+
+    base = load_scenario()
+    short = dataclasses.replace(base, t_final=1.2)
+    discrete = dataclasses.replace(short, gsf=dataclasses.replace(base.gsf, sample_period=0.0005))
+    rc, rd = run(scenario=short), run(scenario=discrete)
+    assert np.all(np.abs(rd.u) < T)
+    # held every 0.5 ms: the torque changes only at sample instants
+    steps = np.flatnonzero(np.any(np.diff(rd.u, axis=0) != 0, axis=1))
+    assert len(steps) > 0
+    np.testing.assert_allclose(rd.x[-1], rc.x[-1], atol=2e-3)
+    assert rd.indices["force_error_l2_ts"] == pytest.approx(rc.indices["force_error_l2_ts"], rel=0.05)

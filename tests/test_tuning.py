@@ -1,0 +1,52 @@
+import subprocess
+import sys
+
+import pytest
+
+from bounded_force.tuning import check_tuning, global_jacobian_bound
+
+
+@pytest.fixture(scope="module")
+def report():
+    return check_tuning(samples=100)
+
+
+def _check(report, name):
+    (c,) = [c for c in report.checks if c.name == name]
+    return c
+
+
+def test_eq38_holds_at_joint_2_only(report):
+    joint2 = _check(report, "Eq. (38) at joint 2")
+    assert joint2.holds and joint2.lhs == pytest.approx(96.628, abs=1e-3)
+    assert joint2.rhs == pytest.approx(96.6667, abs=1e-3) and joint2.margin == pytest.approx(0.038, abs=2e-3)
+    assert not _check(report, "Eq. (38) at joint 1").holds
+    assert _check(report, "Eq. (38) at joint 1").rhs == pytest.approx(53.8, abs=0.5)
+    assert not _check(report, "Eq. (38) at joint 3").holds
+    assert _check(report, "Eq. (38) at joint 3").rhs == pytest.approx(24.4, abs=0.1)
+
+
+def test_eq10_and_eq11_hold_for_table1(report):
+    assert all(c.holds for c in report.checks if c.name.startswith(("Eq. (10)", "Eq. (11)")))
+
+
+def test_constants_and_paper_jacobian_bounds(report):
+    assert global_jacobian_bound() == pytest.approx([0.93, 0.9, 0.45], abs=0.005)
+    c = report.constants
+    assert all(b <= g + 1e-12 for b, g in zip(c["B_J_sampled"], c["B_J"]))
+    assert 0 < c["mu_m"] < c["mu_M"] and 0 < c["f_m"] < c["f_M"] and c["k_c"] > 0
+
+
+def test_epsilon_satisfies_eq29_with_both_sets_of_constants(report):
+    for c in report.checks:
+        if c.name.startswith("Eq. (29)"):
+            assert c.holds, c
+
+
+def test_cli_strict_exits_nonzero_and_prints_report():
+    out = subprocess.run([sys.executable, "-m", "bounded_force.cli", "check-tuning", "--samples", "50"],
+                         capture_output=True, text=True)
+    assert out.returncode == 0 and "Eq. (38) at joint 2" in out.stdout and "FAILS" in out.stdout
+    strict = subprocess.run([sys.executable, "-m", "bounded_force.cli", "check-tuning", "--strict",
+                             "--samples", "50"], capture_output=True, text=True)
+    assert strict.returncode == 1
