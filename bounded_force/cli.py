@@ -18,16 +18,19 @@ def _demo(args) -> int:
 
 def scenario_from_args(args):
     """The scenario file (default: the paper's) with the command line's overrides."""
+    import dataclasses
+
     from bounded_force.scenario import load_scenario, with_overrides
 
     scenario = load_scenario(args.scenario)
+    noise = scenario.noise
+    if getattr(args, "noise", None) is not None:
+        noise = dataclasses.replace(noise, kind=args.noise)
+    if getattr(args, "seed", None) is not None:
+        noise = dataclasses.replace(noise, seed=args.seed)
     return with_overrides(scenario, controller=getattr(args, "controller", None),
                           t_final=getattr(args, "t_final", None),
-                          actuators=getattr(args, "actuators", None))
-
-
-def run_key(scenario) -> str:
-    return scenario.controller
+                          actuators=getattr(args, "actuators", None), noise=noise)
 
 
 def _run(args) -> int:
@@ -41,7 +44,7 @@ def _run(args) -> int:
 
         meshcat = Meshcat()
     result = run(scenario=scenario, meshcat=meshcat, html=args.html)
-    key = run_key(scenario)
+    key = scenario.run_key
     print(f"run {key}: {result.sim_s:.2f} s simulated in {result.wall_s:.2f} s wall "
           f"(real-time factor {result.sim_s / result.wall_s:.2f})")
     print(format_against_paper(result.indices, key))
@@ -66,7 +69,7 @@ def _check_tuning(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from bounded_force.scenario import ACTUATORS, CONTROLLERS
+    from bounded_force.scenario import ACTUATORS, CONTROLLERS, NOISE_KINDS
 
     parser = argparse.ArgumentParser(
         prog="bounded-force",
@@ -83,6 +86,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--scenario", help="scenario YAML (default: the paper's)")
     run.add_argument("--controller", choices=CONTROLLERS, help="overrides the scenario's")
     run.add_argument("--actuators", choices=ACTUATORS, help="overrides the scenario's")
+    run.add_argument("--noise", choices=NOISE_KINDS, help="measurement noise (overrides the scenario's)")
+    run.add_argument("--seed", type=int, help="seed of the measurement noise")
     run.add_argument("--t-final", type=float, help="horizon in s (overrides the scenario's)")
     run.add_argument("--json", help="write the indices to this JSON file")
     run.add_argument("--html", help="write a Meshcat recording of the run to this HTML file")
@@ -94,7 +99,7 @@ def build_parser() -> argparse.ArgumentParser:
     tuning.add_argument("--margin-deg", type=float, default=10.0,
                         help="widening of the task's joint box, deg (10)")
     tuning.add_argument("--samples", type=int, default=400, help="random samples of the box (400)")
-    tuning.add_argument("--seed", type=int, default=0)
+    tuning.add_argument("--seed", type=int, default=0, help="seed of the region's samples")
     tuning.set_defaults(func=_check_tuning)
     return parser
 

@@ -71,11 +71,13 @@ def table2_indices(t, x, x_d, f_e, f_d, u, tau, normal, t_final: float) -> dict:
     ex = np.asarray(x) - np.asarray(x_d)
     ef = np.asarray(f_e) - np.asarray(f_d)
     f_n = np.asarray(f_e) @ -np.asarray(normal)  # normal push of the robot on the surface
+    ts = (TS[0], min(TS[1], t_final))
+    steady = t_final > SS_START  # a horizon of 1 s or less has no steady window: None
     return {
-        "position_error_l2_ts": l2_norm(t, ex, *TS),
-        "position_error_l2_ss": l2_norm(t, ex, SS_START, t_final),
-        "force_error_l2_ts": l2_norm(t, ef, *TS),
-        "force_error_l2_ss": l2_norm(t, ef, SS_START, t_final),
+        "position_error_l2_ts": l2_norm(t, ex, *ts),
+        "position_error_l2_ss": l2_norm(t, ex, SS_START, t_final) if steady else None,
+        "force_error_l2_ts": l2_norm(t, ef, *ts),
+        "force_error_l2_ss": l2_norm(t, ef, SS_START, t_final) if steady else None,
         "commanded_torque_linf": linf_norm(u).tolist(),
         "applied_torque_linf": linf_norm(tau).tolist(),
         "peak_contact_force": float(np.max(np.linalg.norm(f_e, axis=1))),
@@ -92,7 +94,8 @@ def format_against_paper(indices: dict, run_key: str) -> str:
     paper = PAPER_TABLE2[run_key]
     rows = [f"{'index':34s} {'ours':>10s} {'paper':>10s}"]
     for key, label in INDEX_LABELS.items():
-        rows.append(f"{label:34s} {indices[key]:10.4f} {paper[key]:10.3f}")
+        ours = "-" if indices[key] is None else f"{indices[key]:.4f}"
+        rows.append(f"{label:34s} {ours:>10s} {paper[key]:10.3f}")
     for i in range(3):
         rows.append(f"{f'commanded torque {i + 1} Linf (N m)':34s} "
                     f"{indices['commanded_torque_linf'][i]:10.2f} {paper['commanded_torque_linf'][i]:10.2f}")

@@ -15,8 +15,10 @@ from pydrake.systems.analysis import SimulatorConfig
 
 from bounded_force import arm_model
 from bounded_force.systems.gsf_controller import GsfParams
+from bounded_force.systems.measurement_noise import NOISE_KINDS, NoiseConfig
+from bounded_force.systems.ref17_controller import Ref17Gains
 
-CONTROLLERS = ("gsf",)
+CONTROLLERS = ("gsf", "ref17")
 ACTUATORS = ("paper", "clipped", "ideal")
 
 
@@ -53,7 +55,10 @@ class Scenario:
     t_final: float = 5.0
     controller: str = "gsf"
     gsf: GsfParams = field(default_factory=GsfParams)
-    # "paper": the paper's choice per controller (gsf: clipped by Eq. 2).
+    ref17: Ref17Gains = field(default_factory=Ref17Gains)
+    noise: NoiseConfig = field(default_factory=NoiseConfig)
+    # "paper": the paper's choice per controller (gsf: clipped by Eq. 2; ref17: ideal,
+    # since Table 2's 518 N m at joint 2 shows it applied them unclipped).
     actuators: str = "paper"
     torque_limits: List[float] = field(default_factory=lambda: arm_model.TORQUE_LIMITS.tolist())
     log_period: float = 0.001
@@ -84,6 +89,8 @@ class Scenario:
         self.plane.build()
         arm_model.check_regular(np.deg2rad(self.q0_deg))
         self.gsf.validate()
+        self.ref17.validate()
+        self.noise.validate()
         if not self.simulator.accuracy > 0:
             raise ValueError(f"simulator.accuracy must be > 0, got {self.simulator.accuracy}")
         return self
@@ -91,6 +98,11 @@ class Scenario:
     @property
     def q0(self) -> np.ndarray:
         return np.deg2rad(self.q0_deg)
+
+    @property
+    def run_key(self) -> str:
+        """gsf, gsf_noise, ref17 or ref17_noise (the keys of Table 2's runs)."""
+        return self.controller + ("_noise" if self.noise.kind != "none" else "")
 
     @property
     def actuator_mode(self) -> str:

@@ -19,6 +19,8 @@ from bounded_force.diagrams.arm_plant import add_arm_and_plane
 from bounded_force.systems.actuator_limit import make_actuators
 from bounded_force.systems.contact_force_sensor import ContactForceSensor
 from bounded_force.systems.gsf_controller import GsfAdaptiveController
+from bounded_force.systems.measurement_noise import MeasurementNoise
+from bounded_force.systems.ref17_controller import Ref17Controller
 
 
 @dataclass
@@ -44,11 +46,24 @@ def build_closed_loop(scenario: Scenario, *, meshcat=None) -> ClosedLoop:
     sensor.set_name("contact_force_sensor")
     builder.Connect(handles.scene_graph.get_query_output_port(), sensor.get_input_port())
 
-    controller = builder.AddSystem(GsfAdaptiveController(
-        scenario.gsf, x_d=scenario.x_d, f_d=scenario.f_d, plane=plane))
-    controller.set_name("gsf_controller")
-    builder.Connect(plant.get_state_output_port(), controller.GetInputPort("state_measured"))
-    builder.Connect(sensor.get_output_port(), controller.GetInputPort("force_measured"))
+    if scenario.controller == "gsf":
+        controller = GsfAdaptiveController(scenario.gsf, x_d=scenario.x_d, f_d=scenario.f_d,
+                                           plane=plane)
+    else:
+        controller = Ref17Controller(scenario.ref17, x_d=scenario.x_d, f_d=scenario.f_d)
+    builder.AddSystem(controller)
+    controller.set_name(f"{scenario.controller}_controller")
+    if scenario.noise.kind == "none":  # the ideal, continuous measurement path
+        state_measured, force_measured = plant.get_state_output_port(), sensor.get_output_port()
+    else:
+        noise = builder.AddSystem(MeasurementNoise(scenario.noise))
+        noise.set_name("measurement_noise")
+        builder.Connect(plant.get_state_output_port(), noise.GetInputPort("state"))
+        builder.Connect(sensor.get_output_port(), noise.GetInputPort("contact_force"))
+        state_measured = noise.GetOutputPort("state_measured")
+        force_measured = noise.GetOutputPort("force_measured")
+    builder.Connect(state_measured, controller.GetInputPort("state_measured"))
+    builder.Connect(force_measured, controller.GetInputPort("force_measured"))
 
     actuators = builder.AddSystem(make_actuators(scenario.actuator_mode, scenario.torque_limits))
     builder.Connect(controller.GetOutputPort("torque_commanded"), actuators.get_input_port())
@@ -60,8 +75,10 @@ def build_closed_loop(scenario: Scenario, *, meshcat=None) -> ClosedLoop:
         "contact_force": LogVectorOutput(sensor.get_output_port(), builder, period),
         "torque_commanded": LogVectorOutput(controller.GetOutputPort("torque_commanded"), builder, period),
         "torque_applied": LogVectorOutput(actuators.get_output_port(), builder, period),
-        "theta_hat": LogVectorOutput(controller.GetOutputPort("theta_hat"), builder, period),
+        "force_measured": LogVectorOutput(force_measured, builder, period),
     }
+    if scenario.controller == "gsf":
+        loggers["theta_hat"] = LogVectorOutput(controller.GetOutputPort("theta_hat"), builder, period)
     visualizer = None
     if meshcat is not None:
         from bounded_force.diagrams.visualization import add_meshcat
@@ -85,6 +102,7 @@ class Result:
     u: np.ndarray
     tau: np.ndarray
     theta_hat: np.ndarray | None
+    f_measured: np.ndarray | None = None
     indices: dict = field(default_factory=dict)
     sim_s: float = 0.0
     wall_s: float = 0.0
@@ -123,15 +141,13 @@ def run(*, scenario: Scenario, meshcat=None, html: str | Path | None = None) -> 
     simulator.set_monitor(monitor)
     if meshcat is not None:
         meshcat.StartRecording(set_visualizations_while_recording=False)
-    simulator.Initialize()
-    start = time.perf_counter()
     try:
+        simulator.Initialize()
+        start = time.perf_counter()
         simulator.AdvanceTo(scenario.t_final)
-    except RuntimeError as err:
+    except (RuntimeError, ValueError) as err:
         message = str(err)
-        if "diverged" in message or isinstance(err, arm_model.SingularConfigurationError):
-            raise SimulationDiverged(f"simulation stopped: {message}") from None
-        raise
+        raise SimulationDiverged(f"simulation of {scenario.run_key} stopped: {message}") from None
     wall = time.perf_counter() - start
     if meshcat is not None and html is not None:
         from bounded_force.diagrams.visualization import write_recording
@@ -147,6 +163,7 @@ def run(*, scenario: Scenario, meshcat=None, html: str | Path | None = None) -> 
     u = logs["torque_commanded"].data().T
     tau = logs["torque_applied"].data().T
     theta_hat = logs["theta_hat"].data().T if "theta_hat" in logs else None
+    f_measured = logs["force_measured"].data().T
     indices = table2_indices(t, x, scenario.x_d, f_e, scenario.f_d, u, tau,
                              loop.handles.plane.normal, scenario.t_final)
     if theta_hat is not None:
@@ -155,6 +172,6 @@ def run(*, scenario: Scenario, meshcat=None, html: str | Path | None = None) -> 
     indices["wall_s"] = wall
     integrator = simulator.get_integrator()
     return Result(scenario=scenario, t=t, q=q, qdot=qdot, x=x, f_e=f_e, u=u, tau=tau,
-                  theta_hat=theta_hat, indices=indices, sim_s=float(context.get_time()),
+                  theta_hat=theta_hat, f_measured=f_measured, indices=indices, sim_s=float(context.get_time()),
                   wall_s=wall, num_steps=integrator.get_num_steps_taken(),
                   num_derivative_evaluations=integrator.get_num_derivative_evaluations())

@@ -34,3 +34,26 @@ def paper_gsf_run():
     from bounded_force.scenario import load_scenario
 
     return run(scenario=load_scenario())
+
+
+def paper_run(**changes):
+    import dataclasses
+
+    from bounded_force.diagrams.closed_loop import run
+    from bounded_force.scenario import load_scenario
+
+    base = load_scenario()
+    noise = changes.pop("noise", None)
+    if noise is not None:
+        changes["noise"] = dataclasses.replace(base.noise, **noise)
+    return run(scenario=dataclasses.replace(base, **changes).validate())
+
+
+@pytest.fixture(scope="session")
+def paper_ref17_run():
+    return paper_run(controller="ref17")
+
+
+@pytest.fixture(scope="session")
+def paper_gsf_noise_run():
+    return paper_run(noise=dict(kind="white"))

@@ -1,0 +1,104 @@
+"""Sensor noise of the paper's white-noise runs (SPEC.md 5), sampled and held.
+
+Every `sample_period` (2.5 ms): each joint angle is quantised to whole encoder pulses
+(6.136e-6 rad) plus a white error of whole pulses, uniform in [-angle_error_pulses,
++angle_error_pulses]; the velocity is the first-order filtered ("dirty") derivative of
+the sampled angle, v(s) = s / (tau s + 1) q(s), discretized by backward Euler,
+
+    v_k = tau / (tau + T) v_{k-1} + (q_k - q_{k-1}) / (tau + T),
+
+which follows a ramp exactly once its transient (time constant tau) has died out; the
+force gets zero-mean Gaussian noise of standard deviation max(rel |f_i|, floor) per axis.
+Sample k's noise is drawn from a generator seeded by (seed, k): it depends only on the
+scenario's seed and the sample instant, so the same seed gives bit-identical logs.
+Outputs have the names and shapes of the ideal measurements and change only at samples.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.systems.framework import LeafSystem
+
+NOISE_KINDS = ("none", "white")
+
+
+@dataclass
+class NoiseConfig:
+    """Measurement model; `kind: none` is the ideal, continuous measurement path."""
+
+    kind: str = "none"
+    seed: int = 0
+    sample_period: float = 0.0025  # s
+    encoder_pulse: float = 6.136e-6  # rad
+    angle_error_pulses: int = 1  # white angle error of at most this many pulses
+    derivative_time_constant: float = 0.0025  # s, tau of the dirty derivative (= one sample)
+    force_relative_std: float = 0.015  # 1.5 % of the reading, per axis
+    force_std_floor: float = 0.0  # N, absolute floor of the force noise std
+
+    def validate(self) -> "NoiseConfig":
+        if self.kind not in NOISE_KINDS:
+            raise ValueError(f"noise.kind must be one of {', '.join(NOISE_KINDS)}; got {self.kind!r}")
+        for name in ("sample_period", "encoder_pulse", "derivative_time_constant"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"noise.{name} must be > 0, got {v!r}")
+        for name in ("force_relative_std", "force_std_floor"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0):
+                raise ValueError(f"noise.{name} must be >= 0, got {v!r}")
+        if int(self.angle_error_pulses) != self.angle_error_pulses or self.angle_error_pulses < 0:
+            raise ValueError(f"noise.angle_error_pulses must be a whole number >= 0, got "
+                             f"{self.angle_error_pulses!r}")
+        if int(self.seed) != self.seed or self.seed < 0:
+            raise ValueError(f"noise.seed must be a whole number >= 0, got {self.seed!r}")
+        return self
+
+
+class MeasurementNoise(LeafSystem):
+    """Inputs "state" (q, qdot) and "contact_force"; outputs "state_measured" (q, v)
+    and "force_measured", held between samples (no direct feedthrough)."""
+
+    def __init__(self, config: NoiseConfig):
+        super().__init__()
+        self.config = c = config.validate()
+        self._T = c.sample_period
+        self._pulse = c.encoder_pulse
+        tau = c.derivative_time_constant
+        self._a, self._b = tau / (tau + self._T), 1.0 / (tau + self._T)
+        self._state_in = self.DeclareVectorInputPort("state", 6)
+        self._force_in = self.DeclareVectorInputPort("contact_force", 3)
+        # [q sampled (3), v dirty derivative (3), f sampled (3)]
+        self._xd = self.DeclareDiscreteState(9)
+        self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
+        self.DeclarePeriodicDiscreteUpdateEvent(self._T, 0.0, self._sample)
+        self.DeclareVectorOutputPort("state_measured", 6, self._output_state, {self.xd_ticket()})
+        self.DeclareVectorOutputPort("force_measured", 3, self._output_force, {self.xd_ticket()})
+
+    def _measure(self, context):
+        """Sampled angles and force at this instant, with sample k's noise."""
+        c = self.config
+        k = int(round(context.get_time() / self._T))
+        rng = np.random.default_rng([c.seed, k])
+        q = self._state_in.Eval(context)[:3]
+        pulses = np.round(q / self._pulse)
+        if c.angle_error_pulses:
+            pulses += rng.integers(-c.angle_error_pulses, c.angle_error_pulses + 1, 3)
+        f = self._force_in.Eval(context)
+        std = np.maximum(c.force_relative_std * np.abs(f), c.force_std_floor)
+        return pulses * self._pulse, f + std * rng.standard_normal(3)
+
+    def _initialize(self, context, discrete_state):
+        q, f = self._measure(context)
+        discrete_state.get_mutable_vector(self._xd).SetFromVector(np.concatenate([q, np.zeros(3), f]))
+
+    def _sample(self, context, discrete_state):
+        previous = context.get_discrete_state(self._xd).value()
+        q, f = self._measure(context)
+        v = self._a * previous[3:6] + self._b * (q - previous[0:3])  # dirty derivative
+        discrete_state.get_mutable_vector(self._xd).SetFromVector(np.concatenate([q, v, f]))
+
+    def _output_state(self, context, output):
+        output.SetFromVector(context.get_discrete_state(self._xd).value()[:6])
+
+    def _output_force(self, context, output):
+        output.SetFromVector(context.get_discrete_state(self._xd).value()[6:])

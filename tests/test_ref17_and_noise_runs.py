@@ -1,0 +1,91 @@
+"""The Ref. [17] comparator and the GSF controller under noise, in the paper's scenario."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from bounded_force import arm_model as am
+from bounded_force.diagrams.closed_loop import SimulationDiverged
+from bounded_force.systems.ref17_controller import Ref17Controller, Ref17Gains
+
+from conftest import paper_run
+
+T = np.array([50.0, 150.0, 15.0])
+N = am.Plane().normal
+F_D = np.array([0.0, 5.0, -8.66])
+
+
+def test_ref17_force_settles_at_10_N(paper_ref17_run):
+    r = paper_ref17_run
+    assert (r.f_e[-1] @ -N) == pytest.approx(10.0, rel=1e-2)
+
+
+def test_ref17_exceeds_T2_and_T3_in_the_transient(paper_ref17_run):
+    r = paper_ref17_run
+    transient = r.t <= 1.0
+    peak = np.abs(r.u[transient]).max(axis=0)
+    assert peak[1] > T[1] and peak[2] > T[2], peak  # the paper's Fig. 9 finding
+    np.testing.assert_array_equal(r.u, r.tau)  # ideal actuators: applied unclipped
+
+
+def test_ref17_clipped_actuators_apply_at_most_T():
+    r = paper_run(controller="ref17", actuators="clipped", t_final=0.6)
+    assert np.all(np.abs(r.tau) <= T + 1e-12)
+    assert np.any(np.abs(r.u) > T)
+
+
+def test_gsf_with_white_noise_stays_inside_limits(paper_gsf_noise_run):
+    r = paper_gsf_noise_run
+    assert np.all(np.abs(r.u) < T), np.abs(r.u).max(axis=0)
+
+
+def test_gsf_with_white_noise_force_error_settles_to_noise_level(paper_gsf_noise_run):
+    r = paper_gsf_noise_run
+    late = r.t >= 3.0
+    f_n = r.f_e[late] @ -N
+    sensor_std = 0.015 * 10.0  # the force sensor's noise std along the normal, N
+    assert abs(f_n.mean() - 10.0) < sensor_std  # no bias beyond the noise
+    # The 2.5 ms hold leaves a bounded chatter of a few sensor stds (README: noise runs).
+    assert np.sqrt(np.mean((f_n - 10.0) ** 2)) < 5 * sensor_std
+    meas = r.f_measured[late]
+    assert 0.5 * sensor_std < np.std(meas @ -N - f_n) < 2 * sensor_std
+
+
+def test_ref17_ik_outside_workspace_fails_loudly():
+    with pytest.raises(ValueError, match="outside the workspace"):
+        Ref17Controller(x_d=[2.0, 0.0, 0.0], f_d=F_D)
+    import dataclasses
+    gains = dataclasses.replace(Ref17Gains(), K_Pf=[1.0, 1.0, 1.0])  # x_r = x_d + 1 m/N * f_d
+    with pytest.raises(SimulationDiverged, match="Ref. \\[17\\] reference at t = 0.0000 s.*outside the workspace"):
+        paper_run(controller="ref17", ref17=gains, t_final=0.1)
+
+
+@pytest.mark.parametrize("field, value", [("K_p", [300.0, 0.0, 280.0]), ("K_i", [-1.0, 0.0, 0.0]),
+                                          ("K_If", [0.01, 0.01])])
+def test_ref17_bad_gains(field, value):
+    import dataclasses
+    with pytest.raises(ValueError, match=f"ref17.{field}"):
+        dataclasses.replace(Ref17Gains(), **{field: value}).validate()
+
+
+@pytest.mark.parametrize("args, message", [
+    (["run", "--noise", "pink"], "invalid choice: 'pink' (choose from 'none', 'white')"),
+    (["run", "--controller", "pid"], "invalid choice: 'pid' (choose from 'gsf', 'ref17')"),
+    (["run", "--actuators", "soft"], "invalid choice: 'soft'"),
+])
+def test_cli_lists_valid_values(args, message):
+    out = subprocess.run([sys.executable, "-m", "bounded_force.cli", *args], capture_output=True, text=True)
+    assert out.returncode == 2 and message in out.stderr
+
+
+def test_cli_ref17_noise_json(tmp_path):
+    import json
+    out = subprocess.run([sys.executable, "-m", "bounded_force.cli", "run", "--controller", "ref17",
+                          "--noise", "white", "--seed", "2", "--t-final", "1.2", "--json",
+                          str(tmp_path / "r.json")], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    data = json.loads((tmp_path / "r.json").read_text())
+    assert "final_theta_hat" not in data and len(data["applied_torque_linf"]) == 3
+    assert "run ref17_noise" in out.stdout
