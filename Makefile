@@ -6,7 +6,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 OUT ?= results
 
-.PHONY: test reproduce bench install clean
+.PHONY: test reproduce bench install clean chromium
 
 install: $(STAMP)
 
@@ -15,11 +15,21 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet --disable-pip-version-check -e '.[test]'
 	touch $(STAMP)
 
-test: $(STAMP)
+test: $(STAMP) chromium
 	$(PY) -m pytest -q
 
+# Debian's chromium for the headless-browser check of the Meshcat HTML; the check is
+# skipped (with a message) where it cannot be installed.
+chromium:
+	@command -v chromium >/dev/null 2>&1 || { \
+	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
+	    echo "installing Debian's chromium for the browser check"; \
+	    (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium) >/dev/null 2>&1 \
+	      || echo "note: could not install chromium; the browser check will be skipped"; \
+	  else echo "note: chromium missing and not root; the browser check will be skipped"; fi; }
+
 reproduce: $(STAMP)
-	$(VENV)/bin/bounded-force demo --html $(OUT)/free_fall.html
+	$(VENV)/bin/bounded-force reproduce --out $(OUT)
 
 bench: $(STAMP)
 	$(PY) benchmarks/run.py

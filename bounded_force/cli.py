@@ -68,6 +68,14 @@ def _check_tuning(args) -> int:
     return 1 if (args.strict and not report.all_hold) else 0
 
 
+def _reproduce(args) -> int:
+    from bounded_force.reproduce import reproduce
+
+    scenario = scenario_from_args(args)
+    reproduce(scenario=scenario, out=args.out, html=not args.no_html, workers=args.workers)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from bounded_force.scenario import ACTUATORS, CONTROLLERS, NOISE_KINDS
 
@@ -92,6 +100,15 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--json", help="write the indices to this JSON file")
     run.add_argument("--html", help="write a Meshcat recording of the run to this HTML file")
     run.set_defaults(func=_run)
+
+    rep = sub.add_parser("reproduce", help="the paper's four runs: Table 2, Figures 2-9, Meshcat HTML")
+    rep.add_argument("--out", default="results", help="output folder (results)")
+    rep.add_argument("--scenario", help="base scenario YAML (default: the paper's)")
+    rep.add_argument("--t-final", type=float, help="horizon in s (overrides the scenario's)")
+    rep.add_argument("--seed", type=int, help="seed of the noise runs")
+    rep.add_argument("--workers", type=int, help="parallel processes (default: one per core, at most 4)")
+    rep.add_argument("--no-html", action="store_true", help="skip the Meshcat recordings")
+    rep.set_defaults(func=_reproduce)
 
     tuning = sub.add_parser("check-tuning", help="evaluate the paper's tuning conditions")
     tuning.add_argument("--scenario", help="scenario YAML whose gsf parameters to check")

@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import List
 
 import numpy as np
-from pydrake.common.yaml import yaml_load_typed
+from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 from pydrake.systems.analysis import SimulatorConfig
 
 from bounded_force import arm_model
@@ -27,11 +27,15 @@ class PlaneConfig:
     """The user frame of Eq. (41) and the normal stiffness (SPEC.md 2)."""
 
     origin: List[float] = field(default_factory=lambda: [0.5, 0.35, -0.49])
-    rotation: List[List[float]] = field(default_factory=lambda: arm_model.Plane().rotation.tolist())
+    # R_e, row-major (9 numbers); the default is Eq. (41) with cos 30 deg exact.
+    rotation: List[float] = field(default_factory=lambda: arm_model.Plane().rotation.ravel().tolist())
     stiffness: float = 2000.0  # N/m
 
     def build(self) -> arm_model.Plane:
-        return arm_model.Plane(origin=np.array(self.origin), rotation=np.array(self.rotation),
+        if len(self.rotation) != 9:
+            raise ValueError(f"plane.rotation must be 9 numbers (R_e row-major), got {len(self.rotation)}")
+        return arm_model.Plane(origin=np.array(self.origin),
+                               rotation=np.array(self.rotation, dtype=float).reshape(3, 3),
                                stiffness=self.stiffness)
 
 
@@ -140,3 +144,8 @@ def with_overrides(scenario: Scenario, **changes) -> Scenario:
     """A validated copy with top-level fields replaced (None values are ignored)."""
     changes = {k: v for k, v in changes.items() if v is not None}
     return dataclasses.replace(scenario, **changes).validate()
+
+
+def dump_scenario(scenario: Scenario) -> str:
+    """The scenario as YAML that load_scenario reads back to an equal scenario."""
+    return yaml_dump_typed(scenario)

@@ -33,7 +33,7 @@ class ClosedLoop:
 
 
 def build_closed_loop(scenario: Scenario, *, meshcat=None) -> ClosedLoop:
-    """Builds the scenario's diagram (validated first)."""
+    """Builds the scenario's diagram (validated first); with `meshcat`, visualized live."""
     scenario.validate()
     builder = DiagramBuilder()
     plane = scenario.plane.build()
@@ -117,9 +117,11 @@ class SimulationDiverged(RuntimeError):
 def run(*, scenario: Scenario, meshcat=None, html: str | Path | None = None) -> Result:
     """Simulates `scenario` over [0, t_final] and returns its logs and indices.
 
-    With `meshcat`, the run is recorded; with `html` too, the recording is written there.
+    With `meshcat`, the logged run is replayed into it as an animation (the simulation
+    itself has no visualizer, so the numbers do not depend on it); with `html` too, the
+    recording is written there as a self-contained page.
     """
-    loop = build_closed_loop(scenario, meshcat=meshcat)
+    loop = build_closed_loop(scenario)
     simulator = Simulator(loop.diagram)
     ApplySimulatorConfig(scenario.simulator, simulator)
     context = simulator.get_mutable_context()
@@ -139,8 +141,6 @@ def run(*, scenario: Scenario, meshcat=None, html: str | Path | None = None) -> 
         return EventStatus.Succeeded()
 
     simulator.set_monitor(monitor)
-    if meshcat is not None:
-        meshcat.StartRecording(set_visualizations_while_recording=False)
     try:
         simulator.Initialize()
         start = time.perf_counter()
@@ -149,11 +149,6 @@ def run(*, scenario: Scenario, meshcat=None, html: str | Path | None = None) -> 
         message = str(err)
         raise SimulationDiverged(f"simulation of {scenario.run_key} stopped: {message}") from None
     wall = time.perf_counter() - start
-    if meshcat is not None and html is not None:
-        from bounded_force.diagrams.visualization import write_recording
-
-        write_recording(meshcat, html)
-
     logs = {name: logger.FindLog(context) for name, logger in loop.loggers.items()}
     t = logs["state"].sample_times()
     state = logs["state"].data().T
@@ -170,6 +165,11 @@ def run(*, scenario: Scenario, meshcat=None, html: str | Path | None = None) -> 
         indices["final_theta_hat"] = theta_hat[-1].tolist()
     indices["sim_s"] = float(context.get_time())
     indices["wall_s"] = wall
+    if meshcat is not None:
+        from bounded_force.diagrams.visualization import replay
+
+        replay(meshcat, t, q, qdot, urdf_path=scenario.robot_urdf or None,
+               plane=loop.handles.plane, html=html)
     integrator = simulator.get_integrator()
     return Result(scenario=scenario, t=t, q=q, qdot=qdot, x=x, f_e=f_e, u=u, tau=tau,
                   theta_hat=theta_hat, f_measured=f_measured, indices=indices, sim_s=float(context.get_time()),

@@ -15,3 +15,16 @@ def test_demo_rejects_nonpositive_duration(tmp_path):
     out = subprocess.run([sys.executable, "-m", "bounded_force.cli", "demo", "--duration", "-1",
                           "--html", str(tmp_path / "x.html")], capture_output=True, text=True)
     assert out.returncode == 2 and "duration must be > 0" in out.stderr
+
+
+def test_coexists_with_an_unrelated_top_level_diagrams_package(tmp_path):
+    # PyPI's `diagrams` is unrelated; ours installs as bounded_force.diagrams.
+    fake = tmp_path / "diagrams"
+    fake.mkdir()
+    (fake / "__init__.py").write_text("UNRELATED = True\n")
+    code = ("import diagrams; assert diagrams.UNRELATED; "
+            "from bounded_force.diagrams.closed_loop import run; "
+            "import bounded_force.systems.gsf_controller; print('ok')")
+    out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True,
+                         env={"PYTHONPATH": str(tmp_path), "PATH": "/usr/bin:/bin"})
+    assert out.returncode == 0 and "ok" in out.stdout, out.stderr

@@ -1,0 +1,135 @@
+"""`bounded-force reproduce`: everything it writes, its atomicity, and its conclusions."""
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bounded_force.reproduce import conclusions
+
+RUNS = ("gsf", "gsf_noise", "ref17", "ref17_noise")
+FIGURES = ["fig2_position_error_gsf.png", "fig3_force_error_gsf.png", "fig4_gravity_estimates.png",
+           "fig5_stiffness_estimates.png", "fig6_torque_gsf.png", "fig7_position_error_ref17.png",
+           "fig8_force_error_ref17.png", "fig9_torque_ref17.png"]
+
+
+def _cli(*args):
+    return subprocess.run([sys.executable, "-m", "bounded_force.cli", *args], capture_output=True, text=True)
+
+
+@pytest.fixture(scope="module")
+def results(tmp_path_factory):
+    out = tmp_path_factory.mktemp("repro") / "results"
+    proc = _cli("reproduce", "--out", str(out), "--t-final", "1.5")
+    assert proc.returncode == 0, proc.stderr
+    return out, proc.stdout
+
+
+def test_writes_tables_figures_and_recordings(results):
+    out, stdout = results
+    for name in ["table2.md", "table2.json", "conclusions.json", *FIGURES,
+                 *[f"{k}.html" for k in RUNS], *[f"scenario_{k}.yaml" for k in RUNS]]:
+        assert (out / name).is_file() and (out / name).stat().st_size > 0, name
+    table = json.loads((out / "table2.json").read_text())
+    assert set(table) == set(RUNS)
+    for key in RUNS:
+        assert {"position_error_l2_ts", "force_error_l2_ss", "commanded_torque_linf",
+                "applied_torque_linf", "peak_contact_force", "final_contact_force", "sim_s",
+                "wall_s"} <= set(table[key])
+    assert "final_theta_hat" in table["gsf"] and "final_theta_hat" not in table["ref17"]
+    md = (out / "table2.md").read_text()
+    assert "518.57" in md and "time to first contact" in md and "conclusions" in md
+    assert sum(line.startswith("[") for line in stdout.splitlines()) == 4  # a line per run
+    assert "of" in stdout and "hold" in stdout
+
+
+def test_png_figures_are_images(results):
+    import matplotlib.image as mpimg
+
+    out, _ = results
+    for name in FIGURES:
+        img = mpimg.imread(out / name)
+        assert img.shape[0] > 300 and img.shape[1] > 500 and img.std() > 0.05
+
+
+def test_scenarios_written_reload_to_the_runs(results):
+    from bounded_force.scenario import load_scenario
+
+    out, _ = results
+    s = load_scenario(out / "scenario_ref17_noise.yaml")
+    assert s.controller == "ref17" and s.noise.kind == "white" and s.t_final == 1.5
+
+
+def _log(t, u, f_e, f_d):
+    return {"t": t, "u": u, "f_e": f_e, "f_d": f_d}
+
+
+def test_conclusions_are_computed_from_the_logs():
+    t = np.linspace(0, 2, 201)
+    f_d = np.array([0.0, 5.0, -8.66])
+    inside = _log(t, np.tile([10.0, 100.0, 10.0], (201, 1)), np.tile(f_d, (201, 1)), f_d)
+    outside = _log(t, np.tile([10.0, 200.0, 20.0], (201, 1)), np.tile(f_d + 1, (201, 1)), f_d)
+    idx = {"gsf": {"force_error_l2_ss": 0.1, "position_error_l2_ts": 0.05},
+           "ref17": {"force_error_l2_ss": 0.2, "position_error_l2_ts": 0.04}}
+    good = conclusions(idx, {"gsf": inside, "ref17": outside}, [50, 150, 15])
+    assert [v["holds"] for v in good] == [True, True, True, False, True, True]
+    bad = conclusions(idx, {"gsf": outside, "ref17": inside}, [50, 150, 15])
+    assert [v["holds"] for v in bad] == [False, False, False, True, True, True]
+
+
+def test_failed_reproduce_leaves_output_untouched(tmp_path):
+    out = tmp_path / "results"
+    out.mkdir()
+    (out / "marker.txt").write_text("previous results")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("t_final: 0.5\nref17:\n  K_Pf: [1.0, 1.0, 1.0]\n")  # x_r leaves the workspace
+    proc = _cli("reproduce", "--out", str(out), "--scenario", str(bad), "--no-html")
+    assert proc.returncode == 2 and "outside the workspace" in proc.stderr
+    assert sorted(p.name for p in out.iterdir()) == ["marker.txt"]
+    assert [p.name for p in tmp_path.iterdir() if "partial" in p.name] == []
+
+
+@pytest.mark.parametrize("yaml_text, message", [
+    ("t_finall: 3.0\n", "t_finall"),
+    ("gsf:\n  K_PP: [1, 2, 3]\n", "K_PP"),
+    ("t_final: -1.0\n", "t_final must be > 0"),
+    ("noise:\n  kind: pink\n", "noise.kind"),
+    ("gsf:\n  L_P: [20.0, 9.18, 22.5]\n", "gsf.L_P"),
+])
+def test_bad_scenario_files_give_one_line_errors(tmp_path, yaml_text, message):
+    path = tmp_path / "s.yaml"
+    path.write_text(yaml_text)
+    proc = _cli("run", "--scenario", str(path))
+    assert proc.returncode == 2 and message in proc.stderr
+    assert len([l for l in proc.stderr.splitlines() if "error" in l]) == 1
+
+
+def test_missing_scenario_file():
+    proc = _cli("reproduce", "--scenario", "/no/such/file.yaml")
+    assert proc.returncode == 2 and "scenario file not found: /no/such/file.yaml" in proc.stderr
+
+
+def test_headless_browser_renders_the_recording(results, tmp_path):
+    chromium = shutil.which("chromium") or shutil.which("chromium-browser")
+    if chromium is None:
+        pytest.skip("Debian's chromium is not installed (make test installs it with apt-get "
+                    "where it can); cannot check the Meshcat HTML in a browser")
+    import matplotlib.image as mpimg
+
+    out, _ = results
+    shot = tmp_path / "shot.png"
+    subprocess.run([chromium, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
+                    "--no-first-run", "--disable-background-networking", "--disable-component-update",
+                    "--disable-sync", f"--user-data-dir={tmp_path / 'profile'}", "--window-size=800,600",
+                    "--virtual-time-budget=8000", f"--screenshot={shot}", (out / "gsf.html").as_uri()],
+                   capture_output=True, timeout=120)
+    img = mpimg.imread(shot)[:, :, :3]
+    assert img.std() > 0.02, "blank screenshot"
+    # The plane patch is green and the arm's links are orange and blue: the scene rendered.
+    green = (img[:, :, 1] > img[:, :, 0] + 0.15) & (img[:, :, 1] > img[:, :, 2] + 0.1)
+    orange = (img[:, :, 0] > 0.7) & (img[:, :, 1] > 0.3) & (img[:, :, 2] < 0.3)
+    assert green.sum() > 2000 and orange.sum() > 100
