@@ -40,7 +40,7 @@ class PlaneConfig:
 
 
 def _default_simulator_config() -> SimulatorConfig:
-    return SimulatorConfig(integration_scheme="runge_kutta3", accuracy=1e-4, use_error_control=True,
+    return SimulatorConfig(integration_scheme="runge_kutta3", accuracy=1e-3, use_error_control=True,
                            max_step_size=0.01, target_realtime_rate=0.0,
                            publish_every_time_step=False)
 

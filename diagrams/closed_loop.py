@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
-from pydrake.systems.framework import DiagramBuilder, EventStatus
+from pydrake.systems.framework import DiagramBuilder, TriggerType
 from pydrake.systems.primitives import LogVectorOutput
 
 from bounded_force import arm_model
@@ -48,9 +48,10 @@ def build_closed_loop(scenario: Scenario, *, meshcat=None) -> ClosedLoop:
 
     if scenario.controller == "gsf":
         controller = GsfAdaptiveController(scenario.gsf, x_d=scenario.x_d, f_d=scenario.f_d,
-                                           plane=plane)
+                                           plane=plane, max_joint_speed=scenario.max_joint_speed)
     else:
-        controller = Ref17Controller(scenario.ref17, x_d=scenario.x_d, f_d=scenario.f_d)
+        controller = Ref17Controller(scenario.ref17, x_d=scenario.x_d, f_d=scenario.f_d,
+                                     max_joint_speed=scenario.max_joint_speed)
     builder.AddSystem(controller)
     controller.set_name(f"{scenario.controller}_controller")
     if scenario.noise.kind == "none":  # the ideal, continuous measurement path
@@ -69,16 +70,21 @@ def build_closed_loop(scenario: Scenario, *, meshcat=None) -> ClosedLoop:
     builder.Connect(controller.GetOutputPort("torque_commanded"), actuators.get_input_port())
     builder.Connect(actuators.get_output_port(), plant.get_actuation_input_port())
 
-    period = scenario.log_period
+    # Loggers record at every integrator step (per-step publish), not on a periodic event:
+    # 1 ms events would cut the integrator's steps and cost ~40 % more evaluations.
+    # run() resamples the logs onto the log_period grid.
+    def log(port):
+        return LogVectorOutput(port, builder, publish_triggers={TriggerType.kPerStep})
+
     loggers = {
-        "state": LogVectorOutput(plant.get_state_output_port(), builder, period),
-        "contact_force": LogVectorOutput(sensor.get_output_port(), builder, period),
-        "torque_commanded": LogVectorOutput(controller.GetOutputPort("torque_commanded"), builder, period),
-        "torque_applied": LogVectorOutput(actuators.get_output_port(), builder, period),
-        "force_measured": LogVectorOutput(force_measured, builder, period),
+        "state": log(plant.get_state_output_port()),
+        "contact_force": log(sensor.get_output_port()),
+        "torque_commanded": log(controller.GetOutputPort("torque_commanded")),
+        "torque_applied": log(actuators.get_output_port()),
+        "force_measured": log(force_measured),
     }
     if scenario.controller == "gsf":
-        loggers["theta_hat"] = LogVectorOutput(controller.GetOutputPort("theta_hat"), builder, period)
+        loggers["theta_hat"] = log(controller.GetOutputPort("theta_hat"))
     visualizer = None
     if meshcat is not None:
         from bounded_force.diagrams.visualization import add_meshcat
@@ -103,6 +109,7 @@ class Result:
     tau: np.ndarray
     theta_hat: np.ndarray | None
     f_measured: np.ndarray | None = None
+    raw: dict = field(default_factory=dict)  # name -> (times, samples) at every step
     indices: dict = field(default_factory=dict)
     sim_s: float = 0.0
     wall_s: float = 0.0
@@ -112,6 +119,11 @@ class Result:
 
 class SimulationDiverged(RuntimeError):
     pass
+
+
+def resample(t, t_raw, samples):
+    """Linear interpolation of step samples (rows) onto the times t."""
+    return np.column_stack([np.interp(t, t_raw, column) for column in samples.T])
 
 
 def run(*, scenario: Scenario, meshcat=None, html: str | Path | None = None) -> Result:
@@ -130,17 +142,8 @@ def run(*, scenario: Scenario, meshcat=None, html: str | Path | None = None) -> 
     plant.SetPositions(plant_context, scenario.q0)
     plant.SetVelocities(plant_context, np.asarray(scenario.qdot0, dtype=float))
 
-    limit = scenario.max_joint_speed
-
-    def monitor(root_context):
-        v = plant.GetVelocities(plant_context)
-        if not np.all(np.isfinite(v)) or np.max(np.abs(v)) > limit:
-            return EventStatus.Failed(
-                loop.diagram, f"diverged: |qdot| = {np.max(np.abs(v)):.3g} rad/s exceeds "
-                              f"max_joint_speed = {limit} rad/s at t = {root_context.get_time():.4f} s")
-        return EventStatus.Succeeded()
-
-    simulator.set_monitor(monitor)
+    # The controllers stop a diverging run (|qdot| > max_joint_speed) themselves: a
+    # Simulator monitor would cost a Python call per step.
     try:
         simulator.Initialize()
         start = time.perf_counter()
@@ -149,18 +152,23 @@ def run(*, scenario: Scenario, meshcat=None, html: str | Path | None = None) -> 
         message = str(err)
         raise SimulationDiverged(f"simulation of {scenario.run_key} stopped: {message}") from None
     wall = time.perf_counter() - start
-    logs = {name: logger.FindLog(context) for name, logger in loop.loggers.items()}
-    t = logs["state"].sample_times()
-    state = logs["state"].data().T
-    q, qdot = state[:, :3], state[:, 3:]
+
+    raw = {name: logger.FindLog(context) for name, logger in loop.loggers.items()}
+    t_raw = raw["state"].sample_times()
+    t = np.arange(0.0, scenario.t_final + 0.5 * scenario.log_period, scenario.log_period)
+    t[-1] = min(t[-1], t_raw[-1])
+    logs = {name: resample(t, t_raw, log.data().T) for name, log in raw.items()}
+    q, qdot = logs["state"][:, :3], logs["state"][:, 3:]
     x = np.array([arm_model.forward_kinematics(qi) for qi in q])
-    f_e = logs["contact_force"].data().T
-    u = logs["torque_commanded"].data().T
-    tau = logs["torque_applied"].data().T
-    theta_hat = logs["theta_hat"].data().T if "theta_hat" in logs else None
-    f_measured = logs["force_measured"].data().T
+    f_e = logs["contact_force"]
+    u, tau = logs["torque_commanded"], logs["torque_applied"]
+    theta_hat = logs.get("theta_hat")
+    f_measured = logs["force_measured"]
     indices = table2_indices(t, x, scenario.x_d, f_e, scenario.f_d, u, tau,
                              loop.handles.plane.normal, scenario.t_final)
+    # Peaks from every integrator step, not only the resampled grid.
+    indices["commanded_torque_linf"] = np.abs(raw["torque_commanded"].data()).max(axis=1).tolist()
+    indices["applied_torque_linf"] = np.abs(raw["torque_applied"].data()).max(axis=1).tolist()
     if theta_hat is not None:
         indices["final_theta_hat"] = theta_hat[-1].tolist()
     indices["sim_s"] = float(context.get_time())
@@ -172,6 +180,7 @@ def run(*, scenario: Scenario, meshcat=None, html: str | Path | None = None) -> 
                plane=loop.handles.plane, html=html)
     integrator = simulator.get_integrator()
     return Result(scenario=scenario, t=t, q=q, qdot=qdot, x=x, f_e=f_e, u=u, tau=tau,
-                  theta_hat=theta_hat, f_measured=f_measured, indices=indices, sim_s=float(context.get_time()),
+                  theta_hat=theta_hat, f_measured=f_measured, indices=indices,
+                  raw={name: (log.sample_times().copy(), log.data().T.copy()) for name, log in raw.items()}, sim_s=float(context.get_time()),
                   wall_s=wall, num_steps=integrator.get_num_steps_taken(),
                   num_derivative_evaluations=integrator.get_num_derivative_evaluations())

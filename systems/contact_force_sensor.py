@@ -28,15 +28,20 @@ class ContactForceSensor(LeafSystem):
             prerequisites_of_calc={self._query.ticket()})
 
     def _calc(self, context, output):
-        f = np.zeros(3)
-        query = self._query.Eval(context)
-        for pair in query.ComputePointPairPenetration():
-            if pair.id_A == self._plane and pair.id_B == self._tool:
-                # nhat_BA_W points from B (tool) into A (plane): the push on the plane.
-                f += self._k * pair.depth * pair.nhat_BA_W
-            elif pair.id_A == self._tool and pair.id_B == self._plane:
-                f -= self._k * pair.depth * pair.nhat_BA_W
-        output.SetFromVector(f)
+        # The tool sphere and the plane are the only collision geometries
+        # (diagrams/arm_plant.py enforces it), so there is at most one pair.
+        pairs = self._query.Eval(context).ComputePointPairPenetration()
+        if not pairs:
+            output.SetFromVector(_ZERO)
+            return
+        (pair,) = pairs
+        # nhat_BA_W points from B into A: along it when the plane is A (the push on the
+        # plane), against it when the plane is B.
+        scale = self._k * pair.depth
+        output.SetFromVector((scale if pair.id_A == self._plane else -scale) * pair.nhat_BA_W)
+
+
+_ZERO = np.zeros(3)
 
 
 def _query_model_value():

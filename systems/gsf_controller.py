@@ -12,6 +12,8 @@ with the GSFs of Eqs. (42)-(48) and the regressor Y_x = [J^-T G(q), F_e] of Eq. 
 from dataclasses import dataclass, field
 from typing import List
 
+from math import cos, sin, tanh
+
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
@@ -97,14 +99,15 @@ def true_parameters(plane: arm_model.Plane, theta_g=arm_model.THETA_G) -> np.nda
 
 
 class _Terms:
-    """Every quantity of one evaluation, computed once per context (a cache entry)."""
+    """Every quantity of one evaluation, computed once per context (a cache entry):
+    u (3), phidot (7) and diagnostics (12), as tuples of floats."""
 
     __slots__ = ("u", "phidot", "diagnostics")
 
     def __init__(self):
-        self.u = np.zeros(3)
-        self.phidot = np.zeros(NUM_PARAMS)
-        self.diagnostics = np.zeros(12)
+        self.u = (0.0,) * 3
+        self.phidot = (0.0,) * NUM_PARAMS
+        self.diagnostics = (0.0,) * 12
 
 
 class GsfAdaptiveController(LeafSystem):
@@ -113,7 +116,9 @@ class GsfAdaptiveController(LeafSystem):
     "diagnostics" (x, xbar, fbar, xdot: 12)."""
 
     def __init__(self, params: GsfParams | None = None, *, x_d, f_d,
-                 plane: arm_model.Plane | None = None):
+                 plane: arm_model.Plane | None = None, max_joint_speed: float = float("inf")):
+        """max_joint_speed (rad/s): a measured |qdot| above it stops the simulation with
+        an error (a diverging run)."""
         super().__init__()
         self.params = p = (params or GsfParams()).validate()
         self._x_d = _three(x_d, "x_d")
@@ -127,6 +132,19 @@ class GsfAdaptiveController(LeafSystem):
         self._L_e, self._M_e = np.asarray(p.L_e, float), np.asarray(p.M_e, float)
         self._Gamma = np.asarray(p.Gamma, float)
         self._Y = np.zeros((3, NUM_PARAMS))
+        # Plain floats for the scalar kernel: (k, L, M, M - L) per axis, (L, M, M - L) per GSF.
+        fl = lambda v: [float(e) for e in v]  # noqa: E731
+        self._p = [(k, l, m, m - l) for k, l, m in zip(fl(p.K_P), fl(p.L_P), fl(p.M_P))]
+        self._f = [(k, l, m, m - l) for k, l, m in zip(fl(p.K_F), fl(p.L_F), fl(p.M_F))]
+        self._d = list(zip(fl(p.K_D), fl(p.M_D)))
+        self._a = [(l, m, m - l) for l, m in zip(fl(p.L_a), fl(p.M_a))]
+        self._e = [(l, m, m - l) for l, m in zip(fl(p.L_e), fl(p.M_e))]
+        self._gamma, self._eps = fl(p.Gamma), float(p.epsilon)
+        self._xd, self._fd = fl(self._x_d), fl(self._f_d)
+        self._n, self._o = fl(self._plane.normal), fl(self._plane.origin)
+        if not max_joint_speed > 0:
+            raise ValueError(f"max_joint_speed must be > 0 rad/s, got {max_joint_speed!r}")
+        self._v_max = float(max_joint_speed)
 
         self._state_in = self.DeclareVectorInputPort("state_measured", 6)
         self._force_in = self.DeclareVectorInputPort("force_measured", 3)
@@ -160,8 +178,9 @@ class GsfAdaptiveController(LeafSystem):
             return context.get_continuous_state_vector().CopyToVector()
         return context.get_discrete_state(self._xd_index).value()[:NUM_PARAMS]
 
-    def compute(self, q, qdot, f_e, phi, terms: _Terms | None = None) -> _Terms:
-        """Eqs. (7)-(9) and (49) for one sample; usable without a context."""
+    def reference_compute(self, q, qdot, f_e, phi, terms: _Terms | None = None) -> _Terms:
+        """Eqs. (7)-(9) and (49) for one sample, in numpy: the readable reference that
+        the scalar kernel of `compute` is tested against."""
         terms = terms or _Terms()
         x, J, Gx = arm_model.task_terms(q)
         xdot = J @ qdot
@@ -181,16 +200,95 @@ class GsfAdaptiveController(LeafSystem):
         s_F = linear_tanh_saturation(self._K_F * fbar, self._L_F, self._M_F)  # (46)
         s_D = hard_saturation(self._K_D * xdot, self._M_D)  # (47)
         u_x = -s_P - s_F - s_D + Y @ theta_hat  # (7)
-        terms.u[:] = J.T @ u_x  # u = J^T u_x
-        terms.phidot[:] = -self._Gamma * (Y.T @ (xdot + self.params.epsilon * (s_P + s_F)))  # (8)
-        d = terms.diagnostics
-        d[0:3], d[3:6], d[6:9], d[9:12] = x, xbar, fbar, xdot
+        terms.u = tuple(J.T @ u_x)  # u = J^T u_x
+        terms.phidot = tuple(-self._Gamma * (Y.T @ (xdot + self.params.epsilon * (s_P + s_F))))  # (8)
+        terms.diagnostics = tuple(np.concatenate([x, xbar, fbar, xdot]))
         return terms
 
+    def compute(self, q, qdot, f_e, phi, terms: _Terms | None = None) -> _Terms:
+        """Eqs. (7)-(9) and (49) for one sample, in scalar Python (the hot path: a
+        handful of numpy calls would cost more than all of this arithmetic)."""
+        terms = terms or _Terms()
+        terms.u, terms.phidot, terms.diagnostics = self._kernel(
+            *map(float, q), *map(float, qdot), *map(float, f_e), [float(v) for v in phi])
+        return terms
+
+    def _kernel(self, q1, q2, q3, qd1, qd2, qd3, f1, f2, f3, phi):
+        v_max = self._v_max
+        if not (-v_max < qd1 < v_max and -v_max < qd2 < v_max and -v_max < qd3 < v_max):
+            raise ValueError(diverged_message(v_max, (qd1, qd2, qd3)))
+        A, D = arm_model.A, arm_model.D
+        s1, c1 = sin(q1), cos(q1)
+        s2, c2 = sin(q2), cos(q2)
+        s23, c23 = sin(q2 + q3), cos(q2 + q3)
+        S, C = s2 + s23, c2 + c23
+        s3 = sin(q3)
+        if abs(s3) < arm_model.SIN_Q3_MIN or abs(A * S) < arm_model.RADIUS_MIN:
+            arm_model.check_regular((q1, q2, q3))
+        x1, x2, x3 = D * c1 - A * s1 * S, D * s1 + A * c1 * S, -A * C
+        # J (Eq. 1), row by row; J31 = 0
+        j11, j12, j13 = -D * s1 - A * c1 * S, -A * s1 * C, -A * s1 * c23
+        j21, j22, j23 = D * c1 - A * s1 * S, A * c1 * C, A * c1 * c23
+        j32, j33 = A * S, A * s23
+        v1 = j11 * qd1 + j12 * qd2 + j13 * qd3  # xdot = J qdot
+        v2 = j21 * qd1 + j22 * qd2 + j23 * qd3
+        v3 = j32 * qd2 + j33 * qd3
+        # G_x = J^-T G(q) (Eq. 33): G's first row is zero, so only rows 2, 3 of J^-1
+        # (by cofactors, det J = -a^3 s sin q3) enter: a_j = (J^-1)_2j, b_j = (J^-1)_3j.
+        inv = -1.0 / (A * A * A * S * s3)
+        a1, a2, a3 = -j21 * j33 * inv, j11 * j33 * inv, (j13 * j21 - j11 * j23) * inv
+        b1, b2, b3 = j21 * j32 * inv, -j11 * j32 * inv, (j11 * j22 - j12 * j21) * inv
+        ab1, ab2, ab3 = a1 + b1, a2 + b2, a3 + b3
+        # theta_hat = s_a(phi) (9), (48)
+        a = self._a
+        th = [p if -l <= p <= l else _sigma_s(p, l, m, w) for p, (l, m, w) in zip(phi, a)]
+        t1, t2, t3, t4, _, t6, t7 = th
+        # F_e of (49): diag(0, -sigma_e2(x_pe3), sigma_e3(x_pe3)) inside the surface
+        n, o = self._n, self._o
+        x_pe3 = n[0] * (x1 - o[0]) + n[1] * (x2 - o[1]) + n[2] * (x3 - o[2])  # (40)
+        if x_pe3 < 0:
+            e2, e3 = self._e[1], self._e[2]
+            fe2, fe3 = -_sigma_s(x_pe3, *e2), _sigma_s(x_pe3, *e3)
+        else:
+            fe2 = fe3 = 0.0
+        g1 = a1 * (s2 * t1 + c2 * t2) + ab1 * (s23 * t3 + c23 * t4)  # G_x theta_hat_g
+        g2 = a2 * (s2 * t1 + c2 * t2) + ab2 * (s23 * t3 + c23 * t4)
+        g3 = a3 * (s2 * t1 + c2 * t2) + ab3 * (s23 * t3 + c23 * t4)
+        xd, fd, eps = self._xd, self._fd, self._eps
+        (kp1, lp1, mp1, wp1), (kp2, lp2, mp2, wp2), (kp3, lp3, mp3, wp3) = self._p
+        (kf1, lf1, mf1, wf1), (kf2, lf2, mf2, wf2), (kf3, lf3, mf3, wf3) = self._f
+        (kd1, md1), (kd2, md2), (kd3, md3) = self._d
+        sP1 = _sigma_s(kp1 * (x1 - xd[0]), lp1, mp1, wp1)  # (45)
+        sP2 = _sigma_s(kp2 * (x2 - xd[1]), lp2, mp2, wp2)
+        sP3 = _sigma_s(kp3 * (x3 - xd[2]), lp3, mp3, wp3)
+        sF1 = _sigma_s(kf1 * (f1 - fd[0]), lf1, mf1, wf1)  # (46)
+        sF2 = _sigma_s(kf2 * (f2 - fd[1]), lf2, mf2, wf2)
+        sF3 = _sigma_s(kf3 * (f3 - fd[2]), lf3, mf3, wf3)
+        sD1 = min(max(kd1 * v1, -md1), md1)  # (47), (42)
+        sD2 = min(max(kd2 * v2, -md2), md2)
+        sD3 = min(max(kd3 * v3, -md3), md3)
+        ux1 = -sP1 - sF1 - sD1 + g1  # (7); F_e11 = 0
+        ux2 = -sP2 - sF2 - sD2 + g2 + fe2 * t6
+        ux3 = -sP3 - sF3 - sD3 + g3 + fe3 * t7
+        u = (j11 * ux1 + j21 * ux2,  # u = J^T u_x
+             j12 * ux1 + j22 * ux2 + j32 * ux3,
+             j13 * ux1 + j23 * ux2 + j33 * ux3)
+        w1, w2, w3 = v1 + eps * (sP1 + sF1), v2 + eps * (sP2 + sF2), v3 + eps * (sP3 + sF3)
+        ga = a1 * w1 + a2 * w2 + a3 * w3
+        gb = ab1 * w1 + ab2 * w2 + ab3 * w3
+        gamma = self._gamma
+        phidot = (-gamma[0] * s2 * ga, -gamma[1] * c2 * ga,  # (8): -Gamma Y_x^T w
+                  -gamma[2] * s23 * gb, -gamma[3] * c23 * gb, 0.0,
+                  -gamma[5] * fe2 * w2, -gamma[6] * fe3 * w3)
+        diag = (x1, x2, x3, x1 - xd[0], x2 - xd[1], x3 - xd[2],
+                f1 - fd[0], f2 - fd[1], f3 - fd[2], v1, v2, v3)
+        return u, phidot, diag
+
     def _calc_terms(self, context, value):
-        state = self._state_in.Eval(context)
-        self.compute(state[:3], state[3:], self._force_in.Eval(context), self._phi(context),
-                     value.get_mutable_value())
+        terms = value.get_mutable_value()
+        terms.u, terms.phidot, terms.diagnostics = self._kernel(
+            *self._state_in.Eval(context).tolist(), *self._force_in.Eval(context).tolist(),
+            self._phi(context).tolist())
 
     # -- ports and state -----------------------------------------------------------
     def _output_u(self, context, output):
@@ -200,7 +298,7 @@ class GsfAdaptiveController(LeafSystem):
         output.SetFromVector(context.get_discrete_state(self._xd_index).value()[NUM_PARAMS:])
 
     def _output_theta_hat(self, context, output):
-        output.SetFromVector(linear_tanh_saturation(self._phi(context), self._L_a, self._M_a))
+        output.SetFromVector(tuple(_sigma_s(p, *a) for p, a in zip(self._phi(context).tolist(), self._a)))  # (9)
 
     def _output_diagnostics(self, context, output):
         output.SetFromVector(self._terms.Eval(context).diagnostics)
@@ -214,13 +312,29 @@ class GsfAdaptiveController(LeafSystem):
         terms = self._terms.Eval(context)
         phi = self._phi(context)
         value = discrete_state.get_mutable_vector(self._xd_index)
-        value.SetFromVector(np.concatenate([phi + self._period * terms.phidot, terms.u]))
+        value.SetFromVector(np.concatenate([phi + self._period * np.asarray(terms.phidot), terms.u]))
 
     def set_initial_phi(self, context, phi0) -> None:
         if self._period == 0:
             context.SetContinuousState(phi0)
         else:
             context.SetDiscreteState(self._xd_index, np.concatenate([phi0, np.zeros(3)]))
+
+
+def diverged_message(v_max, qdot) -> str:
+    return (f"diverged: measured |qdot| = {max(abs(v) for v in qdot):.4g} rad/s exceeds "
+            f"max_joint_speed = {v_max:g} rad/s")
+
+
+def _sigma_s(s, L, M, W):
+    """Scalar sigma_s (Eqs. 43-44); W = M - L. M = 0 is off; W = 0 is the hard saturation."""
+    if M == 0.0:
+        return 0.0
+    if s > L:
+        return L + W * tanh((s - L) / W) if W > 0.0 else L
+    if s < -L:
+        return -L + W * tanh((s + L) / W) if W > 0.0 else -L
+    return s
 
 
 def _three(v, name):

@@ -15,6 +15,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 
 from bounded_force import arm_model
+from bounded_force.systems.gsf_controller import diverged_message
 
 
 def _vec(*values):
@@ -44,7 +45,9 @@ class Ref17Controller(LeafSystem):
     """Inputs "state_measured", "force_measured"; outputs "torque_commanded" and
     "reference" (x_r, q_r). State: integral of fbar (3), integral of q_r - q (3)."""
 
-    def __init__(self, gains: Ref17Gains | None = None, *, x_d, f_d):
+    def __init__(self, gains: Ref17Gains | None = None, *, x_d, f_d,
+                 max_joint_speed: float = float("inf")):
+        """max_joint_speed (rad/s): a measured |qdot| above it stops the simulation."""
         super().__init__()
         g = (gains or Ref17Gains()).validate()
         self.gains = g
@@ -53,6 +56,9 @@ class Ref17Controller(LeafSystem):
         self._x_d = np.asarray(x_d, dtype=float)
         self._f_d = np.asarray(f_d, dtype=float)
         arm_model.inverse_kinematics(self._x_d)  # x_d itself must be reachable
+        if not max_joint_speed > 0:
+            raise ValueError(f"max_joint_speed must be > 0 rad/s, got {max_joint_speed!r}")
+        self._v_max = float(max_joint_speed)
         self._state_in = self.DeclareVectorInputPort("state_measured", 6)
         self._force_in = self.DeclareVectorInputPort("force_measured", 3)
         self.DeclareContinuousState(BasicVector(np.zeros(6)))
@@ -69,6 +75,8 @@ class Ref17Controller(LeafSystem):
         integral = context.get_continuous_state_vector().CopyToVector()
         state = self._state_in.Eval(context)
         q, qdot = state[:3], state[3:]
+        if not np.all(np.abs(qdot) < self._v_max):
+            raise ValueError(diverged_message(self._v_max, qdot))
         fbar = self._force_in.Eval(context) - self._f_d
         x_r = self._x_d - self._K_Pf * fbar - self._K_If * integral[:3]  # (50)
         try:

@@ -55,8 +55,8 @@ def test_regressor_reproduces_gravity_and_contact_with_true_parameters():
     theta = true_parameters(plane)
     x_on = plane.origin + plane.rotation @ np.array([0.05, -0.1, -0.002])  # 2 mm inside
     q = am.inverse_kinematics(x_on)
-    controller.compute(q, np.zeros(3), np.zeros(3), np.zeros(7))
-    Y = controller._Y
+    controller.reference_compute(q, np.zeros(3), np.zeros(3), np.zeros(7))
+    Y = controller._Y  # the regressor of the last reference evaluation
     g_x = np.linalg.solve(am.jacobian(q).T, am.gravity_torque(q))
     np.testing.assert_allclose(Y @ theta, g_x + plane.force_on_surface(am.forward_kinematics(q)), atol=1e-9)
 
@@ -135,8 +135,34 @@ def test_discrete_controller_matches_continuous():
     discrete = dataclasses.replace(short, gsf=dataclasses.replace(base.gsf, sample_period=0.0005))
     rc, rd = run(scenario=short), run(scenario=discrete)
     assert np.all(np.abs(rd.u) < T)
-    # held every 0.5 ms: the torque changes only at sample instants
-    steps = np.flatnonzero(np.any(np.diff(rd.u, axis=0) != 0, axis=1))
-    assert len(steps) > 0
+    # held every 0.5 ms: between two logged steps the torque changes only across a sample
+    t_raw, u_raw = rd.raw["torque_commanded"]
+    changed = np.flatnonzero(np.any(np.diff(u_raw, axis=0) != 0, axis=1))
+    assert len(changed) > 100
+    k_before = np.floor(t_raw[changed] / 0.0005 + 1e-9)
+    k_after = np.floor(t_raw[changed + 1] / 0.0005 + 1e-9)
+    assert np.all(k_after > k_before)
     np.testing.assert_allclose(rd.x[-1], rc.x[-1], atol=2e-3)
     assert rd.indices["force_error_l2_ts"] == pytest.approx(rc.indices["force_error_l2_ts"], rel=0.05)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_scalar_kernel_equals_numpy_reference(seed):
+    rng = np.random.default_rng(100 + seed)
+    controller = GsfAdaptiveController(x_d=X_D, f_d=F_D)
+    plane = am.Plane()
+    for q in random_regular_configurations(200, seed=seed):
+        if rng.random() < 0.5:  # half of them inside the surface
+            x = am.forward_kinematics(q)
+            try:
+                q = am.inverse_kinematics(x - (plane.normal @ (x - plane.origin) + rng.uniform(0, 0.01)) * plane.normal)
+            except ValueError:
+                pass
+        qdot, f_e = rng.uniform(-10, 10, 3), rng.uniform(-50, 50, 3)
+        phi = rng.normal(0, 1, 7) * np.array([60, 1, 3, 1, 0, 2400, 2400])
+        fast = controller.compute(q, qdot, f_e, phi)
+        u, phidot = np.array(fast.u), np.array(fast.phidot)
+        ref = controller.reference_compute(q, qdot, f_e, phi)
+        np.testing.assert_allclose(u, ref.u, rtol=1e-10, atol=1e-9)
+        np.testing.assert_allclose(phidot, ref.phidot, rtol=1e-10, atol=1e-6)
+        np.testing.assert_allclose(np.array(fast.diagnostics), ref.diagnostics, atol=1e-12)
