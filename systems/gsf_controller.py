@@ -285,10 +285,13 @@ class GsfAdaptiveController(LeafSystem):
         return u, phidot, diag
 
     def _calc_terms(self, context, value):
+        q1, q2, q3, qd1, qd2, qd3 = self._state_in.Eval(context).tolist()
+        f1, f2, f3 = self._force_in.Eval(context).tolist()
+        phi = (context.get_continuous_state_vector().CopyToVector().tolist() if self._period == 0
+               else self._phi(context).tolist())
         terms = value.get_mutable_value()
         terms.u, terms.phidot, terms.diagnostics = self._kernel(
-            *self._state_in.Eval(context).tolist(), *self._force_in.Eval(context).tolist(),
-            self._phi(context).tolist())
+            q1, q2, q3, qd1, qd2, qd3, f1, f2, f3, phi)
 
     # -- ports and state -----------------------------------------------------------
     def _output_u(self, context, output):

@@ -37,8 +37,26 @@ def test_ref17_clipped_actuators_apply_at_most_T():
 
 
 def test_gsf_with_white_noise_stays_inside_limits(paper_gsf_noise_run):
-    r = paper_gsf_noise_run
-    assert np.all(np.abs(r.u) < T), np.abs(r.u).max(axis=0)
+    # The paper's Fig. 6 claim, for the shipped scenario (seed 0), at every integrator
+    # step. It is not guaranteed: Eq. (38) fails at joint 3, and 3 of 8 seeds exceed T3 by
+    # up to 1.5 N m (README, noise runs).
+    t_raw, u_raw = paper_gsf_noise_run.raw["torque_commanded"]
+    assert np.all(np.abs(u_raw) < T), np.abs(u_raw).max(axis=0)
+
+
+def test_gsf_with_white_noise_respects_its_structural_bound(paper_gsf_noise_run):
+    # What the GSFs do guarantee for any measurement, Eq. (37):
+    # |u_i| <= ||J_i^T(q)|| * sqrt(sum_j (M_Pj + M_Fj + M_Dj + M_a(p+j) M_ej)^2) + B_gi^Ma.
+    from bounded_force.systems.gsf_controller import GsfParams
+
+    p = GsfParams()
+    lhs = np.sqrt(np.sum((np.add(p.M_P, p.M_F) + p.M_D + np.multiply(p.M_a[4:], p.M_e)) ** 2))
+    B_g = np.array([0.0, sum(p.M_a[:4]), p.M_a[2] + p.M_a[3]])
+    _, u_raw = paper_gsf_noise_run.raw["torque_commanded"]
+    assert len(u_raw) > 1000
+    # the controller sees measured angles; ||J_i^T|| <= its global bound B_J
+    B_J = np.array([np.sqrt(0.25 ** 2 + 0.9 ** 2), 0.9, 0.45])
+    assert np.all(np.abs(u_raw) <= B_J * lhs + B_g + 1e-9)
 
 
 def test_gsf_with_white_noise_force_error_settles_to_noise_level(paper_gsf_noise_run):

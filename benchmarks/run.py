@@ -1,0 +1,173 @@
+"""Speed benchmark of the paper's four runs (a plain script; no test asserts timings).
+
+    .venv/bin/python benchmarks/run.py [--json benchmarks/results.json] [--repeat 3]
+                                       [--skip-tight] [--skip-reproduce]
+
+Reports, per run: wall seconds inside Simulator.AdvanceTo (best of --repeat), simulated
+seconds, real-time factor, derivative evaluations and steps; the diagram build time; the
+controllers' and the sensor's cost per evaluation (median microseconds of one output
+calculation on a fixed context, cache invalidated each time); the agreement of every
+Table 2 index with a tight-accuracy run (RK5, accuracy 1e-8); and the wall time of the
+whole `bounded-force reproduce` (four runs, figures, HTML) in a fresh process.
+"""
+
+import argparse
+import dataclasses
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+t_import = time.perf_counter()
+import numpy as np  # noqa: E402
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig  # noqa: E402
+
+from bounded_force.diagrams.closed_loop import build_closed_loop, run  # noqa: E402
+from bounded_force.reproduce import RUNS, run_variant  # noqa: E402
+from bounded_force.scenario import load_scenario  # noqa: E402
+
+DRAKE_IMPORT_S = time.perf_counter() - t_import
+SCALAR_INDICES = ("position_error_l2_ts", "position_error_l2_ss", "force_error_l2_ts", "force_error_l2_ss")
+TIGHT = SimulatorConfig(integration_scheme="runge_kutta5", accuracy=1e-8, use_error_control=True,
+                        max_step_size=0.01)
+
+
+def time_run(scenario, repeat):
+    best = None
+    for _ in range(repeat):
+        start = time.perf_counter()
+        loop = build_closed_loop(scenario)
+        build_s = time.perf_counter() - start
+        simulator = Simulator(loop.diagram)
+        ApplySimulatorConfig(scenario.simulator, simulator)
+        context = simulator.get_mutable_context()
+        plant = loop.handles.plant
+        plant.SetPositions(plant.GetMyMutableContextFromRoot(context), scenario.q0)
+        simulator.Initialize()
+        start = time.perf_counter()
+        simulator.AdvanceTo(scenario.t_final)
+        wall = time.perf_counter() - start
+        integrator = simulator.get_integrator()
+        row = {"wall_s": wall, "sim_s": scenario.t_final, "real_time_factor": scenario.t_final / wall,
+               "derivative_evaluations": integrator.get_num_derivative_evaluations(),
+               "steps": integrator.get_num_steps_taken(), "build_s": build_s}
+        row["us_per_evaluation"] = 1e6 * wall / row["derivative_evaluations"]
+        if best is None or wall < best["wall_s"]:
+            best = row
+    return best
+
+
+def median_us(fn, invalidate, n=3000):
+    samples = []
+    for _ in range(n):
+        invalidate()
+        start = time.perf_counter_ns()
+        fn()
+        samples.append(time.perf_counter_ns() - start)
+    return float(np.median(samples)) / 1e3
+
+
+def per_evaluation_costs(scenario):
+    """Median cost of one output calculation of each Python system, in the loop's context
+    at a contact configuration; the cache is invalidated before each call."""
+    costs = {}
+    for controller_name in ("gsf", "ref17"):
+        s = dataclasses.replace(scenario, controller=controller_name)
+        loop = build_closed_loop(s)
+        context = loop.diagram.CreateDefaultContext()
+        plant = loop.handles.plant
+        plant_context = plant.GetMyMutableContextFromRoot(context)
+        plant.SetPositions(plant_context, s.q0)
+        plant.SetVelocities(plant_context, [0.1, -0.2, 0.3])
+        controller = loop.controller
+        c_context = controller.GetMyMutableContextFromRoot(context)
+        xc = c_context.get_continuous_state_vector().CopyToVector()
+        port = controller.GetOutputPort("torque_commanded")
+        port.Eval(c_context)  # upstream (plant, sensor) computed once, then cached
+        invalidate = lambda: c_context.SetContinuousState(xc)  # noqa: E731
+        base = median_us(lambda: None, invalidate)
+        costs[f"{controller_name}_controller_output_us"] = median_us(lambda: port.Eval(c_context), invalidate) - base
+        if controller_name == "gsf":
+            sensor = loop.diagram.GetSubsystemByName("contact_force_sensor")
+            s_context = sensor.GetMyContextFromRoot(context)
+            q = plant.GetPositions(plant_context)
+            sensor_port = sensor.get_output_port()
+            inval_plant = lambda: plant.SetPositions(plant_context, q)  # noqa: E731
+            base = median_us(lambda: loop.handles.scene_graph.get_query_output_port().Eval(
+                loop.handles.scene_graph.GetMyContextFromRoot(context)), inval_plant)
+            costs["sensor_output_us"] = median_us(lambda: sensor_port.Eval(s_context), inval_plant) - base
+    return costs
+
+
+def agreement(scenario, reference=TIGHT, against=None):
+    """Relative difference of every index from a tight-accuracy run."""
+    ours = run(scenario=dataclasses.replace(scenario, simulator=against) if against else scenario).indices
+    tight = run(scenario=dataclasses.replace(scenario, simulator=reference)).indices
+    out = {}
+    for key in SCALAR_INDICES:
+        if ours[key] is not None:
+            out[key] = abs(ours[key] - tight[key]) / abs(tight[key])
+    for key in ("commanded_torque_linf", "applied_torque_linf"):
+        out[key] = max(abs(a - b) / abs(b) for a, b in zip(ours[key], tight[key]))
+    return out
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--json", default="benchmarks/results.json")
+    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--skip-tight", action="store_true")
+    parser.add_argument("--skip-reproduce", action="store_true")
+    args = parser.parse_args(argv)
+
+    base = load_scenario()
+    report = {"drake_import_s": DRAKE_IMPORT_S, "runs": {}, "integrator": {
+        "scheme": base.simulator.integration_scheme, "accuracy": base.simulator.accuracy}}
+    print(f"Drake + project import: {DRAKE_IMPORT_S:.2f} s")
+    print(f"{'run':12s} {'wall s':>7s} {'sim s':>6s} {'RTF':>6s} {'evals':>7s} {'steps':>6s} "
+          f"{'us/eval':>8s} {'build s':>8s}")
+    for key in RUNS:
+        row = time_run(run_variant(base, key), args.repeat)
+        report["runs"][key] = row
+        print(f"{key:12s} {row['wall_s']:7.3f} {row['sim_s']:6.2f} {row['real_time_factor']:6.1f} "
+              f"{row['derivative_evaluations']:7d} {row['steps']:6d} {row['us_per_evaluation']:8.1f} "
+              f"{row['build_s']:8.3f}")
+    costs = per_evaluation_costs(base)
+    report["per_evaluation"] = costs
+    print("median cost of one output calculation: " +
+          ", ".join(f"{k.replace('_us', '')} {v:.1f} us" for k, v in costs.items()))
+    if not args.skip_tight:
+        print(f"agreement with a tight run (RK5, accuracy 1e-8), max relative difference:")
+        report["agreement_with_tight"] = {}
+        for key in RUNS:
+            a = agreement(run_variant(base, key))
+            report["agreement_with_tight"][key] = a
+            worst = max(a, key=a.get)
+            print(f"  {key:12s} worst {worst} {100 * a[worst]:.3f} %  " +
+                  " ".join(f"{k}={100 * v:.3f}%" for k, v in a.items()))
+        # The noisy GSF run is sensitive to tiny perturbations over 5 s: two tight runs
+        # differ from each other as much as ours differs from either.
+        tighter = SimulatorConfig(integration_scheme="runge_kutta5", accuracy=1e-10,
+                                  use_error_control=True, max_step_size=0.01)
+        a = agreement(run_variant(base, "gsf_noise"), reference=tighter, against=TIGHT)
+        report["tight_vs_tighter_gsf_noise"] = a
+        worst = max(a, key=a.get)
+        print(f"  gsf_noise, RK5 1e-8 vs RK5 1e-10: worst {worst} {100 * a[worst]:.3f} %  " +
+              " ".join(f"{k}={100 * v:.3f}%" for k, v in a.items()))
+    if not args.skip_reproduce:
+        with tempfile.TemporaryDirectory() as tmp:
+            start = time.perf_counter()
+            subprocess.run([sys.executable, "-m", "bounded_force.cli", "reproduce", "--out",
+                            str(Path(tmp) / "results")], check=True, capture_output=True)
+            report["reproduce_wall_s"] = time.perf_counter() - start
+        print(f"whole `bounded-force reproduce` (4 runs, figures, HTML, fresh process): "
+              f"{report['reproduce_wall_s']:.2f} s")
+    Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.json).write_text(json.dumps(report, indent=2) + "\n")
+    print(f"wrote {args.json}")
+
+
+if __name__ == "__main__":
+    main()
