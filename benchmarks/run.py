@@ -139,7 +139,7 @@ def main(argv=None):
     print("median cost of one output calculation: " +
           ", ".join(f"{k.replace('_us', '')} {v:.1f} us" for k, v in costs.items()))
     if not args.skip_tight:
-        print(f"agreement with a tight run (RK5, accuracy 1e-8), max relative difference:")
+        print("agreement with a tight run (RK5, accuracy 1e-8), max relative difference:")
         report["agreement_with_tight"] = {}
         for key in RUNS:
             a = agreement(run_variant(base, key))

@@ -77,7 +77,8 @@ def _reproduce(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from bounded_force.scenario import ACTUATORS, CONTROLLERS, NOISE_KINDS
+    from bounded_force.scenario import ACTUATORS, CONTROLLERS
+    from bounded_force.systems.measurement_noise import NOISE_KINDS
 
     parser = argparse.ArgumentParser(
         prog="bounded-force",

@@ -15,7 +15,7 @@ from pydrake.systems.analysis import SimulatorConfig
 
 from bounded_force import arm_model
 from bounded_force.systems.gsf_controller import GsfParams
-from bounded_force.systems.measurement_noise import NOISE_KINDS, NoiseConfig
+from bounded_force.systems.measurement_noise import NoiseConfig
 from bounded_force.systems.ref17_controller import Ref17Gains
 
 CONTROLLERS = ("gsf", "ref17")

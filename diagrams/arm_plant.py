@@ -10,12 +10,8 @@ from pydrake.geometry import (
     AddContactMaterial,
     Box,
     HalfSpace,
-    IllustrationProperties,
     ProximityProperties,
-    Rgba,
     RoleAssign,
-    GeometryInstance,
-    MakePhongIllustrationProperties,
 )
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.parsing import Parser
@@ -60,21 +56,18 @@ def _contact_properties(stiffness: float) -> ProximityProperties:
 
 
 def add_arm_and_plane(builder, *, urdf_path: str | Path | None = None,
-                      plane: Plane | None = None, time_step: float = 0.0) -> ArmPlant:
-    """Adds a finalized MultibodyPlant with the arm and the plane to `builder`.
+                      plane: Plane | None = None) -> ArmPlant:
+    """Adds a finalized MultibodyPlant with the arm and the plane to `builder`: the
+    paper's continuous model (time_step = 0) with point contact.
 
-    time_step = 0 (the default) is the paper's continuous model with point contact.
+    (No discrete plant is offered: one was reported to settle this loop at 9.5 N with
+    SAP at 1 ms, and none has been validated against this continuous model.)
     """
     plane = plane or Plane()
     urdf_path = Path(urdf_path) if urdf_path is not None else default_urdf()
     if not urdf_path.is_file():
         raise FileNotFoundError(f"urdf_path: no such file: {urdf_path}")
-    if not (np.isfinite(time_step) and time_step >= 0):
-        raise ValueError(f"time_step must be >= 0 s, got {time_step!r}")
-
-    config = MultibodyPlantConfig(time_step=time_step, contact_model="point")
-    if time_step > 0:
-        config.discrete_contact_approximation = "sap"
+    config = MultibodyPlantConfig(time_step=0.0, contact_model="point")
     plant, scene_graph = AddMultibodyPlant(config, builder)
     plant.mutable_gravity_field().set_gravity_vector([0.0, 0.0, -GRAVITY])
     (model,) = Parser(plant).AddModels(str(urdf_path))

@@ -1,7 +1,6 @@
 import numpy as np
 import pytest
 
-from bounded_force.arm_model import check_regular, SingularConfigurationError
 
 
 def random_regular_configurations(n, seed=0):

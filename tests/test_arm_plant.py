@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-from pydrake.math import RigidTransform
 from pydrake.multibody.tree import JacobianWrtVariable
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
@@ -251,3 +250,25 @@ def test_paper_plane_is_thirty_degrees_and_splits_stiffness_like_K_e():
     np.testing.assert_allclose(plane.normal, [0, -0.5, np.sqrt(3) / 2], atol=1e-12)
     np.testing.assert_allclose(plane.stiffness_components, [0, 1000, 1732.05], atol=0.01)
     np.testing.assert_allclose(plane.rotation, [[0, -1, 0], [0.866, 0, -0.5], [0.5, 0, 0.866]], atol=3e-5)
+
+
+def test_sensor_has_no_feedthrough_from_actuation_unlike_contact_results():
+    builder = DiagramBuilder()
+    handles = add_arm_and_plane(builder)
+    sensor = builder.AddSystem(ContactForceSensor(
+        tool_geometry=handles.tool_geometry, plane_geometry=handles.plane_geometry,
+        stiffness=handles.contact_stiffness))
+    builder.Connect(handles.scene_graph.get_query_output_port(), sensor.get_input_port())
+    u = builder.ExportInput(handles.plant.get_actuation_input_port(), "torque")
+    f = builder.ExportOutput(sensor.get_output_port(), "contact_force")
+    c = builder.ExportOutput(handles.plant.get_contact_results_output_port(), "contact_results")
+    diagram = builder.Build()
+    assert not diagram.HasDirectFeedthrough(u, f)
+    assert diagram.HasDirectFeedthrough(u, c)  # the trap the sensor avoids
+
+
+def test_sensor_rejects_nonpositive_stiffness(arm):
+    handles, _ = arm
+    with pytest.raises(ValueError, match="stiffness must be > 0"):
+        ContactForceSensor(tool_geometry=handles.tool_geometry, plane_geometry=handles.plane_geometry,
+                           stiffness=0.0)

@@ -1,6 +1,5 @@
 """The notebook runs top to bottom (short horizon) and stays committed without outputs."""
 
-import os
 from pathlib import Path
 
 import nbformat
