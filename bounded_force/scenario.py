@@ -5,11 +5,13 @@ The paper's experiment (SPEC.md 4) is the default and `diagrams/scenarios/paper.
 
 
 import dataclasses
+import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import List
 
 import numpy as np
+import yaml
 from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 from pydrake.systems.analysis import SimulatorConfig
 
@@ -91,7 +93,10 @@ class Scenario:
         if self.robot_urdf and not Path(self.robot_urdf).is_file():
             raise ValueError(f"robot_urdf: no such file: {self.robot_urdf}")
         self.plane.build()
-        arm_model.check_regular(np.deg2rad(self.q0_deg))
+        try:
+            arm_model.check_regular(np.deg2rad(self.q0_deg))
+        except arm_model.SingularConfigurationError as err:
+            raise ValueError(f"q0_deg: {err}") from None
         self.gsf.validate()
         self.ref17.validate()
         self.noise.validate()
@@ -121,6 +126,30 @@ def paper_scenario_file() -> Path:
     return Path(str(files("bounded_force.diagrams.scenarios") / "paper.yaml"))
 
 
+def _field_types(schema) -> dict:
+    if dataclasses.is_dataclass(schema):
+        return {f.name: f.type for f in dataclasses.fields(schema)}
+    return {f.name: f.type for f in getattr(schema, "__fields__", ())}
+
+
+def check_keys(tree, schema=None, path: str = "") -> None:
+    """Raises ValueError naming the full path of the first key the schema lacks."""
+    schema = schema or Scenario
+    if not isinstance(tree, dict):
+        return
+    fields = _field_types(schema)
+    for key, value in tree.items():
+        where = f"{path}.{key}" if path else str(key)
+        if key not in fields:
+            raise ValueError(f"{where}: unknown key; valid keys here: {', '.join(fields)}")
+        if typing.get_origin(fields[key]) is list and not isinstance(value, list):
+            raise ValueError(f"{where}: must be a list, got {value!r}")
+        if _field_types(fields[key]):
+            if not isinstance(value, dict):
+                raise ValueError(f"{where}: must be a mapping of {', '.join(_field_types(fields[key]))}")
+            check_keys(value, fields[key], where)
+
+
 def load_scenario(filename: str | Path | None = None, *, data: str | None = None) -> Scenario:
     """Loads and validates a scenario (default: the paper's); keys left out keep defaults.
 
@@ -130,11 +159,21 @@ def load_scenario(filename: str | Path | None = None, *, data: str | None = None
         filename = paper_scenario_file()
     if filename is not None and not Path(filename).is_file():
         raise FileNotFoundError(f"scenario file not found: {filename}")
+    where = filename or "scenario"
+    try:
+        raw = yaml.safe_load(Path(filename).read_text() if filename else data)
+    except yaml.YAMLError as err:
+        raise ValueError(f"{where}: not valid YAML: {' '.join(str(err).split())}") from None
+    if raw is not None and not isinstance(raw, dict):
+        raise ValueError(f"{where}: a scenario is a mapping of keys, got {type(raw).__name__}")
+    try:
+        check_keys(raw or {})
+    except ValueError as err:
+        raise ValueError(f"{where}: {err}") from None
     try:
         scenario = yaml_load_typed(schema=Scenario, filename=str(filename) if filename else None,
                                    data=data, defaults=Scenario())
-    except (RuntimeError, TypeError, KeyError) as err:
-        where = filename or "scenario"
+    except (RuntimeError, TypeError, KeyError, ValueError) as err:
         message = " ".join(str(err).split())
         raise ValueError(f"{where}: {message}") from None
     return scenario.validate()

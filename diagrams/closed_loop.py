@@ -149,8 +149,8 @@ def run(*, scenario: Scenario, meshcat=None, html: str | Path | None = None) -> 
         start = time.perf_counter()
         simulator.AdvanceTo(scenario.t_final)
     except (RuntimeError, ValueError) as err:
-        message = str(err)
-        raise SimulationDiverged(f"simulation of {scenario.run_key} stopped: {message}") from None
+        raise SimulationDiverged(f"simulation of {scenario.run_key} stopped near t = "
+                                 f"{context.get_time():.4f} s: {err}") from None
     wall = time.perf_counter() - start
 
     raw = {name: logger.FindLog(context) for name, logger in loop.loggers.items()}

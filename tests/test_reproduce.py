@@ -132,3 +132,40 @@ def test_headless_browser_renders_the_recording(results, tmp_path):
     green = (img[:, :, 1] > img[:, :, 0] + 0.15) & (img[:, :, 1] > img[:, :, 2] + 0.1)
     orange = (img[:, :, 0] > 0.7) & (img[:, :, 1] > 0.3) & (img[:, :, 2] < 0.3)
     assert green.sum() > 2000 and orange.sum() > 100
+
+
+@pytest.mark.parametrize("yaml_text, message", [
+    ("gsf:\n  K_PP: [1, 2, 3]\n", "gsf.K_PP: unknown key; valid keys here: K_P"),
+    ("simulator:\n  acuracy: 1e-3\n", "simulator.acuracy: unknown key"),
+    ("q0_deg: 3\n", "q0_deg: must be a list"),
+    ("q0_deg: [0.0, 90.0, 0.0]\n", "q0_deg: singular configuration"),
+    ("plane:\n  stiffness: -1.0\n", "plane stiffness must be > 0"),
+    ("plane:\n  rotation: [1, 0, 0, 0, 1, 0, 0, 0, 2]\n", "not a rotation"),
+    ("controller: pid\n", "controller must be one of gsf, ref17"),
+    ("[1, 2]\n", "a scenario is a mapping"),
+])
+def test_scenario_errors_name_the_field(yaml_text, message):
+    from bounded_force.scenario import load_scenario
+
+    with pytest.raises(ValueError, match=message.replace(".", r"\.").replace("[", r"\[")):
+        load_scenario(data=yaml_text)
+
+
+def test_scenario_round_trips_through_yaml():
+    import dataclasses
+
+    from bounded_force.scenario import dump_scenario, load_scenario
+
+    s = load_scenario()
+    s2 = dataclasses.replace(s, controller="ref17", noise=dataclasses.replace(s.noise, kind="white", seed=9))
+    back = load_scenario(data=dump_scenario(s2))
+    assert dump_scenario(back) == dump_scenario(s2)
+    assert back.noise.seed == 9 and back.controller == "ref17"
+
+
+def test_diverging_simulation_stops_with_a_message():
+    from bounded_force.diagrams.closed_loop import SimulationDiverged
+    from conftest import paper_run
+
+    with pytest.raises(SimulationDiverged, match="diverged: measured \\|qdot\\| = .* exceeds max_joint_speed = 0.5"):
+        paper_run(max_joint_speed=0.5, t_final=1.0)
