@@ -88,7 +88,9 @@ def write_figures(runs: dict, out: Path, *, x_d, f_d, torque_limits, plane) -> l
 
 
 def result_logs(result) -> dict:
-    """The arrays of a closed_loop.Result that the figures use (picklable)."""
+    """The arrays of a closed_loop.Result that figures and conclusions use (picklable);
+    u_step is the commanded torque at every integrator step (for its peaks)."""
+    t_step, u_step = result.raw["torque_commanded"]
     return {"t": result.t, "x": result.x, "f_e": result.f_e, "u": result.u, "tau": result.tau,
-            "theta_hat": result.theta_hat}
+            "theta_hat": result.theta_hat, "t_step": t_step, "u_step": u_step}
 

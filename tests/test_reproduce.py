@@ -64,7 +64,7 @@ def test_scenarios_written_reload_to_the_runs(results):
 
 
 def _log(t, u, f_e, f_d):
-    return {"t": t, "u": u, "f_e": f_e, "f_d": f_d}
+    return {"t": t, "u": u, "f_e": f_e, "f_d": f_d, "t_step": t, "u_step": u}
 
 
 def test_conclusions_are_computed_from_the_logs():
