@@ -22,7 +22,7 @@ def scenario_from_args(args):
 
     from bounded_force.scenario import load_scenario, with_overrides
 
-    scenario = load_scenario(args.scenario)
+    scenario = load_scenario(args.scenario, overrides=getattr(args, "set", None) or ())
     noise = scenario.noise
     if getattr(args, "noise", None) is not None:
         noise = dataclasses.replace(noise, kind=args.noise)
@@ -100,6 +100,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--t-final", type=float, help="horizon in s (overrides the scenario's)")
     run.add_argument("--json", help="write the indices to this JSON file")
     run.add_argument("--html", help="write a Meshcat recording of the run to this HTML file")
+    run.add_argument("--set", action="append", metavar="KEY=VALUE",
+                        help="override any scenario field, e.g. gsf.K_P=[600,700,40] (repeatable)")
     run.set_defaults(func=_run)
 
     rep = sub.add_parser("reproduce", help="the paper's four runs: Table 2, Figures 2-9, Meshcat HTML")
@@ -109,6 +111,8 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--seed", type=int, help="seed of the noise runs")
     rep.add_argument("--workers", type=int, help="parallel processes (default: one per core, at most 4)")
     rep.add_argument("--no-html", action="store_true", help="skip the Meshcat recordings")
+    rep.add_argument("--set", action="append", metavar="KEY=VALUE",
+                        help="override any scenario field, e.g. gsf.K_P=[600,700,40] (repeatable)")
     rep.set_defaults(func=_reproduce)
 
     tuning = sub.add_parser("check-tuning", help="evaluate the paper's tuning conditions")
@@ -118,6 +122,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help="widening of the task's joint box, deg (10)")
     tuning.add_argument("--samples", type=int, default=400, help="random samples of the box (400)")
     tuning.add_argument("--seed", type=int, default=0, help="seed of the region's samples")
+    tuning.add_argument("--set", action="append", metavar="KEY=VALUE",
+                        help="override any scenario field, e.g. gsf.K_P=[600,700,40] (repeatable)")
     tuning.set_defaults(func=_check_tuning)
     return parser
 

@@ -150,9 +150,32 @@ def check_keys(tree, schema=None, path: str = "") -> None:
             check_keys(value, fields[key], where)
 
 
-def load_scenario(filename: str | Path | None = None, *, data: str | None = None) -> Scenario:
+def parse_override(text: str):
+    """'gsf.K_P=[600, 700, 40]' -> {'gsf': {'K_P': [600, 700, 40]}} (the value is YAML)."""
+    path, sep, value = text.partition("=")
+    if not sep or not path.strip():
+        raise ValueError(f"override {text!r} must look like key.subkey=value")
+    try:
+        tree = yaml.safe_load(value)
+    except yaml.YAMLError:
+        raise ValueError(f"override {text!r}: the value is not valid YAML") from None
+    for key in reversed(path.strip().split(".")):
+        tree = {key: tree}
+    return tree
+
+
+def _merge(base: dict, extra: dict) -> dict:
+    out = dict(base)
+    for key, value in extra.items():
+        out[key] = _merge(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
+    return out
+
+
+def load_scenario(filename: str | Path | None = None, *, data: str | None = None,
+                  overrides=()) -> Scenario:
     """Loads and validates a scenario (default: the paper's); keys left out keep defaults.
 
+    overrides: strings 'key.subkey=YAML value', applied on top of the file.
     Raises FileNotFoundError or ValueError (one line, naming the field).
     """
     if filename is None and data is None:
@@ -166,13 +189,18 @@ def load_scenario(filename: str | Path | None = None, *, data: str | None = None
         raise ValueError(f"{where}: not valid YAML: {' '.join(str(err).split())}") from None
     if raw is not None and not isinstance(raw, dict):
         raise ValueError(f"{where}: a scenario is a mapping of keys, got {type(raw).__name__}")
+    raw = raw or {}
+    for text in overrides:
+        raw = _merge(raw, parse_override(text))
+    if overrides:
+        where = f"{where} with --set {' '.join(overrides)}"
     try:
-        check_keys(raw or {})
+        check_keys(raw)
     except ValueError as err:
         raise ValueError(f"{where}: {err}") from None
     try:
-        scenario = yaml_load_typed(schema=Scenario, filename=str(filename) if filename else None,
-                                   data=data, defaults=Scenario())
+        scenario = yaml_load_typed(schema=Scenario, data=yaml.safe_dump(raw) if raw else "{}",
+                                   defaults=Scenario())
     except (RuntimeError, TypeError, KeyError, ValueError) as err:
         message = " ".join(str(err).split())
         raise ValueError(f"{where}: {message}") from None

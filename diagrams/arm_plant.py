@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -26,6 +27,17 @@ from bounded_force import default_urdf
 from bounded_force.arm_model import GRAVITY, Plane
 
 TOOL_BODY = "tool"
+
+
+class _DropDeformableHalfSpaceWarning(logging.Filter):
+    """Drake warns that half-spaces do not take part in deformable contact; there is no
+    deformable body here, so the warning only hides real output."""
+
+    def filter(self, record):
+        return "half spaces are not currently supported for deformable" not in record.getMessage()
+
+
+logging.getLogger("drake").addFilter(_DropDeformableHalfSpaceWarning())
 # Radius of the tool's collision sphere (the URDF's). The half-space is shifted by
 # it along -n, so the sphere's penetration equals the tool point's.
 TOOL_RADIUS = 0.01
