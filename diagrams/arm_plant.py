@@ -113,3 +113,15 @@ def add_arm_and_plane(builder, *, urdf_path: str | Path | None = None,
     return ArmPlant(plant=plant, scene_graph=scene_graph, model_instance=model,
                     plane=plane, tool_geometry=tool_geometry, plane_geometry=plane_geometry,
                     contact_stiffness=k_each * k_each / (k_each + k_each))
+
+
+def add_contact_force_sensor(builder, handles: ArmPlant):
+    """Adds the ideal force sensor (f_e, robot on surface) wired to the scene's query."""
+    from bounded_force.systems.contact_force_sensor import ContactForceSensor
+
+    sensor = builder.AddSystem(ContactForceSensor(
+        tool_geometry=handles.tool_geometry, plane_geometry=handles.plane_geometry,
+        stiffness=handles.contact_stiffness))
+    sensor.set_name("contact_force_sensor")
+    builder.Connect(handles.scene_graph.get_query_output_port(), sensor.get_input_port())
+    return sensor

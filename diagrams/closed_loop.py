@@ -15,9 +15,8 @@ from pydrake.systems.primitives import LogVectorOutput
 from bounded_force import arm_model
 from bounded_force.metrics import table2_indices
 from bounded_force.scenario import Scenario
-from bounded_force.diagrams.arm_plant import add_arm_and_plane
+from bounded_force.diagrams.arm_plant import add_arm_and_plane, add_contact_force_sensor
 from bounded_force.systems.actuator_limit import make_actuators
-from bounded_force.systems.contact_force_sensor import ContactForceSensor
 from bounded_force.systems.gsf_controller import GsfAdaptiveController
 from bounded_force.systems.measurement_noise import MeasurementNoise
 from bounded_force.systems.ref17_controller import Ref17Controller
@@ -40,11 +39,7 @@ def build_closed_loop(scenario: Scenario, *, meshcat=None) -> ClosedLoop:
     handles = add_arm_and_plane(builder, urdf_path=scenario.robot_urdf or None, plane=plane)
     plant = handles.plant
 
-    sensor = builder.AddSystem(ContactForceSensor(
-        tool_geometry=handles.tool_geometry, plane_geometry=handles.plane_geometry,
-        stiffness=handles.contact_stiffness))
-    sensor.set_name("contact_force_sensor")
-    builder.Connect(handles.scene_graph.get_query_output_port(), sensor.get_input_port())
+    sensor = add_contact_force_sensor(builder, handles)
 
     if scenario.controller == "gsf":
         controller = GsfAdaptiveController(scenario.gsf, x_d=scenario.x_d, f_d=scenario.f_d,

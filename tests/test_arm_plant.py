@@ -7,7 +7,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
 from bounded_force import arm_model as am
-from bounded_force.diagrams.arm_plant import add_arm_and_plane
+from bounded_force.diagrams.arm_plant import add_arm_and_plane, add_contact_force_sensor
 from bounded_force.systems.contact_force_sensor import ContactForceSensor
 
 from conftest import random_regular_configurations
@@ -167,11 +167,7 @@ def test_no_force_above_the_plane(arm):
 def test_sensor_equals_plant_contact_force_along_trajectory():
     builder = DiagramBuilder()
     handles = add_arm_and_plane(builder)
-    sensor = builder.AddSystem(ContactForceSensor(
-        tool_geometry=handles.tool_geometry, plane_geometry=handles.plane_geometry,
-        stiffness=handles.contact_stiffness))
-    builder.Connect(handles.scene_graph.get_query_output_port(),
-                    sensor.get_input_port())
+    sensor = add_contact_force_sensor(builder, handles)
     builder.ExportInput(handles.plant.get_actuation_input_port(), "torque")
     diagram = builder.Build()
     simulator = Simulator(diagram)
@@ -255,10 +251,7 @@ def test_paper_plane_is_thirty_degrees_and_splits_stiffness_like_K_e():
 def test_sensor_has_no_feedthrough_from_actuation_unlike_contact_results():
     builder = DiagramBuilder()
     handles = add_arm_and_plane(builder)
-    sensor = builder.AddSystem(ContactForceSensor(
-        tool_geometry=handles.tool_geometry, plane_geometry=handles.plane_geometry,
-        stiffness=handles.contact_stiffness))
-    builder.Connect(handles.scene_graph.get_query_output_port(), sensor.get_input_port())
+    sensor = add_contact_force_sensor(builder, handles)
     u = builder.ExportInput(handles.plant.get_actuation_input_port(), "torque")
     f = builder.ExportOutput(sensor.get_output_port(), "contact_force")
     c = builder.ExportOutput(handles.plant.get_contact_results_output_port(), "contact_results")
