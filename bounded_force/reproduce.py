@@ -39,10 +39,8 @@ def _one_run(scenario_yaml: str, html: str | None):
         from pydrake.geometry import Meshcat
 
         meshcat = Meshcat()
-    start = time.perf_counter()
     result = run(scenario=scenario, meshcat=meshcat, html=html)
     return {"indices": result.indices, "logs": result_logs(result),
-            "total_s": time.perf_counter() - start,
             "derivative_evaluations": result.num_derivative_evaluations}
 
 

@@ -8,6 +8,8 @@ identically zero (SPEC.md 3: M_a5 and M_e1).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 DERIVATIVE_BOUND = 1.0  # sigma'_M of both functions (Property 2)
@@ -56,6 +58,18 @@ def linear_tanh_saturation(s, L, M):
         rho = sign * L + np.where(width > 0, width * np.tanh(beyond / np.where(width > 0, width, 1.0)), 0.0)
     out = np.where(np.abs(s) <= L, s, rho)  # (43)-(44)
     return np.where(M > 0, out, 0.0)
+
+
+def linear_tanh_saturation_scalar(s: float, L: float, M: float, W: float) -> float:
+    """sigma_s (Eqs. 43-44) of one float, W = M - L precomputed: the controllers' hot
+    path, where a numpy call costs more than the arithmetic. Same cases as above."""
+    if M == 0.0:
+        return 0.0
+    if s > L:
+        return L + W * math.tanh((s - L) / W) if W > 0.0 else L
+    if s < -L:
+        return -L + W * math.tanh((s + L) / W) if W > 0.0 else -L
+    return s
 
 
 def linear_tanh_saturation_inverse(y, L, M, *, name: str = "value"):

@@ -12,7 +12,7 @@ with the GSFs of Eqs. (42)-(48) and the regressor Y_x = [J^-T G(q), F_e] of Eq. 
 from dataclasses import dataclass, field
 from typing import List
 
-from math import cos, sin, tanh
+from math import cos, sin
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -24,6 +24,7 @@ from bounded_force.systems.gsf import (
     hard_saturation,
     linear_tanh_saturation,
     linear_tanh_saturation_inverse,
+    linear_tanh_saturation_scalar as _sigma_s,
 )
 
 NUM_PARAMS = 7  # r = p + m = 4 gravity + 3 stiffness parameters
@@ -287,11 +288,9 @@ class GsfAdaptiveController(LeafSystem):
     def _calc_terms(self, context, value):
         q1, q2, q3, qd1, qd2, qd3 = self._state_in.Eval(context).tolist()
         f1, f2, f3 = self._force_in.Eval(context).tolist()
-        phi = (context.get_continuous_state_vector().CopyToVector().tolist() if self._period == 0
-               else self._phi(context).tolist())
         terms = value.get_mutable_value()
         terms.u, terms.phidot, terms.diagnostics = self._kernel(
-            q1, q2, q3, qd1, qd2, qd3, f1, f2, f3, phi)
+            q1, q2, q3, qd1, qd2, qd3, f1, f2, f3, self._phi(context).tolist())
 
     # -- ports and state -----------------------------------------------------------
     def _output_u(self, context, output):
@@ -327,17 +326,6 @@ class GsfAdaptiveController(LeafSystem):
 def diverged_message(v_max, qdot) -> str:
     return (f"diverged: measured |qdot| = {max(abs(v) for v in qdot):.4g} rad/s exceeds "
             f"max_joint_speed = {v_max:g} rad/s")
-
-
-def _sigma_s(s, L, M, W):
-    """Scalar sigma_s (Eqs. 43-44); W = M - L. M = 0 is off; W = 0 is the hard saturation."""
-    if M == 0.0:
-        return 0.0
-    if s > L:
-        return L + W * tanh((s - L) / W) if W > 0.0 else L
-    if s < -L:
-        return -L + W * tanh((s + L) / W) if W > 0.0 else -L
-    return s
 
 
 def _three(v, name):

@@ -11,6 +11,7 @@ from bounded_force.systems.gsf import (
     linear_tanh_saturation as sigma_s,
     linear_tanh_saturation_derivative as dsigma_s,
     linear_tanh_saturation_inverse as sigma_s_inv,
+    linear_tanh_saturation_scalar,
 )
 
 finite = dict(allow_nan=False, allow_infinity=False)
@@ -132,3 +133,13 @@ def test_inverse_outside_range_raises():
         sigma_s_inv(np.array([1.0]), 0.9, 1.0)
     with pytest.raises(ValueError, match="strictly inside"):
         sigma_s_inv(np.array([0.1]), 0.0, 0.0)
+
+
+@settings(max_examples=300, deadline=None)
+@given(bounds(), st.floats(-20, 20, **finite))
+def test_scalar_version_equals_vectorized(lm, fraction):
+    L, M = lm
+    s = fraction * M
+    assert linear_tanh_saturation_scalar(s, L, M, M - L) == pytest.approx(float(sigma_s(s, L, M)), rel=1e-14, abs=1e-300)
+    assert linear_tanh_saturation_scalar(s, 0.0, 0.0, 0.0) == 0.0
+    assert linear_tanh_saturation_scalar(s, L, L, 0.0) == float(np.clip(s, -L, L))
