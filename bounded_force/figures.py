@@ -16,13 +16,21 @@ STYLES = {"": dict(color="tab:blue", lw=1.4, label="noise-free"),
           "_noise": dict(color="tab:orange", lw=0.9, alpha=0.85, label="white noise")}
 
 
-def _panel_figure(title, rows, ylabel_fmt, runs, signal, *, extra=None):
+def _panel_figure(title, rows, ylabel_fmt, runs, signal, *, extra=None, overlay=None):
+    """overlay: (label, signal) drawn dashed over each run's curve (e.g. applied torque)."""
     fig, axes = plt.subplots(rows, 1, figsize=(7.5, 2.1 * rows + 0.6), sharex=True)
     axes = np.atleast_1d(axes)
     for suffix, run in runs.items():
         data = signal(run)
         for i, ax in enumerate(axes):
             ax.plot(run["t"], data[:, i], **STYLES[suffix])
+        if overlay:
+            label, overlay_signal = overlay
+            style = {**STYLES[suffix], "color": "k" if suffix == "" else "tab:red", "lw": 0.9,
+                     "ls": "--", "label": f"{label}, {STYLES[suffix]['label']}"}
+            data = overlay_signal(run)
+            for i, ax in enumerate(axes):
+                ax.plot(run["t"], data[:, i], **style)
     for i, ax in enumerate(axes):
         ax.set_ylabel(ylabel_fmt(i))
         ax.grid(alpha=0.3)
@@ -64,8 +72,9 @@ def write_figures(runs: dict, out: Path, *, x_d, f_d, torque_limits, plane) -> l
         def limits(ax, i):
             ax.axhline(T[i], color="k", ls="--", lw=1)
             ax.axhline(-T[i], color="k", ls="--", lw=1, label=f"limit ±T{i + 1}")
-        save(_panel_figure(f"Fig. {figs[2]}: commanded torques u, {name}", 3,
-                           lambda i: f"u{i + 1} (N m)", pair, lambda r: r["u"], extra=limits),
+        save(_panel_figure(f"Fig. {figs[2]}: commanded u (solid) and applied τ (dashed) torques, {name}", 3,
+                           lambda i: f"u{i + 1}, τ{i + 1} (N m)", pair, lambda r: r["u"], extra=limits,
+                           overlay=("applied τ", lambda r: r["tau"])),
              f"fig{figs[2]}_torque_{controller}.png")
 
     gsf = {s: runs["gsf" + s] for s in ("", "_noise") if "gsf" + s in runs}

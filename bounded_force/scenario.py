@@ -22,6 +22,7 @@ from bounded_force.systems.ref17_controller import Ref17Gains
 
 CONTROLLERS = ("gsf", "ref17")
 ACTUATORS = ("paper", "clipped", "ideal")
+CLIPPING_OWNERS = ("block", "plant")
 
 
 @dataclass
@@ -66,6 +67,10 @@ class Scenario:
     # "paper": the paper's choice per controller (gsf: clipped by Eq. 2; ref17: ideal,
     # since Table 2's 518 N m at joint 2 shows it applied them unclipped).
     actuators: str = "paper"
+    # Who applies Eq. (2) when clipped: "block" (a Saturation block before the plant, whose
+    # own effort limits are lifted) or "plant" (the MultibodyPlant's effort limits, set to
+    # torque_limits). Never both. Ideal actuators lift the plant's limits.
+    actuator_clipping: str = "block"
     torque_limits: List[float] = field(default_factory=lambda: arm_model.TORQUE_LIMITS.tolist())
     log_period: float = 0.001
     # Stop with an error when |qdot| exceeds this (rad/s): a diverging run.
@@ -78,6 +83,9 @@ class Scenario:
             raise ValueError(f"controller must be one of {', '.join(CONTROLLERS)}; got {self.controller!r}")
         if self.actuators not in ACTUATORS:
             raise ValueError(f"actuators must be one of {', '.join(ACTUATORS)}; got {self.actuators!r}")
+        if self.actuator_clipping not in CLIPPING_OWNERS:
+            raise ValueError(f"actuator_clipping must be one of {', '.join(CLIPPING_OWNERS)}; "
+                             f"got {self.actuator_clipping!r}")
         for name in ("q0_deg", "qdot0", "x_d", "f_d", "torque_limits"):
             v = np.asarray(getattr(self, name), dtype=float)
             if v.shape != (3,) or not np.all(np.isfinite(v)):

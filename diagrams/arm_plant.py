@@ -68,9 +68,13 @@ def _contact_properties(stiffness: float) -> ProximityProperties:
 
 
 def add_arm_and_plane(builder, *, urdf_path: str | Path | None = None,
-                      plane: Plane | None = None) -> ArmPlant:
+                      plane: Plane | None = None, effort_limits="urdf") -> ArmPlant:
     """Adds a finalized MultibodyPlant with the arm and the plane to `builder`: the
     paper's continuous model (time_step = 0) with point contact.
+
+    effort_limits: what the plant clamps its actuation input to (Drake does, continuous
+    or discrete): "urdf" (the model's effort limits), "lifted" (none: the plant applies
+    whatever it is sent) or 3 numbers in N m.
 
     (No discrete plant is offered: one was reported to settle this loop at 9.5 N with
     SAP at 1 ms, and none has been validated against this continuous model.)
@@ -107,12 +111,33 @@ def add_arm_and_plane(builder, *, urdf_path: str | Path | None = None,
             f"urdf_path {urdf_path}: the tool sphere must be the only collision geometry "
             f"(found {len(tool_geoms)} on '{TOOL_BODY}', {len(all_geoms)} in the model)")
     (tool_geometry,) = tool_geoms
+    _set_effort_limits(plant, model, effort_limits)
     scene_graph.AssignRole(plant.get_source_id(), tool_geometry,
                            _contact_properties(k_each), RoleAssign.kReplace)
     plant.Finalize()
     return ArmPlant(plant=plant, scene_graph=scene_graph, model_instance=model,
                     plane=plane, tool_geometry=tool_geometry, plane_geometry=plane_geometry,
                     contact_stiffness=k_each * k_each / (k_each + k_each))
+
+
+def _set_effort_limits(plant, model, effort_limits) -> None:
+    if isinstance(effort_limits, str) and effort_limits == "urdf":
+        return
+    # (GetJointActuatorIndices(model) is empty before Finalize; filter the plant's list.)
+    actuators = [plant.get_joint_actuator(i) for i in plant.GetJointActuatorIndices()
+                 if plant.get_joint_actuator(i).model_instance() == model]
+    if isinstance(effort_limits, str):
+        if effort_limits != "lifted":
+            raise ValueError(f"effort_limits must be 'urdf', 'lifted' or {len(actuators)} numbers; "
+                             f"got {effort_limits!r}")
+        limits = np.full(len(actuators), np.inf)
+    else:
+        limits = np.asarray(effort_limits, dtype=float)
+        if limits.shape != (len(actuators),) or np.any(np.isnan(limits)) or np.any(limits <= 0):
+            raise ValueError(f"effort_limits must be {len(actuators)} numbers > 0 N m, "
+                             f"got {limits.tolist()}")
+    for actuator, limit in zip(actuators, limits):
+        actuator.set_effort_limit(float(limit))
 
 
 def add_contact_force_sensor(builder, handles: ArmPlant):

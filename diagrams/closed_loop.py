@@ -16,7 +16,7 @@ from bounded_force import arm_model
 from bounded_force.metrics import table2_indices
 from bounded_force.scenario import Scenario
 from bounded_force.diagrams.arm_plant import add_arm_and_plane, add_contact_force_sensor
-from bounded_force.systems.actuator_limit import make_actuators
+from bounded_force.systems.actuator_limit import make_actuator_limit
 from bounded_force.systems.gsf_controller import GsfAdaptiveController
 from bounded_force.systems.measurement_noise import MeasurementNoise
 from bounded_force.systems.ref17_controller import Ref17Controller
@@ -36,7 +36,10 @@ def build_closed_loop(scenario: Scenario, *, meshcat=None) -> ClosedLoop:
     scenario.validate()
     builder = DiagramBuilder()
     plane = scenario.plane.build()
-    handles = add_arm_and_plane(builder, urdf_path=scenario.robot_urdf or None, plane=plane)
+    # Eq. (2) has one owner: the plant clamps only when actuator_clipping is "plant".
+    clip_in_plant = scenario.actuator_mode == "clipped" and scenario.actuator_clipping == "plant"
+    handles = add_arm_and_plane(builder, urdf_path=scenario.robot_urdf or None, plane=plane,
+                                effort_limits=scenario.torque_limits if clip_in_plant else "lifted")
     plant = handles.plant
 
     sensor = add_contact_force_sensor(builder, handles)
@@ -61,9 +64,13 @@ def build_closed_loop(scenario: Scenario, *, meshcat=None) -> ClosedLoop:
     builder.Connect(state_measured, controller.GetInputPort("state_measured"))
     builder.Connect(force_measured, controller.GetInputPort("force_measured"))
 
-    actuators = builder.AddSystem(make_actuators(scenario.actuator_mode, scenario.torque_limits))
-    builder.Connect(controller.GetOutputPort("torque_commanded"), actuators.get_input_port())
-    builder.Connect(actuators.get_output_port(), plant.get_actuation_input_port())
+    torque_commanded = controller.GetOutputPort("torque_commanded")
+    if scenario.actuator_mode == "clipped" and not clip_in_plant:
+        actuators = builder.AddSystem(make_actuator_limit(scenario.torque_limits))
+        builder.Connect(torque_commanded, actuators.get_input_port())
+        builder.Connect(actuators.get_output_port(), plant.get_actuation_input_port())
+    else:
+        builder.Connect(torque_commanded, plant.get_actuation_input_port())
 
     # Loggers record at every integrator step (per-step publish), not on a periodic event:
     # 1 ms events would cut the integrator's steps and cost ~40 % more evaluations.
@@ -75,7 +82,8 @@ def build_closed_loop(scenario: Scenario, *, meshcat=None) -> ClosedLoop:
         "state": log(plant.get_state_output_port()),
         "contact_force": log(sensor.get_output_port()),
         "torque_commanded": log(controller.GetOutputPort("torque_commanded")),
-        "torque_applied": log(actuators.get_output_port()),
+        # What the plant applied, in its own account (after any clamping of its own).
+        "torque_applied": log(plant.get_net_actuation_output_port()),
         "force_measured": log(force_measured),
     }
     if scenario.controller == "gsf":

@@ -1,24 +1,21 @@
-"""The actuators between controller and plant: tau_i = T_i sat(u_i / T_i) (Eq. 2), or ideal.
+"""The torque-limited actuators of Eq. (2): tau_i = T_i sat(u_i / T_i).
 
-Both are Drake's C++ primitives (no Python call per evaluation); input "u" is the
-commanded torque, output "y" the applied torque.
+Drake's C++ Saturation (no Python call per evaluation); input "u" is the commanded
+torque, output "y" the applied torque. Ideal actuators are no block at all: the
+controller drives the plant, whose own effort limits are then lifted.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from pydrake.systems.primitives import PassThrough, Saturation
-
-ACTUATOR_MODES = ("clipped", "ideal")
+from pydrake.systems.primitives import Saturation
 
 
-def make_actuators(mode: str, limits):
-    """'clipped': Eq. (2) at `limits`; 'ideal': the commanded torque applied unclipped."""
+def make_actuator_limit(limits):
+    """Eq. (2) at `limits` (3 numbers > 0, N m)."""
     limits = np.asarray(limits, dtype=float)
-    if mode not in ACTUATOR_MODES:
-        raise ValueError(f"actuators must be one of {', '.join(ACTUATOR_MODES)}; got {mode!r}")
     if limits.shape != (3,) or np.any(~np.isfinite(limits)) or np.any(limits <= 0):
         raise ValueError(f"torque limits must be 3 numbers > 0 N m, got {limits.tolist()}")
-    system = Saturation(-limits, limits) if mode == "clipped" else PassThrough(3)
-    system.set_name(f"actuators_{mode}")
+    system = Saturation(-limits, limits)  # Eq. (2)
+    system.set_name("actuator_limit")
     return system
