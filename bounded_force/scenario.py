@@ -13,9 +13,10 @@ from typing import List
 import numpy as np
 import yaml
 from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
-from pydrake.systems.analysis import SimulatorConfig
+from pydrake.systems.analysis import GetIntegrationSchemes, SimulatorConfig
 
 from bounded_force import arm_model
+from bounded_force.metrics import SS_START
 from bounded_force.systems.gsf_controller import GsfParams
 from bounded_force.systems.measurement_noise import NoiseConfig
 from bounded_force.systems.ref17_controller import Ref17Gains
@@ -23,6 +24,32 @@ from bounded_force.systems.ref17_controller import Ref17Gains
 CONTROLLERS = ("gsf", "ref17")
 ACTUATORS = ("paper", "clipped", "ideal")
 CLIPPING_OWNERS = ("block", "plant")
+MAX_SCENARIO_BYTES = 1 << 20  # a scenario file is read only up to 1 MiB
+MAX_LIST_LENGTH = 64  # no scenario list is longer (the longest has 9 numbers)
+
+
+def short(value, limit: int = 60) -> str:
+    """repr(value), cut to `limit` characters for one-line messages."""
+    text = repr(value)
+    return text if len(text) <= limit else text[:limit] + " ..."
+
+
+@dataclass
+class Budget:
+    """Bounds on one run's cost, checked before it starts. Raise them to run more."""
+
+    max_log_samples: int = 200_000  # t_final / log_period + 1 (about 200 bytes each)
+    max_discrete_samples: int = 1_000_000  # t_final / each sample period (noise, discrete GSF)
+    # Integrator steps: t_final / simulator.max_step_size is the least a run can take; the
+    # count is also enforced while running (an error-controlled run can take many more).
+    max_steps: int = 2_000_000
+
+    def validate(self) -> "Budget":
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= 10**12:
+                raise ValueError(f"budget.{f.name} must be a whole number in [1, 1e12], got {short(v)}")
+        return self
 
 
 @dataclass
@@ -76,41 +103,96 @@ class Scenario:
     # Stop with an error when |qdot| exceeds this (rad/s): a diverging run.
     max_joint_speed: float = 50.0
     simulator: SimulatorConfig = field(default_factory=_default_simulator_config)
+    budget: Budget = field(default_factory=Budget)
 
     def validate(self) -> "Scenario":
         """Raises ValueError naming the first field out of range."""
         if self.controller not in CONTROLLERS:
-            raise ValueError(f"controller must be one of {', '.join(CONTROLLERS)}; got {self.controller!r}")
+            raise ValueError(f"controller must be one of {', '.join(CONTROLLERS)}; got {short(self.controller)}")
         if self.actuators not in ACTUATORS:
-            raise ValueError(f"actuators must be one of {', '.join(ACTUATORS)}; got {self.actuators!r}")
+            raise ValueError(f"actuators must be one of {', '.join(ACTUATORS)}; got {short(self.actuators)}")
         if self.actuator_clipping not in CLIPPING_OWNERS:
             raise ValueError(f"actuator_clipping must be one of {', '.join(CLIPPING_OWNERS)}; "
-                             f"got {self.actuator_clipping!r}")
+                             f"got {short(self.actuator_clipping)}")
         for name in ("q0_deg", "qdot0", "x_d", "f_d", "torque_limits"):
             v = np.asarray(getattr(self, name), dtype=float)
             if v.shape != (3,) or not np.all(np.isfinite(v)):
-                raise ValueError(f"{name} must be 3 finite numbers, got {getattr(self, name)!r}")
+                raise ValueError(f"{name} must be 3 finite numbers, got {short(getattr(self, name))}")
         if np.any(np.asarray(self.torque_limits) <= 0):
             raise ValueError(f"torque_limits must be > 0 N m, got {self.torque_limits}")
         for name in ("t_final", "log_period", "max_joint_speed"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
-                raise ValueError(f"{name} must be > 0, got {v!r}")
+                raise ValueError(f"{name} must be a finite number > 0, got {short(v)}")
         if self.log_period > self.t_final:
             raise ValueError(f"log_period ({self.log_period} s) must not exceed t_final ({self.t_final} s)")
+        if SS_START < self.t_final < SS_START + self.log_period:
+            raise ValueError(f"t_final = {self.t_final} s leaves the steady window [{SS_START}, t_final] "
+                             f"shorter than one log_period ({self.log_period} s): use t_final <= {SS_START} "
+                             f"or >= {SS_START + self.log_period}")
         if self.robot_urdf and not Path(self.robot_urdf).is_file():
             raise ValueError(f"robot_urdf: no such file: {self.robot_urdf}")
-        self.plane.build()
+        plane = self.plane.build()
         try:
             arm_model.check_regular(np.deg2rad(self.q0_deg))
         except arm_model.SingularConfigurationError as err:
             raise ValueError(f"q0_deg: {err}") from None
+        try:
+            arm_model.inverse_kinematics(self.x_d)
+        except ValueError as err:
+            raise ValueError(f"x_d: {err}") from None
+        push = float(np.dot(self.f_d, -plane.normal))
+        if not push > 0:
+            raise ValueError(f"f_d = {self.f_d} N must push into the surface (f_d . (-n) > 0, "
+                             f"n = {np.round(plane.normal, 4).tolist()}); it is {push:.4g} N")
         self.gsf.validate()
         self.ref17.validate()
         self.noise.validate()
-        if not self.simulator.accuracy > 0:
-            raise ValueError(f"simulator.accuracy must be > 0, got {self.simulator.accuracy}")
+        self._validate_simulator()
+        self.budget.validate()
+        self.check_cost()
         return self
+
+    def _validate_simulator(self) -> None:
+        sim = self.simulator
+        schemes = GetIntegrationSchemes()
+        if sim.integration_scheme not in schemes:
+            raise ValueError(f"simulator.integration_scheme must be one of {', '.join(schemes)}; "
+                             f"got {short(sim.integration_scheme)}")
+        for name in ("max_step_size", "accuracy"):
+            v = getattr(sim, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"simulator.{name} must be a finite number > 0, got {short(v)}")
+        if sim.start_time != 0:
+            raise ValueError(f"simulator.start_time must be 0 (runs start at t = 0), got {short(sim.start_time)}")
+        rate = sim.target_realtime_rate
+        if not (rate == 0 or (np.isfinite(rate) and 0.01 <= rate <= 1e6)):
+            raise ValueError(f"simulator.target_realtime_rate must be 0 (as fast as possible) or in "
+                             f"[0.01, 1e6], got {short(rate)}")
+
+    def check_cost(self) -> None:
+        """Refuses a run whose least cost exceeds the budget (before simulating)."""
+        b = self.budget
+        log_samples = self.t_final / self.log_period + 1
+        if log_samples > b.max_log_samples:
+            raise ValueError(
+                f"t_final / log_period = {self.t_final:g} / {self.log_period:g} s logs {log_samples:.3g} "
+                f"samples, over budget.max_log_samples = {b.max_log_samples}; lengthen log_period, "
+                f"shorten t_final or raise it with --set budget.max_log_samples=N")
+        periods = {"noise.sample_period": self.noise.sample_period if self.noise.kind != "none" else 0,
+                   "gsf.sample_period": self.gsf.sample_period if self.controller == "gsf" else 0}
+        for name, period in periods.items():
+            if period > 0 and self.t_final / period > b.max_discrete_samples:
+                raise ValueError(
+                    f"t_final / {name} = {self.t_final:g} / {period:g} s is {self.t_final / period:.3g} "
+                    f"samples, over budget.max_discrete_samples = {b.max_discrete_samples}; raise it "
+                    f"with --set budget.max_discrete_samples=N")
+        least_steps = self.t_final / self.simulator.max_step_size
+        if least_steps > b.max_steps:
+            raise ValueError(
+                f"t_final / simulator.max_step_size = {self.t_final:g} / {self.simulator.max_step_size:g} s "
+                f"needs at least {least_steps:.3g} integrator steps, over budget.max_steps = "
+                f"{b.max_steps}; raise it with --set budget.max_steps=N")
 
     @property
     def q0(self) -> np.ndarray:
@@ -140,8 +222,25 @@ def _field_types(schema) -> dict:
     return {f.name: f.type for f in getattr(schema, "__fields__", ())}
 
 
+def _type_error(where: str, want: str, value) -> ValueError:
+    return ValueError(f"{where}: must be {want}, got {short(value)}")
+
+
+def _check_scalar(where: str, kind, value) -> None:
+    is_number = isinstance(value, (int, float)) and not isinstance(value, bool)
+    if kind is float and not is_number:
+        raise _type_error(where, "a number", value)
+    if kind is int and (isinstance(value, bool) or not isinstance(value, int)):
+        raise _type_error(where, "a whole number", value)
+    if kind is bool and not isinstance(value, bool):
+        raise _type_error(where, "true or false", value)
+    if kind is str and not isinstance(value, str):
+        raise _type_error(where, "a string", value)
+
+
 def check_keys(tree, schema=None, path: str = "") -> None:
-    """Raises ValueError naming the full path of the first key the schema lacks."""
+    """Raises ValueError naming the full path of the first key the schema lacks, or of
+    the first value of the wrong type (before yaml_load_typed, whose errors name no field)."""
     schema = schema or Scenario
     if not isinstance(tree, dict):
         return
@@ -150,23 +249,70 @@ def check_keys(tree, schema=None, path: str = "") -> None:
         where = f"{path}.{key}" if path else str(key)
         if key not in fields:
             raise ValueError(f"{where}: unknown key; valid keys here: {', '.join(fields)}")
-        if typing.get_origin(fields[key]) is list and not isinstance(value, list):
-            raise ValueError(f"{where}: must be a list, got {value!r}")
-        if _field_types(fields[key]):
+        kind = fields[key]
+        if typing.get_origin(kind) in (list, List):
+            if not isinstance(value, list):
+                raise ValueError(f"{where}: must be a list, got {short(value)}")
+            if len(value) > MAX_LIST_LENGTH:
+                raise ValueError(f"{where}: a list of {len(value)} items; at most {MAX_LIST_LENGTH}")
+            (item,) = typing.get_args(kind)
+            for i, v in enumerate(value):
+                _check_scalar(f"{where}[{i}]", item, v)
+        elif _field_types(kind):
             if not isinstance(value, dict):
-                raise ValueError(f"{where}: must be a mapping of {', '.join(_field_types(fields[key]))}")
-            check_keys(value, fields[key], where)
+                raise ValueError(f"{where}: must be a mapping of {', '.join(_field_types(kind))}")
+            check_keys(value, kind, where)
+        else:
+            _check_scalar(where, kind, value)
+
+
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """SafeLoader that refuses a mapping with the same key twice."""
+
+    def construct_mapping(self, node, deep=False):
+        seen = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=deep)
+            if key in seen:
+                raise ValueError(f"duplicate key {short(key)} (line {key_node.start_mark.line + 1})")
+            seen.add(key)
+        return super().construct_mapping(node, deep=deep)
+
+
+def _parse_yaml(text: str):
+    return yaml.load(text, Loader=_UniqueKeyLoader)
+
+
+def read_scenario_text(filename) -> str:
+    """The file's text, or a one-line ValueError naming it (missing, a folder, unreadable,
+    over MAX_SCENARIO_BYTES, not UTF-8)."""
+    path = Path(filename)
+    if path.is_dir():
+        raise ValueError(f"scenario file {filename} is a directory")
+    if not path.exists():
+        raise FileNotFoundError(f"scenario file not found: {filename}")
+    try:
+        with path.open("rb") as f:
+            data = f.read(MAX_SCENARIO_BYTES + 1)
+    except OSError as err:
+        raise ValueError(f"scenario file {filename}: cannot read it: {err.strerror or err}") from None
+    if len(data) > MAX_SCENARIO_BYTES:
+        raise ValueError(f"scenario file {filename} is larger than {MAX_SCENARIO_BYTES} bytes")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise ValueError(f"scenario file {filename} is not UTF-8 text (byte {err.start})") from None
 
 
 def parse_override(text: str):
     """'gsf.K_P=[600, 700, 40]' -> {'gsf': {'K_P': [600, 700, 40]}} (the value is YAML)."""
     path, sep, value = text.partition("=")
     if not sep or not path.strip():
-        raise ValueError(f"override {text!r} must look like key.subkey=value")
+        raise ValueError(f"override {short(text)} must look like key.subkey=value")
     try:
-        tree = yaml.safe_load(value)
+        tree = _parse_yaml(value)
     except yaml.YAMLError:
-        raise ValueError(f"override {text!r}: the value is not valid YAML") from None
+        raise ValueError(f"override {short(text)}: the value is not valid YAML") from None
     for key in reversed(path.strip().split(".")):
         tree = {key: tree}
     return tree
@@ -188,20 +334,23 @@ def load_scenario(filename: str | Path | None = None, *, data: str | None = None
     """
     if filename is None and data is None:
         filename = paper_scenario_file()
-    if filename is not None and not Path(filename).is_file():
-        raise FileNotFoundError(f"scenario file not found: {filename}")
     where = filename or "scenario"
+    text = read_scenario_text(filename) if filename is not None else data
     try:
-        raw = yaml.safe_load(Path(filename).read_text() if filename else data)
+        raw = _parse_yaml(text)
     except yaml.YAMLError as err:
-        raise ValueError(f"{where}: not valid YAML: {' '.join(str(err).split())}") from None
+        raise ValueError(f"{where}: not valid YAML: {short(' '.join(str(err).split()), 200)}") from None
+    except ValueError as err:
+        raise ValueError(f"{where}: {err}") from None
     if raw is not None and not isinstance(raw, dict):
         raise ValueError(f"{where}: a scenario is a mapping of keys, got {type(raw).__name__}")
+    if len(overrides) > MAX_LIST_LENGTH:
+        raise ValueError(f"at most {MAX_LIST_LENGTH} --set overrides, got {len(overrides)}")
     raw = raw or {}
     for text in overrides:
         raw = _merge(raw, parse_override(text))
     if overrides:
-        where = f"{where} with --set {' '.join(overrides)}"
+        where = f"{where} with --set {short(' '.join(overrides), 120)}"
     try:
         check_keys(raw)
     except ValueError as err:
@@ -211,8 +360,11 @@ def load_scenario(filename: str | Path | None = None, *, data: str | None = None
                                    defaults=Scenario())
     except (RuntimeError, TypeError, KeyError, ValueError) as err:
         message = " ".join(str(err).split())
-        raise ValueError(f"{where}: {message}") from None
-    return scenario.validate()
+        raise ValueError(f"{where}: {short(message, 200)}") from None
+    try:
+        return scenario.validate()
+    except ValueError as err:
+        raise ValueError(f"{where}: {err}") from None
 
 
 def with_overrides(scenario: Scenario, **changes) -> Scenario:

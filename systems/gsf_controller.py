@@ -19,6 +19,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 
 from bounded_force import arm_model
+from bounded_force.errors import SimulationStopped
 from bounded_force.systems.gsf import (
     check_bounds,
     hard_saturation,
@@ -217,7 +218,7 @@ class GsfAdaptiveController(LeafSystem):
     def _kernel(self, q1, q2, q3, qd1, qd2, qd3, f1, f2, f3, phi):
         v_max = self._v_max
         if not (-v_max < qd1 < v_max and -v_max < qd2 < v_max and -v_max < qd3 < v_max):
-            raise ValueError(diverged_message(v_max, (qd1, qd2, qd3)))
+            raise SimulationStopped(diverged_message(v_max, (qd1, qd2, qd3)))
         A, D = arm_model.A, arm_model.D
         s1, c1 = sin(q1), cos(q1)
         s2, c2 = sin(q2), cos(q2)
@@ -225,7 +226,7 @@ class GsfAdaptiveController(LeafSystem):
         S, C = s2 + s23, c2 + c23
         s3 = sin(q3)
         if abs(s3) < arm_model.SIN_Q3_MIN or abs(A * S) < arm_model.RADIUS_MIN:
-            arm_model.check_regular((q1, q2, q3))
+            stop_if_singular((q1, q2, q3))
         x1, x2, x3 = D * c1 - A * s1 * S, D * s1 + A * c1 * S, -A * C
         # J (Eq. 1), row by row; J31 = 0
         j11, j12, j13 = -D * s1 - A * c1 * S, -A * s1 * C, -A * s1 * c23
@@ -321,6 +322,14 @@ class GsfAdaptiveController(LeafSystem):
             context.SetContinuousState(phi0)
         else:
             context.SetDiscreteState(self._xd_index, np.concatenate([phi0, np.zeros(3)]))
+
+
+def stop_if_singular(q) -> None:
+    """Raises SimulationStopped where q is a singular configuration."""
+    try:
+        arm_model.check_regular(q)
+    except arm_model.SingularConfigurationError as err:
+        raise SimulationStopped(str(err)) from None
 
 
 def diverged_message(v_max, qdot) -> str:

@@ -15,6 +15,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 
 from bounded_force import arm_model
+from bounded_force.errors import SimulationStopped
 from bounded_force.systems.gsf_controller import diverged_message
 
 
@@ -76,13 +77,13 @@ class Ref17Controller(LeafSystem):
         state = self._state_in.Eval(context)
         q, qdot = state[:3], state[3:]
         if not np.all(np.abs(qdot) < self._v_max):
-            raise ValueError(diverged_message(self._v_max, qdot))
+            raise SimulationStopped(diverged_message(self._v_max, qdot))
         fbar = self._force_in.Eval(context) - self._f_d
         x_r = self._x_d - self._K_Pf * fbar - self._K_If * integral[:3]  # (50)
         try:
             q_r = arm_model.inverse_kinematics(x_r)
         except ValueError as err:
-            raise ValueError(f"Ref. [17] reference at t = {context.get_time():.4f} s: {err}") from None
+            raise SimulationStopped(f"Ref. [17] reference at t = {context.get_time():.4f} s: {err}") from None
         error = np.angle(np.exp(1j * (q_r - q)))  # q_r - q, wrapped to (-pi, pi]
         terms.tau[:] = self._K_p * error + self._K_i * integral[3:] - self._K_d * qdot  # PID
         terms.reference[:3], terms.reference[3:] = x_r, q_r

@@ -95,7 +95,7 @@ def test_failed_reproduce_leaves_output_untouched(tmp_path):
 @pytest.mark.parametrize("yaml_text, message", [
     ("t_finall: 3.0\n", "t_finall"),
     ("gsf:\n  K_PP: [1, 2, 3]\n", "K_PP"),
-    ("t_final: -1.0\n", "t_final must be > 0"),
+    ("t_final: -1.0\n", "t_final must be a finite number > 0"),
     ("noise:\n  kind: pink\n", "noise.kind"),
     ("gsf:\n  L_P: [20.0, 9.18, 22.5]\n", "gsf.L_P"),
 ])

@@ -1,0 +1,7 @@
+"""The project's own stop conditions, raised from inside a simulation."""
+
+
+class SimulationStopped(RuntimeError):
+    """A run stopped by a condition of this project: divergence (|qdot| too large), a
+    singular configuration, a Ref. [17] target outside the workspace, or a step budget.
+    Anything else raised while simulating is a bug and surfaces as itself."""
