@@ -98,8 +98,8 @@ def write_figures(runs: dict, out: Path, *, x_d, f_d, torque_limits, plane) -> l
 
 def result_logs(result) -> dict:
     """The arrays of a closed_loop.Result that figures and conclusions use (picklable);
-    u_step is the commanded torque at every integrator step (for its peaks)."""
-    t_step, u_step = result.raw["torque_commanded"]
+    u_peak / u_peak_ts: max |u| over every integrator step of the run / of [0, 1] s."""
+    peaks = result.step_peaks["torque_commanded"]
     return {"t": result.t, "x": result.x, "f_e": result.f_e, "u": result.u, "tau": result.tau,
-            "theta_hat": result.theta_hat, "t_step": t_step, "u_step": u_step}
+            "theta_hat": result.theta_hat, "u_peak": peaks["run"], "u_peak_ts": peaks["ts"]}
 

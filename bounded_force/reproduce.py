@@ -54,13 +54,12 @@ def conclusions(indices: dict, logs: dict, torque_limits) -> list[dict]:
 
     for key in ("gsf", "gsf_noise"):
         if key in logs:
-            peak = np.abs(logs[key]["u_step"]).max(axis=0)
+            peak = np.asarray(logs[key]["u_peak"])
             add(f"{TITLES[key]}: commanded torques stay inside T at all times",
                 np.all(peak < T), f"max |u| = {np.round(peak, 2).tolist()} N m vs T = {T.tolist()}")
     for key in ("ref17", "ref17_noise"):
         if key in logs:
-            transient = logs[key]["t_step"] <= 1.0
-            peak = np.abs(logs[key]["u_step"][transient]).max(axis=0)
+            peak = np.asarray(logs[key]["u_peak_ts"])
             add(f"{TITLES[key]}: exceeds T2 and T3 in the transient",
                 peak[1] > T[1] and peak[2] > T[2],
                 f"max |u| over [0, 1] s = {np.round(peak, 2).tolist()} N m")

@@ -13,7 +13,8 @@ from pydrake.systems.framework import DiagramBuilder, TriggerType
 from pydrake.systems.primitives import LogVectorOutput
 
 from bounded_force import arm_model
-from bounded_force.metrics import table2_indices
+from bounded_force.errors import SimulationStopped
+from bounded_force.metrics import TS, table2_indices
 from bounded_force.scenario import Scenario
 from bounded_force.diagrams.arm_plant import add_arm_and_plane, add_contact_force_sensor
 from bounded_force.systems.actuator_limit import make_actuator_limit
@@ -100,7 +101,7 @@ def build_closed_loop(scenario: Scenario, *, meshcat=None) -> ClosedLoop:
 
 @dataclass
 class Result:
-    """A run's logs (rows are samples) and its Table 2 indices."""
+    """A run's logs (rows are samples on the log_period grid) and its Table 2 indices."""
 
     scenario: Scenario
     t: np.ndarray
@@ -112,7 +113,11 @@ class Result:
     tau: np.ndarray
     theta_hat: np.ndarray | None
     f_measured: np.ndarray | None = None
-    raw: dict = field(default_factory=dict)  # name -> (times, samples) at every step
+    # name -> (times, samples) at every integrator step; only with keep_step_logs=True.
+    raw: dict = field(default_factory=dict)
+    # name -> max |sample| per component over every integrator step: {"run": ..., "ts": ...}
+    # ("ts": the transient window [0, 1] s).
+    step_peaks: dict = field(default_factory=dict)
     indices: dict = field(default_factory=dict)
     sim_s: float = 0.0
     wall_s: float = 0.0
@@ -120,8 +125,9 @@ class Result:
     num_derivative_evaluations: int = 0
 
 
-class SimulationDiverged(RuntimeError):
-    pass
+# Simulated seconds per AdvanceTo call: the per-step logs are folded onto the log grid
+# and cleared after each, so memory does not grow with the steps.
+CHUNK_S = 0.1
 
 
 def resample(t, t_raw, samples):
@@ -129,12 +135,64 @@ def resample(t, t_raw, samples):
     return np.column_stack([np.interp(t, t_raw, column) for column in samples.T])
 
 
-def run(*, scenario: Scenario, meshcat=None, html: str | Path | None = None) -> Result:
+class _StepLogFolder:
+    """Folds per-step logs, chunk by chunk, onto the log grid and into running peaks."""
+
+    def __init__(self, loggers: dict, grid: np.ndarray, keep: bool):
+        self.loggers, self.grid, self.keep = loggers, grid, keep
+        self.filled = 0  # grid points done
+        self.carry = {}  # name -> (t, sample) of the previous chunk's last step
+        self.out = {name: None for name in loggers}
+        self.peaks = {name: {"run": None, "ts": None} for name in loggers}
+        self.kept = {name: [] for name in loggers}
+
+    def fold(self, context, final: bool = False):
+        upto = None
+        for name, logger in self.loggers.items():
+            log = logger.FindMutableLog(context)
+            times, data = log.sample_times().copy(), log.data().T.copy()
+            log.Clear()
+            if times.size == 0:
+                continue
+            if self.keep:
+                self.kept[name].append((times, data))
+            self._peak(name, times, data)
+            if name in self.carry:
+                t_prev, d_prev = self.carry[name]
+                times, data = np.concatenate([[t_prev], times]), np.vstack([d_prev, data])
+            self.carry[name] = (times[-1], data[-1])
+            if self.out[name] is None:
+                self.out[name] = np.empty((len(self.grid), data.shape[1]))
+            stop = len(self.grid) if final else int(np.searchsorted(self.grid, times[-1], side="right"))
+            self.out[name][self.filled:stop] = resample(self.grid[self.filled:stop], times, data)
+            upto = stop
+        if upto is not None:
+            self.filled = upto
+
+    def _peak(self, name, times, data):
+        def merge(old, new):
+            return new if old is None else np.maximum(old, new)
+        peaks = self.peaks[name]
+        peaks["run"] = merge(peaks["run"], np.abs(data).max(axis=0))
+        transient = times <= TS[1]
+        if transient.any():
+            peaks["ts"] = merge(peaks["ts"], np.abs(data[transient]).max(axis=0))
+
+    def step_logs(self) -> dict:
+        return {name: (np.concatenate([t for t, _ in pieces]), np.vstack([d for _, d in pieces]))
+                for name, pieces in self.kept.items() if pieces}
+
+
+def run(*, scenario: Scenario, meshcat=None, html: str | Path | None = None,
+        progress=None, keep_step_logs: bool = False) -> Result:
     """Simulates `scenario` over [0, t_final] and returns its logs and indices.
 
     With `meshcat`, the logged run is replayed into it as an animation (the simulation
     itself has no visualizer, so the numbers do not depend on it); with `html` too, the
-    recording is written there as a self-contained page.
+    recording is written there as a self-contained page. `progress(t, t_final)` is called
+    after every chunk of CHUNK_S simulated seconds. keep_step_logs keeps every integrator
+    step's samples in Result.raw (memory grows with the steps).
+    Raises SimulationStopped on the project's own stop conditions, naming the time.
     """
     loop = build_closed_loop(scenario)
     simulator = Simulator(loop.diagram)
@@ -144,23 +202,37 @@ def run(*, scenario: Scenario, meshcat=None, html: str | Path | None = None) -> 
     plant_context = plant.GetMyMutableContextFromRoot(context)
     plant.SetPositions(plant_context, scenario.q0)
     plant.SetVelocities(plant_context, np.asarray(scenario.qdot0, dtype=float))
+    integrator = simulator.get_integrator()
 
+    grid = np.arange(0.0, scenario.t_final + 0.5 * scenario.log_period, scenario.log_period)
+    grid[-1] = min(grid[-1], scenario.t_final)
+    folder = _StepLogFolder(loop.loggers, grid, keep_step_logs)
+    max_steps = scenario.budget.max_steps
     # The controllers stop a diverging run (|qdot| > max_joint_speed) themselves: a
     # Simulator monitor would cost a Python call per step.
+    wall = 0.0
     try:
         simulator.Initialize()
-        start = time.perf_counter()
-        simulator.AdvanceTo(scenario.t_final)
-    except (RuntimeError, ValueError) as err:
-        raise SimulationDiverged(f"simulation of {scenario.run_key} stopped near t = "
-                                 f"{context.get_time():.4f} s: {err}") from None
-    wall = time.perf_counter() - start
+        t, chunk = 0.0, 0
+        while t < scenario.t_final:
+            chunk += 1
+            t = min(chunk * CHUNK_S, scenario.t_final)
+            start = time.perf_counter()
+            simulator.AdvanceTo(t)
+            wall += time.perf_counter() - start
+            folder.fold(context, final=t >= scenario.t_final)
+            if integrator.get_num_steps_taken() > max_steps:
+                raise SimulationStopped(
+                    f"the integrator took {integrator.get_num_steps_taken()} steps, over "
+                    f"budget.max_steps = {max_steps} (raise it with --set budget.max_steps=N)")
+            if progress is not None:
+                progress(t, scenario.t_final)
+    except SimulationStopped as err:
+        raise SimulationStopped(f"simulation of {scenario.run_key} stopped near t = "
+                                f"{context.get_time():.4f} s: {err}") from None
 
-    raw = {name: logger.FindLog(context) for name, logger in loop.loggers.items()}
-    t_raw = raw["state"].sample_times()
-    t = np.arange(0.0, scenario.t_final + 0.5 * scenario.log_period, scenario.log_period)
-    t[-1] = min(t[-1], t_raw[-1])
-    logs = {name: resample(t, t_raw, log.data().T) for name, log in raw.items()}
+    logs = folder.out
+    t = grid
     q, qdot = logs["state"][:, :3], logs["state"][:, 3:]
     x = np.array([arm_model.forward_kinematics(qi) for qi in q])
     f_e = logs["contact_force"]
@@ -170,8 +242,9 @@ def run(*, scenario: Scenario, meshcat=None, html: str | Path | None = None) -> 
     indices = table2_indices(t, x, scenario.x_d, f_e, scenario.f_d, u, tau,
                              loop.handles.plane.normal, scenario.t_final)
     # Peaks from every integrator step, not only the resampled grid.
-    indices["commanded_torque_linf"] = np.abs(raw["torque_commanded"].data()).max(axis=1).tolist()
-    indices["applied_torque_linf"] = np.abs(raw["torque_applied"].data()).max(axis=1).tolist()
+    peaks = folder.peaks
+    indices["commanded_torque_linf"] = peaks["torque_commanded"]["run"].tolist()
+    indices["applied_torque_linf"] = peaks["torque_applied"]["run"].tolist()
     if theta_hat is not None:
         indices["final_theta_hat"] = theta_hat[-1].tolist()
     indices["sim_s"] = float(context.get_time())
@@ -181,9 +254,8 @@ def run(*, scenario: Scenario, meshcat=None, html: str | Path | None = None) -> 
 
         replay(meshcat, t, q, qdot, urdf_path=scenario.robot_urdf or None,
                plane=loop.handles.plane, html=html)
-    integrator = simulator.get_integrator()
     return Result(scenario=scenario, t=t, q=q, qdot=qdot, x=x, f_e=f_e, u=u, tau=tau,
                   theta_hat=theta_hat, f_measured=f_measured, indices=indices,
-                  raw={name: (log.sample_times().copy(), log.data().T.copy()) for name, log in raw.items()}, sim_s=float(context.get_time()),
+                  raw=folder.step_logs(), step_peaks=peaks, sim_s=float(context.get_time()),
                   wall_s=wall, num_steps=integrator.get_num_steps_taken(),
                   num_derivative_evaluations=integrator.get_num_derivative_evaluations())

@@ -32,7 +32,7 @@ def paper_gsf_run():
     from bounded_force.diagrams.closed_loop import run
     from bounded_force.scenario import load_scenario
 
-    return run(scenario=load_scenario())
+    return run(scenario=load_scenario(), keep_step_logs=True)
 
 
 def paper_run(**changes):
@@ -45,7 +45,7 @@ def paper_run(**changes):
     noise = changes.pop("noise", None)
     if noise is not None:
         changes["noise"] = dataclasses.replace(base.noise, **noise)
-    return run(scenario=dataclasses.replace(base, **changes).validate())
+    return run(scenario=dataclasses.replace(base, **changes).validate(), keep_step_logs=True)
 
 
 @pytest.fixture(scope="session")

@@ -133,15 +133,18 @@ def test_discrete_controller_matches_continuous():
     base = load_scenario()
     short = dataclasses.replace(base, t_final=1.2)
     discrete = dataclasses.replace(short, gsf=dataclasses.replace(base.gsf, sample_period=0.0005))
-    rc, rd = run(scenario=short), run(scenario=discrete)
+    rc, rd = run(scenario=short), run(scenario=discrete, keep_step_logs=True)
     assert np.all(np.abs(rd.u) < T)
     # held every 0.5 ms: between two logged steps the torque changes only across a sample
     t_raw, u_raw = rd.raw["torque_commanded"]
     changed = np.flatnonzero(np.any(np.diff(u_raw, axis=0) != 0, axis=1))
     assert len(changed) > 100
-    k_before = np.floor(t_raw[changed] / 0.0005 + 1e-9)
-    k_after = np.floor(t_raw[changed + 1] / 0.0005 + 1e-9)
-    assert np.all(k_after > k_before)
+    # u may change between logged times t_a < t_b only across a sample instant e,
+    # t_a <= e < t_b (a step ending on an instant is logged before its update).
+    instants = np.arange(int(1.2 / 0.0005) + 2) * 0.0005
+    t_a, t_b = t_raw[changed], t_raw[changed + 1]
+    next_instant = instants[np.searchsorted(instants, t_a, side="left")]
+    assert np.all(next_instant < t_b)
     np.testing.assert_allclose(rd.x[-1], rc.x[-1], atol=2e-3)
     assert rd.indices["force_error_l2_ts"] == pytest.approx(rc.indices["force_error_l2_ts"], rel=0.05)
 

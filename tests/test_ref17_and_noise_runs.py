@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from bounded_force import arm_model as am
-from bounded_force.diagrams.closed_loop import SimulationDiverged
+from bounded_force.errors import SimulationStopped
 from bounded_force.systems.ref17_controller import Ref17Controller, Ref17Gains
 
 from conftest import paper_run
@@ -76,7 +76,7 @@ def test_ref17_ik_outside_workspace_fails_loudly():
         Ref17Controller(x_d=[2.0, 0.0, 0.0], f_d=F_D)
     import dataclasses
     gains = dataclasses.replace(Ref17Gains(), K_Pf=[1.0, 1.0, 1.0])  # x_r = x_d + 1 m/N * f_d
-    with pytest.raises(SimulationDiverged, match="Ref. \\[17\\] reference at t = 0.0000 s.*outside the workspace"):
+    with pytest.raises(SimulationStopped, match="Ref. \\[17\\] reference at t = 0.0000 s.*outside the workspace"):
         paper_run(controller="ref17", ref17=gains, t_final=0.1)
 
 

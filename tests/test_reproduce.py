@@ -64,7 +64,9 @@ def test_scenarios_written_reload_to_the_runs(results):
 
 
 def _log(t, u, f_e, f_d):
-    return {"t": t, "u": u, "f_e": f_e, "f_d": f_d, "t_step": t, "u_step": u}
+    peak = np.abs(u).max(axis=0)
+    return {"t": t, "u": u, "f_e": f_e, "f_d": f_d, "u_peak": peak,
+            "u_peak_ts": np.abs(u[t <= 1.0]).max(axis=0)}
 
 
 def test_conclusions_are_computed_from_the_logs():
@@ -164,8 +166,8 @@ def test_scenario_round_trips_through_yaml():
 
 
 def test_diverging_simulation_stops_with_a_message():
-    from bounded_force.diagrams.closed_loop import SimulationDiverged
+    from bounded_force.errors import SimulationStopped
     from conftest import paper_run
 
-    with pytest.raises(SimulationDiverged, match="diverged: measured \\|qdot\\| = .* exceeds max_joint_speed = 0.5"):
+    with pytest.raises(SimulationStopped, match="diverged: measured \\|qdot\\| = .* exceeds max_joint_speed = 0.5"):
         paper_run(max_joint_speed=0.5, t_final=1.0)
