@@ -3,17 +3,45 @@
 from __future__ import annotations
 
 import argparse
-import json
+import math
+import signal
 import sys
-from pathlib import Path
+
+from bounded_force.errors import SimulationStopped
+from bounded_force.output_paths import OutputPathError, check_output_file, marked_json, write_file_atomic
+
+MAX_DEMO_S = 60.0
+MAX_TUNING_SAMPLES = 100_000
+
+
+class Interrupted(Exception):
+    """SIGTERM, turned into an exception so that every `finally` runs."""
+
+    def __init__(self, signum):
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _raise_interrupted(signum, frame):
+    raise Interrupted(signum)
 
 
 def _demo(args) -> int:
     from bounded_force.diagrams.free_fall_demo import run_free_fall
 
-    path = run_free_fall(duration=args.duration, html=args.html)
+    html = check_output_file(args.html, field="--html")
+    path = run_free_fall(duration=args.duration, html=html)
     print(f"wrote {path}")
     return 0
+
+
+def _progress_bar(args, total: float, unit: str):
+    """A tqdm bar on stderr, shown only when the work takes over 2 s (and not --quiet)."""
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit=unit, file=sys.stderr, delay=2.0, leave=False,
+                disable=args.quiet, dynamic_ncols=True,
+                bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} {unit} [{elapsed}<{remaining}, {rate_fmt}]")
 
 
 def scenario_from_args(args):
@@ -38,21 +66,25 @@ def _run(args) -> int:
     from bounded_force.metrics import format_against_paper
 
     scenario = scenario_from_args(args)
+    json_path = check_output_file(args.json, field="--json") if args.json is not None else None
+    html_path = check_output_file(args.html, field="--html") if args.html is not None else None
     meshcat = None
-    if args.html:
+    if html_path:
         from pydrake.geometry import Meshcat
 
         meshcat = Meshcat()
-    result = run(scenario=scenario, meshcat=meshcat, html=args.html)
+    with _progress_bar(args, scenario.t_final, "s simulated") as bar:
+        def progress(t, t_final):
+            bar.update(t - bar.n)
+        result = run(scenario=scenario, meshcat=meshcat, html=html_path, progress=progress)
     key = scenario.run_key
     print(f"run {key}: {result.sim_s:.2f} s simulated in {result.wall_s:.2f} s wall "
           f"(real-time factor {result.sim_s / result.wall_s:.2f})")
     print(format_against_paper(result.indices, key))
-    if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(result.indices, indent=2) + "\n")
+    if json_path:
+        write_file_atomic(json_path, marked_json(result.indices), field="--json")
         print(f"wrote {args.json}")
-    if args.html:
+    if html_path:
         print(f"wrote {args.html}")
     return 0
 
@@ -63,7 +95,7 @@ def _check_tuning(args) -> int:
     scenario = scenario_from_args(args)
     report = check_tuning(scenario.gsf, q0=scenario.q0, x_d=scenario.x_d,
                           plane=scenario.plane.build(), torque_limits=scenario.torque_limits,
-                          margin_deg=args.margin_deg, samples=args.samples, seed=args.seed)
+                          margin_deg=args.margin_deg, samples=args.samples, seed=args.region_seed)
     print(report.format())
     return 1 if (args.strict and not report.all_hold) else 0
 
@@ -72,23 +104,65 @@ def _reproduce(args) -> int:
     from bounded_force.reproduce import reproduce
 
     scenario = scenario_from_args(args)
-    reproduce(scenario=scenario, out=args.out, html=not args.no_html, workers=args.workers)
+    with _progress_bar(args, 4, "runs") as bar:
+        def progress(line):
+            bar.update(1)
+            if not args.quiet:
+                bar.write(line, file=sys.stdout)
+        result = reproduce(scenario=scenario, out=args.out, html=not args.no_html,
+                           workers=args.workers, progress=progress)
+    print(result["summary"])
     return 0
+
+
+def _whole_number(lo: int, hi: int):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be a whole number in [{lo}, {hi}], got {text!r}") from None
+        if not lo <= value <= hi:
+            raise argparse.ArgumentTypeError(f"must be a whole number in [{lo}, {hi}], got {value}")
+        return value
+    return parse
+
+
+def _number(lo: float, hi: float, *, open_low: bool = False):
+    low = "(" if open_low else "["
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be a number in {low}{lo:g}, {hi:g}], got {text!r}") from None
+        if not (math.isfinite(value) and (lo < value if open_low else lo <= value) and value <= hi):
+            raise argparse.ArgumentTypeError(f"must be a number in {low}{lo:g}, {hi:g}], got {text}")
+        return value
+    return parse
+
+
+class _Parser(argparse.ArgumentParser):
+    """Bad arguments: one line on stderr, exit 2 (argparse would print the usage too)."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message}\n")
 
 
 def build_parser() -> argparse.ArgumentParser:
     from bounded_force.scenario import ACTUATORS, CONTROLLERS
     from bounded_force.systems.measurement_noise import NOISE_KINDS
 
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="bounded-force",
         description="Adaptive force/position control with bounded inputs (GSF), on Drake.")
     sub = parser.add_subparsers(dest="command", required=True)
 
     demo = sub.add_parser("demo", help="the arm falls with zero torque onto the plane; "
                                        "writes a Meshcat HTML recording")
-    demo.add_argument("--duration", type=float, default=2.0, help="simulated seconds (2)")
-    demo.add_argument("--html", default="results/free_fall.html", help="output HTML file")
+    demo.add_argument("--duration", type=_number(0, MAX_DEMO_S, open_low=True), default=2.0,
+                      help=f"simulated seconds, in (0, {MAX_DEMO_S:g}] (2)")
+    demo.add_argument("--html", default="free_fall.html", help="output HTML file (free_fall.html)")
+    demo.add_argument("--quiet", action="store_true", help="no progress output")
     demo.set_defaults(func=_demo)
 
     run = sub.add_parser("run", help="simulate one scenario and print its Table 2 indices")
@@ -96,7 +170,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--controller", choices=CONTROLLERS, help="overrides the scenario's")
     run.add_argument("--actuators", choices=ACTUATORS, help="overrides the scenario's")
     run.add_argument("--noise", choices=NOISE_KINDS, help="measurement noise (overrides the scenario's)")
-    run.add_argument("--seed", type=int, help="seed of the measurement noise")
+    run.add_argument("--seed", type=_whole_number(0, 2**63 - 1), help="seed of the measurement noise")
+    run.add_argument("--quiet", action="store_true", help="no progress bar on stderr")
     run.add_argument("--t-final", type=float, help="horizon in s (overrides the scenario's)")
     run.add_argument("--json", help="write the indices to this JSON file")
     run.add_argument("--html", help="write a Meshcat recording of the run to this HTML file")
@@ -108,8 +183,10 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--out", default="results", help="output folder (results)")
     rep.add_argument("--scenario", help="base scenario YAML (default: the paper's)")
     rep.add_argument("--t-final", type=float, help="horizon in s (overrides the scenario's)")
-    rep.add_argument("--seed", type=int, help="seed of the noise runs")
-    rep.add_argument("--workers", type=int, help="parallel processes (default: one per core, at most 4)")
+    rep.add_argument("--seed", type=_whole_number(0, 2**63 - 1), help="seed of the noise runs")
+    rep.add_argument("--workers", type=_whole_number(1, 4096),
+                     help="parallel processes (default and at most: one per core, at most 4)")
+    rep.add_argument("--quiet", action="store_true", help="no progress output")
     rep.add_argument("--no-html", action="store_true", help="skip the Meshcat recordings")
     rep.add_argument("--set", action="append", metavar="KEY=VALUE",
                         help="override any scenario field, e.g. gsf.K_P=[600,700,40] (repeatable)")
@@ -118,10 +195,12 @@ def build_parser() -> argparse.ArgumentParser:
     tuning = sub.add_parser("check-tuning", help="evaluate the paper's tuning conditions")
     tuning.add_argument("--scenario", help="scenario YAML whose gsf parameters to check")
     tuning.add_argument("--strict", action="store_true", help="exit 1 when a condition fails")
-    tuning.add_argument("--margin-deg", type=float, default=10.0,
-                        help="widening of the task's joint box, deg (10)")
-    tuning.add_argument("--samples", type=int, default=400, help="random samples of the box (400)")
-    tuning.add_argument("--seed", type=int, default=0, help="seed of the region's samples")
+    tuning.add_argument("--margin-deg", type=_number(0, 180), default=10.0,
+                        help="widening of the task's joint box, deg, in [0, 180] (10)")
+    tuning.add_argument("--samples", type=_whole_number(1, MAX_TUNING_SAMPLES), default=400,
+                        help=f"random samples of the box, in [1, {MAX_TUNING_SAMPLES}] (400)")
+    tuning.add_argument("--seed", dest="region_seed", type=_whole_number(0, 2**32 - 1), default=0,
+                        help="seed of the region's samples (0)")
     tuning.add_argument("--set", action="append", metavar="KEY=VALUE",
                         help="override any scenario field, e.g. gsf.K_P=[600,700,40] (repeatable)")
     tuning.set_defaults(func=_check_tuning)
@@ -130,11 +209,19 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    previous = signal.signal(signal.SIGTERM, _raise_interrupted)
     try:
         return args.func(args)
-    except (ValueError, FileNotFoundError, RuntimeError) as err:
-        print(f"bounded-force {args.command}: error: {err}", file=sys.stderr)
+    except (ValueError, FileNotFoundError, OutputPathError, SimulationStopped) as err:
+        print(f"bounded-force {args.command}: error: {' '.join(str(err).split())}", file=sys.stderr)
         return 2
+    except (KeyboardInterrupt, Interrupted) as err:
+        signum = err.signum if isinstance(err, Interrupted) else signal.SIGINT
+        kept = f"{args.out} left as it was" if args.command == "reproduce" else "no file written"
+        print(f"bounded-force {args.command}: interrupted; {kept}", file=sys.stderr)
+        return 128 + signum
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

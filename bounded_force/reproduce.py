@@ -5,15 +5,14 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import shutil
-import tempfile
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 import numpy as np
 
 from bounded_force.metrics import INDEX_LABELS, PAPER_TABLE2
+from bounded_force.output_paths import OutputFolder
+from bounded_force.processes import map_in_processes
 from bounded_force.scenario import Scenario, dump_scenario
 
 RUNS = ("gsf", "gsf_noise", "ref17", "ref17_noise")
@@ -125,33 +124,41 @@ def table2_markdown(indices: dict, verdicts: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def check_workers(workers: int | None, runs: int) -> int:
+    """The worker count: at most one per CPU and per run; 0 or less is refused."""
+    cpus = os.cpu_count() or 1
+    if workers is None:
+        return max(1, min(cpus, runs))
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"--workers must be a whole number >= 1, got {workers!r}")
+    return min(workers, cpus, runs)
+
+
 def reproduce(*, scenario: Scenario, out: str | Path = "results", html: bool = True,
               workers: int | None = None, progress=print) -> dict:
     """Runs the four runs (in parallel processes) and writes everything into `out`.
+    progress(line) is called once per finished run; the returned "summary" is the
+    conclusions and what was written, as text.
 
-    Everything is written to a temporary folder beside `out` first and moved into place
-    at the end, so a failed run leaves `out` as it was.
+    `out` is checked before any run (see output_paths.OutputFolder): a new folder, or
+    one this tool wrote. Everything is written to a partial folder beside it and moved
+    into place at the end, so a failed or interrupted run leaves `out` as it was.
     """
     scenario.validate()
-    out = Path(out).resolve()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent))
+    scenarios = {key: run_variant(scenario, key) for key in RUNS}
+    workers = check_workers(workers, len(RUNS))
     start = time.perf_counter()
-    try:
-        scenarios = {key: run_variant(scenario, key) for key in RUNS}
-        workers = workers or min(len(RUNS), os.cpu_count() or 1)
+    with OutputFolder(out, command="reproduce") as folder:
+        tmp = folder.path
+        jobs = [(dump_scenario(scenarios[k]), str(tmp / f"{k}.html") if html else None) for k in RUNS]
         results = {}
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            futures = {pool.submit(_one_run, dump_scenario(scenarios[k]),
-                                   str(tmp / f"{k}.html") if html else None): k for k in RUNS}
-            for n, future in enumerate(as_completed(futures), 1):
-                key = futures[future]
-                results[key] = r = future.result()
-                i = r["indices"]
-                progress(f"[{n}/{len(RUNS)}] {key:12s} {i['sim_s']:.2f} s simulated, "
-                         f"{i['wall_s']:.2f} s in AdvanceTo (real-time factor {i['sim_s'] / i['wall_s']:.2f}), "
-                         f"{r['derivative_evaluations']} derivative evaluations; "
-                         f"final normal force {i['final_normal_force']:.3f} N")
+        for n, (key, r) in enumerate(map_in_processes(_one_run_job, list(zip(RUNS, jobs)), workers), 1):
+            results[key] = r
+            i = r["indices"]
+            progress(f"[{n}/{len(RUNS)}] {key:12s} {i['sim_s']:.2f} s simulated, "
+                     f"{i['wall_s']:.2f} s in AdvanceTo (real-time factor {i['sim_s'] / i['wall_s']:.2f}), "
+                     f"{r['derivative_evaluations']} derivative evaluations; "
+                     f"final normal force {i['final_normal_force']:.3f} N")
         indices = {k: results[k]["indices"] for k in RUNS}
         logs = {k: {**results[k]["logs"], "f_d": np.asarray(scenarios[k].f_d)} for k in RUNS}
         verdicts = conclusions(indices, logs, scenario.torque_limits)
@@ -164,18 +171,18 @@ def reproduce(*, scenario: Scenario, out: str | Path = "results", html: bool = T
 
         figures = write_figures(logs, tmp, x_d=scenario.x_d, f_d=scenario.f_d,
                                 torque_limits=scenario.torque_limits, plane=scenario.plane.build())
-        if out.exists():
-            shutil.rmtree(out)
-        tmp.rename(out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+    out = folder.out
     wall = time.perf_counter() - start
     n_hold = sum(v["holds"] for v in verdicts)
-    progress("")
-    progress(f"The paper's conclusions in our runs ({n_hold} of {len(verdicts)} hold):")
-    for v in verdicts:
-        progress(f"  [{'holds' if v['holds'] else 'does NOT hold'}] {v['statement']}: {v['evidence']}")
-    progress(f"wrote {out}/ (table2.md, table2.json, conclusions.json, scenarios, {len(figures)} figures"
-             f"{', 4 Meshcat recordings' if html else ''}) in {wall:.1f} s")
-    return {"indices": indices, "conclusions": verdicts, "out": out, "wall_s": wall}
+    summary = ["", f"The paper's conclusions in our runs ({n_hold} of {len(verdicts)} hold):"]
+    summary += [f"  [{'holds' if v['holds'] else 'does NOT hold'}] {v['statement']}: {v['evidence']}"
+                for v in verdicts]
+    summary.append(f"wrote {out}/ (table2.md, table2.json, conclusions.json, scenarios, {len(figures)} "
+                   f"figures{', 4 Meshcat recordings' if html else ''}) in {wall:.1f} s")
+    return {"indices": indices, "conclusions": verdicts, "out": out, "wall_s": wall,
+            "summary": "\n".join(summary)}
+
+
+def _one_run_job(item):
+    key, (scenario_yaml, html) = item
+    return key, _one_run(scenario_yaml, html)

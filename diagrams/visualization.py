@@ -14,6 +14,8 @@ from pydrake.geometry import Meshcat, MeshcatVisualizer, MeshcatVisualizerParams
 from pydrake.multibody.meshcat import ContactVisualizer, ContactVisualizerParams
 from pydrake.systems.framework import DiagramBuilder
 
+from bounded_force.output_paths import marked_html, write_file_atomic
+
 FPS = 60.0
 
 
@@ -36,10 +38,7 @@ def write_recording(meshcat: Meshcat, path: str | Path) -> Path:
     """Publishes the recording (arm and contact arrows) and writes a self-contained HTML."""
     meshcat.StopRecording()
     meshcat.PublishRecording()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(meshcat.StaticHtml())
-    return path
+    return write_file_atomic(path, marked_html(meshcat.StaticHtml()), field="html")
 
 
 def replay(meshcat: Meshcat, t, q, qdot, *, urdf_path=None, plane=None,

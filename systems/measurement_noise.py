@@ -49,8 +49,8 @@ class NoiseConfig:
         if int(self.angle_error_pulses) != self.angle_error_pulses or self.angle_error_pulses < 0:
             raise ValueError(f"noise.angle_error_pulses must be a whole number >= 0, got "
                              f"{self.angle_error_pulses!r}")
-        if int(self.seed) != self.seed or self.seed < 0:
-            raise ValueError(f"noise.seed must be a whole number >= 0, got {self.seed!r}")
+        if int(self.seed) != self.seed or not 0 <= self.seed < 2**63:
+            raise ValueError(f"noise.seed must be a whole number in [0, 2^63), got {self.seed!r}")
         return self
 
 

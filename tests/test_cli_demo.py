@@ -14,7 +14,7 @@ def test_demo_writes_a_meshcat_recording(tmp_path):
 def test_demo_rejects_nonpositive_duration(tmp_path):
     out = subprocess.run([sys.executable, "-m", "bounded_force.cli", "demo", "--duration", "-1",
                           "--html", str(tmp_path / "x.html")], capture_output=True, text=True)
-    assert out.returncode == 2 and "duration must be > 0" in out.stderr
+    assert out.returncode == 2 and "--duration: must be a number in (0, 60]" in out.stderr
 
 
 def test_coexists_with_an_unrelated_top_level_diagrams_package(tmp_path):

@@ -82,16 +82,29 @@ def test_conclusions_are_computed_from_the_logs():
     assert [v["holds"] for v in bad] == [False, False, False, True, True, True]
 
 
-def test_failed_reproduce_leaves_output_untouched(tmp_path):
+def _tree(folder):
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def test_failed_reproduce_leaves_earlier_results_untouched(tmp_path):
     out = tmp_path / "results"
-    out.mkdir()
-    (out / "marker.txt").write_text("previous results")
+    assert _cli("reproduce", "--out", str(out), "--t-final", "0.3", "--no-html").returncode == 0
+    before = _tree(out)
     bad = tmp_path / "bad.yaml"
     bad.write_text("t_final: 0.5\nref17:\n  K_Pf: [1.0, 1.0, 1.0]\n")  # x_r leaves the workspace
     proc = _cli("reproduce", "--out", str(out), "--scenario", str(bad), "--no-html")
     assert proc.returncode == 2 and "outside the workspace" in proc.stderr
-    assert sorted(p.name for p in out.iterdir()) == ["marker.txt"]
-    assert [p.name for p in tmp_path.iterdir() if "partial" in p.name] == []
+    assert _tree(out) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.yaml", "results"]
+
+
+def test_rerun_replaces_its_own_results(tmp_path):
+    out = tmp_path / "results"
+    assert _cli("reproduce", "--out", str(out), "--t-final", "0.3", "--no-html").returncode == 0
+    proc = _cli("reproduce", "--out", str(out), "--t-final", "0.4", "--no-html")
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads((out / "table2.json").read_text())["gsf"]["sim_s"] == pytest.approx(0.4)
+    assert oct(out.stat().st_mode & 0o777) != oct(0o700)  # the umask's mode, not mkdtemp's
 
 
 @pytest.mark.parametrize("yaml_text, message", [
