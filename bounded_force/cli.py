@@ -184,7 +184,7 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--scenario", help="base scenario YAML (default: the paper's)")
     rep.add_argument("--t-final", type=float, help="horizon in s (overrides the scenario's)")
     rep.add_argument("--seed", type=_whole_number(0, 2**63 - 1), help="seed of the noise runs")
-    rep.add_argument("--workers", type=_whole_number(1, 4096),
+    rep.add_argument("--workers", type=_whole_number(1, 2**31 - 1),
                      help="parallel processes (default and at most: one per core, at most 4)")
     rep.add_argument("--quiet", action="store_true", help="no progress output")
     rep.add_argument("--no-html", action="store_true", help="skip the Meshcat recordings")

@@ -5,6 +5,7 @@ The paper's experiment (SPEC.md 4) is the default and `diagrams/scenarios/paper.
 
 
 import dataclasses
+import re
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -277,6 +278,13 @@ class _UniqueKeyLoader(yaml.SafeLoader):
                 raise ValueError(f"duplicate key {short(key)} (line {key_node.start_mark.line + 1})")
             seen.add(key)
         return super().construct_mapping(node, deep=deep)
+
+
+# YAML 1.2 floats: PyYAML (YAML 1.1) reads 1e-9, without a dot, as a string.
+_UniqueKeyLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
+    list("-+0123456789"))
 
 
 def _parse_yaml(text: str):

@@ -1,0 +1,73 @@
+"""Hypothesis fuzzing of the scenario loader and `--set`: random structures, types and
+values at random paths. Every case ends in exit 0 with a valid run, or exit 2 with one
+line on stderr; never another code, a traceback or a hang."""
+
+import dataclasses
+import typing
+
+import yaml
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from bounded_force.cli import main
+from bounded_force.scenario import Scenario, _field_types
+
+
+def _paths(schema, prefix=""):
+    out = []
+    for name, kind in _field_types(schema).items():
+        path = f"{prefix}{name}"
+        out.append(path)
+        if _field_types(kind) and not typing.get_origin(kind):
+            out.extend(_paths(kind, path + "."))
+    return out
+
+
+PATHS = _paths(Scenario)
+scalars = st.one_of(
+    st.none(), st.booleans(), st.integers(-10**12, 10**12),
+    st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=12),
+    st.sampled_from(["gsf", "ref17", "white", "none", "clipped", "ideal", "runge_kutta3", "1e-9"]))
+values = st.recursive(scalars, lambda inner: st.one_of(
+    st.lists(inner, max_size=8), st.dictionaries(st.text(max_size=6), inner, max_size=3)), max_leaves=12)
+keys = st.one_of(st.sampled_from(PATHS), st.text(min_size=1, max_size=10).map(lambda t: t.replace("=", "")))
+
+
+def _exit_code(argv):
+    try:
+        return main(argv)
+    except SystemExit as stop:  # argparse
+        return stop.code
+
+
+def _check(capsys, code):
+    captured = capsys.readouterr()
+    assert code in (0, 2), (code, captured.err[-2000:])
+    assert "Traceback" not in captured.err
+    if code == 2:
+        assert len(captured.err.strip().splitlines()) == 1, captured.err[-2000:]
+
+
+FAST = ["--t-final", "0.03", "--quiet"]
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(st.lists(st.tuples(keys, values), min_size=1, max_size=3))
+def test_set_overrides_end_in_a_run_or_one_line(capsys, overrides):
+    argv = ["run", *FAST]
+    for key, value in overrides:
+        argv += ["--set", f"{key}={yaml.safe_dump(value, default_flow_style=True).strip()}"]
+    _check(capsys, _exit_code(argv))
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(st.one_of(values, st.dictionaries(keys, values, max_size=4)))
+def test_scenario_files_end_in_a_run_or_one_line(capsys, tmp_path_factory, document):
+    path = tmp_path_factory.mktemp("fuzz") / "s.yaml"
+    path.write_text(yaml.safe_dump(document))
+    _check(capsys, _exit_code(["run", "--scenario", str(path), *FAST]))
+
+
+def test_the_paths_cover_nested_fields():
+    assert "gsf.K_P" in PATHS and "simulator.accuracy" in PATHS and "budget.max_steps" in PATHS
+    assert len(PATHS) > len(dataclasses.fields(Scenario))
