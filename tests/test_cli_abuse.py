@@ -190,3 +190,28 @@ def test_results_folder_with_a_users_file_added_is_refused(sandbox):
     code, _, err, _, _ = _run_cli(sandbox, ["reproduce", "--t-final", "0.2", "--no-html", "--out", "res"])
     assert code == 2 and "holds 'my_notes.txt', which bounded-force did not write" in err
     assert _checksums(sandbox) == before
+
+
+def test_chunked_logs_equal_one_resampling_of_every_step(paper_gsf_run):
+    """run() folds the per-step logs chunk by chunk (bounded memory); the result equals
+    resampling all the kept steps at once, and the peaks equal those of every step."""
+    import numpy as np
+
+    from bounded_force.diagrams.closed_loop import resample
+
+    r = paper_gsf_run
+    t_raw, u_raw = r.raw["torque_commanded"]
+    np.testing.assert_array_equal(r.u, resample(r.t, t_raw, u_raw))
+    t_state, state = r.raw["state"]
+    np.testing.assert_array_equal(r.q, resample(r.t, t_state, state)[:, :3])
+    np.testing.assert_array_equal(r.indices["commanded_torque_linf"], np.abs(u_raw).max(axis=0))
+    np.testing.assert_array_equal(r.step_peaks["torque_commanded"]["ts"],
+                                  np.abs(u_raw[t_raw <= 1.0]).max(axis=0))
+
+
+def test_default_run_keeps_no_per_step_logs():
+    from bounded_force.diagrams.closed_loop import run
+    from bounded_force.scenario import load_scenario, with_overrides
+
+    r = run(scenario=with_overrides(load_scenario(), t_final=0.3))
+    assert r.raw == {} and r.u.shape == (301, 3)
