@@ -115,6 +115,54 @@ def _reproduce(args) -> int:
     return 0
 
 
+def study_from_args(args):
+    """The study file (or an empty study) with the command line's axes and overrides."""
+    from bounded_force.scenario import parse_override
+    from bounded_force.sweep import Study, load_study, parse_vary
+
+    study = load_study(args.study) if args.study else Study()
+    if args.scenario:
+        study.scenario = args.scenario
+    for text in args.set or ():
+        path, _, _ = text.partition("=")
+        tree = parse_override(text)
+        for key in path.strip().split("."):
+            tree = tree[key]
+        study.set[path.strip()] = tree
+    axes = {a.key: a for a in study.axes}
+    for text in args.vary or ():
+        axis = parse_vary(text)
+        axes[axis.key] = axis
+    study.axes = list(axes.values())
+    if args.samples is not None:
+        study.samples = args.samples
+    if args.sample_seed is not None:
+        study.seed = args.sample_seed
+    return study.validate()
+
+
+def _sweep(args) -> int:
+    from bounded_force.engine import check_scheduler
+    from bounded_force.output_paths import ResumableFolder
+    from bounded_force.sweep import sweep
+
+    study = study_from_args(args)
+    check_scheduler(args.scheduler)
+    ResumableFolder(args.out, command="sweep")  # checks the folder before any run
+    total = study.num_points()
+    with _progress_bar(args, total, "runs") as bar:
+        def progress(done, total, failed):
+            bar.set_postfix_str(f"{failed} failed", refresh=False)
+            bar.update(done - bar.n)
+        frame = sweep(study, out=args.out, workers=args.workers, scheduler=args.scheduler,
+                      progress=progress)
+    c = frame.attrs["counts"]
+    print(f"sweep: {c['runs_total']} runs, {c['runs_executed']} executed, {c['runs_skipped']} skipped "
+          f"(finished before), {c['runs_failed']} failed; wrote {args.out}/ (runs.parquet, "
+          f"summary.json, summary.md, figures)")
+    return 0
+
+
 def _whole_number(lo: int, hi: int):
     def parse(text: str) -> int:
         try:
@@ -192,6 +240,27 @@ def build_parser() -> argparse.ArgumentParser:
                         help="override any scenario field, e.g. gsf.K_P=[600,700,40] (repeatable)")
     rep.set_defaults(func=_reproduce)
 
+    sw = sub.add_parser("sweep", help="many runs over seeds and parameters, on Dask: runs.parquet, "
+                                      "summaries, figures; resumable")
+    sw.add_argument("--out", required=True, help="output folder (new, or one an earlier sweep wrote)")
+    sw.add_argument("--study", help="study YAML: base scenario, set, axes, samples, seed, figures")
+    sw.add_argument("--scenario", help="base scenario YAML (default: the paper's)")
+    sw.add_argument("--set", action="append", metavar="KEY=VALUE",
+                    help="override a scenario field in every run (repeatable)")
+    sw.add_argument("--vary", action="append", metavar="KEY=VALUES",
+                    help="an axis: KEY=[a, b, c], KEY=START:STOP (integers, STOP excluded), "
+                         "KEY=uniform:LOW:HIGH[:COUNT] or KEY=log:LOW:HIGH[:COUNT] (repeatable; axes make a grid)")
+    sw.add_argument("--samples", type=_whole_number(1, 100_000),
+                    help="draw this many random points instead of the grid")
+    sw.add_argument("--seed", dest="sample_seed", type=_whole_number(0, 2**63 - 1),
+                    help="seed of the random points (0)")
+    where = sw.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=_whole_number(1, 2**31 - 1),
+                       help="local worker processes (default and at most: one per core)")
+    where.add_argument("--scheduler", help="run on an existing Dask cluster, e.g. tcp://HOST:8786")
+    sw.add_argument("--quiet", action="store_true", help="no progress bar")
+    sw.set_defaults(func=_sweep)
+
     tuning = sub.add_parser("check-tuning", help="evaluate the paper's tuning conditions")
     tuning.add_argument("--scenario", help="scenario YAML whose gsf parameters to check")
     tuning.add_argument("--strict", action="store_true", help="exit 1 when a condition fails")
@@ -217,7 +286,8 @@ def main(argv=None) -> int:
         return 2
     except (KeyboardInterrupt, Interrupted) as err:
         signum = err.signum if isinstance(err, Interrupted) else signal.SIGINT
-        kept = f"{args.out} left as it was" if args.command == "reproduce" else "no file written"
+        kept = {"reproduce": f"{args.out} left as it was",
+                "sweep": f"finished runs kept in {args.out}; rerun to resume"}.get(args.command, "no file written")
         print(f"bounded-force {args.command}: interrupted; {kept}", file=sys.stderr)
         return 128 + signum
     finally:

@@ -149,26 +149,27 @@ def _read_manifest(folder: Path) -> dict | None:
 
 
 def _unlisted(folder: Path, manifest: dict) -> str | None:
-    """The first entry of `folder` that its manifest does not list, or None."""
+    """The first entry of `folder` that its manifest does not list, or None. Everything
+    below a folder named in the manifest's "owned_dirs" is the tool's."""
     listed = set(manifest.get("files", [])) | {MANIFEST}
+    owned = set(manifest.get("owned_dirs", []))
     dirs = {str(Path(f).parent) for f in listed} - {"."}
     dirs |= {str(p) for d in list(dirs) for p in Path(d).parents} - {"."}
     for root, subdirs, files in os.walk(folder):
         rel_root = Path(root).relative_to(folder)
+        if str(rel_root).split(os.sep)[0] in owned:
+            continue
         for name in subdirs + files:
             rel = str(rel_root / name) if str(rel_root) != "." else name
-            if rel not in listed and rel not in dirs:
+            if rel not in listed and rel not in dirs and rel not in owned:
                 return rel
     return None
 
 
-class OutputFolder:
-    """A results folder written whole or not at all. Use as a context manager:
+class _GuardedFolder:
+    """The checks and the lock shared by the two kinds of results folder."""
 
-        with OutputFolder(out, command="reproduce") as folder:
-            (folder.path / "table2.md").write_text(...)   # folder.path: the partial folder
-        # on success the partial folder replaces `out`; on any exception it is removed
-    """
+    owned_dirs: tuple = ()
 
     def __init__(self, out, *, command: str, field: str = "--out"):
         self.command, self.field = command, field
@@ -198,52 +199,14 @@ class OutputFolder:
                 raise OutputPathError(f"{field} {out}: holds {extra!r}, which {TOOL} did not write; "
                                       f"move it away or choose another folder")
 
-    # -- lock, partial folder, commit ---------------------------------------------------
-    def __enter__(self) -> "OutputFolder":
-        try:
-            self.out.parent.mkdir(parents=True, exist_ok=True)
-            self._lock()
-            self._remove_stale()
-            self._check_target()  # again, now that no one else can write it
-            self.path = Path(tempfile.mkdtemp(prefix=f".{self.out.name}.partial-", dir=self.out.parent))
-            os.chmod(self.path, umask_mode())
-            self._write_manifest(self.path, state="partial")
-        except OSError as err:
-            self._unlock()
-            raise OutputPathError(f"{self.field} {self.out}: cannot write here: "
-                                  f"{err.strerror or err}") from None
-        except BaseException:
-            self._unlock()
-            raise
-        return self
-
-    def __exit__(self, exc_type, exc, tb):
-        try:
-            if exc_type is None:
-                self._commit()
-            elif self.path is not None:
-                shutil.rmtree(self.path, ignore_errors=True)
-        finally:
-            self._unlock()
-        return False
-
     def _write_manifest(self, folder: Path, *, state: str) -> None:
         files = sorted(str(p.relative_to(folder)) for p in folder.rglob("*")
-                       if p.is_file() and p.name != MANIFEST)
+                       if p.is_file() and p.name != MANIFEST
+                       and p.relative_to(folder).parts[0] not in self.owned_dirs)
         manifest = {"tool": TOOL, "version": tool_version(), "command": self.command,
                     "state": state, "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-                    "files": files}
-        (folder / MANIFEST).write_text(json.dumps(manifest, indent=2) + "\n")
-
-    def _commit(self) -> None:
-        self._write_manifest(self.path, state="complete")
-        old = None
-        if self.out.exists():
-            old = self.out.parent / f".{self.out.name}.old-{os.getpid()}"
-            os.rename(self.out, old)
-        os.rename(self.path, self.out)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
+                    "files": files, "owned_dirs": list(self.owned_dirs)}
+        write_file_atomic(folder / MANIFEST, json.dumps(manifest, indent=2) + "\n", field=self.field)
 
     @property
     def _lock_path(self) -> Path:
@@ -281,6 +244,53 @@ class OutputFolder:
                 os.close(self._lock_fd)
                 self._lock_fd = None
 
+
+class OutputFolder(_GuardedFolder):
+    """A results folder written whole or not at all. Use as a context manager:
+
+        with OutputFolder(out, command="reproduce") as folder:
+            (folder.path / "table2.md").write_text(...)   # folder.path: the partial folder
+        # on success the partial folder replaces `out`; on any exception it is removed
+    """
+
+    def __enter__(self) -> "OutputFolder":
+        try:
+            self.out.parent.mkdir(parents=True, exist_ok=True)
+            self._lock()
+            self._remove_stale()
+            self._check_target()  # again, now that no one else can write it
+            self.path = Path(tempfile.mkdtemp(prefix=f".{self.out.name}.partial-", dir=self.out.parent))
+            os.chmod(self.path, umask_mode())
+            self._write_manifest(self.path, state="partial")
+        except OSError as err:
+            self._unlock()
+            raise OutputPathError(f"{self.field} {self.out}: cannot write here: "
+                                  f"{err.strerror or err}") from None
+        except BaseException:
+            self._unlock()
+            raise
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        try:
+            if exc_type is None:
+                self._commit()
+            elif self.path is not None:
+                shutil.rmtree(self.path, ignore_errors=True)
+        finally:
+            self._unlock()
+        return False
+
+    def _commit(self) -> None:
+        self._write_manifest(self.path, state="complete")
+        old = None
+        if self.out.exists():
+            old = self.out.parent / f".{self.out.name}.old-{os.getpid()}"
+            os.rename(self.out, old)
+        os.rename(self.path, self.out)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+
     def _remove_stale(self) -> None:
         """Partial and old folders of this target left by a killed run (we hold the lock,
         so no live run owns them); only ones that carry the tool's manifest."""
@@ -288,3 +298,38 @@ class OutputFolder:
             for stale in self.out.parent.glob(pattern):
                 if stale.is_dir() and not stale.is_symlink() and _read_manifest(stale) is not None:
                     shutil.rmtree(stale, ignore_errors=True)
+
+
+class ResumableFolder(_GuardedFolder):
+    """A results folder written in place, so that an interrupt keeps what was done and a
+    rerun resumes (sweeps). Files below `owned_dirs` are the tool's whether or not the
+    manifest lists them yet; the manifest is rewritten on exit, success or not."""
+
+    owned_dirs = ("rows", "scenarios")
+
+    def __enter__(self) -> "ResumableFolder":
+        try:
+            self.out.parent.mkdir(parents=True, exist_ok=True)
+            self._lock()
+            self._check_target()
+            if not self.out.exists():
+                self.out.mkdir(mode=umask_mode())
+            for name in self.owned_dirs:
+                (self.out / name).mkdir(exist_ok=True)
+            self._write_manifest(self.out, state="running")
+        except OSError as err:
+            self._unlock()
+            raise OutputPathError(f"{self.field} {self.out}: cannot write here: "
+                                  f"{err.strerror or err}") from None
+        except BaseException:
+            self._unlock()
+            raise
+        self.path = self.out
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        try:
+            self._write_manifest(self.out, state="complete" if exc_type is None else "interrupted")
+        finally:
+            self._unlock()
+        return False

@@ -1,0 +1,19 @@
+"""Loaded by Dask into each nanny and worker process of the embedded LocalCluster: the
+process dies with its parent (Linux PR_SET_PDEATHSIG), so a killed command leaves none
+behind."""
+
+import ctypes
+import signal
+
+PR_SET_PDEATHSIG = 1
+
+
+def die_with_parent() -> None:
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+    except (OSError, AttributeError):
+        pass
+
+
+def dask_setup(server) -> None:
+    die_with_parent()

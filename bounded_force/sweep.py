@@ -1,0 +1,472 @@
+"""`bounded-force sweep`: Monte Carlo and parameter sweeps of scenarios, on Dask.
+
+A study is a base scenario, overrides, axes (a grid, or N random points) and output
+options. Each point is one `run` of a full scenario; its row holds every index of
+`run --json`, vectors split into name_1 ... name_n. Rows are written as runs finish
+(rows/<run_id>.json), so an interrupt keeps them, and a rerun into the same folder skips
+every run that finished (run_id: a hash of the run's full scenario).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import itertools
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from bounded_force import engine
+from bounded_force.errors import SimulationStopped
+from bounded_force.output_paths import ResumableFolder, write_file_atomic
+from bounded_force.scenario import (MAX_LIST_LENGTH, Scenario, _field_types, _parse_yaml,
+                                    dump_scenario, load_scenario, read_scenario_text, short)
+
+MAX_RUNS = 100_000
+SCALES = ("uniform", "log")
+DEFAULT_FIGURE_INDICES = ["force_error_l2_ss", "force_error_l2_ts", "position_error_l2_ts",
+                          "commanded_torque_linf_2", "commanded_torque_linf_3", "peak_contact_force"]
+STATS = ("mean", "std", "min", "max", "q05", "q50", "q95")
+
+
+@dataclass
+class Axis:
+    """One varied scenario field: explicit `values`, an integer range [start, stop), or
+    a range [low, high] on a uniform or log scale (`count` points on a grid, or random
+    draws with the study's `samples`)."""
+
+    key: str = ""
+    values: list | None = None
+    start: int | None = None
+    stop: int | None = None
+    low: float | None = None
+    high: float | None = None
+    scale: str = "uniform"
+    count: int | None = None
+
+    @property
+    def is_seed(self) -> bool:
+        return self.key.split(".")[-1] == "seed"
+
+    def validate(self, where: str) -> "Axis":
+        if not isinstance(self.key, str) or not self.key:
+            raise ValueError(f"{where}.key: a scenario path such as noise.seed is required")
+        _check_path(self.key, where + ".key")
+        kinds = [self.values is not None, self.start is not None or self.stop is not None,
+                 self.low is not None or self.high is not None]
+        if sum(kinds) != 1:
+            raise ValueError(f"{where} ({self.key}): give exactly one of values, start/stop, low/high")
+        if self.values is not None:
+            if not isinstance(self.values, list) or not 1 <= len(self.values) <= MAX_RUNS:
+                raise ValueError(f"{where}.values: a list of 1 to {MAX_RUNS} values, got {short(self.values)}")
+        elif kinds[1]:
+            for name in ("start", "stop"):
+                v = getattr(self, name)
+                if isinstance(v, bool) or not isinstance(v, int):
+                    raise ValueError(f"{where}.{name}: must be a whole number, got {short(v)}")
+            if not 0 < self.stop - self.start <= MAX_RUNS:
+                raise ValueError(f"{where}: start:stop = {self.start}:{self.stop} must hold 1 to "
+                                 f"{MAX_RUNS} integers (stop excluded)")
+        else:
+            for name in ("low", "high"):
+                v = getattr(self, name)
+                if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                    raise ValueError(f"{where}.{name}: must be a finite number, got {short(v)}")
+            if not self.low < self.high:
+                raise ValueError(f"{where}: low ({self.low}) must be below high ({self.high})")
+            if self.scale not in SCALES:
+                raise ValueError(f"{where}.scale: must be one of {', '.join(SCALES)}, got {short(self.scale)}")
+            if self.scale == "log" and self.low <= 0:
+                raise ValueError(f"{where}: a log scale needs low > 0, got {self.low}")
+            if self.count is not None and (isinstance(self.count, bool) or not isinstance(self.count, int)
+                                           or not 1 <= self.count <= MAX_RUNS):
+                raise ValueError(f"{where}.count: a whole number in [1, {MAX_RUNS}], got {short(self.count)}")
+        return self
+
+    def grid(self) -> list:
+        if self.values is not None:
+            return list(self.values)
+        if self.start is not None:
+            return list(range(self.start, self.stop))
+        if self.count is None:
+            raise ValueError(f"axis {self.key}: a range needs count for a grid, or --samples N")
+        if self.scale == "log":
+            return np.geomspace(self.low, self.high, self.count).tolist()
+        return np.linspace(self.low, self.high, self.count).tolist()
+
+    def draw(self, rng: np.random.Generator):
+        if self.values is not None:
+            return self.values[int(rng.integers(len(self.values)))]
+        if self.start is not None:
+            return int(rng.integers(self.start, self.stop))
+        if self.scale == "log":
+            return float(np.exp(rng.uniform(np.log(self.low), np.log(self.high))))
+        return float(rng.uniform(self.low, self.high))
+
+
+@dataclass
+class Study:
+    """A sweep you can commit and rerun."""
+
+    scenario: str = ""  # base scenario file ("" = the paper's); relative to the study file
+    set: dict = field(default_factory=dict)  # scenario path -> value, applied to every run
+    axes: list = field(default_factory=list)  # of Axis
+    samples: int = 0  # > 0: this many random points instead of the grid
+    seed: int = 0  # seed of the random points
+    figures: list = field(default_factory=lambda: list(DEFAULT_FIGURE_INDICES))
+
+    def validate(self) -> "Study":
+        if not isinstance(self.set, dict) or len(self.set) > MAX_LIST_LENGTH:
+            raise ValueError(f"set: a mapping of at most {MAX_LIST_LENGTH} scenario paths to values")
+        for key in self.set:
+            _check_path(str(key), f"set.{key}")
+        if not isinstance(self.axes, list) or len(self.axes) > 16:
+            raise ValueError("axes: a list of at most 16 axes")
+        self.axes = [a.validate(f"axes[{i}]") for i, a in enumerate(self.axes)]
+        keys = [a.key for a in self.axes]
+        if len(set(keys)) != len(keys):
+            raise ValueError(f"axes: a key is varied twice: {keys}")
+        for name in ("samples", "seed"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= (MAX_RUNS if name == "samples" else 2**63 - 1):
+                raise ValueError(f"{name}: a whole number >= 0{' and <= %d' % MAX_RUNS if name == 'samples' else ''}, got {short(v)}")
+        if not isinstance(self.figures, list) or not all(isinstance(f, str) for f in self.figures):
+            raise ValueError(f"figures: a list of index names, got {short(self.figures)}")
+        n = self.num_points()
+        if n > MAX_RUNS:
+            raise ValueError(f"the study has {n} runs; at most {MAX_RUNS}")
+        return self
+
+    def num_points(self) -> int:
+        if self.samples:
+            return self.samples
+        return math.prod(len(a.grid()) for a in self.axes) if self.axes else 1
+
+    def points(self) -> list[dict]:
+        """Every run's axis values, path -> value, in a fixed order."""
+        if self.samples:
+            rng = np.random.default_rng(self.seed)
+            return [{a.key: a.draw(rng) for a in self.axes} for _ in range(self.samples)]
+        grids = [a.grid() for a in self.axes]
+        return [dict(zip([a.key for a in self.axes], combo)) for combo in itertools.product(*grids)]
+
+
+def _check_path(path: str, where: str) -> None:
+    schema = Scenario
+    for part in path.split("."):
+        fields = _field_types(schema)
+        if part not in fields:
+            raise ValueError(f"{where}: {path!r} is not a scenario path ({part!r} unknown; valid here: "
+                             f"{', '.join(fields)})")
+        schema = fields[part]
+
+
+def _axis_from(raw, where: str) -> Axis:
+    if not isinstance(raw, dict):
+        raise ValueError(f"{where}: an axis is a mapping (key, values | start/stop | low/high)")
+    names = {f.name for f in dataclasses.fields(Axis)}
+    for key in raw:
+        if key not in names:
+            raise ValueError(f"{where}.{key}: unknown key; valid keys here: {', '.join(sorted(names))}")
+    return Axis(**raw)
+
+
+def load_study(filename=None, *, data: str | None = None) -> Study:
+    """A study from YAML (keys checked, values validated, errors naming the field)."""
+    where = filename or "study"
+    text = read_scenario_text(filename) if filename is not None else data
+    try:
+        raw = _parse_yaml(text) or {}
+    except (yaml.YAMLError, ValueError) as err:
+        raise ValueError(f"{where}: not a valid study: {short(' '.join(str(err).split()), 200)}") from None
+    if not isinstance(raw, dict):
+        raise ValueError(f"{where}: a study is a mapping of keys")
+    names = {f.name for f in dataclasses.fields(Study)}
+    for key in raw:
+        if key not in names:
+            raise ValueError(f"{where}: {key}: unknown key; valid keys here: {', '.join(sorted(names))}")
+    try:
+        axes = raw.get("axes", [])
+        if not isinstance(axes, list):
+            raise ValueError("axes: must be a list")
+        raw["axes"] = [_axis_from(a, f"axes[{i}]") for i, a in enumerate(axes)]
+        study = Study(**raw)
+        if study.scenario and filename is not None and not Path(study.scenario).is_absolute():
+            study.scenario = str(Path(filename).parent / study.scenario)
+        return study.validate()
+    except (ValueError, TypeError) as err:
+        raise ValueError(f"{where}: {err}") from None
+
+
+def parse_vary(text: str) -> Axis:
+    """--vary KEY=VALUES: a YAML list, START:STOP (integers, STOP excluded), or
+    uniform:LOW:HIGH[:COUNT] / log:LOW:HIGH[:COUNT]."""
+    key, sep, spec = text.partition("=")
+    key, spec = key.strip(), spec.strip()
+    if not sep or not key or not spec:
+        raise ValueError(f"--vary {short(text)}: must look like KEY=[a, b] or KEY=START:STOP")
+    where = f"--vary {key}"
+    parts = spec.split(":")
+    if parts[0] in SCALES:
+        if len(parts) not in (3, 4):
+            raise ValueError(f"{where}: {parts[0]}:LOW:HIGH[:COUNT], got {short(spec)}")
+        try:
+            low, high = float(parts[1]), float(parts[2])
+            count = int(parts[3]) if len(parts) == 4 else None
+        except ValueError:
+            raise ValueError(f"{where}: {parts[0]}:LOW:HIGH[:COUNT] takes numbers, got {short(spec)}") from None
+        return Axis(key=key, low=low, high=high, scale=parts[0], count=count).validate(where)
+    if len(parts) == 2 and not spec.startswith("["):
+        try:
+            return Axis(key=key, start=int(parts[0]), stop=int(parts[1])).validate(where)
+        except ValueError as err:
+            if "invalid literal" in str(err):
+                raise ValueError(f"{where}: START:STOP takes whole numbers, got {short(spec)}") from None
+            raise
+    try:
+        values = _parse_yaml(spec)
+    except (yaml.YAMLError, ValueError):
+        raise ValueError(f"{where}: not valid YAML: {short(spec)}") from None
+    if not isinstance(values, list):
+        values = [values]
+    return Axis(key=key, values=values).validate(where)
+
+
+def _override(key: str, value) -> str:
+    return f"{key}={yaml.safe_dump(value, default_flow_style=True).strip().removesuffix('...').strip()}"
+
+
+def _run_id(text: str) -> str:
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def flatten_indices(indices: dict) -> dict:
+    """A run's indices as columns: vectors split into name_1 ... name_n (1-based)."""
+    row = {}
+    for name, value in indices.items():
+        if isinstance(value, (list, tuple)):
+            for i, v in enumerate(value, 1):
+                row[f"{name}_{i}"] = float(v)
+        else:
+            row[name] = math.nan if value is None else float(value)
+    return row
+
+
+def run_scenario_row(scenario_yaml: str) -> dict:
+    """Worker task: one run -> its row (status ok, or failed with the one-line message)."""
+    from bounded_force.diagrams.closed_loop import run
+
+    scenario = load_scenario(data=scenario_yaml)
+    start = time.perf_counter()
+    try:
+        result = run(scenario=scenario)
+    except SimulationStopped as err:
+        return {"status": "failed", "error": " ".join(str(err).split()),
+                "wall_s": time.perf_counter() - start}
+    row = {"status": "ok", "error": "", **flatten_indices(result.indices)}
+    row["wall_s"] = result.wall_s
+    return row
+
+
+@dataclass
+class Plan:
+    """The expanded study: one entry per run."""
+
+    run_ids: list
+    points: list  # path -> value
+    scenario_yaml: list  # None where the point is not a valid scenario
+    errors: list  # "" or the validation message
+
+
+def plan(study: Study) -> Plan:
+    base_file = study.scenario or None
+    common = [_override(k, v) for k, v in study.set.items()]
+    out = Plan([], [], [], [])
+    for point in study.points():
+        overrides = common + [_override(k, v) for k, v in point.items()]
+        try:
+            scenario = load_scenario(base_file, overrides=overrides)
+            text, error = dump_scenario(scenario), ""
+        except FileNotFoundError:
+            raise
+        except ValueError as err:
+            text, error = None, " ".join(str(err).split())
+        if text is None and base_file is not None and not Path(base_file).is_file():
+            raise ValueError(f"scenario: no such file: {base_file}")
+        out.run_ids.append(_run_id(text if text is not None else "\n".join(overrides)))
+        out.points.append(point)
+        out.scenario_yaml.append(text)
+        out.errors.append(error)
+    return out
+
+
+def sweep(study: Study, *, client=None, out: str | Path | None = None, workers: int | None = None,
+          scheduler: str | None = None, progress=None):
+    """Runs every point of `study` and returns one row per run (a pandas DataFrame).
+
+    With `out`, rows are written there as runs finish, and runs finished in an earlier
+    sweep into the same folder are skipped; the folder then also gets runs.parquet,
+    summary.json, summary.md and figures. progress(done, total, failed) after each run.
+    """
+    import pandas as pd
+
+    study.validate()
+    p = plan(study)
+    rows: dict[str, dict] = {}
+    folder = ResumableFolder(out, command="sweep") if out is not None else None
+    skipped = executed = 0
+
+    def base_row(i):
+        return {"run_id": p.run_ids[i], **p.points[i]}
+
+    def finish(i, row):
+        full = {**base_row(i), **row}
+        rows[p.run_ids[i]] = full
+        if folder is not None:
+            write_file_atomic(folder.path / "rows" / f"{p.run_ids[i]}.json",
+                              json.dumps(full, default=_json_default) + "\n")
+
+    with (folder if folder is not None else _nothing()):
+        todo = []
+        for i, run_id in enumerate(p.run_ids):
+            if run_id in rows:
+                continue  # the same scenario twice in one study
+            previous = _read_row(folder, run_id) if folder is not None else None
+            if previous is not None:
+                rows[run_id] = {**previous, **base_row(i)}
+                skipped += 1
+            elif p.scenario_yaml[i] is None:
+                finish(i, {"status": "failed", "error": p.errors[i]})
+                executed += 1
+            else:
+                if folder is not None:
+                    write_file_atomic(folder.path / "scenarios" / f"{run_id}.yaml", p.scenario_yaml[i])
+                todo.append(i)
+                rows[run_id] = None  # placeholder: keeps the order, marks it queued
+        total = len(p.run_ids)
+        failed = sum(1 for r in rows.values() if r and r["status"] == "failed")
+        done = total - len(todo)
+        if progress:
+            progress(done, total, failed)
+        if todo:
+            with engine.open_client(client=client, workers=workers, tasks=len(todo),
+                                    scheduler=scheduler) as c:
+                for k, row in engine.map_unordered(c, run_scenario_row, [p.scenario_yaml[i] for i in todo]):
+                    finish(todo[k], row)
+                    executed += 1
+                    done += 1
+                    failed += row["status"] == "failed"
+                    if progress:
+                        progress(done, total, failed)
+        ordered = [rows[run_id] for run_id in dict.fromkeys(p.run_ids)]
+        frame = pd.DataFrame(ordered)
+        frame.attrs["counts"] = {"runs_total": len(ordered), "runs_executed": executed,
+                                 "runs_skipped": skipped,
+                                 "runs_failed": int((frame["status"] == "failed").sum())}
+        if folder is not None:
+            write_outputs(frame, study, folder.path)
+    return frame
+
+
+class _nothing:
+    def __enter__(self):
+        return None
+
+    def __exit__(self, *exc):
+        return False
+
+
+def _json_default(value):
+    if isinstance(value, (np.integer,)):
+        return int(value)
+    if isinstance(value, (np.floating,)):
+        return float(value)
+    raise TypeError(f"not JSON: {type(value).__name__}")
+
+
+def _read_row(folder, run_id: str) -> dict | None:
+    path = folder.path / "rows" / f"{run_id}.json"
+    try:
+        row = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    return row if isinstance(row, dict) and row.get("status") in ("ok", "failed") else None
+
+
+# -- summaries and figures -------------------------------------------------------------
+
+def index_columns(frame) -> list[str]:
+    skip = {"run_id", "status", "error"}
+    return [c for c in frame.columns if c not in skip and "." not in c
+            and frame[c].dtype.kind in "fi"]
+
+
+def group_axes(study: Study) -> list[str]:
+    return [a.key for a in study.axes if not a.is_seed]
+
+
+def summarize(frame, study: Study) -> dict:
+    counts = dict(frame.attrs.get("counts", {}))
+    ok = frame[frame["status"] == "ok"]
+    keys = group_axes(study)
+    groups = []
+    grouped = ok.groupby(keys, dropna=False, sort=True) if keys else [((), ok)]
+    for values, group in grouped:
+        values = values if isinstance(values, tuple) else (values,)
+        stats = {}
+        for column in index_columns(group):
+            v = group[column].to_numpy(dtype=float)
+            v = v[np.isfinite(v)]
+            if v.size == 0:
+                continue
+            q05, q50, q95 = np.quantile(v, [0.05, 0.5, 0.95])
+            stats[column] = {"mean": float(v.mean()), "std": float(v.std(ddof=1)) if v.size > 1 else 0.0,
+                             "min": float(v.min()), "max": float(v.max()),
+                             "q05": float(q05), "q50": float(q50), "q95": float(q95)}
+        groups.append({"axes": {k: _plain(v) for k, v in zip(keys, values)}, "count": int(len(group)),
+                       "indices": stats})
+    return {**counts, "group_by": keys, "groups": groups}
+
+
+def _plain(value):
+    if isinstance(value, (np.integer,)):
+        return int(value)
+    if isinstance(value, (np.floating,)):
+        return float(value)
+    return value
+
+
+def summary_markdown(summary: dict, study: Study) -> str:
+    lines = ["# Sweep summary", "",
+             f"runs: {summary['runs_total']} in all, {summary['runs_executed']} executed, "
+             f"{summary['runs_skipped']} skipped (finished before), {summary['runs_failed']} failed", ""]
+    names = [n for n in study.figures]
+    head = "| " + " | ".join(summary["group_by"] + ["runs"] + [f"{n} mean ± std [min, max]" for n in names]) + " |"
+    lines += [head, "|" + "---|" * (len(summary["group_by"]) + 1 + len(names))]
+    for g in summary["groups"]:
+        cells = [str(g["axes"][k]) for k in summary["group_by"]] + [str(g["count"])]
+        for n in names:
+            s = g["indices"].get(n)
+            cells.append("-" if s is None else f"{s['mean']:.4g} ± {s['std']:.2g} [{s['min']:.4g}, {s['max']:.4g}]")
+        lines.append("| " + " | ".join(cells) + " |")
+    lines.append("")
+    return "\n".join(lines)
+
+
+def write_outputs(frame, study: Study, out: Path) -> list[Path]:
+    import io
+
+    buffer = io.BytesIO()
+    frame.to_parquet(buffer, index=False)
+    write_file_atomic(out / "runs.parquet", buffer.getvalue())
+    summary = summarize(frame, study)
+    write_file_atomic(out / "summary.json", json.dumps(summary, indent=2, default=_json_default) + "\n")
+    write_file_atomic(out / "summary.md", summary_markdown(summary, study))
+    from bounded_force.sweep_figures import write_sweep_figures
+
+    return write_sweep_figures(frame, study, out)

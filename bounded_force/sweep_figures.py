@@ -1,0 +1,111 @@
+"""A sweep's figures: each index against a numeric axis (median, 5-95 % band, one line
+per controller), and over seeds its distribution with the paper's value and T drawn."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from bounded_force.metrics import PAPER_TABLE2  # noqa: E402
+from bounded_force.output_paths import write_file_atomic  # noqa: E402
+from bounded_force.scenario import load_scenario  # noqa: E402
+
+
+def _paper_value(index: str, run_key: str):
+    paper = PAPER_TABLE2.get(run_key, {})
+    if index in paper:
+        return paper[index]
+    if index.startswith("commanded_torque_linf_"):
+        return paper.get("commanded_torque_linf", [None] * 3)[int(index[-1]) - 1]
+    return None
+
+
+def _limit(index: str, torque_limits):
+    if "torque_linf_" in index:
+        return torque_limits[int(index[-1]) - 1]
+    return None
+
+
+def _save(fig, path: Path) -> Path:
+    import io
+
+    buffer = io.BytesIO()
+    fig.savefig(buffer, dpi=100, format="png")
+    plt.close(fig)
+    return write_file_atomic(path, buffer.getvalue())
+
+
+def _groups(frame, base_controller):
+    if "controller" in frame.columns:
+        return [(c, frame[frame["controller"] == c]) for c in sorted(frame["controller"].dropna().unique())]
+    return [(base_controller, frame)]
+
+
+def write_sweep_figures(frame, study, out: Path) -> list[Path]:
+    base = load_scenario(study.scenario or None)
+    noise_kind = study.set.get("noise.kind", base.noise.kind)
+    ok = frame[frame["status"] == "ok"]
+    indices = [i for i in study.figures if i in ok.columns]
+    written = []
+    if ok.empty or not indices:
+        return written
+    numeric = [a.key for a in study.axes if not a.is_seed and a.key != "controller"
+               and np.issubdtype(ok[a.key].dtype, np.number)]
+    for axis in numeric:
+        fig, axes = plt.subplots(len(indices), 1, figsize=(7, 2.2 * len(indices) + 0.6), sharex=True)
+        axes = np.atleast_1d(axes)
+        for controller, group in _groups(ok, base.controller):
+            stats = group.groupby(axis)
+            x = np.array(sorted(group[axis].unique()), dtype=float)
+            for ax, index in zip(axes, indices):
+                median = stats[index].median().reindex(x).to_numpy()
+                low = stats[index].quantile(0.05).reindex(x).to_numpy()
+                high = stats[index].quantile(0.95).reindex(x).to_numpy()
+                line, = ax.plot(x, median, marker="o", ms=3, label=f"{controller} (median)")
+                ax.fill_between(x, low, high, color=line.get_color(), alpha=0.2,
+                                label=f"{controller} (5-95 %)")
+        for ax, index in zip(axes, indices):
+            limit = _limit(index, base.torque_limits)
+            if limit is not None:
+                ax.axhline(limit, color="k", ls="--", lw=1, label="limit T")
+            ax.set_ylabel(index, fontsize=8)
+            ax.grid(alpha=0.3)
+            if axis.endswith("stiffness") or (x.min() > 0 and x.max() / x.min() > 20):
+                ax.set_xscale("log")
+            ax.legend(fontsize=7, loc="best")
+        axes[-1].set_xlabel(axis)
+        fig.suptitle(f"indices against {axis}")
+        fig.tight_layout()
+        written.append(_save(fig, out / f"vs_{axis.replace('.', '_')}.png"))
+    if any(a.is_seed for a in study.axes):
+        groups = _groups(ok, base.controller)
+        fig, axes = plt.subplots(len(indices), len(groups), squeeze=False,
+                                 figsize=(4.2 * len(groups) + 1, 1.6 * len(indices) + 0.8))
+        rng = np.random.default_rng(0)  # jitter of the strip plot only
+        for col, (controller, group) in enumerate(groups):
+            run_key = controller + ("_noise" if noise_kind != "none" else "")
+            for row, index in enumerate(indices):
+                ax = axes[row, col]
+                values = group[index].to_numpy(dtype=float)
+                ax.plot(values, rng.uniform(-0.3, 0.3, len(values)), "o", ms=3, alpha=0.7,
+                        label=f"{len(values)} runs")
+                ax.axvline(np.median(values), color="tab:blue", lw=1, label="median")
+                paper = _paper_value(index, run_key)
+                if paper is not None:
+                    ax.axvline(paper, ls=":", lw=1.5, color="k", label=f"paper ({run_key})")
+                limit = _limit(index, base.torque_limits)
+                if limit is not None:
+                    ax.axvline(limit, color="r", ls="--", lw=1, label="limit T")
+                ax.set_yticks([])
+                ax.set_xlabel(index, fontsize=8)
+                ax.legend(fontsize=6, loc="best")
+            axes[0, col].set_title(controller)
+        fig.suptitle("distribution over seeds")
+        fig.tight_layout()
+        written.append(_save(fig, out / "over_seeds.png"))
+    return written
