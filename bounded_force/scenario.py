@@ -180,7 +180,9 @@ class Scenario:
                 f"t_final / log_period = {self.t_final:g} / {self.log_period:g} s logs {log_samples:.3g} "
                 f"samples, over budget.max_log_samples = {b.max_log_samples}; lengthen log_period, "
                 f"shorten t_final or raise it with --set budget.max_log_samples=N")
-        periods = {"noise.sample_period": self.noise.sample_period if self.noise.kind != "none" else 0,
+        noisy = self.noise.kind != "none"
+        periods = {"noise.sample_period": self.noise.sample_period if noisy else 0,
+                   "noise.force_sample_period": self.noise.force_sample_period if noisy else 0,
                    "gsf.sample_period": self.gsf.sample_period if self.controller == "gsf" else 0}
         for name, period in periods.items():
             if period > 0 and self.t_final / period > b.max_discrete_samples:

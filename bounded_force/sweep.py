@@ -412,8 +412,10 @@ def group_axes(study: Study) -> list[str]:
 
 def summarize(frame, study: Study) -> dict:
     counts = dict(frame.attrs.get("counts", {}))
-    ok = frame[frame["status"] == "ok"]
+    ok = frame[frame["status"] == "ok"].copy()
     keys = group_axes(study)
+    for key in keys:  # list values (a vector field varied whole) group by their text
+        ok[key] = ok[key].map(lambda v: json.dumps(np.asarray(v).tolist()) if isinstance(v, (list, np.ndarray)) else v)
     groups = []
     grouped = ok.groupby(keys, dropna=False, sort=True) if keys else [((), ok)]
     for values, group in grouped:

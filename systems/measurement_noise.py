@@ -20,6 +20,7 @@ import numpy as np
 from pydrake.systems.framework import LeafSystem
 
 NOISE_KINDS = ("none", "white")
+FORCE_DISTRIBUTIONS = ("gaussian", "uniform")
 
 
 @dataclass
@@ -34,11 +35,18 @@ class NoiseConfig:
     derivative_time_constant: float = 0.0025  # s, tau of the dirty derivative (= one sample)
     force_relative_std: float = 0.015  # 1.5 % of the reading, per axis
     force_std_floor: float = 0.0  # N, absolute floor of the force noise std
+    # SPEC.md 5 leaves both open. "gaussian": std = force_relative_std |f|; "uniform":
+    # within +-force_relative_std |f| (the same floor applies to the bound).
+    force_distribution: str = "gaussian"
+    force_sample_period: float = 0.0025  # s; the encoders' is sample_period
 
     def validate(self) -> "NoiseConfig":
         if self.kind not in NOISE_KINDS:
             raise ValueError(f"noise.kind must be one of {', '.join(NOISE_KINDS)}; got {self.kind!r}")
-        for name in ("sample_period", "encoder_pulse", "derivative_time_constant"):
+        if self.force_distribution not in FORCE_DISTRIBUTIONS:
+            raise ValueError(f"noise.force_distribution must be one of {', '.join(FORCE_DISTRIBUTIONS)}; "
+                             f"got {self.force_distribution!r}")
+        for name in ("sample_period", "force_sample_period", "encoder_pulse", "derivative_time_constant"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"noise.{name} must be > 0, got {v!r}")
@@ -70,22 +78,41 @@ class MeasurementNoise(LeafSystem):
         # [q sampled (3), v dirty derivative (3), f sampled (3)]
         self._xd = self.DeclareDiscreteState(9)
         self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
+        self._T_f = c.force_sample_period
+        self._together = self._T_f == self._T
         self.DeclarePeriodicDiscreteUpdateEvent(self._T, 0.0, self._sample)
+        if not self._together:
+            self.DeclarePeriodicDiscreteUpdateEvent(self._T_f, 0.0, self._sample_force)
         self.DeclareVectorOutputPort("state_measured", 6, self._output_state, {self.xd_ticket()})
         self.DeclareVectorOutputPort("force_measured", 3, self._output_force, {self.xd_ticket()})
 
-    def _measure(self, context):
-        """Sampled angles and force at this instant, with sample k's noise."""
+    def _measure_angles(self, context, rng):
         c = self.config
-        k = int(round(context.get_time() / self._T))
-        rng = np.random.default_rng([c.seed, k])
         q = self._state_in.Eval(context)[:3]
         pulses = np.round(q / self._pulse)
         if c.angle_error_pulses:
             pulses += rng.integers(-c.angle_error_pulses, c.angle_error_pulses + 1, 3)
+        return pulses * self._pulse
+
+    def _measure_force(self, context, rng):
+        c = self.config
         f = self._force_in.Eval(context)
-        std = np.maximum(c.force_relative_std * np.abs(f), c.force_std_floor)
-        return pulses * self._pulse, f + std * rng.standard_normal(3)
+        scale = np.maximum(c.force_relative_std * np.abs(f), c.force_std_floor)
+        if c.force_distribution == "uniform":
+            return f + scale * rng.uniform(-1.0, 1.0, 3)
+        return f + scale * rng.standard_normal(3)
+
+    def _measure(self, context):
+        """Sampled angles and force at this instant, with sample k's noise (one stream
+        per instant; the force has its own, (seed, k, 1), when sampled at its own rate)."""
+        seed = self.config.seed
+        k = int(round(context.get_time() / self._T))
+        rng = np.random.default_rng([seed, k])
+        q = self._measure_angles(context, rng)
+        if self._together:
+            return q, self._measure_force(context, rng)
+        k_f = int(round(context.get_time() / self._T_f))
+        return q, self._measure_force(context, np.random.default_rng([seed, k_f, 1]))
 
     def _initialize(self, context, discrete_state):
         q, f = self._measure(context)
@@ -93,9 +120,22 @@ class MeasurementNoise(LeafSystem):
 
     def _sample(self, context, discrete_state):
         previous = context.get_discrete_state(self._xd).value()
-        q, f = self._measure(context)
+        k = int(round(context.get_time() / self._T))
+        rng = np.random.default_rng([self.config.seed, k])
+        q = self._measure_angles(context, rng)
         v = self._a * previous[3:6] + self._b * (q - previous[0:3])  # dirty derivative
-        discrete_state.get_mutable_vector(self._xd).SetFromVector(np.concatenate([q, v, f]))
+        state = discrete_state.get_mutable_vector(self._xd)
+        state.SetAtIndex(0, q[0]), state.SetAtIndex(1, q[1]), state.SetAtIndex(2, q[2])
+        state.SetAtIndex(3, v[0]), state.SetAtIndex(4, v[1]), state.SetAtIndex(5, v[2])
+        if self._together:
+            f = self._measure_force(context, rng)
+            state.SetAtIndex(6, f[0]), state.SetAtIndex(7, f[1]), state.SetAtIndex(8, f[2])
+
+    def _sample_force(self, context, discrete_state):
+        k = int(round(context.get_time() / self._T_f))
+        f = self._measure_force(context, np.random.default_rng([self.config.seed, k, 1]))
+        state = discrete_state.get_mutable_vector(self._xd)
+        state.SetAtIndex(6, f[0]), state.SetAtIndex(7, f[1]), state.SetAtIndex(8, f[2])
 
     def _output_state(self, context, output):
         output.SetFromVector(context.get_discrete_state(self._xd).value()[:6])

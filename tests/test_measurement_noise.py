@@ -131,7 +131,40 @@ def test_same_seed_identical_logs_different_seed_different_logs():
     (dict(derivative_time_constant=0.0), "derivative_time_constant"),
     (dict(kind="pink"), "none, white"),
     (dict(angle_error_pulses=-1), "angle_error_pulses"),
+    (dict(force_distribution="cauchy"), "gaussian, uniform"),
+    (dict(force_sample_period=0.0), "force_sample_period"),
 ])
 def test_bad_noise_config_raises(change, field):
     with pytest.raises(ValueError, match=field):
         NoiseConfig(**change).validate()
+
+
+def test_uniform_force_noise_stays_within_1p5_percent_and_has_its_std():
+    cfg = NoiseConfig(kind="white", seed=5, force_distribution="uniform")
+    force = np.array([0.0, 5.0, -8.66])
+    _, f_log, _ = _simulate(cfg, 1e4 * cfg.sample_period - 1e-9, force=force)
+    f = f_log.data().T
+    bound = 0.015 * np.abs(force)
+    assert np.all(np.abs(f - force) <= bound + 1e-15)
+    assert np.all(np.abs(f - force)[:, 1:].max(axis=0) > 0.98 * bound[1:])  # fills the band
+    np.testing.assert_allclose(f.std(axis=0)[1:], bound[1:] / np.sqrt(3), rtol=0.05)  # U(-b, b)
+
+
+def test_force_sampled_at_its_own_period_and_angles_at_theirs():
+    cfg = NoiseConfig(kind="white", seed=3, force_sample_period=0.0005)
+    state, force, _ = _simulate(cfg, 0.1, slope=(0.5, 0.5, 0.5), log_period=0.0001)
+    t = state.sample_times()
+    for log, period in ((state, 0.0025), (force, 0.0005)):
+        changed = np.flatnonzero(np.any(np.diff(log.data(), axis=1) != 0, axis=0)) + 1
+        assert len(changed) >= 0.9 * 0.1 / period
+        # a change shows at the first log sample at or after a multiple of the period
+        after = np.mod(t[changed] + 1e-9, period)
+        assert np.all(after < 0.0001 + 2e-9), after.max()
+
+
+def test_default_sampling_keeps_the_earlier_noise_stream():
+    # force_sample_period == sample_period draws angles and force from one stream per
+    # sample, as before the force got its own period: seed 0 stays the shipped run.
+    a = _simulate(NoiseConfig(kind="white", seed=9), 0.05)[1].data()
+    b = _simulate(NoiseConfig(kind="white", seed=9, force_sample_period=0.0025), 0.05)[1].data()
+    np.testing.assert_array_equal(a, b)

@@ -1,0 +1,162 @@
+"""Sweeps on a real Dask LocalCluster with 2 worker processes: rows equal `run`,
+resume, interrupts, failed runs, studies and the CLI."""
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from bounded_force.scenario import dump_scenario, load_scenario
+from bounded_force.sweep import Axis, Study, flatten_indices, load_study, parse_vary, sweep
+
+
+@pytest.fixture(scope="module")
+def client():
+    from bounded_force.engine import open_client
+
+    with open_client(workers=2, tasks=2) as c:
+        assert len(c.scheduler_info()["workers"]) == min(2, __import__("os").cpu_count())
+        yield c
+
+
+def _cli(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "bounded_force.cli", *args], capture_output=True,
+                          text=True, cwd=cwd, timeout=300)
+
+
+SEEDS = Study(set={"t_final": 0.6, "noise.kind": "white"}, axes=[Axis(key="noise.seed", start=0, stop=3)])
+
+
+def test_a_row_equals_run_bit_for_bit(client, tmp_path):
+    from bounded_force.diagrams.closed_loop import run
+
+    frame = sweep(SEEDS, client=client, out=tmp_path / "sw")
+    assert list(frame["noise.seed"]) == [0, 1, 2] and set(frame["status"]) == {"ok"}
+    scenario = load_scenario(overrides=["t_final=0.6", "noise.kind=white", "noise.seed=1"])
+    expected = flatten_indices(run(scenario=scenario).indices)
+    row = frame[frame["noise.seed"] == 1].iloc[0]
+    for name, value in expected.items():
+        if name == "wall_s":
+            continue
+        assert row[name] == value or (np.isnan(value) and np.isnan(row[name])), name
+    # the same from the Parquet file, and the run's exact scenario beside it
+    stored = pd.read_parquet(tmp_path / "sw" / "runs.parquet")
+    assert stored[stored["noise.seed"] == 1].iloc[0]["force_error_l2_ts"] == expected["force_error_l2_ts"]
+    assert dump_scenario(load_scenario(tmp_path / "sw" / "scenarios" / f"{row['run_id']}.yaml")) == dump_scenario(scenario)
+    # a vector index split 1-based
+    assert row["commanded_torque_linf_3"] == expected["commanded_torque_linf_3"]
+
+
+def test_rerun_skips_finished_runs_and_extends(client, tmp_path):
+    out = tmp_path / "sw"
+    first = sweep(SEEDS, client=client, out=out)
+    assert first.attrs["counts"] == {"runs_total": 3, "runs_executed": 3, "runs_skipped": 0, "runs_failed": 0}
+    again = sweep(SEEDS, client=client, out=out)
+    assert again.attrs["counts"]["runs_executed"] == 0 and again.attrs["counts"]["runs_skipped"] == 3
+    more = Study(set=SEEDS.set, axes=[Axis(key="noise.seed", start=0, stop=5)])
+    extended = sweep(more, client=client, out=out)
+    assert extended.attrs["counts"]["runs_skipped"] == 3 and extended.attrs["counts"]["runs_executed"] == 2
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["runs_total"] == 5 and summary["groups"][0]["count"] == 5
+    values = extended["force_error_l2_ts"]
+    stats = summary["groups"][0]["indices"]["force_error_l2_ts"]
+    assert stats["mean"] == pytest.approx(values.mean()) and stats["max"] == values.max()
+    assert stats["std"] == pytest.approx(values.std(ddof=1))
+
+
+def test_failed_runs_become_rows_and_the_sweep_goes_on(client, tmp_path):
+    study = Study(set={"t_final": 0.3, "controller": "ref17"},
+                  axes=[Axis(key="ref17.K_Pf", values=[[1e-3, 1e-3, 1e-3], [1.0, 1.0, 1.0]]),
+                        Axis(key="x_d", values=[[0.307, 0.658, -0.335], [5.0, 5.0, 5.0]])])
+    frame = sweep(study, client=client, out=tmp_path / "sw")
+    assert frame.attrs["counts"]["runs_total"] == 4 and frame.attrs["counts"]["runs_failed"] == 3
+    ok = frame[frame["status"] == "ok"]
+    assert len(ok) == 1 and ok.iloc[0]["ref17.K_Pf"] == [1e-3, 1e-3, 1e-3]
+    errors = list(frame.loc[frame["status"] == "failed", "error"])
+    assert any("Ref. [17] reference at t = 0.0000 s" in e and "outside the workspace" in e for e in errors)
+    assert sum("x_d: IK target" in e for e in errors) == 2
+    assert all("\n" not in e for e in errors)
+
+
+def test_random_points_are_seeded_and_in_range():
+    study = Study(axes=[Axis(key="plane.stiffness", low=500, high=20000, scale="log"),
+                        Axis(key="noise.seed", start=0, stop=100)], samples=50, seed=7)
+    a, b = study.points(), Study(**{**study.__dict__}).points()
+    assert a == b and len(a) == 50
+    k = np.array([p["plane.stiffness"] for p in a])
+    assert k.min() >= 500 and k.max() <= 20000
+    assert np.mean(k < np.sqrt(500 * 20000)) == pytest.approx(0.5, abs=0.2)  # log-uniform median
+
+
+@pytest.mark.parametrize("text, message", [
+    ("noise.seed", "must look like KEY="),
+    ("noise.sead=0:3", "not a scenario path"),
+    ("noise.seed=3:1", "must hold 1 to"),
+    ("plane.stiffness=log:-1:10:3", "log scale needs low > 0"),
+    ("bogus.key=log:1:10", "not a scenario path"),
+])
+def test_vary_errors_name_the_axis(text, message):
+    with pytest.raises(ValueError, match=message):
+        parse_vary(text)
+
+
+def test_vary_forms():
+    assert parse_vary("noise.seed=0:3").grid() == [0, 1, 2]
+    assert parse_vary("controller=[gsf, ref17]").grid() == ["gsf", "ref17"]
+    np.testing.assert_allclose(parse_vary("plane.stiffness=log:500:20000:3").grid(), [500, 3162.2776601683795, 20000])
+
+
+def test_shipped_studies_load():
+    studies = sorted(Path(__file__).resolve().parent.parent.joinpath("studies").glob("*.yaml"))
+    assert len(studies) >= 3
+    for path in studies:
+        study = load_study(path)
+        assert study.num_points() >= 20, path
+
+
+def test_cli_sweep_and_its_errors(tmp_path):
+    proc = _cli("sweep", "--out", str(tmp_path / "sw"), "--set", "t_final=0.3", "--vary",
+                "controller=[gsf,ref17]", "--workers", "2", "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    assert "2 runs, 2 executed" in proc.stdout
+    for args, message in [(["--vary", "noise.seed=a:b"], "START:STOP takes whole numbers"),
+                          (["--vary", "nosuch=[1]"], "not a scenario path"),
+                          (["--scheduler", "tcp://a b"], "--scheduler must be an address"),
+                          (["--study", str(tmp_path / "none.yaml")], "not found")]:
+        bad = _cli("sweep", "--out", str(tmp_path / "x"), *args)
+        assert bad.returncode == 2 and message in bad.stderr and len(bad.stderr.strip().splitlines()) == 1, bad.stderr
+    user = tmp_path / "mine"
+    user.mkdir()
+    refused = _cli("sweep", "--out", str(user), "--vary", "noise.seed=0:2")
+    assert refused.returncode == 2 and "did not write" in refused.stderr and list(user.iterdir()) == []
+
+
+def test_interrupted_sweep_keeps_its_finished_rows(tmp_path):
+    out = tmp_path / "sw"
+    args = [sys.executable, "-m", "bounded_force.cli", "sweep", "--out", str(out), "--set", "t_final=1.0",
+            "--vary", "noise.seed=0:400", "--set", "noise.kind=white", "--workers", "2", "--quiet"]
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while len(list((out / "rows").glob("*.json"))) < 4:
+        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+        time.sleep(0.1)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 143, err
+    assert err.strip().splitlines()[-1].endswith(f"finished runs kept in {out}; rerun to resume")
+    kept = len(list((out / "rows").glob("*.json")))
+    assert 4 <= kept < 400
+    # the rerun resumes: with a shorter axis it skips every kept row it covers
+    n = min(kept, 6)
+    rerun = _cli("sweep", "--out", str(out), "--set", "t_final=1.0", "--set", "noise.kind=white",
+                 "--vary", f"noise.seed=0:{n}", "--quiet")
+    assert rerun.returncode == 0, rerun.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["runs_total"] == n and summary["runs_skipped"] + summary["runs_executed"] == n
+    assert summary["runs_skipped"] >= 1
