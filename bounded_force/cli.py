@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import signal
 import sys
 
@@ -104,13 +105,13 @@ def _reproduce(args) -> int:
     from bounded_force.reproduce import reproduce
 
     scenario = scenario_from_args(args)
-    with _progress_bar(args, 4, "runs") as bar:
-        def progress(line):
-            bar.update(1)
-            if not args.quiet:
+    with _progress_bar(args, 2 + 2 * args.seeds, "runs") as bar:
+        def progress(done, total, line):
+            bar.update(done - bar.n)
+            if line and not args.quiet:
                 bar.write(line, file=sys.stdout)
-        result = reproduce(scenario=scenario, out=args.out, html=not args.no_html,
-                           workers=args.workers, progress=progress)
+        result = reproduce(scenario=scenario, out=args.out, html=not args.no_html, workers=args.workers,
+                           seeds=args.seeds, scheduler=args.scheduler, progress=progress)
     print(result["summary"])
     return 0
 
@@ -232,8 +233,12 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--scenario", help="base scenario YAML (default: the paper's)")
     rep.add_argument("--t-final", type=float, help="horizon in s (overrides the scenario's)")
     rep.add_argument("--seed", type=_whole_number(0, 2**63 - 1), help="seed of the noise runs")
-    rep.add_argument("--workers", type=_whole_number(1, 2**31 - 1),
-                     help="parallel processes (default and at most: one per core, at most 4)")
+    rep.add_argument("--seeds", type=_whole_number(1, 1000), default=20,
+                     help="noise seeds of each white-noise column, from --seed on (20)")
+    where = rep.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=_whole_number(1, 2**31 - 1),
+                       help="local worker processes (default and at most: one per core)")
+    where.add_argument("--scheduler", help="run on an existing Dask cluster, e.g. tcp://HOST:8786")
     rep.add_argument("--quiet", action="store_true", help="no progress output")
     rep.add_argument("--no-html", action="store_true", help="skip the Meshcat recordings")
     rep.add_argument("--set", action="append", metavar="KEY=VALUE",
@@ -289,6 +294,10 @@ def main(argv=None) -> int:
         kept = {"reproduce": f"{args.out} left as it was",
                 "sweep": f"finished runs kept in {args.out}; rerun to resume"}.get(args.command, "no file written")
         print(f"bounded-force {args.command}: interrupted; {kept}", file=sys.stderr)
+        if argv is None:  # the program itself: skip atexit hooks of half-started libraries (Dask)
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(128 + signum)
         return 128 + signum
     finally:
         signal.signal(signal.SIGTERM, previous)

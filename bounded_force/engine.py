@@ -59,6 +59,10 @@ def open_client(*, workers: int | None = None, tasks: int = 1, scheduler: str | 
             yield remote
         return
     n = local_workers(workers, tasks)
+    # multiprocessing's resource tracker (a child process) warns about the workers'
+    # semaphores when an interrupted command exits at once; they are freed all the same.
+    quiet = "ignore:resource_tracker:UserWarning"
+    os.environ["PYTHONWARNINGS"] = ",".join(filter(None, [os.environ.get("PYTHONWARNINGS"), quiet]))
     with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
                       dashboard_address=None, worker_dashboard_address=None,
                       preload=["bounded_force.dask_preload"], silence_logs=logging.CRITICAL) as cluster:

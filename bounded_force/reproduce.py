@@ -1,172 +1,342 @@
-"""`bounded-force reproduce`: the paper's four runs, Table 2, Figures 2-9, Meshcat HTML."""
+"""`bounded-force reproduce`: the paper's four runs, Table 2, Figures 2-9, Meshcat HTML,
+and its white-noise columns and conclusions over many noise seeds, on the Dask engine."""
 
 from __future__ import annotations
 
 import dataclasses
 import json
-import os
 import time
 from pathlib import Path
 
 import numpy as np
 
+from bounded_force import engine
 from bounded_force.metrics import INDEX_LABELS, PAPER_TABLE2
-from bounded_force.output_paths import OutputFolder
-from bounded_force.processes import map_in_processes
-from bounded_force.scenario import Scenario, dump_scenario
+from bounded_force.output_paths import OutputFolder, write_file_atomic
+from bounded_force.scenario import Scenario, dump_scenario, load_scenario
+from bounded_force.systems.gsf_controller import true_parameters
+from bounded_force.tuning import eq38_sides
 
 RUNS = ("gsf", "gsf_noise", "ref17", "ref17_noise")
 TITLES = {"gsf": "GSF adaptive", "gsf_noise": "GSF adaptive (WN)", "ref17": "Ref. [17]",
           "ref17_noise": "Ref. [17] (WN)"}
+DEFAULT_SEEDS = 20
+MAX_SEEDS = 1000
+FINAL_WINDOW_S = 0.5  # "the force error goes to zero": |mean f_e - f_d| over the last 0.5 s
+FORCE_TOLERANCE_N = 0.1
+THETA_TOLERANCE = 0.05  # "estimates converge": every non-zero component within 5 %
 
 
-def run_variant(base: Scenario, key: str) -> Scenario:
+def run_variant(base: Scenario, key: str, seed: int | None = None) -> Scenario:
     controller, noisy = key.split("_")[0], key.endswith("_noise")
-    noise = dataclasses.replace(base.noise, kind="white" if noisy else "none")
+    noise = dataclasses.replace(base.noise, kind="white" if noisy else "none",
+                                seed=base.noise.seed if seed is None else seed)
     return dataclasses.replace(base, controller=controller, noise=noise).validate()
 
 
-def _one_run(scenario_yaml: str, html: str | None):
-    """Worker: one run, with its Meshcat recording. Returns picklable results."""
+def run_extras(result) -> dict:
+    """What the conclusions need from one run, as plain numbers."""
+    s = result.scenario
+    peaks = result.step_peaks["torque_commanded"]
+    extras = {"u_peak": peaks["run"].tolist(), "u_peak_ts": peaks["ts"].tolist()}
+    t, f_e, f_d = result.t, result.f_e, np.asarray(s.f_d)
+    if t[-1] > 1.0:
+        last = t >= t[-1] - FINAL_WINDOW_S
+        extras["final_force_error"] = float(np.linalg.norm(f_e[last].mean(axis=0) - f_d))
+        # steady oscillation: std of the normal force over the second half of [1, t_f]
+        f_n = f_e @ -np.asarray(s.plane.build().normal)
+        late = t >= (1.0 + t[-1]) / 2
+        extras["steady_force_std"] = float(f_n[late].std())
+    if result.theta_hat is not None:
+        theta = true_parameters(s.plane.build())
+        nonzero = np.abs(theta) > 0
+        rel = np.abs(result.theta_hat[-1][nonzero] - theta[nonzero]) / np.abs(theta[nonzero])
+        extras["theta_rel_error"] = dict(zip([int(i) + 1 for i in np.flatnonzero(nonzero)], rel.tolist()))
+    return extras
+
+
+def _one_run(job):
+    """Worker: one run; its logs and Meshcat recording (HTML text) when asked."""
     from bounded_force.diagrams.closed_loop import run
     from bounded_force.figures import result_logs
-    from bounded_force.scenario import load_scenario
 
+    key, seed, scenario_yaml, with_logs, html = job
     scenario = load_scenario(data=scenario_yaml)
     meshcat = None
     if html:
         from pydrake.geometry import Meshcat
 
         meshcat = Meshcat()
-    result = run(scenario=scenario, meshcat=meshcat, html=html)
-    return {"indices": result.indices, "logs": result_logs(result),
-            "derivative_evaluations": result.num_derivative_evaluations}
-
-
-def conclusions(indices: dict, logs: dict, torque_limits) -> list[dict]:
-    """SPEC.md 7's conclusions, each decided from the runs' logs and indices."""
-    T = np.asarray(torque_limits)
-    out = []
-
-    def add(statement, holds, evidence):
-        out.append({"statement": statement, "holds": bool(holds), "evidence": evidence})
-
-    for key in ("gsf", "gsf_noise"):
-        if key in logs:
-            peak = np.asarray(logs[key]["u_peak"])
-            add(f"{TITLES[key]}: commanded torques stay inside T at all times",
-                np.all(peak < T), f"max |u| = {np.round(peak, 2).tolist()} N m vs T = {T.tolist()}")
-    for key in ("ref17", "ref17_noise"):
-        if key in logs:
-            peak = np.asarray(logs[key]["u_peak_ts"])
-            add(f"{TITLES[key]}: exceeds T2 and T3 in the transient",
-                peak[1] > T[1] and peak[2] > T[2],
-                f"max |u| over [0, 1] s = {np.round(peak, 2).tolist()} N m")
-    for key in RUNS:
-        if key in logs and logs[key]["t"][-1] > 1.0:
-            t, fe = logs[key]["t"], logs[key]["f_e"]
-            window = t >= t[-1] - 0.5
-            err = np.linalg.norm(fe[window].mean(axis=0) - logs[key]["f_d"])
-            add(f"{TITLES[key]}: the force error goes to zero", err < 0.1,
-                f"|mean f_e - f_d| over the last 0.5 s = {err:.4f} N (< 0.1 N)")
-    for suffix in ("", "_noise"):
-        g, r = indices.get("gsf" + suffix), indices.get("ref17" + suffix)
-        if not (g and r):
-            continue
-        label = " (white noise)" if suffix else " (noise-free)"
-        if g["force_error_l2_ss"] is not None:
-            add("GSF has the smaller steady-state force error" + label,
-                g["force_error_l2_ss"] < r["force_error_l2_ss"],
-                f"{g['force_error_l2_ss']:.4f} N vs {r['force_error_l2_ss']:.4f} N")
-        add("Ref. [17] has the smaller transient position error" + label,
-            r["position_error_l2_ts"] < g["position_error_l2_ts"],
-            f"{r['position_error_l2_ts']:.4f} m vs {g['position_error_l2_ts']:.4f} m")
+    result = run(scenario=scenario, meshcat=meshcat)
+    out = {"key": key, "seed": seed, "indices": result.indices, "extras": run_extras(result),
+           "derivative_evaluations": result.num_derivative_evaluations}
+    if with_logs:
+        out["logs"] = result_logs(result)
+    if meshcat is not None:
+        out["html"] = meshcat.StaticHtml()
     return out
 
 
+def sensor_noise_std(scenario: Scenario) -> float:
+    """The force sensor's noise std at the reading |f_d| (per axis, SPEC.md 5)."""
+    n = scenario.noise
+    scale = max(n.force_relative_std * float(np.linalg.norm(scenario.f_d)), n.force_std_floor)
+    return scale / np.sqrt(3.0) if n.force_distribution == "uniform" else scale
+
+
+def _verdict(statement, results, test, evidence) -> dict:
+    """results: list of (seed, value); test(value) -> bool; evidence(results, held) -> str."""
+    held = [bool(test(v)) for _, v in results]
+    n, k = len(held), sum(held)
+    if n == 1:
+        label = "holds" if k else "does NOT hold"
+    elif k == n:
+        label = f"holds in all {n} seeds"
+    else:
+        label = f"fails in {n - k} of {n} seeds"
+    return {"statement": statement, "holds": k == n, "n_holds": k, "n": n, "label": label,
+            "evidence": evidence(results, held)}
+
+
+def _seed_text(seed) -> str:
+    return "" if seed is None else f" (seed {seed})"
+
+
+def conclusions(runs: dict, scenario: Scenario) -> list[dict]:
+    """SPEC.md 7's conclusions and two more, each decided over every run of its column.
+
+    runs: key -> list of {"seed", "indices", "extras"} (one entry noise-free, N with noise).
+    """
+    T = np.asarray(scenario.torque_limits, dtype=float)
+    out = []
+    lhs, rhs = eq38_sides(scenario.gsf, T)
+    certificate = ", ".join(f"joint {i + 1} {'holds' if lhs < rhs[i] else 'fails'} "
+                            f"({lhs:.4g} {'<' if lhs < rhs[i] else '>='} {rhs[i]:.4g})" for i in range(3))
+
+    def entries(key, name):
+        return [(r["seed"], r["extras"].get(name)) for r in runs.get(key, [])]
+
+    for key in ("gsf", "gsf_noise"):
+        if key not in runs:
+            continue
+        values = [(s, np.asarray(v)) for s, v in entries(key, "u_peak")]
+
+        def inside_evidence(values, held):
+            worst = max(values, key=lambda sv: float(np.max(sv[1] - T)))
+            j = int(np.argmax(worst[1] - T))
+            return (f"worst max|u{j + 1}| = {worst[1][j]:.2f} N m{_seed_text(worst[0])} vs T{j + 1} = "
+                    f"{T[j]:g}; max |u| = {np.round(worst[1], 2).tolist()}; Eq. (38) certificate: {certificate}")
+        out.append(_verdict(f"{TITLES[key]}: commanded torques stay inside T at all times", values,
+                            lambda u: np.all(u < T), inside_evidence))
+    for key in ("ref17", "ref17_noise"):
+        if key not in runs:
+            continue
+        values = [(s, np.asarray(v)) for s, v in entries(key, "u_peak_ts")]
+
+        def exceed_evidence(values, held):
+            least = min(values, key=lambda sv: min(sv[1][1] - T[1], sv[1][2] - T[2]))
+            return (f"least max |u| over [0, 1] s = {np.round(least[1], 2).tolist()} N m"
+                    f"{_seed_text(least[0])} vs T = {T.tolist()}")
+        out.append(_verdict(f"{TITLES[key]}: exceeds T2 and T3 in the transient", values,
+                            lambda u: u[1] > T[1] and u[2] > T[2], exceed_evidence))
+    for key in RUNS:
+        values = [(s, v) for s, v in entries(key, "final_force_error") if v is not None]
+        if not values:
+            continue
+
+        def zero_evidence(values, held):
+            worst = max(values, key=lambda sv: sv[1])
+            return (f"worst |mean f_e - f_d| over the last {FINAL_WINDOW_S} s = {worst[1]:.4f} N"
+                    f"{_seed_text(worst[0])} (< {FORCE_TOLERANCE_N} N)")
+        out.append(_verdict(f"{TITLES[key]}: the force error goes to zero", values,
+                            lambda e: e < FORCE_TOLERANCE_N, zero_evidence))
+    for suffix, label in (("", " (noise-free)"), ("_noise", " (white noise)")):
+        g = {r["seed"]: r["indices"] for r in runs.get("gsf" + suffix, [])}
+        r17 = {r["seed"]: r["indices"] for r in runs.get("ref17" + suffix, [])}
+        seeds = [s for s in g if s in r17]
+        if not seeds:
+            continue
+        for index, smaller, name, unit in (("force_error_l2_ss", "gsf", "steady-state force error", "N"),
+                                           ("position_error_l2_ts", "ref17", "transient position error", "m")):
+            pairs = [(s, (g[s][index], r17[s][index])) for s in seeds if g[s][index] is not None]
+            if not pairs:
+                continue
+            who = "GSF" if smaller == "gsf" else "Ref. [17]"
+
+            def pair_test(v, smaller=smaller):
+                return v[0] < v[1] if smaller == "gsf" else v[1] < v[0]
+
+            def pair_evidence(values, held, unit=unit):
+                gv, rv = np.array([v[0] for _, v in values]), np.array([v[1] for _, v in values])
+                if len(values) == 1:
+                    return f"{gv[0]:.4f} {unit} (GSF) vs {rv[0]:.4f} {unit} (Ref. [17])"
+                return (f"GSF {gv.mean():.4f} ± {gv.std(ddof=1):.4f} {unit} vs Ref. [17] "
+                        f"{rv.mean():.4f} ± {rv.std(ddof=1):.4f} {unit} (mean ± std, same seeds)")
+            out.append(_verdict(f"{who} has the smaller {name}{label}", pairs, pair_test, pair_evidence))
+    for key in ("gsf", "gsf_noise"):
+        values = [(s, v) for s, v in entries(key, "theta_rel_error") if v]
+        if not values:
+            continue
+
+        def theta_evidence(values, held):
+            worst = max(values, key=lambda sv: max(sv[1].values()))
+            component, err = max(worst[1].items(), key=lambda kv: kv[1])
+            return (f"worst: theta_hat{component} off by {100 * err:.1f} %{_seed_text(worst[0])} at t_f; "
+                    f"per component {{{', '.join(f'{c}: {100 * e:.1f} %' for c, e in worst[1].items())}}}")
+        out.append(_verdict(f"{TITLES[key]}: the adaptive estimates converge to the true theta (every "
+                            f"non-zero component within {100 * THETA_TOLERANCE:g} % at t_f)", values,
+                            lambda e: max(e.values()) <= THETA_TOLERANCE, theta_evidence))
+    level = sensor_noise_std(scenario)
+    for key in ("gsf_noise", "ref17_noise"):
+        values = [(s, v) for s, v in entries(key, "steady_force_std") if v is not None]
+        if not values:
+            continue
+
+        def oscillation_evidence(values, held):
+            worst = max(values, key=lambda sv: sv[1])
+            return (f"worst std of the normal force over the second half of [1, t_f] = {worst[1]:.3f} N"
+                    f"{_seed_text(worst[0])} vs the sensor noise std {level:.3f} N")
+        out.append(_verdict(f"{TITLES[key]}: noise affects only the transient (the steady-state force "
+                            f"oscillation is no larger than the sensor noise)", values,
+                            lambda v: v <= level, oscillation_evidence))
+    return out
+
+
+def over_seeds(entries: list) -> dict:
+    """{"n", "seeds", "indices": {name: {"mean", "std", "min", "max", "worst_seed"}}}; a
+    vector index gets a list per statistic; worst_seed is the seed of the max."""
+    seeds = np.asarray([e["seed"] for e in entries])
+    stats = {}
+    for name, first in entries[0]["indices"].items():
+        if first is None or any(e["indices"].get(name) is None for e in entries):
+            continue
+        v = np.asarray([e["indices"][name] for e in entries], dtype=float)
+        stat = {"mean": v.mean(axis=0), "std": v.std(axis=0, ddof=1 if len(v) > 1 else 0),
+                "min": v.min(axis=0), "max": v.max(axis=0), "worst_seed": seeds[np.argmax(v, axis=0)]}
+        stats[name] = {k: val.tolist() for k, val in stat.items()}
+    return {"n": len(entries), "seeds": seeds.tolist(), "indices": stats}
+
+
 def _fmt(v, digits):
-    return "-" if v is None else f"{v:.{digits}f}"
+    return "n/p" if v is None else f"{v:.{digits}f}"
 
 
-def table2_markdown(indices: dict, verdicts: list[dict]) -> str:
+def _spread(stat, i, digits) -> str:
+    pick = (lambda k: stat[k][i]) if i is not None else (lambda k: stat[k])
+    return (f"{pick('mean'):.{digits}f} ± {pick('std'):.{digits}f} "
+            f"(worst {pick('max'):.{digits}f}, seed {pick('worst_seed')})")
+
+
+def table2_markdown(indices: dict, verdicts: list[dict], seeds: dict | None = None) -> str:
+    """Table 2 beside the paper's; for the white-noise columns the shipped seed and, over
+    all seeds, mean ± std and the worst seed."""
     keys = [k for k in RUNS if k in indices]
-    head = "| index | " + " | ".join(f"{TITLES[k]} paper | {TITLES[k]} ours" for k in keys) + " |"
+    seeds = seeds or {}
+    head = ["index"]
+    for k in keys:
+        head += [f"{TITLES[k]} paper", f"{TITLES[k]} ours" + (f" (seed {indices[k]['seed']})" if k in seeds else "")]
+        if k in seeds:
+            head.append(f"{TITLES[k]} ours over {seeds[k]['n']} seeds")
     lines = ["# Table 2: published vs this project", "",
-             "Noise-free and white-noise (WN) runs of the paper's scenario (SPEC.md 4). "
-             "Torques are the commanded u; the applied torque tau is listed below.", "",
-             head, "|" + "---|" * (1 + 2 * len(keys))]
-    digits = {"position": 3, "force": 3}
+             "Noise-free and white-noise (WN) runs of the paper's scenario (SPEC.md 4). Torques are "
+             "peaks over every integrator step; commanded u and applied tau (the plant's own account). "
+             "White-noise columns: the shipped seed, and mean ± std over all seeds with the worst "
+             "(largest) value and its seed. \"n/p\": not published by the paper; \"never\": the "
+             "signal never settled in the 2 % band.", "",
+             "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+
+    def row(label, key, digits, i=None, paper=True):
+        cells = [label]
+        for k in keys:
+            p = PAPER_TABLE2[k].get(key) if paper else None
+            p = p[i] if (p is not None and i is not None) else p
+            v = indices[k].get(key)
+            v = v[i] if (v is not None and i is not None) else v
+            never = "never" if key == "force_settling_time" else "-"
+            cells += [_fmt(p, 3 if i is None else 2), never if v is None else f"{v:.{digits}f}"]
+            if k in seeds:
+                stat = seeds[k]["indices"].get(key)
+                cells.append("-" if stat is None else _spread(stat, i, digits))
+        lines.append("| " + " | ".join(cells) + " |")
+
     for key, label in INDEX_LABELS.items():
-        d = digits[key.split("_")[0]]
-        cells = [f"{PAPER_TABLE2[k][key]:.{d}f} | {_fmt(indices[k][key], d + 1)}" for k in keys]
-        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+        row(label, key, 4)
     for i in range(3):
-        cells = [f"{PAPER_TABLE2[k]['commanded_torque_linf'][i]:.2f} | "
-                 f"{indices[k]['commanded_torque_linf'][i]:.2f}" for k in keys]
-        lines.append(f"| commanded torque {i + 1} Linf (N m) | " + " | ".join(cells) + " |")
-    extra = [("applied torque {} Linf (N m)", "applied_torque_linf", 2),
-             ("peak contact force (N)", "peak_contact_force", 3),
-             ("final normal force (N)", "final_normal_force", 4),
-             ("time to first contact (s)", "time_to_first_contact", 3),
-             ("force settling time, 2 % band (s)", "force_settling_time", 3)]
-    for label, key, d in extra:
-        if key == "applied_torque_linf":
-            for i in range(3):
-                cells = [f"- | {indices[k][key][i]:.2f}" for k in keys]
-                lines.append(f"| {label.format(i + 1)} | " + " | ".join(cells) + " |")
-        else:
-            cells = [f"- | {_fmt(indices[k][key], d)}" for k in keys]
-            lines.append(f"| {label} | " + " | ".join(cells) + " |")
+        row(f"commanded torque {i + 1} Linf (N m)", "commanded_torque_linf", 2, i)
+    for i in range(3):
+        row(f"applied torque {i + 1} Linf (N m)", "applied_torque_linf", 2, i, paper=False)
+    for label, key, d in (("peak contact force (N)", "peak_contact_force", 3),
+                          ("final normal force (N)", "final_normal_force", 4),
+                          ("time to first contact (s)", "time_to_first_contact", 3),
+                          ("force settling time, 2 % band (s)", "force_settling_time", 3)):
+        row(label, key, d, paper=False)
     lines += ["", "## The paper's conclusions in our runs", ""]
     for v in verdicts:
-        lines.append(f"- [{'holds' if v['holds'] else 'does NOT hold'}] {v['statement']}: {v['evidence']}")
+        lines.append(f"- [{v['label']}] {v['statement']}: {v['evidence']}")
     lines.append("")
     return "\n".join(lines)
 
 
-def check_workers(workers: int | None, runs: int) -> int:
-    """The worker count: at most one per CPU and per run; 0 or less is refused."""
-    cpus = os.cpu_count() or 1
-    if workers is None:
-        return max(1, min(cpus, runs))
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise ValueError(f"--workers must be a whole number >= 1, got {workers!r}")
-    return min(workers, cpus, runs)
+def check_seeds(seeds: int) -> int:
+    if isinstance(seeds, bool) or not isinstance(seeds, int) or not 1 <= seeds <= MAX_SEEDS:
+        raise ValueError(f"--seeds must be a whole number in [1, {MAX_SEEDS}], got {seeds!r}")
+    return seeds
 
 
 def reproduce(*, scenario: Scenario, out: str | Path = "results", html: bool = True,
-              workers: int | None = None, progress=print) -> dict:
-    """Runs the four runs (in parallel processes) and writes everything into `out`.
-    progress(line) is called once per finished run; the returned "summary" is the
-    conclusions and what was written, as text.
+              workers: int | None = None, seeds: int = DEFAULT_SEEDS, scheduler: str | None = None,
+              client=None, progress=None) -> dict:
+    """The four runs of Table 2, the white-noise runs over `seeds` noise seeds (the
+    scenario's noise.seed and the next seeds - 1), on the Dask engine; writes `out`.
 
     `out` is checked before any run (see output_paths.OutputFolder): a new folder, or
     one this tool wrote. Everything is written to a partial folder beside it and moved
     into place at the end, so a failed or interrupted run leaves `out` as it was.
+    progress(done, total, line) after each run (line: a report of the four main runs, or
+    None). Returns the indices, conclusions and a text summary.
     """
     scenario.validate()
-    scenarios = {key: run_variant(scenario, key) for key in RUNS}
-    workers = check_workers(workers, len(RUNS))
+    seeds = check_seeds(seeds)
+    engine.check_scheduler(scheduler)
+    base_seed = scenario.noise.seed
+    seed_list = [base_seed + i for i in range(seeds)]
+    jobs = []
+    for key in RUNS:
+        for seed in (seed_list if key.endswith("_noise") else [None]):
+            main = seed in (None, base_seed)
+            jobs.append((key, seed, dump_scenario(run_variant(scenario, key, seed)), main, html and main))
     start = time.perf_counter()
     with OutputFolder(out, command="reproduce") as folder:
         tmp = folder.path
-        jobs = [(dump_scenario(scenarios[k]), str(tmp / f"{k}.html") if html else None) for k in RUNS]
-        results = {}
-        for n, (key, r) in enumerate(map_in_processes(_one_run_job, list(zip(RUNS, jobs)), workers), 1):
-            results[key] = r
-            i = r["indices"]
-            progress(f"[{n}/{len(RUNS)}] {key:12s} {i['sim_s']:.2f} s simulated, "
-                     f"{i['wall_s']:.2f} s in AdvanceTo (real-time factor {i['sim_s'] / i['wall_s']:.2f}), "
-                     f"{r['derivative_evaluations']} derivative evaluations; "
-                     f"final normal force {i['final_normal_force']:.3f} N")
-        indices = {k: results[k]["indices"] for k in RUNS}
-        logs = {k: {**results[k]["logs"], "f_d": np.asarray(scenarios[k].f_d)} for k in RUNS}
-        verdicts = conclusions(indices, logs, scenario.torque_limits)
+        results = []
+        with engine.open_client(client=client, workers=workers, tasks=len(jobs), scheduler=scheduler) as c:
+            for n, (_, r) in enumerate(engine.map_unordered(c, _one_run, jobs), 1):
+                results.append(r)
+                line = None
+                if "logs" in r:
+                    i = r["indices"]
+                    n_main = sum("logs" in x for x in results)
+                    line = (f"[{n_main}/{len(RUNS)}] {r['key']:12s} {i['sim_s']:.2f} s simulated, {i['wall_s']:.2f} s in AdvanceTo "
+                            f"(real-time factor {i['sim_s'] / i['wall_s']:.2f}), {r['derivative_evaluations']} "
+                            f"derivative evaluations; final normal force {i['final_normal_force']:.3f} N")
+                if progress:
+                    progress(n, len(jobs), line)
+        main = {r["key"]: r for r in results if "logs" in r}
+        by_key = {k: sorted((r for r in results if r["key"] == k), key=lambda r: r["seed"] or 0) for k in RUNS}
+        indices = {k: dict(main[k]["indices"]) for k in RUNS}
+        spread = {k: over_seeds(by_key[k]) for k in RUNS if k.endswith("_noise")}
+        for k, stat in spread.items():
+            indices[k]["seed"] = base_seed
+            indices[k]["over_seeds"] = stat
+        verdicts = conclusions(by_key, scenario)
+        logs = {k: {**main[k]["logs"], "f_d": np.asarray(scenario.f_d)} for k in RUNS}
         for key in RUNS:
-            (tmp / f"scenario_{key}.yaml").write_text(dump_scenario(scenarios[key]))
+            (tmp / f"scenario_{key}.yaml").write_text(dump_scenario(run_variant(scenario, key)))
+            if "html" in main[key]:
+                write_file_atomic(tmp / f"{key}.html", main[key]["html"])
         (tmp / "table2.json").write_text(json.dumps(indices, indent=2) + "\n")
         (tmp / "conclusions.json").write_text(json.dumps(verdicts, indent=2) + "\n")
-        (tmp / "table2.md").write_text(table2_markdown(indices, verdicts))
+        (tmp / "table2.md").write_text(table2_markdown(indices, verdicts, spread))
         from bounded_force.figures import write_figures
 
         figures = write_figures(logs, tmp, x_d=scenario.x_d, f_d=scenario.f_d,
@@ -174,15 +344,10 @@ def reproduce(*, scenario: Scenario, out: str | Path = "results", html: bool = T
     out = folder.out
     wall = time.perf_counter() - start
     n_hold = sum(v["holds"] for v in verdicts)
-    summary = ["", f"The paper's conclusions in our runs ({n_hold} of {len(verdicts)} hold):"]
-    summary += [f"  [{'holds' if v['holds'] else 'does NOT hold'}] {v['statement']}: {v['evidence']}"
-                for v in verdicts]
+    summary = ["", f"The paper's conclusions in our runs ({n_hold} of {len(verdicts)} hold in every run; "
+                   f"white noise over {seeds} seeds):"]
+    summary += [f"  [{v['label']}] {v['statement']}: {v['evidence']}" for v in verdicts]
     summary.append(f"wrote {out}/ (table2.md, table2.json, conclusions.json, scenarios, {len(figures)} "
-                   f"figures{', 4 Meshcat recordings' if html else ''}) in {wall:.1f} s")
+                   f"figures{', 4 Meshcat recordings' if html else ''}; {len(jobs)} runs) in {wall:.1f} s")
     return {"indices": indices, "conclusions": verdicts, "out": out, "wall_s": wall,
             "summary": "\n".join(summary)}
-
-
-def _one_run_job(item):
-    key, (scenario_yaml, html) = item
-    return key, _one_run(scenario_yaml, html)

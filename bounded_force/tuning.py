@@ -154,11 +154,7 @@ def check_tuning(params: GsfParams | None = None, *, q0=arm_model.Q0, x_d=(0.307
     constants = {**constants, "B_J": B_J}
     report.constants = constants
 
-    # Eq. (38): sqrt(sum_j (M_Pj + M_Fj + M_Dj + M_a(p+j) M_ej)^2) < (T_i - B_gi) / B_Ji (39)
-    per_axis = (np.asarray(p.M_P) + np.asarray(p.M_F) + np.asarray(p.M_D)
-                + M_a[4:] * np.asarray(p.M_e))
-    lhs = float(np.sqrt(np.sum(per_axis ** 2)))
-    per_joint = (T - B_g) / np.asarray(B_J)
+    lhs, per_joint = eq38_sides(p, T)
     for i in range(3):
         report.checks.append(Check(f"Eq. (38) at joint {i + 1}", lhs < per_joint[i], lhs, per_joint[i],
                                    f"((T_{i + 1} - B_g{i + 1}) / B_J{i + 1} = {per_joint[i]:.4g})"))
@@ -173,6 +169,16 @@ def check_tuning(params: GsfParams | None = None, *, q0=arm_model.Q0, x_d=(0.307
                                    p.epsilon < min(eps1, eps2), p.epsilon, min(eps1, eps2),
                                    f"(eps1 = {eps1:.4g} (24), eps2 = {eps2:.4g} (28))"))
     return report
+
+
+def eq38_sides(p: GsfParams, torque_limits):
+    """Eq. (38): sqrt(sum_j (M_Pj + M_Fj + M_Dj + M_a(p+j) M_ej)^2) < (T_i - B_gi^Ma) / B_Ji,
+    the certificate that |u_i| < T_i for any measurement. Returns (lhs, rhs per joint)."""
+    M_a = np.asarray(p.M_a, dtype=float)
+    per_axis = np.asarray(p.M_P) + np.asarray(p.M_F) + np.asarray(p.M_D) + M_a[4:] * np.asarray(p.M_e)
+    lhs = float(np.sqrt(np.sum(per_axis ** 2)))
+    B_g = np.array([[0, 0, 0, 0], [1, 1, 1, 1], [0, 0, 1, 1]], dtype=float) @ M_a[:4]  # (11)
+    return lhs, (np.asarray(torque_limits, dtype=float) - B_g) / np.asarray(global_jacobian_bound())
 
 
 def epsilon_bounds(p: GsfParams, plane: arm_model.Plane, c: dict):

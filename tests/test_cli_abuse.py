@@ -64,10 +64,18 @@ def _run_cli(work: Path, args, timeout=WALL_LIMIT_S):
 
 
 def _children(pid: int) -> list[int]:
+    """Child processes, less multiprocessing's resource tracker."""
     try:
-        return [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+        tasks = list(Path(f"/proc/{pid}/task").iterdir())  # a child belongs to the thread that forked it
+        kids = [int(c) for t in tasks for c in (t / "children").read_text().split()]
     except OSError:
         return []
+    def tracker(k):
+        try:
+            return b"resource_tracker" in Path(f"/proc/{k}/cmdline").read_bytes()
+        except OSError:
+            return False
+    return [k for k in kids if not tracker(k)]
 
 
 BAD = [
@@ -165,9 +173,9 @@ def test_unreadable_scenario_file(sandbox):
 def test_workers_are_capped_at_cpus_and_runs(sandbox):
     code, out, err, _, children = _run_cli(
         sandbox, ["reproduce", "--t-final", "0.2", "--no-html", "--quiet", "--out", "res",
-                  "--workers", "100000"])
+                  "--workers", "100000", "--seeds", "2"])
     assert code == 0, err
-    assert children <= min(os.cpu_count(), 4), children
+    assert children <= os.cpu_count(), children
     assert (sandbox / "res" / "table2.md").is_file()
 
 
@@ -183,7 +191,7 @@ def test_json_written_by_the_tool_is_replaced_and_carries_its_mark(sandbox):
 
 def test_results_folder_with_a_users_file_added_is_refused(sandbox):
     code, _, err, _, _ = _run_cli(sandbox, ["reproduce", "--t-final", "0.2", "--no-html", "--quiet",
-                                            "--out", "res"])
+                                            "--out", "res", "--seeds", "2"])
     assert code == 0, err
     (sandbox / "res" / "my_notes.txt").write_text("mine\n")
     before = _checksums(sandbox)

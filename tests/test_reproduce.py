@@ -23,7 +23,7 @@ def _cli(*args):
 @pytest.fixture(scope="module")
 def results(tmp_path_factory):
     out = tmp_path_factory.mktemp("repro") / "results"
-    proc = _cli("reproduce", "--out", str(out), "--t-final", "1.5")
+    proc = _cli("reproduce", "--out", str(out), "--t-final", "1.5", "--seeds", "3")
     assert proc.returncode == 0, proc.stderr
     return out, proc.stdout
 
@@ -63,23 +63,63 @@ def test_scenarios_written_reload_to_the_runs(results):
     assert s.controller == "ref17" and s.noise.kind == "white" and s.t_final == 1.5
 
 
-def _log(t, u, f_e, f_d):
-    peak = np.abs(u).max(axis=0)
-    return {"t": t, "u": u, "f_e": f_e, "f_d": f_d, "u_peak": peak,
-            "u_peak_ts": np.abs(u[t <= 1.0]).max(axis=0)}
+def _entry(seed, u_peak, u_peak_ts, final_error, ss_error, ts_error, theta_err=None, osc=None):
+    extras = {"u_peak": u_peak, "u_peak_ts": u_peak_ts, "final_force_error": final_error}
+    if theta_err is not None:
+        extras["theta_rel_error"] = {1: theta_err}
+    if osc is not None:
+        extras["steady_force_std"] = osc
+    return {"seed": seed, "indices": {"force_error_l2_ss": ss_error, "position_error_l2_ts": ts_error},
+            "extras": extras}
 
 
-def test_conclusions_are_computed_from_the_logs():
-    t = np.linspace(0, 2, 201)
-    f_d = np.array([0.0, 5.0, -8.66])
-    inside = _log(t, np.tile([10.0, 100.0, 10.0], (201, 1)), np.tile(f_d, (201, 1)), f_d)
-    outside = _log(t, np.tile([10.0, 200.0, 20.0], (201, 1)), np.tile(f_d + 1, (201, 1)), f_d)
-    idx = {"gsf": {"force_error_l2_ss": 0.1, "position_error_l2_ts": 0.05},
-           "ref17": {"force_error_l2_ss": 0.2, "position_error_l2_ts": 0.04}}
-    good = conclusions(idx, {"gsf": inside, "ref17": outside}, [50, 150, 15])
-    assert [v["holds"] for v in good] == [True, True, True, False, True, True]
-    bad = conclusions(idx, {"gsf": outside, "ref17": inside}, [50, 150, 15])
-    assert [v["holds"] for v in bad] == [False, False, False, True, True, True]
+def _by_label(verdicts):
+    return {v["statement"]: (v["holds"], v["n_holds"], v["n"], v["label"]) for v in verdicts}
+
+
+def test_conclusions_are_decided_over_every_seed():
+    from bounded_force.scenario import load_scenario
+
+    scenario = load_scenario()  # T = (50, 150, 15); sensor noise std 1.5 % of 10 N = 0.15 N
+    runs = {
+        "gsf": [_entry(None, [10, 100, 10], [10, 100, 10], 0.01, 0.1, 0.05, theta_err=0.01)],
+        "gsf_noise": [_entry(0, [10, 100, 14.9], [10, 100, 10], 0.05, 0.3, 0.05, 0.2, osc=0.1),
+                      _entry(1, [10, 100, 16.0], [10, 100, 10], 0.2, 0.1, 0.06, 0.01, osc=0.2),
+                      _entry(2, [10, 100, 15.5], [10, 100, 10], 0.05, 0.1, 0.05, 0.01, osc=0.1)],
+        "ref17": [_entry(None, [30, 500, 50], [30, 500, 50], 0.01, 0.2, 0.04)],
+        "ref17_noise": [_entry(s, [30, 500, 50], [30, 140 if s == 2 else 500, 50], 0.01, 0.2, 0.04, osc=0.01)
+                        for s in range(3)],
+    }
+    v = _by_label(conclusions(runs, scenario))
+    assert v["GSF adaptive: commanded torques stay inside T at all times"] == (True, 1, 1, "holds")
+    assert v["GSF adaptive (WN): commanded torques stay inside T at all times"] == (False, 1, 3, "fails in 2 of 3 seeds")
+    assert v["Ref. [17] (WN): exceeds T2 and T3 in the transient"][:3] == (False, 2, 3)
+    assert v["GSF adaptive (WN): the force error goes to zero"][:3] == (False, 2, 3)
+    assert v["GSF has the smaller steady-state force error (noise-free)"][0]
+    assert v["GSF has the smaller steady-state force error (white noise)"][:3] == (False, 2, 3)
+    assert v["Ref. [17] has the smaller transient position error (white noise)"][:3] == (True, 3, 3)
+    theta = [k for k in v if k.startswith("GSF adaptive (WN): the adaptive estimates")][0]
+    assert v[theta][:3] == (False, 2, 3)
+    osc = [k for k in v if k.startswith("GSF adaptive (WN): noise affects only")][0]
+    assert v[osc][:3] == (False, 2, 3)
+    evidence = {c["statement"]: c["evidence"] for c in conclusions(runs, scenario)}
+    inside = evidence["GSF adaptive (WN): commanded torques stay inside T at all times"]
+    assert "worst max|u3| = 16.00 N m (seed 1) vs T3 = 15" in inside
+    assert "joint 2 holds" in inside and "joint 3 fails" in inside
+
+
+def test_table2_json_over_seeds(results):
+    out, _ = results
+    table = json.loads((out / "table2.json").read_text())
+    spread = table["gsf_noise"]["over_seeds"]
+    assert spread["n"] == 3 and spread["seeds"] == [0, 1, 2] and table["gsf_noise"]["seed"] == 0
+    stat = spread["indices"]["commanded_torque_linf"]
+    assert len(stat["max"]) == 3 and stat["max"][2] >= table["gsf_noise"]["commanded_torque_linf"][2]
+    assert stat["min"][2] <= table["gsf_noise"]["commanded_torque_linf"][2]
+    verdicts = json.loads((out / "conclusions.json").read_text())
+    noisy = [v for v in verdicts if "(WN)" in v["statement"]]
+    assert noisy and all(v["n"] == 3 for v in noisy)
+    assert "over 3 seeds" in (out / "table2.md").read_text()
 
 
 def _tree(folder):
@@ -88,11 +128,11 @@ def _tree(folder):
 
 def test_failed_reproduce_leaves_earlier_results_untouched(tmp_path):
     out = tmp_path / "results"
-    assert _cli("reproduce", "--out", str(out), "--t-final", "0.3", "--no-html").returncode == 0
+    assert _cli("reproduce", "--out", str(out), "--t-final", "0.3", "--no-html", "--seeds", "2").returncode == 0
     before = _tree(out)
     bad = tmp_path / "bad.yaml"
     bad.write_text("t_final: 0.5\nref17:\n  K_Pf: [1.0, 1.0, 1.0]\n")  # x_r leaves the workspace
-    proc = _cli("reproduce", "--out", str(out), "--scenario", str(bad), "--no-html")
+    proc = _cli("reproduce", "--out", str(out), "--scenario", str(bad), "--no-html", "--seeds", "2")
     assert proc.returncode == 2 and "outside the workspace" in proc.stderr
     assert _tree(out) == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.yaml", "results"]
@@ -100,8 +140,8 @@ def test_failed_reproduce_leaves_earlier_results_untouched(tmp_path):
 
 def test_rerun_replaces_its_own_results(tmp_path):
     out = tmp_path / "results"
-    assert _cli("reproduce", "--out", str(out), "--t-final", "0.3", "--no-html").returncode == 0
-    proc = _cli("reproduce", "--out", str(out), "--t-final", "0.4", "--no-html")
+    assert _cli("reproduce", "--out", str(out), "--t-final", "0.3", "--no-html", "--seeds", "2").returncode == 0
+    proc = _cli("reproduce", "--out", str(out), "--t-final", "0.4", "--no-html", "--seeds", "2")
     assert proc.returncode == 0, proc.stderr
     assert json.loads((out / "table2.json").read_text())["gsf"]["sim_s"] == pytest.approx(0.4)
     assert oct(out.stat().st_mode & 0o777) != oct(0o700)  # the umask's mode, not mkdtemp's

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 # Long enough (about 5-10 s here) to be caught while its workers run.
-SLOW = ["--t-final", "20", "--no-html", "--quiet"]
+SLOW = ["--t-final", "20", "--no-html", "--quiet", "--seeds", "2"]
 
 
 def _start(work: Path, out: str, *extra):
@@ -22,7 +22,8 @@ def _start(work: Path, out: str, *extra):
 
 def _children(pid: int) -> list[int]:
     try:
-        return [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+        tasks = list(Path(f"/proc/{pid}/task").iterdir())  # a child belongs to the thread that forked it
+        return [int(c) for t in tasks for c in (t / "children").read_text().split()]
     except OSError:
         return []
 
