@@ -6,7 +6,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 OUT ?= results
 
-.PHONY: test reproduce bench install clean chromium
+.PHONY: test reproduce studies bench install clean chromium
 
 install: $(STAMP)
 
@@ -31,8 +31,15 @@ chromium:
 reproduce: $(STAMP)
 	$(VENV)/bin/bounded-force reproduce --out $(OUT)
 
+# The shipped studies (studies/*.yaml), each into studies_results/NAME; resumable.
+STUDIES := $(basename $(notdir $(wildcard studies/*.yaml)))
+studies: $(STAMP)
+	@for s in $(STUDIES); do \
+	  $(VENV)/bin/bounded-force sweep --study studies/$$s.yaml --out studies_results/$$s || exit $$?; \
+	done
+
 bench: $(STAMP)
 	$(PY) benchmarks/run.py
 
 clean:
-	rm -rf $(VENV) results .pytest_cache
+	rm -rf $(VENV) results studies_results .pytest_cache

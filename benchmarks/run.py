@@ -114,12 +114,30 @@ def agreement(scenario, reference=TIGHT, against=None):
     return out
 
 
+def time_sweep(workers: int) -> dict:
+    """The 20-seed GSF white-noise sweep in a fresh folder, wall time from before the
+    embedded LocalCluster starts to the written summary."""
+    from bounded_force.engine import open_client
+    from bounded_force.sweep import Axis, Study, sweep
+
+    study = Study(set={"noise.kind": "white"}, axes=[Axis(key="noise.seed", start=0, stop=20)])
+    with tempfile.TemporaryDirectory() as tmp:
+        start = time.perf_counter()
+        with open_client(workers=workers, tasks=20) as client:
+            started = time.perf_counter() - start
+            frame = sweep(study, client=client, out=Path(tmp) / "sweep")
+        wall = time.perf_counter() - start
+    assert (frame["status"] == "ok").all()
+    return {"wall_s": wall, "cluster_start_s": started, "runs": len(frame), "runs_per_s": len(frame) / wall}
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", default="benchmarks/results.json")
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--skip-tight", action="store_true")
     parser.add_argument("--skip-reproduce", action="store_true")
+    parser.add_argument("--skip-sweep", action="store_true")
     args = parser.parse_args(argv)
 
     base = load_scenario()
@@ -162,8 +180,19 @@ def main(argv=None):
             subprocess.run([sys.executable, "-m", "bounded_force.cli", "reproduce", "--out",
                             str(Path(tmp) / "results")], check=True, capture_output=True)
             report["reproduce_wall_s"] = time.perf_counter() - start
-        print(f"whole `bounded-force reproduce` (4 runs, figures, HTML, fresh process): "
-              f"{report['reproduce_wall_s']:.2f} s")
+        print(f"whole `bounded-force reproduce` (4 runs + 2 x 19 more noise seeds, figures, HTML, "
+              f"fresh process): {report['reproduce_wall_s']:.2f} s")
+    if not args.skip_sweep:
+        report["sweep"] = {}
+        for workers in (1, 2):
+            row = time_sweep(workers)
+            report["sweep"][f"{workers}_workers"] = row
+            print(f"20-seed GSF white-noise sweep (5 s each), {workers} worker(s), cluster start "
+                  f"included: {row['wall_s']:.1f} s wall, {row['runs_per_s']:.2f} runs/s "
+                  f"(cluster start {row['cluster_start_s']:.1f} s)")
+        one, two = report["sweep"]["1_workers"]["wall_s"], report["sweep"]["2_workers"]["wall_s"]
+        report["sweep"]["speedup_2_over_1"] = one / two
+        print(f"  scaling 1 -> 2 workers: {one / two:.2f}x")
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
     Path(args.json).write_text(json.dumps(report, indent=2) + "\n")
     print(f"wrote {args.json}")

@@ -451,7 +451,8 @@ def summary_markdown(summary: dict, study: Study) -> str:
     head = "| " + " | ".join(summary["group_by"] + ["runs"] + [f"{n} mean ± std [min, max]" for n in names]) + " |"
     lines += [head, "|" + "---|" * (len(summary["group_by"]) + 1 + len(names))]
     for g in summary["groups"]:
-        cells = [str(g["axes"][k]) for k in summary["group_by"]] + [str(g["count"])]
+        cells = [f"{g['axes'][k]:.4g}" if isinstance(g["axes"][k], float) else str(g["axes"][k])
+                 for k in summary["group_by"]] + [str(g["count"])]
         for n in names:
             s = g["indices"].get(n)
             cells.append("-" if s is None else f"{s['mean']:.4g} ± {s['std']:.2g} [{s['min']:.4g}, {s['max']:.4g}]")

@@ -54,8 +54,10 @@ def write_sweep_figures(frame, study, out: Path) -> list[Path]:
     written = []
     if ok.empty or not indices:
         return written
+    from pandas.api.types import is_numeric_dtype
+
     numeric = [a.key for a in study.axes if not a.is_seed and a.key != "controller"
-               and np.issubdtype(ok[a.key].dtype, np.number)]
+               and is_numeric_dtype(ok[a.key])]
     for axis in numeric:
         fig, axes = plt.subplots(len(indices), 1, figsize=(7, 2.2 * len(indices) + 0.6), sharex=True)
         axes = np.atleast_1d(axes)

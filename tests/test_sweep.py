@@ -160,3 +160,22 @@ def test_interrupted_sweep_keeps_its_finished_rows(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["runs_total"] == n and summary["runs_skipped"] + summary["runs_executed"] == n
     assert summary["runs_skipped"] >= 1
+
+
+def test_over_seeds_conclusions_agree_with_sweep_rows(client, tmp_path):
+    from bounded_force.reproduce import reproduce
+
+    scenario = load_scenario(overrides=["t_final=1.5"])
+    result = reproduce(scenario=scenario, out=tmp_path / "rep", html=False, seeds=4, client=client)
+    rows = sweep(Study(set={"t_final": 1.5, "noise.kind": "white"},
+                       axes=[Axis(key="noise.seed", start=0, stop=4)]), client=client)
+    T = np.array([50.0, 150.0, 15.0])
+    peaks = rows[[f"commanded_torque_linf_{i}" for i in (1, 2, 3)]].to_numpy()
+    verdict = next(v for v in result["conclusions"]
+                   if v["statement"] == "GSF adaptive (WN): commanded torques stay inside T at all times")
+    assert verdict["n"] == 4 and verdict["n_holds"] == int(np.all(peaks < T, axis=1).sum())
+    stat = result["indices"]["gsf_noise"]["over_seeds"]["indices"]
+    np.testing.assert_array_equal(stat["commanded_torque_linf"]["max"], peaks.max(axis=0))
+    assert stat["force_error_l2_ss"]["mean"] == pytest.approx(rows["force_error_l2_ss"].mean(), rel=1e-12)
+    worst = int(rows.loc[rows["force_error_l2_ss"].idxmax(), "noise.seed"])
+    assert stat["force_error_l2_ss"]["worst_seed"] == worst
