@@ -179,3 +179,33 @@ def test_over_seeds_conclusions_agree_with_sweep_rows(client, tmp_path):
     assert stat["force_error_l2_ss"]["mean"] == pytest.approx(rows["force_error_l2_ss"].mean(), rel=1e-12)
     worst = int(rows.loc[rows["force_error_l2_ss"].idxmax(), "noise.seed"])
     assert stat["force_error_l2_ss"]["worst_seed"] == worst
+
+
+def test_sweep_on_an_existing_cluster_through_its_scheduler_address(tmp_path):
+    """`--scheduler`: a real `dask scheduler` and `dask worker` on loopback."""
+    bin_dir = Path(sys.executable).parent
+    info = tmp_path / "scheduler.json"
+    procs = [subprocess.Popen([str(bin_dir / "dask"), "scheduler", "--host", "127.0.0.1", "--port", "0",
+                               "--no-dashboard", "--scheduler-file", str(info)],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    try:
+        deadline = time.monotonic() + 60
+        while not info.exists():
+            assert time.monotonic() < deadline and procs[0].poll() is None
+            time.sleep(0.1)
+        time.sleep(0.2)
+        address = json.loads(info.read_text())["address"]
+        assert address.startswith("tcp://127.0.0.1:")
+        procs.append(subprocess.Popen([str(bin_dir / "dask"), "worker", address, "--nthreads", "1",
+                                       "--nworkers", "1", "--no-dashboard", "--host", "127.0.0.1"],
+                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        proc = _cli("sweep", "--out", str(tmp_path / "sw"), "--scheduler", address, "--set", "t_final=0.3",
+                    "--vary", "noise.seed=0:2", "--set", "noise.kind=white", "--quiet")
+        assert proc.returncode == 0, proc.stderr
+        frame = pd.read_parquet(tmp_path / "sw" / "runs.parquet")
+        assert list(frame["status"]) == ["ok", "ok"]
+    finally:
+        for p in reversed(procs):
+            p.terminate()
+        for p in procs:
+            p.wait(timeout=30)
