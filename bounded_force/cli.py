@@ -190,6 +190,13 @@ def _number(lo: float, hi: float, *, open_low: bool = False):
     return parse
 
 
+def _add_engine_arguments(parser) -> None:
+    where = parser.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=_whole_number(1, 2**31 - 1),
+                       help="local worker processes (default and at most: one per core)")
+    where.add_argument("--scheduler", help="run on an existing Dask cluster, e.g. tcp://HOST:8786")
+
+
 class _Parser(argparse.ArgumentParser):
     """Bad arguments: one line on stderr, exit 2 (argparse would print the usage too)."""
 
@@ -235,10 +242,7 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--seed", type=_whole_number(0, 2**63 - 1), help="seed of the noise runs")
     rep.add_argument("--seeds", type=_whole_number(1, 1000), default=20,
                      help="noise seeds of each white-noise column, from --seed on (20)")
-    where = rep.add_mutually_exclusive_group()
-    where.add_argument("--workers", type=_whole_number(1, 2**31 - 1),
-                       help="local worker processes (default and at most: one per core)")
-    where.add_argument("--scheduler", help="run on an existing Dask cluster, e.g. tcp://HOST:8786")
+    _add_engine_arguments(rep)
     rep.add_argument("--quiet", action="store_true", help="no progress output")
     rep.add_argument("--no-html", action="store_true", help="skip the Meshcat recordings")
     rep.add_argument("--set", action="append", metavar="KEY=VALUE",
@@ -259,10 +263,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="draw this many random points instead of the grid")
     sw.add_argument("--seed", dest="sample_seed", type=_whole_number(0, 2**63 - 1),
                     help="seed of the random points (0)")
-    where = sw.add_mutually_exclusive_group()
-    where.add_argument("--workers", type=_whole_number(1, 2**31 - 1),
-                       help="local worker processes (default and at most: one per core)")
-    where.add_argument("--scheduler", help="run on an existing Dask cluster, e.g. tcp://HOST:8786")
+    _add_engine_arguments(sw)
     sw.add_argument("--quiet", action="store_true", help="no progress bar")
     sw.set_defaults(func=_sweep)
 

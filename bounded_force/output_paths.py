@@ -208,6 +208,20 @@ class _GuardedFolder:
                     "files": files, "owned_dirs": list(self.owned_dirs)}
         write_file_atomic(folder / MANIFEST, json.dumps(manifest, indent=2) + "\n", field=self.field)
 
+    def _locked(self, prepare) -> None:
+        """Takes the lock, then runs prepare(); any failure releases the lock again."""
+        try:
+            self.out.parent.mkdir(parents=True, exist_ok=True)
+            self._lock()
+            prepare()
+        except OSError as err:
+            self._unlock()
+            raise OutputPathError(f"{self.field} {self.out}: cannot write here: "
+                                  f"{err.strerror or err}") from None
+        except BaseException:
+            self._unlock()
+            raise
+
     @property
     def _lock_path(self) -> Path:
         return self.out.parent / f".{self.out.name}.lock"
@@ -254,21 +268,13 @@ class OutputFolder(_GuardedFolder):
     """
 
     def __enter__(self) -> "OutputFolder":
-        try:
-            self.out.parent.mkdir(parents=True, exist_ok=True)
-            self._lock()
+        def prepare():
             self._remove_stale()
             self._check_target()  # again, now that no one else can write it
             self.path = Path(tempfile.mkdtemp(prefix=f".{self.out.name}.partial-", dir=self.out.parent))
             os.chmod(self.path, umask_mode())
             self._write_manifest(self.path, state="partial")
-        except OSError as err:
-            self._unlock()
-            raise OutputPathError(f"{self.field} {self.out}: cannot write here: "
-                                  f"{err.strerror or err}") from None
-        except BaseException:
-            self._unlock()
-            raise
+        self._locked(prepare)
         return self
 
     def __exit__(self, exc_type, exc, tb):
@@ -308,22 +314,14 @@ class ResumableFolder(_GuardedFolder):
     owned_dirs = ("rows", "scenarios")
 
     def __enter__(self) -> "ResumableFolder":
-        try:
-            self.out.parent.mkdir(parents=True, exist_ok=True)
-            self._lock()
-            self._check_target()
+        def prepare():
+            self._check_target()  # again, now that no one else can write it
             if not self.out.exists():
                 self.out.mkdir(mode=umask_mode())
             for name in self.owned_dirs:
                 (self.out / name).mkdir(exist_ok=True)
             self._write_manifest(self.out, state="running")
-        except OSError as err:
-            self._unlock()
-            raise OutputPathError(f"{self.field} {self.out}: cannot write here: "
-                                  f"{err.strerror or err}") from None
-        except BaseException:
-            self._unlock()
-            raise
+        self._locked(prepare)
         self.path = self.out
         return self
 

@@ -1,5 +1,23 @@
+from pathlib import Path
+
 import numpy as np
 import pytest
+
+
+def child_processes(pid: int) -> list[int]:
+    """A process's children (of every thread: a child belongs to the thread that forked
+    it), less multiprocessing's resource tracker."""
+    def tracker(k):
+        try:
+            return b"resource_tracker" in Path(f"/proc/{k}/cmdline").read_bytes()
+        except OSError:
+            return False
+    try:
+        tasks = list(Path(f"/proc/{pid}/task").iterdir())
+        kids = [int(c) for t in tasks for c in (t / "children").read_text().split()]
+    except OSError:
+        return []
+    return [k for k in kids if not tracker(k)]
 
 
 

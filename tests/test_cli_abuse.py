@@ -14,6 +14,8 @@ from pathlib import Path
 
 import pytest
 
+from conftest import child_processes as _children
+
 WALL_LIMIT_S = 30.0
 
 
@@ -61,21 +63,6 @@ def _run_cli(work: Path, args, timeout=WALL_LIMIT_S):
         time.sleep(0.05)
     out, err = proc.communicate()
     return proc.returncode, out, err, time.monotonic() - start, most_children
-
-
-def _children(pid: int) -> list[int]:
-    """Child processes, less multiprocessing's resource tracker."""
-    try:
-        tasks = list(Path(f"/proc/{pid}/task").iterdir())  # a child belongs to the thread that forked it
-        kids = [int(c) for t in tasks for c in (t / "children").read_text().split()]
-    except OSError:
-        return []
-    def tracker(k):
-        try:
-            return b"resource_tracker" in Path(f"/proc/{k}/cmdline").read_bytes()
-        except OSError:
-            return False
-    return [k for k in kids if not tracker(k)]
 
 
 BAD = [

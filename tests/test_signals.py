@@ -10,6 +10,8 @@ from pathlib import Path
 
 import pytest
 
+from conftest import child_processes as _children
+
 # Long enough (about 5-10 s here) to be caught while its workers run.
 SLOW = ["--t-final", "20", "--no-html", "--quiet", "--seeds", "2"]
 
@@ -18,14 +20,6 @@ def _start(work: Path, out: str, *extra):
     return subprocess.Popen([sys.executable, "-m", "bounded_force.cli", "reproduce", "--out", out,
                              *SLOW, *extra], cwd=work, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
-
-
-def _children(pid: int) -> list[int]:
-    try:
-        tasks = list(Path(f"/proc/{pid}/task").iterdir())  # a child belongs to the thread that forked it
-        return [int(c) for t in tasks for c in (t / "children").read_text().split()]
-    except OSError:
-        return []
 
 
 def _alive(pid: int) -> bool:
