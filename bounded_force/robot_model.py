@@ -1,0 +1,227 @@
+"""A 3-DOF arm taken from its URDF: the model the controllers, metrics and tuning use.
+
+RobotModel owns a finalized MultibodyPlant and its context, built from the same file as
+the simulated plant (as the manipulation course's force exercises do). It gives the tool
+point's position and translational Jacobian, gravity and a linear regressor of gravity
+in the identifiable (base) parameters, derived from the plant, the torque limits and
+the viscous friction, and inverse kinematics on the branch of a given configuration.
+
+The gravity regressor. For body b with pose (R_b(q), p_b(q)), mass m_b and first moment
+h_b = m_b c_b (c_b: its centre of mass in its own frame), the potential is
+U = -g^T sum_b (m_b p_b + R_b h_b), linear in pi_b = (m_b, h_b). So the generalized
+gravity torque g(q) = dU/dq (the paper's sign, Eq. 1) is Y(q) pi with the columns
+-J_pb^T g for m_b and -(J_b,k - J_pb)^T g for h_b,k (J_b,k: the Jacobian of the point
+e_k fixed in body b). Columns that vanish or depend on others at every q are
+unidentifiable: the base parameters are found numerically, by choosing independent
+columns over seeded random configurations (Gautier's base-parameter method), and
+theta_g = pi_sel + K pi_dep, with Y_dep = Y_sel K, so that g(q) = G(q) theta_g for every q.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from pydrake.multibody.parsing import Parser
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.multibody.tree import JacobianWrtVariable
+
+from bounded_force import arm_model
+
+GRAVITY_VECTOR = np.array([0.0, 0.0, -arm_model.GRAVITY])
+NUM_JOINTS = 3
+IDENTIFICATION_SAMPLES = 40
+RANK_TOLERANCE = 1e-9
+AXIS_TOLERANCE = 1e-6  # m: a tool point closer than this to a joint axis is on it
+
+
+class RobotModelError(ValueError):
+    """A URDF this project cannot control (one line naming what is wrong)."""
+
+
+@dataclass
+class GravityBasis:
+    """g(q) = G(q) theta: the selected full-regressor columns and the lumped parameters."""
+
+    columns: list  # indices into the full regressor (4 per body: m, h_x, h_y, h_z)
+    names: list  # e.g. "link2.h_y + 0.45 link3.m"
+    theta: np.ndarray  # nominal base parameters, from the URDF's masses and centres of mass
+
+
+class RobotModel:
+    def __init__(self, urdf_path: str | Path, *, tool_frame: str = "tool"):
+        path = Path(urdf_path)
+        if not path.is_file():
+            raise RobotModelError(f"robot_urdf {urdf_path}: no such file")
+        self.urdf_path = path
+        plant = MultibodyPlant(0.0)
+        try:
+            (model,) = Parser(plant).AddModels(str(path))
+        except (RuntimeError, ValueError) as err:
+            raise RobotModelError(f"robot_urdf {urdf_path}: cannot parse it: "
+                                  f"{' '.join(str(err).split())[:200]}") from None
+        bodies = [plant.get_body(i) for i in plant.GetBodyIndices(model)]
+        plant.WeldFrames(plant.world_frame(), bodies[0].body_frame())  # the URDF's root link
+        plant.mutable_gravity_field().set_gravity_vector(GRAVITY_VECTOR)
+        plant.Finalize()
+        self.plant, self.model_instance = plant, model
+        self.context = plant.CreateDefaultContext()
+        where = f"robot_urdf {urdf_path}"
+        joints = [plant.get_joint(i) for i in plant.GetJointIndices(model) if plant.get_joint(i).num_velocities()]
+        if plant.num_velocities() != NUM_JOINTS or len(joints) != NUM_JOINTS or \
+                any(j.type_name() != "revolute" for j in joints):
+            raise RobotModelError(f"{where}: needs exactly 3 revolute joints, found "
+                                  f"{[f'{j.name()} ({j.type_name()})' for j in joints]}")
+        if plant.num_actuators() != NUM_JOINTS:
+            raise RobotModelError(f"{where}: needs an actuator on each of its 3 joints (URDF "
+                                  f"transmissions), found {plant.num_actuators()}")
+        self.joints = joints
+        actuators = [plant.get_joint_actuator(i) for i in plant.GetJointActuatorIndices()]
+        by_joint = {a.joint().index(): a for a in actuators}
+        if set(by_joint) != {j.index() for j in joints}:
+            raise RobotModelError(f"{where}: every joint needs its own actuator")
+        self.torque_limits = np.array([by_joint[j.index()].effort_limit() for j in joints])
+        if not np.all(np.isfinite(self.torque_limits)) or np.any(self.torque_limits <= 0):
+            raise RobotModelError(f"{where}: every actuated joint needs a finite effort limit > 0 "
+                                  f"(<limit effort=...>), got {self.torque_limits.tolist()}")
+        self.damping = np.array([j.default_damping() for j in joints])
+        if not plant.HasFrameNamed(tool_frame, model):
+            raise RobotModelError(f"{where}: no frame or link named {tool_frame!r} for the tool point")
+        self.tool_frame = plant.GetFrameByName(tool_frame, model)
+        self.bodies = [b for b in bodies[1:]]
+        self._check_tool_off_the_axes(where)
+        self.gravity_basis = self._identify_gravity_basis()
+        self.is_paper_arm = self._matches_paper_arm()
+
+    # -- kinematics ---------------------------------------------------------------------
+    def _set(self, q) -> None:
+        self.plant.SetPositions(self.context, np.asarray(q, dtype=float))
+
+    def position(self, q) -> np.ndarray:
+        """The tool point in the world frame."""
+        self._set(q)
+        return self.plant.CalcPointsPositions(self.context, self.tool_frame, np.zeros(3),
+                                              self.plant.world_frame()).ravel()
+
+    def jacobian(self, q) -> np.ndarray:
+        """dx/dq of the tool point (3 x 3)."""
+        self._set(q)
+        return self.plant.CalcJacobianTranslationalVelocity(
+            self.context, JacobianWrtVariable.kV, self.tool_frame, np.zeros(3),
+            self.plant.world_frame(), self.plant.world_frame())
+
+    def gravity(self, q) -> np.ndarray:
+        """g(q) = dU/dq, the torque that holds the arm still (Eq. 1's sign)."""
+        self._set(q)
+        return -self.plant.CalcGravityGeneralizedForces(self.context)
+
+    def full_gravity_regressor(self, q) -> np.ndarray:
+        """Y(q) with g(q) = Y(q) pi, pi = (m_b, h_b) of every moving body (3 x 4n)."""
+        self._set(q)
+        world = self.plant.world_frame()
+        points = np.column_stack([np.zeros(3), np.eye(3)])  # origin, e_x, e_y, e_z
+        columns = []
+        for body in self.bodies:
+            J = self.plant.CalcJacobianTranslationalVelocity(
+                self.context, JacobianWrtVariable.kV, body.body_frame(), points, world, world)
+            J_origin = J[0:3]
+            columns.append(-J_origin.T @ GRAVITY_VECTOR)
+            for k in range(3):
+                columns.append(-(J[3 * (k + 1):3 * (k + 2)] - J_origin).T @ GRAVITY_VECTOR)
+        return np.column_stack(columns)
+
+    def nominal_parameters(self) -> np.ndarray:
+        """pi from the URDF: (m_b, m_b c_b) per moving body."""
+        pi = []
+        for body in self.bodies:
+            m = body.default_mass()
+            pi += [m, *(m * np.asarray(body.default_com()))]
+        return np.array(pi)
+
+    def gravity_regressor(self, q) -> np.ndarray:
+        """G(q) with g(q) = G(q) theta_g in the base parameters (3 x r)."""
+        return self.full_gravity_regressor(q)[:, self.gravity_basis.columns]
+
+    def _identify_gravity_basis(self) -> GravityBasis:
+        rng = np.random.default_rng(0)
+        samples = rng.uniform(-np.pi, np.pi, (IDENTIFICATION_SAMPLES, NUM_JOINTS))
+        Y = np.vstack([self.full_gravity_regressor(q) for q in samples])
+        scale = max(1.0, float(np.abs(Y).max()))
+        selected = []
+        for j in range(Y.shape[1]):
+            trial = Y[:, selected + [j]]
+            if np.linalg.matrix_rank(trial, tol=RANK_TOLERANCE * scale * np.sqrt(Y.shape[0])) > len(selected):
+                selected.append(j)
+        dependent = [j for j in range(Y.shape[1]) if j not in selected]
+        pi = self.nominal_parameters()
+        theta = pi[selected].copy()
+        names = [self._parameter_name(j) for j in selected]
+        if dependent and selected:
+            K, *_ = np.linalg.lstsq(Y[:, selected], Y[:, dependent], rcond=None)
+            K[np.abs(K) < 1e-12] = 0.0
+            theta += K @ pi[dependent]
+            for row, j in enumerate(selected):
+                extra = [f"{K[row, c]:+.6g} {self._parameter_name(d)}" for c, d in enumerate(dependent)
+                         if K[row, c] != 0.0]
+                if extra:
+                    names[row] = f"{names[row]} {' '.join(extra)}"
+        return GravityBasis(columns=selected, names=names, theta=theta)
+
+    def _parameter_name(self, column: int) -> str:
+        body, k = divmod(column, 4)
+        return f"{self.bodies[body].name()}.{('m', 'h_x', 'h_y', 'h_z')[k]}"
+
+    # -- checks -------------------------------------------------------------------------
+    def _check_tool_off_the_axes(self, where: str) -> None:
+        rng = np.random.default_rng(1)
+        world = self.plant.world_frame()
+        for joint in self.joints:
+            distances = []
+            for q in rng.uniform(-np.pi, np.pi, (5, NUM_JOINTS)):
+                self._set(q)
+                X = joint.frame_on_child().CalcPoseInWorld(self.context)
+                axis = X.rotation().matrix() @ np.asarray(joint.revolute_axis())
+                r = self.plant.CalcPointsPositions(self.context, self.tool_frame, np.zeros(3), world).ravel()
+                offset = r - X.translation()
+                distances.append(np.linalg.norm(offset - (offset @ axis) * axis))
+            if max(distances) < AXIS_TOLERANCE:
+                raise RobotModelError(f"{where}: the tool point lies on the axis of {joint.name()}, "
+                                      f"so that joint cannot move it")
+
+    def _matches_paper_arm(self, tol: float = 1e-9) -> bool:
+        """True where kinematics and gravity are the paper's (SPEC.md 1) at sampled q."""
+        rng = np.random.default_rng(2)
+        for q in rng.uniform(-np.pi, np.pi, (12, NUM_JOINTS)):
+            if not (np.allclose(self.position(q), arm_model.forward_kinematics(q), rtol=0, atol=tol)
+                    and np.allclose(self.jacobian(q), arm_model.jacobian(q), rtol=0, atol=tol)
+                    and np.allclose(self.gravity(q), arm_model.gravity_torque(q), rtol=0,
+                                    atol=tol * max(1.0, float(np.abs(arm_model.THETA_G).max())))):
+                return False
+        return True
+
+    # -- inverse kinematics -------------------------------------------------------------
+    def inverse_kinematics(self, x, q_branch, *, tol: float = 1e-10, iterations: int = 100) -> np.ndarray:
+        """The configuration near `q_branch` whose tool point is x: closed form on the
+        paper's arm (elbow q3 < 0), otherwise damped Newton on the plant from q_branch.
+        Raises ValueError naming x when it is out of reach."""
+        x = np.asarray(x, dtype=float)
+        if self.is_paper_arm:
+            return arm_model.inverse_kinematics(x)
+        q = np.asarray(q_branch, dtype=float).copy()
+        damping = 1e-3
+        for _ in range(iterations):
+            error = x - self.position(q)
+            if np.linalg.norm(error) < tol:
+                return q
+            J = self.jacobian(q)
+            q = q + J.T @ np.linalg.solve(J @ J.T + damping ** 2 * np.eye(3), error)
+        raise ValueError(f"IK target x = {np.round(x, 6).tolist()} m is out of reach of {self.urdf_path.name} "
+                         f"from q = {np.round(q_branch, 4).tolist()} rad (residual "
+                         f"{np.linalg.norm(x - self.position(q)):.3g} m)")
+
+
+def load_robot_model(urdf_path=None, *, tool_frame: str = "tool") -> RobotModel:
+    from bounded_force import default_urdf
+
+    return RobotModel(urdf_path or default_urdf(), tool_frame=tool_frame)
