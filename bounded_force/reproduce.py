@@ -107,7 +107,7 @@ def conclusions(runs: dict, scenario: Scenario) -> list[dict]:
 
     runs: key -> list of {"seed", "indices", "extras"} (one entry noise-free, N with noise).
     """
-    T = np.asarray(scenario.torque_limits, dtype=float)
+    T = np.asarray(scenario.T, dtype=float)
     out = []
     lhs, rhs = eq38_sides(scenario.gsf, T)
     certificate = ", ".join(f"joint {i + 1} {'holds' if lhs < rhs[i] else 'fails'} "
@@ -341,7 +341,7 @@ def reproduce(*, scenario: Scenario, out: str | Path = "results", html: bool = T
         from bounded_force.figures import write_figures
 
         figures = write_figures(logs, tmp, x_d=scenario.x_d, f_d=scenario.f_d,
-                                torque_limits=scenario.torque_limits, plane=scenario.plane.build())
+                                torque_limits=scenario.T, plane=scenario.plane.build())
     out = folder.out
     wall = time.perf_counter() - start
     n_hold = sum(v["holds"] for v in verdicts)

@@ -8,10 +8,11 @@ the viscous friction, and inverse kinematics on the branch of a given configurat
 
 The gravity regressor. For body b with pose (R_b(q), p_b(q)), mass m_b and first moment
 h_b = m_b c_b (c_b: its centre of mass in its own frame), the potential is
-U = -g^T sum_b (m_b p_b + R_b h_b), linear in pi_b = (m_b, h_b). So the generalized
-gravity torque g(q) = dU/dq (the paper's sign, Eq. 1) is Y(q) pi with the columns
--J_pb^T g for m_b and -(J_b,k - J_pb)^T g for h_b,k (J_b,k: the Jacobian of the point
-e_k fixed in body b). Columns that vanish or depend on others at every q are
+U = -g^T sum_b (m_b p_b + R_b h_b), linear in pi_b = |g| (m_b, h_b) (N and N m, so that
+theta_g is in N m like the paper's). So the generalized gravity torque g(q) = dU/dq (the
+paper's sign, Eq. 1) is Y(q) pi with the columns -J_pb^T u for m_b and
+-(J_b,k - J_pb)^T u for h_b,k (u = g / |g|, J_b,k: the Jacobian of the point e_k fixed
+in body b). Columns that vanish or depend on others at every q are
 unidentifiable: the base parameters are found numerically, by choosing independent
 columns over seeded random configurations (Gautier's base-parameter method), and
 theta_g = pi_sel + K pi_dep, with Y_dep = Y_sel K, so that g(q) = G(q) theta_g for every q.
@@ -30,6 +31,7 @@ from pydrake.multibody.tree import JacobianWrtVariable
 from bounded_force import arm_model
 
 GRAVITY_VECTOR = np.array([0.0, 0.0, -arm_model.GRAVITY])
+DOWN = GRAVITY_VECTOR / np.linalg.norm(GRAVITY_VECTOR)
 NUM_JOINTS = 3
 IDENTIFICATION_SAMPLES = 40
 RANK_TOLERANCE = 1e-9
@@ -126,18 +128,18 @@ class RobotModel:
             J = self.plant.CalcJacobianTranslationalVelocity(
                 self.context, JacobianWrtVariable.kV, body.body_frame(), points, world, world)
             J_origin = J[0:3]
-            columns.append(-J_origin.T @ GRAVITY_VECTOR)
+            columns.append(-J_origin.T @ DOWN)
             for k in range(3):
-                columns.append(-(J[3 * (k + 1):3 * (k + 2)] - J_origin).T @ GRAVITY_VECTOR)
+                columns.append(-(J[3 * (k + 1):3 * (k + 2)] - J_origin).T @ DOWN)
         return np.column_stack(columns)
 
     def nominal_parameters(self) -> np.ndarray:
-        """pi from the URDF: (m_b, m_b c_b) per moving body."""
+        """pi from the URDF: |g| (m_b, m_b c_b) per moving body (N, N m)."""
         pi = []
         for body in self.bodies:
             m = body.default_mass()
             pi += [m, *(m * np.asarray(body.default_com()))]
-        return np.array(pi)
+        return np.linalg.norm(GRAVITY_VECTOR) * np.array(pi)
 
     def gravity_regressor(self, q) -> np.ndarray:
         """G(q) with g(q) = G(q) theta_g in the base parameters (3 x r)."""

@@ -5,6 +5,7 @@ The paper's experiment (SPEC.md 4) is the default and `diagrams/scenarios/paper.
 
 
 import dataclasses
+import functools
 import re
 import typing
 from dataclasses import dataclass, field
@@ -16,9 +17,10 @@ import yaml
 from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 from pydrake.systems.analysis import GetIntegrationSchemes, SimulatorConfig
 
-from bounded_force import arm_model
+from bounded_force import arm_model, default_urdf
 from bounded_force.metrics import SS_START
-from bounded_force.systems.gsf_controller import GsfParams
+from bounded_force.robot_model import RobotModel, RobotModelError
+from bounded_force.systems.gsf_controller import SIGMA_MIN_J, GsfParams
 from bounded_force.systems.measurement_noise import NoiseConfig
 from bounded_force.systems.ref17_controller import Ref17Gains
 
@@ -99,7 +101,9 @@ class Scenario:
     # own effort limits are lifted) or "plant" (the MultibodyPlant's effort limits, set to
     # torque_limits). Never both. Ideal actuators lift the plant's limits.
     actuator_clipping: str = "block"
-    torque_limits: List[float] = field(default_factory=lambda: arm_model.TORQUE_LIMITS.tolist())
+    torque_limits: List[float] = field(default_factory=list)  # N m; [] = the URDF's effort limits
+    # The tool point: the origin of this URDF frame (or link).
+    tool_frame: str = "tool"
     log_period: float = 0.001
     # Stop with an error when |qdot| exceeds this (rad/s): a diverging run.
     max_joint_speed: float = 50.0
@@ -117,6 +121,8 @@ class Scenario:
                              f"got {short(self.actuator_clipping)}")
         for name in ("q0_deg", "qdot0", "x_d", "f_d", "torque_limits"):
             v = np.asarray(getattr(self, name), dtype=float)
+            if name == "torque_limits" and v.size == 0:
+                continue
             if v.shape != (3,) or not np.all(np.isfinite(v)):
                 raise ValueError(f"{name} must be 3 finite numbers, got {short(getattr(self, name))}")
         if np.any(np.asarray(self.torque_limits) <= 0):
@@ -133,13 +139,18 @@ class Scenario:
                              f"or >= {SS_START + self.log_period}")
         if self.robot_urdf and not Path(self.robot_urdf).is_file():
             raise ValueError(f"robot_urdf: no such file: {self.robot_urdf}")
+        robot = self.robot_model()
         plane = self.plane.build()
         try:
-            arm_model.check_regular(np.deg2rad(self.q0_deg))
-        except arm_model.SingularConfigurationError as err:
+            if robot.is_paper_arm:
+                arm_model.check_regular(self.q0)
+            elif np.linalg.svd(robot.jacobian(self.q0), compute_uv=False)[-1] < SIGMA_MIN_J:
+                raise ValueError(f"singular configuration q = {np.round(self.q0, 6).tolist()} rad "
+                                 f"(the smallest singular value of J is below {SIGMA_MIN_J} m)")
+        except ValueError as err:
             raise ValueError(f"q0_deg: {err}") from None
         try:
-            arm_model.inverse_kinematics(self.x_d)
+            robot.inverse_kinematics(self.x_d, self.q0)
         except ValueError as err:
             raise ValueError(f"x_d: {err}") from None
         push = float(np.dot(self.f_d, -plane.normal))
@@ -201,6 +212,21 @@ class Scenario:
     def q0(self) -> np.ndarray:
         return np.deg2rad(self.q0_deg)
 
+    def robot_model(self) -> RobotModel:
+        """The arm, from robot_urdf ("" = the paper's) and tool_frame (built once per file)."""
+        try:
+            return _robot_model(self.robot_urdf or str(default_urdf()), self.tool_frame,
+                                _mtime(self.robot_urdf or default_urdf()))
+        except RobotModelError as err:
+            raise ValueError(str(err)) from None
+
+    @property
+    def T(self) -> np.ndarray:
+        """The torque limits: torque_limits, or the URDF's effort limits when empty."""
+        if len(self.torque_limits):
+            return np.asarray(self.torque_limits, dtype=float)
+        return self.robot_model().torque_limits.copy()
+
     @property
     def run_key(self) -> str:
         """gsf, gsf_noise, ref17 or ref17_noise (the keys of Table 2's runs)."""
@@ -211,6 +237,18 @@ class Scenario:
         if self.actuators != "paper":
             return self.actuators
         return {"gsf": "clipped", "ref17": "ideal"}[self.controller]
+
+
+@functools.lru_cache(maxsize=8)
+def _robot_model(path: str, tool_frame: str, mtime: float) -> RobotModel:
+    return RobotModel(path, tool_frame=tool_frame)
+
+
+def _mtime(path) -> float:
+    try:
+        return Path(path).stat().st_mtime
+    except OSError:
+        return 0.0
 
 
 def paper_scenario_file() -> Path:

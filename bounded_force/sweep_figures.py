@@ -72,7 +72,7 @@ def write_sweep_figures(frame, study, out: Path) -> list[Path]:
                 ax.fill_between(x, low, high, color=line.get_color(), alpha=0.2,
                                 label=f"{controller} (5-95 %)")
         for ax, index in zip(axes, indices):
-            limit = _limit(index, base.torque_limits)
+            limit = _limit(index, base.T)
             if limit is not None:
                 ax.axhline(limit, color="k", ls="--", lw=1, label="limit T")
             ax.set_ylabel(index, fontsize=8)
@@ -100,7 +100,7 @@ def write_sweep_figures(frame, study, out: Path) -> list[Path]:
                 paper = _paper_value(index, run_key)
                 if paper is not None:
                     ax.axvline(paper, ls=":", lw=1.5, color="k", label=f"paper ({run_key})")
-                limit = _limit(index, base.torque_limits)
+                limit = _limit(index, base.T)
                 if limit is not None:
                     ax.axvline(limit, color="r", ls="--", lw=1, label="limit T")
                 ax.set_yticks([])

@@ -12,7 +12,6 @@ from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from pydrake.systems.framework import DiagramBuilder, TriggerType
 from pydrake.systems.primitives import LogVectorOutput
 
-from bounded_force import arm_model
 from bounded_force.errors import SimulationStopped
 from bounded_force.metrics import TS, table2_indices
 from bounded_force.scenario import Scenario
@@ -20,7 +19,7 @@ from bounded_force.diagrams.arm_plant import add_arm_and_plane, add_contact_forc
 from bounded_force.systems.actuator_limit import make_actuator_limit
 from bounded_force.systems.gsf_controller import GsfAdaptiveController
 from bounded_force.systems.measurement_noise import MeasurementNoise
-from bounded_force.systems.ref17_controller import Ref17Controller
+from bounded_force.systems.ref17_controller import make_ref17_controller
 
 
 @dataclass
@@ -30,6 +29,7 @@ class ClosedLoop:
     controller: object
     loggers: dict  # name -> VectorLogSink
     visualizer: object = None
+    controller_robot: object = None  # the RobotModel the controller uses
 
 
 def build_closed_loop(scenario: Scenario, *, meshcat=None) -> ClosedLoop:
@@ -40,17 +40,18 @@ def build_closed_loop(scenario: Scenario, *, meshcat=None) -> ClosedLoop:
     # Eq. (2) has one owner: the plant clamps only when actuator_clipping is "plant".
     clip_in_plant = scenario.actuator_mode == "clipped" and scenario.actuator_clipping == "plant"
     handles = add_arm_and_plane(builder, urdf_path=scenario.robot_urdf or None, plane=plane,
-                                effort_limits=scenario.torque_limits if clip_in_plant else "lifted")
+                                effort_limits=scenario.T if clip_in_plant else "lifted")
     plant = handles.plant
 
     sensor = add_contact_force_sensor(builder, handles)
 
+    robot = scenario.robot_model()
     if scenario.controller == "gsf":
-        controller = GsfAdaptiveController(scenario.gsf, x_d=scenario.x_d, f_d=scenario.f_d,
+        controller = GsfAdaptiveController(scenario.gsf, x_d=scenario.x_d, f_d=scenario.f_d, robot=robot,
                                            plane=plane, max_joint_speed=scenario.max_joint_speed)
     else:
-        controller = Ref17Controller(scenario.ref17, x_d=scenario.x_d, f_d=scenario.f_d,
-                                     max_joint_speed=scenario.max_joint_speed)
+        controller = make_ref17_controller(scenario.ref17, x_d=scenario.x_d, f_d=scenario.f_d, robot=robot,
+                                           q_branch=scenario.q0, max_joint_speed=scenario.max_joint_speed)
     builder.AddSystem(controller)
     controller.set_name(f"{scenario.controller}_controller")
     if scenario.noise.kind == "none":  # the ideal, continuous measurement path
@@ -67,7 +68,7 @@ def build_closed_loop(scenario: Scenario, *, meshcat=None) -> ClosedLoop:
 
     torque_commanded = controller.GetOutputPort("torque_commanded")
     if scenario.actuator_mode == "clipped" and not clip_in_plant:
-        actuators = builder.AddSystem(make_actuator_limit(scenario.torque_limits))
+        actuators = builder.AddSystem(make_actuator_limit(scenario.T))
         builder.Connect(torque_commanded, actuators.get_input_port())
         builder.Connect(actuators.get_output_port(), plant.get_actuation_input_port())
     else:
@@ -96,7 +97,7 @@ def build_closed_loop(scenario: Scenario, *, meshcat=None) -> ClosedLoop:
         visualizer, _ = add_meshcat(builder, handles, meshcat)
     diagram = builder.Build()
     diagram.set_name(f"closed_loop_{scenario.controller}")
-    return ClosedLoop(diagram, handles, controller, loggers, visualizer)
+    return ClosedLoop(diagram, handles, controller, loggers, visualizer, robot)
 
 
 @dataclass
@@ -234,7 +235,8 @@ def run(*, scenario: Scenario, meshcat=None, html: str | Path | None = None,
     logs = folder.out
     t = grid
     q, qdot = logs["state"][:, :3], logs["state"][:, 3:]
-    x = np.array([arm_model.forward_kinematics(qi) for qi in q])
+    robot = loop.controller_robot
+    x = np.array([robot.position(qi) for qi in q])
     f_e = logs["contact_force"]
     u, tau = logs["torque_commanded"], logs["torque_applied"]
     theta_hat = logs.get("theta_hat")

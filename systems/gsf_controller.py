@@ -6,13 +6,14 @@
     u        = J^T(q) u_x                                                 (Assumption 3)
 
 with the GSFs of Eqs. (42)-(48) and the regressor Y_x = [J^-T G(q), F_e] of Eq. (49).
+The arm is a RobotModel (from its URDF): x(q), J(q) and the gravity regressor G(q) come
+from it. On the paper's arm the closed-form scalar kernel is the fast path (tested equal
+to the generic path); on any other arm the generic path evaluates the model.
 """
 
-
 from dataclasses import dataclass, field
-from typing import List
-
 from math import cos, sin
+from typing import List
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -20,6 +21,7 @@ from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 
 from bounded_force import arm_model
 from bounded_force.errors import SimulationStopped
+from bounded_force.robot_model import RobotModel, load_robot_model
 from bounded_force.systems.gsf import (
     check_bounds,
     hard_saturation,
@@ -28,7 +30,15 @@ from bounded_force.systems.gsf import (
     linear_tanh_saturation_scalar as _sigma_s,
 )
 
-NUM_PARAMS = 7  # r = p + m = 4 gravity + 3 stiffness parameters
+NUM_PARAMS = 7  # the paper's r = p + m = 4 gravity + 3 stiffness parameters
+NUM_STIFFNESS = 3
+GRAVITY_PARAMETER_MODES = ("auto", "paper", "urdf", "given")
+# Table 1's rule for the linear zones: L = 0.9 M (P, F, a), L_e = 0.7 M_e.
+LINEAR_ZONE = {"P": 0.9, "F": 0.9, "a": 0.9, "e": 0.7}
+# The rule for an arm's gravity parameters taken from its URDF (gravity_parameters: urdf):
+# theta_hat(0) = nominal, M = 1.5 |nominal| + 5 % of the largest, L = 0.9 M, Gamma = 10.
+URDF_BOUND_FACTOR, URDF_BOUND_FLOOR, URDF_GAMMA = 1.5, 0.05, 10.0
+SIGMA_MIN_J = 1e-4  # m per rad: below it the generic path treats J as singular
 
 
 def _vec(*values):
@@ -39,23 +49,28 @@ def _vec(*values):
 class GsfParams:
     """Gains and bounds of Eqs. (7)-(9); defaults are Table 1 as SPEC.md 3 reads it.
 
-    Each list is per task axis (3) or per parameter (7). L_* are the linear-zone
-    bounds of sigma_s (Eq. 43): 0.9 M for P, F and a, 0.7 M for e. A bound M of 0
-    switches that component off.
+    Each list is per task axis (3) or per parameter (7: 4 gravity + 3 stiffness). L_* are
+    the linear-zone bounds of sigma_s (Eq. 43); left empty they follow Table 1's rule
+    (0.9 M for P, F and a; 0.7 M for e), so changing M changes them. A bound M of 0
+    switches that component off; the first stiffness component (F_e11 = 0 in Eq. 49) is
+    always off. gravity_parameters: "paper" (Table 1's four, the paper's arm only),
+    "urdf" (the arm's identifiable gravity parameters, bounds by the documented rule from
+    its URDF), "given" (M_a, L_a, Gamma, theta_hat0 given for the arm's own parameters)
+    or "auto" (paper on the paper's arm, else urdf).
     """
 
     K_P: List[float] = _vec(650.0, 700.0, 40.0)  # N/m
     K_F: List[float] = _vec(3500.0, 800.0, 1560.0)  # 1
     K_D: List[float] = _vec(1000.0, 150.0, 92.0)  # N s/m
     M_P: List[float] = _vec(15.0, 10.2, 25.0)  # N
-    L_P: List[float] = _vec(13.5, 9.18, 22.5)
+    L_P: List[float] = _vec()  # [] = 0.9 M_P
     M_F: List[float] = _vec(5.0, 8.0, 20.0)  # N
-    L_F: List[float] = _vec(4.5, 7.2, 18.0)
+    L_F: List[float] = _vec()  # [] = 0.9 M_F
     M_D: List[float] = _vec(3.0, 5.0, 30.0)  # N, hard saturation (Eq. 47)
     M_a: List[float] = _vec(58.0, 1.0, 3.0, 1.0, 0.0, 2400.0, 2400.0)
-    L_a: List[float] = _vec(52.2, 0.9, 2.7, 0.9, 0.0, 2160.0, 2160.0)
+    L_a: List[float] = _vec()  # [] = 0.9 M_a
     M_e: List[float] = _vec(0.0, 0.005, 0.005)  # m
-    L_e: List[float] = _vec(0.0, 0.0035, 0.0035)
+    L_e: List[float] = _vec()  # [] = 0.7 M_e
     Gamma: List[float] = _vec(25.0, 3.5, 24.5, 6.0, 1.0, 5.4e7, 5.2e7)
     epsilon: float = 5.8e-11
     theta_hat0: List[float] = _vec(51.0, 0.1, 1.2, 0.4, 0.0, 1500.0, 2200.0)
@@ -63,15 +78,28 @@ class GsfParams:
     # 0: the paper's continuous controller. > 0: discrete, u held and phi integrated
     # (forward Euler) once per period, as a deployment would run it.
     sample_period: float = 0.0
+    gravity_parameters: str = "auto"
+
+    def lin(self, name: str) -> np.ndarray:
+        """The linear-zone bound L_name: as given, or Table 1's rule from M_name."""
+        given = getattr(self, f"L_{name}")
+        if len(given):
+            return np.asarray(given, dtype=float)
+        return LINEAR_ZONE[name] * np.asarray(getattr(self, f"M_{name}"), dtype=float)
 
     def validate(self) -> "GsfParams":
         """Raises ValueError naming the first field out of range."""
+        if self.gravity_parameters not in GRAVITY_PARAMETER_MODES:
+            raise ValueError(f"gsf.gravity_parameters must be one of {', '.join(GRAVITY_PARAMETER_MODES)}; "
+                             f"got {self.gravity_parameters!r}")
+        n_a = len(self.M_a) if self.gravity_parameters == "given" else NUM_PARAMS
         for name, n in (("K_P", 3), ("K_F", 3), ("K_D", 3), ("M_P", 3), ("L_P", 3),
                         ("M_F", 3), ("L_F", 3), ("M_D", 3), ("M_e", 3), ("L_e", 3),
-                        ("M_a", NUM_PARAMS), ("L_a", NUM_PARAMS), ("Gamma", NUM_PARAMS),
-                        ("theta_hat0", NUM_PARAMS)):
+                        ("M_a", n_a), ("L_a", n_a), ("Gamma", n_a), ("theta_hat0", n_a)):
             value = np.asarray(getattr(self, name), dtype=float)
-            if value.shape != (n,):
+            if name.startswith("L_") and value.size == 0:
+                continue
+            if value.shape != (n,) or (n == n_a and n < NUM_STIFFNESS + 1):
                 raise ValueError(f"gsf.{name} must have {n} components, got {value.size}")
             if not np.all(np.isfinite(value)):
                 raise ValueError(f"gsf.{name} must be finite, got {value.tolist()}")
@@ -79,20 +107,22 @@ class GsfParams:
             value = np.asarray(getattr(self, name))
             if np.any(value <= 0):
                 raise ValueError(f"gsf.{name} must be > 0 in every component, got {value.tolist()}")
-        check_bounds(self.L_P, self.M_P, name="gsf.L_P/M_P")
-        check_bounds(self.L_F, self.M_F, name="gsf.L_F/M_F")
-        check_bounds(self.L_a, self.M_a, name="gsf.L_a/M_a")
-        check_bounds(self.L_e, self.M_e, name="gsf.L_e/M_e")
+        if self.M_e[0] != 0 or self.M_a[-NUM_STIFFNESS] != 0:
+            raise ValueError(f"gsf.M_e[0] and gsf.M_a[{len(self.M_a) - NUM_STIFFNESS}] must be 0: F_e11 = 0 "
+                             f"in Eq. (49), so that component is always off (got {self.M_e[0]}, "
+                             f"{self.M_a[-NUM_STIFFNESS]})")
+        for name in ("P", "F", "a", "e"):
+            check_bounds(self.lin(name), getattr(self, f"M_{name}"), name=f"gsf.L_{name}/M_{name}")
         if not (np.isfinite(self.epsilon) and self.epsilon > 0):
             raise ValueError(f"gsf.epsilon must be > 0, got {self.epsilon!r}")
         if not (np.isfinite(self.sample_period) and self.sample_period >= 0):
             raise ValueError(f"gsf.sample_period must be >= 0 s (0 = continuous), got {self.sample_period!r}")
-        linear_tanh_saturation_inverse(self.theta_hat0, self.L_a, self.M_a, name="gsf.theta_hat0")
+        linear_tanh_saturation_inverse(self.theta_hat0, self.lin("a"), self.M_a, name="gsf.theta_hat0")
         return self
 
     def phi0(self) -> np.ndarray:
         """phi(0) = s_a^{-1}(theta_hat(0)) (SPEC.md 3)."""
-        return linear_tanh_saturation_inverse(self.theta_hat0, self.L_a, self.M_a, name="gsf.theta_hat0")
+        return linear_tanh_saturation_inverse(self.theta_hat0, self.lin("a"), self.M_a, name="gsf.theta_hat0")
 
 
 def true_parameters(plane: arm_model.Plane, theta_g=arm_model.THETA_G) -> np.ndarray:
@@ -100,57 +130,128 @@ def true_parameters(plane: arm_model.Plane, theta_g=arm_model.THETA_G) -> np.nda
     return np.concatenate([theta_g, plane.stiffness_components])
 
 
+@dataclass
+class Adaptation:
+    """The adaptive part for one arm: its gravity regressor's basis, the true parameters
+    (the URDF's nominal gravity and the plane's stiffness) and the vectors of Eqs. (8)-(9)."""
+
+    mode: str  # paper | urdf | given
+    names: list
+    theta_true: np.ndarray
+    theta_hat0: np.ndarray
+    M_a: np.ndarray
+    L_a: np.ndarray
+    Gamma: np.ndarray
+    basis_map: np.ndarray | None  # paper: G_paper(q) = G_model(q) @ basis_map
+
+    @property
+    def num_params(self) -> int:
+        return len(self.M_a)
+
+    def phi0(self) -> np.ndarray:
+        return linear_tanh_saturation_inverse(self.theta_hat0, self.L_a, self.M_a, name="gsf.theta_hat0")
+
+
+def paper_basis_map(robot: RobotModel) -> np.ndarray:
+    """B with arm_model.gravity_regressor(q) = robot.gravity_regressor(q) @ B (paper's arm)."""
+    rng = np.random.default_rng(4)
+    Q = rng.uniform(-np.pi, np.pi, (20, 3))
+    G_model = np.vstack([robot.gravity_regressor(q) for q in Q])
+    G_paper = np.vstack([arm_model.gravity_regressor(q) for q in Q])
+    B, *_ = np.linalg.lstsq(G_model, G_paper, rcond=None)
+    B[np.abs(B) < 1e-12] = 0.0
+    if G_model.shape[1] != 4 or not np.allclose(G_model @ B, G_paper, atol=1e-9):
+        raise ValueError("gsf.gravity_parameters: paper: the arm's gravity is not G(q) theta_g of SPEC.md 1")
+    return B
+
+
+def adaptation(params: GsfParams, robot: RobotModel, plane: arm_model.Plane) -> Adaptation:
+    """Resolves gsf.gravity_parameters for `robot` (see GsfParams)."""
+    p = params
+    mode = p.gravity_parameters
+    if mode == "auto":
+        mode = "paper" if robot.is_paper_arm else "urdf"
+    stiffness = plane.stiffness_components
+    if mode == "paper":
+        if not robot.is_paper_arm:
+            raise ValueError(f"gsf.gravity_parameters: paper needs the paper's arm, not {robot.urdf_path.name}; "
+                             f"use urdf or given")
+        return Adaptation("paper", [f"theta_{i}" for i in range(1, 5)] + ["k_e1", "k_e2", "k_e3"],
+                          true_parameters(plane), np.asarray(p.theta_hat0, float), np.asarray(p.M_a, float),
+                          p.lin("a"), np.asarray(p.Gamma, float), paper_basis_map(robot))
+    basis = robot.gravity_basis
+    r = len(basis.theta)
+    names = list(basis.names) + ["k_e1", "k_e2", "k_e3"]
+    theta_true = np.concatenate([basis.theta, stiffness])
+    if mode == "given":
+        if len(p.M_a) != r + NUM_STIFFNESS:
+            raise ValueError(f"gsf.M_a, L_a, Gamma, theta_hat0: {robot.urdf_path.name} has {r} gravity "
+                             f"parameters ({', '.join(basis.names)}), so {r + NUM_STIFFNESS} components each")
+        return Adaptation("given", names, theta_true, np.asarray(p.theta_hat0, float),
+                          np.asarray(p.M_a, float), p.lin("a"), np.asarray(p.Gamma, float), None)
+    nominal = basis.theta
+    M_g = URDF_BOUND_FACTOR * np.abs(nominal) + URDF_BOUND_FLOOR * float(np.abs(nominal).max())
+    tail = slice(len(p.M_a) - NUM_STIFFNESS, None)
+    M_a = np.concatenate([M_g, np.asarray(p.M_a, float)[tail]])
+    L_a = np.concatenate([LINEAR_ZONE["a"] * M_g, p.lin("a")[tail]])
+    theta_hat0 = np.concatenate([nominal, np.asarray(p.theta_hat0, float)[tail]])
+    Gamma = np.concatenate([np.full(r, URDF_GAMMA), np.asarray(p.Gamma, float)[tail]])
+    return Adaptation("urdf", names, theta_true, theta_hat0, M_a, L_a, Gamma, None)
+
+
 class _Terms:
     """Every quantity of one evaluation, computed once per context (a cache entry):
-    u (3), phidot (7) and diagnostics (12), as tuples of floats."""
+    u (3) and phidot (r), as tuples of floats."""
 
-    __slots__ = ("u", "phidot", "diagnostics")
+    __slots__ = ("u", "phidot")
 
-    def __init__(self):
+    def __init__(self, num_params: int = NUM_PARAMS):
         self.u = (0.0,) * 3
-        self.phidot = (0.0,) * NUM_PARAMS
-        self.diagnostics = (0.0,) * 12
+        self.phidot = (0.0,) * num_params
 
 
 class GsfAdaptiveController(LeafSystem):
     """Inputs "state_measured" (q, qdot) and "force_measured" (f_e); outputs
-    "torque_commanded" (u, before the actuators' Eq. 2), "theta_hat" (7) and
-    "diagnostics" (x, xbar, fbar, xdot: 12)."""
+    "torque_commanded" (u, before the actuators' Eq. 2) and "theta_hat" (r)."""
 
-    def __init__(self, params: GsfParams | None = None, *, x_d, f_d,
+    def __init__(self, params: GsfParams | None = None, *, x_d, f_d, robot: RobotModel | None = None,
                  plane: arm_model.Plane | None = None, max_joint_speed: float = float("inf")):
-        """max_joint_speed (rad/s): a measured |qdot| above it stops the simulation with
-        an error (a diverging run)."""
+        """robot: the arm (default: the paper's, from its URDF). max_joint_speed (rad/s): a
+        measured |qdot| above it stops the simulation with an error (a diverging run)."""
         super().__init__()
         self.params = p = (params or GsfParams()).validate()
+        self.robot = robot or load_robot_model()
         self._x_d = _three(x_d, "x_d")
         self._f_d = _three(f_d, "f_d")
         self._plane = plane or arm_model.Plane()
+        self.adaptation = ad = adaptation(p, self.robot, self._plane)
+        self.fast_path = self.robot.is_paper_arm and ad.mode == "paper"
+        n = self._n = ad.num_params
         self._K_P, self._K_F, self._K_D = (np.asarray(v, float) for v in (p.K_P, p.K_F, p.K_D))
-        self._L_P, self._M_P = np.asarray(p.L_P, float), np.asarray(p.M_P, float)
-        self._L_F, self._M_F = np.asarray(p.L_F, float), np.asarray(p.M_F, float)
+        self._L_P, self._M_P = p.lin("P"), np.asarray(p.M_P, float)
+        self._L_F, self._M_F = p.lin("F"), np.asarray(p.M_F, float)
         self._M_D = np.asarray(p.M_D, float)
-        self._L_a, self._M_a = np.asarray(p.L_a, float), np.asarray(p.M_a, float)
-        self._L_e, self._M_e = np.asarray(p.L_e, float), np.asarray(p.M_e, float)
-        self._Gamma = np.asarray(p.Gamma, float)
-        self._Y = np.zeros((3, NUM_PARAMS))
+        self._L_a, self._M_a = ad.L_a, ad.M_a
+        self._L_e, self._M_e = p.lin("e"), np.asarray(p.M_e, float)
+        self._Gamma = ad.Gamma
+        self._Y = np.zeros((3, n))
         # Plain floats for the scalar kernel: (k, L, M, M - L) per axis, (L, M, M - L) per GSF.
         fl = lambda v: [float(e) for e in v]  # noqa: E731
-        self._p = [(k, l, m, m - l) for k, l, m in zip(fl(p.K_P), fl(p.L_P), fl(p.M_P))]
-        self._f = [(k, l, m, m - l) for k, l, m in zip(fl(p.K_F), fl(p.L_F), fl(p.M_F))]
+        self._p = [(k, l, m, m - l) for k, l, m in zip(fl(p.K_P), fl(self._L_P), fl(p.M_P))]
+        self._f = [(k, l, m, m - l) for k, l, m in zip(fl(p.K_F), fl(self._L_F), fl(p.M_F))]
         self._d = list(zip(fl(p.K_D), fl(p.M_D)))
-        self._a = [(l, m, m - l) for l, m in zip(fl(p.L_a), fl(p.M_a))]
-        self._e = [(l, m, m - l) for l, m in zip(fl(p.L_e), fl(p.M_e))]
-        self._gamma, self._eps = fl(p.Gamma), float(p.epsilon)
+        self._a = [(l, m, m - l) for l, m in zip(fl(ad.L_a), fl(ad.M_a))]
+        self._e = [(l, m, m - l) for l, m in zip(fl(self._L_e), fl(p.M_e))]
+        self._gamma, self._eps = fl(ad.Gamma), float(p.epsilon)
         self._xd, self._fd = fl(self._x_d), fl(self._f_d)
-        self._n, self._o = fl(self._plane.normal), fl(self._plane.origin)
+        self._n_vec, self._o = fl(self._plane.normal), fl(self._plane.origin)
         if not max_joint_speed > 0:
             raise ValueError(f"max_joint_speed must be > 0 rad/s, got {max_joint_speed!r}")
         self._v_max = float(max_joint_speed)
 
         self._state_in = self.DeclareVectorInputPort("state_measured", 6)
         self._force_in = self.DeclareVectorInputPort("force_measured", 3)
-        phi0 = p.phi0()
+        phi0 = ad.phi0()
         self._period = p.sample_period
         if self._period == 0:
             self.DeclareContinuousState(BasicVector(phi0))
@@ -160,7 +261,7 @@ class GsfAdaptiveController(LeafSystem):
             self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.0, self._discrete_update)
             state_ticket = self.xd_ticket()
         self._terms = self.DeclareCacheEntry(
-            "gsf_terms", ValueProducer(allocate=AbstractValue.Make(_Terms()).Clone,
+            "gsf_terms", ValueProducer(allocate=AbstractValue.Make(_Terms(n)).Clone,
                                        calc=self._calc_terms),
             {self.all_input_ports_ticket(), state_ticket})
         if self._period == 0:
@@ -169,34 +270,48 @@ class GsfAdaptiveController(LeafSystem):
         else:  # the held sample: no feedthrough
             self.DeclareVectorOutputPort("torque_commanded", 3, self._output_u_held,
                                          {self.xd_ticket()})
-        self.DeclareVectorOutputPort("theta_hat", NUM_PARAMS, self._output_theta_hat,
-                                     {state_ticket})
-        self.DeclareVectorOutputPort("diagnostics", 12, self._output_diagnostics,
-                                     {self._terms.ticket()})
+        self.DeclareVectorOutputPort("theta_hat", n, self._output_theta_hat, {state_ticket})
+
+    def true_parameters(self) -> np.ndarray:
+        """theta of this arm and plane, in the controller's parameter basis."""
+        return self.adaptation.theta_true
 
     # -- the controller ------------------------------------------------------------
     def _phi(self, context):
         if self._period == 0:
             return context.get_continuous_state_vector().CopyToVector()
-        return context.get_discrete_state(self._xd_index).value()[:NUM_PARAMS]
+        return context.get_discrete_state(self._xd_index).value()[:self._n]
 
-    def reference_compute(self, q, qdot, f_e, phi, terms: _Terms | None = None) -> _Terms:
-        """Eqs. (7)-(9) and (49) for one sample, in numpy: the readable reference that
-        the scalar kernel of `compute` is tested against."""
-        terms = terms or _Terms()
-        x, J, Gx = arm_model.task_terms(q)
+    def _task_terms(self, q):
+        """x, J and G_x = J^-T G(q) from the robot model (the generic path)."""
+        robot = self.robot
+        J = robot.jacobian(q)
+        if np.linalg.svd(J, compute_uv=False)[-1] < SIGMA_MIN_J:
+            raise SimulationStopped(f"singular configuration q = {np.round(np.asarray(q), 6).tolist()} rad: "
+                                    f"the smallest singular value of J is below {SIGMA_MIN_J} m")
+        G = robot.gravity_regressor(q)
+        if self.adaptation.basis_map is not None:
+            G = G @ self.adaptation.basis_map
+        return robot.position(q), J, np.linalg.solve(J.T, G)
+
+    def compute_generic(self, q, qdot, f_e, phi, terms: _Terms | None = None) -> _Terms:
+        """Eqs. (7)-(9) and (49) for one sample, in numpy, on the robot model: the path
+        of any arm, and the reference the paper arm's scalar kernel is tested against."""
+        terms = terms or _Terms(self._n)
+        x, J, Gx = self._task_terms(q)
         xdot = J @ qdot
         xbar = x - self._x_d
         fbar = f_e - self._f_d
         # (49): Y_x = [G_x, F_e], F_e = diag(0, -sigma_e2(x_pe3), sigma_e3(x_pe3)) inside.
         Y = self._Y
-        Y[:, :4] = Gx
+        r = self._n - 3
+        Y[:, :r] = Gx
         x_pe3 = self._plane.normal @ (x - self._plane.origin)  # (40)
         if x_pe3 < 0:
             se = linear_tanh_saturation(x_pe3, self._L_e, self._M_e)
-            Y[0, 4], Y[1, 5], Y[2, 6] = 0.0, -se[1], se[2]
+            Y[0, r], Y[1, r + 1], Y[2, r + 2] = 0.0, -se[1], se[2]
         else:
-            Y[0, 4] = Y[1, 5] = Y[2, 6] = 0.0
+            Y[0, r] = Y[1, r + 1] = Y[2, r + 2] = 0.0
         theta_hat = linear_tanh_saturation(phi, self._L_a, self._M_a)  # (9), (48)
         s_P = linear_tanh_saturation(self._K_P * xbar, self._L_P, self._M_P)  # (45)
         s_F = linear_tanh_saturation(self._K_F * fbar, self._L_F, self._M_F)  # (46)
@@ -204,14 +319,17 @@ class GsfAdaptiveController(LeafSystem):
         u_x = -s_P - s_F - s_D + Y @ theta_hat  # (7)
         terms.u = tuple(J.T @ u_x)  # u = J^T u_x
         terms.phidot = tuple(-self._Gamma * (Y.T @ (xdot + self.params.epsilon * (s_P + s_F))))  # (8)
-        terms.diagnostics = tuple(np.concatenate([x, xbar, fbar, xdot]))
         return terms
 
     def compute(self, q, qdot, f_e, phi, terms: _Terms | None = None) -> _Terms:
-        """Eqs. (7)-(9) and (49) for one sample, in scalar Python (the hot path: a
-        handful of numpy calls would cost more than all of this arithmetic)."""
-        terms = terms or _Terms()
-        terms.u, terms.phidot, terms.diagnostics = self._kernel(
+        """Eqs. (7)-(9) and (49) for one sample: the scalar kernel on the paper's arm (the
+        hot path: a handful of numpy calls would cost more than all of its arithmetic),
+        the generic path on any other."""
+        if not self.fast_path:
+            return self.compute_generic(np.asarray(q, float), np.asarray(qdot, float),
+                                        np.asarray(f_e, float), np.asarray(phi, float), terms)
+        terms = terms or _Terms(self._n)
+        terms.u, terms.phidot = self._kernel(
             *map(float, q), *map(float, qdot), *map(float, f_e), [float(v) for v in phi])
         return terms
 
@@ -246,7 +364,7 @@ class GsfAdaptiveController(LeafSystem):
         th = [p if -l <= p <= l else _sigma_s(p, l, m, w) for p, (l, m, w) in zip(phi, a)]
         t1, t2, t3, t4, _, t6, t7 = th
         # F_e of (49): diag(0, -sigma_e2(x_pe3), sigma_e3(x_pe3)) inside the surface
-        n, o = self._n, self._o
+        n, o = self._n_vec, self._o
         x_pe3 = n[0] * (x1 - o[0]) + n[1] * (x2 - o[1]) + n[2] * (x3 - o[2])  # (40)
         if x_pe3 < 0:
             e2, e3 = self._e[1], self._e[2]
@@ -282,15 +400,19 @@ class GsfAdaptiveController(LeafSystem):
         phidot = (-gamma[0] * s2 * ga, -gamma[1] * c2 * ga,  # (8): -Gamma Y_x^T w
                   -gamma[2] * s23 * gb, -gamma[3] * c23 * gb, 0.0,
                   -gamma[5] * fe2 * w2, -gamma[6] * fe3 * w3)
-        diag = (x1, x2, x3, x1 - xd[0], x2 - xd[1], x3 - xd[2],
-                f1 - fd[0], f2 - fd[1], f3 - fd[2], v1, v2, v3)
-        return u, phidot, diag
+        return u, phidot
 
     def _calc_terms(self, context, value):
+        terms = value.get_mutable_value()
+        if not self.fast_path:
+            state = self._state_in.Eval(context)
+            if not np.all(np.abs(state[3:]) < self._v_max):
+                raise SimulationStopped(diverged_message(self._v_max, state[3:]))
+            self.compute_generic(state[:3], state[3:], self._force_in.Eval(context), self._phi(context), terms)
+            return
         q1, q2, q3, qd1, qd2, qd3 = self._state_in.Eval(context).tolist()
         f1, f2, f3 = self._force_in.Eval(context).tolist()
-        terms = value.get_mutable_value()
-        terms.u, terms.phidot, terms.diagnostics = self._kernel(
+        terms.u, terms.phidot = self._kernel(
             q1, q2, q3, qd1, qd2, qd3, f1, f2, f3, self._phi(context).tolist())
 
     # -- ports and state -----------------------------------------------------------
@@ -298,13 +420,10 @@ class GsfAdaptiveController(LeafSystem):
         output.SetFromVector(self._terms.Eval(context).u)
 
     def _output_u_held(self, context, output):
-        output.SetFromVector(context.get_discrete_state(self._xd_index).value()[NUM_PARAMS:])
+        output.SetFromVector(context.get_discrete_state(self._xd_index).value()[self._n:])
 
     def _output_theta_hat(self, context, output):
         output.SetFromVector(tuple(_sigma_s(p, *a) for p, a in zip(self._phi(context).tolist(), self._a)))  # (9)
-
-    def _output_diagnostics(self, context, output):
-        output.SetFromVector(self._terms.Eval(context).diagnostics)
 
     def DoCalcTimeDerivatives(self, context, derivatives):
         if self._period > 0:
@@ -316,12 +435,6 @@ class GsfAdaptiveController(LeafSystem):
         phi = self._phi(context)
         value = discrete_state.get_mutable_vector(self._xd_index)
         value.SetFromVector(np.concatenate([phi + self._period * np.asarray(terms.phidot), terms.u]))
-
-    def set_initial_phi(self, context, phi0) -> None:
-        if self._period == 0:
-            context.SetContinuousState(phi0)
-        else:
-            context.SetDiscreteState(self._xd_index, np.concatenate([phi0, np.zeros(3)]))
 
 
 def stop_if_singular(q) -> None:

@@ -3,7 +3,8 @@
     x_r = x_d - K_Pf fbar - K_If * integral(fbar dt),  fbar = f_e - f_d     (Eq. 50)
     q_r = IK(x_r)            (closed form, elbow branch q3 < 0, as q(0))
     tau = K_p (q_r - q) + K_i * integral((q_r - q) dt) - K_d qdot    (joint PID, no gravity
-                                                                      compensation)
+                                                                      compensation:
+                                                                      Drake's PidController)
 Gains: SPEC.md 6 (K_Pf, K_If given by the paper; the PID gains chosen by this project).
 """
 
@@ -12,9 +13,11 @@ from typing import List
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
+from pydrake.systems.controllers import PidController
+from pydrake.systems.framework import BasicVector, Diagram, DiagramBuilder, LeafSystem, ValueProducer
 
 from bounded_force import arm_model
+from bounded_force.robot_model import RobotModel, load_robot_model
 from bounded_force.errors import SimulationStopped
 from bounded_force.systems.gsf_controller import diverged_message
 
@@ -42,55 +45,53 @@ class Ref17Gains:
         return self
 
 
-class Ref17Controller(LeafSystem):
-    """Inputs "state_measured", "force_measured"; outputs "torque_commanded" and
-    "reference" (x_r, q_r). State: integral of fbar (3), integral of q_r - q (3)."""
+class Ref17Reference(LeafSystem):
+    """Eq. (50) and the IK: inputs "state_measured", "force_measured"; outputs
+    "desired_state" (q_r, 0), the PID's set point, and "reference" (x_r, q_r).
+    State: the integral of fbar (3)."""
 
-    def __init__(self, gains: Ref17Gains | None = None, *, x_d, f_d,
+    def __init__(self, gains: Ref17Gains, *, x_d, f_d, robot: RobotModel, q_branch,
                  max_joint_speed: float = float("inf")):
-        """max_joint_speed (rad/s): a measured |qdot| above it stops the simulation."""
+        """q_branch: the IK branch (the paper's arm: closed form, elbow q3 < 0; any other
+        arm: damped Newton from IK(x_d) on the branch of q_branch)."""
         super().__init__()
-        g = (gains or Ref17Gains()).validate()
-        self.gains = g
-        self._K_Pf, self._K_If = np.asarray(g.K_Pf, float), np.asarray(g.K_If, float)
-        self._K_p, self._K_i, self._K_d = (np.asarray(v, float) for v in (g.K_p, g.K_i, g.K_d))
+        self._K_Pf, self._K_If = np.asarray(gains.K_Pf, float), np.asarray(gains.K_If, float)
         self._x_d = np.asarray(x_d, dtype=float)
         self._f_d = np.asarray(f_d, dtype=float)
-        arm_model.inverse_kinematics(self._x_d)  # x_d itself must be reachable
+        self._robot = robot
+        self._q_branch = robot.inverse_kinematics(self._x_d, q_branch)  # x_d must be reachable
         if not max_joint_speed > 0:
             raise ValueError(f"max_joint_speed must be > 0 rad/s, got {max_joint_speed!r}")
         self._v_max = float(max_joint_speed)
         self._state_in = self.DeclareVectorInputPort("state_measured", 6)
         self._force_in = self.DeclareVectorInputPort("force_measured", 3)
-        self.DeclareContinuousState(BasicVector(np.zeros(6)))
+        self.DeclareContinuousState(BasicVector(np.zeros(3)))
         self._terms = self.DeclareCacheEntry(
             "ref17_terms", ValueProducer(allocate=AbstractValue.Make(_Terms()).Clone,
                                          calc=self._calc_terms),
             {self.all_input_ports_ticket(), self.xc_ticket()})
         deps = {self._terms.ticket()}
-        self.DeclareVectorOutputPort("torque_commanded", 3, self._output_torque, deps)
+        self.DeclareVectorOutputPort("desired_state", 6, self._output_desired, deps)
         self.DeclareVectorOutputPort("reference", 6, self._output_reference, deps)
 
     def _calc_terms(self, context, value):
         terms = value.get_mutable_value()
         integral = context.get_continuous_state_vector().CopyToVector()
-        state = self._state_in.Eval(context)
-        q, qdot = state[:3], state[3:]
+        qdot = self._state_in.Eval(context)[3:]
         if not np.all(np.abs(qdot) < self._v_max):
             raise SimulationStopped(diverged_message(self._v_max, qdot))
         fbar = self._force_in.Eval(context) - self._f_d
-        x_r = self._x_d - self._K_Pf * fbar - self._K_If * integral[:3]  # (50)
+        x_r = self._x_d - self._K_Pf * fbar - self._K_If * integral  # (50)
         try:
-            q_r = arm_model.inverse_kinematics(x_r)
+            q_r = self._robot.inverse_kinematics(x_r, self._q_branch)
         except ValueError as err:
             raise SimulationStopped(f"Ref. [17] reference at t = {context.get_time():.4f} s: {err}") from None
-        error = np.angle(np.exp(1j * (q_r - q)))  # q_r - q, wrapped to (-pi, pi]
-        terms.tau[:] = self._K_p * error + self._K_i * integral[3:] - self._K_d * qdot  # PID
         terms.reference[:3], terms.reference[3:] = x_r, q_r
-        terms.derivatives[:3], terms.derivatives[3:] = fbar, error
+        terms.desired[:3] = q_r
+        terms.derivatives[:] = fbar
 
-    def _output_torque(self, context, output):
-        output.SetFromVector(self._terms.Eval(context).tau)
+    def _output_desired(self, context, output):
+        output.SetFromVector(self._terms.Eval(context).desired)
 
     def _output_reference(self, context, output):
         output.SetFromVector(self._terms.Eval(context).reference)
@@ -100,7 +101,31 @@ class Ref17Controller(LeafSystem):
 
 
 class _Terms:
-    __slots__ = ("tau", "reference", "derivatives")
+    __slots__ = ("desired", "reference", "derivatives")
 
     def __init__(self):
-        self.tau, self.reference, self.derivatives = np.zeros(3), np.zeros(6), np.zeros(6)
+        self.desired, self.reference, self.derivatives = np.zeros(6), np.zeros(6), np.zeros(3)
+
+
+def make_ref17_controller(gains: Ref17Gains | None = None, *, x_d, f_d, robot: RobotModel | None = None,
+                          q_branch=arm_model.Q0, max_joint_speed: float = float("inf")) -> Diagram:
+    """The comparator as one system: Eq. (50) and the IK, then Drake's PidController
+    with q_r as the desired position and zero desired velocity,
+    tau = K_p (q_r - q) + K_i * integral(q_r - q) - K_d qdot (no gravity compensation).
+    Ports: "state_measured", "force_measured" in; "torque_commanded", "reference" out."""
+    gains = (gains or Ref17Gains()).validate()
+    robot = robot or load_robot_model()
+    builder = DiagramBuilder()
+    reference = builder.AddNamedSystem("ref17_reference", Ref17Reference(
+        gains, x_d=x_d, f_d=f_d, robot=robot, q_branch=q_branch, max_joint_speed=max_joint_speed))
+    pid = builder.AddNamedSystem("joint_pid", PidController(
+        kp=np.asarray(gains.K_p, float), ki=np.asarray(gains.K_i, float), kd=np.asarray(gains.K_d, float)))
+    builder.Connect(reference.GetOutputPort("desired_state"), pid.get_input_port_desired_state())
+    builder.ExportInput(reference.GetInputPort("state_measured"), "state_measured")
+    builder.ConnectInput("state_measured", pid.get_input_port_estimated_state())
+    builder.ExportInput(reference.GetInputPort("force_measured"), "force_measured")
+    builder.ExportOutput(pid.get_output_port_control(), "torque_commanded")
+    builder.ExportOutput(reference.GetOutputPort("reference"), "reference")
+    diagram = builder.Build()
+    diagram.set_name("ref17_controller")
+    return diagram

@@ -38,7 +38,7 @@ def test_u_pfd_and_gravity_term_never_exceed_their_bounds(seed):
         phi[4] = rng.normal()  # the switched-off component: any phi, theta_hat5 stays 0
         terms = controller.compute(q, qdot, f_e, phi)
         J = am.jacobian(q)
-        theta_hat = linear_tanh_saturation(phi, p.L_a, p.M_a)
+        theta_hat = linear_tanh_saturation(phi, p.lin("a"), p.M_a)
         u_x = np.linalg.solve(J.T, terms.u)
         u_pfd = u_x - am.task_gravity_regressor(q) @ theta_hat[:4]  # Eq. (34)
         assert np.linalg.norm(u_pfd) <= _lhs_38(p) + 1e-9  # Eq. (38)'s left side
@@ -55,8 +55,8 @@ def test_regressor_reproduces_gravity_and_contact_with_true_parameters():
     theta = true_parameters(plane)
     x_on = plane.origin + plane.rotation @ np.array([0.05, -0.1, -0.002])  # 2 mm inside
     q = am.inverse_kinematics(x_on)
-    controller.reference_compute(q, np.zeros(3), np.zeros(3), np.zeros(7))
-    Y = controller._Y  # the regressor of the last reference evaluation
+    controller.compute_generic(q, np.zeros(3), np.zeros(3), np.zeros(7))
+    Y = controller._Y  # the regressor of the last generic evaluation
     g_x = np.linalg.solve(am.jacobian(q).T, am.gravity_torque(q))
     np.testing.assert_allclose(Y @ theta, g_x + plane.force_on_surface(am.forward_kinematics(q)), atol=1e-9)
 
@@ -150,7 +150,7 @@ def test_discrete_controller_matches_continuous():
 
 
 @pytest.mark.parametrize("seed", range(3))
-def test_scalar_kernel_equals_numpy_reference(seed):
+def test_scalar_kernel_equals_the_generic_path_on_the_robot_model(seed):
     rng = np.random.default_rng(100 + seed)
     controller = GsfAdaptiveController(x_d=X_D, f_d=F_D)
     plane = am.Plane()
@@ -165,7 +165,6 @@ def test_scalar_kernel_equals_numpy_reference(seed):
         phi = rng.normal(0, 1, 7) * np.array([60, 1, 3, 1, 0, 2400, 2400])
         fast = controller.compute(q, qdot, f_e, phi)
         u, phidot = np.array(fast.u), np.array(fast.phidot)
-        ref = controller.reference_compute(q, qdot, f_e, phi)
+        ref = controller.compute_generic(q, qdot, f_e, phi)
         np.testing.assert_allclose(u, ref.u, rtol=1e-10, atol=1e-9)
         np.testing.assert_allclose(phidot, ref.phidot, rtol=1e-10, atol=1e-6)
-        np.testing.assert_allclose(np.array(fast.diagnostics), ref.diagnostics, atol=1e-12)

@@ -8,7 +8,7 @@ import pytest
 
 from bounded_force import arm_model as am
 from bounded_force.errors import SimulationStopped
-from bounded_force.systems.ref17_controller import Ref17Controller, Ref17Gains
+from bounded_force.systems.ref17_controller import Ref17Gains, make_ref17_controller
 
 from conftest import paper_run
 
@@ -73,7 +73,7 @@ def test_gsf_with_white_noise_force_error_settles_to_noise_level(paper_gsf_noise
 
 def test_ref17_ik_outside_workspace_fails_loudly():
     with pytest.raises(ValueError, match="outside the workspace"):
-        Ref17Controller(x_d=[2.0, 0.0, 0.0], f_d=F_D)
+        make_ref17_controller(x_d=[2.0, 0.0, 0.0], f_d=F_D)
     import dataclasses
     gains = dataclasses.replace(Ref17Gains(), K_Pf=[1.0, 1.0, 1.0])  # x_r = x_d + 1 m/N * f_d
     with pytest.raises(SimulationStopped, match="Ref. \\[17\\] reference at t = 0.0000 s.*outside the workspace"):
