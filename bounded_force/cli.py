@@ -82,6 +82,16 @@ def _run(args) -> int:
     print(f"run {key}: {result.sim_s:.2f} s simulated in {result.wall_s:.2f} s wall "
           f"(real-time factor {result.sim_s / result.wall_s:.2f})")
     print(format_against_paper(result.indices, key))
+    if scenario.controller == "gsf":
+        from bounded_force.systems.gsf_controller import adaptation
+
+        ad = adaptation(scenario.gsf, scenario.robot_model(), scenario.plane.build())
+        if ad.mode != "paper":
+            how = ("from the URDF, bounds by the rule M = 1.5 |nominal| + 5 % of the largest, "
+                   "L = 0.9 M, Gamma = 10") if ad.mode == "urdf" else "as given"
+            print(f"gravity parameters ({ad.mode}: {how}):")
+            for name, th0, m in zip(ad.names, ad.theta_hat0, ad.M_a):
+                print(f"  {name:48s} theta_hat(0) = {th0:10.4g}  M_a = {m:10.4g}")
     if json_path:
         write_file_atomic(json_path, marked_json(result.indices), field="--json")
         print(f"wrote {args.json}")

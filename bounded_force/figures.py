@@ -47,7 +47,8 @@ def write_figures(runs: dict, out: Path, *, x_d, f_d, torque_limits, plane) -> l
     """runs: key (gsf, gsf_noise, ref17, ref17_noise) -> dict of logs. Returns the files."""
     out.mkdir(parents=True, exist_ok=True)
     x_d, f_d, T = np.asarray(x_d), np.asarray(f_d), np.asarray(torque_limits)
-    theta = true_parameters(plane)
+    gsf_runs = [r for k, r in runs.items() if k.startswith("gsf") and r.get("theta_true") is not None]
+    theta = np.asarray(gsf_runs[0]["theta_true"]) if gsf_runs else true_parameters(plane)
     written = []
 
     def save(fig, name):
@@ -101,5 +102,6 @@ def result_logs(result) -> dict:
     u_peak / u_peak_ts: max |u| over every integrator step of the run / of [0, 1] s."""
     peaks = result.step_peaks["torque_commanded"]
     return {"t": result.t, "x": result.x, "f_e": result.f_e, "u": result.u, "tau": result.tau,
-            "theta_hat": result.theta_hat, "u_peak": peaks["run"], "u_peak_ts": peaks["ts"]}
+            "theta_hat": result.theta_hat, "theta_true": result.theta_true,
+            "u_peak": peaks["run"], "u_peak_ts": peaks["ts"]}
 

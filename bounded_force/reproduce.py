@@ -14,7 +14,6 @@ from bounded_force import engine
 from bounded_force.metrics import INDEX_LABELS, PAPER_TABLE2
 from bounded_force.output_paths import OutputFolder, write_file_atomic
 from bounded_force.scenario import Scenario, dump_scenario, load_scenario
-from bounded_force.systems.gsf_controller import true_parameters
 from bounded_force.tuning import eq38_sides
 
 RUNS = ("gsf", "gsf_noise", "ref17", "ref17_noise")
@@ -48,7 +47,7 @@ def run_extras(result) -> dict:
         late = t >= (1.0 + t[-1]) / 2
         extras["steady_force_std"] = float(f_n[late].std())
     if result.theta_hat is not None:
-        theta = true_parameters(s.plane.build())
+        theta = result.theta_true
         nonzero = np.abs(theta) > 0
         rel = np.abs(result.theta_hat[-1][nonzero] - theta[nonzero]) / np.abs(theta[nonzero])
         extras["theta_rel_error"] = dict(zip([int(i) + 1 for i in np.flatnonzero(nonzero)], rel.tolist()))

@@ -1,6 +1,6 @@
 """Scenarios as data: a typed `Scenario`, loaded from YAML with yaml_load_typed.
 
-The paper's experiment (SPEC.md 4) is the default and `diagrams/scenarios/paper.yaml`.
+The paper's experiment (SPEC.md 4) is the default and `scenarios/paper.yaml`.
 """
 
 
@@ -82,7 +82,9 @@ def _default_simulator_config() -> SimulatorConfig:
 class Scenario:
     """Everything one run needs. Angles in degrees, lengths in m, forces in N, time in s."""
 
-    robot_urdf: str = ""  # "" is the packaged urdf/anthropomorphic_3dof.urdf
+    # "" is the packaged urdf/anthropomorphic_3dof.urdf; a relative path that does not
+    # exist from the working folder is looked up in the packaged urdf/ folder.
+    robot_urdf: str = ""
     plane: PlaneConfig = field(default_factory=PlaneConfig)
     q0_deg: List[float] = field(default_factory=lambda: [-10.0, 110.0, -75.0])
     qdot0: List[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # rad/s
@@ -137,8 +139,8 @@ class Scenario:
             raise ValueError(f"t_final = {self.t_final} s leaves the steady window [{SS_START}, t_final] "
                              f"shorter than one log_period ({self.log_period} s): use t_final <= {SS_START} "
                              f"or >= {SS_START + self.log_period}")
-        if self.robot_urdf and not Path(self.robot_urdf).is_file():
-            raise ValueError(f"robot_urdf: no such file: {self.robot_urdf}")
+        if self.robot_urdf and not self.urdf_path.is_file():
+            raise ValueError(f"robot_urdf: no such file: {self.robot_urdf} (nor in {default_urdf().parent})")
         robot = self.robot_model()
         plane = self.plane.build()
         try:
@@ -215,10 +217,18 @@ class Scenario:
     def robot_model(self) -> RobotModel:
         """The arm, from robot_urdf ("" = the paper's) and tool_frame (built once per file)."""
         try:
-            return _robot_model(self.robot_urdf or str(default_urdf()), self.tool_frame,
-                                _mtime(self.robot_urdf or default_urdf()))
+            return _robot_model(str(self.urdf_path), self.tool_frame, _mtime(self.urdf_path))
         except RobotModelError as err:
             raise ValueError(str(err)) from None
+
+    @property
+    def urdf_path(self) -> Path:
+        if not self.robot_urdf:
+            return default_urdf()
+        path = Path(self.robot_urdf)
+        if not path.is_absolute() and not path.exists() and (default_urdf().parent / path).is_file():
+            return default_urdf().parent / path
+        return path
 
     @property
     def T(self) -> np.ndarray:
@@ -254,7 +264,7 @@ def _mtime(path) -> float:
 def paper_scenario_file() -> Path:
     from importlib.resources import files
 
-    return Path(str(files("bounded_force.diagrams.scenarios") / "paper.yaml"))
+    return Path(str(files("bounded_force.scenarios") / "paper.yaml"))
 
 
 def _field_types(schema) -> dict:

@@ -39,7 +39,7 @@ def build_closed_loop(scenario: Scenario, *, meshcat=None) -> ClosedLoop:
     plane = scenario.plane.build()
     # Eq. (2) has one owner: the plant clamps only when actuator_clipping is "plant".
     clip_in_plant = scenario.actuator_mode == "clipped" and scenario.actuator_clipping == "plant"
-    handles = add_arm_and_plane(builder, urdf_path=scenario.robot_urdf or None, plane=plane,
+    handles = add_arm_and_plane(builder, urdf_path=scenario.urdf_path, plane=plane,
                                 effort_limits=scenario.T if clip_in_plant else "lifted")
     plant = handles.plant
 
@@ -113,6 +113,7 @@ class Result:
     u: np.ndarray
     tau: np.ndarray
     theta_hat: np.ndarray | None
+    theta_true: np.ndarray | None = None  # the arm's and plane's true parameters (GSF runs)
     f_measured: np.ndarray | None = None
     # name -> (times, samples) at every integrator step; only with keep_step_logs=True.
     raw: dict = field(default_factory=dict)
@@ -254,10 +255,11 @@ def run(*, scenario: Scenario, meshcat=None, html: str | Path | None = None,
     if meshcat is not None:
         from bounded_force.diagrams.visualization import replay
 
-        replay(meshcat, t, q, qdot, urdf_path=scenario.robot_urdf or None,
+        replay(meshcat, t, q, qdot, urdf_path=scenario.urdf_path,
                plane=loop.handles.plane, html=html)
     return Result(scenario=scenario, t=t, q=q, qdot=qdot, x=x, f_e=f_e, u=u, tau=tau,
                   theta_hat=theta_hat, f_measured=f_measured, indices=indices,
+                  theta_true=loop.controller.true_parameters() if theta_hat is not None else None,
                   raw=folder.step_logs(), step_peaks=peaks, sim_s=float(context.get_time()),
                   wall_s=wall, num_steps=integrator.get_num_steps_taken(),
                   num_derivative_evaluations=integrator.get_num_derivative_evaluations())

@@ -128,3 +128,20 @@ def test_missing_or_broken_urdf(tmp_path):
     broken.write_text("<robot name='x'><link name='a'></robot>")
     with pytest.raises(RobotModelError, match="cannot parse it"):
         RobotModel(broken)
+
+
+def test_gsf_presses_10_N_with_the_second_arm_inside_its_own_limits():
+    from bounded_force.diagrams.closed_loop import build_closed_loop, run
+    from bounded_force.scenario import load_scenario, with_overrides
+
+    scenario = with_overrides(load_scenario(URDF_DIR.parent / "scenarios" / "unequal_arm.yaml"), t_final=2.0)
+    loop = build_closed_loop(scenario)
+    assert not loop.controller.fast_path and loop.controller.adaptation.mode == "urdf"
+    np.testing.assert_array_equal(scenario.T, [40.0, 120.0, 20.0])  # from its URDF
+    r = run(scenario=scenario)
+    n = scenario.plane.build().normal
+    assert r.f_e[-1] @ -n == pytest.approx(10.0, rel=0.02)  # SPEC.md 4's 10 N, normal
+    np.testing.assert_allclose(r.f_e[-1] - (r.f_e[-1] @ n) * n, 0.0, atol=1e-9)  # frictionless
+    assert np.all(np.asarray(r.step_peaks["torque_commanded"]["run"]) < [40.0, 120.0, 20.0])
+    # the controller's x is the model's, which is the plant's tool point
+    np.testing.assert_allclose(r.x[-1], RobotModel(SECOND).position(r.q[-1]), atol=1e-12)
