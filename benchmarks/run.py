@@ -152,6 +152,16 @@ def main(argv=None):
         print(f"{key:12s} {row['wall_s']:7.3f} {row['sim_s']:6.2f} {row['real_time_factor']:6.1f} "
               f"{row['derivative_evaluations']:7d} {row['steps']:6d} {row['us_per_evaluation']:8.1f} "
               f"{row['build_s']:8.3f}")
+    # The generic path (RobotModel kinematics and regressor in numpy, any arm): on the
+    # paper's arm (gravity parameters from its URDF) and on the shipped second arm.
+    generic = {"gsf_generic_paper_arm": load_scenario(overrides=["gsf.gravity_parameters=urdf"]),
+               "gsf_unequal_arm": load_scenario(Path(__file__).resolve().parent.parent / "scenarios" / "unequal_arm.yaml")}
+    for key, scenario in generic.items():
+        row = time_run(scenario, 1)
+        report["runs"][key] = row
+        print(f"{key:12s} {row['wall_s']:7.3f} {row['sim_s']:6.2f} {row['real_time_factor']:6.1f} "
+              f"{row['derivative_evaluations']:7d} {row['steps']:6d} {row['us_per_evaluation']:8.1f} "
+              f"{row['build_s']:8.3f}")
     costs = per_evaluation_costs(base)
     report["per_evaluation"] = costs
     print("median cost of one output calculation: " +

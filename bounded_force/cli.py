@@ -105,7 +105,7 @@ def _check_tuning(args) -> int:
 
     scenario = scenario_from_args(args)
     report = check_tuning(scenario.gsf, q0=scenario.q0, x_d=scenario.x_d,
-                          plane=scenario.plane.build(), torque_limits=scenario.T,
+                          plane=scenario.plane.build(), torque_limits=scenario.T, robot=scenario.robot_model(),
                           margin_deg=args.margin_deg, samples=args.samples, seed=args.region_seed)
     print(report.format())
     return 1 if (args.strict and not report.all_hold) else 0

@@ -108,7 +108,7 @@ def conclusions(runs: dict, scenario: Scenario) -> list[dict]:
     """
     T = np.asarray(scenario.T, dtype=float)
     out = []
-    lhs, rhs = eq38_sides(scenario.gsf, T)
+    lhs, rhs = eq38_sides(scenario.gsf, T, robot=scenario.robot_model(), plane=scenario.plane.build())
     certificate = ", ".join(f"joint {i + 1} {'holds' if lhs < rhs[i] else 'fails'} "
                             f"({lhs:.4g} {'<' if lhs < rhs[i] else '>='} {rhs[i]:.4g})" for i in range(3))
 

@@ -15,7 +15,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from bounded_force import arm_model
-from bounded_force.systems.gsf_controller import GsfParams, true_parameters
+from bounded_force.robot_model import RobotModel, load_robot_model
+from bounded_force.systems.gsf_controller import Adaptation, GsfParams, adaptation
 
 PAPER_CONSTANTS = {"B_J": [0.93, 0.9, 0.45], "mu_m": 0.531, "mu_M": 3589.0, "k_c": 39925.0,
                    "f_m": 0.722, "f_M": 3295.0}
@@ -64,8 +65,8 @@ class TuningReport:
         return "\n".join(lines)
 
 
-def task_region(q0, x_d, margin_deg: float = 10.0, samples: int = 400, seed: int = 0):
-    q_d = arm_model.inverse_kinematics(x_d)
+def task_region(robot: RobotModel, q0, x_d, margin_deg: float = 10.0, samples: int = 400, seed: int = 0):
+    q_d = robot.inverse_kinematics(x_d, q0)
     lo = np.minimum(q0, q_d) - np.deg2rad(margin_deg)
     hi = np.maximum(q0, q_d) + np.deg2rad(margin_deg)
     rng = np.random.default_rng(seed)
@@ -120,16 +121,36 @@ def global_jacobian_bound() -> list:
     return [math.sqrt(D * D + 4 * A * A), 2 * A, A]
 
 
+def gravity_regressor_bounds(robot: RobotModel, ad: Adaptation) -> np.ndarray:
+    """B_G of Eq. (11): B_Gil = max over q of |G_il(q)| (the gravity columns). Exact on
+    the paper's basis (sines and cosines: 1 or 0); sampled (4000 seeded q) otherwise."""
+    if ad.mode == "paper":
+        return np.array([[0, 0, 0, 0], [1, 1, 1, 1], [0, 0, 1, 1]], dtype=float)
+    rng = np.random.default_rng(5)
+    return np.max([np.abs(robot.gravity_regressor(q)) for q in rng.uniform(-np.pi, np.pi, (4000, 3))], axis=0)
+
+
+def jacobian_bound(robot: RobotModel) -> list:
+    """B_J: max over q of ||J_i^T|| (Property 5): the closed form on the paper's arm,
+    sampled (4000 seeded q) on any other."""
+    if robot.is_paper_arm:
+        return global_jacobian_bound()
+    rng = np.random.default_rng(6)
+    return np.max([np.linalg.norm(robot.jacobian(q), axis=0)
+                   for q in rng.uniform(-np.pi, np.pi, (4000, 3))], axis=0).tolist()
+
+
 def check_tuning(params: GsfParams | None = None, *, q0=arm_model.Q0, x_d=(0.307, 0.658, -0.335),
-                 plane: arm_model.Plane | None = None, torque_limits=arm_model.TORQUE_LIMITS,
+                 plane: arm_model.Plane | None = None, torque_limits=None, robot: RobotModel | None = None,
                  margin_deg: float = 10.0, samples: int = 400, seed: int = 0,
                  constants: dict | None = None) -> TuningReport:
     p = (params or GsfParams()).validate()
     plane = plane or arm_model.Plane()
-    T = np.asarray(torque_limits, dtype=float)
+    robot = robot or load_robot_model()
+    T = np.asarray(robot.torque_limits if torque_limits is None else torque_limits, dtype=float)
+    ad = adaptation(p, robot, plane)
     report = TuningReport()
-    theta = true_parameters(plane)
-    M_a = np.asarray(p.M_a)
+    theta, M_a = ad.theta_true, ad.M_a
     for l, (th, m) in enumerate(zip(theta, M_a)):
         if m == 0:
             if th != 0:
@@ -138,23 +159,22 @@ def check_tuning(params: GsfParams | None = None, *, q0=arm_model.Q0, x_d=(0.307
             continue
         report.checks.append(Check(f"Eq. (10) |theta_{l + 1}| < M_a{l + 1}", abs(th) < m, abs(th), m))
 
-    # Eq. (11): B_gi^Ma = sum_l B_Gil M_al with B_Gil = max_q |G_il(q)| (1 or 0 here).
-    B_G = np.array([[0, 0, 0, 0], [1, 1, 1, 1], [0, 0, 1, 1]], dtype=float)
-    B_g = B_G @ M_a[:4]
+    # Eq. (11): B_gi^Ma = sum_l B_Gil M_al with B_Gil = max_q |G_il(q)|.
+    B_g = gravity_regressor_bounds(robot, ad) @ M_a[:ad.num_params - 3]
     for i in range(3):
         report.checks.append(Check(f"Eq. (11) B_g{i + 1}^Ma < T_{i + 1}", B_g[i] < T[i], B_g[i], T[i]))
 
     if constants is None:
-        points, description = task_region(np.asarray(q0), np.asarray(x_d), margin_deg, samples, seed)
-        constants = plant_constants(points)
+        points, description = task_region(robot, np.asarray(q0), np.asarray(x_d), margin_deg, samples, seed)
+        constants = plant_constants(points, urdf_path=robot.urdf_path)
         report.region = {"description": description}
     else:
         report.region = {"description": "constants given"}
-    B_J = global_jacobian_bound()
+    B_J = jacobian_bound(robot)
     constants = {**constants, "B_J": B_J}
     report.constants = constants
 
-    lhs, per_joint = eq38_sides(p, T)
+    lhs, per_joint = eq38_sides(p, T, robot=robot, plane=plane)
     for i in range(3):
         report.checks.append(Check(f"Eq. (38) at joint {i + 1}", lhs < per_joint[i], lhs, per_joint[i],
                                    f"((T_{i + 1} - B_g{i + 1}) / B_J{i + 1} = {per_joint[i]:.4g})"))
@@ -171,14 +191,18 @@ def check_tuning(params: GsfParams | None = None, *, q0=arm_model.Q0, x_d=(0.307
     return report
 
 
-def eq38_sides(p: GsfParams, torque_limits):
+def eq38_sides(p: GsfParams, torque_limits, *, robot: RobotModel | None = None,
+               plane: arm_model.Plane | None = None):
     """Eq. (38): sqrt(sum_j (M_Pj + M_Fj + M_Dj + M_a(p+j) M_ej)^2) < (T_i - B_gi^Ma) / B_Ji,
     the certificate that |u_i| < T_i for any measurement. Returns (lhs, rhs per joint)."""
-    M_a = np.asarray(p.M_a, dtype=float)
-    per_axis = np.asarray(p.M_P) + np.asarray(p.M_F) + np.asarray(p.M_D) + M_a[4:] * np.asarray(p.M_e)
+    robot = robot or load_robot_model()
+    ad = adaptation(p, robot, plane or arm_model.Plane())
+    M_a = ad.M_a
+    r = ad.num_params - 3
+    per_axis = np.asarray(p.M_P) + np.asarray(p.M_F) + np.asarray(p.M_D) + M_a[r:] * np.asarray(p.M_e)
     lhs = float(np.sqrt(np.sum(per_axis ** 2)))
-    B_g = np.array([[0, 0, 0, 0], [1, 1, 1, 1], [0, 0, 1, 1]], dtype=float) @ M_a[:4]  # (11)
-    return lhs, (np.asarray(torque_limits, dtype=float) - B_g) / np.asarray(global_jacobian_bound())
+    B_g = gravity_regressor_bounds(robot, ad) @ M_a[:r]  # (11)
+    return lhs, (np.asarray(torque_limits, dtype=float) - B_g) / np.asarray(jacobian_bound(robot))
 
 
 def epsilon_bounds(p: GsfParams, plane: arm_model.Plane, c: dict):

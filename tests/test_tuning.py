@@ -1,5 +1,6 @@
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -50,3 +51,22 @@ def test_cli_strict_exits_nonzero_and_prints_report():
     strict = subprocess.run([sys.executable, "-m", "bounded_force.cli", "check-tuning", "--strict",
                              "--samples", "50"], capture_output=True, text=True)
     assert strict.returncode == 1
+
+
+def test_second_arm_bounds_from_its_model():
+    """Property 5's B_J on the second arm, sampled, against its link lengths (d = 0.20,
+    upper arm 0.50, forearm 0.38 m): sqrt(d^2 + (a2 + a3)^2), a2 + a3, a3."""
+    import numpy as np
+
+    from bounded_force.robot_model import RobotModel
+    from bounded_force.scenario import load_scenario
+    from bounded_force.systems.gsf_controller import adaptation
+    from bounded_force.tuning import gravity_regressor_bounds, jacobian_bound
+
+    scenario = load_scenario(Path(__file__).resolve().parent.parent / "scenarios" / "unequal_arm.yaml")
+    robot = scenario.robot_model()
+    assert isinstance(robot, RobotModel) and not robot.is_paper_arm
+    np.testing.assert_allclose(jacobian_bound(robot), [np.hypot(0.2, 0.88), 0.88, 0.38], rtol=2e-3)
+    B_G = gravity_regressor_bounds(robot, adaptation(scenario.gsf, robot, scenario.plane.build()))
+    # each gravity column is a sine or cosine of q2 or q2 + q3 (unit amplitude) or zero
+    assert set(np.round(B_G.ravel(), 3)) <= {0.0, 1.0}
