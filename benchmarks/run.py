@@ -25,8 +25,8 @@ import numpy as np  # noqa: E402
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig  # noqa: E402
 
 from bounded_force.diagrams.closed_loop import build_closed_loop, run  # noqa: E402
-from bounded_force.reproduce import RUNS, run_variant  # noqa: E402
-from bounded_force.scenario import load_scenario  # noqa: E402
+from bounded_force.app.reproduce import RUNS, run_variant  # noqa: E402
+from bounded_force.diagrams.scenario import load_scenario  # noqa: E402
 
 DRAKE_IMPORT_S = time.perf_counter() - t_import
 SCALAR_INDICES = ("position_error_l2_ts", "position_error_l2_ss", "force_error_l2_ts", "force_error_l2_ss")
@@ -117,8 +117,8 @@ def agreement(scenario, reference=TIGHT, against=None):
 def time_sweep(workers: int) -> dict:
     """The 20-seed GSF white-noise sweep in a fresh folder, wall time from before the
     embedded LocalCluster starts to the written summary."""
-    from bounded_force.engine import open_client
-    from bounded_force.sweep import Axis, Study, sweep
+    from bounded_force.app.engine import open_client
+    from bounded_force.app.sweep import Axis, Study, sweep
 
     study = Study(set={"noise.kind": "white"}, axes=[Axis(key="noise.seed", start=0, stop=20)])
     with tempfile.TemporaryDirectory() as tmp:
@@ -187,7 +187,7 @@ def main(argv=None):
     if not args.skip_reproduce:
         with tempfile.TemporaryDirectory() as tmp:
             start = time.perf_counter()
-            subprocess.run([sys.executable, "-m", "bounded_force.cli", "reproduce", "--out",
+            subprocess.run([sys.executable, "-m", "bounded_force.app.cli", "reproduce", "--out",
                             str(Path(tmp) / "results")], check=True, capture_output=True)
             report["reproduce_wall_s"] = time.perf_counter() - start
         print(f"whole `bounded-force reproduce` (4 runs + 2 x 19 more noise seeds, figures, HTML, "

@@ -14,7 +14,7 @@ from pydrake.systems.primitives import LogVectorOutput
 
 from bounded_force.errors import SimulationStopped
 from bounded_force.metrics import TS, table2_indices
-from bounded_force.scenario import Scenario
+from bounded_force.diagrams.scenario import Scenario
 from bounded_force.diagrams.arm_plant import add_arm_and_plane, add_contact_force_sensor
 from bounded_force.systems.actuator_limit import make_actuator_limit
 from bounded_force.systems.gsf_controller import GsfAdaptiveController

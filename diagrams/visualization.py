@@ -14,7 +14,7 @@ from pydrake.geometry import Meshcat, MeshcatVisualizer, MeshcatVisualizerParams
 from pydrake.multibody.meshcat import ContactVisualizer, ContactVisualizerParams
 from pydrake.systems.framework import DiagramBuilder
 
-from bounded_force.output_paths import marked_html, write_file_atomic
+from bounded_force.app.output_paths import marked_html, write_file_atomic
 
 FPS = 60.0
 

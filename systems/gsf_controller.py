@@ -22,7 +22,7 @@ from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 from bounded_force import arm_model
 from bounded_force.errors import SimulationStopped
 from bounded_force.robot_model import RobotModel, load_robot_model
-from bounded_force.systems.gsf import (
+from bounded_force.gsf import (
     check_bounds,
     hard_saturation,
     linear_tanh_saturation,

@@ -48,7 +48,7 @@ def arm():
 def paper_gsf_run():
     """The noise-free paper scenario with the GSF controller, 5 s (shared by tests)."""
     from bounded_force.diagrams.closed_loop import run
-    from bounded_force.scenario import load_scenario
+    from bounded_force.diagrams.scenario import load_scenario
 
     return run(scenario=load_scenario(), keep_step_logs=True)
 
@@ -57,7 +57,7 @@ def paper_run(**changes):
     import dataclasses
 
     from bounded_force.diagrams.closed_loop import run
-    from bounded_force.scenario import load_scenario
+    from bounded_force.diagrams.scenario import load_scenario
 
     base = load_scenario()
     noise = changes.pop("noise", None)

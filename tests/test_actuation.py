@@ -122,7 +122,7 @@ def test_noise_free_gsf_clipping_never_acts(paper_gsf_run):
 
 
 def test_scenario_refuses_an_unknown_clipping_owner():
-    from bounded_force.scenario import load_scenario
+    from bounded_force.diagrams.scenario import load_scenario
 
     with pytest.raises(ValueError, match="actuator_clipping must be one of block, plant"):
         dataclasses.replace(load_scenario(), actuator_clipping="both").validate()

@@ -52,7 +52,7 @@ def _write_scenarios(work: Path) -> None:
 def _run_cli(work: Path, args, timeout=WALL_LIMIT_S):
     env = {**os.environ, "HOME": str(work.parent / "home")}
     start = time.monotonic()
-    proc = subprocess.Popen([sys.executable, "-m", "bounded_force.cli", *args], cwd=work, env=env,
+    proc = subprocess.Popen([sys.executable, "-m", "bounded_force.app.cli", *args], cwd=work, env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     most_children = 0
     while proc.poll() is None:
@@ -206,7 +206,7 @@ def test_chunked_logs_equal_one_resampling_of_every_step(paper_gsf_run):
 
 def test_default_run_keeps_no_per_step_logs():
     from bounded_force.diagrams.closed_loop import run
-    from bounded_force.scenario import load_scenario, with_overrides
+    from bounded_force.diagrams.scenario import load_scenario, with_overrides
 
     r = run(scenario=with_overrides(load_scenario(), t_final=0.3))
     assert r.raw == {} and r.u.shape == (301, 3)

@@ -4,7 +4,7 @@ import sys
 
 def test_demo_writes_a_meshcat_recording(tmp_path):
     html = tmp_path / "free_fall.html"
-    out = subprocess.run([sys.executable, "-m", "bounded_force.cli", "demo", "--duration", "0.3",
+    out = subprocess.run([sys.executable, "-m", "bounded_force.app.cli", "demo", "--duration", "0.3",
                           "--html", str(html)], capture_output=True, text=True, check=True)
     assert "wrote" in out.stdout
     text = html.read_text()
@@ -12,7 +12,7 @@ def test_demo_writes_a_meshcat_recording(tmp_path):
 
 
 def test_demo_rejects_nonpositive_duration(tmp_path):
-    out = subprocess.run([sys.executable, "-m", "bounded_force.cli", "demo", "--duration", "-1",
+    out = subprocess.run([sys.executable, "-m", "bounded_force.app.cli", "demo", "--duration", "-1",
                           "--html", str(tmp_path / "x.html")], capture_output=True, text=True)
     assert out.returncode == 2 and "--duration: must be a number in (0, 60]" in out.stderr
 

@@ -10,7 +10,7 @@ KEYS = {"position_error_l2_ts", "position_error_l2_ss", "force_error_l2_ts", "fo
 
 
 def _cli(*args):
-    return subprocess.run([sys.executable, "-m", "bounded_force.cli", *args],
+    return subprocess.run([sys.executable, "-m", "bounded_force.app.cli", *args],
                           capture_output=True, text=True)
 
 
@@ -46,7 +46,7 @@ def test_set_overrides_any_field_and_validates_it(tmp_path):
 
 
 def test_override_changes_the_run():
-    from bounded_force.scenario import load_scenario
+    from bounded_force.diagrams.scenario import load_scenario
 
     s = load_scenario(overrides=["gsf.K_D=[900, 150, 92]", "t_final=2.5", "plane.stiffness=3000"])
     assert s.gsf.K_D == [900, 150, 92] and s.t_final == 2.5 and s.plane.stiffness == 3000

@@ -9,8 +9,8 @@ import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from bounded_force.cli import main
-from bounded_force.scenario import Scenario, _field_types
+from bounded_force.app.cli import main
+from bounded_force.diagrams.scenario import Scenario, _field_types
 
 
 def _paths(schema, prefix=""):

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from bounded_force.systems.gsf import (
+from bounded_force.gsf import (
     DERIVATIVE_BOUND,
     check_bounds,
     hard_saturation,

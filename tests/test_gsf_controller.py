@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from bounded_force import arm_model as am
-from bounded_force.systems.gsf import linear_tanh_saturation
+from bounded_force.gsf import linear_tanh_saturation
 from bounded_force.systems.gsf_controller import GsfAdaptiveController, GsfParams, true_parameters
 
 from conftest import random_regular_configurations
@@ -128,7 +128,7 @@ def test_output_dependencies():
 
 def test_discrete_controller_matches_continuous():
     from bounded_force.diagrams.closed_loop import run
-    from bounded_force.scenario import load_scenario
+    from bounded_force.diagrams.scenario import load_scenario
 
     base = load_scenario()
     short = dataclasses.replace(base, t_final=1.2)

@@ -8,8 +8,8 @@ import pytest
 from pydrake.systems.analysis import SimulatorConfig
 
 from bounded_force.diagrams.closed_loop import run
-from bounded_force.reproduce import run_variant
-from bounded_force.scenario import load_scenario
+from bounded_force.app.reproduce import run_variant
+from bounded_force.diagrams.scenario import load_scenario
 
 TIGHT = SimulatorConfig(integration_scheme="runge_kutta5", accuracy=1e-8, use_error_control=True,
                         max_step_size=0.01)

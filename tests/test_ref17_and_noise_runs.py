@@ -94,13 +94,13 @@ def test_ref17_bad_gains(field, value):
     (["run", "--actuators", "soft"], "invalid choice: 'soft'"),
 ])
 def test_cli_lists_valid_values(args, message):
-    out = subprocess.run([sys.executable, "-m", "bounded_force.cli", *args], capture_output=True, text=True)
+    out = subprocess.run([sys.executable, "-m", "bounded_force.app.cli", *args], capture_output=True, text=True)
     assert out.returncode == 2 and message in out.stderr
 
 
 def test_cli_ref17_noise_json(tmp_path):
     import json
-    out = subprocess.run([sys.executable, "-m", "bounded_force.cli", "run", "--controller", "ref17",
+    out = subprocess.run([sys.executable, "-m", "bounded_force.app.cli", "run", "--controller", "ref17",
                           "--noise", "white", "--seed", "2", "--t-final", "1.2", "--json",
                           str(tmp_path / "r.json")], capture_output=True, text=True)
     assert out.returncode == 0, out.stderr

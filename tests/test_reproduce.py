@@ -8,7 +8,7 @@ import sys
 import numpy as np
 import pytest
 
-from bounded_force.reproduce import conclusions
+from bounded_force.app.reproduce import conclusions
 
 RUNS = ("gsf", "gsf_noise", "ref17", "ref17_noise")
 FIGURES = ["fig2_position_error_gsf.png", "fig3_force_error_gsf.png", "fig4_gravity_estimates.png",
@@ -17,7 +17,7 @@ FIGURES = ["fig2_position_error_gsf.png", "fig3_force_error_gsf.png", "fig4_grav
 
 
 def _cli(*args):
-    return subprocess.run([sys.executable, "-m", "bounded_force.cli", *args], capture_output=True, text=True)
+    return subprocess.run([sys.executable, "-m", "bounded_force.app.cli", *args], capture_output=True, text=True)
 
 
 @pytest.fixture(scope="module")
@@ -56,7 +56,7 @@ def test_png_figures_are_images(results):
 
 
 def test_scenarios_written_reload_to_the_runs(results):
-    from bounded_force.scenario import load_scenario
+    from bounded_force.diagrams.scenario import load_scenario
 
     out, _ = results
     s = load_scenario(out / "scenario_ref17_noise.yaml")
@@ -78,7 +78,7 @@ def _by_label(verdicts):
 
 
 def test_conclusions_are_decided_over_every_seed():
-    from bounded_force.scenario import load_scenario
+    from bounded_force.diagrams.scenario import load_scenario
 
     scenario = load_scenario()  # T = (50, 150, 15); sensor noise std 1.5 % of 10 N = 0.15 N
     runs = {
@@ -200,7 +200,7 @@ def test_headless_browser_renders_the_recording(results, tmp_path):
     ("[1, 2]\n", "a scenario is a mapping"),
 ])
 def test_scenario_errors_name_the_field(yaml_text, message):
-    from bounded_force.scenario import load_scenario
+    from bounded_force.diagrams.scenario import load_scenario
 
     with pytest.raises(ValueError, match=message.replace(".", r"\.").replace("[", r"\[")):
         load_scenario(data=yaml_text)
@@ -209,7 +209,7 @@ def test_scenario_errors_name_the_field(yaml_text, message):
 def test_scenario_round_trips_through_yaml():
     import dataclasses
 
-    from bounded_force.scenario import dump_scenario, load_scenario
+    from bounded_force.diagrams.scenario import dump_scenario, load_scenario
 
     s = load_scenario()
     s2 = dataclasses.replace(s, controller="ref17", noise=dataclasses.replace(s.noise, kind="white", seed=9))

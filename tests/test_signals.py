@@ -17,7 +17,7 @@ SLOW = ["--t-final", "20", "--no-html", "--quiet", "--seeds", "2"]
 
 
 def _start(work: Path, out: str, *extra):
-    return subprocess.Popen([sys.executable, "-m", "bounded_force.cli", "reproduce", "--out", out,
+    return subprocess.Popen([sys.executable, "-m", "bounded_force.app.cli", "reproduce", "--out", out,
                              *SLOW, *extra], cwd=work, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
 
@@ -75,7 +75,7 @@ def test_sigkill_kills_the_workers_and_the_next_run_removes_the_partial_folder(t
     proc.communicate(timeout=30)
     _wait_dead(workers)
     assert len(_partials(tmp_path)) == 1  # what a SIGKILL leaves
-    done = subprocess.run([sys.executable, "-m", "bounded_force.cli", "reproduce", "--out", "res",
+    done = subprocess.run([sys.executable, "-m", "bounded_force.app.cli", "reproduce", "--out", "res",
                            "--t-final", "0.2", "--no-html", "--quiet"], cwd=tmp_path,
                           capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
@@ -91,7 +91,7 @@ def test_a_second_writer_of_the_same_folder_fails_at_once_naming_the_holder(tmp_
             assert time.monotonic() < deadline and first.poll() is None, first.communicate()
             time.sleep(0.05)
         start = time.monotonic()
-        second = subprocess.run([sys.executable, "-m", "bounded_force.cli", "reproduce", "--out", "res",
+        second = subprocess.run([sys.executable, "-m", "bounded_force.app.cli", "reproduce", "--out", "res",
                                  "--t-final", "0.2", "--no-html"], cwd=tmp_path,
                                 capture_output=True, text=True, timeout=60)
         assert second.returncode == 2

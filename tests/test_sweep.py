@@ -12,13 +12,13 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from bounded_force.scenario import dump_scenario, load_scenario
-from bounded_force.sweep import Axis, Study, flatten_indices, load_study, parse_vary, sweep
+from bounded_force.diagrams.scenario import dump_scenario, load_scenario
+from bounded_force.app.sweep import Axis, Study, flatten_indices, load_study, parse_vary, sweep
 
 
 @pytest.fixture(scope="module")
 def client():
-    from bounded_force.engine import open_client
+    from bounded_force.app.engine import open_client
 
     with open_client(workers=2, tasks=2) as c:
         assert len(c.scheduler_info()["workers"]) == min(2, __import__("os").cpu_count())
@@ -26,7 +26,7 @@ def client():
 
 
 def _cli(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "bounded_force.cli", *args], capture_output=True,
+    return subprocess.run([sys.executable, "-m", "bounded_force.app.cli", *args], capture_output=True,
                           text=True, cwd=cwd, timeout=300)
 
 
@@ -139,7 +139,7 @@ def test_cli_sweep_and_its_errors(tmp_path):
 
 def test_interrupted_sweep_keeps_its_finished_rows(tmp_path):
     out = tmp_path / "sw"
-    args = [sys.executable, "-m", "bounded_force.cli", "sweep", "--out", str(out), "--set", "t_final=1.0",
+    args = [sys.executable, "-m", "bounded_force.app.cli", "sweep", "--out", str(out), "--set", "t_final=1.0",
             "--vary", "noise.seed=0:400", "--set", "noise.kind=white", "--workers", "2", "--quiet"]
     proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 120
@@ -163,7 +163,7 @@ def test_interrupted_sweep_keeps_its_finished_rows(tmp_path):
 
 
 def test_over_seeds_conclusions_agree_with_sweep_rows(client, tmp_path):
-    from bounded_force.reproduce import reproduce
+    from bounded_force.app.reproduce import reproduce
 
     scenario = load_scenario(overrides=["t_final=1.5"])
     result = reproduce(scenario=scenario, out=tmp_path / "rep", html=False, seeds=4, client=client)

@@ -4,7 +4,7 @@ from pathlib import Path
 
 import pytest
 
-from bounded_force.tuning import check_tuning, global_jacobian_bound
+from bounded_force.app.tuning import check_tuning, global_jacobian_bound
 
 
 @pytest.fixture(scope="module")
@@ -45,10 +45,10 @@ def test_epsilon_satisfies_eq29_with_both_sets_of_constants(report):
 
 
 def test_cli_strict_exits_nonzero_and_prints_report():
-    out = subprocess.run([sys.executable, "-m", "bounded_force.cli", "check-tuning", "--samples", "50"],
+    out = subprocess.run([sys.executable, "-m", "bounded_force.app.cli", "check-tuning", "--samples", "50"],
                          capture_output=True, text=True)
     assert out.returncode == 0 and "Eq. (38) at joint 2" in out.stdout and "FAILS" in out.stdout
-    strict = subprocess.run([sys.executable, "-m", "bounded_force.cli", "check-tuning", "--strict",
+    strict = subprocess.run([sys.executable, "-m", "bounded_force.app.cli", "check-tuning", "--strict",
                              "--samples", "50"], capture_output=True, text=True)
     assert strict.returncode == 1
 
@@ -59,9 +59,9 @@ def test_second_arm_bounds_from_its_model():
     import numpy as np
 
     from bounded_force.robot_model import RobotModel
-    from bounded_force.scenario import load_scenario
+    from bounded_force.diagrams.scenario import load_scenario
     from bounded_force.systems.gsf_controller import adaptation
-    from bounded_force.tuning import gravity_regressor_bounds, jacobian_bound
+    from bounded_force.app.tuning import gravity_regressor_bounds, jacobian_bound
 
     scenario = load_scenario(Path(__file__).resolve().parent.parent / "scenarios" / "unequal_arm.yaml")
     robot = scenario.robot_model()

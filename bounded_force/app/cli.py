@@ -9,7 +9,7 @@ import signal
 import sys
 
 from bounded_force.errors import SimulationStopped
-from bounded_force.output_paths import OutputPathError, check_output_file, marked_json, write_file_atomic
+from bounded_force.app.output_paths import OutputPathError, check_output_file, marked_json, write_file_atomic
 
 MAX_DEMO_S = 60.0
 MAX_TUNING_SAMPLES = 100_000
@@ -49,7 +49,7 @@ def scenario_from_args(args):
     """The scenario file (default: the paper's) with the command line's overrides."""
     import dataclasses
 
-    from bounded_force.scenario import load_scenario, with_overrides
+    from bounded_force.diagrams.scenario import load_scenario, with_overrides
 
     scenario = load_scenario(args.scenario, overrides=getattr(args, "set", None) or ())
     noise = scenario.noise
@@ -101,7 +101,7 @@ def _run(args) -> int:
 
 
 def _check_tuning(args) -> int:
-    from bounded_force.tuning import check_tuning
+    from bounded_force.app.tuning import check_tuning
 
     scenario = scenario_from_args(args)
     report = check_tuning(scenario.gsf, q0=scenario.q0, x_d=scenario.x_d,
@@ -112,7 +112,7 @@ def _check_tuning(args) -> int:
 
 
 def _reproduce(args) -> int:
-    from bounded_force.reproduce import reproduce
+    from bounded_force.app.reproduce import reproduce
 
     scenario = scenario_from_args(args)
     with _progress_bar(args, 2 + 2 * args.seeds, "runs") as bar:
@@ -128,8 +128,8 @@ def _reproduce(args) -> int:
 
 def study_from_args(args):
     """The study file (or an empty study) with the command line's axes and overrides."""
-    from bounded_force.scenario import parse_override
-    from bounded_force.sweep import Study, load_study, parse_vary
+    from bounded_force.diagrams.scenario import parse_override
+    from bounded_force.app.sweep import Study, load_study, parse_vary
 
     study = load_study(args.study) if args.study else Study()
     if args.scenario:
@@ -153,9 +153,9 @@ def study_from_args(args):
 
 
 def _sweep(args) -> int:
-    from bounded_force.engine import check_scheduler
-    from bounded_force.output_paths import ResumableFolder
-    from bounded_force.sweep import sweep
+    from bounded_force.app.engine import check_scheduler
+    from bounded_force.app.output_paths import ResumableFolder
+    from bounded_force.app.sweep import sweep
 
     study = study_from_args(args)
     check_scheduler(args.scheduler)
@@ -215,7 +215,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from bounded_force.scenario import ACTUATORS, CONTROLLERS
+    from bounded_force.diagrams.scenario import ACTUATORS, CONTROLLERS
     from bounded_force.systems.measurement_noise import NOISE_KINDS
 
     parser = _Parser(

@@ -10,11 +10,11 @@ from pathlib import Path
 
 import numpy as np
 
-from bounded_force import engine
+from bounded_force.app import engine
 from bounded_force.metrics import INDEX_LABELS, PAPER_TABLE2
-from bounded_force.output_paths import OutputFolder, write_file_atomic
-from bounded_force.scenario import Scenario, dump_scenario, load_scenario
-from bounded_force.tuning import eq38_sides
+from bounded_force.app.output_paths import OutputFolder, write_file_atomic
+from bounded_force.diagrams.scenario import Scenario, dump_scenario, load_scenario
+from bounded_force.app.tuning import eq38_sides
 
 RUNS = ("gsf", "gsf_noise", "ref17", "ref17_noise")
 TITLES = {"gsf": "GSF adaptive", "gsf_noise": "GSF adaptive (WN)", "ref17": "Ref. [17]",
@@ -57,7 +57,7 @@ def run_extras(result) -> dict:
 def _one_run(job):
     """Worker: one run; its logs and Meshcat recording (HTML text) when asked."""
     from bounded_force.diagrams.closed_loop import run
-    from bounded_force.figures import result_logs
+    from bounded_force.app.figures import result_logs
 
     key, seed, scenario_yaml, with_logs, html = job
     scenario = load_scenario(data=scenario_yaml)
@@ -337,7 +337,7 @@ def reproduce(*, scenario: Scenario, out: str | Path = "results", html: bool = T
         (tmp / "table2.json").write_text(json.dumps(indices, indent=2) + "\n")
         (tmp / "conclusions.json").write_text(json.dumps(verdicts, indent=2) + "\n")
         (tmp / "table2.md").write_text(table2_markdown(indices, verdicts, spread))
-        from bounded_force.figures import write_figures
+        from bounded_force.app.figures import write_figures
 
         figures = write_figures(logs, tmp, x_d=scenario.x_d, f_d=scenario.f_d,
                                 torque_limits=scenario.T, plane=scenario.plane.build())

@@ -21,10 +21,10 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from bounded_force import engine
+from bounded_force.app import engine
 from bounded_force.errors import SimulationStopped
-from bounded_force.output_paths import ResumableFolder, write_file_atomic
-from bounded_force.scenario import (MAX_LIST_LENGTH, Scenario, _field_types, _parse_yaml,
+from bounded_force.app.output_paths import ResumableFolder, write_file_atomic
+from bounded_force.diagrams.scenario import (MAX_LIST_LENGTH, Scenario, _field_types, _parse_yaml,
                                     dump_scenario, load_scenario, read_scenario_text, short)
 
 MAX_RUNS = 100_000
@@ -470,6 +470,6 @@ def write_outputs(frame, study: Study, out: Path) -> list[Path]:
     summary = summarize(frame, study)
     write_file_atomic(out / "summary.json", json.dumps(summary, indent=2, default=_json_default) + "\n")
     write_file_atomic(out / "summary.md", summary_markdown(summary, study))
-    from bounded_force.sweep_figures import write_sweep_figures
+    from bounded_force.app.sweep_figures import write_sweep_figures
 
     return write_sweep_figures(frame, study, out)

@@ -2,7 +2,7 @@
 
 By default an embedded LocalCluster on loopback: one single-threaded worker process per
 core (at most one per task), no dashboard, workers that die with this process
-(bounded_force.dask_preload). With a scheduler address, an existing Dask cluster.
+(bounded_force.app.dask_preload). With a scheduler address, an existing Dask cluster.
 """
 
 from __future__ import annotations
@@ -65,7 +65,7 @@ def open_client(*, workers: int | None = None, tasks: int = 1, scheduler: str | 
     os.environ["PYTHONWARNINGS"] = ",".join(filter(None, [os.environ.get("PYTHONWARNINGS"), quiet]))
     with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
                       dashboard_address=None, worker_dashboard_address=None,
-                      preload=["bounded_force.dask_preload"], silence_logs=logging.CRITICAL) as cluster:
+                      preload=["bounded_force.app.dask_preload"], silence_logs=logging.CRITICAL) as cluster:
         with Client(cluster) as local:
             yield local
 

@@ -12,8 +12,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from bounded_force.metrics import PAPER_TABLE2  # noqa: E402
-from bounded_force.output_paths import write_file_atomic  # noqa: E402
-from bounded_force.scenario import load_scenario  # noqa: E402
+from bounded_force.app.output_paths import write_file_atomic  # noqa: E402
+from bounded_force.diagrams.scenario import load_scenario  # noqa: E402
 
 
 def _paper_value(index: str, run_key: str):
