@@ -24,7 +24,8 @@ t_import = time.perf_counter()
 import numpy as np  # noqa: E402
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig  # noqa: E402
 
-from bounded_force.diagrams.closed_loop import build_closed_loop, run  # noqa: E402
+from bounded_force.app.experiment import run  # noqa: E402
+from bounded_force.diagrams.closed_loop import build_closed_loop  # noqa: E402
 from bounded_force.app.reproduce import RUNS, run_variant  # noqa: E402
 from bounded_force.diagrams.scenario import load_scenario  # noqa: E402
 

@@ -89,6 +89,19 @@ def table2_indices(t, x, x_d, f_e, f_d, u, tau, normal, t_final: float) -> dict:
     }
 
 
+def run_indices(logs, *, x_d, f_d, normal, t_final: float) -> dict:
+    """Table 2's indices of one run's logs (closed_loop.RunLogs), torque peaks over every
+    integrator step, the final estimates, simulated and wall seconds."""
+    indices = table2_indices(logs.t, logs.x, x_d, logs.f_e, f_d, logs.u, logs.tau, normal, t_final)
+    indices["commanded_torque_linf"] = np.asarray(logs.step_peaks["torque_commanded"]["run"]).tolist()
+    indices["applied_torque_linf"] = np.asarray(logs.step_peaks["torque_applied"]["run"]).tolist()
+    if logs.theta_hat is not None:
+        indices["final_theta_hat"] = logs.theta_hat[-1].tolist()
+    indices["sim_s"] = float(logs.sim_s)
+    indices["wall_s"] = float(logs.wall_s)
+    return indices
+
+
 def format_against_paper(indices: dict, run_key: str) -> str:
     """A two-column text table: this run's indices next to the paper's (Table 2)."""
     paper = PAPER_TABLE2[run_key]

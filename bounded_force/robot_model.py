@@ -28,7 +28,7 @@ from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JacobianWrtVariable
 
-from bounded_force import arm_model
+from bounded_force import arm_model, default_urdf
 
 GRAVITY_VECTOR = np.array([0.0, 0.0, -arm_model.GRAVITY])
 DOWN = GRAVITY_VECTOR / np.linalg.norm(GRAVITY_VECTOR)
@@ -224,6 +224,4 @@ class RobotModel:
 
 
 def load_robot_model(urdf_path=None, *, tool_frame: str = "tool") -> RobotModel:
-    from bounded_force import default_urdf
-
     return RobotModel(urdf_path or default_urdf(), tool_frame=tool_frame)

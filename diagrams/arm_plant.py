@@ -25,6 +25,7 @@ from pydrake.multibody.plant import (
 
 from bounded_force import default_urdf
 from bounded_force.arm_model import GRAVITY, Plane
+from bounded_force.systems.contact_force_sensor import ContactForceSensor
 
 TOOL_BODY = "tool"
 
@@ -142,10 +143,8 @@ def _set_effort_limits(plant, model, effort_limits) -> None:
 
 def add_contact_force_sensor(builder, handles: ArmPlant):
     """Adds the ideal force sensor (f_e, robot on surface) wired to the scene's query."""
-    from bounded_force.systems.contact_force_sensor import ContactForceSensor
-
     sensor = builder.AddSystem(ContactForceSensor(
-        tool_geometry=handles.tool_geometry, plane_geometry=handles.plane_geometry,
+        plane_geometry=handles.plane_geometry,
         stiffness=handles.contact_stiffness))
     sensor.set_name("contact_force_sensor")
     builder.Connect(handles.scene_graph.get_query_output_port(), sensor.get_input_port())

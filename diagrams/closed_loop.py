@@ -13,7 +13,8 @@ from pydrake.systems.framework import DiagramBuilder, TriggerType
 from pydrake.systems.primitives import LogVectorOutput
 
 from bounded_force.errors import SimulationStopped
-from bounded_force.metrics import TS, table2_indices
+from bounded_force.diagrams.visualization import add_meshcat
+from bounded_force.diagrams.step_logs import StepLogFolder
 from bounded_force.diagrams.scenario import Scenario
 from bounded_force.diagrams.arm_plant import add_arm_and_plane, add_contact_force_sensor
 from bounded_force.systems.actuator_limit import make_actuator_limit
@@ -92,8 +93,6 @@ def build_closed_loop(scenario: Scenario, *, meshcat=None) -> ClosedLoop:
         loggers["theta_hat"] = log(controller.GetOutputPort("theta_hat"))
     visualizer = None
     if meshcat is not None:
-        from bounded_force.diagrams.visualization import add_meshcat
-
         visualizer, _ = add_meshcat(builder, handles, meshcat)
     diagram = builder.Build()
     diagram.set_name(f"closed_loop_{scenario.controller}")
@@ -101,14 +100,14 @@ def build_closed_loop(scenario: Scenario, *, meshcat=None) -> ClosedLoop:
 
 
 @dataclass
-class Result:
-    """A run's logs (rows are samples on the log_period grid) and its Table 2 indices."""
+class RunLogs:
+    """A run's logs (rows are samples on the log_period grid) and its integrator counts."""
 
     scenario: Scenario
     t: np.ndarray
     q: np.ndarray
     qdot: np.ndarray
-    x: np.ndarray
+    x: np.ndarray  # the tool point, from the controller's robot model
     f_e: np.ndarray
     u: np.ndarray
     tau: np.ndarray
@@ -120,7 +119,6 @@ class Result:
     # name -> max |sample| per component over every integrator step: {"run": ..., "ts": ...}
     # ("ts": the transient window [0, 1] s).
     step_peaks: dict = field(default_factory=dict)
-    indices: dict = field(default_factory=dict)
     sim_s: float = 0.0
     wall_s: float = 0.0
     num_steps: int = 0
@@ -132,69 +130,14 @@ class Result:
 CHUNK_S = 0.1
 
 
-def resample(t, t_raw, samples):
-    """Linear interpolation of step samples (rows) onto the times t."""
-    return np.column_stack([np.interp(t, t_raw, column) for column in samples.T])
+def run(*, scenario: Scenario, progress=None, keep_step_logs: bool = False) -> RunLogs:
+    """Simulates `scenario` over [0, t_final] and returns its logs (one job: indices are
+    bounded_force.metrics', replays diagrams.visualization's).
 
-
-class _StepLogFolder:
-    """Folds per-step logs, chunk by chunk, onto the log grid and into running peaks."""
-
-    def __init__(self, loggers: dict, grid: np.ndarray, keep: bool):
-        self.loggers, self.grid, self.keep = loggers, grid, keep
-        self.filled = 0  # grid points done
-        self.carry = {}  # name -> (t, sample) of the previous chunk's last step
-        self.out = {name: None for name in loggers}
-        self.peaks = {name: {"run": None, "ts": None} for name in loggers}
-        self.kept = {name: [] for name in loggers}
-
-    def fold(self, context, final: bool = False):
-        upto = None
-        for name, logger in self.loggers.items():
-            log = logger.FindMutableLog(context)
-            times, data = log.sample_times().copy(), log.data().T.copy()
-            log.Clear()
-            if times.size == 0:
-                continue
-            if self.keep:
-                self.kept[name].append((times, data))
-            self._peak(name, times, data)
-            if name in self.carry:
-                t_prev, d_prev = self.carry[name]
-                times, data = np.concatenate([[t_prev], times]), np.vstack([d_prev, data])
-            self.carry[name] = (times[-1], data[-1])
-            if self.out[name] is None:
-                self.out[name] = np.empty((len(self.grid), data.shape[1]))
-            stop = len(self.grid) if final else int(np.searchsorted(self.grid, times[-1], side="right"))
-            self.out[name][self.filled:stop] = resample(self.grid[self.filled:stop], times, data)
-            upto = stop
-        if upto is not None:
-            self.filled = upto
-
-    def _peak(self, name, times, data):
-        def merge(old, new):
-            return new if old is None else np.maximum(old, new)
-        peaks = self.peaks[name]
-        peaks["run"] = merge(peaks["run"], np.abs(data).max(axis=0))
-        transient = times <= TS[1]
-        if transient.any():
-            peaks["ts"] = merge(peaks["ts"], np.abs(data[transient]).max(axis=0))
-
-    def step_logs(self) -> dict:
-        return {name: (np.concatenate([t for t, _ in pieces]), np.vstack([d for _, d in pieces]))
-                for name, pieces in self.kept.items() if pieces}
-
-
-def run(*, scenario: Scenario, meshcat=None, html: str | Path | None = None,
-        progress=None, keep_step_logs: bool = False) -> Result:
-    """Simulates `scenario` over [0, t_final] and returns its logs and indices.
-
-    With `meshcat`, the logged run is replayed into it as an animation (the simulation
-    itself has no visualizer, so the numbers do not depend on it); with `html` too, the
-    recording is written there as a self-contained page. `progress(t, t_final)` is called
-    after every chunk of CHUNK_S simulated seconds. keep_step_logs keeps every integrator
-    step's samples in Result.raw (memory grows with the steps).
-    Raises SimulationStopped on the project's own stop conditions, naming the time.
+    `progress(t, t_final)` is called after every chunk of CHUNK_S simulated seconds.
+    keep_step_logs keeps every integrator step's samples in RunLogs.raw (memory grows
+    with the steps). Raises SimulationStopped on the project's own stop conditions,
+    naming the time.
     """
     loop = build_closed_loop(scenario)
     simulator = Simulator(loop.diagram)
@@ -208,7 +151,7 @@ def run(*, scenario: Scenario, meshcat=None, html: str | Path | None = None,
 
     grid = np.arange(0.0, scenario.t_final + 0.5 * scenario.log_period, scenario.log_period)
     grid[-1] = min(grid[-1], scenario.t_final)
-    folder = _StepLogFolder(loop.loggers, grid, keep_step_logs)
+    folder = StepLogFolder(loop.loggers, grid, keep_step_logs)
     max_steps = scenario.budget.max_steps
     # The controllers stop a diverging run (|qdot| > max_joint_speed) themselves: a
     # Simulator monitor would cost a Python call per step.
@@ -242,24 +185,9 @@ def run(*, scenario: Scenario, meshcat=None, html: str | Path | None = None,
     u, tau = logs["torque_commanded"], logs["torque_applied"]
     theta_hat = logs.get("theta_hat")
     f_measured = logs["force_measured"]
-    indices = table2_indices(t, x, scenario.x_d, f_e, scenario.f_d, u, tau,
-                             loop.handles.plane.normal, scenario.t_final)
-    # Peaks from every integrator step, not only the resampled grid.
-    peaks = folder.peaks
-    indices["commanded_torque_linf"] = peaks["torque_commanded"]["run"].tolist()
-    indices["applied_torque_linf"] = peaks["torque_applied"]["run"].tolist()
-    if theta_hat is not None:
-        indices["final_theta_hat"] = theta_hat[-1].tolist()
-    indices["sim_s"] = float(context.get_time())
-    indices["wall_s"] = wall
-    if meshcat is not None:
-        from bounded_force.diagrams.visualization import replay
-
-        replay(meshcat, t, q, qdot, urdf_path=scenario.urdf_path,
-               plane=loop.handles.plane, html=html)
-    return Result(scenario=scenario, t=t, q=q, qdot=qdot, x=x, f_e=f_e, u=u, tau=tau,
-                  theta_hat=theta_hat, f_measured=f_measured, indices=indices,
-                  theta_true=loop.controller.true_parameters() if theta_hat is not None else None,
-                  raw=folder.step_logs(), step_peaks=peaks, sim_s=float(context.get_time()),
-                  wall_s=wall, num_steps=integrator.get_num_steps_taken(),
-                  num_derivative_evaluations=integrator.get_num_derivative_evaluations())
+    return RunLogs(scenario=scenario, t=t, q=q, qdot=qdot, x=x, f_e=f_e, u=u, tau=tau,
+                   theta_hat=theta_hat, f_measured=f_measured,
+                   theta_true=loop.controller.true_parameters() if theta_hat is not None else None,
+                   raw=folder.step_logs(), step_peaks=folder.peaks, sim_s=float(context.get_time()),
+                   wall_s=wall, num_steps=integrator.get_num_steps_taken(),
+                   num_derivative_evaluations=integrator.get_num_derivative_evaluations())

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 from pydrake.geometry import Meshcat
 from pydrake.systems.analysis import Simulator
@@ -12,10 +10,11 @@ from pydrake.systems.primitives import ConstantVectorSource
 
 from bounded_force.arm_model import Q0
 from bounded_force.diagrams.arm_plant import add_arm_and_plane
-from bounded_force.diagrams.visualization import add_meshcat, write_recording
+from bounded_force.diagrams.visualization import add_meshcat, recording_html
 
 
-def run_free_fall(*, duration: float = 2.0, html: str | Path, meshcat: Meshcat | None = None) -> Path:
+def run_free_fall(*, duration: float = 2.0, meshcat: Meshcat | None = None) -> str:
+    """Simulates the fall; returns its Meshcat recording as a self-contained page."""
     if not duration > 0:
         raise ValueError(f"duration must be > 0 s, got {duration!r}")
     builder = DiagramBuilder()
@@ -30,4 +29,4 @@ def run_free_fall(*, duration: float = 2.0, html: str | Path, meshcat: Meshcat |
     handles.plant.SetPositions(handles.plant.GetMyMutableContextFromRoot(context), Q0)
     meshcat.StartRecording(set_visualizations_while_recording=False)
     simulator.AdvanceTo(duration)
-    return write_recording(meshcat, html)
+    return recording_html(meshcat)

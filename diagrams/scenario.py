@@ -10,6 +10,7 @@ import re
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
+from importlib.resources import files
 from typing import List
 
 import numpy as np
@@ -262,8 +263,6 @@ def _mtime(path) -> float:
 
 
 def paper_scenario_file() -> Path:
-    from importlib.resources import files
-
     return Path(str(files("bounded_force.scenarios") / "paper.yaml"))
 
 

@@ -7,14 +7,13 @@ the same with and without Meshcat.
 
 from __future__ import annotations
 
-from pathlib import Path
 
 import numpy as np
 from pydrake.geometry import Meshcat, MeshcatVisualizer, MeshcatVisualizerParams, Role
 from pydrake.multibody.meshcat import ContactVisualizer, ContactVisualizerParams
 from pydrake.systems.framework import DiagramBuilder
 
-from bounded_force.app.output_paths import marked_html, write_file_atomic
+from bounded_force.diagrams.arm_plant import add_arm_and_plane
 
 FPS = 60.0
 
@@ -34,19 +33,16 @@ def add_meshcat(builder, handles, meshcat: Meshcat, *, publish_period: float = 1
     return visualizer, contact
 
 
-def write_recording(meshcat: Meshcat, path: str | Path) -> Path:
-    """Publishes the recording (arm and contact arrows) and writes a self-contained HTML."""
+def recording_html(meshcat: Meshcat) -> str:
+    """Publishes the recording (arm and contact arrows); returns it as a self-contained page."""
     meshcat.StopRecording()
     meshcat.PublishRecording()
-    return write_file_atomic(path, marked_html(meshcat.StaticHtml()), field="html")
+    return meshcat.StaticHtml()
 
 
-def replay(meshcat: Meshcat, t, q, qdot, *, urdf_path=None, plane=None,
-           html: str | Path | None = None, fps: float = FPS):
+def replay(meshcat: Meshcat, t, q, qdot, *, urdf_path=None, plane=None, fps: float = FPS) -> str:
     """Plays logged states (rows of q, qdot at times t) into `meshcat` as an animation,
-    with the contact force drawn; writes it to `html` when given."""
-    from bounded_force.diagrams.arm_plant import add_arm_and_plane
-
+    with the contact force drawn; returns the recording as a self-contained page."""
     builder = DiagramBuilder()
     handles = add_arm_and_plane(builder, urdf_path=urdf_path, plane=plane)
     visualizer, contact = add_meshcat(builder, handles, meshcat)
@@ -67,8 +63,4 @@ def replay(meshcat: Meshcat, t, q, qdot, *, urdf_path=None, plane=None,
         plant.SetVelocities(plant_context, qdot[i])
         visualizer.ForcedPublish(viz_context)
         contact.ForcedPublish(contact_context)
-    if html is not None:
-        return write_recording(meshcat, html)
-    meshcat.StopRecording()
-    meshcat.PublishRecording()
-    return None
+    return recording_html(meshcat)

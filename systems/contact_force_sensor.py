@@ -8,21 +8,21 @@ plant's actuation and feeding it back to a controller is no algebraic loop.
 from __future__ import annotations
 
 import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.geometry import QueryObject
 from pydrake.systems.framework import LeafSystem
 
 
 class ContactForceSensor(LeafSystem):
     """Input "geometry_query" (SceneGraph query object); output "contact_force" (3, N)."""
 
-    def __init__(self, *, tool_geometry, plane_geometry, stiffness: float):
+    def __init__(self, *, plane_geometry, stiffness: float):
         super().__init__()
         if not stiffness > 0:
             raise ValueError(f"stiffness must be > 0 N/m, got {stiffness!r}")
-        self._tool = tool_geometry
         self._plane = plane_geometry
         self._k = float(stiffness)
-        self._query = self.DeclareAbstractInputPort(
-            "geometry_query", _query_model_value())
+        self._query = self.DeclareAbstractInputPort("geometry_query", AbstractValue.Make(QueryObject()))
         self.DeclareVectorOutputPort(
             "contact_force", 3, self._calc,
             prerequisites_of_calc={self._query.ticket()})
@@ -43,9 +43,3 @@ class ContactForceSensor(LeafSystem):
 
 _ZERO = np.zeros(3)
 
-
-def _query_model_value():
-    from pydrake.common.value import AbstractValue
-    from pydrake.geometry import QueryObject
-
-    return AbstractValue.Make(QueryObject())

@@ -47,7 +47,7 @@ def arm():
 @pytest.fixture(scope="session")
 def paper_gsf_run():
     """The noise-free paper scenario with the GSF controller, 5 s (shared by tests)."""
-    from bounded_force.diagrams.closed_loop import run
+    from bounded_force.app.experiment import run
     from bounded_force.diagrams.scenario import load_scenario
 
     return run(scenario=load_scenario(), keep_step_logs=True)
@@ -56,7 +56,7 @@ def paper_gsf_run():
 def paper_run(**changes):
     import dataclasses
 
-    from bounded_force.diagrams.closed_loop import run
+    from bounded_force.app.experiment import run
     from bounded_force.diagrams.scenario import load_scenario
 
     base = load_scenario()

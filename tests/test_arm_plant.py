@@ -263,5 +263,5 @@ def test_sensor_has_no_feedthrough_from_actuation_unlike_contact_results():
 def test_sensor_rejects_nonpositive_stiffness(arm):
     handles, _ = arm
     with pytest.raises(ValueError, match="stiffness must be > 0"):
-        ContactForceSensor(tool_geometry=handles.tool_geometry, plane_geometry=handles.plane_geometry,
+        ContactForceSensor(plane_geometry=handles.plane_geometry,
                            stiffness=0.0)

@@ -192,7 +192,7 @@ def test_chunked_logs_equal_one_resampling_of_every_step(paper_gsf_run):
     resampling all the kept steps at once, and the peaks equal those of every step."""
     import numpy as np
 
-    from bounded_force.diagrams.closed_loop import resample
+    from bounded_force.diagrams.step_logs import resample
 
     r = paper_gsf_run
     t_raw, u_raw = r.raw["torque_commanded"]
@@ -205,7 +205,7 @@ def test_chunked_logs_equal_one_resampling_of_every_step(paper_gsf_run):
 
 
 def test_default_run_keeps_no_per_step_logs():
-    from bounded_force.diagrams.closed_loop import run
+    from bounded_force.app.experiment import run
     from bounded_force.diagrams.scenario import load_scenario, with_overrides
 
     r = run(scenario=with_overrides(load_scenario(), t_final=0.3))

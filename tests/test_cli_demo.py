@@ -23,7 +23,7 @@ def test_coexists_with_an_unrelated_top_level_diagrams_package(tmp_path):
     fake.mkdir()
     (fake / "__init__.py").write_text("UNRELATED = True\n")
     code = ("import diagrams; assert diagrams.UNRELATED; "
-            "from bounded_force.diagrams.closed_loop import run; "
+            "from bounded_force.app.experiment import run; "
             "import bounded_force.systems.gsf_controller; print('ok')")
     out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True,
                          env={"PYTHONPATH": str(tmp_path), "PATH": "/usr/bin:/bin"})

@@ -127,7 +127,7 @@ def test_output_dependencies():
 
 
 def test_discrete_controller_matches_continuous():
-    from bounded_force.diagrams.closed_loop import run
+    from bounded_force.app.experiment import run
     from bounded_force.diagrams.scenario import load_scenario
 
     base = load_scenario()

@@ -7,7 +7,7 @@ import dataclasses
 import pytest
 from pydrake.systems.analysis import SimulatorConfig
 
-from bounded_force.diagrams.closed_loop import run
+from bounded_force.app.experiment import run
 from bounded_force.app.reproduce import run_variant
 from bounded_force.diagrams.scenario import load_scenario
 

@@ -131,7 +131,8 @@ def test_missing_or_broken_urdf(tmp_path):
 
 
 def test_gsf_presses_10_N_with_the_second_arm_inside_its_own_limits():
-    from bounded_force.diagrams.closed_loop import build_closed_loop, run
+    from bounded_force.app.experiment import run
+    from bounded_force.diagrams.closed_loop import build_closed_loop
     from bounded_force.diagrams.scenario import load_scenario, with_overrides
 
     scenario = with_overrides(load_scenario(URDF_DIR.parent / "scenarios" / "unequal_arm.yaml"), t_final=2.0)

@@ -34,7 +34,7 @@ SEEDS = Study(set={"t_final": 0.6, "noise.kind": "white"}, axes=[Axis(key="noise
 
 
 def test_a_row_equals_run_bit_for_bit(client, tmp_path):
-    from bounded_force.diagrams.closed_loop import run
+    from bounded_force.app.experiment import run
 
     frame = sweep(SEEDS, client=client, out=tmp_path / "sw")
     assert list(frame["noise.seed"]) == [0, 1, 2] and set(frame["status"]) == {"ok"}

@@ -3,13 +3,28 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import os
 import signal
 import sys
 
+from pydrake.geometry import Meshcat
+from tqdm import tqdm
+
+from bounded_force.app.engine import check_scheduler
+from bounded_force.app.experiment import run
+from bounded_force.app.output_paths import (OutputPathError, ResumableFolder, check_output_file, marked_html,
+                                            marked_json, write_file_atomic)
+from bounded_force.app.reproduce import reproduce
+from bounded_force.app.sweep import Study, load_study, parse_vary, sweep
+from bounded_force.app.tuning import check_tuning
+from bounded_force.diagrams.free_fall_demo import run_free_fall
+from bounded_force.diagrams.scenario import ACTUATORS, CONTROLLERS, load_scenario, parse_override, with_overrides
 from bounded_force.errors import SimulationStopped
-from bounded_force.app.output_paths import OutputPathError, check_output_file, marked_json, write_file_atomic
+from bounded_force.metrics import format_against_paper
+from bounded_force.systems.gsf_controller import adaptation
+from bounded_force.systems.measurement_noise import NOISE_KINDS
 
 MAX_DEMO_S = 60.0
 MAX_TUNING_SAMPLES = 100_000
@@ -17,7 +32,6 @@ MAX_TUNING_SAMPLES = 100_000
 
 class Interrupted(Exception):
     """SIGTERM, turned into an exception so that every `finally` runs."""
-
     def __init__(self, signum):
         super().__init__(signum)
         self.signum = signum
@@ -28,18 +42,14 @@ def _raise_interrupted(signum, frame):
 
 
 def _demo(args) -> int:
-    from bounded_force.diagrams.free_fall_demo import run_free_fall
-
     html = check_output_file(args.html, field="--html")
-    path = run_free_fall(duration=args.duration, html=html)
-    print(f"wrote {path}")
+    write_file_atomic(html, marked_html(run_free_fall(duration=args.duration)), field="--html")
+    print(f"wrote {args.html}")
     return 0
 
 
 def _progress_bar(args, total: float, unit: str):
     """A tqdm bar on stderr, shown only when the work takes over 2 s (and not --quiet)."""
-    from tqdm import tqdm
-
     return tqdm(total=total, unit=unit, file=sys.stderr, delay=2.0, leave=False,
                 disable=args.quiet, dynamic_ncols=True,
                 bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} {unit} [{elapsed}<{remaining}, {rate_fmt}]")
@@ -47,10 +57,6 @@ def _progress_bar(args, total: float, unit: str):
 
 def scenario_from_args(args):
     """The scenario file (default: the paper's) with the command line's overrides."""
-    import dataclasses
-
-    from bounded_force.diagrams.scenario import load_scenario, with_overrides
-
     scenario = load_scenario(args.scenario, overrides=getattr(args, "set", None) or ())
     noise = scenario.noise
     if getattr(args, "noise", None) is not None:
@@ -63,17 +69,10 @@ def scenario_from_args(args):
 
 
 def _run(args) -> int:
-    from bounded_force.diagrams.closed_loop import run
-    from bounded_force.metrics import format_against_paper
-
     scenario = scenario_from_args(args)
     json_path = check_output_file(args.json, field="--json") if args.json is not None else None
     html_path = check_output_file(args.html, field="--html") if args.html is not None else None
-    meshcat = None
-    if html_path:
-        from pydrake.geometry import Meshcat
-
-        meshcat = Meshcat()
+    meshcat = Meshcat() if html_path else None
     with _progress_bar(args, scenario.t_final, "s simulated") as bar:
         def progress(t, t_final):
             bar.update(t - bar.n)
@@ -83,8 +82,6 @@ def _run(args) -> int:
           f"(real-time factor {result.sim_s / result.wall_s:.2f})")
     print(format_against_paper(result.indices, key))
     if scenario.controller == "gsf":
-        from bounded_force.systems.gsf_controller import adaptation
-
         ad = adaptation(scenario.gsf, scenario.robot_model(), scenario.plane.build())
         if ad.mode != "paper":
             how = ("from the URDF, bounds by the rule M = 1.5 |nominal| + 5 % of the largest, "
@@ -101,8 +98,6 @@ def _run(args) -> int:
 
 
 def _check_tuning(args) -> int:
-    from bounded_force.app.tuning import check_tuning
-
     scenario = scenario_from_args(args)
     report = check_tuning(scenario.gsf, q0=scenario.q0, x_d=scenario.x_d,
                           plane=scenario.plane.build(), torque_limits=scenario.T, robot=scenario.robot_model(),
@@ -112,8 +107,6 @@ def _check_tuning(args) -> int:
 
 
 def _reproduce(args) -> int:
-    from bounded_force.app.reproduce import reproduce
-
     scenario = scenario_from_args(args)
     with _progress_bar(args, 2 + 2 * args.seeds, "runs") as bar:
         def progress(done, total, line):
@@ -128,9 +121,6 @@ def _reproduce(args) -> int:
 
 def study_from_args(args):
     """The study file (or an empty study) with the command line's axes and overrides."""
-    from bounded_force.diagrams.scenario import parse_override
-    from bounded_force.app.sweep import Study, load_study, parse_vary
-
     study = load_study(args.study) if args.study else Study()
     if args.scenario:
         study.scenario = args.scenario
@@ -153,10 +143,6 @@ def study_from_args(args):
 
 
 def _sweep(args) -> int:
-    from bounded_force.app.engine import check_scheduler
-    from bounded_force.app.output_paths import ResumableFolder
-    from bounded_force.app.sweep import sweep
-
     study = study_from_args(args)
     check_scheduler(args.scheduler)
     ResumableFolder(args.out, command="sweep")  # checks the folder before any run
@@ -209,15 +195,11 @@ def _add_engine_arguments(parser) -> None:
 
 class _Parser(argparse.ArgumentParser):
     """Bad arguments: one line on stderr, exit 2 (argparse would print the usage too)."""
-
     def error(self, message):
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from bounded_force.diagrams.scenario import ACTUATORS, CONTROLLERS
-    from bounded_force.systems.measurement_noise import NOISE_KINDS
-
     parser = _Parser(
         prog="bounded-force",
         description="Adaptive force/position control with bounded inputs (GSF), on Drake.")

@@ -95,13 +95,3 @@ def write_figures(runs: dict, out: Path, *, x_d, f_d, torque_limits, plane) -> l
                            lambda r: r["theta_hat"][:, stiff], extra=truth(stiff)),
              "fig5_stiffness_estimates.png")
     return written
-
-
-def result_logs(result) -> dict:
-    """The arrays of a closed_loop.Result that figures and conclusions use (picklable);
-    u_peak / u_peak_ts: max |u| over every integrator step of the run / of [0, 1] s."""
-    peaks = result.step_peaks["torque_commanded"]
-    return {"t": result.t, "x": result.x, "f_e": result.f_e, "u": result.u, "tau": result.tau,
-            "theta_hat": result.theta_hat, "theta_true": result.theta_true,
-            "u_peak": peaks["run"], "u_peak_ts": peaks["ts"]}
-

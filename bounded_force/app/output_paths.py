@@ -23,6 +23,7 @@ import shutil
 import tempfile
 import time
 from pathlib import Path
+from importlib.metadata import PackageNotFoundError, version
 
 TOOL = "bounded-force"
 MANIFEST = ".bounded-force-manifest.json"
@@ -37,8 +38,6 @@ class OutputPathError(ValueError):
 
 
 def tool_version() -> str:
-    from importlib.metadata import PackageNotFoundError, version
-
     try:
         return version(TOOL)
     except PackageNotFoundError:

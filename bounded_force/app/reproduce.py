@@ -10,7 +10,10 @@ from pathlib import Path
 
 import numpy as np
 
+from pydrake.geometry import Meshcat
+
 from bounded_force.app import engine
+from bounded_force.app.experiment import run
 from bounded_force.metrics import INDEX_LABELS, PAPER_TABLE2
 from bounded_force.app.output_paths import OutputFolder, write_file_atomic
 from bounded_force.diagrams.scenario import Scenario, dump_scenario, load_scenario
@@ -31,6 +34,15 @@ def run_variant(base: Scenario, key: str, seed: int | None = None) -> Scenario:
     noise = dataclasses.replace(base.noise, kind="white" if noisy else "none",
                                 seed=base.noise.seed if seed is None else seed)
     return dataclasses.replace(base, controller=controller, noise=noise).validate()
+
+
+def result_logs(result) -> dict:
+    """The arrays of a Result that figures and conclusions use (picklable); u_peak /
+    u_peak_ts: max |u| over every integrator step of the run / of [0, 1] s."""
+    peaks = result.step_peaks["torque_commanded"]
+    return {"t": result.t, "x": result.x, "f_e": result.f_e, "u": result.u, "tau": result.tau,
+            "theta_hat": result.theta_hat, "theta_true": result.theta_true,
+            "u_peak": peaks["run"], "u_peak_ts": peaks["ts"]}
 
 
 def run_extras(result) -> dict:
@@ -56,16 +68,9 @@ def run_extras(result) -> dict:
 
 def _one_run(job):
     """Worker: one run; its logs and Meshcat recording (HTML text) when asked."""
-    from bounded_force.diagrams.closed_loop import run
-    from bounded_force.app.figures import result_logs
-
     key, seed, scenario_yaml, with_logs, html = job
     scenario = load_scenario(data=scenario_yaml)
-    meshcat = None
-    if html:
-        from pydrake.geometry import Meshcat
-
-        meshcat = Meshcat()
+    meshcat = Meshcat() if html else None
     result = run(scenario=scenario, meshcat=meshcat)
     out = {"key": key, "seed": seed, "indices": result.indices, "extras": run_extras(result),
            "derivative_evaluations": result.num_derivative_evaluations}
@@ -337,7 +342,7 @@ def reproduce(*, scenario: Scenario, out: str | Path = "results", html: bool = T
         (tmp / "table2.json").write_text(json.dumps(indices, indent=2) + "\n")
         (tmp / "conclusions.json").write_text(json.dumps(verdicts, indent=2) + "\n")
         (tmp / "table2.md").write_text(table2_markdown(indices, verdicts, spread))
-        from bounded_force.app.figures import write_figures
+        from bounded_force.app.figures import write_figures  # matplotlib: only when writing
 
         figures = write_figures(logs, tmp, x_d=scenario.x_d, f_d=scenario.f_d,
                                 torque_limits=scenario.T, plane=scenario.plane.build())

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import io
 import itertools
 import json
 import math
@@ -22,6 +23,7 @@ import numpy as np
 import yaml
 
 from bounded_force.app import engine
+from bounded_force.app.experiment import run
 from bounded_force.errors import SimulationStopped
 from bounded_force.app.output_paths import ResumableFolder, write_file_atomic
 from bounded_force.diagrams.scenario import (MAX_LIST_LENGTH, Scenario, _field_types, _parse_yaml,
@@ -259,8 +261,6 @@ def flatten_indices(indices: dict) -> dict:
 
 def run_scenario_row(scenario_yaml: str) -> dict:
     """Worker task: one run -> its row (status ok, or failed with the one-line message)."""
-    from bounded_force.diagrams.closed_loop import run
-
     scenario = load_scenario(data=scenario_yaml)
     start = time.perf_counter()
     try:
@@ -313,7 +313,7 @@ def sweep(study: Study, *, client=None, out: str | Path | None = None, workers: 
     sweep into the same folder are skipped; the folder then also gets runs.parquet,
     summary.json, summary.md and figures. progress(done, total, failed) after each run.
     """
-    import pandas as pd
+    import pandas as pd  # heavy: only when sweeping
 
     study.validate()
     p = plan(study)
@@ -462,14 +462,12 @@ def summary_markdown(summary: dict, study: Study) -> str:
 
 
 def write_outputs(frame, study: Study, out: Path) -> list[Path]:
-    import io
-
     buffer = io.BytesIO()
     frame.to_parquet(buffer, index=False)
     write_file_atomic(out / "runs.parquet", buffer.getvalue())
     summary = summarize(frame, study)
     write_file_atomic(out / "summary.json", json.dumps(summary, indent=2, default=_json_default) + "\n")
     write_file_atomic(out / "summary.md", summary_markdown(summary, study))
-    from bounded_force.app.sweep_figures import write_sweep_figures
+    from bounded_force.app.sweep_figures import write_sweep_figures  # matplotlib: only when writing
 
     return write_sweep_figures(frame, study, out)

@@ -4,6 +4,8 @@ per controller), and over seeds its distribution with the paper's value and T dr
 from __future__ import annotations
 
 from pathlib import Path
+import io
+from pandas.api.types import is_numeric_dtype
 
 import matplotlib
 
@@ -32,8 +34,6 @@ def _limit(index: str, torque_limits):
 
 
 def _save(fig, path: Path) -> Path:
-    import io
-
     buffer = io.BytesIO()
     fig.savefig(buffer, dpi=100, format="png")
     plt.close(fig)
@@ -54,8 +54,6 @@ def write_sweep_figures(frame, study, out: Path) -> list[Path]:
     written = []
     if ok.empty or not indices:
         return written
-    from pandas.api.types import is_numeric_dtype
-
     numeric = [a.key for a in study.axes if not a.is_seed and a.key != "controller"
                and is_numeric_dtype(ok[a.key])]
     for axis in numeric:

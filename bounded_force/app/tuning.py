@@ -13,8 +13,11 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from pydrake.multibody.tree import JacobianWrtVariable
+from pydrake.systems.framework import DiagramBuilder
 
 from bounded_force import arm_model
+from bounded_force.diagrams.arm_plant import add_arm_and_plane
 from bounded_force.robot_model import RobotModel, load_robot_model
 from bounded_force.systems.gsf_controller import Adaptation, GsfParams, adaptation
 
@@ -80,11 +83,6 @@ def task_region(robot: RobotModel, q0, x_d, margin_deg: float = 10.0, samples: i
 
 def plant_constants(points, *, urdf_path=None) -> dict:
     """mu_m, mu_M (H_x), k_c (C_x), f_m, f_M (F_x) and sampled B_J, from the plant."""
-    from pydrake.multibody.tree import JacobianWrtVariable
-    from pydrake.systems.framework import DiagramBuilder
-
-    from bounded_force.diagrams.arm_plant import add_arm_and_plane
-
     builder = DiagramBuilder()
     handles = add_arm_and_plane(builder, urdf_path=urdf_path)
     plant = handles.plant

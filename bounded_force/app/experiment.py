@@ -1,0 +1,39 @@
+"""One experiment: a closed-loop run, its Table 2 indices and, on request, its Meshcat
+replay written as a self-contained page. What `run`, `reproduce`, `sweep`, the notebook
+and the benchmark call."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from bounded_force.app.output_paths import marked_html, write_file_atomic
+from bounded_force.diagrams import closed_loop
+from bounded_force.diagrams.closed_loop import RunLogs
+from bounded_force.diagrams.scenario import Scenario
+from bounded_force.diagrams.visualization import replay
+from bounded_force.metrics import run_indices
+
+
+@dataclass
+class Result(RunLogs):
+    """A run's logs and its indices (see metrics.run_indices)."""
+
+    indices: dict = field(default_factory=dict)
+
+
+def run(*, scenario: Scenario, meshcat=None, html: str | Path | None = None, progress=None,
+        keep_step_logs: bool = False) -> Result:
+    """Simulates `scenario` (diagrams.closed_loop.run) and measures it. With `meshcat`,
+    the logged run is replayed into it afterwards (the simulation has no visualizer, so
+    the numbers do not depend on it); with `html` too, the recording is written there."""
+    logs = closed_loop.run(scenario=scenario, progress=progress, keep_step_logs=keep_step_logs)
+    plane = scenario.plane.build()
+    indices = run_indices(logs, x_d=scenario.x_d, f_d=scenario.f_d, normal=plane.normal,
+                          t_final=scenario.t_final)
+    if meshcat is not None:
+        page = replay(meshcat, logs.t, logs.q, logs.qdot, urdf_path=scenario.urdf_path, plane=plane)
+        if html is not None:
+            write_file_atomic(html, marked_html(page), field="--html")
+    return Result(**{f.name: getattr(logs, f.name) for f in dataclasses.fields(RunLogs)}, indices=indices)

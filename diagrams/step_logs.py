@@ -1,0 +1,66 @@
+"""Per-step logs, folded chunk by chunk onto the log grid and into running peaks.
+
+The loggers record at every integrator step (a periodic publish would cut the
+error-controlled steps). After each chunk of simulated time the samples are resampled
+onto the log_period grid, their peaks merged, and the loggers cleared, so memory does
+not grow with the steps.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from bounded_force.metrics import TS
+
+
+def resample(t, t_raw, samples):
+    """Linear interpolation of step samples (rows) onto the times t."""
+    return np.column_stack([np.interp(t, t_raw, column) for column in samples.T])
+
+
+class StepLogFolder:
+    """Folds per-step logs, chunk by chunk, onto the log grid and into running peaks."""
+
+    def __init__(self, loggers: dict, grid: np.ndarray, keep: bool):
+        self.loggers, self.grid, self.keep = loggers, grid, keep
+        self.filled = 0  # grid points done
+        self.carry = {}  # name -> (t, sample) of the previous chunk's last step
+        self.out = {name: None for name in loggers}
+        self.peaks = {name: {"run": None, "ts": None} for name in loggers}
+        self.kept = {name: [] for name in loggers}
+
+    def fold(self, context, final: bool = False):
+        upto = None
+        for name, logger in self.loggers.items():
+            log = logger.FindMutableLog(context)
+            times, data = log.sample_times().copy(), log.data().T.copy()
+            log.Clear()
+            if times.size == 0:
+                continue
+            if self.keep:
+                self.kept[name].append((times, data))
+            self._peak(name, times, data)
+            if name in self.carry:
+                t_prev, d_prev = self.carry[name]
+                times, data = np.concatenate([[t_prev], times]), np.vstack([d_prev, data])
+            self.carry[name] = (times[-1], data[-1])
+            if self.out[name] is None:
+                self.out[name] = np.empty((len(self.grid), data.shape[1]))
+            stop = len(self.grid) if final else int(np.searchsorted(self.grid, times[-1], side="right"))
+            self.out[name][self.filled:stop] = resample(self.grid[self.filled:stop], times, data)
+            upto = stop
+        if upto is not None:
+            self.filled = upto
+
+    def _peak(self, name, times, data):
+        def merge(old, new):
+            return new if old is None else np.maximum(old, new)
+        peaks = self.peaks[name]
+        peaks["run"] = merge(peaks["run"], np.abs(data).max(axis=0))
+        transient = times <= TS[1]
+        if transient.any():
+            peaks["ts"] = merge(peaks["ts"], np.abs(data[transient]).max(axis=0))
+
+    def step_logs(self) -> dict:
+        return {name: (np.concatenate([t for t, _ in pieces]), np.vstack([d for _, d in pieces]))
+                for name, pieces in self.kept.items() if pieces}
