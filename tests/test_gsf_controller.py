@@ -168,3 +168,44 @@ def test_scalar_kernel_equals_the_generic_path_on_the_robot_model(seed):
         ref = controller.compute_generic(q, qdot, f_e, phi)
         np.testing.assert_allclose(u, ref.u, rtol=1e-10, atol=1e-9)
         np.testing.assert_allclose(phidot, ref.phidot, rtol=1e-10, atol=1e-6)
+
+
+def test_linear_zones_follow_table1s_rule_unless_given():
+    p = GsfParams(M_P=[10.0, 20.0, 30.0])
+    np.testing.assert_allclose(p.lin("P"), [9.0, 18.0, 27.0])  # L = 0.9 M
+    np.testing.assert_allclose(GsfParams().lin("e"), [0.0, 0.0035, 0.0035])  # L_e = 0.7 M_e
+    np.testing.assert_allclose(GsfParams(L_P=[5.0, 5.0, 5.0]).lin("P"), [5.0, 5.0, 5.0])
+    np.testing.assert_allclose(GsfParams().lin("a"), [52.2, 0.9, 2.7, 0.9, 0.0, 2160.0, 2160.0])
+
+
+@pytest.mark.parametrize("change, message", [
+    (dict(M_e=[0.001, 0.005, 0.005]), "M_e\\[0\\] and gsf.M_a\\[4\\] must be 0"),
+    (dict(M_a=[58.0, 1.0, 3.0, 1.0, 1.0, 2400.0, 2400.0]), "M_e\\[0\\] and gsf.M_a\\[4\\] must be 0"),
+    (dict(gravity_parameters="table"), "gravity_parameters must be one of auto, paper, urdf, given"),
+])
+def test_fields_the_law_cannot_use_are_refused(change, message):
+    with pytest.raises(ValueError, match=message):
+        dataclasses.replace(GsfParams(), **change).validate()
+
+
+def test_gravity_parameter_modes_on_another_arm():
+    from pathlib import Path
+
+    from bounded_force import default_urdf
+    from bounded_force.robot_model import RobotModel
+    from bounded_force.systems.gsf_controller import adaptation
+
+    robot = RobotModel(Path(default_urdf()).parent / "unequal_3dof.urdf")
+    plane = am.Plane()
+    with pytest.raises(ValueError, match="paper needs the paper's arm"):
+        adaptation(GsfParams(gravity_parameters="paper"), robot, plane)
+    ad = adaptation(GsfParams(), robot, plane)  # auto -> urdf, by the documented rule
+    nominal = robot.gravity_basis.theta
+    assert ad.mode == "urdf" and ad.num_params == len(nominal) + 3
+    np.testing.assert_allclose(ad.theta_hat0[:4], nominal)
+    np.testing.assert_allclose(ad.M_a[:4], 1.5 * np.abs(nominal) + 0.05 * np.abs(nominal).max())
+    np.testing.assert_allclose(ad.L_a[:4], 0.9 * ad.M_a[:4])
+    np.testing.assert_allclose(ad.M_a[4:], GsfParams().M_a[4:])  # the stiffness part: Table 1
+    with pytest.raises(ValueError, match="4 gravity parameters"):
+        adaptation(GsfParams(gravity_parameters="given", M_a=[1.0, 1.0, 0.0, 1.0, 1.0], L_a=[],
+                             Gamma=[1.0] * 5, theta_hat0=[0.0] * 5), robot, plane)
