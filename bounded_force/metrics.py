@@ -55,15 +55,20 @@ def first_contact_time(t, f_normal, threshold: float = 1e-9) -> float | None:
     return float(np.asarray(t)[idx[0]]) if idx.size else None
 
 
-def settling_time(t, signal, target: float, band: float) -> float | None:
-    """The first time after which |signal - target| stays within `band` to the end."""
+SETTLE_DWELL_S = 0.1  # a signal must stay in its band at least this long before t_f
+
+
+def settling_time(t, signal, target: float, band: float, dwell: float = SETTLE_DWELL_S) -> float | None:
+    """The first time after which |signal - target| stays within `band` to the end, for
+    at least `dwell` seconds before it (else None: it never settled)."""
     t = np.asarray(t)
     outside = np.flatnonzero(np.abs(np.asarray(signal) - target) > band)
     if outside.size == 0:
         return float(t[0])
     if outside[-1] == len(t) - 1:
         return None
-    return float(t[outside[-1] + 1])
+    settled = float(t[outside[-1] + 1])
+    return settled if t[-1] - settled >= dwell else None
 
 
 def table2_indices(t, x, x_d, f_e, f_d, u, tau, normal, t_final: float) -> dict:

@@ -35,3 +35,11 @@ def test_linf_contact_and_settling():
     assert first_contact_time(T, f) == pytest.approx(0.401, abs=1e-3)
     assert settling_time(T, f, 10.0, 0.2) == pytest.approx(0.4 + 0.1 * np.log(50), abs=2e-3)
     assert first_contact_time(T, 0 * T) is None
+
+
+def test_a_signal_that_enters_its_band_at_the_very_end_never_settled():
+    t = np.linspace(0.0, 5.0, 5001)
+    f = np.where(t < 4.95, 11.0, 10.0)  # in the 2 % band only for the last 0.05 s
+    assert settling_time(t, f, 10.0, 0.2) is None
+    f = np.where(t < 4.5, 11.0, 10.0)
+    assert settling_time(t, f, 10.0, 0.2) == pytest.approx(4.5)
