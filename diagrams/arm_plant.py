@@ -27,7 +27,7 @@ from bounded_force import default_urdf
 from bounded_force.arm_model import GRAVITY, Plane
 from bounded_force.systems.contact_force_sensor import ContactForceSensor
 
-TOOL_BODY = "tool"
+TOOL_FRAME = "tool"  # the default tool frame: the URDF link named "tool"
 
 
 class _DropDeformableHalfSpaceWarning(logging.Filter):
@@ -55,10 +55,11 @@ class ArmPlant:
     tool_geometry: object  # GeometryId of the tool sphere
     plane_geometry: object  # GeometryId of the half-space
     contact_stiffness: float  # N/m, the series combination Drake applies
+    tool_frame_name: str = TOOL_FRAME
 
     @property
     def tool_frame(self):
-        return self.plant.GetFrameByName(TOOL_BODY, self.model_instance)
+        return self.plant.GetFrameByName(self.tool_frame_name, self.model_instance)
 
 
 def _contact_properties(stiffness: float) -> ProximityProperties:
@@ -69,7 +70,8 @@ def _contact_properties(stiffness: float) -> ProximityProperties:
 
 
 def add_arm_and_plane(builder, *, urdf_path: str | Path | None = None,
-                      plane: Plane | None = None, effort_limits="urdf") -> ArmPlant:
+                      plane: Plane | None = None, effort_limits="urdf",
+                      tool_frame: str = TOOL_FRAME) -> ArmPlant:
     """Adds a finalized MultibodyPlant with the arm and the plane to `builder`: the
     paper's continuous model (time_step = 0) with point contact.
 
@@ -103,14 +105,16 @@ def add_arm_and_plane(builder, *, urdf_path: str | Path | None = None,
         plant.world_body(), RigidTransform(R, plane.origin - 0.002 * plane.normal), patch,
         "inclined_plane_patch", np.array([0.3, 0.7, 0.4, 0.6]))
 
-    tool_body = plant.GetBodyByName(TOOL_BODY, model)
+    if not plant.HasFrameNamed(tool_frame, model):
+        raise ValueError(f"urdf_path {urdf_path}: no frame or link named {tool_frame!r} for the tool point")
+    tool_body = plant.GetFrameByName(tool_frame, model).body()
     tool_geoms = plant.GetCollisionGeometriesForBody(tool_body)
     all_geoms = [g for b in plant.GetBodyIndices(model)
                  for g in plant.GetCollisionGeometriesForBody(plant.get_body(b))]
     if len(tool_geoms) != 1 or len(all_geoms) != 1:
         raise ValueError(
             f"urdf_path {urdf_path}: the tool sphere must be the only collision geometry "
-            f"(found {len(tool_geoms)} on '{TOOL_BODY}', {len(all_geoms)} in the model)")
+            f"(found {len(tool_geoms)} on {tool_body.name()!r}, {len(all_geoms)} in the model)")
     (tool_geometry,) = tool_geoms
     _set_effort_limits(plant, model, effort_limits)
     scene_graph.AssignRole(plant.get_source_id(), tool_geometry,
@@ -118,7 +122,7 @@ def add_arm_and_plane(builder, *, urdf_path: str | Path | None = None,
     plant.Finalize()
     return ArmPlant(plant=plant, scene_graph=scene_graph, model_instance=model,
                     plane=plane, tool_geometry=tool_geometry, plane_geometry=plane_geometry,
-                    contact_stiffness=k_each * k_each / (k_each + k_each))
+                    contact_stiffness=k_each * k_each / (k_each + k_each), tool_frame_name=tool_frame)
 
 
 def _set_effort_limits(plant, model, effort_limits) -> None:

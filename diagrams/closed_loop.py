@@ -40,7 +40,7 @@ def build_closed_loop(scenario: Scenario, *, meshcat=None) -> ClosedLoop:
     plane = scenario.plane.build()
     # Eq. (2) has one owner: the plant clamps only when actuator_clipping is "plant".
     clip_in_plant = scenario.actuator_mode == "clipped" and scenario.actuator_clipping == "plant"
-    handles = add_arm_and_plane(builder, urdf_path=scenario.urdf_path, plane=plane,
+    handles = add_arm_and_plane(builder, urdf_path=scenario.urdf_path, plane=plane, tool_frame=scenario.tool_frame,
                                 effort_limits=scenario.T if clip_in_plant else "lifted")
     plant = handles.plant
 

@@ -146,3 +146,16 @@ def test_gsf_presses_10_N_with_the_second_arm_inside_its_own_limits():
     assert np.all(np.asarray(r.step_peaks["torque_commanded"]["run"]) < [40.0, 120.0, 20.0])
     # the controller's x is the model's, which is the plant's tool point
     np.testing.assert_allclose(r.x[-1], RobotModel(SECOND).position(r.q[-1]), atol=1e-12)
+
+
+def test_a_tool_frame_of_another_name(tmp_path):
+    from bounded_force.diagrams.closed_loop import build_closed_loop
+    from bounded_force.diagrams.scenario import load_scenario
+
+    path = _variant(tmp_path, "flange", ('<link name="tool">', '<link name="flange">'),
+                    ('<child link="tool"/>', '<child link="flange"/>'))
+    model = RobotModel(path, tool_frame="flange")
+    np.testing.assert_allclose(model.position(am.Q0), am.forward_kinematics(am.Q0), atol=1e-12)
+    scenario = load_scenario(overrides=[f"robot_urdf={path}", "tool_frame=flange"])
+    loop = build_closed_loop(scenario)
+    assert loop.handles.tool_frame.name() == "flange" and loop.controller.fast_path
