@@ -113,6 +113,22 @@ def inverse_kinematics(x) -> np.ndarray:
     return q
 
 
+def inverse_kinematics_autodiff(x) -> np.ndarray:
+    """inverse_kinematics on AutoDiffXd values (pydrake.math), for linearization: the same
+    closed form and branch; the workspace is checked on the values."""
+    import pydrake.math as pm  # this module is otherwise Drake-free
+
+    inverse_kinematics([v.value() for v in x])  # raises outside the workspace
+    px, py, pz = x
+    rho2 = px * px + py * py - D * D
+    rho = pm.sqrt(rho2)
+    cos_q3 = (rho2 + pz * pz - 2 * A * A) / (2 * A * A)
+    q3 = -pm.acos(cos_q3)
+    q1 = pm.atan2(py, px) - pm.atan2(rho, 0.0 * px + D)
+    q2 = pm.atan2(rho, -pz) - pm.atan2(A * pm.sin(q3), A + A * pm.cos(q3))
+    return np.array([q1, q2, q3], dtype=object)
+
+
 def task_terms(q):
     """(x, J, G_x) in one pass, the controllers' hot path; raises if singular."""
     s1, c1 = math.sin(q[0]), math.cos(q[0])

@@ -12,7 +12,10 @@ from pydrake.geometry import (
     Box,
     HalfSpace,
     ProximityProperties,
+    CollisionFilterDeclaration,
+    GeometrySet,
     RoleAssign,
+    SceneGraphConfig,
 )
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.parsing import Parser
@@ -26,6 +29,7 @@ from pydrake.multibody.plant import (
 from bounded_force import default_urdf
 from bounded_force.arm_model import GRAVITY, Plane
 from bounded_force.systems.contact_force_sensor import ContactForceSensor
+from bounded_force.systems.contact_spring import ContactSpring
 
 TOOL_FRAME = "tool"  # the default tool frame: the URDF link named "tool"
 
@@ -71,7 +75,7 @@ def _contact_properties(stiffness: float) -> ProximityProperties:
 
 def add_arm_and_plane(builder, *, urdf_path: str | Path | None = None,
                       plane: Plane | None = None, effort_limits="urdf",
-                      tool_frame: str = TOOL_FRAME) -> ArmPlant:
+                      tool_frame: str = TOOL_FRAME, plant_contact: bool = True) -> ArmPlant:
     """Adds a finalized MultibodyPlant with the arm and the plane to `builder`: the
     paper's continuous model (time_step = 0) with point contact.
 
@@ -87,7 +91,13 @@ def add_arm_and_plane(builder, *, urdf_path: str | Path | None = None,
     if not urdf_path.is_file():
         raise FileNotFoundError(f"urdf_path: no such file: {urdf_path}")
     config = MultibodyPlantConfig(time_step=0.0, contact_model="point")
-    plant, scene_graph = AddMultibodyPlant(config, builder)
+    # No scene-wide default contact parameters: every one is set on the two geometries
+    # below, and Drake's defaults (stored as double) break AutoDiffXd conversion
+    # (RobotLocomotion/drake#22312).
+    scene_config = SceneGraphConfig()
+    scene_config.default_proximity_properties.hunt_crossley_dissipation = None
+    scene_config.default_proximity_properties.point_stiffness = None
+    plant, scene_graph = AddMultibodyPlant(config, scene_config, builder)
     plant.mutable_gravity_field().set_gravity_vector([0.0, 0.0, -GRAVITY])
     (model,) = Parser(plant).AddModels(str(urdf_path))
     plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("base", model))
@@ -117,6 +127,9 @@ def add_arm_and_plane(builder, *, urdf_path: str | Path | None = None,
             f"(found {len(tool_geoms)} on {tool_body.name()!r}, {len(all_geoms)} in the model)")
     (tool_geometry,) = tool_geoms
     _set_effort_limits(plant, model, effort_limits)
+    if not plant_contact:
+        scene_graph.collision_filter_manager().Apply(CollisionFilterDeclaration().ExcludeBetween(
+            GeometrySet(tool_geometry), GeometrySet(plane_geometry)))
     scene_graph.AssignRole(plant.get_source_id(), tool_geometry,
                            _contact_properties(k_each), RoleAssign.kReplace)
     plant.Finalize()
@@ -145,11 +158,22 @@ def _set_effort_limits(plant, model, effort_limits) -> None:
         actuator.set_effort_limit(float(limit))
 
 
-def add_contact_force_sensor(builder, handles: ArmPlant):
+def add_contact_force_sensor(builder, handles: ArmPlant, *, from_pose: bool = False):
     """Adds the ideal force sensor (f_e, robot on surface) wired to the scene's query."""
     sensor = builder.AddSystem(ContactForceSensor(
-        plane_geometry=handles.plane_geometry,
+        plane_geometry=handles.plane_geometry, tool_geometry=handles.tool_geometry, plane=handles.plane,
+        from_pose=from_pose,
         stiffness=handles.contact_stiffness))
     sensor.set_name("contact_force_sensor")
     builder.Connect(handles.scene_graph.get_query_output_port(), sensor.get_input_port())
     return sensor
+
+
+def add_contact_spring(builder, handles: ArmPlant, sensor) -> None:
+    """The plane's push as an applied force (-f_e at the tool point), for a plant built
+    with plant_contact=False: the same physics, and AutoDiffXd-convertible."""
+    frame = handles.tool_frame
+    spring = builder.AddNamedSystem("contact_spring", ContactSpring(
+        tool_body_index=frame.body().index(), p_BoBq_B=frame.GetFixedPoseInBodyFrame().translation()))
+    builder.Connect(sensor.get_output_port(), spring.get_input_port())
+    builder.Connect(spring.get_output_port(), handles.plant.get_applied_spatial_force_input_port())

@@ -16,7 +16,7 @@ from bounded_force.errors import SimulationStopped
 from bounded_force.diagrams.visualization import add_meshcat
 from bounded_force.diagrams.step_logs import StepLogFolder
 from bounded_force.diagrams.scenario import Scenario
-from bounded_force.diagrams.arm_plant import add_arm_and_plane, add_contact_force_sensor
+from bounded_force.diagrams.arm_plant import add_arm_and_plane, add_contact_force_sensor, add_contact_spring
 from bounded_force.systems.actuator_limit import make_actuator_limit
 from bounded_force.systems.gsf_controller import GsfAdaptiveController
 from bounded_force.systems.measurement_noise import MeasurementNoise
@@ -33,18 +33,25 @@ class ClosedLoop:
     controller_robot: object = None  # the RobotModel the controller uses
 
 
-def build_closed_loop(scenario: Scenario, *, meshcat=None) -> ClosedLoop:
-    """Builds the scenario's diagram (validated first); with `meshcat`, visualized live."""
+def build_closed_loop(scenario: Scenario, *, meshcat=None, contact: str = "plant") -> ClosedLoop:
+    """Builds the scenario's diagram (validated first); with `meshcat`, visualized live.
+    contact: "plant" (the plant's point contact) or "spring" (the same force applied by
+    ContactSpring, which converts to AutoDiffXd: for linearization)."""
+    if contact not in ("plant", "spring"):
+        raise ValueError(f"contact must be plant or spring, got {contact!r}")
     scenario.validate()
     builder = DiagramBuilder()
     plane = scenario.plane.build()
     # Eq. (2) has one owner: the plant clamps only when actuator_clipping is "plant".
     clip_in_plant = scenario.actuator_mode == "clipped" and scenario.actuator_clipping == "plant"
     handles = add_arm_and_plane(builder, urdf_path=scenario.urdf_path, plane=plane, tool_frame=scenario.tool_frame,
+                                plant_contact=contact == "plant",
                                 effort_limits=scenario.T if clip_in_plant else "lifted")
     plant = handles.plant
 
-    sensor = add_contact_force_sensor(builder, handles)
+    sensor = add_contact_force_sensor(builder, handles, from_pose=contact == "spring")
+    if contact == "spring":
+        add_contact_spring(builder, handles, sensor)
 
     robot = scenario.robot_model()
     if scenario.controller == "gsf":
@@ -123,6 +130,7 @@ class RunLogs:
     wall_s: float = 0.0
     num_steps: int = 0
     num_derivative_evaluations: int = 0
+    final_state: np.ndarray | None = None  # the diagram's continuous state at t_final
 
 
 # Simulated seconds per AdvanceTo call: the per-step logs are folded onto the log grid
@@ -190,4 +198,5 @@ def run(*, scenario: Scenario, progress=None, keep_step_logs: bool = False) -> R
                    theta_true=loop.controller.true_parameters() if theta_hat is not None else None,
                    raw=folder.step_logs(), step_peaks=folder.peaks, sim_s=float(context.get_time()),
                    wall_s=wall, num_steps=integrator.get_num_steps_taken(),
-                   num_derivative_evaluations=integrator.get_num_derivative_evaluations())
+                   num_derivative_evaluations=integrator.get_num_derivative_evaluations(),
+                   final_state=context.get_continuous_state_vector().CopyToVector())

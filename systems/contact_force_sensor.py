@@ -9,30 +9,43 @@ from __future__ import annotations
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.geometry import QueryObject
-from pydrake.systems.framework import LeafSystem
+from pydrake.geometry import QueryObject_
+from pydrake.systems.framework import LeafSystem_
+from pydrake.systems.scalar_conversion import TemplateSystem
 
 
-class ContactForceSensor(LeafSystem):
-    """Input "geometry_query" (SceneGraph query object); output "contact_force" (3, N)."""
+class _ContactForceSensorBase:
+    """Input "geometry_query" (SceneGraph query object); output "contact_force" (3, N).
+    Scalar types double and AutoDiffXd."""
 
-    def __init__(self, *, plane_geometry, stiffness: float):
-        super().__init__()
+    def _setup(self, T, *, plane_geometry, stiffness: float, tool_geometry=None, plane=None,
+               from_pose: bool = False):
+        """from_pose: compute the force from the tool's pose and the plane (arm_model.Plane)
+        instead of the penetration query: always for AutoDiffXd (pydrake gives no AutoDiff
+        contact normal) and where the plant's own contact is switched off (analysis)."""
         if not stiffness > 0:
             raise ValueError(f"stiffness must be > 0 N/m, got {stiffness!r}")
+        self._from_pose = from_pose or T is not float
+        if self._from_pose and (tool_geometry is None or plane is None):
+            raise ValueError("the force sensor needs tool_geometry and plane to work from the tool's pose")
+        self._T, self._tool, self._plane_model = T, tool_geometry, plane
         self._plane = plane_geometry
         self._k = float(stiffness)
-        self._query = self.DeclareAbstractInputPort("geometry_query", AbstractValue.Make(QueryObject()))
+        self._zero = np.zeros(3) if T is float else np.array([T(0.0)] * 3, dtype=object)
+        self._query = self.DeclareAbstractInputPort("geometry_query", AbstractValue.Make(QueryObject_[T]()))
         self.DeclareVectorOutputPort(
             "contact_force", 3, self._calc,
             prerequisites_of_calc={self._query.ticket()})
 
     def _calc(self, context, output):
+        if self._from_pose:
+            self._calc_from_pose(context, output)
+            return
         # The tool sphere and the plane are the only collision geometries
         # (diagrams/arm_plant.py enforces it), so there is at most one pair.
         pairs = self._query.Eval(context).ComputePointPairPenetration()
         if not pairs:
-            output.SetFromVector(_ZERO)
+            output.SetFromVector(self._zero)
             return
         (pair,) = pairs
         # nhat_BA_W points from B into A: along it when the plane is A (the push on the
@@ -40,6 +53,32 @@ class ContactForceSensor(LeafSystem):
         scale = self._k * pair.depth
         output.SetFromVector((scale if pair.id_A == self._plane else -scale) * pair.nhat_BA_W)
 
+    def _calc_from_pose(self, context, output):
+        """f_e = k delta (-n), delta = -n . (p_tool - o) > 0 (SPEC.md 2): the sphere and
+        the half-space shifted by its radius give exactly this pair."""
+        p = self._query.Eval(context).GetPoseInWorld(self._tool).translation()  # the sphere's centre
+        n, o = self._plane_model.normal, self._plane_model.origin
+        depth = -sum(n[i] * (p[i] - o[i]) for i in range(3))
+        if depth > 0:
+            output.SetFromVector(np.array([-self._k * depth * n[i] for i in range(3)], dtype=object))
+        else:
+            output.SetFromVector(self._zero)
 
-_ZERO = np.zeros(3)
+
+@TemplateSystem.define("ContactForceSensor_")
+def ContactForceSensor_(T):
+    class Impl(_ContactForceSensorBase, LeafSystem_[T]):
+        def _construct(self, *, plane_geometry, stiffness: float, tool_geometry=None, plane=None,
+                       from_pose: bool = False, converter=None):
+            LeafSystem_[T].__init__(self, converter)
+            self._setup(T, plane_geometry=plane_geometry, stiffness=stiffness, tool_geometry=tool_geometry,
+                        plane=plane, from_pose=from_pose)
+
+        def _construct_copy(self, other, converter=None):
+            Impl._construct(self, plane_geometry=other._plane, stiffness=other._k, tool_geometry=other._tool,
+                            plane=other._plane_model, from_pose=other._from_pose, converter=converter)
+    return Impl
+
+
+ContactForceSensor = ContactForceSensor_[None]  # double
 

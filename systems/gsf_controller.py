@@ -16,8 +16,10 @@ from math import cos, sin
 from typing import List
 
 import numpy as np
+import pydrake.math as pdmath
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
+from pydrake.systems.framework import BasicVector_, LeafSystem_, ValueProducer
+from pydrake.systems.scalar_conversion import TemplateSystem
 
 from bounded_force import arm_model
 from bounded_force.errors import SimulationStopped
@@ -210,15 +212,35 @@ class _Terms:
         self.phidot = (0.0,) * num_params
 
 
-class GsfAdaptiveController(LeafSystem):
-    """Inputs "state_measured" (q, qdot) and "force_measured" (f_e); outputs
-    "torque_commanded" (u, before the actuators' Eq. 2) and "theta_hat" (r)."""
+def _ad_sigma(s, L, M, W):
+    """sigma_s (Eqs. 43-44) of one AutoDiffXd (the scalar kernel's, with pydrake's tanh)."""
+    if M == 0.0:
+        return 0.0 * s
+    if s > L:
+        return L + W * pdmath.tanh((s - L) / W) if W > 0.0 else 0.0 * s + L
+    if s < -L:
+        return -L + W * pdmath.tanh((s + L) / W) if W > 0.0 else 0.0 * s - L
+    return s
 
-    def __init__(self, params: GsfParams | None = None, *, x_d, f_d, robot: RobotModel | None = None,
-                 plane: arm_model.Plane | None = None, max_joint_speed: float = float("inf")):
+
+class _GsfAdaptiveControllerBase:
+    """Inputs "state_measured" (q, qdot) and "force_measured" (f_e); outputs
+    "torque_commanded" (u, before the actuators' Eq. 2) and "theta_hat" (r). Scalar types
+    double (the fast path) and AutoDiffXd (for linearization: the paper's arm only)."""
+
+    def _setup(self, T, params: GsfParams | None = None, *, x_d, f_d, robot: RobotModel | None = None,
+               plane: arm_model.Plane | None = None, max_joint_speed: float = float("inf")):
         """robot: the arm (default: the paper's, from its URDF). max_joint_speed (rad/s): a
         measured |qdot| above it stops the simulation with an error (a diverging run)."""
-        super().__init__()
+        self._T = T
+        if T is float:
+            self._sin, self._cos, self._sigma = sin, cos, _sigma_s
+            self._values = tuple
+            self._out = lambda values: values  # noqa: E731
+        else:
+            self._sin, self._cos, self._sigma = pdmath.sin, pdmath.cos, _ad_sigma
+            self._values = lambda values: tuple(v.value() for v in values)  # noqa: E731
+            self._out = lambda values: np.array(values, dtype=object)  # noqa: E731
         self.params = p = (params or GsfParams()).validate()
         self.robot = robot or load_robot_model()
         self._x_d = _three(x_d, "x_d")
@@ -226,6 +248,9 @@ class GsfAdaptiveController(LeafSystem):
         self._plane = plane or arm_model.Plane()
         self.adaptation = ad = adaptation(p, self.robot, self._plane)
         self.fast_path = self.robot.is_paper_arm and ad.mode == "paper"
+        if T is not float and not self.fast_path:
+            raise ValueError("the GSF controller supports AutoDiffXd on the paper's arm only (its closed-form "
+                             "kernel); the generic path is double only")
         n = self._n = ad.num_params
         self._K_P, self._K_F, self._K_D = (np.asarray(v, float) for v in (p.K_P, p.K_F, p.K_D))
         self._L_P, self._M_P = p.lin("P"), np.asarray(p.M_P, float)
@@ -254,10 +279,10 @@ class GsfAdaptiveController(LeafSystem):
         phi0 = ad.phi0()
         self._period = p.sample_period
         if self._period == 0:
-            self.DeclareContinuousState(BasicVector(phi0))
+            self.DeclareContinuousState(BasicVector_[T]([T(v) for v in phi0]))
             state_ticket = self.xc_ticket()
         else:
-            self._xd_index = self.DeclareDiscreteState(np.concatenate([phi0, np.zeros(3)]))
+            self._xd_index = self.DeclareDiscreteState(BasicVector_[T]([T(v) for v in np.concatenate([phi0, np.zeros(3)])]))
             self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.0, self._discrete_update)
             state_ticket = self.xd_ticket()
         self._terms = self.DeclareCacheEntry(
@@ -336,7 +361,8 @@ class GsfAdaptiveController(LeafSystem):
     def _kernel(self, q1, q2, q3, qd1, qd2, qd3, f1, f2, f3, phi):
         v_max = self._v_max
         if not (-v_max < qd1 < v_max and -v_max < qd2 < v_max and -v_max < qd3 < v_max):
-            raise SimulationStopped(diverged_message(v_max, (qd1, qd2, qd3)))
+            raise SimulationStopped(diverged_message(v_max, self._values((qd1, qd2, qd3))))
+        sin, cos, sig = self._sin, self._cos, self._sigma  # math on floats, pydrake.math on AutoDiff
         A, D = arm_model.A, arm_model.D
         s1, c1 = sin(q1), cos(q1)
         s2, c2 = sin(q2), cos(q2)
@@ -344,7 +370,7 @@ class GsfAdaptiveController(LeafSystem):
         S, C = s2 + s23, c2 + c23
         s3 = sin(q3)
         if abs(s3) < arm_model.SIN_Q3_MIN or abs(A * S) < arm_model.RADIUS_MIN:
-            stop_if_singular((q1, q2, q3))
+            stop_if_singular(self._values((q1, q2, q3)))
         x1, x2, x3 = D * c1 - A * s1 * S, D * s1 + A * c1 * S, -A * C
         # J (Eq. 1), row by row; J31 = 0
         j11, j12, j13 = -D * s1 - A * c1 * S, -A * s1 * C, -A * s1 * c23
@@ -361,14 +387,14 @@ class GsfAdaptiveController(LeafSystem):
         ab1, ab2, ab3 = a1 + b1, a2 + b2, a3 + b3
         # theta_hat = s_a(phi) (9), (48)
         a = self._a
-        th = [p if -l <= p <= l else _sigma_s(p, l, m, w) for p, (l, m, w) in zip(phi, a)]
+        th = [p if -l <= p <= l else sig(p, l, m, w) for p, (l, m, w) in zip(phi, a)]
         t1, t2, t3, t4, _, t6, t7 = th
         # F_e of (49): diag(0, -sigma_e2(x_pe3), sigma_e3(x_pe3)) inside the surface
         n, o = self._n_vec, self._o
         x_pe3 = n[0] * (x1 - o[0]) + n[1] * (x2 - o[1]) + n[2] * (x3 - o[2])  # (40)
         if x_pe3 < 0:
             e2, e3 = self._e[1], self._e[2]
-            fe2, fe3 = -_sigma_s(x_pe3, *e2), _sigma_s(x_pe3, *e3)
+            fe2, fe3 = -sig(x_pe3, *e2), sig(x_pe3, *e3)
         else:
             fe2 = fe3 = 0.0
         g1 = a1 * (s2 * t1 + c2 * t2) + ab1 * (s23 * t3 + c23 * t4)  # G_x theta_hat_g
@@ -378,12 +404,12 @@ class GsfAdaptiveController(LeafSystem):
         (kp1, lp1, mp1, wp1), (kp2, lp2, mp2, wp2), (kp3, lp3, mp3, wp3) = self._p
         (kf1, lf1, mf1, wf1), (kf2, lf2, mf2, wf2), (kf3, lf3, mf3, wf3) = self._f
         (kd1, md1), (kd2, md2), (kd3, md3) = self._d
-        sP1 = _sigma_s(kp1 * (x1 - xd[0]), lp1, mp1, wp1)  # (45)
-        sP2 = _sigma_s(kp2 * (x2 - xd[1]), lp2, mp2, wp2)
-        sP3 = _sigma_s(kp3 * (x3 - xd[2]), lp3, mp3, wp3)
-        sF1 = _sigma_s(kf1 * (f1 - fd[0]), lf1, mf1, wf1)  # (46)
-        sF2 = _sigma_s(kf2 * (f2 - fd[1]), lf2, mf2, wf2)
-        sF3 = _sigma_s(kf3 * (f3 - fd[2]), lf3, mf3, wf3)
+        sP1 = sig(kp1 * (x1 - xd[0]), lp1, mp1, wp1)  # (45)
+        sP2 = sig(kp2 * (x2 - xd[1]), lp2, mp2, wp2)
+        sP3 = sig(kp3 * (x3 - xd[2]), lp3, mp3, wp3)
+        sF1 = sig(kf1 * (f1 - fd[0]), lf1, mf1, wf1)  # (46)
+        sF2 = sig(kf2 * (f2 - fd[1]), lf2, mf2, wf2)
+        sF3 = sig(kf3 * (f3 - fd[2]), lf3, mf3, wf3)
         sD1 = min(max(kd1 * v1, -md1), md1)  # (47), (42)
         sD2 = min(max(kd2 * v2, -md2), md2)
         sD3 = min(max(kd3 * v3, -md3), md3)
@@ -417,24 +443,43 @@ class GsfAdaptiveController(LeafSystem):
 
     # -- ports and state -----------------------------------------------------------
     def _output_u(self, context, output):
-        output.SetFromVector(self._terms.Eval(context).u)
+        output.SetFromVector(self._out(self._terms.Eval(context).u))
 
     def _output_u_held(self, context, output):
         output.SetFromVector(context.get_discrete_state(self._xd_index).value()[self._n:])
 
     def _output_theta_hat(self, context, output):
-        output.SetFromVector(tuple(_sigma_s(p, *a) for p, a in zip(self._phi(context).tolist(), self._a)))  # (9)
+        output.SetFromVector(self._out(tuple(self._sigma(p, *a) for p, a in zip(self._phi(context).tolist(), self._a))))  # (9)
 
     def DoCalcTimeDerivatives(self, context, derivatives):
         if self._period > 0:
             return
-        derivatives.get_mutable_vector().SetFromVector(self._terms.Eval(context).phidot)
+        derivatives.get_mutable_vector().SetFromVector(self._out(self._terms.Eval(context).phidot))
 
     def _discrete_update(self, context, discrete_state):
         terms = self._terms.Eval(context)
         phi = self._phi(context)
         value = discrete_state.get_mutable_vector(self._xd_index)
-        value.SetFromVector(np.concatenate([phi + self._period * np.asarray(terms.phidot), terms.u]))
+        value.SetFromVector(np.concatenate([phi + self._period * np.array(terms.phidot, dtype=phi.dtype),
+                                            np.array(terms.u, dtype=phi.dtype)]))
+
+
+@TemplateSystem.define("GsfAdaptiveController_")
+def GsfAdaptiveController_(T):
+    class Impl(_GsfAdaptiveControllerBase, LeafSystem_[T]):
+        def _construct(self, params: GsfParams | None = None, *, x_d, f_d, robot: RobotModel | None = None,
+                       plane: arm_model.Plane | None = None, max_joint_speed: float = float("inf"),
+                       converter=None):
+            LeafSystem_[T].__init__(self, converter)
+            self._setup(T, params, x_d=x_d, f_d=f_d, robot=robot, plane=plane, max_joint_speed=max_joint_speed)
+
+        def _construct_copy(self, other, converter=None):
+            Impl._construct(self, other.params, x_d=other._x_d, f_d=other._f_d, robot=other.robot,
+                            plane=other._plane, max_joint_speed=other._v_max, converter=converter)
+    return Impl
+
+
+GsfAdaptiveController = GsfAdaptiveController_[None]  # double
 
 
 def stop_if_singular(q) -> None:

@@ -14,7 +14,8 @@ from typing import List
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.controllers import PidController
-from pydrake.systems.framework import BasicVector, Diagram, DiagramBuilder, LeafSystem, ValueProducer
+from pydrake.systems.framework import BasicVector_, Diagram, DiagramBuilder, LeafSystem_, ValueProducer
+from pydrake.systems.scalar_conversion import TemplateSystem
 
 from bounded_force import arm_model
 from bounded_force.robot_model import RobotModel, load_robot_model
@@ -45,16 +46,20 @@ class Ref17Gains:
         return self
 
 
-class Ref17Reference(LeafSystem):
+class _Ref17ReferenceBase:
     """Eq. (50) and the IK: inputs "state_measured", "force_measured"; outputs
     "desired_state" (q_r, 0), the PID's set point, and "reference" (x_r, q_r).
-    State: the integral of fbar (3)."""
+    State: the integral of fbar (3). Scalar types double and AutoDiffXd (the paper's arm)."""
 
-    def __init__(self, gains: Ref17Gains, *, x_d, f_d, robot: RobotModel, q_branch,
-                 max_joint_speed: float = float("inf")):
+    def _setup(self, T, gains: Ref17Gains, *, x_d, f_d, robot: RobotModel, q_branch,
+               max_joint_speed: float = float("inf")):
         """q_branch: the IK branch (the paper's arm: closed form, elbow q3 < 0; any other
         arm: damped Newton from IK(x_d) on the branch of q_branch)."""
-        super().__init__()
+        self._T, self._gains, self._q_branch0 = T, gains, np.asarray(q_branch, dtype=float)
+        if T is not float and not robot.is_paper_arm:
+            raise ValueError("Ref. [17] supports AutoDiffXd on the paper's arm only (closed-form IK)")
+        self._ik = (lambda x: robot.inverse_kinematics(x, self._q_branch)) if T is float \
+            else arm_model.inverse_kinematics_autodiff
         self._K_Pf, self._K_If = np.asarray(gains.K_Pf, float), np.asarray(gains.K_If, float)
         self._x_d = np.asarray(x_d, dtype=float)
         self._f_d = np.asarray(f_d, dtype=float)
@@ -65,9 +70,9 @@ class Ref17Reference(LeafSystem):
         self._v_max = float(max_joint_speed)
         self._state_in = self.DeclareVectorInputPort("state_measured", 6)
         self._force_in = self.DeclareVectorInputPort("force_measured", 3)
-        self.DeclareContinuousState(BasicVector(np.zeros(3)))
+        self.DeclareContinuousState(BasicVector_[T]([T(0.0)] * 3))
         self._terms = self.DeclareCacheEntry(
-            "ref17_terms", ValueProducer(allocate=AbstractValue.Make(_Terms()).Clone,
+            "ref17_terms", ValueProducer(allocate=AbstractValue.Make(_Terms(T)).Clone,
                                          calc=self._calc_terms),
             {self.all_input_ports_ticket(), self.xc_ticket()})
         deps = {self._terms.ticket()}
@@ -78,12 +83,13 @@ class Ref17Reference(LeafSystem):
         terms = value.get_mutable_value()
         integral = context.get_continuous_state_vector().CopyToVector()
         qdot = self._state_in.Eval(context)[3:]
-        if not np.all(np.abs(qdot) < self._v_max):
-            raise SimulationStopped(diverged_message(self._v_max, qdot))
+        if not all(-self._v_max < v < self._v_max for v in qdot):
+            raise SimulationStopped(diverged_message(self._v_max, [v if isinstance(v, float) else v.value()
+                                                                   for v in qdot]))
         fbar = self._force_in.Eval(context) - self._f_d
         x_r = self._x_d - self._K_Pf * fbar - self._K_If * integral  # (50)
         try:
-            q_r = self._robot.inverse_kinematics(x_r, self._q_branch)
+            q_r = self._ik(x_r)
         except ValueError as err:
             raise SimulationStopped(f"Ref. [17] reference at t = {context.get_time():.4f} s: {err}") from None
         terms.reference[:3], terms.reference[3:] = x_r, q_r
@@ -103,8 +109,27 @@ class Ref17Reference(LeafSystem):
 class _Terms:
     __slots__ = ("desired", "reference", "derivatives")
 
-    def __init__(self):
-        self.desired, self.reference, self.derivatives = np.zeros(6), np.zeros(6), np.zeros(3)
+    def __init__(self, T=float):
+        zeros = (lambda n: np.zeros(n)) if T is float else (lambda n: np.array([T(0.0)] * n, dtype=object))
+        self.desired, self.reference, self.derivatives = zeros(6), zeros(6), zeros(3)
+
+
+@TemplateSystem.define("Ref17Reference_")
+def Ref17Reference_(T):
+    class Impl(_Ref17ReferenceBase, LeafSystem_[T]):
+        def _construct(self, gains: Ref17Gains, *, x_d, f_d, robot: RobotModel, q_branch,
+                       max_joint_speed: float = float("inf"), converter=None):
+            LeafSystem_[T].__init__(self, converter)
+            self._setup(T, gains, x_d=x_d, f_d=f_d, robot=robot, q_branch=q_branch,
+                        max_joint_speed=max_joint_speed)
+
+        def _construct_copy(self, other, converter=None):
+            Impl._construct(self, other._gains, x_d=other._x_d, f_d=other._f_d, robot=other._robot,
+                            q_branch=other._q_branch0, max_joint_speed=other._v_max, converter=converter)
+    return Impl
+
+
+Ref17Reference = Ref17Reference_[None]  # double
 
 
 def make_ref17_controller(gains: Ref17Gains | None = None, *, x_d, f_d, robot: RobotModel | None = None,
