@@ -32,7 +32,7 @@ class _ContactSpringBase:
         force = ExternallyAppliedSpatialForce_[self._T]()
         force.body_index = self._body
         force.p_BoBq_B = self._p
-        force.F_Bq_W = SpatialForce_[self._T](np.array([zero, zero, zero]), -f_e)
+        force.F_Bq_W = SpatialForce_[self._T](np.array([zero, zero, zero]), np.array([-v for v in f_e]))
         output.set_value([force])
 
 

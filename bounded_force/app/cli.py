@@ -12,6 +12,7 @@ import sys
 from pydrake.geometry import Meshcat
 from tqdm import tqdm
 
+from bounded_force.app.analyze import analyze, format_report
 from bounded_force.app.engine import check_scheduler
 from bounded_force.app.experiment import run
 from bounded_force.app.output_paths import (OutputPathError, ResumableFolder, check_output_file, marked_html,
@@ -94,6 +95,16 @@ def _run(args) -> int:
         print(f"wrote {args.json}")
     if html_path:
         print(f"wrote {args.html}")
+    return 0
+
+
+def _analyze(args) -> int:
+    json_path = check_output_file(args.json, field="--json") if args.json is not None else None
+    report = analyze(scenario_from_args(args))
+    print(format_report(report))
+    if json_path:
+        write_file_atomic(json_path, marked_json(report), field="--json")
+        print(f"wrote {args.json}")
     return 0
 
 
@@ -258,6 +269,16 @@ def build_parser() -> argparse.ArgumentParser:
     _add_engine_arguments(sw)
     sw.add_argument("--quiet", action="store_true", help="no progress bar")
     sw.set_defaults(func=_sweep)
+
+    an = sub.add_parser("analyze", help="linearize the noise-free closed loop at its final state: modes, "
+                                        "loops, the largest stable controller sample period")
+    an.add_argument("--scenario", help="scenario YAML (default: the paper's)")
+    an.add_argument("--controller", choices=CONTROLLERS, help="overrides the scenario's")
+    an.add_argument("--t-final", type=float, help="horizon in s (overrides the scenario's)")
+    an.add_argument("--json", help="write the report to this JSON file")
+    an.add_argument("--set", action="append", metavar="KEY=VALUE",
+                    help="override any scenario field, e.g. gsf.K_F=[3500,800,800] (repeatable)")
+    an.set_defaults(func=_analyze)
 
     tuning = sub.add_parser("check-tuning", help="evaluate the paper's tuning conditions")
     tuning.add_argument("--scenario", help="scenario YAML whose gsf parameters to check")

@@ -1,0 +1,241 @@
+"""`bounded-force analyze`: the closed loop linearized at the end of a noise-free run.
+
+The linearization uses AutoDiffXd through the whole diagram, with the plane's push applied
+by ContactSpring (the plant's own point contact cannot convert, drake#22312; the two give
+the same derivatives, and the report shows by how much A differs from central differences
+of the real loop). It reports the eigenvalues, the fastest, least damped and slowest
+modes, the stiffness ratio, which loop each mode belongs to (the gain whose 5 % change
+moves it most), and the largest sample period of the GSF controller at which the sampled
+loop (u held, the plant discretized exactly, phi by forward Euler as the discrete
+controller does) keeps every eigenvalue inside the unit circle.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+from pydrake.autodiffutils import ExtractGradient, InitializeAutoDiff
+from pydrake.systems.framework import DiagramBuilder
+from scipy.linalg import expm
+
+from bounded_force.diagrams import closed_loop
+from bounded_force.diagrams.arm_plant import add_arm_and_plane, add_contact_force_sensor, add_contact_spring
+from bounded_force.diagrams.scenario import Scenario
+from bounded_force.systems.gsf_controller import GsfAdaptiveController
+
+NEUTRAL = 1e-7  # |lambda| below this fraction of the fastest: a neutral (zero) mode
+SENSITIVITY_STEP = 1.05
+# The gains whose change identifies a mode's loop, per controller.
+LOOPS = {
+    "gsf": {"contact and force loop": [("gsf", "K_F"), ("plane", "stiffness")],
+            "derivative gain on task inertia": [("gsf", "K_D")],
+            "position loop": [("gsf", "K_P")],
+            "adaptation": [("gsf", "Gamma")]},
+    "ref17": {"force loop (Eq. 50)": [("ref17", "K_Pf"), ("ref17", "K_If"), ("plane", "stiffness")],
+              "joint PD": [("ref17", "K_p"), ("ref17", "K_d")],
+              "joint integral": [("ref17", "K_i")]},
+}
+
+
+def _scaled(scenario: Scenario, group: str, name: str, factor: float) -> Scenario:
+    part = getattr(scenario, group)
+    value = getattr(part, name)
+    value = [v * factor for v in value] if isinstance(value, list) else value * factor
+    return dataclasses.replace(scenario, **{group: dataclasses.replace(part, **{name: value})})
+
+
+def closed_loop_matrix(scenario: Scenario, x0) -> np.ndarray:
+    """A = d xdot / d x of the closed loop at x0, by AutoDiffXd (ContactSpring contact)."""
+    loop = closed_loop.build_closed_loop(scenario, contact="spring")
+    ad = loop.diagram.ToAutoDiffXd()
+    context = ad.CreateDefaultContext()
+    context.SetContinuousState(InitializeAutoDiff(np.asarray(x0, float)).ravel())
+    return ExtractGradient(ad.EvalTimeDerivatives(context).CopyToVector())
+
+
+def finite_difference_matrix(scenario: Scenario, x0, h: float = 1e-7) -> np.ndarray:
+    """The same A by central differences of the real loop (the plant's own contact)."""
+    loop = closed_loop.build_closed_loop(scenario)
+    context = loop.diagram.CreateDefaultContext()
+
+    def f(x):
+        context.SetContinuousState(x)
+        return loop.diagram.EvalTimeDerivatives(context).CopyToVector()
+    x0 = np.asarray(x0, float)
+    return np.column_stack([(f(x0 + h * e) - f(x0 - h * e)) / (2 * h) for e in np.eye(len(x0))])
+
+
+def _mode(lam: complex) -> dict:
+    w = abs(lam)
+    return {"re": float(lam.real), "im": float(lam.imag), "frequency_hz": float(abs(lam.imag) / (2 * np.pi)),
+            "damping_ratio": float(-lam.real / w) if w > 0 else None,
+            "time_constant_s": float(-1.0 / lam.real) if lam.real < 0 else None}
+
+
+def _match(reference, moved):
+    """For each reference eigenvalue, the nearest moved one (greedy)."""
+    moved = list(moved)
+    out = []
+    for lam in reference:
+        j = int(np.argmin([abs(m - lam) for m in moved]))
+        out.append(moved.pop(j))
+    return np.array(out)
+
+
+def plant_and_controller(scenario: Scenario, x0):
+    """The parts of the sampled-data loop at x0: the plant with its force sensor
+    (xdot_p = A_p x_p + B_p u, f = C_f x_p) and the GSF controller (phidot = A_c phi +
+    B_c y, u = C_c phi + D_c y, y = (q, qdot, f))."""
+    builder = DiagramBuilder()
+    handles = add_arm_and_plane(builder, urdf_path=scenario.urdf_path, plane=scenario.plane.build(),
+                                effort_limits="lifted", tool_frame=scenario.tool_frame, plant_contact=False)
+    sensor = add_contact_force_sensor(builder, handles, from_pose=True)
+    add_contact_spring(builder, handles, sensor)
+    builder.ExportInput(handles.plant.get_actuation_input_port(), "u")
+    builder.ExportOutput(sensor.get_output_port(), "f")
+    plant_diagram = builder.Build()
+    n_p = 6
+    x_p0, phi0 = np.asarray(x0[:n_p], float), np.asarray(x0[n_p:], float)
+    controller = GsfAdaptiveController(scenario.gsf, x_d=scenario.x_d, f_d=scenario.f_d,
+                                       robot=scenario.robot_model(), plane=scenario.plane.build())
+    c_ad = controller.ToAutoDiffXd()
+    cc = c_ad.CreateDefaultContext()
+    n_c = len(phi0)
+    # controller: variables (phi, y)
+    f_double = plant_diagram.CreateDefaultContext()
+    f_double.SetContinuousState(x_p0)
+    plant_diagram.get_input_port(0).FixValue(f_double, np.zeros(3))
+    f0 = plant_diagram.get_output_port(0).Eval(f_double)
+    z = InitializeAutoDiff(np.concatenate([phi0, x_p0, f0])).ravel()
+    cc.SetContinuousState(z[:n_c])
+    c_ad.GetInputPort("state_measured").FixValue(cc, z[n_c:n_c + 6])
+    c_ad.GetInputPort("force_measured").FixValue(cc, z[n_c + 6:])
+    phidot = ExtractGradient(c_ad.EvalTimeDerivatives(cc).CopyToVector())
+    u_grad = ExtractGradient(c_ad.GetOutputPort("torque_commanded").Eval(cc))
+    A_c, B_c = phidot[:, :n_c], phidot[:, n_c:]
+    C_c, D_c = u_grad[:, :n_c], u_grad[:, n_c:]
+    u0 = np.array([v.value() for v in c_ad.GetOutputPort("torque_commanded").Eval(cc)])
+    # plant: variables (x_p, u)
+    p_ad = plant_diagram.ToAutoDiffXd()
+    pc = p_ad.CreateDefaultContext()
+    w = InitializeAutoDiff(np.concatenate([x_p0, u0])).ravel()
+    pc.SetContinuousState(w[:n_p])
+    p_ad.get_input_port(0).FixValue(pc, w[n_p:])
+    xdot = ExtractGradient(p_ad.EvalTimeDerivatives(pc).CopyToVector())
+    A_p, B_p = xdot[:, :n_p], xdot[:, n_p:]
+    C_f = ExtractGradient(p_ad.get_output_port(0).Eval(pc))[:, :n_p]
+    C_y = np.vstack([np.eye(n_p), C_f])
+    return A_p, B_p, C_y, A_c, B_c, C_c, D_c
+
+
+def sampled_loop(parts, T: float) -> np.ndarray:
+    """The sampled closed loop's matrix for period T: x_p held u, phi by forward Euler."""
+    A_p, B_p, C_y, A_c, B_c, C_c, D_c = parts
+    n, m = B_p.shape
+    E = expm(np.block([[A_p, B_p], [np.zeros((m, n + m))]]) * T)
+    Phi, Gam = E[:n, :n], E[:n, n:]
+    return np.block([[Phi + Gam @ D_c @ C_y, Gam @ C_c],
+                     [T * B_c @ C_y, np.eye(len(A_c)) + T * A_c]])
+
+
+def _unstable(M) -> bool:
+    return bool(np.max(np.abs(np.linalg.eigvals(M))) > 1.0 + 1e-9)
+
+
+def max_stable_sample_period(parts, low: float = 1e-6, high: float = 0.1) -> float | None:
+    """The largest T (first crossing from below) with every eigenvalue inside the unit circle."""
+    grid = np.geomspace(low, high, 120)
+    previous = None
+    for T in grid:
+        if _unstable(sampled_loop(parts, T)):
+            if previous is None:
+                return None
+            a, b = previous, T
+            for _ in range(60):
+                mid = 0.5 * (a + b)
+                a, b = (a, mid) if _unstable(sampled_loop(parts, mid)) else (mid, b)
+            return float(a)
+        previous = T
+    return float(high)
+
+
+def analyze(scenario: Scenario, *, sensitivity: bool = True) -> dict:
+    """Runs the scenario noise-free, linearizes at its final state and reports (see module)."""
+    scenario = dataclasses.replace(scenario, noise=dataclasses.replace(scenario.noise, kind="none"),
+                                   gsf=dataclasses.replace(scenario.gsf, sample_period=0.0)).validate()
+    logs = closed_loop.run(scenario=scenario)
+    x0 = logs.final_state
+    A = closed_loop_matrix(scenario, x0)
+    A_fd = finite_difference_matrix(scenario, x0)
+    lam = np.linalg.eigvals(A)
+    scale = float(np.max(np.abs(lam)))
+    neutral = np.abs(lam) < NEUTRAL * scale
+    active = [complex(v) for v, z in zip(lam, neutral) if not z]
+    loops = {}
+    if sensitivity:
+        reference = np.array(active)
+        for loop_name, gains in LOOPS[scenario.controller].items():
+            moved = np.zeros(len(reference))
+            for group, name in gains:
+                lam2 = np.linalg.eigvals(closed_loop_matrix(_scaled(scenario, group, name, SENSITIVITY_STEP), x0))
+                lam2 = lam2[np.abs(lam2) >= NEUTRAL * scale]
+                if len(lam2) == len(reference):
+                    moved += np.abs(_match(reference, lam2) - reference) / np.abs(reference)
+            loops[loop_name] = moved
+    modes = []
+    for i, value in enumerate(active):
+        mode = _mode(value)
+        if loops:
+            mode["loop"] = max(loops, key=lambda k: loops[k][i])
+            mode["sensitivity"] = {k: float(v[i]) for k, v in loops.items()}
+        modes.append(mode)
+    modes.sort(key=lambda m: m["re"])
+    oscillatory = [m for m in modes if abs(m["im"]) > 0]
+    q_names = 3
+    report = {
+        "scenario": scenario.run_key, "t": float(logs.sim_s),
+        "state": {"q": x0[:q_names].tolist(), "qdot": x0[q_names:6].tolist(), "phi": x0[6:].tolist()},
+        "eigenvalues": [[float(v.real), float(v.imag)] for v in lam],
+        "neutral_modes": int(neutral.sum()),
+        "fastest_mode": max(modes, key=lambda m: abs(complex(m["re"], m["im"]))) if modes else None,
+        "least_damped_mode": min(oscillatory, key=lambda m: m["damping_ratio"]) if oscillatory else None,
+        "slowest_mode": min(modes, key=lambda m: abs(m["re"])) if modes else None,
+        "stiffness_ratio": (max(abs(m["re"]) for m in modes) / min(abs(m["re"]) for m in modes)) if modes else None,
+        "modes": modes,
+        "linearization_check": {"max_abs_difference": float(np.abs(A - A_fd).max()),
+                                "max_abs_entry": float(np.abs(A).max())},
+        "max_stable_sample_period": None,
+    }
+    if scenario.controller == "gsf":
+        parts = plant_and_controller(scenario, x0)
+        report["max_stable_sample_period"] = max_stable_sample_period(parts)
+    return report
+
+
+def format_report(r: dict) -> str:
+    lines = [f"closed loop {r['scenario']} linearized at t = {r['t']:.3f} s (noise-free)",
+             f"  q = {np.round(r['state']['q'], 5).tolist()} rad, qdot = {np.round(r['state']['qdot'], 6).tolist()} rad/s",
+             f"  A by AutoDiffXd vs central differences of the real loop: max |difference| "
+             f"{r['linearization_check']['max_abs_difference']:.3g} of max |A| {r['linearization_check']['max_abs_entry']:.3g}",
+             f"  {len(r['eigenvalues'])} eigenvalues, {r['neutral_modes']} neutral (zero)"]
+
+    def describe(label, m):
+        if m is None:
+            return f"  {label}: none"
+        extra = f", {m['frequency_hz']:.2f} Hz, damping ratio {m['damping_ratio']:.3f}" if m["im"] else ""
+        loop = f" [{m['loop']}]" if "loop" in m else ""
+        return f"  {label}: {m['re']:.4g} {m['im']:+.4g}j{extra}{loop}"
+    lines.append(describe("fastest mode", r["fastest_mode"]))
+    lines.append(describe("least damped mode", r["least_damped_mode"]))
+    lines.append(describe("slowest mode", r["slowest_mode"]))
+    if r["stiffness_ratio"] is not None:
+        lines.append(f"  stiffness ratio (fastest / slowest |Re|): {r['stiffness_ratio']:.4g}")
+    lines.append("  modes (re, im, Hz, damping ratio, loop):")
+    for m in r["modes"]:
+        zeta = "-" if m["damping_ratio"] is None else f"{m['damping_ratio']:.3f}"
+        lines.append(f"    {m['re']:12.5g} {m['im']:+12.5g}j  {m['frequency_hz']:8.2f}  {zeta:>6s}  {m.get('loop', '')}")
+    T = r["max_stable_sample_period"]
+    if T is not None:
+        lines.append(f"  largest stable sample period of the GSF controller: {1e3 * T:.4f} ms ({1 / T:.0f} Hz)")
+    return "\n".join(lines)
