@@ -52,6 +52,15 @@ def forward_kinematics(q) -> np.ndarray:
     return np.array([D * c1 - A * s1 * s, D * s1 + A * c1 * s, -A * c])
 
 
+def forward_kinematics_batch(q) -> np.ndarray:
+    """forward_kinematics of every row of q (N x 3), vectorized."""
+    q = np.asarray(q, dtype=float)
+    s1, c1 = np.sin(q[:, 0]), np.cos(q[:, 0])
+    s = np.sin(q[:, 1]) + np.sin(q[:, 1] + q[:, 2])
+    c = np.cos(q[:, 1]) + np.cos(q[:, 1] + q[:, 2])
+    return np.column_stack([D * c1 - A * s1 * s, D * s1 + A * c1 * s, -A * c])
+
+
 def jacobian(q) -> np.ndarray:
     """Analytic Jacobian J = dx/dq (Eq. 1)."""
     s1, c1 = math.sin(q[0]), math.cos(q[0])

@@ -15,6 +15,7 @@ from pydrake.systems.primitives import LogVectorOutput
 from bounded_force.errors import SimulationStopped
 from bounded_force.diagrams.visualization import add_meshcat
 from bounded_force.diagrams.step_logs import StepLogFolder
+from bounded_force import arm_model
 from bounded_force.diagrams.scenario import Scenario
 from bounded_force.diagrams.arm_plant import add_arm_and_plane, add_contact_force_sensor, add_contact_spring
 from bounded_force.systems.actuator_limit import make_actuator_limit
@@ -31,12 +32,18 @@ class ClosedLoop:
     loggers: dict  # name -> VectorLogSink
     visualizer: object = None
     controller_robot: object = None  # the RobotModel the controller uses
+    # derive(chunk) -> the outputs recomputed from the logged states (state-only logging)
+    derive: object = None
 
 
-def build_closed_loop(scenario: Scenario, *, meshcat=None, contact: str = "plant") -> ClosedLoop:
+def build_closed_loop(scenario: Scenario, *, meshcat=None, contact: str = "plant",
+                      state_only_logging: bool | None = None) -> ClosedLoop:
     """Builds the scenario's diagram (validated first); with `meshcat`, visualized live.
     contact: "plant" (the plant's point contact) or "spring" (the same force applied by
-    ContactSpring, which converts to AutoDiffXd: for linearization)."""
+    ContactSpring, which converts to AutoDiffXd: for linearization).
+    state_only_logging: log only what C++ computes at every step (the plant's state and
+    phi) and recompute f_e, u, tau and theta_hat afterwards, vectorized (run's derive);
+    default: where it can (noise-free, continuous GSF on the paper's arm)."""
     if contact not in ("plant", "spring"):
         raise ValueError(f"contact must be plant or spring, got {contact!r}")
     scenario.validate()
@@ -88,6 +95,21 @@ def build_closed_loop(scenario: Scenario, *, meshcat=None, contact: str = "plant
     def log(port):
         return LogVectorOutput(port, builder, publish_triggers={TriggerType.kPerStep})
 
+    can_recompute = (scenario.noise.kind == "none" and scenario.controller == "gsf"
+                     and controller.fast_path and scenario.gsf.sample_period == 0 and contact == "plant"
+                     and scenario.actuator_mode in ("clipped", "ideal"))
+    if state_only_logging and not can_recompute:
+        raise ValueError("state-only logging needs a noise-free, continuous GSF run on the paper's arm")
+    if state_only_logging is None:
+        state_only_logging = can_recompute
+    if state_only_logging:
+        loggers = {"state": log(plant.get_state_output_port()), "phi": log(controller.GetOutputPort("phi"))}
+        derive = _recompute_outputs(controller, plane, handles.contact_stiffness,
+                                    scenario.T if scenario.actuator_mode == "clipped" else None)
+        visualizer = add_meshcat(builder, handles, meshcat)[0] if meshcat is not None else None
+        diagram = builder.Build()
+        diagram.set_name(f"closed_loop_{scenario.controller}")
+        return ClosedLoop(diagram, handles, controller, loggers, visualizer, robot, derive)
     loggers = {
         "state": log(plant.get_state_output_port()),
         "contact_force": log(sensor.get_output_port()),
@@ -104,6 +126,21 @@ def build_closed_loop(scenario: Scenario, *, meshcat=None, contact: str = "plant
     diagram = builder.Build()
     diagram.set_name(f"closed_loop_{scenario.controller}")
     return ClosedLoop(diagram, handles, controller, loggers, visualizer, robot)
+
+
+def _recompute_outputs(controller, plane, stiffness: float, torque_limits):
+    """What the loggers of f_e (the sensor), u, tau (Eq. 2, or u when ideal) and theta_hat
+    would have recorded, from the plant's state and phi at the same steps."""
+    def derive(chunk):
+        state, phi = chunk["state"][1], chunk["phi"][1]
+        q, qdot = state[:, :3], state[:, 3:]
+        depth = -(arm_model.forward_kinematics_batch(q) - plane.origin) @ plane.normal  # SPEC.md 2
+        f_e = np.where(depth[:, None] > 0, -stiffness * depth[:, None] * plane.normal, 0.0)
+        u, theta_hat = controller.compute_batch(q, qdot, f_e, phi)
+        tau = u if torque_limits is None else np.clip(u, -torque_limits, torque_limits)  # (2)
+        return {"contact_force": f_e, "torque_commanded": u, "torque_applied": tau,
+                "force_measured": f_e, "theta_hat": theta_hat}
+    return derive
 
 
 @dataclass
@@ -138,7 +175,8 @@ class RunLogs:
 CHUNK_S = 0.1
 
 
-def run(*, scenario: Scenario, progress=None, keep_step_logs: bool = False) -> RunLogs:
+def run(*, scenario: Scenario, progress=None, keep_step_logs: bool = False,
+        state_only_logging: bool | None = None) -> RunLogs:
     """Simulates `scenario` over [0, t_final] and returns its logs (one job: indices are
     bounded_force.metrics', replays diagrams.visualization's).
 
@@ -147,7 +185,7 @@ def run(*, scenario: Scenario, progress=None, keep_step_logs: bool = False) -> R
     with the steps). Raises SimulationStopped on the project's own stop conditions,
     naming the time.
     """
-    loop = build_closed_loop(scenario)
+    loop = build_closed_loop(scenario, state_only_logging=state_only_logging)
     simulator = Simulator(loop.diagram)
     ApplySimulatorConfig(scenario.simulator, simulator)
     context = simulator.get_mutable_context()
@@ -159,7 +197,7 @@ def run(*, scenario: Scenario, progress=None, keep_step_logs: bool = False) -> R
 
     grid = np.arange(0.0, scenario.t_final + 0.5 * scenario.log_period, scenario.log_period)
     grid[-1] = min(grid[-1], scenario.t_final)
-    folder = StepLogFolder(loop.loggers, grid, keep_step_logs)
+    folder = StepLogFolder(loop.loggers, grid, keep_step_logs, derive=loop.derive)
     max_steps = scenario.budget.max_steps
     # The controllers stop a diverging run (|qdot| > max_joint_speed) themselves: a
     # Simulator monitor would cost a Python call per step.

@@ -21,20 +21,28 @@ def resample(t, t_raw, samples):
 class StepLogFolder:
     """Folds per-step logs, chunk by chunk, onto the log grid and into running peaks."""
 
-    def __init__(self, loggers: dict, grid: np.ndarray, keep: bool):
-        self.loggers, self.grid, self.keep = loggers, grid, keep
+    def __init__(self, loggers: dict, grid: np.ndarray, keep: bool, derive=None):
+        """derive(chunk) -> {name: samples}: signals computed from the logged ones at the
+        same step times (chunk: name -> (times, samples)), folded like logged ones."""
+        self.loggers, self.grid, self.keep, self.derive = loggers, grid, keep, derive
         self.filled = 0  # grid points done
         self.carry = {}  # name -> (t, sample) of the previous chunk's last step
-        self.out = {name: None for name in loggers}
-        self.peaks = {name: {"run": None, "ts": None} for name in loggers}
-        self.kept = {name: [] for name in loggers}
+        self.out, self.peaks, self.kept = {}, {}, {}
 
     def fold(self, context, final: bool = False):
-        upto = None
+        chunk = {}
         for name, logger in self.loggers.items():
             log = logger.FindMutableLog(context)
-            times, data = log.sample_times().copy(), log.data().T.copy()
+            chunk[name] = (log.sample_times().copy(), log.data().T.copy())
             log.Clear()
+        if self.derive is not None and chunk["state"][0].size:
+            times = chunk["state"][0]
+            chunk.update({name: (times, data) for name, data in self.derive(chunk).items()})
+        upto = None
+        for name, (times, data) in chunk.items():
+            self.out.setdefault(name, None)
+            self.peaks.setdefault(name, {"run": None, "ts": None})
+            self.kept.setdefault(name, [])
             if times.size == 0:
                 continue
             if self.keep:

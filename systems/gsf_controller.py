@@ -18,7 +18,7 @@ from typing import List
 import numpy as np
 import pydrake.math as pdmath
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import BasicVector_, LeafSystem_, ValueProducer
+from pydrake.systems.framework import BasicVector_, ContinuousStateIndex, LeafSystem_, ValueProducer
 from pydrake.systems.scalar_conversion import TemplateSystem
 
 from bounded_force import arm_model
@@ -296,6 +296,8 @@ class _GsfAdaptiveControllerBase:
             self.DeclareVectorOutputPort("torque_commanded", 3, self._output_u_held,
                                          {self.xd_ticket()})
         self.DeclareVectorOutputPort("theta_hat", n, self._output_theta_hat, {state_ticket})
+        if self._period == 0:  # phi itself, copied in C++ (logging it costs no Python call)
+            self.DeclareStateOutputPort("phi", ContinuousStateIndex(0))
 
     def true_parameters(self) -> np.ndarray:
         """theta of this arm and plane, in the controller's parameter basis."""
@@ -427,6 +429,39 @@ class _GsfAdaptiveControllerBase:
                   -gamma[2] * s23 * gb, -gamma[3] * c23 * gb, 0.0,
                   -gamma[5] * fe2 * w2, -gamma[6] * fe3 * w3)
         return u, phidot
+
+    def compute_batch(self, q, qdot, f_e, phi):
+        """u (N x 3) and theta_hat (N x r) of Eqs. (7), (9), (49) for N samples at once,
+        vectorized numpy on the paper's arm: what the loggers would have recorded, recomputed
+        after a run from the logged states (tested equal to the kernel)."""
+        if not self.fast_path:
+            raise ValueError("compute_batch is the paper arm's closed form")
+        q, qdot, f_e, phi = (np.atleast_2d(np.asarray(v, float)) for v in (q, qdot, f_e, phi))
+        A, D = arm_model.A, arm_model.D
+        q1, q2, q3 = q.T
+        s1, c1, s2, c2 = np.sin(q1), np.cos(q1), np.sin(q2), np.cos(q2)
+        s23, c23 = np.sin(q2 + q3), np.cos(q2 + q3)
+        S, C, s3 = s2 + s23, c2 + c23, np.sin(q3)
+        x = np.column_stack([D * c1 - A * s1 * S, D * s1 + A * c1 * S, -A * C])
+        J = np.empty((len(q), 3, 3))
+        J[:, 0] = np.column_stack([-D * s1 - A * c1 * S, -A * s1 * C, -A * s1 * c23])
+        J[:, 1] = np.column_stack([D * c1 - A * s1 * S, A * c1 * C, A * c1 * c23])
+        J[:, 2] = np.column_stack([np.zeros(len(q)), A * S, A * s23])
+        xdot = np.einsum("nij,nj->ni", J, qdot)
+        G = np.zeros((len(q), 3, 4))
+        G[:, 1] = np.column_stack([s2, c2, s23, c23])
+        G[:, 2, 2], G[:, 2, 3] = s23, c23
+        Gx = np.linalg.solve(np.transpose(J, (0, 2, 1)), G)  # J^-T G (Eq. 33)
+        theta_hat = linear_tanh_saturation(phi, self._L_a, self._M_a)  # (9), (48)
+        x_pe3 = (x - self._plane.origin) @ self._plane.normal  # (40)
+        se = linear_tanh_saturation(np.minimum(x_pe3, 0.0)[:, None] * np.ones(3), self._L_e, self._M_e)
+        inside = (x_pe3 < 0)[:, None]
+        fe = np.where(inside, np.column_stack([np.zeros(len(q)), -se[:, 1], se[:, 2]]), 0.0)  # F_e (49)
+        s_P = linear_tanh_saturation(self._K_P * (x - self._x_d), self._L_P, self._M_P)  # (45)
+        s_F = linear_tanh_saturation(self._K_F * (f_e - self._f_d), self._L_F, self._M_F)  # (46)
+        s_D = hard_saturation(self._K_D * xdot, self._M_D)  # (47)
+        u_x = -s_P - s_F - s_D + np.einsum("nij,nj->ni", Gx, theta_hat[:, :4]) + fe * theta_hat[:, 4:]  # (7)
+        return np.einsum("nji,nj->ni", J, u_x), theta_hat  # u = J^T u_x
 
     def _calc_terms(self, context, value):
         terms = value.get_mutable_value()
