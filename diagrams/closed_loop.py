@@ -56,11 +56,14 @@ def build_closed_loop(scenario: Scenario, *, meshcat=None, contact: str = "plant
                                 effort_limits=scenario.T if clip_in_plant else "lifted")
     plant = handles.plant
 
-    sensor = add_contact_force_sensor(builder, handles, from_pose=contact == "spring")
+    robot = scenario.robot_model()
+    # On the paper's arm the sensor reads x(q) in closed form (no geometry query per call).
+    sensor = add_contact_force_sensor(builder, handles, from_pose=contact == "spring",
+                                      from_state=contact == "plant" and robot.is_paper_arm
+                                      and scenario.tool_frame == "tool")
     if contact == "spring":
         add_contact_spring(builder, handles, sensor)
 
-    robot = scenario.robot_model()
     if scenario.controller == "gsf":
         controller = GsfAdaptiveController(scenario.gsf, x_d=scenario.x_d, f_d=scenario.f_d, robot=robot,
                                            plane=plane, max_joint_speed=scenario.max_joint_speed)

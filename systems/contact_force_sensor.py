@@ -7,11 +7,16 @@ plant's actuation and feeding it back to a controller is no algebraic loop.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+import pydrake.math as pdmath
 from pydrake.common.value import AbstractValue
 from pydrake.geometry import QueryObject_
 from pydrake.systems.framework import LeafSystem_
 from pydrake.systems.scalar_conversion import TemplateSystem
+
+from bounded_force import arm_model
 
 
 class _ContactForceSensorBase:
@@ -19,7 +24,7 @@ class _ContactForceSensorBase:
     Scalar types double and AutoDiffXd."""
 
     def _setup(self, T, *, plane_geometry, stiffness: float, tool_geometry=None, plane=None,
-               from_pose: bool = False):
+               from_pose: bool = False, from_state: bool = False):
         """from_pose: compute the force from the tool's pose and the plane (arm_model.Plane)
         instead of the penetration query: always for AutoDiffXd (pydrake gives no AutoDiff
         contact normal) and where the plant's own contact is switched off (analysis)."""
@@ -32,10 +37,36 @@ class _ContactForceSensorBase:
         self._plane = plane_geometry
         self._k = float(stiffness)
         self._zero = np.zeros(3) if T is float else np.array([T(0.0)] * 3, dtype=object)
+        self._from_state = from_state
+        if from_state:  # the paper's arm: x(q) in closed form from the plant's state
+            if plane is None:
+                raise ValueError("the force sensor needs the plane to work from the arm's state")
+            self._n, self._o = [float(v) for v in plane.normal], [float(v) for v in plane.origin]
+            self._sin, self._cos = (math.sin, math.cos) if T is float else (pdmath.sin, pdmath.cos)
+            self._state = self.DeclareVectorInputPort("state", 6)
+            self.DeclareVectorOutputPort("contact_force", 3, self._calc_from_state,
+                                         prerequisites_of_calc={self._state.ticket()})
+            return
         self._query = self.DeclareAbstractInputPort("geometry_query", AbstractValue.Make(QueryObject_[T]()))
         self.DeclareVectorOutputPort(
             "contact_force", 3, self._calc,
             prerequisites_of_calc={self._query.ticket()})
+
+    def _calc_from_state(self, context, output):
+        """f_e = k delta (-n), delta = -n . (x(q) - o) > 0, x(q) of SPEC.md 1 (the hot path
+        of the paper's arm: no geometry query)."""
+        q1, q2, q3 = self._state.Eval(context).tolist()[:3]
+        sin, cos, A, D = self._sin, self._cos, arm_model.A, arm_model.D
+        s1, c1 = sin(q1), cos(q1)
+        S, C = sin(q2) + sin(q2 + q3), cos(q2) + cos(q2 + q3)
+        n, o = self._n, self._o
+        depth = -(n[0] * (D * c1 - A * s1 * S - o[0]) + n[1] * (D * s1 + A * c1 * S - o[1])
+                  + n[2] * (-A * C - o[2]))
+        if depth > 0:
+            k = self._k * depth
+            output.SetFromVector(np.array([-k * n[0], -k * n[1], -k * n[2]], dtype=self._zero.dtype))
+        else:
+            output.SetFromVector(self._zero)
 
     def _calc(self, context, output):
         if self._from_pose:
@@ -69,14 +100,15 @@ class _ContactForceSensorBase:
 def ContactForceSensor_(T):
     class Impl(_ContactForceSensorBase, LeafSystem_[T]):
         def _construct(self, *, plane_geometry, stiffness: float, tool_geometry=None, plane=None,
-                       from_pose: bool = False, converter=None):
+                       from_pose: bool = False, from_state: bool = False, converter=None):
             LeafSystem_[T].__init__(self, converter)
             self._setup(T, plane_geometry=plane_geometry, stiffness=stiffness, tool_geometry=tool_geometry,
-                        plane=plane, from_pose=from_pose)
+                        plane=plane, from_pose=from_pose, from_state=from_state)
 
         def _construct_copy(self, other, converter=None):
             Impl._construct(self, plane_geometry=other._plane, stiffness=other._k, tool_geometry=other._tool,
-                            plane=other._plane_model, from_pose=other._from_pose, converter=converter)
+                            plane=other._plane_model, from_pose=other._from_pose, from_state=other._from_state,
+                            converter=converter)
     return Impl
 
 

@@ -478,7 +478,10 @@ class _GsfAdaptiveControllerBase:
 
     # -- ports and state -----------------------------------------------------------
     def _output_u(self, context, output):
-        output.SetFromVector(self._out(self._terms.Eval(context).u))
+        if self._T is float:  # the hot path: no conversion
+            output.SetFromVector(self._terms.Eval(context).u)
+        else:
+            output.SetFromVector(self._out(self._terms.Eval(context).u))
 
     def _output_u_held(self, context, output):
         output.SetFromVector(context.get_discrete_state(self._xd_index).value()[self._n:])
@@ -489,7 +492,8 @@ class _GsfAdaptiveControllerBase:
     def DoCalcTimeDerivatives(self, context, derivatives):
         if self._period > 0:
             return
-        derivatives.get_mutable_vector().SetFromVector(self._out(self._terms.Eval(context).phidot))
+        phidot = self._terms.Eval(context).phidot
+        derivatives.get_mutable_vector().SetFromVector(phidot if self._T is float else self._out(phidot))
 
     def _discrete_update(self, context, discrete_state):
         terms = self._terms.Eval(context)

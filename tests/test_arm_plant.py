@@ -164,10 +164,11 @@ def test_no_force_above_the_plane(arm):
     assert handles.plant.get_contact_results_output_port().Eval(pc).num_point_pair_contacts() == 0
 
 
-def test_sensor_equals_plant_contact_force_along_trajectory():
+@pytest.mark.parametrize("source", ["query", "pose", "state"])
+def test_sensor_equals_plant_contact_force_along_trajectory(source):
     builder = DiagramBuilder()
     handles = add_arm_and_plane(builder)
-    sensor = add_contact_force_sensor(builder, handles)
+    sensor = add_contact_force_sensor(builder, handles, from_pose=source == "pose", from_state=source == "state")
     builder.ExportInput(handles.plant.get_actuation_input_port(), "torque")
     diagram = builder.Build()
     simulator = Simulator(diagram)

@@ -140,3 +140,20 @@ def test_cli_analyze_json(tmp_path):
     assert {"state", "eigenvalues", "max_stable_sample_period", "modes", "fastest_mode"} <= set(data)
     assert data["max_stable_sample_period"] is None  # a GSF quantity
     assert all(m["re"] < 0 for m in data["modes"])
+
+
+def test_state_only_logging_equals_logging_every_output():
+    """The default for noise-free GSF runs logs the plant state and phi only and recomputes
+    f_e, u, tau and theta_hat afterwards; they equal what per-step loggers record."""
+    scenario = load_scenario(overrides=["t_final=1.5"])
+    a = simulate(scenario=scenario, state_only_logging=False, keep_step_logs=True)
+    b = simulate(scenario=scenario, state_only_logging=True, keep_step_logs=True)
+    np.testing.assert_array_equal(a.q, b.q)  # the same steps: loggers do not change the run
+    for name in ("u", "tau", "f_e", "theta_hat", "f_measured"):
+        np.testing.assert_allclose(getattr(b, name), getattr(a, name), rtol=0, atol=1e-8, err_msg=name)
+    for name in ("torque_commanded", "torque_applied"):
+        for window in ("run", "ts"):
+            np.testing.assert_allclose(b.step_peaks[name][window], a.step_peaks[name][window], atol=1e-8)
+    assert set(b.raw) >= {"state", "torque_commanded", "torque_applied", "contact_force"}
+    with pytest.raises(ValueError, match="state-only logging needs"):
+        build_closed_loop(load_scenario(overrides=["noise.kind=white"]), state_only_logging=True)
