@@ -36,7 +36,7 @@ TIGHT = SimulatorConfig(integration_scheme="runge_kutta5", accuracy=1e-8, use_er
 
 
 def time_run(scenario, repeat):
-    best = None
+    best, walls = None, []
     for _ in range(repeat):
         start = time.perf_counter()
         loop = build_closed_loop(scenario)
@@ -55,8 +55,11 @@ def time_run(scenario, repeat):
                "derivative_evaluations": integrator.get_num_derivative_evaluations(),
                "steps": integrator.get_num_steps_taken(), "build_s": build_s}
         row["us_per_evaluation"] = 1e6 * wall / row["derivative_evaluations"]
+        walls.append(wall)
         if best is None or wall < best["wall_s"]:
             best = row
+    best["median_wall_s"] = float(np.median(walls))
+    best["median_real_time_factor"] = scenario.t_final / best["median_wall_s"]
     return best
 
 
@@ -135,7 +138,7 @@ def time_sweep(workers: int) -> dict:
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", default="benchmarks/results.json")
-    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--repeat", type=int, default=5)
     parser.add_argument("--skip-tight", action="store_true")
     parser.add_argument("--skip-reproduce", action="store_true")
     parser.add_argument("--skip-sweep", action="store_true")
@@ -146,13 +149,13 @@ def main(argv=None):
         "scheme": base.simulator.integration_scheme, "accuracy": base.simulator.accuracy}}
     print(f"Drake + project import: {DRAKE_IMPORT_S:.2f} s")
     print(f"{'run':12s} {'wall s':>7s} {'sim s':>6s} {'RTF':>6s} {'evals':>7s} {'steps':>6s} "
-          f"{'us/eval':>8s} {'build s':>8s}")
+          f"{'us/eval':>8s} {'build s':>8s} {'median s':>9s} {'med RTF':>8s}")
     for key in RUNS:
         row = time_run(run_variant(base, key), args.repeat)
         report["runs"][key] = row
         print(f"{key:12s} {row['wall_s']:7.3f} {row['sim_s']:6.2f} {row['real_time_factor']:6.1f} "
               f"{row['derivative_evaluations']:7d} {row['steps']:6d} {row['us_per_evaluation']:8.1f} "
-              f"{row['build_s']:8.3f}")
+              f"{row['build_s']:8.3f} {row['median_wall_s']:9.3f} {row['median_real_time_factor']:8.1f}")
     # The generic path (RobotModel kinematics and regressor in numpy, any arm): on the
     # paper's arm (gravity parameters from its URDF) and on the shipped second arm.
     generic = {"gsf_generic_paper_arm": load_scenario(overrides=["gsf.gravity_parameters=urdf"]),
