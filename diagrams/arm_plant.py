@@ -42,7 +42,14 @@ class _DropDeformableHalfSpaceWarning(logging.Filter):
         return "half spaces are not currently supported for deformable" not in record.getMessage()
 
 
-logging.getLogger("drake").addFilter(_DropDeformableHalfSpaceWarning())
+def quiet_drake_logging() -> None:
+    """Drake's log at WARNING (no "Meshcat listening at ..." for servers that only record),
+    without its deformable half-space warning. Called once by the application's entry
+    points (the CLI, the Dask workers); a library user keeps Drake's own settings."""
+    drake = logging.getLogger("drake")
+    drake.setLevel(logging.WARNING)
+    if not any(isinstance(f, _DropDeformableHalfSpaceWarning) for f in drake.filters):
+        drake.addFilter(_DropDeformableHalfSpaceWarning())
 # Radius of the tool's collision sphere (the URDF's). The half-space is shifted by
 # it along -n, so the sphere's penetration equals the tool point's.
 TOOL_RADIUS = 0.01

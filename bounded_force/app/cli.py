@@ -9,17 +9,22 @@ import os
 import signal
 import sys
 
+import numpy as np
+
 from pydrake.geometry import Meshcat
 from tqdm import tqdm
 
 from bounded_force.app.analyze import analyze, format_report
 from bounded_force.app.engine import check_scheduler
 from bounded_force.app.experiment import run
-from bounded_force.app.output_paths import (OutputPathError, ResumableFolder, check_output_file, marked_html,
-                                            marked_json, write_file_atomic)
-from bounded_force.app.reproduce import reproduce
+from bounded_force.app.output_paths import (OutputFolder, OutputPathError, ResumableFolder, check_output_file, marked_html,
+                                            marked_json, tool_version, write_file_atomic)
+from bounded_force.app.reproduce import reproduce, result_logs
+from bounded_force.app.scenario_template import scenario_template
+from bounded_force.app.timeseries import check_format as check_timeseries_format, write_timeseries
 from bounded_force.app.sweep import Study, load_study, parse_vary, sweep
 from bounded_force.app.tuning import check_tuning
+from bounded_force.diagrams.arm_plant import quiet_drake_logging
 from bounded_force.diagrams.free_fall_demo import run_free_fall
 from bounded_force.diagrams.scenario import ACTUATORS, CONTROLLERS, load_scenario, parse_override, with_overrides
 from bounded_force.errors import SimulationStopped
@@ -73,6 +78,11 @@ def _run(args) -> int:
     scenario = scenario_from_args(args)
     json_path = check_output_file(args.json, field="--json") if args.json is not None else None
     html_path = check_output_file(args.html, field="--html") if args.html is not None else None
+    series_path = None
+    if args.timeseries is not None:
+        check_timeseries_format(args.timeseries)
+        series_path = check_output_file(args.timeseries, field="--timeseries")
+    plot_folder = OutputFolder(args.plot, command="run --plot", field="--plot") if args.plot is not None else None
     meshcat = Meshcat() if html_path else None
     with _progress_bar(args, scenario.t_final, "s simulated") as bar:
         def progress(t, t_final):
@@ -95,6 +105,22 @@ def _run(args) -> int:
         print(f"wrote {args.json}")
     if html_path:
         print(f"wrote {args.html}")
+    if series_path:
+        write_timeseries(result, series_path)
+        print(f"wrote {args.timeseries}")
+    if plot_folder is not None:
+        from bounded_force.app.figures import write_figures  # matplotlib: only when plotting
+
+        with plot_folder as folder:
+            logs = {key: {**result_logs(result), "f_d": np.asarray(scenario.f_d)}}
+            figures = write_figures(logs, folder.path, x_d=scenario.x_d, f_d=scenario.f_d,
+                                    torque_limits=scenario.T, plane=scenario.plane.build())
+        print(f"wrote {args.plot}/ ({len(figures)} figures)")
+    return 0
+
+
+def _scenario(args) -> int:
+    print(scenario_template(scenario_from_args(args)), end="")
     return 0
 
 
@@ -214,9 +240,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="bounded-force",
         description="Adaptive force/position control with bounded inputs (GSF), on Drake.")
+    parser.add_argument("--version", action="version", version=f"bounded-force {tool_version()}")
     sub = parser.add_subparsers(dest="command", required=True)
 
-    demo = sub.add_parser("demo", help="the arm falls with zero torque onto the plane; "
+    demo = sub.add_parser("demo", description="The arm starts at the paper's q(0) with zero torque, falls under gravity onto the compliant inclined plane and bounces (the contact has no damping). Writes a self-contained Meshcat recording.", help="the arm falls with zero torque onto the plane; "
                                        "writes a Meshcat HTML recording")
     demo.add_argument("--duration", type=_number(0, MAX_DEMO_S, open_low=True), default=2.0,
                       help=f"simulated seconds, in (0, {MAX_DEMO_S:g}] (2)")
@@ -224,7 +251,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--quiet", action="store_true", help="no progress output")
     demo.set_defaults(func=_demo)
 
-    run = sub.add_parser("run", help="simulate one scenario and print its Table 2 indices")
+    run = sub.add_parser("run", description="Simulates one closed-loop scenario (the paper's by default, or --scenario FILE with --set overrides) and prints its Table 2 indices beside the paper's. --json writes the indices, --html a Meshcat replay of the run.", help="simulate one scenario and print its Table 2 indices")
     run.add_argument("--scenario", help="scenario YAML (default: the paper's)")
     run.add_argument("--controller", choices=CONTROLLERS, help="overrides the scenario's")
     run.add_argument("--actuators", choices=ACTUATORS, help="overrides the scenario's")
@@ -234,11 +261,14 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--t-final", type=float, help="horizon in s (overrides the scenario's)")
     run.add_argument("--json", help="write the indices to this JSON file")
     run.add_argument("--html", help="write a Meshcat recording of the run to this HTML file")
+    run.add_argument("--timeseries", help="write t, q, qdot, x, f_e, f_measured, u, tau, theta_hat to this "
+                                          ".csv, .parquet or .npz file (one column per component)")
+    run.add_argument("--plot", help="write the run's figures into this folder (new, or one it wrote)")
     run.add_argument("--set", action="append", metavar="KEY=VALUE",
                         help="override any scenario field, e.g. gsf.K_P=[600,700,40] (repeatable)")
     run.set_defaults(func=_run)
 
-    rep = sub.add_parser("reproduce", help="the paper's four runs: Table 2, Figures 2-9, Meshcat HTML")
+    rep = sub.add_parser("reproduce", description="The paper's experiment: the GSF controller and Ref. [17], noise-free and with white noise over --seeds noise seeds, on the Dask engine. Writes Table 2 (markdown and JSON), the conclusions decided over the seeds, Figures 2-9, the scenarios and four Meshcat recordings into --out.", help="the paper's four runs: Table 2, Figures 2-9, Meshcat HTML")
     rep.add_argument("--out", default="results", help="output folder (results)")
     rep.add_argument("--scenario", help="base scenario YAML (default: the paper's)")
     rep.add_argument("--t-final", type=float, help="horizon in s (overrides the scenario's)")
@@ -252,7 +282,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="override any scenario field, e.g. gsf.K_P=[600,700,40] (repeatable)")
     rep.set_defaults(func=_reproduce)
 
-    sw = sub.add_parser("sweep", help="many runs over seeds and parameters, on Dask: runs.parquet, "
+    sw = sub.add_parser("sweep", description='Runs a scenario many times over axes (--vary KEY=VALUES or a --study file): a grid, or --samples random points. Rows go to DIR/runs.parquet as runs finish; a rerun skips finished runs. Writes per-group summaries and figures.', help="many runs over seeds and parameters, on Dask: runs.parquet, "
                                       "summaries, figures; resumable")
     sw.add_argument("--out", required=True, help="output folder (new, or one an earlier sweep wrote)")
     sw.add_argument("--study", help="study YAML: base scenario, set, axes, samples, seed, figures")
@@ -270,7 +300,14 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--quiet", action="store_true", help="no progress bar")
     sw.set_defaults(func=_sweep)
 
-    an = sub.add_parser("analyze", help="linearize the noise-free closed loop at its final state: modes, "
+    sc = sub.add_parser("scenario", description="Prints every scenario field with its default (or the value "
+                        "from --scenario and --set) and its unit, as commented YAML that --scenario reads back.",
+                        help="print every scenario field, its default and unit, as YAML")
+    sc.add_argument("--scenario", help="scenario YAML to print (default: the paper's)")
+    sc.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a field (repeatable)")
+    sc.set_defaults(func=_scenario)
+
+    an = sub.add_parser("analyze", description='Runs the scenario noise-free and linearizes the closed loop at its final state with AutoDiffXd: eigenvalues, the fastest, least damped and slowest modes, the loop each mode belongs to, and the largest sample period at which the GSF controller keeps the sampled loop stable.', help="linearize the noise-free closed loop at its final state: modes, "
                                         "loops, the largest stable controller sample period")
     an.add_argument("--scenario", help="scenario YAML (default: the paper's)")
     an.add_argument("--controller", choices=CONTROLLERS, help="overrides the scenario's")
@@ -280,7 +317,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="override any scenario field, e.g. gsf.K_F=[3500,800,800] (repeatable)")
     an.set_defaults(func=_analyze)
 
-    tuning = sub.add_parser("check-tuning", help="evaluate the paper's tuning conditions")
+    tuning = sub.add_parser("check-tuning", description="Evaluates the paper's sufficient tuning conditions, Eqs. (10), (11), (29) and (38)-(39), for the scenario's GSF parameters and arm, with the margins of each; --strict exits 1 when one fails.", help="evaluate the paper's tuning conditions")
     tuning.add_argument("--scenario", help="scenario YAML whose gsf parameters to check")
     tuning.add_argument("--strict", action="store_true", help="exit 1 when a condition fails")
     tuning.add_argument("--margin-deg", type=_number(0, 180), default=10.0,
@@ -297,6 +334,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    quiet_drake_logging()
     previous = signal.signal(signal.SIGTERM, _raise_interrupted)
     try:
         return args.func(args)

@@ -17,3 +17,6 @@ def die_with_parent() -> None:
 
 def dask_setup(server) -> None:
     die_with_parent()
+    from bounded_force.diagrams.arm_plant import quiet_drake_logging  # in the worker, once
+
+    quiet_drake_logging()

@@ -27,10 +27,12 @@ from importlib.metadata import PackageNotFoundError, version
 
 TOOL = "bounded-force"
 MANIFEST = ".bounded-force-manifest.json"
-# The mark a replaceable single file carries: HTML and text get this comment line,
-# JSON a top-level key.
+# The mark a replaceable single file carries: HTML and CSV a first comment line, JSON a
+# top-level key, Parquet and npz a "written_by" entry holding the tool's name.
 HTML_MARK = f"<!-- written by {TOOL} -->"
+CSV_MARK = f"# written by {TOOL}"
 JSON_MARK_KEY = "written_by"
+MAX_MARK_SCAN = 64 << 20
 
 
 class OutputPathError(ValueError):
@@ -85,11 +87,17 @@ def _carries_mark(path: Path) -> bool:
             head = f.read(4096)
     except OSError:
         return False
-    if HTML_MARK.encode() in head:
+    if HTML_MARK.encode() in head or head.startswith(CSV_MARK.encode()):
         return True
     try:
-        data = json.loads(path.read_bytes()) if path.stat().st_size < (64 << 20) else None
-    except (OSError, ValueError):
+        raw = path.read_bytes() if path.stat().st_size < MAX_MARK_SCAN else b""
+    except OSError:
+        return False
+    if path.suffix in (".parquet", ".npz"):
+        return JSON_MARK_KEY.encode() in raw and TOOL.encode() in raw
+    try:
+        data = json.loads(raw)
+    except ValueError:
         return False
     return isinstance(data, dict) and str(data.get(JSON_MARK_KEY, "")).startswith(TOOL)
 

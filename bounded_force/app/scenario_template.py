@@ -1,0 +1,66 @@
+"""`bounded-force scenario`: every scenario field with its default and unit, as commented
+YAML that `--scenario` reads back."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import yaml
+
+from bounded_force.diagrams.scenario import Scenario, _field_types
+
+# path -> unit and meaning (fields left out are plain numbers or names)
+UNITS = {
+    "robot_urdf": 'the arm\'s URDF ("" = urdf/anthropomorphic_3dof.urdf)',
+    "tool_frame": "the URDF frame whose origin is the tool point",
+    "plane.origin": "m, the user frame's origin o_e (Eq. 41)",
+    "plane.rotation": "R_e row-major (Eq. 41)",
+    "plane.stiffness": "N/m, normal stiffness",
+    "q0_deg": "deg, q(0)", "qdot0": "rad/s", "x_d": "m, desired tool point",
+    "f_d": "N, desired force of the robot on the surface", "t_final": "s",
+    "controller": "gsf | ref17", "actuators": "paper | clipped | ideal",
+    "actuator_clipping": "block | plant: who applies Eq. (2)",
+    "torque_limits": "N m; [] = the URDF's effort limits", "log_period": "s",
+    "max_joint_speed": "rad/s; above it a run stops as diverged",
+    "gsf.K_P": "N/m", "gsf.K_F": "1", "gsf.K_D": "N s/m", "gsf.M_P": "N", "gsf.M_F": "N", "gsf.M_D": "N",
+    "gsf.L_P": "N; [] = 0.9 M_P", "gsf.L_F": "N; [] = 0.9 M_F", "gsf.L_a": "[] = 0.9 M_a",
+    "gsf.M_e": "m", "gsf.L_e": "m; [] = 0.7 M_e", "gsf.M_a": "bounds of theta_hat (N m; N/m for stiffness)",
+    "gsf.Gamma": "adaptation gains", "gsf.theta_hat0": "theta_hat(0)", "gsf.epsilon": "Eq. (8)",
+    "gsf.sample_period": "s; 0 = continuous controller",
+    "gsf.gravity_parameters": "auto | paper | urdf | given",
+    "ref17.K_Pf": "m/N", "ref17.K_If": "m/(N s)", "ref17.K_p": "N m/rad", "ref17.K_i": "N m/(rad s)",
+    "ref17.K_d": "N m s/rad",
+    "noise.kind": "none | white", "noise.seed": "whole number", "noise.sample_period": "s, encoders",
+    "noise.force_sample_period": "s, force channel", "noise.encoder_pulse": "rad",
+    "noise.angle_error_pulses": "pulses", "noise.derivative_time_constant": "s, dirty derivative",
+    "noise.force_relative_std": "fraction of the reading", "noise.force_std_floor": "N",
+    "noise.force_distribution": "gaussian | uniform",
+    "simulator.integration_scheme": "Drake integrator", "simulator.max_step_size": "s",
+    "simulator.accuracy": "relative", "simulator.start_time": "s (must be 0)",
+    "simulator.target_realtime_rate": "0 = as fast as possible",
+    "budget.max_log_samples": "t_final / log_period + 1", "budget.max_discrete_samples": "per sample period",
+    "budget.max_steps": "integrator steps",
+}
+
+
+def _lines(obj, schema, path: str, indent: int) -> list[str]:
+    out = []
+    for name, kind in _field_types(schema).items():
+        key = f"{path}{name}"
+        value = getattr(obj, name)
+        pad = "  " * indent
+        comment = f"  # {UNITS[key]}" if key in UNITS else ""
+        if _field_types(kind):
+            out.append(f"{pad}{name}:{comment}")
+            out += _lines(value, kind, key + ".", indent + 1)
+        else:
+            text = yaml.safe_dump(value, default_flow_style=True, width=10_000).strip().removesuffix("...").strip()
+            out.append(f"{pad}{name}: {text}{comment}")
+    return out
+
+
+def scenario_template(scenario: Scenario | None = None) -> str:
+    scenario = scenario or Scenario()
+    head = ["# A bounded-force scenario: every field, its default and its unit.",
+            "# Edit and pass back with --scenario FILE; a key left out keeps its default."]
+    return "\n".join(head + _lines(scenario, Scenario, "", 0)) + "\n"

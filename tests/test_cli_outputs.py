@@ -1,0 +1,65 @@
+"""What `run` writes besides its indices, `scenario`, `--version`, quiet Drake logs."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from bounded_force.diagrams.scenario import dump_scenario, load_scenario
+
+
+def _cli(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "bounded_force.app.cli", *args], capture_output=True,
+                          text=True, cwd=cwd, timeout=300)
+
+
+def test_version_and_help_paragraphs():
+    out = _cli("--version")
+    assert out.returncode == 0 and out.stdout.startswith("bounded-force ")
+    for command in ("run", "reproduce", "sweep", "analyze", "check-tuning", "demo", "scenario"):
+        text = _cli(command, "--help").stdout
+        assert len(text.split("\n\n")[1].split()) > 12, command  # a paragraph, not a phrase
+
+
+def test_scenario_command_round_trips(tmp_path):
+    out = _cli("scenario", "--set", "plane.stiffness=3000")
+    assert out.returncode == 0 and "# N/m, normal stiffness" in out.stdout
+    path = tmp_path / "s.yaml"
+    path.write_text(out.stdout)
+    expected = load_scenario(overrides=["plane.stiffness=3000"])
+    assert dump_scenario(load_scenario(path)) == dump_scenario(expected)
+
+
+@pytest.mark.parametrize("name", ["a.csv", "a.parquet", "a.npz"])
+def test_timeseries_in_each_format_is_replaced_only_when_ours(tmp_path, name):
+    for _ in range(2):  # the second run replaces the first one's file (it carries the mark)
+        out = _cli("run", "--t-final", "0.3", "--quiet", "--timeseries", name, cwd=tmp_path)
+        assert out.returncode == 0, out.stderr
+    path = tmp_path / name
+    if name.endswith(".csv"):
+        table = pd.read_csv(path, comment="#")
+    elif name.endswith(".parquet"):
+        table = pd.read_parquet(path)
+    else:
+        data = np.load(path)
+        table = pd.DataFrame({k: data[k] for k in data.files if k != "written_by"})
+    assert len(table) == 301 and table["t"].iloc[-1] == pytest.approx(0.3)
+    for column in ("q_1", "qdot_3", "x_2", "f_e_3", "f_measured_1", "u_3", "tau_2", "theta_hat_7"):
+        assert column in table.columns, column
+    # the logged u and q are the run's (q(0) of SPEC.md 4)
+    np.testing.assert_allclose(table[["q_1", "q_2", "q_3"]].iloc[0], np.deg2rad([-10, 110, -75]), atol=1e-12)
+    other = tmp_path / f"user{path.suffix}"
+    other.write_bytes(b"not ours")
+    refused = _cli("run", "--t-final", "0.3", "--quiet", "--timeseries", other.name, cwd=tmp_path)
+    assert refused.returncode == 2 and "was not written by bounded-force" in refused.stderr
+
+
+def test_plot_folder_and_quiet_meshcat(tmp_path):
+    out = _cli("run", "--t-final", "1.2", "--quiet", "--plot", "figs", "--html", "r.html", cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    assert sorted(p.name for p in (tmp_path / "figs").glob("*.png")) == [
+        "fig2_position_error_gsf.png", "fig3_force_error_gsf.png", "fig4_gravity_estimates.png",
+        "fig5_stiffness_estimates.png", "fig6_torque_gsf.png"]
+    assert "Meshcat listening" not in out.stderr + out.stdout
