@@ -41,7 +41,9 @@ def test_writes_tables_figures_and_recordings(results):
                 "wall_s"} <= set(table[key])
     assert "final_theta_hat" in table["gsf"] and "final_theta_hat" not in table["ref17"]
     md = (out / "table2.md").read_text()
-    assert "518.57" in md and "time to first contact" in md and "conclusions" in md
+    assert "time to first contact" in md and "conclusions" in md
+    # a 1.5 s horizon is not the paper's scenario: its columns are left out, and it says why
+    assert "518.57" not in md and "This scenario differs from the paper's** (t_final)" in md
     assert sum(line.startswith("[") for line in stdout.splitlines()) == 4  # a line per run
     assert "of" in stdout and "hold" in stdout
 
@@ -224,3 +226,18 @@ def test_diverging_simulation_stops_with_a_message():
 
     with pytest.raises(SimulationStopped, match="diverged: measured \\|qdot\\| = .* exceeds max_joint_speed = 0.5"):
         paper_run(max_joint_speed=0.5, t_final=1.0)
+
+
+def test_table2_shows_the_papers_columns_only_for_the_papers_scenario():
+    from bounded_force.app.reproduce import table2_markdown
+
+    run = {"position_error_l2_ts": 0.1, "position_error_l2_ss": 0.02, "force_error_l2_ts": 8.0,
+           "force_error_l2_ss": 0.1, "commanded_torque_linf": [1.0, 2.0, 3.0],
+           "applied_torque_linf": [1.0, 2.0, 3.0], "peak_contact_force": 20.0, "final_normal_force": 10.0,
+           "time_to_first_contact": 0.3, "force_settling_time": None}
+    indices = {k: dict(run) for k in RUNS}
+    paper = table2_markdown(indices, [])
+    assert "GSF adaptive paper" in paper and "518.57" in paper and "never" in paper
+    other = table2_markdown(indices, [], differences=["plane.stiffness"])
+    assert "GSF adaptive paper" not in other and "518.57" not in other
+    assert "differs from the paper's** (plane.stiffness)" in other

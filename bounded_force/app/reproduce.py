@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 from pydrake.geometry import Meshcat
 
@@ -231,14 +232,31 @@ def _spread(stat, i, digits) -> str:
             f"(worst {pick('max'):.{digits}f}, seed {pick('worst_seed')})")
 
 
-def table2_markdown(indices: dict, verdicts: list[dict], seeds: dict | None = None) -> str:
+def scenario_differences(scenario: Scenario) -> list[str]:
+    """The scenario paths (noise kind, controller and seed aside) where `scenario` differs
+    from the paper's (SPEC.md 4)."""
+    def flat(tree, path=""):
+        if isinstance(tree, dict):
+            return {k: v for key, value in tree.items() for k, v in flat(value, f"{path}{key}.").items()}
+        return {path[:-1]: tree}
+    ours = flat(yaml.safe_load(dump_scenario(scenario)))
+    paper = flat(yaml.safe_load(dump_scenario(load_scenario())))
+    ignore = {"controller", "noise.kind", "noise.seed"}
+    return sorted(k for k in set(ours) | set(paper) if k not in ignore and ours.get(k) != paper.get(k))
+
+
+def table2_markdown(indices: dict, verdicts: list[dict], seeds: dict | None = None,
+                    differences: list[str] = ()) -> str:
     """Table 2 beside the paper's; for the white-noise columns the shipped seed and, over
-    all seeds, mean ± std and the worst seed."""
+    all seeds, mean ± std and the worst seed. When the scenario differs from the paper's
+    (`differences`: its paths) the paper's columns are left out and the header says so."""
     keys = [k for k in RUNS if k in indices]
     seeds = seeds or {}
+    with_paper = not differences
     head = ["index"]
     for k in keys:
-        head += [f"{TITLES[k]} paper", f"{TITLES[k]} ours" + (f" (seed {indices[k]['seed']})" if k in seeds else "")]
+        head += ([f"{TITLES[k]} paper"] if with_paper else []) + \
+            [f"{TITLES[k]} ours" + (f" (seed {indices[k]['seed']})" if k in seeds else "")]
         if k in seeds:
             head.append(f"{TITLES[k]} ours over {seeds[k]['n']} seeds")
     lines = ["# Table 2: published vs this project", "",
@@ -247,8 +265,11 @@ def table2_markdown(indices: dict, verdicts: list[dict], seeds: dict | None = No
              "White-noise columns: the shipped seed, and mean ± std over all seeds with the worst "
              "(largest) value and its seed. \"n/p\": not published by the paper; \"never\": the "
              "signal never settled in the 2 % band (for its last 0.1 s at least); \"-\" over seeds: not defined in every seed "
-             "(a force that never settled in some).", "",
-             "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+             "(a force that never settled in some).", ""]
+    if differences:
+        lines += [f"**This scenario differs from the paper's** ({', '.join(differences[:12])}"
+                  f"{', ...' if len(differences) > 12 else ''}), so the paper's columns are not shown.", ""]
+    lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
 
     def row(label, key, digits, i=None, paper=True):
         cells = [label]
@@ -258,7 +279,8 @@ def table2_markdown(indices: dict, verdicts: list[dict], seeds: dict | None = No
             v = indices[k].get(key)
             v = v[i] if (v is not None and i is not None) else v
             never = "never" if key == "force_settling_time" else "-"
-            cells += [_fmt(p, 3 if i is None else 2), never if v is None else f"{v:.{digits}f}"]
+            cells += ([_fmt(p, 3 if i is None else 2)] if with_paper else []) + \
+                [never if v is None else f"{v:.{digits}f}"]
             if k in seeds:
                 stat = seeds[k]["indices"].get(key)
                 cells.append("-" if stat is None else _spread(stat, i, digits))
@@ -341,7 +363,7 @@ def reproduce(*, scenario: Scenario, out: str | Path = "results", html: bool = T
                 write_file_atomic(tmp / f"{key}.html", main[key]["html"])
         (tmp / "table2.json").write_text(json.dumps(indices, indent=2) + "\n")
         (tmp / "conclusions.json").write_text(json.dumps(verdicts, indent=2) + "\n")
-        (tmp / "table2.md").write_text(table2_markdown(indices, verdicts, spread))
+        (tmp / "table2.md").write_text(table2_markdown(indices, verdicts, spread, scenario_differences(scenario)))
         from bounded_force.app.figures import write_figures  # matplotlib: only when writing
 
         figures = write_figures(logs, tmp, x_d=scenario.x_d, f_d=scenario.f_d,
