@@ -70,3 +70,21 @@ def test_second_arm_bounds_from_its_model():
     B_G = gravity_regressor_bounds(robot, adaptation(scenario.gsf, robot, scenario.plane.build()))
     # each gravity column is a sine or cosine of q2 or q2 + q3 (unit amplitude) or zero
     assert set(np.round(B_G.ravel(), 3)) <= {0.0, 1.0}
+
+
+def test_failing_conditions_say_what_to_change_and_the_change_works():
+    import dataclasses
+
+    from bounded_force.systems.gsf_controller import GsfParams
+
+    report = check_tuning(samples=20)
+    joint1 = next(c for c in report.checks if c.name == "Eq. (38) at joint 1")
+    assert not joint1.holds and "by the factor 0.554 or less" in joint1.advice
+    assert "raise torque limit 1 above 90.26 N m" in joint1.advice
+    assert "to make it hold:" in report.format()
+    p = GsfParams()
+    scaled = dataclasses.replace(p, **{k: [0.55 * v for v in getattr(p, k)] for k in ("M_P", "M_F", "M_D", "M_e")})
+    after = check_tuning(scaled, samples=20)
+    assert next(c for c in after.checks if c.name == "Eq. (38) at joint 1").holds
+    raised = check_tuning(torque_limits=[90.3, 150.0, 15.0], samples=20)
+    assert next(c for c in raised.checks if c.name == "Eq. (38) at joint 1").holds

@@ -32,6 +32,7 @@ class Check:
     lhs: float
     rhs: float
     detail: str = ""
+    advice: str = ""  # where it fails: which parameter to change, which way, to what
 
     @property
     def margin(self) -> float:
@@ -62,6 +63,8 @@ class TuningReport:
         for c in self.checks:
             mark = "holds " if c.holds else "FAILS "
             lines.append(f"  [{mark}] {c.name}: {c.lhs:.6g} < {c.rhs:.6g} (margin {c.margin:+.4g}) {c.detail}")
+            if not c.holds and c.advice:
+                lines.append(f"           to make it hold: {c.advice}")
         n_fail = sum(not c.holds for c in self.checks)
         lines.append("")
         lines.append("all conditions hold" if n_fail == 0 else f"{n_fail} condition(s) fail")
@@ -155,12 +158,17 @@ def check_tuning(params: GsfParams | None = None, *, q0=arm_model.Q0, x_d=(0.307
                 report.checks.append(Check(f"Eq. (10) |theta_{l + 1}| < M_a{l + 1}", False, abs(th), m,
                                            "(component switched off but the true value is not 0)"))
             continue
-        report.checks.append(Check(f"Eq. (10) |theta_{l + 1}| < M_a{l + 1}", abs(th) < m, abs(th), m))
+        report.checks.append(Check(f"Eq. (10) |theta_{l + 1}| < M_a{l + 1}", abs(th) < m, abs(th), m,
+                                   advice=f"raise gsf.M_a[{l}] from {m:.4g} to more than {abs(th):.4g} "
+                                          f"(e.g. {1.1 * abs(th):.4g}, with L_a = 0.9 M_a)"))
 
     # Eq. (11): B_gi^Ma = sum_l B_Gil M_al with B_Gil = max_q |G_il(q)|.
     B_g = gravity_regressor_bounds(robot, ad) @ M_a[:ad.num_params - 3]
     for i in range(3):
-        report.checks.append(Check(f"Eq. (11) B_g{i + 1}^Ma < T_{i + 1}", B_g[i] < T[i], B_g[i], T[i]))
+        report.checks.append(Check(
+            f"Eq. (11) B_g{i + 1}^Ma < T_{i + 1}", B_g[i] < T[i], B_g[i], T[i],
+            advice=f"lower the gravity bounds gsf.M_a[:{ad.num_params - 3}] by the factor {T[i] / B_g[i]:.3f} or "
+                   f"less, or raise torque limit {i + 1} above {B_g[i]:.4g} N m" if B_g[i] > 0 else ""))
 
     if constants is None:
         points, description = task_region(robot, np.asarray(q0), np.asarray(x_d), margin_deg, samples, seed)
@@ -174,18 +182,27 @@ def check_tuning(params: GsfParams | None = None, *, q0=arm_model.Q0, x_d=(0.307
 
     lhs, per_joint = eq38_sides(p, T, robot=robot, plane=plane)
     for i in range(3):
-        report.checks.append(Check(f"Eq. (38) at joint {i + 1}", lhs < per_joint[i], lhs, per_joint[i],
-                                   f"((T_{i + 1} - B_g{i + 1}) / B_J{i + 1} = {per_joint[i]:.4g})"))
+        factor = per_joint[i] / lhs if lhs > 0 else float("inf")
+        report.checks.append(Check(
+            f"Eq. (38) at joint {i + 1}", lhs < per_joint[i], lhs, per_joint[i],
+            f"((T_{i + 1} - B_g{i + 1}) / B_J{i + 1} = {per_joint[i]:.4g})",
+            advice=(f"scale gsf.M_P, M_F and M_D (and M_e) down by the factor {factor:.3f} or less "
+                    f"(the left side is proportional to them), or raise torque limit {i + 1} above "
+                    f"{T[i] + B_J[i] * lhs - per_joint[i] * B_J[i]:.4g} N m" if factor > 0
+                    else f"lower the gravity bounds: (T_{i + 1} - B_g{i + 1}) is not positive")))
     u_M = float(per_joint.min())
     report.checks.append(Check("Eq. (39) u_M from the limits vs Table 1's u_M", p.u_M <= u_M + 1e-3,
-                               p.u_M, u_M, "(Table 1's u_M is the joint-2 value only)"))
+                               p.u_M, u_M, "(Table 1's u_M is the joint-2 value only)",
+                               advice=f"set gsf.u_M to at most {u_M:.4g} (the smallest joint's bound)"))
 
     # Eqs. (23)-(24), (28)-(29), with ours and with the paper's constants.
     for label, c in (("ours", constants), ("paper's constants", PAPER_CONSTANTS)):
         eps1, eps2 = epsilon_bounds(p, plane, c)
         report.checks.append(Check(f"Eq. (29) epsilon < min(eps1, eps2) [{label}]",
                                    p.epsilon < min(eps1, eps2), p.epsilon, min(eps1, eps2),
-                                   f"(eps1 = {eps1:.4g} (24), eps2 = {eps2:.4g} (28))"))
+                                   f"(eps1 = {eps1:.4g} (24), eps2 = {eps2:.4g} (28))",
+                                   advice=f"lower gsf.epsilon below {min(eps1, eps2):.4g} "
+                                          f"(e.g. {0.5 * min(eps1, eps2):.3g})"))
     return report
 
 
