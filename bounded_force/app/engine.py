@@ -1,7 +1,7 @@
 """The distributed engine of sweeps and `reproduce`: Dask distributed.
 
 By default an embedded LocalCluster on loopback: one single-threaded worker process per
-core (at most one per task), no dashboard, workers that die with this process
+core (at most one per task), HTTP endpoints on free loopback ports, workers that die with this process
 (bounded_force.app.dask_preload). With a scheduler address, an existing Dask cluster.
 """
 
@@ -64,7 +64,7 @@ def open_client(*, workers: int | None = None, tasks: int = 1, scheduler: str | 
     quiet = "ignore:resource_tracker:UserWarning"
     os.environ["PYTHONWARNINGS"] = ",".join(filter(None, [os.environ.get("PYTHONWARNINGS"), quiet]))
     with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address=None, worker_dashboard_address=None,
+                      dashboard_address="127.0.0.1:0", worker_dashboard_address="127.0.0.1:0",
                       preload=["bounded_force.app.dask_preload"], silence_logs=logging.CRITICAL) as cluster:
         with Client(cluster) as local:
             yield local

@@ -1,4 +1,4 @@
-"""The paper's Figures 2-9 from run logs (matplotlib, PNG)."""
+"""The paper's Figures 2-9 and a contact-force figure (10) from run logs (matplotlib, PNG)."""
 
 from __future__ import annotations
 
@@ -12,35 +12,67 @@ import numpy as np  # noqa: E402
 
 from bounded_force.systems.gsf_controller import true_parameters  # noqa: E402
 
-STYLES = {"": dict(color="tab:blue", lw=1.4, label="noise-free"),
-          "_noise": dict(color="tab:orange", lw=0.9, alpha=0.85, label="white noise")}
+# The noise-free curve is drawn over the noisy one (zorder), so that it stays visible.
+STYLES = {"": dict(color="tab:blue", lw=1.4, label="noise-free", zorder=3),
+          "_noise": dict(color="tab:orange", lw=0.9, alpha=0.8, label="white noise", zorder=2)}
 
 
-def _panel_figure(title, rows, ylabel_fmt, runs, signal, *, extra=None, overlay=None):
-    """overlay: (label, signal) drawn dashed over each run's curve (e.g. applied torque)."""
-    fig, axes = plt.subplots(rows, 1, figsize=(7.5, 2.1 * rows + 0.6), sharex=True)
+def _panel_figure(title, rows, ylabel_fmt, runs, signal, *, extra=None, overlay=None, inset=None,
+                  note=None):
+    """overlay: (label, signal) drawn dashed over each run's curve (e.g. applied torque);
+    inset: (t0, t1) zoomed in each panel; note(i, data) -> text for a panel, or None. One
+    legend for the whole figure, so that every entry (the limits too) is listed once."""
+    fig, axes = plt.subplots(rows, 1, figsize=(7.5, 2.1 * rows + 0.9), sharex=True)
     axes = np.atleast_1d(axes)
+    insets = [ax.inset_axes([0.55, 0.45, 0.42, 0.5]) for ax in axes] if inset else []
+    curves = {}
     for suffix, run in runs.items():
-        data = signal(run)
+        data = curves[suffix] = signal(run)
         for i, ax in enumerate(axes):
-            ax.plot(run["t"], data[:, i], **STYLES[suffix])
+            for target in [ax] + ([insets[i]] if insets else []):
+                target.plot(run["t"], data[:, i], **STYLES[suffix])
         if overlay:
             label, overlay_signal = overlay
             style = {**STYLES[suffix], "color": "k" if suffix == "" else "tab:red", "lw": 0.9,
-                     "ls": "--", "label": f"{label}, {STYLES[suffix]['label']}"}
+                     "ls": "--", "label": f"{label}, {STYLES[suffix]['label']}", "zorder": 4}
             data = overlay_signal(run)
             for i, ax in enumerate(axes):
-                ax.plot(run["t"], data[:, i], **style)
+                for target in [ax] + ([insets[i]] if insets else []):
+                    target.plot(run["t"], data[:, i], **style)
     for i, ax in enumerate(axes):
         ax.set_ylabel(ylabel_fmt(i))
         ax.grid(alpha=0.3)
         if extra:
             extra(ax, i)
-    axes[0].legend(loc="best", fontsize=8)
+        if insets:
+            extra and extra(insets[i], i)
+            insets[i].set_xlim(*inset)
+            insets[i].tick_params(labelsize=6)
+            insets[i].set_title(f"t in [{inset[0]}, {inset[1]}] s", fontsize=6)
+            insets[i].grid(alpha=0.3)
+        if note:
+            text = note(i, [c[:, i] for c in curves.values()])
+            if text:
+                ax.text(0.5, 0.5, text, transform=ax.transAxes, ha="center", va="center", fontsize=8,
+                        bbox=dict(facecolor="white", alpha=0.8, edgecolor="0.7"))
+    handles, labels = {}, []
+    for ax in axes:
+        for handle, label in zip(*ax.get_legend_handles_labels()):
+            if label not in handles:
+                handles[label] = handle
+                labels.append(label)
+    fig.suptitle(title, x=0.02, y=0.995, ha="left", fontsize=10)
+    fig.legend([handles[k] for k in labels], labels, loc="upper center", bbox_to_anchor=(0.5, 0.965),
+               fontsize=7, ncol=min(5, len(labels)), frameon=False)
     axes[-1].set_xlabel("time t (s)")
-    fig.suptitle(title)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, 1 - 0.55 / fig.get_figheight()))
     return fig
+
+
+def _zero_note(i, columns):
+    if all(np.all(c == 0) for c in columns):
+        return "identically 0: the plane's normal has no x component,\nso f_e1 = f_d1 = 0 (SPEC.md 2)"
+    return None
 
 
 def write_figures(runs: dict, out: Path, *, x_d, f_d, torque_limits, plane) -> list[Path]:
@@ -67,15 +99,16 @@ def write_figures(runs: dict, out: Path, *, x_d, f_d, torque_limits, plane) -> l
                            lambda i: f"x̄{i + 1} = {axis[i]} - {axis[i]}_d (m)", pair,
                            lambda r: r["x"] - x_d), f"fig{figs[0]}_position_error_{controller}.png")
         save(_panel_figure(f"Fig. {figs[1]}: force errors, {name}", 3,
-                           lambda i: f"f̄{i + 1} (N)", pair, lambda r: r["f_e"] - f_d),
+                           lambda i: f"f̄{i + 1} (N)", pair, lambda r: r["f_e"] - f_d, note=_zero_note),
              f"fig{figs[1]}_force_error_{controller}.png")
 
         def limits(ax, i):
-            ax.axhline(T[i], color="k", ls="--", lw=1)
-            ax.axhline(-T[i], color="k", ls="--", lw=1, label=f"limit ±T{i + 1}")
+            ax.axhline(T[i], color="0.3", ls=":", lw=1.2, label="limits ±T_i")
+            ax.axhline(-T[i], color="0.3", ls=":", lw=1.2)
         save(_panel_figure(f"Fig. {figs[2]}: commanded u (solid) and applied τ (dashed) torques, {name}", 3,
                            lambda i: f"u{i + 1}, τ{i + 1} (N m)", pair, lambda r: r["u"], extra=limits,
-                           overlay=("applied τ", lambda r: r["tau"])),
+                           overlay=("applied τ", lambda r: r["tau"]),
+                           inset=(0.0, 0.3) if controller == "ref17" else None),
              f"fig{figs[2]}_torque_{controller}.png")
 
     gsf = {s: runs["gsf" + s] for s in ("", "_noise") if "gsf" + s in runs}
@@ -85,13 +118,45 @@ def write_figures(runs: dict, out: Path, *, x_d, f_d, torque_limits, plane) -> l
                 ax.axhline(theta[indices[i]], color="k", ls=":", lw=1.2, label="true value")
             return draw
         grav = [0, 1, 2, 3]
-        save(_panel_figure("Fig. 4: gravity parameter estimates", 4,
+        save(_panel_figure("Fig. 4: gravity parameter estimates (θ̂5 ≡ 0, the F_e11 = 0 component of Eq. 49, is not shown)", 4,
                            lambda i: f"θ̂{grav[i] + 1} (N m)", gsf,
                            lambda r: r["theta_hat"][:, grav], extra=truth(grav)),
              "fig4_gravity_estimates.png")
         stiff = [5, 6]
-        save(_panel_figure("Fig. 5: stiffness estimates", 2,
+        save(_panel_figure("Fig. 5: stiffness estimates (θ̂5 ≡ 0 is not shown)", 2,
                            lambda i: f"θ̂{stiff[i] + 1} (N/m)", gsf,
                            lambda r: r["theta_hat"][:, stiff], extra=truth(stiff)),
              "fig5_stiffness_estimates.png")
+    contact = {k: runs[k] for k in ("gsf", "ref17", "gsf_noise", "ref17_noise") if k in runs}
+    if contact:
+        save(_contact_figure(contact, f_d, np.asarray(plane.normal)), "fig10_contact_force.png")
     return written
+
+
+CONTACT_STYLES = {"gsf": dict(color="tab:blue", lw=1.4, zorder=3, label="GSF adaptive"),
+                  "ref17": dict(color="tab:green", lw=1.4, zorder=3, label="Ref. [17]"),
+                  "gsf_noise": dict(color="tab:blue", lw=0.6, alpha=0.45, label="GSF adaptive (WN)"),
+                  "ref17_noise": dict(color="tab:green", lw=0.6, alpha=0.45, label="Ref. [17] (WN)")}
+
+
+def _contact_figure(runs, f_d, n):
+    """Fig. 10: the contact force's normal and tangential parts against f_d."""
+    fig, axes = plt.subplots(2, 1, figsize=(7.5, 5.2), sharex=True)
+    for key, run in runs.items():
+        f_n = run["f_e"] @ -n
+        tangential = np.linalg.norm(run["f_e"] - np.outer(run["f_e"] @ n, n), axis=1)
+        axes[0].plot(run["t"], f_n, **CONTACT_STYLES[key])
+        axes[1].plot(run["t"], tangential, **CONTACT_STYLES[key])
+    axes[0].axhline(float(np.asarray(f_d) @ -n), color="k", ls="--", lw=1, label="f_d (normal)")
+    axes[1].axhline(float(np.linalg.norm(np.asarray(f_d) - (np.asarray(f_d) @ n) * n)), color="k", ls="--",
+                    lw=1, label="f_d (tangential)")
+    axes[0].set_ylabel("normal f_e . (-n) (N)")
+    axes[1].set_ylabel("tangential |f_e| (N)")
+    axes[1].set_xlabel("time t (s)")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="best")
+    fig.suptitle("Fig. 10: the force of the robot on the surface, normal and tangential, against f_d",
+                 x=0.02, ha="left", fontsize=10)
+    fig.tight_layout()
+    return fig
