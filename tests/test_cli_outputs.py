@@ -61,5 +61,5 @@ def test_plot_folder_and_quiet_meshcat(tmp_path):
     assert out.returncode == 0, out.stderr
     assert sorted(p.name for p in (tmp_path / "figs").glob("*.png")) == [
         "fig2_position_error_gsf.png", "fig3_force_error_gsf.png", "fig4_gravity_estimates.png",
-        "fig5_stiffness_estimates.png", "fig6_torque_gsf.png"]
+        "fig10_contact_force.png", "fig5_stiffness_estimates.png", "fig6_torque_gsf.png"]
     assert "Meshcat listening" not in out.stderr + out.stdout
