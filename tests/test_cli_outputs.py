@@ -59,7 +59,7 @@ def test_timeseries_in_each_format_is_replaced_only_when_ours(tmp_path, name):
 def test_plot_folder_and_quiet_meshcat(tmp_path):
     out = _cli("run", "--t-final", "1.2", "--quiet", "--plot", "figs", "--html", "r.html", cwd=tmp_path)
     assert out.returncode == 0, out.stderr
-    assert sorted(p.name for p in (tmp_path / "figs").glob("*.png")) == [
+    assert sorted(p.name for p in (tmp_path / "figs").glob("*.png")) == sorted([
         "fig2_position_error_gsf.png", "fig3_force_error_gsf.png", "fig4_gravity_estimates.png",
-        "fig10_contact_force.png", "fig5_stiffness_estimates.png", "fig6_torque_gsf.png"]
+        "fig5_stiffness_estimates.png", "fig6_torque_gsf.png", "fig10_contact_force.png"])
     assert "Meshcat listening" not in out.stderr + out.stdout
