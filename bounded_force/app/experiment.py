@@ -33,7 +33,8 @@ def run(*, scenario: Scenario, meshcat=None, html: str | Path | None = None, pro
     indices = run_indices(logs, x_d=scenario.x_d, f_d=scenario.f_d, normal=plane.normal,
                           t_final=scenario.t_final)
     if meshcat is not None:
-        page = replay(meshcat, logs.t, logs.q, logs.qdot, urdf_path=scenario.urdf_path, plane=plane)
+        page = replay(meshcat, logs.t, logs.q, logs.qdot, urdf_path=scenario.urdf_path, plane=plane,
+                      x=logs.x, f_e=logs.f_e, x_d=scenario.x_d, f_d=scenario.f_d)
         if html is not None:
             write_file_atomic(html, marked_html(page), field="--html")
     return Result(**{f.name: getattr(logs, f.name) for f in dataclasses.fields(RunLogs)}, indices=indices)
