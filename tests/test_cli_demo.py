@@ -1,14 +1,26 @@
 import subprocess
 import sys
 
+import pytest
 
-def test_demo_writes_a_meshcat_recording(tmp_path):
-    html = tmp_path / "free_fall.html"
-    out = subprocess.run([sys.executable, "-m", "bounded_force.app.cli", "demo", "--duration", "0.3",
-                          "--html", str(html)], capture_output=True, text=True, check=True)
+
+@pytest.mark.parametrize("extra", [[], ["--free-fall"]])
+def test_demo_writes_a_meshcat_recording(tmp_path, extra):
+    html = tmp_path / "demo.html"
+    out = subprocess.run([sys.executable, "-m", "bounded_force.app.cli", "demo", "--duration", "1.5",
+                          "--html", str(html), *extra], capture_output=True, text=True, check=True)
     assert "wrote" in out.stdout
+    if not extra:
+        assert "the GSF controller pressed" in out.stdout
     text = html.read_text()
     assert "<html" in text.lower() and "animation" in text and len(text) > 100_000
+
+
+def test_demo_default_output_is_its_own_file(tmp_path):
+    out = subprocess.run([sys.executable, "-m", "bounded_force.app.cli", "demo", "--duration", "0.2"],
+                         capture_output=True, text=True, cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["demo.html"]
 
 
 def test_demo_rejects_nonpositive_duration(tmp_path):

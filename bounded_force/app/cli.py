@@ -49,7 +49,14 @@ def _raise_interrupted(signum, frame):
 
 def _demo(args) -> int:
     html = check_output_file(args.html, field="--html")
-    write_file_atomic(html, marked_html(run_free_fall(duration=args.duration)), field="--html")
+    if args.free_fall:
+        write_file_atomic(html, marked_html(run_free_fall(duration=args.duration)), field="--html")
+    else:
+        scenario = with_overrides(load_scenario(), t_final=args.duration)
+        result = run(scenario=scenario, meshcat=Meshcat(), html=html)
+        print(f"the GSF controller pressed {result.indices['final_normal_force']:.2f} N into the plane "
+              f"(f_d = 10 N) with max |u| = {[round(v, 1) for v in result.indices['commanded_torque_linf']]} "
+              f"N m inside T = {scenario.T.tolist()}")
     print(f"wrote {args.html}")
     return 0
 
@@ -243,11 +250,15 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"bounded-force {tool_version()}")
     sub = parser.add_subparsers(dest="command", required=True)
 
-    demo = sub.add_parser("demo", description="The arm starts at the paper's q(0) with zero torque, falls under gravity onto the compliant inclined plane and bounces (the contact has no damping). Writes a self-contained Meshcat recording.", help="the arm falls with zero torque onto the plane; "
-                                       "writes a Meshcat HTML recording")
-    demo.add_argument("--duration", type=_number(0, MAX_DEMO_S, open_low=True), default=2.0,
-                      help=f"simulated seconds, in (0, {MAX_DEMO_S:g}] (2)")
-    demo.add_argument("--html", default="free_fall.html", help="output HTML file (free_fall.html)")
+    demo = sub.add_parser("demo", description="The paper's GSF controller brings the arm from q(0) onto the "
+                          "inclined plane and presses 10 N into it; the recording shows the force of the robot on "
+                          "the surface (magenta) beside the desired force (amber). --free-fall shows instead the arm "
+                          "falling with zero torque and bouncing on the undamped contact.",
+                          help="the GSF controller pressing 10 N into the plane, as a Meshcat recording")
+    demo.add_argument("--duration", type=_number(0, MAX_DEMO_S, open_low=True), default=3.0,
+                      help=f"simulated seconds, in (0, {MAX_DEMO_S:g}] (3)")
+    demo.add_argument("--html", default="demo.html", help="output HTML file (demo.html)")
+    demo.add_argument("--free-fall", action="store_true", help="the arm falling with zero torque instead")
     demo.add_argument("--quiet", action="store_true", help="no progress output")
     demo.set_defaults(func=_demo)
 
