@@ -179,18 +179,22 @@ CHUNK_S = 0.1
 
 
 def run(*, scenario: Scenario, progress=None, keep_step_logs: bool = False,
-        state_only_logging: bool | None = None) -> RunLogs:
+        state_only_logging: bool | None = None, live_meshcat=None, realtime_rate: float = 0.0) -> RunLogs:
     """Simulates `scenario` over [0, t_final] and returns its logs (one job: indices are
     bounded_force.metrics', replays diagrams.visualization's).
 
     `progress(t, t_final)` is called after every chunk of CHUNK_S simulated seconds.
     keep_step_logs keeps every integrator step's samples in RunLogs.raw (memory grows
     with the steps). Raises SimulationStopped on the project's own stop conditions,
-    naming the time.
+    naming the time. live_meshcat: visualize while simulating (its publish events cut the
+    integrator's steps, so the numbers differ slightly from a run without it), at
+    realtime_rate (0: as fast as possible).
     """
-    loop = build_closed_loop(scenario, state_only_logging=state_only_logging)
+    loop = build_closed_loop(scenario, state_only_logging=state_only_logging, meshcat=live_meshcat)
     simulator = Simulator(loop.diagram)
     ApplySimulatorConfig(scenario.simulator, simulator)
+    if realtime_rate:
+        simulator.set_target_realtime_rate(realtime_rate)
     context = simulator.get_mutable_context()
     plant = loop.handles.plant
     plant_context = plant.GetMyMutableContextFromRoot(context)

@@ -63,3 +63,11 @@ def test_plot_folder_and_quiet_meshcat(tmp_path):
         "fig2_position_error_gsf.png", "fig3_force_error_gsf.png", "fig4_gravity_estimates.png",
         "fig5_stiffness_estimates.png", "fig6_torque_gsf.png", "fig10_contact_force.png"])
     assert "Meshcat listening" not in out.stderr + out.stdout
+
+
+def test_live_meshcat_prints_its_url_once_and_keeps_the_realtime_rate():
+    out = _cli("run", "--t-final", "0.4", "--quiet", "--meshcat", "--realtime-rate", "2")
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.count("Meshcat: http://localhost:") == 1
+    rtf = float(out.stdout.split("real-time factor ")[1].split(")")[0])
+    assert 1.5 < rtf < 2.2, rtf  # the target rate holds (the loop alone runs ~10x)

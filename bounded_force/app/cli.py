@@ -91,10 +91,15 @@ def _run(args) -> int:
         series_path = check_output_file(args.timeseries, field="--timeseries")
     plot_folder = OutputFolder(args.plot, command="run --plot", field="--plot") if args.plot is not None else None
     meshcat = Meshcat() if html_path else None
+    live = None
+    if args.meshcat:
+        live = Meshcat()
+        print(f"Meshcat: {live.web_url()} (open it to watch the run)", flush=True)
     with _progress_bar(args, scenario.t_final, "s simulated") as bar:
         def progress(t, t_final):
             bar.update(t - bar.n)
-        result = run(scenario=scenario, meshcat=meshcat, html=html_path, progress=progress)
+        result = run(scenario=scenario, meshcat=meshcat, html=html_path, progress=progress,
+                     live_meshcat=live, realtime_rate=args.realtime_rate)
     key = scenario.run_key
     print(f"run {key}: {result.sim_s:.2f} s simulated in {result.wall_s:.2f} s wall "
           f"(real-time factor {result.sim_s / result.wall_s:.2f})")
@@ -272,6 +277,11 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--t-final", type=float, help="horizon in s (overrides the scenario's)")
     run.add_argument("--json", help="write the indices to this JSON file")
     run.add_argument("--html", help="write a Meshcat recording of the run to this HTML file")
+    run.add_argument("--meshcat", action="store_true",
+                     help="serve Meshcat and draw the run while it simulates (prints the URL); its publish "
+                          "events change the integrator's steps slightly")
+    run.add_argument("--realtime-rate", type=_number(0, 100), default=0.0,
+                     help="with --meshcat: simulate at this multiple of real time, in [0, 100] (0: as fast as possible)")
     run.add_argument("--timeseries", help="write t, q, qdot, x, f_e, f_measured, u, tau, theta_hat to this "
                                           ".csv, .parquet or .npz file (one column per component)")
     run.add_argument("--plot", help="write the run's figures into this folder (new, or one it wrote)")
