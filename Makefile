@@ -6,7 +6,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 OUT ?= results
 
-.PHONY: test reproduce studies bench install clean chromium
+.PHONY: test reproduce studies bench install clean chromium notebook
 
 install: $(STAMP)
 
@@ -18,15 +18,21 @@ $(STAMP): pyproject.toml
 test: $(STAMP) chromium
 	$(PY) -m pytest -q
 
-# Debian's chromium for the headless-browser check of the Meshcat HTML; the check is
-# skipped (with a message) where it cannot be installed.
+# Debian's chromium for the headless-browser check of the Meshcat HTML, and graphviz for
+# the notebook's diagram drawing; each check is skipped (with a message) where it cannot
+# be installed.
 chromium:
-	@command -v chromium >/dev/null 2>&1 || { \
+	@{ command -v chromium >/dev/null 2>&1 && command -v dot >/dev/null 2>&1; } || { \
 	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
-	    echo "installing Debian's chromium for the browser check"; \
-	    (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium) >/dev/null 2>&1 \
-	      || echo "note: could not install chromium; the browser check will be skipped"; \
-	  else echo "note: chromium missing and not root; the browser check will be skipped"; fi; }
+	    echo "installing Debian's chromium and graphviz for the browser and drawing checks"; \
+	    (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium graphviz) >/dev/null 2>&1 \
+	      || echo "note: could not install chromium / graphviz; those checks will be skipped"; \
+	  else echo "note: chromium or graphviz missing and not root; those checks will be skipped"; fi; }
+
+# JupyterLab into .venv, then the notebook.
+notebook: $(STAMP)
+	$(PY) -m pip install --quiet --disable-pip-version-check jupyterlab
+	$(VENV)/bin/jupyter lab notebooks/paper_experiment.ipynb
 
 reproduce: $(STAMP)
 	$(VENV)/bin/bounded-force reproduce --out $(OUT)

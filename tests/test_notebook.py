@@ -21,7 +21,14 @@ def test_notebook_executes(monkeypatch):
     nb = nbformat.read(NOTEBOOK, as_version=4)
     NotebookClient(nb, timeout=300, kernel_name="python3",
                    resources={"metadata": {"path": str(NOTEBOOK.parent)}}).execute()
-    text = "\n".join(o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.outputs)
+    outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs]
+    text = "\n".join(o.get("text", "") for o in outputs)
     assert "position error L2, TS (m)" in text
+    # the lesson's parts: the law by hand equals the system, the sweep, the tuning report
+    assert "u by the system" in text and "seeds over T3" in text and "Eq. (38) at joint 2" in text
+    # outputs carry no warnings
+    assert not [o for o in outputs if o.get("name") == "stderr"], [o.get("text") for o in outputs
+                                                                    if o.get("name") == "stderr"]
+    assert all("Warning" not in o.get("text", "") for o in outputs)
     html = [o for c in nb.cells for o in c.get("outputs", []) if "text/html" in o.get("data", {})]
     assert html and "iframe" in html[-1]["data"]["text/html"]
