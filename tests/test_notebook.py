@@ -26,6 +26,7 @@ def test_notebook_executes(monkeypatch):
     assert "position error L2, TS (m)" in text
     # the lesson's parts: the law by hand equals the system, the sweep, the tuning report
     assert "u by the system" in text and "seeds over T3" in text and "Eq. (38) at joint 2" in text
+    assert "x_d shifted +0.000 m -> final normal force" in text  # the sliders' live re-run
     # outputs carry no warnings
     assert not [o for o in outputs if o.get("name") == "stderr"], [o.get("text") for o in outputs
                                                                     if o.get("name") == "stderr"]
