@@ -9,7 +9,7 @@ from __future__ import annotations
 
 
 import numpy as np
-from pydrake.geometry import (Cylinder, Meshcat, MeshcatCone, MeshcatVisualizer, MeshcatVisualizerParams, Rgba,
+from pydrake.geometry import (Box, Cylinder, Meshcat, MeshcatCone, MeshcatVisualizer, MeshcatVisualizerParams, Rgba,
                               Role, Sphere)
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.meshcat import ContactVisualizer, ContactVisualizerParams
@@ -75,7 +75,8 @@ def _arrow_poses(tip, vector):
 def replay(meshcat: Meshcat, t, q, qdot, *, urdf_path=None, plane=None, fps: float = FPS,
            x=None, f_e=None, x_d=None, f_d=None) -> str:
     """Plays logged states (rows of q, qdot at times t) into `meshcat` as an animation and
-    returns it as a self-contained page that opens at t = 0. With x and f_e (the tool point
+    returns it as a self-contained page that opens at t = 0. The simulated time is a bar
+    along the plane's far edge, with a tick at every second. With x and f_e (the tool point
     and the force of the robot on the surface, rows like q) the force is one magenta arrow
     ending at the tool point; with f_d, the desired force is an amber arrow beside it, and
     x_d an amber marker."""
@@ -104,9 +105,10 @@ def replay(meshcat: Meshcat, t, q, qdot, *, urdf_path=None, plane=None, fps: flo
     if x_d is not None:
         meshcat.SetObject("/forces/x_d", Sphere(0.012), DESIRED_RGBA)
         meshcat.SetTransform("/forces/x_d", RigidTransform(np.asarray(x_d, float)))
+    t = np.asarray(t)
+    clock = _add_clock(meshcat, handles.plane, float(t[0]), float(t[-1]))
     meshcat.StartRecording(frames_per_second=fps, set_visualizations_while_recording=False)
     animation = meshcat.get_mutable_recording()
-    t = np.asarray(t)
     frame_times = np.arange(t[0], t[-1] + 0.5 / fps, 1.0 / fps)
     for frame, frame_time in enumerate(frame_times):
         i = min(int(np.searchsorted(t, frame_time)), len(t) - 1)
@@ -116,6 +118,7 @@ def replay(meshcat: Meshcat, t, q, qdot, *, urdf_path=None, plane=None, fps: flo
         visualizer.ForcedPublish(viz_context)
         if draw_force:
             _set_arrows(animation, frame, x[i], f_e[i], f_d, offset=offset)
+        clock(animation, frame, frame_time)
     animation.set_autoplay(False)
     meshcat.StopRecording()
     meshcat.PublishRecording()
@@ -125,7 +128,33 @@ def replay(meshcat: Meshcat, t, q, qdot, *, urdf_path=None, plane=None, fps: flo
     visualizer.ForcedPublish(viz_context)
     if draw_force:
         _set_arrows(None, None, x[0], f_e[0], f_d, offset=offset, meshcat=meshcat)
+    clock(meshcat, None, float(t[0]))
     return meshcat.StaticHtml()
+
+
+CLOCK_LENGTH = 0.5  # m: the simulated time as a bar along the plane's far edge
+CLOCK_RGBA = Rgba(0.15, 0.15, 0.2, 1.0)
+
+
+def _add_clock(meshcat: Meshcat, plane, t0: float, t1: float):
+    """The simulated time, visible in the scene: a bar along the plane's edge that grows
+    from t0 to t1, with a tick at every whole second. Returns set(target, frame, t)."""
+    R = RotationMatrix(plane.rotation)
+    along, across, up = plane.rotation[:, 0], plane.rotation[:, 1], plane.normal
+    start = plane.origin - 0.25 * along + 0.38 * across + 0.01 * up
+    duration = max(t1 - t0, 1e-9)
+    meshcat.SetObject("/clock/bar", Box(1.0, 0.012, 0.012), CLOCK_RGBA)
+    for k in range(int(np.floor(t0)), int(np.floor(t1)) + 1):
+        if t0 <= k <= t1:
+            meshcat.SetObject(f"/clock/tick_{k}", Box(0.004, 0.03, 0.03), CLOCK_RGBA)
+            meshcat.SetTransform(f"/clock/tick_{k}", RigidTransform(R, start + CLOCK_LENGTH * (k - t0) / duration * along))
+
+    def set_time(target, frame, time):
+        length = max(CLOCK_LENGTH * (time - t0) / duration, 1e-4)
+        args = () if frame is None else (frame,)
+        target.SetTransform(*args, "/clock/bar", RigidTransform(R, start + 0.5 * length * along))
+        target.SetProperty(*args, "/clock/bar", "scale", [length, 1.0, 1.0])
+    return set_time
 
 
 def _set_arrows(animation, frame, tip, f_e, f_d, *, offset, meshcat=None):
