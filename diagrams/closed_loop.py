@@ -96,7 +96,9 @@ def build_closed_loop(scenario: Scenario, *, meshcat=None, contact: str = "plant
     # 1 ms events would cut the integrator's steps and cost ~40 % more evaluations.
     # run() resamples the logs onto the log_period grid.
     def log(port):
-        return LogVectorOutput(port, builder, publish_triggers={TriggerType.kPerStep})
+        logger = LogVectorOutput(port, builder, publish_triggers={TriggerType.kPerStep})
+        logger.set_name(f"log_{port.get_system().get_name()}_{port.get_name()}")
+        return logger
 
     can_recompute = (scenario.noise.kind == "none" and scenario.controller == "gsf"
                      and controller.fast_path and scenario.gsf.sample_period == 0 and contact == "plant"
