@@ -95,9 +95,9 @@ def build_closed_loop(scenario: Scenario, *, meshcat=None, contact: str = "plant
     # Loggers record at every integrator step (per-step publish), not on a periodic event:
     # 1 ms events would cut the integrator's steps and cost ~40 % more evaluations.
     # run() resamples the logs onto the log_period grid.
-    def log(port):
+    def log(port, name):
         logger = LogVectorOutput(port, builder, publish_triggers={TriggerType.kPerStep})
-        logger.set_name(f"log_{port.get_system().get_name()}_{port.get_name()}")
+        logger.set_name(f"log_{name}")
         return logger
 
     can_recompute = (scenario.noise.kind == "none" and scenario.controller == "gsf"
@@ -108,7 +108,8 @@ def build_closed_loop(scenario: Scenario, *, meshcat=None, contact: str = "plant
     if state_only_logging is None:
         state_only_logging = can_recompute
     if state_only_logging:
-        loggers = {"state": log(plant.get_state_output_port()), "phi": log(controller.GetOutputPort("phi"))}
+        loggers = {"state": log(plant.get_state_output_port(), "state"),
+                   "phi": log(controller.GetOutputPort("phi"), "phi")}
         derive = _recompute_outputs(controller, plane, handles.contact_stiffness,
                                     scenario.T if scenario.actuator_mode == "clipped" else None)
         visualizer = add_meshcat(builder, handles, meshcat)[0] if meshcat is not None else None
@@ -116,15 +117,15 @@ def build_closed_loop(scenario: Scenario, *, meshcat=None, contact: str = "plant
         diagram.set_name(f"closed_loop_{scenario.controller}")
         return ClosedLoop(diagram, handles, controller, loggers, visualizer, robot, derive)
     loggers = {
-        "state": log(plant.get_state_output_port()),
-        "contact_force": log(sensor.get_output_port()),
-        "torque_commanded": log(controller.GetOutputPort("torque_commanded")),
+        "state": log(plant.get_state_output_port(), "state"),
+        "contact_force": log(sensor.get_output_port(), "contact_force"),
+        "torque_commanded": log(controller.GetOutputPort("torque_commanded"), "torque_commanded"),
         # What the plant applied, in its own account (after any clamping of its own).
-        "torque_applied": log(plant.get_net_actuation_output_port()),
-        "force_measured": log(force_measured),
+        "torque_applied": log(plant.get_net_actuation_output_port(), "torque_applied"),
+        "force_measured": log(force_measured, "force_measured"),
     }
     if scenario.controller == "gsf":
-        loggers["theta_hat"] = log(controller.GetOutputPort("theta_hat"))
+        loggers["theta_hat"] = log(controller.GetOutputPort("theta_hat"), "theta_hat")
     visualizer = None
     if meshcat is not None:
         visualizer, _ = add_meshcat(builder, handles, meshcat)

@@ -31,6 +31,6 @@ def test_notebook_executes(monkeypatch):
     assert not [o for o in outputs if o.get("name") == "stderr"], [o.get("text") for o in outputs
                                                                     if o.get("name") == "stderr"]
     assert all("Warning" not in o.get("text", "") for o in outputs)
-    assert "VectorLogSink@" not in text and "log_plant_state" in text  # systems print by their names
+    assert "VectorLogSink@" not in text and "log_state" in text  # systems print by their names
     html = [o for c in nb.cells for o in c.get("outputs", []) if "text/html" in o.get("data", {})]
     assert html and "iframe" in html[-1]["data"]["text/html"]
