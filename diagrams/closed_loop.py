@@ -65,8 +65,13 @@ def build_closed_loop(scenario: Scenario, *, meshcat=None, contact: str = "plant
         add_contact_spring(builder, handles, sensor)
 
     if scenario.controller == "gsf":
+        # Noise-free on the paper's arm, the controller computes the ideal sensor's force
+        # itself (tested equal); the sensor stays in the diagram for the loggers.
+        fused = (scenario.noise.kind == "none" and contact == "plant" and robot.is_paper_arm
+                 and scenario.gsf.gravity_parameters in ("auto", "paper") and scenario.tool_frame == "tool")
         controller = GsfAdaptiveController(scenario.gsf, x_d=scenario.x_d, f_d=scenario.f_d, robot=robot,
-                                           plane=plane, max_joint_speed=scenario.max_joint_speed)
+                                           plane=plane, max_joint_speed=scenario.max_joint_speed,
+                                           ideal_force_stiffness=handles.contact_stiffness if fused else None)
     else:
         controller = make_ref17_controller(scenario.ref17, x_d=scenario.x_d, f_d=scenario.f_d, robot=robot,
                                            q_branch=scenario.q0, max_joint_speed=scenario.max_joint_speed)

@@ -229,10 +229,15 @@ class _GsfAdaptiveControllerBase:
     double (the fast path) and AutoDiffXd (for linearization: the paper's arm only)."""
 
     def _setup(self, T, params: GsfParams | None = None, *, x_d, f_d, robot: RobotModel | None = None,
-               plane: arm_model.Plane | None = None, max_joint_speed: float = float("inf")):
+               plane: arm_model.Plane | None = None, max_joint_speed: float = float("inf"),
+               ideal_force_stiffness: float | None = None):
         """robot: the arm (default: the paper's, from its URDF). max_joint_speed (rad/s): a
-        measured |qdot| above it stops the simulation with an error (a diverging run)."""
+        measured |qdot| above it stops the simulation with an error (a diverging run).
+        ideal_force_stiffness (N/m): on the fast path of a noise-free run, compute the ideal
+        sensor's f_e = k delta (-n) from the kernel's own x(q) instead of evaluating the
+        force input (it equals the sensor's output; one Python call fewer per evaluation)."""
         self._T = T
+        self._k_ideal = None if ideal_force_stiffness is None else float(ideal_force_stiffness)
         if T is float:
             self._sin, self._cos, self._sigma = sin, cos, _sigma_s
             self._values = tuple
@@ -251,6 +256,8 @@ class _GsfAdaptiveControllerBase:
         if T is not float and not self.fast_path:
             raise ValueError("the GSF controller supports AutoDiffXd on the paper's arm only (its closed-form "
                              "kernel); the generic path is double only")
+        if self._k_ideal is not None and not self.fast_path:
+            raise ValueError("ideal_force_stiffness needs the paper arm's fast path")
         n = self._n = ad.num_params
         self._K_P, self._K_F, self._K_D = (np.asarray(v, float) for v in (p.K_P, p.K_F, p.K_D))
         self._L_P, self._M_P = p.lin("P"), np.asarray(p.M_P, float)
@@ -356,8 +363,8 @@ class _GsfAdaptiveControllerBase:
             return self.compute_generic(np.asarray(q, float), np.asarray(qdot, float),
                                         np.asarray(f_e, float), np.asarray(phi, float), terms)
         terms = terms or _Terms(self._n)
-        terms.u, terms.phidot = self._kernel(
-            *map(float, q), *map(float, qdot), *map(float, f_e), [float(v) for v in phi])
+        f = (None, None, None) if f_e is None else tuple(map(float, f_e))
+        terms.u, terms.phidot = self._kernel(*map(float, q), *map(float, qdot), *f, [float(v) for v in phi])
         return terms
 
     def _kernel(self, q1, q2, q3, qd1, qd2, qd3, f1, f2, f3, phi):
@@ -399,6 +406,9 @@ class _GsfAdaptiveControllerBase:
             fe2, fe3 = -sig(x_pe3, *e2), sig(x_pe3, *e3)
         else:
             fe2 = fe3 = 0.0
+        if f1 is None:  # the ideal sensor, fused: f_e = k delta (-n), delta = -x_pe3 (SPEC.md 2)
+            k = self._k_ideal * min(x_pe3, 0.0)
+            f1, f2, f3 = k * n[0], k * n[1], k * n[2]
         g1 = a1 * (s2 * t1 + c2 * t2) + ab1 * (s23 * t3 + c23 * t4)  # G_x theta_hat_g
         g2 = a2 * (s2 * t1 + c2 * t2) + ab2 * (s23 * t3 + c23 * t4)
         g3 = a3 * (s2 * t1 + c2 * t2) + ab3 * (s23 * t3 + c23 * t4)
@@ -472,7 +482,10 @@ class _GsfAdaptiveControllerBase:
             self.compute_generic(state[:3], state[3:], self._force_in.Eval(context), self._phi(context), terms)
             return
         q1, q2, q3, qd1, qd2, qd3 = self._state_in.Eval(context).tolist()
-        f1, f2, f3 = self._force_in.Eval(context).tolist()
+        if self._k_ideal is None:
+            f1, f2, f3 = self._force_in.Eval(context).tolist()
+        else:  # noise-free: the ideal force from the same x(q), no sensor call
+            f1 = f2 = f3 = None
         terms.u, terms.phidot = self._kernel(
             q1, q2, q3, qd1, qd2, qd3, f1, f2, f3, self._phi(context).tolist())
 
@@ -508,13 +521,15 @@ def GsfAdaptiveController_(T):
     class Impl(_GsfAdaptiveControllerBase, LeafSystem_[T]):
         def _construct(self, params: GsfParams | None = None, *, x_d, f_d, robot: RobotModel | None = None,
                        plane: arm_model.Plane | None = None, max_joint_speed: float = float("inf"),
-                       converter=None):
+                       ideal_force_stiffness: float | None = None, converter=None):
             LeafSystem_[T].__init__(self, converter)
-            self._setup(T, params, x_d=x_d, f_d=f_d, robot=robot, plane=plane, max_joint_speed=max_joint_speed)
+            self._setup(T, params, x_d=x_d, f_d=f_d, robot=robot, plane=plane, max_joint_speed=max_joint_speed,
+                        ideal_force_stiffness=ideal_force_stiffness)
 
         def _construct_copy(self, other, converter=None):
             Impl._construct(self, other.params, x_d=other._x_d, f_d=other._f_d, robot=other.robot,
-                            plane=other._plane, max_joint_speed=other._v_max, converter=converter)
+                            plane=other._plane, max_joint_speed=other._v_max,
+                            ideal_force_stiffness=other._k_ideal, converter=converter)
     return Impl
 
 

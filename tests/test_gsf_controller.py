@@ -209,3 +209,28 @@ def test_gravity_parameter_modes_on_another_arm():
     with pytest.raises(ValueError, match="4 gravity parameters"):
         adaptation(GsfParams(gravity_parameters="given", M_a=[1.0, 1.0, 0.0, 1.0, 1.0], L_a=[],
                              Gamma=[1.0] * 5, theta_hat0=[0.0] * 5), robot, plane)
+
+
+def test_the_fused_ideal_sensor_equals_feeding_the_sensors_force():
+    """Noise-free, the controller computes f_e = k delta (-n) from its own x(q): the same
+    as the force-input path fed with the ideal sensor's formula (SPEC.md 2)."""
+    plane = am.Plane()
+    fused = GsfAdaptiveController(x_d=X_D, f_d=F_D, plane=plane, ideal_force_stiffness=2000.0)
+    fed = GsfAdaptiveController(x_d=X_D, f_d=F_D, plane=plane)
+    rng = np.random.default_rng(8)
+    inside = 0
+    for q in random_regular_configurations(100, seed=8):
+        x = am.forward_kinematics(q)
+        if rng.random() < 0.7:  # near the surface, inside or outside it
+            try:
+                q = am.inverse_kinematics(x - (plane.normal @ (x - plane.origin) + rng.uniform(-0.01, 0.01)) * plane.normal)
+            except ValueError:
+                pass
+        x = am.forward_kinematics(q)
+        f_e = plane.force_on_surface(x)  # 2000 N/m x penetration along -n
+        inside += np.linalg.norm(f_e) > 0
+        qdot, phi = rng.uniform(-2, 2, 3), fed.adaptation.phi0()
+        a, b = fused.compute(q, qdot, None, phi), fed.compute(q, qdot, f_e, phi)
+        np.testing.assert_allclose(a.u, b.u, rtol=1e-12, atol=1e-9)
+        np.testing.assert_allclose(a.phidot, b.phidot, rtol=1e-12, atol=1e-6)
+    assert inside > 20
