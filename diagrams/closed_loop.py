@@ -57,18 +57,17 @@ def build_closed_loop(scenario: Scenario, *, meshcat=None, contact: str = "plant
     plant = handles.plant
 
     robot = scenario.robot_model()
-    # On the paper's arm the sensor reads x(q) in closed form (no geometry query per call).
-    sensor = add_contact_force_sensor(builder, handles, from_pose=contact == "spring",
-                                      from_state=contact == "plant" and robot.is_paper_arm
-                                      and scenario.tool_frame == "tool")
+    # On the paper's arm (and the plant's own contact) x(q) has a closed form: the sensor
+    # reads it from the state (no geometry query per call).
+    closed_form = contact == "plant" and robot.is_paper_arm and scenario.tool_frame == "tool"
+    sensor = add_contact_force_sensor(builder, handles, from_pose=contact == "spring", from_state=closed_form)
     if contact == "spring":
         add_contact_spring(builder, handles, sensor)
 
     if scenario.controller == "gsf":
         # Noise-free on the paper's arm, the controller computes the ideal sensor's force
         # itself (tested equal); the sensor stays in the diagram for the loggers.
-        fused = (scenario.noise.kind == "none" and contact == "plant" and robot.is_paper_arm
-                 and scenario.gsf.gravity_parameters in ("auto", "paper") and scenario.tool_frame == "tool")
+        fused = closed_form and scenario.noise.kind == "none" and scenario.gsf.gravity_parameters in ("auto", "paper")
         controller = GsfAdaptiveController(scenario.gsf, x_d=scenario.x_d, f_d=scenario.f_d, robot=robot,
                                            plane=plane, max_joint_speed=scenario.max_joint_speed,
                                            ideal_force_stiffness=handles.contact_stiffness if fused else None)

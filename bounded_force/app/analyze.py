@@ -17,7 +17,6 @@ import dataclasses
 import numpy as np
 from pydrake.autodiffutils import ExtractGradient, InitializeAutoDiff
 from pydrake.systems.framework import DiagramBuilder
-from scipy.linalg import expm
 
 from bounded_force.diagrams import closed_loop
 from bounded_force.diagrams.arm_plant import add_arm_and_plane, add_contact_force_sensor, add_contact_spring
@@ -131,6 +130,8 @@ def plant_and_controller(scenario: Scenario, x0):
 
 def sampled_loop(parts, T: float) -> np.ndarray:
     """The sampled closed loop's matrix for period T: x_p held u, phi by forward Euler."""
+    from scipy.linalg import expm  # heavy (0.17 s): only when analyzing, not at every CLI start
+
     A_p, B_p, C_y, A_c, B_c, C_c, D_c = parts
     n, m = B_p.shape
     E = expm(np.block([[A_p, B_p], [np.zeros((m, n + m))]]) * T)

@@ -9,6 +9,7 @@ every run that finished (run_id: a hash of the run's full scenario).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import io
@@ -285,6 +286,8 @@ class Plan:
 
 def plan(study: Study) -> Plan:
     base_file = study.scenario or None
+    if base_file is not None:
+        read_scenario_text(base_file)  # the study's own file: one error for the study, not a row per point
     common = [_override(k, v) for k, v in study.set.items()]
     out = Plan([], [], [], [])
     for point in study.points():
@@ -292,12 +295,8 @@ def plan(study: Study) -> Plan:
         try:
             scenario = load_scenario(base_file, overrides=overrides)
             text, error = dump_scenario(scenario), ""
-        except FileNotFoundError:
-            raise
-        except ValueError as err:
+        except ValueError as err:  # this point is out of range: a failed row
             text, error = None, " ".join(str(err).split())
-        if text is None and base_file is not None and not Path(base_file).is_file():
-            raise ValueError(f"scenario: no such file: {base_file}")
         out.run_ids.append(_run_id(text if text is not None else "\n".join(overrides)))
         out.points.append(point)
         out.scenario_yaml.append(text)
@@ -331,7 +330,7 @@ def sweep(study: Study, *, client=None, out: str | Path | None = None, workers: 
             write_file_atomic(folder.path / "rows" / f"{p.run_ids[i]}.json",
                               json.dumps(full, default=_json_default) + "\n")
 
-    with (folder if folder is not None else _nothing()):
+    with (folder if folder is not None else contextlib.nullcontext()):
         todo = []
         for i, run_id in enumerate(p.run_ids):
             if run_id in rows:
@@ -371,14 +370,6 @@ def sweep(study: Study, *, client=None, out: str | Path | None = None, workers: 
         if folder is not None:
             write_outputs(frame, study, folder.path)
     return frame
-
-
-class _nothing:
-    def __enter__(self):
-        return None
-
-    def __exit__(self, *exc):
-        return False
 
 
 def _json_default(value):
