@@ -1,7 +1,7 @@
 """Analytic model of the paper's 3-DOF anthropomorphic arm and its inclined plane.
 
 Plain numpy, no Drake: this is what the controllers use, and what the tests hold
-the MultibodyPlant against. Numbers are SPEC.md sections 1-2.
+the MultibodyPlant against. Numbers are docs/model.md §1-§2.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ D = 0.25  # m, shoulder offset
 GRAVITY = 9.81  # m/s^2
 THETA_G = np.array([55.628, 0.273, 1.996, 0.696])  # N m, Property 3
 TORQUE_LIMITS = np.array([50.0, 150.0, 15.0])  # N m, T of Assumption 1
-FRICTION = np.array([1.5, 2.288, 0.175])  # N m s/rad, viscous (chosen, SPEC 1)
+FRICTION = np.array([1.5, 2.288, 0.175])  # N m s/rad, viscous (chosen, docs/model.md §1)
 Q0 = np.deg2rad([-10.0, 110.0, -75.0])
 
 # Below these the Jacobian is treated as singular (det J = -a^3 s sin q3).
@@ -45,7 +45,7 @@ def check_regular(q) -> None:
 
 
 def forward_kinematics(q) -> np.ndarray:
-    """Tool point x = K(q) in the world frame (SPEC 1; the paper's Eq. 49 model)."""
+    """Tool point x = K(q) in the world frame (docs/model.md §1; the paper's Eq. 49 model)."""
     s1, c1 = math.sin(q[0]), math.cos(q[0])
     s = math.sin(q[1]) + math.sin(q[1] + q[2])
     c = math.cos(q[1]) + math.cos(q[1] + q[2])
@@ -91,7 +91,7 @@ def gravity_torque(q, theta_g=THETA_G) -> np.ndarray:
 
 
 def task_gravity_regressor(q) -> np.ndarray:
-    """G_x = J^{-T}(q) G(q) (Eq. 33), computed directly (SPEC 3)."""
+    """G_x = J^{-T}(q) G(q) (Eq. 33), computed directly (docs/model.md §3)."""
     check_regular(q)
     return np.linalg.solve(jacobian(q).T, gravity_regressor(q))
 
@@ -184,7 +184,7 @@ def nearest_rotation(R, *, field_name: str = "rotation", tol: float = 1e-3) -> n
 
 @dataclass(frozen=True)
 class Plane:
-    """The compliant inclined plane of SPEC 2 (the paper's Eq. 41 user frame).
+    """The compliant inclined plane of docs/model.md §2 (the paper's Eq. 41 user frame).
 
     The plane is the user frame's x-y plane; its outward normal is R_e[:, 2]. The
     only contact force is `stiffness` times the penetration of the tool point along
@@ -212,6 +212,11 @@ class Plane:
     def normal(self) -> np.ndarray:
         return self.rotation[:, 2]
 
+    def surface_point(self, x) -> np.ndarray:
+        """The point of the surface nearest x (its projection along the normal)."""
+        x = np.asarray(x, dtype=float)
+        return x - float((x - self.origin) @ self.normal) * self.normal
+
     def x_pe(self, x) -> np.ndarray:
         """Tool point in the user frame, x_pe = R_e^T (x - o_e) (Eq. 40)."""
         return self.rotation.T @ (np.asarray(x) - self.origin)
@@ -221,7 +226,7 @@ class Plane:
         return -float(self.normal @ (np.asarray(x) - self.origin))
 
     def force_on_surface(self, x) -> np.ndarray:
-        """f_e of SPEC 2: the force of the robot on the surface (zero out of contact)."""
+        """f_e of docs/model.md §2: the force of the robot on the surface (zero out of contact)."""
         delta = self.penetration(x)
         return (self.stiffness * delta if delta > 0 else 0.0) * -self.normal
 

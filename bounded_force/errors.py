@@ -5,3 +5,8 @@ class SimulationStopped(RuntimeError):
     """A run stopped by a condition of this project: divergence (|qdot| too large), a
     singular configuration, a Ref. [17] target outside the workspace, or a step budget.
     Anything else raised while simulating is a bug and surfaces as itself."""
+
+
+class EngineError(RuntimeError):
+    """The Dask engine could not do the work: a cluster that did not start, a scheduler
+    that went away, a worker that died (one line naming the cause)."""

@@ -3,7 +3,7 @@
 sigma_h (Eq. 42) is the hard saturation M sat(s / M); sigma_s (Eqs. 43-44) is linear
 on |s| <= L and a tanh beyond, so it is a strictly increasing linear GSF (Definitions
 1-2) with derivative bound sigma'_M = 1. A component whose bound M is 0 is off: it is
-identically zero (SPEC.md 3: M_a5 and M_e1).
+identically zero (docs/model.md §3: M_a5 and M_e1).
 """
 
 from __future__ import annotations

@@ -1,10 +1,10 @@
-"""Table 2's performance indices (SPEC.md 4), from logged samples."""
+"""Table 2's performance indices (docs/model.md §4), from logged samples."""
 
 from __future__ import annotations
 
 import numpy as np
 
-# Table 2 as published (SPEC.md 7): run -> index -> value.
+# Table 2 as published (docs/model.md §7): run -> index -> value.
 PAPER_TABLE2 = {
     "gsf": {"position_error_l2_ts": 0.075, "position_error_l2_ss": 0.022, "force_error_l2_ts": 8.759,
             "force_error_l2_ss": 0.002, "commanded_torque_linf": [14.59, 68.43, 4.94]},

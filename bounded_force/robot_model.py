@@ -20,12 +20,14 @@ theta_g = pi_sel + K pi_dep, with Y_dep = Y_sel K, so that g(q) = G(q) theta_g f
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from pydrake.multibody.parsing import Parser
-from pydrake.multibody.plant import MultibodyPlant
+from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
+from pydrake.systems.framework import DiagramBuilder
 from pydrake.multibody.tree import JacobianWrtVariable
 
 from bounded_force import arm_model, default_urdf
@@ -40,6 +42,72 @@ AXIS_TOLERANCE = 1e-6  # m: a tool point closer than this to a joint axis is on 
 
 class RobotModelError(ValueError):
     """A URDF this project cannot control (one line naming what is wrong)."""
+
+
+class _Collect(logging.Filter):
+    """Drops Drake's log records while a URDF is parsed, keeping them for the caller."""
+
+    def __init__(self):
+        super().__init__()
+        self.records = []
+
+    def filter(self, record):
+        self.records.append(record)
+        return False
+
+
+def parse_arm(plant, urdf_path, *, where: str | None = None, warnings: list | None = None):
+    """Adds the URDF's model to `plant` (not finalized) and welds its root link to the
+    world, unless the URDF joins it to the world itself. Returns the model instance.
+    A parser error becomes one RobotModelError naming the file (Drake's own message names
+    the line). The parser's warnings are never printed: they are appended to `warnings`
+    when given (the caller decides), else the first one is raised as a RobotModelError."""
+    where = where or f"robot_urdf {urdf_path}"
+    drake_log = logging.getLogger("drake")
+    collect = _Collect()
+    drake_log.addFilter(collect)
+    try:
+        parser = Parser(plant)
+        (model,) = parser.AddModels(str(urdf_path))
+    except (RuntimeError, ValueError) as err:
+        raise RobotModelError(f"{where}: cannot parse it: {' '.join(str(err).split())[:240]}") from None
+    finally:
+        drake_log.removeFilter(collect)
+    said = [" ".join(r.getMessage().split())[:240] for r in collect.records if r.levelno >= logging.WARNING]
+    if warnings is not None:
+        warnings += said
+    elif said:
+        raise RobotModelError(f"{where}: {said[0]}")
+    bodies = [plant.get_body(i) for i in plant.GetBodyIndices(model)]
+    joints = [plant.get_joint(i) for i in plant.GetJointIndices(model)]
+    children = {j.child_body().index() for j in joints}
+    to_world = [j for j in joints if j.parent_body().index() == plant.world_body().index()]
+    roots = [b for b in bodies if b.index() not in children]
+    if not to_world:
+        if len(roots) != 1:
+            raise RobotModelError(f"{where}: needs one root link to weld to the world, found "
+                                  f"{[b.name() for b in roots]}")
+        plant.WeldFrames(plant.world_frame(), roots[0].body_frame())
+    return model
+
+
+def check_physical(plant, model, where: str) -> None:
+    """Masses >= 0, inertias physically valid (positive semi-definite, triangle
+    inequality), joint and effort limits ordered, for every link of the model."""
+    for i in plant.GetBodyIndices(model):
+        body = plant.get_body(i)
+        m = body.default_mass()
+        if not (np.isfinite(m) and m >= 0):
+            raise RobotModelError(f"{where}: link {body.name()!r} has mass {m:g} kg; it must be >= 0")
+        inertia = body.default_spatial_inertia() if hasattr(body, "default_spatial_inertia") else None
+        if inertia is not None and m > 0 and not inertia.IsPhysicallyValid():
+            raise RobotModelError(f"{where}: link {body.name()!r} has an inertia that is not physically valid "
+                                  f"(it must be positive semi-definite and meet the triangle inequality)")
+    for i in plant.GetJointIndices(model):
+        joint = plant.get_joint(i)
+        lo, hi = joint.position_lower_limits(), joint.position_upper_limits()
+        if np.any(lo > hi):
+            raise RobotModelError(f"{where}: joint {joint.name()!r} has a lower limit above its upper limit")
 
 
 @dataclass
@@ -57,19 +125,25 @@ class RobotModel:
         if not path.is_file():
             raise RobotModelError(f"robot_urdf {urdf_path}: no such file")
         self.urdf_path = path
-        plant = MultibodyPlant(0.0)
+        where = f"robot_urdf {urdf_path}"
+        # A scene graph too, so that the URDF's geometry (meshes) is loaded and checked here.
+        plant, _ = AddMultibodyPlantSceneGraph(DiagramBuilder(), 0.0)
+        warnings: list = []
+        model = parse_arm(plant, path, where=where, warnings=warnings)
         try:
-            (model,) = Parser(plant).AddModels(str(path))
-        except (RuntimeError, ValueError) as err:
-            raise RobotModelError(f"robot_urdf {urdf_path}: cannot parse it: "
-                                  f"{' '.join(str(err).split())[:200]}") from None
+            self._build(plant, model, where, tool_frame)
+        except RobotModelError as err:
+            raise RobotModelError(f"{err} (the parser: {warnings[0]})" if warnings else str(err)) from None
+        if warnings:  # a model that passes every check but made the parser warn
+            raise RobotModelError(f"{where}: {warnings[0]}")
+
+    def _build(self, plant, model, where: str, tool_frame: str) -> None:
+        check_physical(plant, model, where)
         bodies = [plant.get_body(i) for i in plant.GetBodyIndices(model)]
-        plant.WeldFrames(plant.world_frame(), bodies[0].body_frame())  # the URDF's root link
         plant.mutable_gravity_field().set_gravity_vector(GRAVITY_VECTOR)
         plant.Finalize()
         self.plant, self.model_instance = plant, model
         self.context = plant.CreateDefaultContext()
-        where = f"robot_urdf {urdf_path}"
         joints = [plant.get_joint(i) for i in plant.GetJointIndices(model) if plant.get_joint(i).num_velocities()]
         if plant.num_velocities() != NUM_JOINTS or len(joints) != NUM_JOINTS or \
                 any(j.type_name() != "revolute" for j in joints):
@@ -91,7 +165,11 @@ class RobotModel:
         if not plant.HasFrameNamed(tool_frame, model):
             raise RobotModelError(f"{where}: no frame or link named {tool_frame!r} for the tool point")
         self.tool_frame = plant.GetFrameByName(tool_frame, model)
-        self.bodies = [b for b in bodies[1:]]
+        # The moving bodies: all but the root link, the one joined to the world.
+        world = plant.world_body().index()
+        root = {plant.get_joint(i).child_body().index() for i in plant.GetJointIndices()
+                if plant.get_joint(i).parent_body().index() == world}
+        self.bodies = [b for b in bodies if b.index() not in root]
         self._check_tool_off_the_axes(where)
         self.gravity_basis = self._identify_gravity_basis()
         self.is_paper_arm = self._matches_paper_arm()
@@ -192,7 +270,7 @@ class RobotModel:
                                       f"so that joint cannot move it")
 
     def _matches_paper_arm(self, tol: float = 1e-9) -> bool:
-        """True where kinematics and gravity are the paper's (SPEC.md 1) at sampled q."""
+        """True where kinematics and gravity are the paper's (docs/model.md §1) at sampled q."""
         rng = np.random.default_rng(2)
         for q in rng.uniform(-np.pi, np.pi, (12, NUM_JOINTS)):
             if not (np.allclose(self.position(q), arm_model.forward_kinematics(q), rtol=0, atol=tol)

@@ -18,7 +18,6 @@ from pydrake.geometry import (
     SceneGraphConfig,
 )
 from pydrake.math import RigidTransform, RotationMatrix
-from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import (
     AddMultibodyPlant,
     CoulombFriction,
@@ -28,6 +27,7 @@ from pydrake.multibody.plant import (
 
 from bounded_force import default_urdf
 from bounded_force.arm_model import GRAVITY, Plane
+from bounded_force.robot_model import parse_arm
 from bounded_force.systems.contact_force_sensor import ContactForceSensor
 from bounded_force.systems.contact_spring import ContactSpring
 
@@ -82,9 +82,12 @@ def _contact_properties(stiffness: float) -> ProximityProperties:
 
 def add_arm_and_plane(builder, *, urdf_path: str | Path | None = None,
                       plane: Plane | None = None, effort_limits="urdf",
-                      tool_frame: str = TOOL_FRAME, plant_contact: bool = True) -> ArmPlant:
+                      tool_frame: str = TOOL_FRAME, plant_contact: bool = True, patch_center=None) -> ArmPlant:
     """Adds a finalized MultibodyPlant with the arm and the plane to `builder`: the
     paper's continuous model (time_step = 0) with point contact.
+
+    patch_center: where the plane's visual patch is centred (a point of the plane; default
+    its origin). Only the drawing: the contact half-space is infinite.
 
     effort_limits: what the plant clamps its actuation input to (Drake does, continuous
     or discrete): "urdf" (the model's effort limits), "lifted" (none: the plant applies
@@ -106,8 +109,7 @@ def add_arm_and_plane(builder, *, urdf_path: str | Path | None = None,
     scene_config.default_proximity_properties.point_stiffness = None
     plant, scene_graph = AddMultibodyPlant(config, scene_config, builder)
     plant.mutable_gravity_field().set_gravity_vector([0.0, 0.0, -GRAVITY])
-    (model,) = Parser(plant).AddModels(str(urdf_path))
-    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("base", model))
+    model = parse_arm(plant, urdf_path, where=f"urdf_path {urdf_path}")
 
     # Drake combines two point stiffnesses in series, k1 k2 / (k1 + k2); giving each
     # geometry 2k makes the pair exactly k. Every contact parameter is set, so no
@@ -118,8 +120,9 @@ def add_arm_and_plane(builder, *, urdf_path: str | Path | None = None,
     plane_geometry = plant.RegisterCollisionGeometry(
         plant.world_body(), X_WH, HalfSpace(), "inclined_plane", _contact_properties(k_each))
     patch = Box(0.7, 0.7, 0.004)
+    center = plane.origin if patch_center is None else np.asarray(patch_center, float)
     plant.RegisterVisualGeometry(
-        plant.world_body(), RigidTransform(R, plane.origin - 0.002 * plane.normal), patch,
+        plant.world_body(), RigidTransform(R, center - 0.002 * plane.normal), patch,
         "inclined_plane_patch", np.array([0.3, 0.7, 0.4, 0.6]))
 
     if not plant.HasFrameNamed(tool_frame, model):

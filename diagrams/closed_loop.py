@@ -13,7 +13,7 @@ from pydrake.systems.framework import DiagramBuilder, TriggerType
 from pydrake.systems.primitives import LogVectorOutput
 
 from bounded_force.errors import SimulationStopped
-from bounded_force.diagrams.visualization import add_meshcat
+from bounded_force.diagrams.visualization import add_live_view, target_on_surface
 from bounded_force.diagrams.step_logs import StepLogFolder
 from bounded_force import arm_model
 from bounded_force.diagrams.scenario import Scenario
@@ -53,7 +53,8 @@ def build_closed_loop(scenario: Scenario, *, meshcat=None, contact: str = "plant
     clip_in_plant = scenario.actuator_mode == "clipped" and scenario.actuator_clipping == "plant"
     handles = add_arm_and_plane(builder, urdf_path=scenario.urdf_path, plane=plane, tool_frame=scenario.tool_frame,
                                 plant_contact=contact == "plant",
-                                effort_limits=scenario.T if clip_in_plant else "lifted")
+                                effort_limits=scenario.T if clip_in_plant else "lifted",
+                                patch_center=target_on_surface(plane, scenario.x_d) if meshcat is not None else None)
     plant = handles.plant
 
     robot = scenario.robot_model()
@@ -116,7 +117,7 @@ def build_closed_loop(scenario: Scenario, *, meshcat=None, contact: str = "plant
                    "phi": log(controller.GetOutputPort("phi"), "phi")}
         derive = _recompute_outputs(controller, plane, handles.contact_stiffness,
                                     scenario.T if scenario.actuator_mode == "clipped" else None)
-        visualizer = add_meshcat(builder, handles, meshcat)[0] if meshcat is not None else None
+        visualizer = _live_view(builder, handles, meshcat, scenario, robot, sensor)
         diagram = builder.Build()
         diagram.set_name(f"closed_loop_{scenario.controller}")
         return ClosedLoop(diagram, handles, controller, loggers, visualizer, robot, derive)
@@ -128,14 +129,21 @@ def build_closed_loop(scenario: Scenario, *, meshcat=None, contact: str = "plant
         "torque_applied": log(plant.get_net_actuation_output_port(), "torque_applied"),
         "force_measured": log(force_measured, "force_measured"),
     }
+    if scenario.noise.kind != "none":  # noise-free, the measured state is the state
+        loggers["state_measured"] = log(state_measured, "state_measured")
     if scenario.controller == "gsf":
         loggers["theta_hat"] = log(controller.GetOutputPort("theta_hat"), "theta_hat")
-    visualizer = None
-    if meshcat is not None:
-        visualizer, _ = add_meshcat(builder, handles, meshcat)
+    visualizer = _live_view(builder, handles, meshcat, scenario, robot, sensor)
     diagram = builder.Build()
     diagram.set_name(f"closed_loop_{scenario.controller}")
     return ClosedLoop(diagram, handles, controller, loggers, visualizer, robot)
+
+
+def _live_view(builder, handles, meshcat, scenario, robot, sensor):
+    if meshcat is None:
+        return None
+    return add_live_view(builder, handles, meshcat, robot=robot, x_d=scenario.x_d, f_d=scenario.f_d,
+                         t_final=scenario.t_final, contact_force_port=sensor.get_output_port())
 
 
 def _recompute_outputs(controller, plane, stiffness: float, torque_limits):
@@ -144,7 +152,7 @@ def _recompute_outputs(controller, plane, stiffness: float, torque_limits):
     def derive(chunk):
         state, phi = chunk["state"][1], chunk["phi"][1]
         q, qdot = state[:, :3], state[:, 3:]
-        depth = -(arm_model.forward_kinematics_batch(q) - plane.origin) @ plane.normal  # SPEC.md 2
+        depth = -(arm_model.forward_kinematics_batch(q) - plane.origin) @ plane.normal  # docs/model.md §2
         f_e = np.where(depth[:, None] > 0, -stiffness * depth[:, None] * plane.normal, 0.0)
         u, theta_hat = controller.compute_batch(q, qdot, f_e, phi)
         tau = u if torque_limits is None else np.clip(u, -torque_limits, torque_limits)  # (2)
@@ -168,6 +176,8 @@ class RunLogs:
     theta_hat: np.ndarray | None
     theta_true: np.ndarray | None = None  # the arm's and plane's true parameters (GSF runs)
     f_measured: np.ndarray | None = None
+    q_measured: np.ndarray | None = None  # as the controller measured them
+    qdot_measured: np.ndarray | None = None
     # name -> (times, samples) at every integrator step; only with keep_step_logs=True.
     raw: dict = field(default_factory=dict)
     # name -> max |sample| per component over every integrator step: {"run": ..., "ts": ...}
@@ -183,6 +193,8 @@ class RunLogs:
 # Simulated seconds per AdvanceTo call: the per-step logs are folded onto the log grid
 # and cleared after each, so memory does not grow with the steps.
 CHUNK_S = 0.1
+# Drake's messages when error control cannot take a step it accepts.
+INTEGRATOR_STALLS = ("smaller than minimum", "minimum step size", "step size below")
 
 
 def run(*, scenario: Scenario, progress=None, keep_step_logs: bool = False,
@@ -208,6 +220,11 @@ def run(*, scenario: Scenario, progress=None, keep_step_logs: bool = False,
     plant.SetPositions(plant_context, scenario.q0)
     plant.SetVelocities(plant_context, np.asarray(scenario.qdot0, dtype=float))
     integrator = simulator.get_integrator()
+    if scenario.simulator.use_error_control:
+        # A stalling run (a very stiff loop) stops instead of crawling: error control
+        # may not ask for steps below this.
+        integrator.set_requested_minimum_step_size(scenario.budget.min_step_size)
+        integrator.set_throw_on_minimum_step_size_violation(True)
 
     grid = np.arange(0.0, scenario.t_final + 0.5 * scenario.log_period, scenario.log_period)
     grid[-1] = min(grid[-1], scenario.t_final)
@@ -219,13 +236,31 @@ def run(*, scenario: Scenario, progress=None, keep_step_logs: bool = False,
     try:
         simulator.Initialize()
         t, chunk = 0.0, 0
+        steps_before, t_before = 0, 0.0
         while t < scenario.t_final:
             chunk += 1
             t = min(chunk * CHUNK_S, scenario.t_final)
             start = time.perf_counter()
-            simulator.AdvanceTo(t)
+            try:
+                simulator.AdvanceTo(t)
+            except RuntimeError as err:  # the integrator's own refusals: a run it cannot carry on
+                text = " ".join(str(err).split())
+                if not any(k in text for k in INTEGRATOR_STALLS):
+                    raise
+                raise SimulationStopped(f"the integrator stalled: error control asked for a step below "
+                                        f"budget.min_step_size = {scenario.budget.min_step_size:g} s at "
+                                        f"simulator.accuracy = {scenario.simulator.accuracy:g} (a loop too stiff "
+                                        f"to simulate, e.g. a huge gsf.epsilon or gsf.Gamma)") from None
             wall += time.perf_counter() - start
             folder.fold(context, final=t >= scenario.t_final)
+            steps = integrator.get_num_steps_taken()
+            rate = (steps - steps_before) / max(t - t_before, 1e-12)
+            if rate > scenario.budget.max_steps_per_second:
+                raise SimulationStopped(
+                    f"the integrator took {rate:.3g} steps per simulated second, over "
+                    f"budget.max_steps_per_second = {scenario.budget.max_steps_per_second} (a loop too stiff "
+                    f"to simulate at this accuracy; raise it with --set budget.max_steps_per_second=N)")
+            steps_before, t_before = steps, t
             if integrator.get_num_steps_taken() > max_steps:
                 raise SimulationStopped(
                     f"the integrator took {integrator.get_num_steps_taken()} steps, over "
@@ -245,8 +280,12 @@ def run(*, scenario: Scenario, progress=None, keep_step_logs: bool = False,
     u, tau = logs["torque_commanded"], logs["torque_applied"]
     theta_hat = logs.get("theta_hat")
     f_measured = logs["force_measured"]
+    n = q.shape[1]
+    measured = logs.get("state_measured")
+    q_measured, qdot_measured = (q, qdot) if measured is None else (measured[:, :n], measured[:, n:])
     return RunLogs(scenario=scenario, t=t, q=q, qdot=qdot, x=x, f_e=f_e, u=u, tau=tau,
-                   theta_hat=theta_hat, f_measured=f_measured,
+                   theta_hat=theta_hat, f_measured=f_measured, q_measured=q_measured,
+                   qdot_measured=qdot_measured,
                    theta_true=loop.controller.true_parameters() if theta_hat is not None else None,
                    raw=folder.step_logs(), step_peaks=folder.peaks, sim_s=float(context.get_time()),
                    wall_s=wall, num_steps=integrator.get_num_steps_taken(),

@@ -3,14 +3,15 @@
 from __future__ import annotations
 
 import numpy as np
-from pydrake.geometry import Meshcat
+from pydrake.geometry import Meshcat, MeshcatVisualizer, MeshcatVisualizerParams, Role
+from pydrake.multibody.meshcat import ContactVisualizer, ContactVisualizerParams
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
 from bounded_force.arm_model import Q0
 from bounded_force.diagrams.arm_plant import add_arm_and_plane
-from bounded_force.diagrams.visualization import add_meshcat, recording_html
+from bounded_force.diagrams.visualization import FPS, METERS_PER_NEWTON, make_meshcat, recording_html
 
 
 def run_free_fall(*, duration: float = 2.0, meshcat: Meshcat | None = None) -> str:
@@ -21,8 +22,14 @@ def run_free_fall(*, duration: float = 2.0, meshcat: Meshcat | None = None) -> s
     handles = add_arm_and_plane(builder)
     zero = builder.AddSystem(ConstantVectorSource(np.zeros(3)))
     builder.Connect(zero.get_output_port(), handles.plant.get_actuation_input_port())
-    meshcat = meshcat or Meshcat()
-    visualizer, _ = add_meshcat(builder, handles, meshcat)
+    meshcat = meshcat or make_meshcat()
+    meshcat.SetProperty("/Grid", "visible", False)
+    MeshcatVisualizer.AddToBuilder(builder, handles.scene_graph, meshcat,
+                                   MeshcatVisualizerParams(role=Role.kIllustration, publish_period=1 / FPS))
+    contact = ContactVisualizerParams()
+    contact.publish_period, contact.force_threshold = 1 / FPS, 0.05
+    contact.newtons_per_meter = 1.0 / METERS_PER_NEWTON
+    ContactVisualizer.AddToBuilder(builder, handles.plant, meshcat, contact)
     diagram = builder.Build()
     simulator = Simulator(diagram)
     context = simulator.get_mutable_context()

@@ -1,6 +1,6 @@
 """Scenarios as data: a typed `Scenario`, loaded from YAML with yaml_load_typed.
 
-The paper's experiment (SPEC.md 4) is the default and `scenarios/paper.yaml`.
+The paper's experiment (docs/model.md §4) is the default and `scenarios/paper.yaml`.
 """
 
 
@@ -25,11 +25,12 @@ from bounded_force.systems.gsf_controller import SIGMA_MIN_J, GsfParams
 from bounded_force.systems.measurement_noise import NoiseConfig
 from bounded_force.systems.ref17_controller import Ref17Gains
 
-CONTROLLERS = ("gsf", "ref17")
-ACTUATORS = ("paper", "clipped", "ideal")
+from bounded_force.choices import ACTUATORS, CONTROLLERS  # noqa: F401 (re-exported)
 CLIPPING_OWNERS = ("block", "plant")
 MAX_SCENARIO_BYTES = 1 << 20  # a scenario file is read only up to 1 MiB
 MAX_LIST_LENGTH = 64  # no scenario list is longer (the longest has 9 numbers)
+MIN_ACCURACY = 1e-10  # the integrator's relative accuracy: tighter is below round-off here
+MIN_STIFFNESS, MAX_STIFFNESS = 1.0, 1e7  # N/m: a plane softer than a sponge to one stiffer than steel
 
 
 def short(value, limit: int = 60) -> str:
@@ -47,10 +48,20 @@ class Budget:
     # Integrator steps: t_final / simulator.max_step_size is the least a run can take; the
     # count is also enforced while running (an error-controlled run can take many more).
     max_steps: int = 2_000_000
+    # s: error control may not ask for a smaller step; a run that needs one stops with a
+    # message (a loop too stiff to simulate, e.g. a huge gsf.epsilon or Gamma).
+    min_step_size: float = 1e-6
+    # Integrator steps per simulated second, on average over each 0.1 s chunk: a run that
+    # crawls above it stops (the paper's runs take 120-1000).
+    max_steps_per_second: int = 100_000
 
     def validate(self) -> "Budget":
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
+            if f.name == "min_step_size":
+                if isinstance(v, bool) or not isinstance(v, (int, float)) or not 1e-12 <= v <= 1e-3:
+                    raise ValueError(f"budget.min_step_size must be a number in [1e-12, 1e-3] s, got {short(v)}")
+                continue
             if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= 10**12:
                 raise ValueError(f"budget.{f.name} must be a whole number in [1, 1e12], got {short(v)}")
         return self
@@ -58,12 +69,25 @@ class Budget:
 
 @dataclass
 class PlaneConfig:
-    """The user frame of Eq. (41) and the normal stiffness (SPEC.md 2)."""
+    """The user frame of Eq. (41) and the normal stiffness (docs/model.md §2)."""
 
     origin: List[float] = field(default_factory=lambda: [0.5, 0.35, -0.49])
     # R_e, row-major (9 numbers); the default is Eq. (41) with cos 30 deg exact.
     rotation: List[float] = field(default_factory=lambda: arm_model.Plane().rotation.ravel().tolist())
     stiffness: float = 2000.0  # N/m
+
+    def validate(self) -> "PlaneConfig":
+        if not (isinstance(self.stiffness, (int, float)) and np.isfinite(self.stiffness)
+                and MIN_STIFFNESS <= self.stiffness <= MAX_STIFFNESS):
+            raise ValueError(f"plane.stiffness must be a number in [{MIN_STIFFNESS:g}, {MAX_STIFFNESS:g}] N/m, "
+                             f"got {short(self.stiffness)}")
+        for name in ("origin", "rotation"):
+            v = np.asarray(getattr(self, name), dtype=float)
+            if not np.all(np.isfinite(v)) or np.any(np.abs(v) > 1e3):
+                raise ValueError(f"plane.{name} must hold finite numbers of magnitude <= 1000, got {short(getattr(self, name))}")
+        if len(self.origin) != 3:
+            raise ValueError(f"plane.origin must be 3 numbers, got {short(self.origin)}")
+        return self
 
     def build(self) -> arm_model.Plane:
         if len(self.rotation) != 9:
@@ -90,7 +114,7 @@ class Scenario:
     q0_deg: List[float] = field(default_factory=lambda: [-10.0, 110.0, -75.0])
     qdot0: List[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # rad/s
     x_d: List[float] = field(default_factory=lambda: [0.307, 0.658, -0.335])
-    # f_d is the force of the robot on the surface (SPEC.md 2), 10 N along -n.
+    # f_d is the force of the robot on the surface (docs/model.md §2), 10 N along -n.
     f_d: List[float] = field(default_factory=lambda: [0.0, 5.0, -8.66])
     t_final: float = 5.0
     controller: str = "gsf"
@@ -143,7 +167,7 @@ class Scenario:
         if self.robot_urdf and not self.urdf_path.is_file():
             raise ValueError(f"robot_urdf: no such file: {self.robot_urdf} (nor in {default_urdf().parent})")
         robot = self.robot_model()
-        plane = self.plane.build()
+        plane = self.plane.validate().build()
         try:
             if robot.is_paper_arm:
                 arm_model.check_regular(self.q0)
@@ -178,6 +202,8 @@ class Scenario:
             v = getattr(sim, name)
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"simulator.{name} must be a finite number > 0, got {short(v)}")
+        if not MIN_ACCURACY <= sim.accuracy <= 1.0:
+            raise ValueError(f"simulator.accuracy must be in [{MIN_ACCURACY:g}, 1], got {short(sim.accuracy)}")
         if sim.start_time != 0:
             raise ValueError(f"simulator.start_time must be 0 (runs start at t = 0), got {short(sim.start_time)}")
         rate = sim.target_realtime_rate
@@ -316,8 +342,25 @@ def check_keys(tree, schema=None, path: str = "") -> None:
             _check_scalar(where, kind, value)
 
 
+MAX_YAML_DEPTH = 16  # a scenario nests 3 levels; a study's values a few more
+
+
 class _UniqueKeyLoader(yaml.SafeLoader):
-    """SafeLoader that refuses a mapping with the same key twice."""
+    """SafeLoader that refuses a mapping with the same key twice, any alias (*name: a few
+    bytes of aliases can stand for gigabytes) and nesting deeper than MAX_YAML_DEPTH."""
+
+    def compose_node(self, parent, index):
+        if self.check_event(yaml.AliasEvent):
+            mark = self.peek_event().start_mark
+            raise ValueError(f"YAML aliases (*name) are not accepted (line {mark.line + 1})")
+        self._depth = getattr(self, "_depth", 0) + 1
+        try:
+            if self._depth > MAX_YAML_DEPTH:
+                mark = self.peek_event().start_mark
+                raise ValueError(f"nested deeper than {MAX_YAML_DEPTH} levels (line {mark.line + 1})")
+            return super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
 
     def construct_mapping(self, node, deep=False):
         seen = set()
@@ -337,7 +380,10 @@ _UniqueKeyLoader.add_implicit_resolver(
 
 
 def _parse_yaml(text: str):
-    return yaml.load(text, Loader=_UniqueKeyLoader)
+    try:
+        return yaml.load(text, Loader=_UniqueKeyLoader)
+    except RecursionError:
+        raise ValueError(f"nested deeper than {MAX_YAML_DEPTH} levels") from None
 
 
 def read_scenario_text(filename) -> str:
@@ -348,6 +394,8 @@ def read_scenario_text(filename) -> str:
         raise ValueError(f"scenario file {filename} is a directory")
     if not path.exists():
         raise FileNotFoundError(f"scenario file not found: {filename}")
+    if not path.is_file():
+        raise ValueError(f"scenario file {filename} is not a regular file (a FIFO, a device or a socket)")
     try:
         with path.open("rb") as f:
             data = f.read(MAX_SCENARIO_BYTES + 1)
@@ -370,6 +418,8 @@ def parse_override(text: str):
         tree = _parse_yaml(value)
     except yaml.YAMLError:
         raise ValueError(f"override {short(text)}: the value is not valid YAML") from None
+    except ValueError as err:
+        raise ValueError(f"override {short(text)}: {err}") from None
     for key in reversed(path.strip().split(".")):
         tree = {key: tree}
     return tree

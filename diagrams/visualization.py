@@ -1,53 +1,87 @@
-"""Meshcat for the arm: live visualizers, and recordings replayed from a run's logs.
+"""Meshcat for the arm: recordings replayed from a run's logs, and the live view.
 
 A run is recorded by replaying its logged states after the simulation, so that
-visualization never adds publish events to the simulated loop: a run's numbers are
-the same with and without Meshcat.
+visualization never adds publish events to the simulated loop: a run's numbers are the
+same with and without a recording. The live view (run --meshcat) draws the same scene
+while simulating. Every Meshcat here listens on loopback only.
+
+The scene: the plane's patch centred under the target, the force of the robot on the
+surface as a magenta arrow beside the tool (its head at the surface), f_d as an amber
+arrow beside it (at the target while the tool is off the surface), the target as an
+amber marker on the surface above x_d (x_d itself lies inside the surface), and the
+simulated time as a bar along the plane's far edge with a tick per second.
 """
 
 from __future__ import annotations
 
-
 import numpy as np
-from pydrake.geometry import (Box, Cylinder, Meshcat, MeshcatCone, MeshcatVisualizer, MeshcatVisualizerParams, Rgba,
-                              Role, Sphere)
+from pydrake.geometry import (Box, Cylinder, Meshcat, MeshcatCone, MeshcatParams, MeshcatVisualizer,
+                              MeshcatVisualizerParams, Rgba, Role, Sphere)
 from pydrake.math import RigidTransform, RotationMatrix
-from pydrake.multibody.meshcat import ContactVisualizer, ContactVisualizerParams
 from pydrake.systems.framework import DiagramBuilder
 
-from bounded_force.diagrams.arm_plant import add_arm_and_plane
+from bounded_force.diagrams.arm_plant import TOOL_FRAME, add_arm_and_plane
+from bounded_force.systems.scene_overlay import SceneOverlay
 
 FPS = 60.0
-
-
-def add_meshcat(builder, handles, meshcat: Meshcat, *, publish_period: float = 1 / FPS):
-    """Adds illustration geometry and contact-force arrows to `meshcat`."""
-    # Meshcat's floor grid sits at z = 0, which here is the shoulder, not the floor.
-    meshcat.SetProperty("/Grid", "visible", False)
-    meshcat.SetCameraPose(camera_in_world=[1.7, -1.3, 0.5], target_in_world=[0.3, 0.35, -0.35])
-    params = MeshcatVisualizerParams(role=Role.kIllustration, publish_period=publish_period)
-    visualizer = MeshcatVisualizer.AddToBuilder(builder, handles.scene_graph, meshcat, params)
-    contact_params = ContactVisualizerParams()
-    contact_params.publish_period = publish_period
-    contact_params.force_threshold = 0.05  # N
-    contact_params.newtons_per_meter = 40.0  # a 10 N push draws a 25 cm arrow
-    contact = ContactVisualizer.AddToBuilder(builder, handles.plant, meshcat, contact_params)
-    return visualizer, contact
-
-
-def recording_html(meshcat: Meshcat) -> str:
-    """Publishes the recording (arm and contact arrows); returns it as a self-contained page."""
-    meshcat.StopRecording()
-    meshcat.PublishRecording()
-    return meshcat.StaticHtml()
-
-
-# The replay's drawing: arrows scaled so that 10 N reads as 25 cm.
+# Arrows: 10 N reads as 25 cm, unless the largest force of the run would then leave the
+# frame: the whole recording is then drawn at the scale that makes it MAX_ARROW_M long.
 METERS_PER_NEWTON = 0.025
+MAX_ARROW_M = 0.40
 FORCE_RGBA = Rgba(0.9, 0.1, 0.6, 1.0)  # magenta: contrasts with the green plane
 DESIRED_RGBA = Rgba(1.0, 0.75, 0.0, 0.8)  # amber
 ARROW_RADIUS, HEAD_LENGTH, HEAD_RADIUS = 0.008, 0.035, 0.02
 ARROW_OFFSET = 0.05  # m beside the tool point, along the plane
+MARKER_RADIUS = 0.012
+CLOCK_LENGTH = 0.5  # m: the simulated time as a bar along the plane's far edge
+CLOCK_RGBA = Rgba(0.15, 0.15, 0.2, 1.0)
+CONTACT_THRESHOLD_N = 1e-9
+
+# Meshcat's page applies a clip only once it has been played; this makes the time slider
+# seek on a freshly opened page (the actions are scheduled, paused, before the first play).
+SEEK_BEFORE_PLAY_JS = """<script>
+(function () {
+  var a = viewer.animator, seek = a.seek.bind(a), play = a.play.bind(a);
+  a.seek = function (t) {
+    a.actions.forEach(function (x) { if (!x.isScheduled()) { x.play(); x.paused = true; } });
+    seek(t);
+  };
+  a.play = function () { a.actions.forEach(function (x) { x.paused = false; }); play(); };
+})();
+</script>
+"""
+
+
+def make_meshcat() -> Meshcat:
+    """A Meshcat server on loopback (Drake's default listens on every interface)."""
+    params = MeshcatParams()
+    params.host = "localhost"
+    return Meshcat(params)
+
+
+def static_html(meshcat: Meshcat) -> str:
+    """The self-contained page, with the time slider working before the first play."""
+    page = meshcat.StaticHtml()
+    head, sep, tail = page.rpartition("</body>")
+    return head + SEEK_BEFORE_PLAY_JS + sep + tail if sep else page + SEEK_BEFORE_PLAY_JS
+
+
+def recording_html(meshcat: Meshcat) -> str:
+    """Publishes the recording; returns it as a self-contained page."""
+    meshcat.StopRecording()
+    meshcat.PublishRecording()
+    return static_html(meshcat)
+
+
+def target_on_surface(plane, x_d) -> np.ndarray:
+    """The point of the surface above x_d (its projection along the normal)."""
+    return plane.surface_point(x_d)
+
+
+def arrow_scale(f_e) -> float:
+    """Metres per newton for a run whose largest contact force is max |f_e|."""
+    peak = float(np.max(np.linalg.norm(np.atleast_2d(f_e), axis=1))) if f_e is not None and len(f_e) else 0.0
+    return METERS_PER_NEWTON if peak * METERS_PER_NEWTON <= MAX_ARROW_M else MAX_ARROW_M / peak
 
 
 def _arrow(meshcat: Meshcat, path: str, rgba: Rgba) -> None:
@@ -56,10 +90,10 @@ def _arrow(meshcat: Meshcat, path: str, rgba: Rgba) -> None:
     meshcat.SetObject(f"{path}/head", MeshcatCone(HEAD_LENGTH, HEAD_RADIUS, HEAD_RADIUS), rgba)
 
 
-def _arrow_poses(tip, vector):
+def _arrow_poses(tip, vector, meters_per_newton: float = METERS_PER_NEWTON):
     """Poses of the shaft and the head of an arrow whose head ends at `tip`, along `vector`
-    (length METERS_PER_NEWTON |vector|); None when the vector is ~0."""
-    length = METERS_PER_NEWTON * float(np.linalg.norm(vector))
+    (length meters_per_newton |vector|); None when the vector is ~0."""
+    length = meters_per_newton * float(np.linalg.norm(vector))
     if length < 1e-4:
         return None
     z = np.asarray(vector, float) / np.linalg.norm(vector)
@@ -72,21 +106,62 @@ def _arrow_poses(tip, vector):
     return X_shaft, shaft, X_head
 
 
+class SceneDrawing:
+    """The drawing shared by recordings and the live view (see the module)."""
+
+    def __init__(self, meshcat: Meshcat, plane, *, x_d=None, f_d=None, t0: float = 0.0, t1: float = 1.0,
+                 meters_per_newton: float = METERS_PER_NEWTON):
+        self.meshcat, self.plane = meshcat, plane
+        self.f_d = None if f_d is None else np.asarray(f_d, float)
+        self.scale = meters_per_newton
+        self.offset = ARROW_OFFSET * plane.rotation[:, 0]  # along the user frame's x axis
+        self.target = target_on_surface(plane, x_d) if x_d is not None else None
+        meshcat.SetProperty("/Grid", "visible", False)
+        meshcat.SetProperty("/Axes", "visible", False)
+        look_at = self.target if self.target is not None else np.array([0.3, 0.45, -0.3])
+        meshcat.SetCameraPose(camera_in_world=look_at + [1.0, -0.8, 0.45], target_in_world=look_at)
+        _arrow(meshcat, "/forces/f_e", FORCE_RGBA)
+        meshcat.SetProperty("/forces/f_e", "visible", False)
+        if self.f_d is not None:
+            _arrow(meshcat, "/forces/f_d", DESIRED_RGBA)
+        if self.target is not None:  # on the surface, so the translucent plane never hides it
+            meshcat.SetObject("/forces/x_d", Sphere(MARKER_RADIUS), DESIRED_RGBA)
+            meshcat.SetTransform("/forces/x_d", RigidTransform(self.target + MARKER_RADIUS * plane.normal))
+        self._clock = _add_clock(meshcat, plane, t0, t1, center=self.target)
+
+    def draw(self, t: float, x, f_e, *, animation=None, frame=None) -> None:
+        """One frame: into `animation` at `frame`, or into the scene itself."""
+        target, args = (self.meshcat, ()) if animation is None else (animation, (frame,))
+        in_contact = float(np.linalg.norm(f_e)) > CONTACT_THRESHOLD_N
+        tip = np.asarray(x, float)
+        arrows = [("/forces/f_e", f_e, tip + self.offset if in_contact else None)]
+        if self.f_d is not None:
+            if in_contact:
+                arrows.append(("/forces/f_d", self.f_d, tip - self.offset))
+            elif self.target is not None:
+                arrows.append(("/forces/f_d", self.f_d, self.target))
+            else:
+                arrows.append(("/forces/f_d", self.f_d, None))
+        for path, vector, at in arrows:
+            poses = _arrow_poses(at, vector, self.scale) if at is not None else None
+            target.SetProperty(*args, path, "visible", poses is not None)
+            if poses is not None:
+                X_shaft, shaft, X_head = poses
+                target.SetTransform(*args, f"{path}/shaft", X_shaft)
+                target.SetProperty(*args, f"{path}/shaft", "scale", [1.0, 1.0, shaft])
+                target.SetTransform(*args, f"{path}/head", X_head)
+        self._clock(target, frame, t)
+
+
 def replay(meshcat: Meshcat, t, q, qdot, *, urdf_path=None, plane=None, fps: float = FPS,
-           x=None, f_e=None, x_d=None, f_d=None) -> str:
+           x=None, f_e=None, x_d=None, f_d=None, tool_frame: str = TOOL_FRAME) -> str:
     """Plays logged states (rows of q, qdot at times t) into `meshcat` as an animation and
-    returns it as a self-contained page that opens at t = 0. The simulated time is a bar
-    along the plane's far edge, with a tick at every second. With x and f_e (the tool point
-    and the force of the robot on the surface, rows like q) the force is one magenta arrow
-    ending at the tool point; with f_d, the desired force is an amber arrow beside it, and
-    x_d an amber marker."""
+    returns it as a self-contained page that opens at t = 0 (see the module for the
+    scene). With x and f_e (the tool point and the force of the robot on the surface, rows
+    like q) the force is drawn; with f_d and x_d, the target."""
     builder = DiagramBuilder()
-    handles = add_arm_and_plane(builder, urdf_path=urdf_path, plane=plane)
-    meshcat.SetProperty("/Grid", "visible", False)
-    meshcat.SetProperty("/Axes", "visible", False)
-    # Frame the arm and the plane: from the side and above, looking at the contact region.
-    target = np.asarray(x_d, float) if x_d is not None else np.array([0.3, 0.45, -0.3])
-    meshcat.SetCameraPose(camera_in_world=target + [1.0, -0.8, 0.45], target_in_world=target)
+    handles = add_arm_and_plane(builder, urdf_path=urdf_path, plane=plane, tool_frame=tool_frame,
+                                patch_center=target_on_surface(plane, x_d) if (plane and x_d is not None) else None)
     visualizer = MeshcatVisualizer.AddToBuilder(
         builder, handles.scene_graph, meshcat, MeshcatVisualizerParams(role=Role.kIllustration))
     diagram = builder.Build()
@@ -95,30 +170,22 @@ def replay(meshcat: Meshcat, t, q, qdot, *, urdf_path=None, plane=None, fps: flo
     plant_context = plant.GetMyMutableContextFromRoot(context)
     plant.get_actuation_input_port().FixValue(plant_context, np.zeros(plant.num_actuators()))
     viz_context = visualizer.GetMyContextFromRoot(context)
-    draw_force = x is not None and f_e is not None
-    tangent = handles.plane.rotation[:, 0]  # the user frame's x axis, in the plane
-    offset = ARROW_OFFSET * tangent
-    arrows = (["/forces/f_e"] if draw_force else []) + (["/forces/f_d"] if draw_force and f_d is not None else [])
-    for path, rgba in zip(arrows, (FORCE_RGBA, DESIRED_RGBA)):
-        _arrow(meshcat, path, rgba)
-        meshcat.SetProperty(path, "visible", False)  # shown by the animation where the force is
-    if x_d is not None:
-        meshcat.SetObject("/forces/x_d", Sphere(0.012), DESIRED_RGBA)
-        meshcat.SetTransform("/forces/x_d", RigidTransform(np.asarray(x_d, float)))
     t = np.asarray(t)
-    clock = _add_clock(meshcat, handles.plane, float(t[0]), float(t[-1]))
+    draw_force = x is not None and f_e is not None
+    scene = SceneDrawing(meshcat, handles.plane, x_d=x_d, f_d=f_d if draw_force else None,
+                         t0=float(t[0]), t1=float(t[-1]), meters_per_newton=arrow_scale(f_e if draw_force else None))
     meshcat.StartRecording(frames_per_second=fps, set_visualizations_while_recording=False)
     animation = meshcat.get_mutable_recording()
     frame_times = np.arange(t[0], t[-1] + 0.5 / fps, 1.0 / fps)
+    zero = np.zeros(3)
     for frame, frame_time in enumerate(frame_times):
         i = min(int(np.searchsorted(t, frame_time)), len(t) - 1)
         context.SetTime(float(t[i]))
         plant.SetPositions(plant_context, q[i])
         plant.SetVelocities(plant_context, qdot[i])
         visualizer.ForcedPublish(viz_context)
-        if draw_force:
-            _set_arrows(animation, frame, x[i], f_e[i], f_d, offset=offset)
-        clock(animation, frame, frame_time)
+        scene.draw(frame_time, x[i] if draw_force else zero, f_e[i] if draw_force else zero,
+                   animation=animation, frame=frame)
     animation.set_autoplay(False)
     meshcat.StopRecording()
     meshcat.PublishRecording()
@@ -126,22 +193,35 @@ def replay(meshcat: Meshcat, t, q, qdot, *, urdf_path=None, plane=None, fps: flo
     context.SetTime(float(t[0]))
     plant.SetPositions(plant_context, q[0])
     visualizer.ForcedPublish(viz_context)
-    if draw_force:
-        _set_arrows(None, None, x[0], f_e[0], f_d, offset=offset, meshcat=meshcat)
-    clock(meshcat, None, float(t[0]))
-    return meshcat.StaticHtml()
+    scene.draw(float(t[0]), x[0] if draw_force else zero, f_e[0] if draw_force else zero)
+    return static_html(meshcat)
 
 
-CLOCK_LENGTH = 0.5  # m: the simulated time as a bar along the plane's far edge
-CLOCK_RGBA = Rgba(0.15, 0.15, 0.2, 1.0)
+def add_live_view(builder, handles, meshcat: Meshcat, *, robot, x_d, f_d, t_final: float,
+                  contact_force_port, period: float = 1 / FPS):
+    """The recordings' scene, drawn while simulating: the arm (MeshcatVisualizer) and the
+    arrows, target and clock (a SceneOverlay fed by the plant's state and the sensor)."""
+    params = MeshcatVisualizerParams(role=Role.kIllustration, publish_period=period)
+    visualizer = MeshcatVisualizer.AddToBuilder(builder, handles.scene_graph, meshcat, params)
+    scene = SceneDrawing(meshcat, handles.plane, x_d=x_d, f_d=f_d, t0=0.0, t1=t_final)
+
+    def draw(t, q, f_e):
+        scene.draw(t, robot.position(q), f_e)
+    overlay = builder.AddNamedSystem("scene_overlay", SceneOverlay(
+        draw, num_positions=handles.plant.num_positions(), period=period))
+    builder.Connect(handles.plant.get_state_output_port(), overlay.get_input_port(0))
+    builder.Connect(contact_force_port, overlay.get_input_port(1))
+    return visualizer
 
 
-def _add_clock(meshcat: Meshcat, plane, t0: float, t1: float):
-    """The simulated time, visible in the scene: a bar along the plane's edge that grows
-    from t0 to t1, with a tick at every whole second. Returns set(target, frame, t)."""
+def _add_clock(meshcat: Meshcat, plane, t0: float, t1: float, center=None):
+    """The simulated time, visible in the scene: a bar along the far edge of the plane's
+    patch (centred at `center`, default the plane's origin) that grows from t0 to t1, with
+    a tick at every whole second. Returns set(target, frame, t)."""
     R = RotationMatrix(plane.rotation)
     along, across, up = plane.rotation[:, 0], plane.rotation[:, 1], plane.normal
-    start = plane.origin - 0.25 * along + 0.38 * across + 0.01 * up
+    middle = plane.origin if center is None else np.asarray(center, float)
+    start = middle - 0.25 * along + 0.38 * across + 0.01 * up
     duration = max(t1 - t0, 1e-9)
     meshcat.SetObject("/clock/bar", Box(1.0, 0.012, 0.012), CLOCK_RGBA)
     for k in range(int(np.floor(t0)), int(np.floor(t1)) + 1):
@@ -150,25 +230,8 @@ def _add_clock(meshcat: Meshcat, plane, t0: float, t1: float):
             meshcat.SetTransform(f"/clock/tick_{k}", RigidTransform(R, start + CLOCK_LENGTH * (k - t0) / duration * along))
 
     def set_time(target, frame, time):
-        length = max(CLOCK_LENGTH * (time - t0) / duration, 1e-4)
+        length = max(CLOCK_LENGTH * (min(time, t1) - t0) / duration, 1e-4)
         args = () if frame is None else (frame,)
         target.SetTransform(*args, "/clock/bar", RigidTransform(R, start + 0.5 * length * along))
         target.SetProperty(*args, "/clock/bar", "scale", [length, 1.0, 1.0])
     return set_time
-
-
-def _set_arrows(animation, frame, tip, f_e, f_d, *, offset, meshcat=None):
-    """Poses the force arrows for one animation frame (or, with meshcat, in the scene):
-    beside the tool (offset along the plane, so that the forearm does not hide them), f_e
-    on one side and f_d on the other, their heads at the surface."""
-    arrows = [("/forces/f_e", f_e, offset)] + ([("/forces/f_d", f_d, -offset)] if f_d is not None else [])
-    for path, vector, shift in arrows:
-        poses = _arrow_poses(np.asarray(tip) + shift, vector) if np.linalg.norm(f_e) > 1e-9 else None
-        target = meshcat if meshcat is not None else animation
-        args = () if meshcat is not None else (frame,)
-        target.SetProperty(*args, path, "visible", poses is not None)
-        if poses is not None:
-            X_shaft, shaft, X_head = poses
-            target.SetTransform(*args, f"{path}/shaft", X_shaft)
-            target.SetProperty(*args, f"{path}/shaft", "scale", [1.0, 1.0, shaft])
-            target.SetTransform(*args, f"{path}/head", X_head)

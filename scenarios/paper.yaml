@@ -1,4 +1,4 @@
-# The paper's experiment (SPEC.md 4): GSF adaptive controller, noise-free.
+# The paper's experiment (docs/model.md §4): GSF adaptive controller, noise-free.
 # Any key left out keeps its default (bounded_force/scenario.py); a misspelt key fails.
 q0_deg: [-10.0, 110.0, -75.0]
 qdot0: [0.0, 0.0, 0.0]

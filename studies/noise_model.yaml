@@ -1,4 +1,4 @@
-# The readings SPEC.md 5 leaves open, GSF white-noise runs: force sampled at the
+# The readings docs/model.md §5 leaves open, GSF white-noise runs: force sampled at the
 # encoders' 2.5 ms or at 0.5 ms (2 kHz), force noise Gaussian (std 1.5 %) or uniform
 # (within +-1.5 %); 5 seeds each. Which comes closest to the paper's WN column
 # (force error SS 0.071 N, max |u3| 7.15 N m)?

@@ -1,4 +1,4 @@
-# The paper's white-noise runs of both controllers over 20 noise seeds (SPEC.md 5).
+# The paper's white-noise runs of both controllers over 20 noise seeds (docs/model.md §5).
 # bounded-force sweep --study studies/seeds.yaml --out studies_results/seeds
 set:
   noise.kind: white

@@ -1,4 +1,4 @@
-"""Ideal contact-force sensor: f_e, the force of the robot on the surface (SPEC 2).
+"""Ideal contact-force sensor: f_e, the force of the robot on the surface (docs/model.md §2).
 
 Computed from state only (SceneGraph's penetration query on the plant's geometry
 poses, with the contact's own stiffness), so it has no direct feedthrough from the
@@ -53,7 +53,7 @@ class _ContactForceSensorBase:
             prerequisites_of_calc={self._query.ticket()})
 
     def _calc_from_state(self, context, output):
-        """f_e = k delta (-n), delta = -n . (x(q) - o) > 0, x(q) of SPEC.md 1 (the hot path
+        """f_e = k delta (-n), delta = -n . (x(q) - o) > 0, x(q) of docs/model.md §1 (the hot path
         of the paper's arm: no geometry query)."""
         q1, q2, q3 = self._state.Eval(context).tolist()[:3]
         sin, cos, A, D = self._sin, self._cos, arm_model.A, arm_model.D
@@ -85,7 +85,7 @@ class _ContactForceSensorBase:
         output.SetFromVector((scale if pair.id_A == self._plane else -scale) * pair.nhat_BA_W)
 
     def _calc_from_pose(self, context, output):
-        """f_e = k delta (-n), delta = -n . (p_tool - o) > 0 (SPEC.md 2): the sphere and
+        """f_e = k delta (-n), delta = -n . (p_tool - o) > 0 (docs/model.md §2): the sphere and
         the half-space shifted by its radius give exactly this pair."""
         p = self._query.Eval(context).GetPoseInWorld(self._tool).translation()  # the sphere's centre
         n, o = self._plane_model.normal, self._plane_model.origin

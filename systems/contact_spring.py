@@ -1,4 +1,4 @@
-"""The plane's push on the tool as an applied force: -f_e at the tool point (SPEC.md 2).
+"""The plane's push on the tool as an applied force: -f_e at the tool point (docs/model.md §2).
 
 Used instead of the plant's own point contact where the closed loop is linearized: the
 plant's contact needs its contact properties as AutoDiffXd, which pydrake cannot store

@@ -49,7 +49,7 @@ def _vec(*values):
 
 @dataclass
 class GsfParams:
-    """Gains and bounds of Eqs. (7)-(9); defaults are Table 1 as SPEC.md 3 reads it.
+    """Gains and bounds of Eqs. (7)-(9); defaults are Table 1 as docs/model.md §3 reads it.
 
     Each list is per task axis (3) or per parameter (7: 4 gravity + 3 stiffness). L_* are
     the linear-zone bounds of sigma_s (Eq. 43); left empty they follow Table 1's rule
@@ -123,7 +123,7 @@ class GsfParams:
         return self
 
     def phi0(self) -> np.ndarray:
-        """phi(0) = s_a^{-1}(theta_hat(0)) (SPEC.md 3)."""
+        """phi(0) = s_a^{-1}(theta_hat(0)) (docs/model.md §3)."""
         return linear_tanh_saturation_inverse(self.theta_hat0, self.lin("a"), self.M_a, name="gsf.theta_hat0")
 
 
@@ -163,7 +163,7 @@ def paper_basis_map(robot: RobotModel) -> np.ndarray:
     B, *_ = np.linalg.lstsq(G_model, G_paper, rcond=None)
     B[np.abs(B) < 1e-12] = 0.0
     if G_model.shape[1] != 4 or not np.allclose(G_model @ B, G_paper, atol=1e-9):
-        raise ValueError("gsf.gravity_parameters: paper: the arm's gravity is not G(q) theta_g of SPEC.md 1")
+        raise ValueError("gsf.gravity_parameters: paper: the arm's gravity is not G(q) theta_g of docs/model.md §1")
     return B
 
 
@@ -406,7 +406,7 @@ class _GsfAdaptiveControllerBase:
             fe2, fe3 = -sig(x_pe3, *e2), sig(x_pe3, *e3)
         else:
             fe2 = fe3 = 0.0
-        if f1 is None:  # the ideal sensor, fused: f_e = k delta (-n), delta = -x_pe3 (SPEC.md 2)
+        if f1 is None:  # the ideal sensor, fused: f_e = k delta (-n), delta = -x_pe3 (docs/model.md §2)
             k = self._k_ideal * min(x_pe3, 0.0)
             f1, f2, f3 = k * n[0], k * n[1], k * n[2]
         g1 = a1 * (s2 * t1 + c2 * t2) + ab1 * (s23 * t3 + c23 * t4)  # G_x theta_hat_g

@@ -1,4 +1,4 @@
-"""Sensor noise of the paper's white-noise runs (SPEC.md 5), sampled and held.
+"""Sensor noise of the paper's white-noise runs (docs/model.md §5), sampled and held.
 
 Every `sample_period` (2.5 ms): each joint angle is quantised to whole encoder pulses
 (6.136e-6 rad) plus a white error of whole pulses, uniform in [-angle_error_pulses,
@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from pydrake.systems.framework import LeafSystem
 
-NOISE_KINDS = ("none", "white")
+from bounded_force.choices import NOISE_KINDS  # noqa: F401 (re-exported)
 FORCE_DISTRIBUTIONS = ("gaussian", "uniform")
 
 
@@ -35,7 +35,7 @@ class NoiseConfig:
     derivative_time_constant: float = 0.0025  # s, tau of the dirty derivative (= one sample)
     force_relative_std: float = 0.015  # 1.5 % of the reading, per axis
     force_std_floor: float = 0.0  # N, absolute floor of the force noise std
-    # SPEC.md 5 leaves both open. "gaussian": std = force_relative_std |f|; "uniform":
+    # docs/model.md §5 leaves both open. "gaussian": std = force_relative_std |f|; "uniform":
     # within +-force_relative_std |f| (the same floor applies to the bound).
     force_distribution: str = "gaussian"
     force_sample_period: float = 0.0025  # s; the encoders' is sample_period

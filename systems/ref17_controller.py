@@ -5,7 +5,7 @@
     tau = K_p (q_r - q) + K_i * integral((q_r - q) dt) - K_d qdot    (joint PID, no gravity
                                                                       compensation:
                                                                       Drake's PidController)
-Gains: SPEC.md 6 (K_Pf, K_If given by the paper; the PID gains chosen by this project).
+Gains: docs/model.md §6 (K_Pf, K_If given by the paper; the PID gains chosen by this project).
 """
 
 from dataclasses import dataclass, field

@@ -1,7 +1,7 @@
 """What the plant applies: Eq. (2) has one owner, ideal means ideal, and the applied torque
 is the plant's own account (its net actuation port). Also the other places where Drake acts
 on its own (joint limits, damping, contact dissipation, gravity, rotor inertia), each pinned
-to SPEC.md."""
+to docs/model.md."""
 
 import dataclasses
 
@@ -14,9 +14,9 @@ from bounded_force.diagrams.arm_plant import add_arm_and_plane
 
 from conftest import paper_run
 
-T = np.array([50.0, 150.0, 15.0])  # SPEC.md 1
-Q0 = np.deg2rad([-10.0, 110.0, -75.0])  # SPEC.md 4
-SPEC_DAMPING = np.diag([1.5, 2.288, 0.175])  # SPEC.md 1
+T = np.array([50.0, 150.0, 15.0])  # docs/model.md §1
+Q0 = np.deg2rad([-10.0, 110.0, -75.0])  # docs/model.md §4
+SPEC_DAMPING = np.diag([1.5, 2.288, 0.175])  # docs/model.md §1
 
 
 def _plant(effort_limits):
@@ -65,7 +65,7 @@ def test_ideal_ref17_applies_its_528_N_m_and_differs_from_the_clipped_one():
     ideal = paper_run(controller="ref17", actuators="ideal", t_final=1.0)
     clipped = paper_run(controller="ref17", actuators="clipped", t_final=1.0)
     # At t = 0 the PID asks K_p (q_r - q0) with q_r = IK(x_d + K_Pf f_d) (Eq. 50, f_e = 0):
-    # an independent number, from SPEC.md 6's gains alone.
+    # an independent number, from docs/model.md §6's gains alone.
     f_d = np.array([0.0, 5.0, -8.66])
     x_r0 = np.array([0.307, 0.658, -0.335]) + 1e-3 * f_d
     u0 = np.array([300.0, 2000.0, 280.0]) * (am.inverse_kinematics(x_r0) - Q0)
@@ -128,10 +128,10 @@ def test_scenario_refuses_an_unknown_clipping_owner():
         dataclasses.replace(load_scenario(), actuator_clipping="both").validate()
 
 
-# -- Drake's other silent effects, each pinned to SPEC.md -----------------------------
+# -- Drake's other silent effects, each pinned to docs/model.md -----------------------------
 
 def test_no_joint_position_limits():
-    # SPEC.md 1 gives none; URDF "continuous" joints have none in the plant either.
+    # docs/model.md §1 gives none; URDF "continuous" joints have none in the plant either.
     plant, _ = _plant("lifted")
     assert np.all(np.isneginf(plant.GetPositionLowerLimits()))
     assert np.all(np.isposinf(plant.GetPositionUpperLimits()))
@@ -151,7 +151,7 @@ def test_joint_damping_is_specs_viscous_friction():
 
 
 def test_contact_force_has_no_dissipation():
-    # SPEC.md 2: 2000 N/m times the penetration, whatever the penetration rate.
+    # docs/model.md §2: 2000 N/m times the penetration, whatever the penetration rate.
     builder = DiagramBuilder()
     handles = add_arm_and_plane(builder)
     diagram = builder.Build()
@@ -173,5 +173,5 @@ def test_gravity_field_and_no_rotor_inertia():
     np.testing.assert_array_equal(plant.gravity_field().gravity_vector(), [0.0, 0.0, -9.81])
     for i in plant.GetJointActuatorIndices():
         actuator = plant.get_joint_actuator(i)
-        assert actuator.default_rotor_inertia() == 0.0  # SPEC.md 1: none beyond the links
+        assert actuator.default_rotor_inertia() == 0.0  # docs/model.md §1: none beyond the links
         assert actuator.default_gear_ratio() == 1.0

@@ -87,7 +87,7 @@ def _rot_z(t):
 
 
 def _link_poses(q):
-    """World poses of links 1-3 built from SPEC 1's joint description alone."""
+    """World poses of links 1-3 built from docs/model.md §1's joint description alone."""
     R1, p1 = _rot_z(q[0]), np.zeros(3)
     R2, p2 = R1 @ _rot_x(q[1]), p1 + R1 @ np.array([0.25, 0, 0])
     R3, p3 = R2 @ _rot_x(q[2]), p2 + R2 @ np.array([0, 0, -0.45])

@@ -29,7 +29,23 @@ def test_scenario_command_round_trips(tmp_path):
     path = tmp_path / "s.yaml"
     path.write_text(out.stdout)
     expected = load_scenario(overrides=["plane.stiffness=3000"])
-    assert dump_scenario(load_scenario(path)) == dump_scenario(expected)
+    # printed at 12 significant digits (no 0.9999999999999999), so equal to round-off
+    import yaml
+
+    def flat(tree, path=""):
+        if isinstance(tree, dict):
+            return {k: v for key, value in tree.items() for k, v in flat(value, f"{path}{key}.").items()}
+        return {path[:-1]: tree}
+    ours, theirs = flat(yaml.safe_load(dump_scenario(load_scenario(path)))), flat(yaml.safe_load(dump_scenario(expected)))
+    assert ours.keys() == theirs.keys()
+    for key in ours:
+        if isinstance(ours[key], (int, float, list)) and not isinstance(ours[key], bool):
+            np.testing.assert_allclose(np.asarray(ours[key], float), np.asarray(theirs[key], float), rtol=1e-11,
+                                       atol=1e-12, err_msg=key)
+        else:
+            assert ours[key] == theirs[key], key
+    assert "rotation: [0.0, -1.0, 0.0, 0.866025403784," in out.stdout  # no round-off printed
+    assert "u_M: 96.6666  # N m" in out.stdout
 
 
 @pytest.mark.parametrize("name", ["a.csv", "a.parquet", "a.npz"])
@@ -39,7 +55,7 @@ def test_timeseries_in_each_format_is_replaced_only_when_ours(tmp_path, name):
         assert out.returncode == 0, out.stderr
     path = tmp_path / name
     if name.endswith(".csv"):
-        table = pd.read_csv(path, comment="#")
+        table = pd.read_csv(path)  # plain data: the header is the first row
     elif name.endswith(".parquet"):
         table = pd.read_parquet(path)
     else:
@@ -48,7 +64,7 @@ def test_timeseries_in_each_format_is_replaced_only_when_ours(tmp_path, name):
     assert len(table) == 301 and table["t"].iloc[-1] == pytest.approx(0.3)
     for column in ("q_1", "qdot_3", "x_2", "f_e_3", "f_measured_1", "u_3", "tau_2", "theta_hat_7"):
         assert column in table.columns, column
-    # the logged u and q are the run's (q(0) of SPEC.md 4)
+    # the logged u and q are the run's (q(0) of docs/model.md §4)
     np.testing.assert_allclose(table[["q_1", "q_2", "q_3"]].iloc[0], np.deg2rad([-10, 110, -75]), atol=1e-12)
     other = tmp_path / f"user{path.suffix}"
     other.write_bytes(b"not ours")

@@ -213,7 +213,7 @@ def test_gravity_parameter_modes_on_another_arm():
 
 def test_the_fused_ideal_sensor_equals_feeding_the_sensors_force():
     """Noise-free, the controller computes f_e = k delta (-n) from its own x(q): the same
-    as the force-input path fed with the ideal sensor's formula (SPEC.md 2)."""
+    as the force-input path fed with the ideal sensor's formula (docs/model.md §2)."""
     plane = am.Plane()
     fused = GsfAdaptiveController(x_d=X_D, f_d=F_D, plane=plane, ideal_force_stiffness=2000.0)
     fed = GsfAdaptiveController(x_d=X_D, f_d=F_D, plane=plane)

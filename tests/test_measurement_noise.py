@@ -1,4 +1,4 @@
-"""The sensor-noise block of SPEC.md 5, on signals with known answers."""
+"""The sensor-noise block of docs/model.md §5, on signals with known answers."""
 
 import numpy as np
 import pytest

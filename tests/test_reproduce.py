@@ -196,7 +196,7 @@ def test_headless_browser_renders_the_recording(results, tmp_path):
     ("simulator:\n  acuracy: 1e-3\n", "simulator.acuracy: unknown key"),
     ("q0_deg: 3\n", "q0_deg: must be a list"),
     ("q0_deg: [0.0, 90.0, 0.0]\n", "q0_deg: singular configuration"),
-    ("plane:\n  stiffness: -1.0\n", "plane stiffness must be > 0"),
+    ("plane:\n  stiffness: -1.0\n", "plane.stiffness must be a number in [1, 1e"),
     ("plane:\n  rotation: [1, 0, 0, 0, 1, 0, 0, 0, 2]\n", "not a rotation"),
     ("controller: pid\n", "controller must be one of gsf, ref17"),
     ("[1, 2]\n", "a scenario is a mapping"),

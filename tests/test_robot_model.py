@@ -61,7 +61,7 @@ def test_paper_arm_regressor_is_G_theta_g_up_to_an_invertible_map():
     assert model.is_paper_arm
     G_model = np.vstack([model.gravity_regressor(q) for q in CONFIGS])
     G_paper = np.vstack([am.gravity_regressor(q) for q in CONFIGS])
-    assert G_model.shape[1] == 4  # SPEC.md 1: four identifiable gravity parameters
+    assert G_model.shape[1] == 4  # docs/model.md §1: four identifiable gravity parameters
     A, *_ = np.linalg.lstsq(G_model, G_paper, rcond=None)
     np.testing.assert_allclose(G_model @ A, G_paper, atol=1e-12)
     assert abs(np.linalg.det(A)) > 1e-8
@@ -141,7 +141,7 @@ def test_gsf_presses_10_N_with_the_second_arm_inside_its_own_limits():
     np.testing.assert_array_equal(scenario.T, [40.0, 120.0, 20.0])  # from its URDF
     r = run(scenario=scenario)
     n = scenario.plane.build().normal
-    assert r.f_e[-1] @ -n == pytest.approx(10.0, rel=0.02)  # SPEC.md 4's 10 N, normal
+    assert r.f_e[-1] @ -n == pytest.approx(10.0, rel=0.02)  # docs/model.md §4's 10 N, normal
     np.testing.assert_allclose(r.f_e[-1] - (r.f_e[-1] @ n) * n, 0.0, atol=1e-9)  # frictionless
     assert np.all(np.asarray(r.step_peaks["torque_commanded"]["run"]) < [40.0, 120.0, 20.0])
     # the controller's x is the model's, which is the plant's tool point

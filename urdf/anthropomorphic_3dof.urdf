@@ -1,5 +1,5 @@
 <?xml version="1.0"?>
-<!-- The 3-DOF anthropomorphic arm of the paper (its Ref. [30]), as fixed by SPEC.md 1.
+<!-- The 3-DOF anthropomorphic arm of the paper (its Ref. [30]), as fixed by docs/model.md §1.
      Kinematics and gravity are the paper's; masses, centres of mass (each in its own
      link frame), inertias and viscous friction are this project's choice, made so that
      gravity reproduces theta_g = (55.628, 0.273, 1.996, 0.696) N m exactly.

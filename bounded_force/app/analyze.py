@@ -13,6 +13,8 @@ controller does) keeps every eigenvalue inside the unit circle.
 from __future__ import annotations
 
 import dataclasses
+import functools
+import math
 
 import numpy as np
 from pydrake.autodiffutils import ExtractGradient, InitializeAutoDiff
@@ -50,7 +52,7 @@ def closed_loop_matrix(scenario: Scenario, x0) -> np.ndarray:
     ad = loop.diagram.ToAutoDiffXd()
     context = ad.CreateDefaultContext()
     context.SetContinuousState(InitializeAutoDiff(np.asarray(x0, float)).ravel())
-    return ExtractGradient(ad.EvalTimeDerivatives(context).CopyToVector())
+    return _gradient(ad.EvalTimeDerivatives(context).CopyToVector(), len(x0))
 
 
 def finite_difference_matrix(scenario: Scenario, x0, h: float = 1e-7) -> np.ndarray:
@@ -63,6 +65,13 @@ def finite_difference_matrix(scenario: Scenario, x0, h: float = 1e-7) -> np.ndar
         return loop.diagram.EvalTimeDerivatives(context).CopyToVector()
     x0 = np.asarray(x0, float)
     return np.column_stack([(f(x0 + h * e) - f(x0 - h * e)) / (2 * h) for e in np.eye(len(x0))])
+
+
+def _gradient(values, n: int) -> np.ndarray:
+    """ExtractGradient with n columns (a value that does not depend on the variables has
+    an empty gradient: e.g. the contact force before first contact)."""
+    g = ExtractGradient(values)
+    return g if g.shape[1] == n else np.zeros((len(values), n))
 
 
 def _mode(lam: complex) -> dict:
@@ -110,8 +119,8 @@ def plant_and_controller(scenario: Scenario, x0):
     cc.SetContinuousState(z[:n_c])
     c_ad.GetInputPort("state_measured").FixValue(cc, z[n_c:n_c + 6])
     c_ad.GetInputPort("force_measured").FixValue(cc, z[n_c + 6:])
-    phidot = ExtractGradient(c_ad.EvalTimeDerivatives(cc).CopyToVector())
-    u_grad = ExtractGradient(c_ad.GetOutputPort("torque_commanded").Eval(cc))
+    phidot = _gradient(c_ad.EvalTimeDerivatives(cc).CopyToVector(), len(z))
+    u_grad = _gradient(c_ad.GetOutputPort("torque_commanded").Eval(cc), len(z))
     A_c, B_c = phidot[:, :n_c], phidot[:, n_c:]
     C_c, D_c = u_grad[:, :n_c], u_grad[:, n_c:]
     u0 = np.array([v.value() for v in c_ad.GetOutputPort("torque_commanded").Eval(cc)])
@@ -121,9 +130,9 @@ def plant_and_controller(scenario: Scenario, x0):
     w = InitializeAutoDiff(np.concatenate([x_p0, u0])).ravel()
     pc.SetContinuousState(w[:n_p])
     p_ad.get_input_port(0).FixValue(pc, w[n_p:])
-    xdot = ExtractGradient(p_ad.EvalTimeDerivatives(pc).CopyToVector())
+    xdot = _gradient(p_ad.EvalTimeDerivatives(pc).CopyToVector(), len(w))
     A_p, B_p = xdot[:, :n_p], xdot[:, n_p:]
-    C_f = ExtractGradient(p_ad.get_output_port(0).Eval(pc))[:, :n_p]
+    C_f = _gradient(p_ad.get_output_port(0).Eval(pc), len(w))[:, :n_p]
     C_y = np.vstack([np.eye(n_p), C_f])
     return A_p, B_p, C_y, A_c, B_c, C_c, D_c
 
@@ -140,22 +149,25 @@ def sampled_loop(parts, T: float) -> np.ndarray:
                      [T * B_c @ C_y, np.eye(len(A_c)) + T * A_c]])
 
 
-def _unstable(M) -> bool:
-    return bool(np.max(np.abs(np.linalg.eigvals(M))) > 1.0 + 1e-9)
+def _unstable(M, T: float = 0.0, growth: float = 0.0) -> bool:
+    """An eigenvalue outside the circle of radius exp(growth T): `growth` >= 0 allows for
+    a continuous loop that itself grows that fast (a point off its equilibrium)."""
+    return bool(np.max(np.abs(np.linalg.eigvals(M))) > np.exp(growth * T) + 1e-9)
 
 
-def max_stable_sample_period(parts, low: float = 1e-6, high: float = 0.1) -> float | None:
-    """The largest T (first crossing from below) with every eigenvalue inside the unit circle."""
+def max_stable_sample_period(parts, low: float = 1e-6, high: float = 0.1, growth: float = 0.0) -> float | None:
+    """The largest T (first crossing from below) with every eigenvalue inside the unit
+    circle (widened by exp(growth T), see _unstable)."""
     grid = np.geomspace(low, high, 120)
     previous = None
     for T in grid:
-        if _unstable(sampled_loop(parts, T)):
+        if _unstable(sampled_loop(parts, T), T, growth):
             if previous is None:
                 return None
             a, b = previous, T
             for _ in range(60):
                 mid = 0.5 * (a + b)
-                a, b = (a, mid) if _unstable(sampled_loop(parts, mid)) else (mid, b)
+                a, b = (a, mid) if _unstable(sampled_loop(parts, mid), mid, growth) else (mid, b)
             return float(a)
         previous = T
     return float(high)
@@ -240,3 +252,68 @@ def format_report(r: dict) -> str:
     if T is not None:
         lines.append(f"  largest stable sample period of the GSF controller: {1e3 * T:.4f} ms ({1 / T:.0f} Hz)")
     return "\n".join(lines)
+
+
+# Stability polynomials R(z) of the explicit fixed-step schemes (z = h lambda): a mode is
+# stable when |R(z)| <= 1. Drake's RK2 (Heun) and RK3 have R = the Taylor polynomial of
+# their order; for RK5 the degree-5 Taylor polynomial is used (an approximation).
+_EXPLICIT = {"explicit_euler": 1, "semi_explicit_euler": 1, "runge_kutta2": 2, "runge_kutta3": 3,
+             "bogacki_shampine3": 3, "runge_kutta5": 5}
+
+
+def _amplification(z: np.ndarray, order: int) -> np.ndarray:
+    return np.abs(sum(z ** k / math.factorial(k) for k in range(order + 1)))
+
+
+@functools.lru_cache(maxsize=16)
+def _rest_state(continuous_yaml: str) -> tuple:
+    from bounded_force.diagrams.scenario import load_scenario
+
+    return tuple(closed_loop.run(scenario=load_scenario(data=continuous_yaml)).final_state)
+
+
+def rest_state(scenario: Scenario) -> np.ndarray:
+    """The state `analyze` linearizes at: the end of the scenario run noise-free, with a
+    continuous controller and error control (cached per scenario)."""
+    from bounded_force.diagrams.scenario import dump_scenario
+
+    sim = scenario.simulator
+    continuous = dataclasses.replace(
+        scenario, noise=dataclasses.replace(scenario.noise, kind="none"),
+        gsf=dataclasses.replace(scenario.gsf, sample_period=0.0),
+        simulator=type(sim)(integration_scheme="runge_kutta3", accuracy=1e-3, use_error_control=True,
+                            max_step_size=0.01, target_realtime_rate=0.0, publish_every_time_step=False))
+    return np.array(_rest_state(dump_scenario(continuous.validate())))
+
+
+def discretization_warning(scenario: Scenario) -> str | None:
+    """A one-line warning when the scenario's fixed integrator step, or the GSF
+    controller's sample period, is beyond the stability bound of the loop linearized where
+    `analyze` linearizes it (rest_state: one extra noise-free continuous run, cached);
+    None when within it, or when it cannot tell (a continuous, error-controlled run; an
+    implicit scheme; a model without AutoDiffXd)."""
+    sim = scenario.simulator
+    fixed = not sim.use_error_control and sim.integration_scheme in _EXPLICIT
+    sampled = scenario.controller == "gsf" and scenario.gsf.sample_period > 0
+    if not (fixed or sampled) or scenario.controller != "gsf" or not scenario.robot_model().is_paper_arm:
+        return None
+    continuous = dataclasses.replace(scenario, gsf=dataclasses.replace(scenario.gsf, sample_period=0.0))
+    x0 = rest_state(scenario)
+    lam = np.linalg.eigvals(closed_loop_matrix(continuous, x0))
+    # Where the continuous loop itself grows (a point off its rest), only what the
+    # discretization adds counts.
+    growth = max(float(np.max(lam.real)), 0.0)
+    if sampled:
+        bound = max_stable_sample_period(plant_and_controller(continuous, x0), growth=growth)
+        if bound is not None and scenario.gsf.sample_period > bound:
+            return (f"gsf.sample_period = {scenario.gsf.sample_period:g} s is above the largest stable sample period "
+                    f"{bound:.4g} s of the loop (as `analyze` finds it): the result is not the controller's")
+    if fixed:
+        h, order = sim.max_step_size, _EXPLICIT[sim.integration_scheme]
+        worst = float(np.max(_amplification(h * lam, order)))
+        if worst > np.exp(growth * h) + 1e-9:
+            fastest = float(np.max(np.abs(lam)))
+            return (f"simulator.max_step_size = {h:g} s with a fixed step ({sim.integration_scheme}) is unstable "
+                    f"for the loop as `analyze` linearizes it (fastest |lambda| = {fastest:.4g} 1/s, "
+                    f"|R(h lambda)| = {worst:.3g} > 1): the result is the integrator's, not the loop's")
+    return None

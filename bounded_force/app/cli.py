@@ -1,75 +1,105 @@
-"""The `bounded-force` command line."""
+"""The `bounded-force` command line.
+
+Nothing heavy is imported here: `--version` and `--help` never load Drake, and the signal
+handlers are installed before anything else, so that a SIGINT, SIGTERM or SIGHUP at any
+moment (Drake's import included) ends the command with one line and 128 + the signal.
+Each subcommand imports what it needs when it runs.
+"""
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
+import contextlib
+import errno
+import importlib
 import math
 import os
 import signal
 import sys
 
-import numpy as np
-
-from pydrake.geometry import Meshcat
-from tqdm import tqdm
-
-from bounded_force.app.analyze import analyze, format_report
-from bounded_force.app.engine import check_scheduler
-from bounded_force.app.experiment import run
-from bounded_force.app.output_paths import (OutputFolder, OutputPathError, ResumableFolder, check_output_file, marked_html,
-                                            marked_json, tool_version, write_file_atomic)
-from bounded_force.app.reproduce import reproduce, result_logs
-from bounded_force.app.scenario_template import scenario_template
-from bounded_force.app.timeseries import check_format as check_timeseries_format, write_timeseries
-from bounded_force.app.sweep import Study, load_study, parse_vary, sweep
-from bounded_force.app.tuning import check_tuning
-from bounded_force.diagrams.arm_plant import quiet_drake_logging
-from bounded_force.diagrams.free_fall_demo import run_free_fall
-from bounded_force.diagrams.scenario import ACTUATORS, CONTROLLERS, load_scenario, parse_override, with_overrides
-from bounded_force.errors import SimulationStopped
-from bounded_force.metrics import format_against_paper
-from bounded_force.systems.gsf_controller import adaptation
-from bounded_force.systems.measurement_noise import NOISE_KINDS
+from bounded_force.choices import ACTUATORS, CONTROLLERS, NOISE_KINDS
 
 MAX_DEMO_S = 60.0
 MAX_TUNING_SAMPLES = 100_000
+MAX_OVERRIDES = 64  # --set options per command (a scenario list's longest, too)
+MAX_AXES = 16  # --vary options per sweep
+MAX_REALTIME_RATE = 100.0
+MIN_REALTIME_RATE = 0.01
+HANDLED_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 
-class Interrupted(Exception):
-    """SIGTERM, turned into an exception so that every `finally` runs."""
+class Interrupted(BaseException):
+    """A handled signal, raised in the main thread so that every `finally` runs."""
     def __init__(self, signum):
         super().__init__(signum)
         self.signum = signum
 
 
+# While C extensions initialize (pydrake, pyarrow, ...), an exception raised by a signal
+# handler becomes "ImportError: initialization failed": there the signal is held and
+# raised as soon as the imports are done.
+_held = {"on": False, "signum": None}
+
+
 def _raise_interrupted(signum, frame):
+    if _held["on"]:
+        _held["signum"] = _held["signum"] or signum
+        return
     raise Interrupted(signum)
 
 
-def _demo(args) -> int:
-    html = check_output_file(args.html, field="--html")
-    if args.free_fall:
-        write_file_atomic(html, marked_html(run_free_fall(duration=args.duration)), field="--html")
-    else:
-        scenario = with_overrides(load_scenario(), t_final=args.duration)
-        result = run(scenario=scenario, meshcat=Meshcat(), html=html)
-        print(f"the GSF controller pressed {result.indices['final_normal_force']:.2f} N into the plane "
-              f"(f_d = 10 N) with max |u| = {[round(v, 1) for v in result.indices['commanded_torque_linf']]} "
-              f"N m inside T = {scenario.T.tolist()}")
-    print(f"wrote {args.html}")
-    return 0
+@contextlib.contextmanager
+def _signals_held():
+    _held["on"] = True
+    try:
+        yield
+    finally:
+        _held["on"] = False
+        signum, _held["signum"] = _held["signum"], None
+        if signum is not None:
+            raise Interrupted(signum)
+
+
+def _import_held(names) -> None:
+    """Imports `names` (modules with C extensions) with signals held."""
+    with _signals_held():
+        if "matplotlib.pyplot" in names:
+            import matplotlib
+
+            matplotlib.use("Agg")
+        for name in names:
+            importlib.import_module(name)
+
+
+# Drake and the project's diagrams, for every command; the table, plotting and Dask
+# libraries once a command's paths are checked (matplotlib writes a font cache).
+DRAKE_MODULES = ["bounded_force.diagrams.scenario", "bounded_force.app.experiment"]
+ENGINE_MODULES = ["distributed", "pandas", "pyarrow.parquet", "matplotlib.pyplot"]
+
+
+class UsageError(ValueError):
+    """A command-line argument out of its range (one line, exit 2)."""
+
+
+# What an interrupted command says it left behind; set by the commands that write folders.
+_interrupt_note = {"text": "no file written"}
 
 
 def _progress_bar(args, total: float, unit: str):
     """A tqdm bar on stderr, shown only when the work takes over 2 s (and not --quiet)."""
+    from tqdm import tqdm
+
     return tqdm(total=total, unit=unit, file=sys.stderr, delay=2.0, leave=False,
-                disable=args.quiet, dynamic_ncols=True,
+                disable=getattr(args, "quiet", False) or not sys.stderr.isatty(), dynamic_ncols=True,
                 bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} {unit} [{elapsed}<{remaining}, {rate_fmt}]")
 
 
 def scenario_from_args(args):
     """The scenario file (default: the paper's) with the command line's overrides."""
+    import dataclasses
+
+    from bounded_force.diagrams.scenario import load_scenario, with_overrides
+
     scenario = load_scenario(args.scenario, overrides=getattr(args, "set", None) or ())
     noise = scenario.noise
     if getattr(args, "noise", None) is not None:
@@ -81,25 +111,69 @@ def scenario_from_args(args):
                           actuators=getattr(args, "actuators", None), noise=noise)
 
 
+def _demo(args) -> int:
+    from bounded_force.app.output_paths import HTML, check_output_file, marked_html, write_file_atomic
+
+    html = check_output_file(args.html, field="--html", kind=HTML)
+    if args.free_fall:
+        from bounded_force.diagrams.free_fall_demo import run_free_fall
+
+        write_file_atomic(html, marked_html(run_free_fall(duration=args.duration)), field="--html")
+    else:
+        from bounded_force.app.experiment import run
+        from bounded_force.diagrams.scenario import load_scenario, with_overrides
+        from bounded_force.diagrams.visualization import make_meshcat
+
+        scenario = with_overrides(load_scenario(), t_final=args.duration)
+        result = run(scenario=scenario, meshcat=make_meshcat(), html=html)
+        print(f"the GSF controller pressed {result.indices['final_normal_force']:.2f} N into the plane "
+              f"(f_d = 10 N) with max |u| = {[round(v, 1) for v in result.indices['commanded_torque_linf']]} "
+              f"N m inside T = {scenario.T.tolist()}")
+    print(f"wrote {args.html}")
+    return 0
+
+
 def _run(args) -> int:
-    scenario = scenario_from_args(args)
-    json_path = check_output_file(args.json, field="--json") if args.json is not None else None
-    html_path = check_output_file(args.html, field="--html") if args.html is not None else None
+    from bounded_force.app.output_paths import (CSV, HTML, JSON, NPZ, PARQUET, OutputFolder, check_output_file,
+                                                marked_json, write_file_atomic)
+    from bounded_force.app.timeseries import check_format as check_timeseries_format
+
+    if args.realtime_rate and not args.meshcat:
+        raise UsageError("--realtime-rate: only with --meshcat (a run without it is as fast as possible)")
+    if args.keep_open and not args.meshcat:
+        raise UsageError("--keep-open: only with --meshcat")
+    json_path = check_output_file(args.json, field="--json", kind=JSON) if args.json is not None else None
+    html_path = check_output_file(args.html, field="--html", kind=HTML) if args.html is not None else None
     series_path = None
     if args.timeseries is not None:
-        check_timeseries_format(args.timeseries)
-        series_path = check_output_file(args.timeseries, field="--timeseries")
+        suffix = check_timeseries_format(args.timeseries)
+        series_path = check_output_file(args.timeseries, field="--timeseries",
+                                        kind={".csv": CSV, ".parquet": PARQUET, ".npz": NPZ}[suffix])
     plot_folder = OutputFolder(args.plot, command="run --plot", field="--plot") if args.plot is not None else None
-    meshcat = Meshcat() if html_path else None
+    if args.plot is not None or args.timeseries is not None:
+        _import_held(ENGINE_MODULES[1:])
+    scenario = scenario_from_args(args)
+
+    import numpy as np
+
+    from bounded_force.app.experiment import run
+    from bounded_force.app.reproduce import result_logs
+    from bounded_force.diagrams.visualization import make_meshcat
+    from bounded_force.metrics import format_against_paper
+    from bounded_force.systems.gsf_controller import adaptation
+
+    meshcat = make_meshcat() if html_path else None
     live = None
     if args.meshcat:
-        live = Meshcat()
+        live = make_meshcat()
         print(f"Meshcat: {live.web_url()} (open it to watch the run)", flush=True)
     with _progress_bar(args, scenario.t_final, "s simulated") as bar:
         def progress(t, t_final):
             bar.update(t - bar.n)
         result = run(scenario=scenario, meshcat=meshcat, html=html_path, progress=progress,
                      live_meshcat=live, realtime_rate=args.realtime_rate)
+    for warning in result.warnings:
+        print(f"bounded-force run: warning: {warning}", file=sys.stderr)
     key = scenario.run_key
     print(f"run {key}: {result.sim_s:.2f} s simulated in {result.wall_s:.2f} s wall "
           f"(real-time factor {result.sim_s / result.wall_s:.2f})")
@@ -113,11 +187,13 @@ def _run(args) -> int:
             for name, th0, m in zip(ad.names, ad.theta_hat0, ad.M_a):
                 print(f"  {name:48s} theta_hat(0) = {th0:10.4g}  M_a = {m:10.4g}")
     if json_path:
-        write_file_atomic(json_path, marked_json(result.indices), field="--json")
+        write_file_atomic(json_path, marked_json({**result.indices, "warnings": result.warnings}), field="--json")
         print(f"wrote {args.json}")
     if html_path:
         print(f"wrote {args.html}")
     if series_path:
+        from bounded_force.app.timeseries import write_timeseries
+
         write_timeseries(result, series_path)
         print(f"wrote {args.timeseries}")
     if plot_folder is not None:
@@ -128,17 +204,38 @@ def _run(args) -> int:
             figures = write_figures(logs, folder.path, x_d=scenario.x_d, f_d=scenario.f_d,
                                     torque_limits=scenario.T, plane=scenario.plane.build())
         print(f"wrote {args.plot}/ ({len(figures)} figures)")
+    if args.keep_open:
+        _serve_until_interrupted(live)
     return 0
 
 
+def _serve_until_interrupted(meshcat) -> None:
+    """--keep-open: the live scene stays served (its last frame) until a signal."""
+    import time
+
+    print(f"Meshcat: still serving {meshcat.web_url()}; Ctrl-C to quit", flush=True)
+    try:
+        while True:
+            time.sleep(0.2)
+    except (KeyboardInterrupt, Interrupted):
+        pass
+
+
 def _scenario(args) -> int:
+    from bounded_force.app.scenario_template import scenario_template
+
     print(scenario_template(scenario_from_args(args)), end="")
     return 0
 
 
 def _analyze(args) -> int:
-    json_path = check_output_file(args.json, field="--json") if args.json is not None else None
-    report = analyze(scenario_from_args(args))
+    from bounded_force.app.output_paths import JSON, check_output_file, marked_json, write_file_atomic
+
+    json_path = check_output_file(args.json, field="--json", kind=JSON) if args.json is not None else None
+    scenario = scenario_from_args(args)
+    from bounded_force.app.analyze import analyze, format_report
+
+    report = analyze(scenario)
     print(format_report(report))
     if json_path:
         write_file_atomic(json_path, marked_json(report), field="--json")
@@ -148,6 +245,8 @@ def _analyze(args) -> int:
 
 def _check_tuning(args) -> int:
     scenario = scenario_from_args(args)
+    from bounded_force.app.tuning import check_tuning
+
     report = check_tuning(scenario.gsf, q0=scenario.q0, x_d=scenario.x_d,
                           plane=scenario.plane.build(), torque_limits=scenario.T, robot=scenario.robot_model(),
                           margin_deg=args.margin_deg, samples=args.samples, seed=args.region_seed)
@@ -156,7 +255,16 @@ def _check_tuning(args) -> int:
 
 
 def _reproduce(args) -> int:
+    from bounded_force.app import engine
+    from bounded_force.app.output_paths import OutputFolder
+
+    engine.check_scheduler(args.scheduler)
+    OutputFolder(args.out, command="reproduce")  # checks the folder before any run
     scenario = scenario_from_args(args)
+    _import_held(ENGINE_MODULES)
+    from bounded_force.app.reproduce import reproduce
+
+    _interrupt_note["text"] = f"{args.out} left as it was"
     with _progress_bar(args, 2 + 2 * args.seeds, "runs") as bar:
         def progress(done, total, line):
             bar.update(done - bar.n)
@@ -168,8 +276,11 @@ def _reproduce(args) -> int:
     return 0
 
 
-def study_from_args(args):
+def study_from_args(args, progress=None):
     """The study file (or an empty study) with the command line's axes and overrides."""
+    from bounded_force.app.sweep import Study, load_study, parse_vary
+    from bounded_force.diagrams.scenario import parse_override
+
     study = load_study(args.study) if args.study else Study()
     if args.scenario:
         study.scenario = args.scenario
@@ -180,8 +291,12 @@ def study_from_args(args):
             tree = tree[key]
         study.set[path.strip()] = tree
     axes = {a.key: a for a in study.axes}
+    given = set()
     for text in args.vary or ():
         axis = parse_vary(text)
+        if axis.key in given:
+            raise UsageError(f"--vary {axis.key}: given twice; give each key once")
+        given.add(axis.key)
         axes[axis.key] = axis
     study.axes = list(axes.values())
     if args.samples is not None:
@@ -192,16 +307,27 @@ def study_from_args(args):
 
 
 def _sweep(args) -> int:
+    from bounded_force.app import engine
+    from bounded_force.app.output_paths import ResumableFolder
+
     study = study_from_args(args)
-    check_scheduler(args.scheduler)
+    engine.check_scheduler(args.scheduler)
     ResumableFolder(args.out, command="sweep")  # checks the folder before any run
+    _import_held(ENGINE_MODULES)
+    from bounded_force.app.sweep import plan, sweep
+
     total = study.num_points()
+    with _progress_bar(args, total, "points planned") as bar:
+        def planned(done):
+            bar.update(done - bar.n)
+        the_plan = plan(study, progress=planned)
+    _interrupt_note["text"] = f"finished runs kept in {args.out}; rerun to resume"
     with _progress_bar(args, total, "runs") as bar:
         def progress(done, total, failed):
             bar.set_postfix_str(f"{failed} failed", refresh=False)
             bar.update(done - bar.n)
         frame = sweep(study, out=args.out, workers=args.workers, scheduler=args.scheduler,
-                      progress=progress)
+                      progress=progress, planned=the_plan)
     c = frame.attrs["counts"]
     print(f"sweep: {c['runs_total']} runs, {c['runs_executed']} executed, {c['runs_skipped']} skipped "
           f"(finished before), {c['runs_failed']} failed; wrote {args.out}/ (runs.parquet, "
@@ -242,6 +368,23 @@ def _add_engine_arguments(parser) -> None:
     where.add_argument("--scheduler", help="run on an existing Dask cluster, e.g. tcp://HOST:8786")
 
 
+def _realtime_rate(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (value == 0 or (math.isfinite(value) and MIN_REALTIME_RATE <= value <= MAX_REALTIME_RATE)):
+        raise argparse.ArgumentTypeError(f"must be 0 or a number in [{MIN_REALTIME_RATE:g}, "
+                                         f"{MAX_REALTIME_RATE:g}], got {text!r}")
+    return value
+
+
+def _version() -> str:
+    from bounded_force.app.output_paths import tool_version
+
+    return tool_version()
+
+
 class _Parser(argparse.ArgumentParser):
     """Bad arguments: one line on stderr, exit 2 (argparse would print the usage too)."""
     def error(self, message):
@@ -252,7 +395,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="bounded-force",
         description="Adaptive force/position control with bounded inputs (GSF), on Drake.")
-    parser.add_argument("--version", action="version", version=f"bounded-force {tool_version()}")
+    parser.add_argument("--version", action="version", version=f"bounded-force {_version()}")
     sub = parser.add_subparsers(dest="command", required=True)
 
     demo = sub.add_parser("demo", description="The paper's GSF controller brings the arm from q(0) onto the "
@@ -280,8 +423,11 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--meshcat", action="store_true",
                      help="serve Meshcat and draw the run while it simulates (prints the URL); its publish "
                           "events change the integrator's steps slightly")
-    run.add_argument("--realtime-rate", type=_number(0, 100), default=0.0,
-                     help="with --meshcat: simulate at this multiple of real time, in [0, 100] (0: as fast as possible)")
+    run.add_argument("--realtime-rate", type=_realtime_rate, default=0.0,
+                     help=f"with --meshcat: simulate at this multiple of real time, 0 (as fast as possible, "
+                          f"the default) or in [{MIN_REALTIME_RATE:g}, {MAX_REALTIME_RATE:g}]")
+    run.add_argument("--keep-open", action="store_true",
+                     help="with --meshcat: keep serving the scene after the run, until Ctrl-C")
     run.add_argument("--timeseries", help="write t, q, qdot, x, f_e, f_measured, u, tau, theta_hat to this "
                                           ".csv, .parquet or .npz file (one column per component)")
     run.add_argument("--plot", help="write the run's figures into this folder (new, or one it wrote)")
@@ -353,27 +499,101 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
-    quiet_drake_logging()
-    previous = signal.signal(signal.SIGTERM, _raise_interrupted)
+def _check_counts(args) -> None:
+    """One rule for every command: at most MAX_OVERRIDES --set and MAX_AXES --vary."""
+    if len(getattr(args, "set", None) or ()) > MAX_OVERRIDES:
+        raise UsageError(f"--set: at most {MAX_OVERRIDES} overrides, got {len(args.set)}")
+    if len(getattr(args, "vary", None) or ()) > MAX_AXES:
+        raise UsageError(f"--vary: at most {MAX_AXES} axes, got {len(args.vary)}")
+
+
+def _error_line(command: str, text: str) -> str:
+    return f"bounded-force{' ' + command if command else ''}: error: {' '.join(str(text).split())}"
+
+
+def _os_error_text(err: OSError) -> str:
+    what = err.strerror or str(err)
+    return f"{err.filename}: {what}" if err.filename else what
+
+
+def _flush_stdout() -> None:
+    """Flushes stdout; a full or closed one is pointed at /dev/null afterwards, so that
+    Python's own flush at exit has nothing left to complain about."""
     try:
-        return args.func(args)
-    except (ValueError, FileNotFoundError, OutputPathError, SimulationStopped) as err:
-        print(f"bounded-force {args.command}: error: {' '.join(str(err).split())}", file=sys.stderr)
+        sys.stdout.flush()
+    except (OSError, ValueError):
+        try:
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+            os.close(devnull)
+        except (OSError, ValueError):
+            pass
+        raise
+
+
+def _exit_code_for(err: BaseException) -> int | None:
+    """2 for bad input (and a run the project stopped), 1 for what the machine or the
+    cluster refused; None for anything else: a bug, which surfaces as itself."""
+    from bounded_force.errors import EngineError, SimulationStopped
+
+    if isinstance(err, (ValueError, FileNotFoundError, SimulationStopped)):
         return 2
-    except (KeyboardInterrupt, Interrupted) as err:
-        signum = err.signum if isinstance(err, Interrupted) else signal.SIGINT
-        kept = {"reproduce": f"{args.out} left as it was",
-                "sweep": f"finished runs kept in {args.out}; rerun to resume"}.get(args.command, "no file written")
-        print(f"bounded-force {args.command}: interrupted; {kept}", file=sys.stderr)
-        if argv is None:  # the program itself: skip atexit hooks of half-started libraries (Dask)
-            sys.stdout.flush()
-            sys.stderr.flush()
-            os._exit(128 + signum)
-        return 128 + signum
+    if isinstance(err, (OSError, EngineError, MemoryError)):
+        return 1
+    return None
+
+
+def main(argv=None) -> int:
+    previous = {s: signal.signal(s, _raise_interrupted) for s in HANDLED_SIGNALS}
+    command = ""
+    try:
+        try:
+            args = build_parser().parse_args(argv)
+            command = args.command
+            _check_counts(args)
+            _import_held(DRAKE_MODULES + (["scipy.linalg"] if args.command == "analyze" else []))
+            from bounded_force.diagrams.arm_plant import quiet_drake_logging
+
+            quiet_drake_logging()
+            code = args.func(args)
+            _flush_stdout()
+            return code
+        except (KeyboardInterrupt, Interrupted) as err:
+            for s in HANDLED_SIGNALS:  # a second signal must not interrupt the message
+                signal.signal(s, signal.SIG_IGN)
+            signum = err.signum if isinstance(err, Interrupted) else signal.SIGINT
+            print(f"bounded-force{' ' + command if command else ''}: interrupted; {_interrupt_note['text']}",
+                  file=sys.stderr)
+            if argv is None:  # the program itself: skip atexit hooks of half-started libraries (Dask)
+                for stream in (sys.stdout, sys.stderr):
+                    try:
+                        stream.flush()
+                    except (OSError, ValueError):
+                        pass
+                os._exit(128 + signum)
+            return 128 + signum
+        except SystemExit as exit_:  # argparse: --help, --version and its one-line errors
+            return exit_.code if isinstance(exit_.code, int) else (0 if exit_.code is None else 2)
+        except BaseException as err:
+            code = _exit_code_for(err)
+            if code is None:
+                raise
+            if isinstance(err, OSError) and err.errno in (errno.ENOSPC, errno.EPIPE, errno.EBADF) \
+                    and err.filename is None:
+                text = f"cannot write to standard output: {err.strerror}"
+            elif isinstance(err, OSError):
+                text = _os_error_text(err)
+            else:
+                text = str(err)
+            print(_error_line(command, text), file=sys.stderr)
+            try:
+                _flush_stdout()
+            except (OSError, ValueError):
+                pass
+            return code
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for s, handler in previous.items():
+            signal.signal(s, handler)
 
 
 if __name__ == "__main__":

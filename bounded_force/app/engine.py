@@ -1,8 +1,15 @@
 """The distributed engine of sweeps and `reproduce`: Dask distributed.
 
 By default an embedded LocalCluster on loopback: one single-threaded worker process per
-core (at most one per task), HTTP endpoints on free loopback ports, workers that die with this process
-(bounded_force.app.dask_preload). With a scheduler address, an existing Dask cluster.
+core (at most one per task), HTTP endpoints on free loopback ports, workers that die with
+this process (bounded_force.app.dask_preload) and that never see the terminal's Ctrl-C
+(SIGINT and SIGHUP are blocked while they are started, and stay blocked in them: the
+command itself handles the signal and takes its workers down). With a scheduler
+address, an existing Dask cluster, reached within CONNECT_TIMEOUT_S.
+
+Every failure of the engine itself is one line: an EngineError (a cluster that does not
+start, a scheduler that goes away) or, for a task whose worker died, the caller's
+on_worker_death(reason) in place of its result.
 """
 
 from __future__ import annotations
@@ -10,17 +17,24 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
+import re
+import signal
+import threading
+
+from bounded_force.errors import EngineError
 
 MAX_SCHEDULER_ADDRESS = 200
+CONNECT_TIMEOUT_S = 10.0
+SCHEDULER_ADDRESS = re.compile(r"(tcp|tls|inproc|ucx|ws|wss)://[^\s/]+(:[0-9]{1,5})?/?")
 
 
 def check_scheduler(address: str | None) -> str | None:
     if address is None:
         return None
-    if not isinstance(address, str) or not address.strip() or len(address) > MAX_SCHEDULER_ADDRESS \
-            or any(c.isspace() for c in address):
-        raise ValueError(f"--scheduler must be an address like tcp://HOST:8786, got {address!r}")
-    return address
+    if not isinstance(address, str) or len(address) > MAX_SCHEDULER_ADDRESS \
+            or not SCHEDULER_ADDRESS.fullmatch(address.strip()):
+        raise ValueError(f"--scheduler must be an address like tcp://HOST:8786, got {address[:80]!r}")
+    return address.strip()
 
 
 def local_workers(workers: int | None, tasks: int) -> int:
@@ -33,6 +47,59 @@ def local_workers(workers: int | None, tasks: int) -> int:
     return max(1, min(workers, cpus, tasks))
 
 
+def _quiet_dask() -> None:
+    import dask
+    import distributed  # noqa: F401 (its import configures its loggers: quieten them after it)
+
+    dask.config.set({"distributed.worker.daemon": True,
+                     "distributed.scheduler.work-stealing": False,
+                     "distributed.admin.tick.limit": "10s",
+                     # a task that kills its worker is tried twice, then reported as failed
+                     "distributed.scheduler.allowed-failures": 1})
+    for name in ("distributed", "distributed.nanny", "distributed.worker", "distributed.scheduler",
+                 "distributed.core", "distributed.comm", "distributed.batched", "distributed.client",
+                 "tornado", "asyncio"):
+        logging.getLogger(name).setLevel(logging.CRITICAL)
+
+
+def _connect(address: str):
+    """A Client of the scheduler at `address`, or EngineError within the timeout (Dask's
+    own timeout does not cover a peer that accepts and never answers)."""
+    from distributed import Client
+
+    box = {}
+
+    def attempt():
+        try:
+            box["client"] = Client(address, timeout=f"{CONNECT_TIMEOUT_S}s")
+        except BaseException as err:  # noqa: BLE001 (reported below, in one line)
+            box["error"] = err
+
+    thread = threading.Thread(target=attempt, daemon=True, name="dask-connect")
+    thread.start()
+    thread.join(CONNECT_TIMEOUT_S + 5.0)
+    if thread.is_alive():
+        raise EngineError(f"--scheduler {address}: no Dask scheduler answered within "
+                          f"{CONNECT_TIMEOUT_S + 5:g} s")
+    if "error" in box:
+        err = box["error"]
+        text = " ".join(str(err).split())[:160] or type(err).__name__
+        raise EngineError(f"--scheduler {address}: cannot connect: {text}")
+    return box["client"]
+
+
+@contextlib.contextmanager
+def _signals_blocked():
+    """SIGINT and SIGHUP blocked in this thread (and so in the threads and processes it
+    starts) while the block runs; a signal that arrives meanwhile is delivered after."""
+    blocked = {signal.SIGINT, signal.SIGHUP}
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, blocked)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
 @contextlib.contextmanager
 def open_client(*, workers: int | None = None, tasks: int = 1, scheduler: str | None = None,
                 client=None):
@@ -41,44 +108,63 @@ def open_client(*, workers: int | None = None, tasks: int = 1, scheduler: str | 
     if client is not None:
         yield client
         return
-    import dask
+    _quiet_dask()
+    if scheduler is not None:
+        remote = _connect(check_scheduler(scheduler))
+        try:
+            yield remote
+        finally:
+            with contextlib.suppress(Exception):
+                remote.close(timeout=5)
+        return
     from distributed import Client, LocalCluster
 
-    dask.config.set({"distributed.worker.daemon": True,
-                     "distributed.scheduler.work-stealing": False,
-                     "distributed.admin.tick.limit": "10s"})
-    for name in ("distributed", "distributed.nanny", "distributed.worker", "distributed.scheduler",
-                 "distributed.core", "distributed.comm", "distributed.batched"):
-        logging.getLogger(name).setLevel(logging.CRITICAL)
-    if scheduler is not None:
-        try:
-            remote = Client(check_scheduler(scheduler), timeout="10s")
-        except OSError as err:
-            raise ValueError(f"--scheduler {scheduler}: cannot connect: {err}") from None
-        with remote:
-            yield remote
-        return
     n = local_workers(workers, tasks)
     # multiprocessing's resource tracker (a child process) warns about the workers'
     # semaphores when an interrupted command exits at once; they are freed all the same.
     quiet = "ignore:resource_tracker:UserWarning"
     os.environ["PYTHONWARNINGS"] = ",".join(filter(None, [os.environ.get("PYTHONWARNINGS"), quiet]))
-    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address="127.0.0.1:0", worker_dashboard_address="127.0.0.1:0",
-                      preload=["bounded_force.app.dask_preload"], silence_logs=logging.CRITICAL) as cluster:
+    try:
+        with _signals_blocked():
+            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                   dashboard_address="127.0.0.1:0", worker_dashboard_address="127.0.0.1:0",
+                                   preload=["bounded_force.app.dask_preload"], silence_logs=logging.CRITICAL)
+    except Exception as err:  # noqa: BLE001 (Dask raises many kinds; each is one line here)
+        text = " ".join(str(err).split())[:200] or type(err).__name__
+        raise EngineError(f"cannot start the local Dask cluster ({n} workers): {text}") from None
+    try:
         with Client(cluster) as local:
             yield local
+    finally:
+        with contextlib.suppress(Exception):
+            cluster.close(timeout=10)
 
 
-def map_unordered(client, function, items: list):
+def map_unordered(client, function, items: list, *, on_worker_death=None):
     """Yields (index, result) as each task finishes; on any exception (Ctrl-C, SIGTERM)
-    the remaining tasks are cancelled."""
+    the remaining tasks are cancelled. A task whose worker died (KilledWorker) yields
+    on_worker_death(reason), or raises EngineError without it; a scheduler that goes away
+    raises EngineError."""
     from distributed import as_completed
+    from distributed.client import FutureCancelledError
+    from distributed.comm.core import CommClosedError
+    from distributed.scheduler import KilledWorker
 
     futures = client.map(function, items, pure=False)
     index = {future.key: i for i, future in enumerate(futures)}
     try:
         for future in as_completed(futures):
-            yield index[future.key], future.result()
+            try:
+                yield index[future.key], future.result()
+            except KilledWorker:
+                reason = ("every Dask worker that ran it died (out of memory, a crash or a kill); "
+                          "Dask's distributed.scheduler.allowed-failures = 1")
+                if on_worker_death is None:
+                    raise EngineError(f"a Dask worker died while running a task: {reason}") from None
+                yield index[future.key], on_worker_death(reason)
+            except (FutureCancelledError, CommClosedError, OSError) as err:
+                text = " ".join(str(err).split())[:160] or type(err).__name__
+                raise EngineError(f"the Dask scheduler went away ({text})") from None
     finally:
-        client.cancel([f for f in futures if not f.done()])
+        with contextlib.suppress(Exception):
+            client.cancel([f for f in futures if not f.done()])

@@ -21,6 +21,9 @@ class Result(RunLogs):
     """A run's logs and its indices (see metrics.run_indices)."""
 
     indices: dict = field(default_factory=dict)
+    # One-line warnings that mark the result (e.g. a discretization beyond the loop's
+    # stability bound, see analyze.discretization_warning).
+    warnings: list = field(default_factory=list)
 
 
 def run(*, scenario: Scenario, meshcat=None, html: str | Path | None = None, progress=None,
@@ -28,6 +31,9 @@ def run(*, scenario: Scenario, meshcat=None, html: str | Path | None = None, pro
     """Simulates `scenario` (diagrams.closed_loop.run) and measures it. With `meshcat`,
     the logged run is replayed into it afterwards (the simulation has no visualizer, so
     the numbers do not depend on it); with `html` too, the recording is written there."""
+    from bounded_force.app.analyze import discretization_warning
+
+    warning = discretization_warning(scenario)
     logs = closed_loop.run(scenario=scenario, progress=progress, keep_step_logs=keep_step_logs,
                            live_meshcat=live_meshcat, realtime_rate=realtime_rate)
     plane = scenario.plane.build()
@@ -38,4 +44,5 @@ def run(*, scenario: Scenario, meshcat=None, html: str | Path | None = None, pro
                       x=logs.x, f_e=logs.f_e, x_d=scenario.x_d, f_d=scenario.f_d)
         if html is not None:
             write_file_atomic(html, marked_html(page), field="--html")
-    return Result(**{f.name: getattr(logs, f.name) for f in dataclasses.fields(RunLogs)}, indices=indices)
+    return Result(**{f.name: getattr(logs, f.name) for f in dataclasses.fields(RunLogs)}, indices=indices,
+                  warnings=[warning] if warning else [])

@@ -71,7 +71,7 @@ def _panel_figure(title, rows, ylabel_fmt, runs, signal, *, extra=None, overlay=
 
 def _zero_note(i, columns):
     if all(np.all(c == 0) for c in columns):
-        return "identically 0: the plane's normal has no x component,\nso f_e1 = f_d1 = 0 (SPEC.md 2)"
+        return "identically 0: the plane's normal has no x component,\nso f_e1 = f_d1 = 0 (docs/model.md §2)"
     return None
 
 
@@ -139,17 +139,30 @@ CONTACT_STYLES = {"gsf": dict(color="tab:blue", lw=1.4, zorder=3, label="GSF ada
                   "ref17_noise": dict(color="tab:green", lw=0.6, alpha=0.45, label="Ref. [17] (WN)")}
 
 
+TANGENTIAL_SCALE_N = 1.0  # the tangential panel's least full scale
+
+
 def _contact_figure(runs, f_d, n):
     """Fig. 10: the contact force's normal and tangential parts against f_d."""
     fig, axes = plt.subplots(2, 1, figsize=(7.5, 5.2), sharex=True)
+    peak = 0.0
     for key, run in runs.items():
         f_n = run["f_e"] @ -n
         tangential = np.linalg.norm(run["f_e"] - np.outer(run["f_e"] @ n, n), axis=1)
+        peak = max(peak, float(tangential.max()))
         axes[0].plot(run["t"], f_n, **CONTACT_STYLES[key])
         axes[1].plot(run["t"], tangential, **CONTACT_STYLES[key])
     axes[0].axhline(float(np.asarray(f_d) @ -n), color="k", ls="--", lw=1, label="f_d (normal)")
-    axes[1].axhline(float(np.linalg.norm(np.asarray(f_d) - (np.asarray(f_d) @ n) * n)), color="k", ls="--",
-                    lw=1, label="f_d (tangential)")
+    f_d_t = float(np.linalg.norm(np.asarray(f_d) - (np.asarray(f_d) @ n) * n))
+    axes[1].axhline(f_d_t, color="k", ls="--", lw=1, label="f_d (tangential)")
+    # A fixed scale: a frictionless contact has no tangential force, and f_d's tangential
+    # part is the rounding of the paper's (0, 5, -8.66) N; autoscaling would blow it up.
+    top = max(TANGENTIAL_SCALE_N, 1.1 * max(peak, f_d_t))
+    axes[1].set_ylim(-0.05 * top, top)
+    if peak < 1e-6:
+        axes[1].text(0.5, 0.5, f"zero: the contact is frictionless, so the force is along n\n"
+                     f"(f_d's tangential part, {f_d_t:.1e} N, is the rounding of its components)",
+                     transform=axes[1].transAxes, ha="center", va="center", fontsize=8, color="0.3")
     axes[0].set_ylabel("normal f_e . (-n) (N)")
     axes[1].set_ylabel("tangential |f_e| (N)")
     axes[1].set_xlabel("time t (s)")

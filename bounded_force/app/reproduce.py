@@ -11,12 +11,10 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from pydrake.geometry import Meshcat
-
 from bounded_force.app import engine
 from bounded_force.app.experiment import run
 from bounded_force.metrics import INDEX_LABELS, PAPER_TABLE2
-from bounded_force.app.output_paths import OutputFolder, write_file_atomic
+from bounded_force.app.output_paths import OutputFolder, marked_html
 from bounded_force.diagrams.scenario import Scenario, dump_scenario, load_scenario
 from bounded_force.app.tuning import eq38_sides
 
@@ -41,7 +39,8 @@ def result_logs(result) -> dict:
     """The arrays of a Result that figures and conclusions use (picklable); u_peak /
     u_peak_ts: max |u| over every integrator step of the run / of [0, 1] s."""
     peaks = result.step_peaks["torque_commanded"]
-    return {"t": result.t, "x": result.x, "f_e": result.f_e, "u": result.u, "tau": result.tau,
+    return {"t": result.t, "q": result.q, "qdot": result.qdot, "x": result.x, "f_e": result.f_e,
+            "u": result.u, "tau": result.tau,
             "theta_hat": result.theta_hat, "theta_true": result.theta_true,
             "u_peak": peaks["run"], "u_peak_ts": peaks["ts"]}
 
@@ -68,22 +67,29 @@ def run_extras(result) -> dict:
 
 
 def _one_run(job):
-    """Worker: one run; its logs and Meshcat recording (HTML text) when asked."""
-    key, seed, scenario_yaml, with_logs, html = job
+    """Worker: one run, and its logs when asked. No Meshcat here: recordings are made in
+    the main process from the logs (a Meshcat must die on the thread that made it)."""
+    key, seed, scenario_yaml, with_logs = job
     scenario = load_scenario(data=scenario_yaml)
-    meshcat = Meshcat() if html else None
-    result = run(scenario=scenario, meshcat=meshcat)
+    result = run(scenario=scenario)
     out = {"key": key, "seed": seed, "indices": result.indices, "extras": run_extras(result),
            "derivative_evaluations": result.num_derivative_evaluations}
     if with_logs:
         out["logs"] = result_logs(result)
-    if meshcat is not None:
-        out["html"] = meshcat.StaticHtml()
     return out
 
 
+def _recording(scenario: Scenario, logs: dict) -> str:
+    """A run's Meshcat recording, replayed from its logs in this (the main) process."""
+    from bounded_force.diagrams.visualization import make_meshcat, replay
+
+    return replay(make_meshcat(), logs["t"], logs["q"], logs["qdot"], urdf_path=scenario.urdf_path,
+                  plane=scenario.plane.build(), x=logs["x"], f_e=logs["f_e"], x_d=scenario.x_d,
+                  f_d=scenario.f_d, tool_frame=scenario.tool_frame)
+
+
 def sensor_noise_std(scenario: Scenario) -> float:
-    """The force sensor's noise std at the reading |f_d| (per axis, SPEC.md 5)."""
+    """The force sensor's noise std at the reading |f_d| (per axis, docs/model.md §5)."""
     n = scenario.noise
     scale = max(n.force_relative_std * float(np.linalg.norm(scenario.f_d)), n.force_std_floor)
     return scale / np.sqrt(3.0) if n.force_distribution == "uniform" else scale
@@ -108,7 +114,7 @@ def _seed_text(seed) -> str:
 
 
 def conclusions(runs: dict, scenario: Scenario) -> list[dict]:
-    """SPEC.md 7's conclusions and two more, each decided over every run of its column.
+    """docs/model.md §7's conclusions and two more, each decided over every run of its column.
 
     runs: key -> list of {"seed", "indices", "extras"} (one entry noise-free, N with noise).
     """
@@ -234,7 +240,7 @@ def _spread(stat, i, digits) -> str:
 
 def scenario_differences(scenario: Scenario) -> list[str]:
     """The scenario paths (noise kind, controller and seed aside) where `scenario` differs
-    from the paper's (SPEC.md 4)."""
+    from the paper's (docs/model.md §4)."""
     def flat(tree, path=""):
         if isinstance(tree, dict):
             return {k: v for key, value in tree.items() for k, v in flat(value, f"{path}{key}.").items()}
@@ -260,7 +266,7 @@ def table2_markdown(indices: dict, verdicts: list[dict], seeds: dict | None = No
         if k in seeds:
             head.append(f"{TITLES[k]} ours over {seeds[k]['n']} seeds")
     lines = ["# Table 2: published vs this project", "",
-             "Noise-free and white-noise (WN) runs of the paper's scenario (SPEC.md 4). Torques are "
+             "Noise-free and white-noise (WN) runs of the paper's scenario (docs/model.md §4). Torques are "
              "peaks over every integrator step; commanded u and applied tau (the plant's own account). "
              "White-noise columns: the shipped seed, and mean ± std over all seeds with the worst "
              "(largest) value and its seed. \"n/p\": not published by the paper; \"never\": the "
@@ -331,13 +337,13 @@ def reproduce(*, scenario: Scenario, out: str | Path = "results", html: bool = T
     for key in RUNS:
         for seed in (seed_list if key.endswith("_noise") else [None]):
             main = seed in (None, base_seed)
-            jobs.append((key, seed, dump_scenario(run_variant(scenario, key, seed)), main, html and main))
+            jobs.append((key, seed, dump_scenario(run_variant(scenario, key, seed)), main))
     start = time.perf_counter()
     with OutputFolder(out, command="reproduce") as folder:
         tmp = folder.path
         results = []
         with engine.open_client(client=client, workers=workers, tasks=len(jobs), scheduler=scheduler) as c:
-            for n, (_, r) in enumerate(engine.map_unordered(c, _one_run, jobs), 1):
+            for n, (_, r) in enumerate(engine.map_unordered(c, _one_run, jobs), 1):  # EngineError if a worker dies
                 results.append(r)
                 line = None
                 if "logs" in r:
@@ -358,12 +364,12 @@ def reproduce(*, scenario: Scenario, out: str | Path = "results", html: bool = T
         verdicts = conclusions(by_key, scenario)
         logs = {k: {**main[k]["logs"], "f_d": np.asarray(scenario.f_d)} for k in RUNS}
         for key in RUNS:
-            (tmp / f"scenario_{key}.yaml").write_text(dump_scenario(run_variant(scenario, key)))
-            if "html" in main[key]:
-                write_file_atomic(tmp / f"{key}.html", main[key]["html"])
-        (tmp / "table2.json").write_text(json.dumps(indices, indent=2) + "\n")
-        (tmp / "conclusions.json").write_text(json.dumps(verdicts, indent=2) + "\n")
-        (tmp / "table2.md").write_text(table2_markdown(indices, verdicts, spread, scenario_differences(scenario)))
+            folder.write(f"scenario_{key}.yaml", dump_scenario(run_variant(scenario, key)))
+            if html:
+                folder.write(f"{key}.html", marked_html(_recording(scenario, main[key]["logs"])))
+        folder.write("table2.json", json.dumps(indices, indent=2) + "\n")
+        folder.write("conclusions.json", json.dumps(verdicts, indent=2) + "\n")
+        folder.write("table2.md", table2_markdown(indices, verdicts, spread, scenario_differences(scenario)))
         from bounded_force.app.figures import write_figures  # matplotlib: only when writing
 
         figures = write_figures(logs, tmp, x_d=scenario.x_d, f_d=scenario.f_d,

@@ -40,7 +40,22 @@ UNITS = {
     "simulator.target_realtime_rate": "0 = as fast as possible",
     "budget.max_log_samples": "t_final / log_period + 1", "budget.max_discrete_samples": "per sample period",
     "budget.max_steps": "integrator steps",
+    "budget.min_step_size": "s; error control may not ask for a smaller step",
+    "budget.max_steps_per_second": "integrator steps per simulated second (each 0.1 s chunk)",
+    "simulator.use_error_control": "true | false (false: fixed steps of max_step_size)",
+    "simulator.publish_every_time_step": "true | false",
+    "gsf.u_M": "N m, the torque bound u_M of Eqs. (38)-(39)",
 }
+SIGNIFICANT_DIGITS = 12  # printed values: no 0.9999999999999999 for a rounded 1
+
+
+def _rounded(value):
+    """12 significant digits, and round-off below 1e-12 printed as 0."""
+    if isinstance(value, float):
+        return float(f"{round(value, SIGNIFICANT_DIGITS):.{SIGNIFICANT_DIGITS}g}") + 0.0
+    if isinstance(value, list):
+        return [_rounded(v) for v in value]
+    return value
 
 
 def _lines(obj, schema, path: str, indent: int) -> list[str]:
@@ -54,7 +69,7 @@ def _lines(obj, schema, path: str, indent: int) -> list[str]:
             out.append(f"{pad}{name}:{comment}")
             out += _lines(value, kind, key + ".", indent + 1)
         else:
-            text = yaml.safe_dump(value, default_flow_style=True, width=10_000).strip().removesuffix("...").strip()
+            text = yaml.safe_dump(_rounded(value), default_flow_style=True, width=10_000).strip().removesuffix("...").strip()
             out.append(f"{pad}{name}: {text}{comment}")
     return out
 

@@ -16,6 +16,8 @@ import io
 import itertools
 import json
 import math
+import os
+import re
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,7 +28,7 @@ import yaml
 from bounded_force.app import engine
 from bounded_force.app.experiment import run
 from bounded_force.errors import SimulationStopped
-from bounded_force.app.output_paths import ResumableFolder, write_file_atomic
+from bounded_force.app.output_paths import JSON_MARK_KEY, TOOL, ResumableFolder, tool_version, write_file_atomic
 from bounded_force.diagrams.scenario import (MAX_LIST_LENGTH, Scenario, _field_types, _parse_yaml,
                                     dump_scenario, load_scenario, read_scenario_text, short)
 
@@ -224,6 +226,8 @@ def parse_vary(text: str) -> Axis:
         except ValueError:
             raise ValueError(f"{where}: {parts[0]}:LOW:HIGH[:COUNT] takes numbers, got {short(spec)}") from None
         return Axis(key=key, low=low, high=high, scale=parts[0], count=count).validate(where)
+    if not spec.startswith("[") and re.fullmatch(r"[-+]?[0-9]+(:[-+]?[0-9]*)+", spec) and len(parts) != 2:
+        raise ValueError(f"{where}: a range is START:STOP (two whole numbers, STOP excluded), got {short(spec)}")
     if len(parts) == 2 and not spec.startswith("["):
         try:
             return Axis(key=key, start=int(parts[0]), stop=int(parts[1])).validate(where)
@@ -233,8 +237,10 @@ def parse_vary(text: str) -> Axis:
             raise
     try:
         values = _parse_yaml(spec)
-    except (yaml.YAMLError, ValueError):
+    except yaml.YAMLError:
         raise ValueError(f"{where}: not valid YAML: {short(spec)}") from None
+    except ValueError as err:
+        raise ValueError(f"{where}: {err}") from None
     if not isinstance(values, list):
         values = [values]
     return Axis(key=key, values=values).validate(where)
@@ -269,7 +275,8 @@ def run_scenario_row(scenario_yaml: str) -> dict:
     except SimulationStopped as err:
         return {"status": "failed", "error": " ".join(str(err).split()),
                 "wall_s": time.perf_counter() - start}
-    row = {"status": "ok", "error": "", **flatten_indices(result.indices)}
+    row = {"status": "ok", "error": "", "warning": " ".join(result.warnings), "seed": scenario.noise.seed,
+           **flatten_indices(result.indices)}
     row["wall_s"] = result.wall_s
     return row
 
@@ -284,7 +291,8 @@ class Plan:
     errors: list  # "" or the validation message
 
 
-def plan(study: Study) -> Plan:
+def plan(study: Study, progress=None) -> Plan:
+    """Expands and validates every point (progress(done) every 100 points)."""
     base_file = study.scenario or None
     if base_file is not None:
         read_scenario_text(base_file)  # the study's own file: one error for the study, not a row per point
@@ -301,11 +309,15 @@ def plan(study: Study) -> Plan:
         out.points.append(point)
         out.scenario_yaml.append(text)
         out.errors.append(error)
+        if progress is not None and len(out.run_ids) % 100 == 0:
+            progress(len(out.run_ids))
+    if progress is not None:
+        progress(len(out.run_ids))
     return out
 
 
 def sweep(study: Study, *, client=None, out: str | Path | None = None, workers: int | None = None,
-          scheduler: str | None = None, progress=None):
+          scheduler: str | None = None, progress=None, planned: Plan | None = None):
     """Runs every point of `study` and returns one row per run (a pandas DataFrame).
 
     With `out`, rows are written there as runs finish, and runs finished in an earlier
@@ -315,7 +327,7 @@ def sweep(study: Study, *, client=None, out: str | Path | None = None, workers: 
     import pandas as pd  # heavy: only when sweeping
 
     study.validate()
-    p = plan(study)
+    p = planned if planned is not None else plan(study)
     rows: dict[str, dict] = {}
     folder = ResumableFolder(out, command="sweep") if out is not None else None
     skipped = executed = 0
@@ -327,49 +339,59 @@ def sweep(study: Study, *, client=None, out: str | Path | None = None, workers: 
         full = {**base_row(i), **row}
         rows[p.run_ids[i]] = full
         if folder is not None:
-            write_file_atomic(folder.path / "rows" / f"{p.run_ids[i]}.json",
-                              json.dumps(full, default=_json_default) + "\n")
+            folder.write(os.path.join("rows", f"{p.run_ids[i]}.json"), json.dumps(full, default=_json_default) + "\n")
 
-    with (folder if folder is not None else contextlib.nullcontext()):
-        todo = []
-        for i, run_id in enumerate(p.run_ids):
-            if run_id in rows:
-                continue  # the same scenario twice in one study
-            previous = _read_row(folder, run_id) if folder is not None else None
-            if previous is not None:
-                rows[run_id] = {**previous, **base_row(i)}
-                skipped += 1
-            elif p.scenario_yaml[i] is None:
-                finish(i, {"status": "failed", "error": p.errors[i]})
-                executed += 1
-            else:
-                if folder is not None:
-                    write_file_atomic(folder.path / "scenarios" / f"{run_id}.yaml", p.scenario_yaml[i])
-                todo.append(i)
-                rows[run_id] = None  # placeholder: keeps the order, marks it queued
+    # Read-only first: what an earlier sweep finished. The engine is started before the
+    # folder is touched, so that a cluster or scheduler that fails leaves no folder.
+    todo, invalid = [], []
+    for i, run_id in enumerate(p.run_ids):
+        if run_id in rows:
+            continue  # the same scenario twice in one study
+        previous = _read_row(folder.out, run_id) if folder is not None else None
+        if previous is not None:
+            rows[run_id] = {**previous, **base_row(i)}
+            skipped += 1
+        else:
+            (invalid if p.scenario_yaml[i] is None else todo).append(i)
+            rows[run_id] = None  # placeholder: keeps the order, marks it queued
+    with contextlib.ExitStack() as stack:
+        c = stack.enter_context(engine.open_client(client=client, workers=workers, tasks=len(todo),
+                                                   scheduler=scheduler)) if todo else None
+        if folder is not None:
+            stack.enter_context(folder)
+        for i in invalid:
+            finish(i, {"status": "failed", "error": p.errors[i]})
+            executed += 1
+        if folder is not None:
+            for i in todo:
+                folder.write(os.path.join("scenarios", f"{p.run_ids[i]}.yaml"), p.scenario_yaml[i])
         total = len(p.run_ids)
         failed = sum(1 for r in rows.values() if r and r["status"] == "failed")
         done = total - len(todo)
         if progress:
             progress(done, total, failed)
         if todo:
-            with engine.open_client(client=client, workers=workers, tasks=len(todo),
-                                    scheduler=scheduler) as c:
-                for k, row in engine.map_unordered(c, run_scenario_row, [p.scenario_yaml[i] for i in todo]):
-                    finish(todo[k], row)
-                    executed += 1
-                    done += 1
-                    failed += row["status"] == "failed"
-                    if progress:
-                        progress(done, total, failed)
+            for k, row in engine.map_unordered(c, run_scenario_row, [p.scenario_yaml[i] for i in todo],
+                                               on_worker_death=_worker_died_row):
+                finish(todo[k], row)
+                executed += 1
+                done += 1
+                failed += row["status"] == "failed"
+                if progress:
+                    progress(done, total, failed)
         ordered = [rows[run_id] for run_id in dict.fromkeys(p.run_ids)]
         frame = pd.DataFrame(ordered)
         frame.attrs["counts"] = {"runs_total": len(ordered), "runs_executed": executed,
                                  "runs_skipped": skipped,
                                  "runs_failed": int((frame["status"] == "failed").sum())}
         if folder is not None:
-            write_outputs(frame, study, folder.path)
+            for path in write_outputs(frame, study, folder.path):
+                folder.record(path)
     return frame
+
+
+def _worker_died_row(reason: str) -> dict:
+    return {"status": "failed", "error": f"the worker running it died: {reason}", "wall_s": math.nan}
 
 
 def _json_default(value):
@@ -380,10 +402,12 @@ def _json_default(value):
     raise TypeError(f"not JSON: {type(value).__name__}")
 
 
-def _read_row(folder, run_id: str) -> dict | None:
-    path = folder.path / "rows" / f"{run_id}.json"
+def _read_row(out: Path, run_id: str) -> dict | None:
+    path = out / "rows" / f"{run_id}.json"
     try:
-        row = json.loads(path.read_text())
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW)
+        with os.fdopen(fd, "rb") as f:
+            row = json.loads(f.read(1 << 20))
     except (OSError, ValueError):
         return None
     return row if isinstance(row, dict) and row.get("status") in ("ok", "failed") else None
@@ -392,7 +416,7 @@ def _read_row(folder, run_id: str) -> dict | None:
 # -- summaries and figures -------------------------------------------------------------
 
 def index_columns(frame) -> list[str]:
-    skip = {"run_id", "status", "error"}
+    skip = {"run_id", "status", "error", "warning", "seed"}
     return [c for c in frame.columns if c not in skip and "." not in c
             and frame[c].dtype.kind in "fi"]
 
@@ -452,13 +476,26 @@ def summary_markdown(summary: dict, study: Study) -> str:
     return "\n".join(lines)
 
 
+def study_text(study: Study) -> str:
+    return json.dumps(dataclasses.asdict(study), default=_json_default)
+
+
 def write_outputs(frame, study: Study, out: Path) -> list[Path]:
+    """runs.parquet (its metadata: the tool and the study), summaries and figures; returns
+    the paths written."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    table = pa.Table.from_pandas(frame, preserve_index=False)
+    table = table.replace_schema_metadata({**(table.schema.metadata or {}),
+                                           JSON_MARK_KEY.encode(): f"{TOOL} {tool_version()}".encode(),
+                                           b"study": study_text(study).encode()})
     buffer = io.BytesIO()
-    frame.to_parquet(buffer, index=False)
-    write_file_atomic(out / "runs.parquet", buffer.getvalue())
+    pq.write_table(table, buffer)
+    written = [write_file_atomic(out / "runs.parquet", buffer.getvalue())]
     summary = summarize(frame, study)
-    write_file_atomic(out / "summary.json", json.dumps(summary, indent=2, default=_json_default) + "\n")
-    write_file_atomic(out / "summary.md", summary_markdown(summary, study))
+    written.append(write_file_atomic(out / "summary.json", json.dumps(summary, indent=2, default=_json_default) + "\n"))
+    written.append(write_file_atomic(out / "summary.md", summary_markdown(summary, study)))
     from bounded_force.app.sweep_figures import write_sweep_figures  # matplotlib: only when writing
 
-    return write_sweep_figures(frame, study, out)
+    return written + list(write_sweep_figures(frame, study, out))

@@ -1,7 +1,10 @@
 """A run's time series as a table: CSV, Parquet or npz, chosen by the file's extension.
 
-Columns (units in the README): t, q_1..3, qdot_1..3, x_1..3, f_e_1..3, f_measured_1..3,
-u_1..3, tau_1..3 and, for GSF runs, theta_hat_1..r; one row per log sample.
+Columns (units in the README): t, q_1..n, qdot_1..n (true), q_meas_1..n, qdot_meas_1..n
+(as the controller measured them), x_1..3, f_e_1..3, f_measured_1..3, u_1..n, tau_1..n
+and, for GSF runs, theta_hat_1..r; one row per log sample. A CSV is plain data: its first
+row is the header. Parquet keeps the tool, the scenario (YAML) and the noise seed in its
+schema metadata; npz in arrays of those names.
 """
 
 from __future__ import annotations
@@ -11,21 +14,24 @@ from pathlib import Path
 
 import numpy as np
 
-from bounded_force.app.output_paths import CSV_MARK, JSON_MARK_KEY, TOOL, tool_version, write_file_atomic
+from bounded_force.app.output_paths import JSON_MARK_KEY, TOOL, tool_version, write_file_atomic
 
 FORMATS = (".csv", ".parquet", ".npz")
-SIGNALS = ("q", "qdot", "x", "f_e", "f_measured", "u", "tau", "theta_hat")
+SIGNALS = ("q", "qdot", "q_meas", "qdot_meas", "x", "f_e", "f_measured", "u", "tau", "theta_hat")
+SOURCES = {"q_meas": "q_measured", "qdot_meas": "qdot_measured"}
 
 
-def check_format(path, field: str = "--timeseries") -> None:
-    if Path(path).suffix not in FORMATS:
+def check_format(path, field: str = "--timeseries") -> str:
+    suffix = Path(path).suffix
+    if suffix not in FORMATS:
         raise ValueError(f"{field} {path}: the extension names the format: one of {', '.join(FORMATS)}")
+    return suffix
 
 
 def columns(result) -> dict:
     out = {"t": np.asarray(result.t)}
     for name in SIGNALS:
-        values = getattr(result, name, None)
+        values = getattr(result, SOURCES.get(name, name), None)
         if values is None:
             continue
         for i, column in enumerate(np.asarray(values).T, 1):
@@ -33,26 +39,32 @@ def columns(result) -> dict:
     return out
 
 
+def metadata(result) -> dict:
+    from bounded_force.diagrams.scenario import dump_scenario
+
+    return {JSON_MARK_KEY: f"{TOOL} {tool_version()}", "scenario": dump_scenario(result.scenario),
+            "noise_seed": str(result.scenario.noise.seed), "noise_kind": result.scenario.noise.kind}
+
+
 def write_timeseries(result, path) -> Path:
-    check_format(path)
+    suffix = check_format(path)
     data = columns(result)
-    suffix = Path(path).suffix
+    meta = metadata(result)
     if suffix == ".npz":
         buffer = io.BytesIO()
-        np.savez(buffer, **data, **{JSON_MARK_KEY: np.array(f"{TOOL} {tool_version()}".encode())})
+        np.savez(buffer, **data, **{k: np.array(v.encode()) for k, v in meta.items()})
         return write_file_atomic(path, buffer.getvalue(), field="--timeseries")
     import pandas as pd  # heavy: only when writing a table
 
     frame = pd.DataFrame(data)
     if suffix == ".csv":
-        return write_file_atomic(path, f"{CSV_MARK} {tool_version()}\n" + frame.to_csv(index=False),
-                                 field="--timeseries")
+        return write_file_atomic(path, frame.to_csv(index=False), field="--timeseries")
     import pyarrow as pa
     import pyarrow.parquet as pq
 
     table = pa.Table.from_pandas(frame, preserve_index=False)
     table = table.replace_schema_metadata({**(table.schema.metadata or {}),
-                                           JSON_MARK_KEY.encode(): f"{TOOL} {tool_version()}".encode()})
+                                           **{k.encode(): v.encode() for k, v in meta.items()}})
     buffer = io.BytesIO()
     pq.write_table(table, buffer)
     return write_file_atomic(path, buffer.getvalue(), field="--timeseries")

@@ -68,6 +68,12 @@ class TuningReport:
         n_fail = sum(not c.holds for c in self.checks)
         lines.append("")
         lines.append("all conditions hold" if n_fail == 0 else f"{n_fail} condition(s) fail")
+        if any(not c.holds and c.advice for c in self.checks):
+            lines.append("")
+            lines += ["The advice makes each condition hold: it buys torques bounded by construction at the price of "
+                      "response. Smaller bounds and gains slow the force loop, so the run may no longer reach f_d or "
+                      "settle by t_f; run the changed scenario (bounded-force run --scenario FILE) and read its "
+                      "final normal force and force settling time before you adopt it."]
         return "\n".join(lines)
 
 
