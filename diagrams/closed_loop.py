@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
-from pydrake.systems.framework import DiagramBuilder, TriggerType
+from pydrake.systems.framework import DiagramBuilder, EventStatus, TriggerType
 from pydrake.systems.primitives import LogVectorOutput
 
 from bounded_force.errors import SimulationStopped
@@ -193,6 +193,30 @@ class RunLogs:
 # Simulated seconds per AdvanceTo call: the per-step logs are folded onto the log grid
 # and cleared after each, so memory does not grow with the steps.
 CHUNK_S = 0.1
+STEP_WINDOW = 2000  # steps between two checks of the step rate
+
+
+def _step_rate_monitor(integrator, max_rate: float):
+    """A Simulator monitor that stops a run crawling at more than max_rate steps per
+    simulated second, measured over every STEP_WINDOW steps (one cheap Python call per
+    step, beside the controllers' several per step)."""
+    last = {"steps": 0, "t": 0.0}
+
+    def monitor(root_context):
+        steps = integrator.get_num_steps_taken()
+        if steps - last["steps"] >= STEP_WINDOW:
+            t = root_context.get_time()
+            rate = (steps - last["steps"]) / max(t - last["t"], 1e-300)
+            if rate > max_rate:
+                raise SimulationStopped(
+                    f"the integrator crawls at {rate:.3g} steps per simulated second, over "
+                    f"budget.max_steps_per_second = {max_rate:g} (a loop too stiff to simulate, e.g. a huge "
+                    f"gsf.epsilon or gsf.Gamma; raise it with --set budget.max_steps_per_second=N)")
+            last["steps"], last["t"] = steps, t
+        return EventStatus.Succeeded()
+    return monitor
+
+
 # Drake's messages when error control cannot take a step it accepts.
 INTEGRATOR_STALLS = ("smaller than minimum", "minimum step size", "step size below")
 
@@ -220,11 +244,7 @@ def run(*, scenario: Scenario, progress=None, keep_step_logs: bool = False,
     plant.SetPositions(plant_context, scenario.q0)
     plant.SetVelocities(plant_context, np.asarray(scenario.qdot0, dtype=float))
     integrator = simulator.get_integrator()
-    if scenario.simulator.use_error_control:
-        # A stalling run (a very stiff loop) stops instead of crawling: error control
-        # may not ask for steps below this.
-        integrator.set_requested_minimum_step_size(scenario.budget.min_step_size)
-        integrator.set_throw_on_minimum_step_size_violation(True)
+    simulator.set_monitor(_step_rate_monitor(integrator, scenario.budget.max_steps_per_second))
 
     grid = np.arange(0.0, scenario.t_final + 0.5 * scenario.log_period, scenario.log_period)
     grid[-1] = min(grid[-1], scenario.t_final)
@@ -236,7 +256,6 @@ def run(*, scenario: Scenario, progress=None, keep_step_logs: bool = False,
     try:
         simulator.Initialize()
         t, chunk = 0.0, 0
-        steps_before, t_before = 0, 0.0
         while t < scenario.t_final:
             chunk += 1
             t = min(chunk * CHUNK_S, scenario.t_final)
@@ -247,20 +266,11 @@ def run(*, scenario: Scenario, progress=None, keep_step_logs: bool = False,
                 text = " ".join(str(err).split())
                 if not any(k in text for k in INTEGRATOR_STALLS):
                     raise
-                raise SimulationStopped(f"the integrator stalled: error control asked for a step below "
-                                        f"budget.min_step_size = {scenario.budget.min_step_size:g} s at "
-                                        f"simulator.accuracy = {scenario.simulator.accuracy:g} (a loop too stiff "
-                                        f"to simulate, e.g. a huge gsf.epsilon or gsf.Gamma)") from None
+                raise SimulationStopped(f"the integrator stalled: error control asked for a step below its "
+                                        f"minimum at simulator.accuracy = {scenario.simulator.accuracy:g} (a loop "
+                                        f"too stiff to simulate, e.g. a huge gsf.epsilon or gsf.Gamma)") from None
             wall += time.perf_counter() - start
             folder.fold(context, final=t >= scenario.t_final)
-            steps = integrator.get_num_steps_taken()
-            rate = (steps - steps_before) / max(t - t_before, 1e-12)
-            if rate > scenario.budget.max_steps_per_second:
-                raise SimulationStopped(
-                    f"the integrator took {rate:.3g} steps per simulated second, over "
-                    f"budget.max_steps_per_second = {scenario.budget.max_steps_per_second} (a loop too stiff "
-                    f"to simulate at this accuracy; raise it with --set budget.max_steps_per_second=N)")
-            steps_before, t_before = steps, t
             if integrator.get_num_steps_taken() > max_steps:
                 raise SimulationStopped(
                     f"the integrator took {integrator.get_num_steps_taken()} steps, over "

@@ -48,20 +48,14 @@ class Budget:
     # Integrator steps: t_final / simulator.max_step_size is the least a run can take; the
     # count is also enforced while running (an error-controlled run can take many more).
     max_steps: int = 2_000_000
-    # s: error control may not ask for a smaller step; a run that needs one stops with a
-    # message (a loop too stiff to simulate, e.g. a huge gsf.epsilon or Gamma).
-    min_step_size: float = 1e-6
-    # Integrator steps per simulated second, on average over each 0.1 s chunk: a run that
-    # crawls above it stops (the paper's runs take 120-1000).
-    max_steps_per_second: int = 100_000
+    # Integrator steps per simulated second, over every 2000 steps: a run that crawls
+    # faster stops with a message (a loop too stiff to simulate, e.g. a huge gsf.epsilon
+    # or Gamma). The paper's runs take 120-1000 on average, RK5 at 1e-8 15,000 at its densest.
+    max_steps_per_second: int = 200_000
 
     def validate(self) -> "Budget":
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
-            if f.name == "min_step_size":
-                if isinstance(v, bool) or not isinstance(v, (int, float)) or not 1e-12 <= v <= 1e-3:
-                    raise ValueError(f"budget.min_step_size must be a number in [1e-12, 1e-3] s, got {short(v)}")
-                continue
             if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= 10**12:
                 raise ValueError(f"budget.{f.name} must be a whole number in [1, 1e12], got {short(v)}")
         return self

@@ -27,7 +27,7 @@ FPS = 60.0
 # Arrows: 10 N reads as 25 cm, unless the largest force of the run would then leave the
 # frame: the whole recording is then drawn at the scale that makes it MAX_ARROW_M long.
 METERS_PER_NEWTON = 0.025
-MAX_ARROW_M = 0.40
+MAX_ARROW_M = 0.60
 FORCE_RGBA = Rgba(0.9, 0.1, 0.6, 1.0)  # magenta: contrasts with the green plane
 DESIRED_RGBA = Rgba(1.0, 0.75, 0.0, 0.8)  # amber
 ARROW_RADIUS, HEAD_LENGTH, HEAD_RADIUS = 0.008, 0.035, 0.02

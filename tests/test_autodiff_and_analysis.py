@@ -128,7 +128,23 @@ def test_sample_period_limit_holds_in_simulation(report):
         r = run(scenario=scenario)
         f_n = r.f_e @ -scenario.plane.build().normal
         std[factor] = f_n[r.t > 2.5].std()
+        # the run above the bound is marked, the one below is not
+        assert bool(r.warnings) == (factor > 1), r.warnings
     assert std[0.9] < 0.005 and std[1.1] > 10 * std[0.9], std
+
+
+def test_a_fixed_step_beyond_the_integrators_stability_is_marked_and_really_chatters():
+    """RK3 with fixed steps: the warning's boundary, from the linearized loop, is where the
+    simulated steady force starts to oscillate (4 ms calm, 5 ms chattering)."""
+    std = {}
+    for h in (0.004, 0.005):
+        scenario = load_scenario(overrides=["t_final=3.0", "simulator.use_error_control=false",
+                                            f"simulator.max_step_size={h}"])
+        r = run(scenario=scenario)
+        f_n = r.f_e @ -scenario.plane.build().normal
+        std[h] = f_n[r.t > 2.5].std()
+        assert bool(r.warnings) == (h > 0.0045), r.warnings
+    assert std[0.004] < 1e-4 and std[0.005] > 100 * std[0.004], std
 
 
 def test_cli_analyze_json(tmp_path):

@@ -50,3 +50,129 @@ def test_the_force_and_its_target_are_drawn_in_contrasting_colours(tmp_path):
     magenta = np.all(np.abs(img - rgb) < 0.25, axis=2)
     amber = (img[:, :, 0] > 0.7) & (img[:, :, 1] > 0.5) & (img[:, :, 2] < 0.25)
     assert magenta.sum() > 80 and amber.sum() > 40, (magenta.sum(), amber.sum())
+
+
+# -- the recording's scene, probed in a headless browser ------------------------------------
+
+PROBE = """<script>
+setTimeout(function () {
+  var find = function (path) { return viewer.scene_tree.find(path).object; };
+  var world = function (path) { var o = find(path); o.updateMatrixWorld(true);
+    var p = new o.position.constructor(); o.getWorldPosition(p); return [p.x, p.y, p.z]; };
+  var seen = function (path) { var o = find(path), v = true; while (o) { v = v && o.visible; o = o.parent; } return v; };
+  var out = {bar0: find(["clock", "bar"]).scale.x, marker: world(["forces", "x_d"]),
+             f_d_head0: world(["forces", "f_d", "head"]), f_d_seen0: seen(["forces", "f_d"]),
+             f_e_seen0: seen(["forces", "f_e"])};
+  viewer.animator.seek(1.9);
+  out.bar1 = find(["clock", "bar"]).scale.x;
+  out.f_e_seen1 = seen(["forces", "f_e"]);
+  out.f_e_shaft1 = find(["forces", "f_e", "shaft"]).scale.z;
+  document.title = JSON.stringify(out);
+}, 1500);
+</script>
+"""
+
+
+def _probe(page: str, tmp_path) -> dict:
+    import json
+
+    chromium = shutil.which("chromium") or shutil.which("chromium-browser")
+    if chromium is None:
+        pytest.skip("Debian's chromium is not installed; cannot open the recording")
+    head, sep, tail = page.rpartition("</body>")
+    html = tmp_path / "probe.html"
+    html.write_text(head + PROBE + sep + tail)
+    dom = subprocess.run([chromium, "--headless", "--no-sandbox", "--disable-gpu", "--no-first-run",
+                          "--disable-background-networking", "--disable-component-update", "--disable-sync",
+                          f"--user-data-dir={tmp_path / 'profile'}", "--virtual-time-budget=6000", "--dump-dom",
+                          html.as_uri()], capture_output=True, text=True, timeout=120).stdout
+    title = dom.split("<title>", 1)[1].split("</title>", 1)[0]
+    seen = json.loads(title.replace("&quot;", '"'))
+    for key in ("marker", "f_d_head0"):  # three.js is y-up: Meshcat turns Drake's z-up world about x
+        x, y, z = seen[key]
+        seen[key] = [x, -z, y]
+    return seen
+
+
+def test_the_recording_seeks_before_play_and_draws_the_target_above_the_plane(tmp_path):
+    from bounded_force.diagrams.visualization import MARKER_RADIUS, make_meshcat
+
+    scenario = load_scenario(overrides=["t_final=2.0"])
+    r = run(scenario=scenario)
+    plane = scenario.plane.build()
+    page = replay(make_meshcat(), r.t, r.q, r.qdot, plane=plane, x=r.x, f_e=r.f_e, x_d=scenario.x_d, f_d=scenario.f_d)
+    seen = _probe(page, tmp_path)
+    # the time slider moves the scene on a page never played (the clock bar grows with t)
+    assert seen["bar0"] == pytest.approx(1e-4) and seen["bar1"] == pytest.approx(0.5 * 1.9 / 2.0, rel=1e-3)
+    # x_d is 20 mm inside the surface (model §4); its marker sits on the surface above it
+    target = plane.surface_point(scenario.x_d)
+    np.testing.assert_allclose(seen["marker"], target + MARKER_RADIUS * plane.normal, atol=1e-6)
+    assert (np.asarray(seen["marker"]) - plane.origin) @ plane.normal > 0
+    # at t = 0 the tool is off the surface: no force arrow, f_d drawn at the target
+    assert r.f_e[0] @ -plane.normal == 0 and not seen["f_e_seen0"] and seen["f_d_seen0"]
+    np.testing.assert_allclose(seen["f_d_head0"], target, atol=1e-6)
+    # in contact at 1.9 s: the force arrow is drawn, 25 cm per 10 N (the head's 3.5 cm apart)
+    i = int(np.searchsorted(r.t, 1.9))
+    assert seen["f_e_seen1"]
+    assert seen["f_e_shaft1"] + 0.035 == pytest.approx(METERS_PER_NEWTON * np.linalg.norm(r.f_e[i]), rel=0.02)
+
+
+def test_a_large_force_is_drawn_inside_the_frame():
+    from bounded_force.diagrams.visualization import MAX_ARROW_M, arrow_scale
+
+    f = np.array([[0.0, 20.72, -35.89], [0.0, 5.0, -8.66]])  # Ref. [17]'s 41.4 N peak, and 10 N
+    scale = arrow_scale(f)
+    assert scale * np.linalg.norm(f[0]) == pytest.approx(MAX_ARROW_M)
+    assert arrow_scale(f[1:]) == METERS_PER_NEWTON  # 10 N keeps 25 cm
+
+
+def test_the_plane_patch_is_centred_under_the_target():
+    from pydrake.systems.framework import DiagramBuilder
+
+    from bounded_force.diagrams.arm_plant import add_arm_and_plane
+
+    scenario = load_scenario()
+    plane = scenario.plane.build()
+    target = plane.surface_point(scenario.x_d)
+    handles = add_arm_and_plane(DiagramBuilder(), plane=plane, patch_center=target)
+    inspector = handles.scene_graph.model_inspector()
+    (patch,) = [g for g in inspector.GetAllGeometryIds() if inspector.GetName(g).endswith("inclined_plane_patch")]
+    np.testing.assert_allclose(inspector.GetPoseInFrame(patch).translation(), target - 0.002 * plane.normal,
+                               atol=1e-12)
+
+
+# -- the live view ---------------------------------------------------------------------------
+
+def _listening(port: int) -> list[str]:
+    """The local addresses listening on `port` (/proc/net/tcp, tcp6)."""
+    out = []
+    for name in ("/proc/net/tcp", "/proc/net/tcp6"):
+        try:
+            lines = open(name).read().splitlines()[1:]
+        except OSError:
+            continue
+        for line in lines:
+            local, state = line.split()[1], line.split()[3]
+            address, hex_port = local.rsplit(":", 1)
+            if int(hex_port, 16) == port and state == "0A":  # LISTEN
+                out.append(address)
+    return out
+
+
+def test_meshcat_listens_on_loopback_only():
+    from bounded_force.diagrams.visualization import make_meshcat
+
+    meshcat = make_meshcat()
+    addresses = _listening(meshcat.port())
+    assert addresses and all(a in ("0100007F", "00000000000000000000000001000000") for a in addresses), addresses
+    assert meshcat.web_url().startswith("http://localhost:")
+
+
+def test_the_live_view_draws_the_recordings_scene():
+    from bounded_force.diagrams.visualization import make_meshcat
+
+    meshcat = make_meshcat()
+    run(scenario=load_scenario(overrides=["t_final=0.5"]), live_meshcat=meshcat)
+    for path in ("/forces/f_e", "/forces/f_d", "/forces/x_d", "/clock/bar", "/drake/visualizer"):
+        assert meshcat.HasPath(path), path
+    assert not meshcat.HasPath("/drake/contact_forces")  # no ContactVisualizer arrow in the plane

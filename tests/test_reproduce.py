@@ -25,6 +25,9 @@ def results(tmp_path_factory):
     out = tmp_path_factory.mktemp("repro") / "results"
     proc = _cli("reproduce", "--out", str(out), "--t-final", "1.5", "--seeds", "3")
     assert proc.returncode == 0, proc.stderr
+    # no Meshcat in a worker: no C++ runtime abort (terminate called ... meshcat.cc), nothing
+    # at all on stderr (its progress bar is for terminals only)
+    assert proc.stderr == "", proc.stderr[-2000:]
     return out, proc.stdout
 
 

@@ -101,3 +101,72 @@ def test_a_second_writer_of_the_same_folder_fails_at_once_naming_the_holder(tmp_
     finally:
         first.send_signal(signal.SIGTERM)
         first.communicate(timeout=30)
+
+
+def _one_line_exit(proc, code, timeout=60):
+    out, err = proc.communicate(timeout=timeout)
+    lines = err.strip().splitlines()
+    assert proc.returncode == code, err[-2000:]
+    assert len(lines) == 1 and "Traceback" not in err, err[-2000:]
+    return lines[0], out
+
+
+def _cli_proc(work, *args, new_group=False):
+    return subprocess.Popen([sys.executable, "-m", "bounded_force.app.cli", *args], cwd=work,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=new_group)
+
+
+@pytest.mark.parametrize("delay", [0.4, 1.0, 1.8])
+def test_a_signal_while_starting_up_is_one_line(tmp_path, delay):
+    """While Python, then Drake, pyarrow and Dask load (past the interpreter's own first
+    tenth of a second, before any of the tool's code runs)."""
+    proc = _cli_proc(tmp_path, "reproduce", "--out", "res", "--no-html", "--seeds", "2", "--t-final", "3")
+    time.sleep(delay)
+    proc.send_signal(signal.SIGINT)
+    line, _ = _one_line_exit(proc, 130)
+    assert line.startswith("bounded-force reproduce: interrupted; ")
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+def test_sighup_and_sigterm_on_run_are_one_line(tmp_path):
+    for signum in (signal.SIGHUP, signal.SIGTERM):
+        proc = _cli_proc(tmp_path, "run", "--t-final", "20", "--quiet")
+        time.sleep(3.0)
+        proc.send_signal(signum)
+        line, _ = _one_line_exit(proc, 128 + signum)
+        assert line == "bounded-force run: interrupted; no file written"
+
+
+@pytest.mark.skipif((os.cpu_count() or 1) < 2, reason="needs two worker processes")
+def test_a_terminal_ctrl_c_reaching_the_workers_too_is_one_line(tmp_path):
+    """A terminal's Ctrl-C goes to the whole process group: the workers must stay quiet."""
+    proc = _cli_proc(tmp_path, "sweep", "--out", "sw", "--vary", "noise.seed=0:4", "--set", "t_final=20",
+                     new_group=True)
+    workers = _wait_for_workers(proc)
+    os.killpg(proc.pid, signal.SIGINT)
+    line, _ = _one_line_exit(proc, 130)
+    assert line == "bounded-force sweep: interrupted; finished runs kept in sw; rerun to resume"
+    _wait_dead(workers)
+
+
+def test_keep_open_serves_until_ctrl_c(tmp_path):
+    proc = _cli_proc(tmp_path, "run", "--t-final", "0.2", "--quiet", "--meshcat", "--keep-open")
+    deadline = time.monotonic() + 60
+    seen = ""
+    while "still serving" not in seen:
+        assert time.monotonic() < deadline and proc.poll() is None, proc.communicate()
+        seen += proc.stdout.readline()
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=30)
+    assert proc.returncode == 0 and err == "", err
+    assert (seen + out).count("Meshcat: http://localhost:") == 1
+
+
+def test_a_full_standard_output_is_one_line(tmp_path):
+    with open("/dev/full", "w") as full:
+        proc = subprocess.run([sys.executable, "-m", "bounded_force.app.cli", "scenario"], cwd=tmp_path,
+                              stdout=full, stderr=subprocess.PIPE, text=True, timeout=60)
+    assert proc.returncode == 1
+    assert proc.stderr.strip().splitlines() == [
+        "bounded-force scenario: error: cannot write to standard output: No space left on device"]

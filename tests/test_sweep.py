@@ -204,6 +204,21 @@ def test_sweep_on_an_existing_cluster_through_its_scheduler_address(tmp_path):
         assert proc.returncode == 0, proc.stderr
         frame = pd.read_parquet(tmp_path / "sw" / "runs.parquet")
         assert list(frame["status"]) == ["ok", "ok"]
+        # the scheduler killed mid-sweep: one line, and the folder kept for a rerun
+        long = subprocess.Popen([sys.executable, "-m", "bounded_force.app.cli", "sweep", "--out",
+                                 str(tmp_path / "sw2"), "--scheduler", address, "--set", "t_final=30",
+                                 "--vary", "noise.seed=0:3", "--quiet"], stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True)
+        deadline = time.monotonic() + 60
+        while not (tmp_path / "sw2" / "scenarios").is_dir() or not list((tmp_path / "sw2" / "scenarios").iterdir()):
+            assert time.monotonic() < deadline and long.poll() is None, long.communicate()
+            time.sleep(0.1)
+        time.sleep(1.0)
+        procs[0].kill()
+        out, err = long.communicate(timeout=60)
+        assert long.returncode == 1, err
+        lines = err.strip().splitlines()
+        assert len(lines) == 1 and "the Dask scheduler went away" in lines[0], err[-2000:]
     finally:
         for p in reversed(procs):
             p.terminate()

@@ -88,3 +88,9 @@ def test_failing_conditions_say_what_to_change_and_the_change_works():
     assert next(c for c in after.checks if c.name == "Eq. (38) at joint 1").holds
     raised = check_tuning(torque_limits=[90.3, 150.0, 15.0], samples=20)
     assert next(c for c in raised.checks if c.name == "Eq. (38) at joint 1").holds
+
+
+def test_the_advice_says_what_it_costs(report):
+    text = report.format()
+    assert not report.all_hold  # Table 1: Eq. (38) fails at joints 1 and 3 (model §3)
+    assert "to make it hold:" in text and "at the price of response" in text

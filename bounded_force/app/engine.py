@@ -120,10 +120,16 @@ def open_client(*, workers: int | None = None, tasks: int = 1, scheduler: str | 
     from distributed import Client, LocalCluster
 
     n = local_workers(workers, tasks)
+    environment = dict(os.environ)  # Dask sets variables for its workers: put them back after
     # multiprocessing's resource tracker (a child process) warns about the workers'
     # semaphores when an interrupted command exits at once; they are freed all the same.
     quiet = "ignore:resource_tracker:UserWarning"
     os.environ["PYTHONWARNINGS"] = ",".join(filter(None, [os.environ.get("PYTHONWARNINGS"), quiet]))
+    # multiprocessing's resource tracker unblocks SIGINT in the thread that first starts
+    # it: start it now, before the mask, so that the workers inherit the blocked mask.
+    from multiprocessing import resource_tracker
+
+    resource_tracker.ensure_running()
     try:
         with _signals_blocked():
             cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
@@ -131,6 +137,7 @@ def open_client(*, workers: int | None = None, tasks: int = 1, scheduler: str | 
                                    preload=["bounded_force.app.dask_preload"], silence_logs=logging.CRITICAL)
     except Exception as err:  # noqa: BLE001 (Dask raises many kinds; each is one line here)
         text = " ".join(str(err).split())[:200] or type(err).__name__
+        _restore(environment)
         raise EngineError(f"cannot start the local Dask cluster ({n} workers): {text}") from None
     try:
         with Client(cluster) as local:
@@ -138,6 +145,17 @@ def open_client(*, workers: int | None = None, tasks: int = 1, scheduler: str | 
     finally:
         with contextlib.suppress(Exception):
             cluster.close(timeout=10)
+        _restore(environment)
+
+
+def _restore(environment: dict) -> None:
+    """os.environ as it was (Dask's LocalCluster leaves __DASK_PARENT_PID, OMP_NUM_THREADS,
+    PYTHONHASHSEED, ... behind, which later subprocesses of a library user would inherit)."""
+    for key in [k for k in os.environ if k not in environment]:
+        del os.environ[key]
+    for key, value in environment.items():
+        if os.environ.get(key) != value:
+            os.environ[key] = value
 
 
 def map_unordered(client, function, items: list, *, on_worker_death=None):
