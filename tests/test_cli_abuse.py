@@ -2,7 +2,8 @@
 any simulation; no traceback; the user's files untouched; bounded time and processes.
 
 Every row runs `bounded-force` in a sandbox folder (its cwd and its HOME), holding a
-user's files whose checksums are compared afterwards.
+user's files whose checksums are compared afterwards: in-process through main(argv) (no
+Drake import per row), and as a real process where processes are what is checked.
 """
 
 import hashlib
@@ -130,12 +131,19 @@ BAD = [
 
 
 @pytest.mark.parametrize("args, message", BAD, ids=[" ".join(a)[:60] for a, _ in BAD])
-def test_bad_input_is_one_line_exit_2_and_touches_nothing(sandbox, args, message):
+def test_bad_input_is_one_line_exit_2_and_touches_nothing(sandbox, args, message, monkeypatch, capsys):
+    from bounded_force.app.cli import main
+
     _write_scenarios(sandbox)
     args = [a.format(home=sandbox.parent / "home", work=sandbox) for a in args]
     before = _checksums(sandbox.parent)
     entries_before = sorted(p.name for p in sandbox.iterdir())
-    code, out, err, wall, children = _run_cli(sandbox, args)
+    monkeypatch.chdir(sandbox)
+    monkeypatch.setenv("HOME", str(sandbox.parent / "home"))
+    start = time.monotonic()
+    code = main(args)
+    wall, children = time.monotonic() - start, len(_children(os.getpid()))
+    out, err = capsys.readouterr()
     lines = err.strip().splitlines()
     assert code == 2, (code, err[-2000:])
     assert len(lines) == 1, err[-2000:]

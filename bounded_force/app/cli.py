@@ -9,14 +9,13 @@ Each subcommand imports what it needs when it runs.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import errno
-import importlib
 import math
 import os
 import signal
 import sys
 
+from bounded_force.app.signals import HANDLED_SIGNALS, Interrupted, import_held, raise_interrupted
 from bounded_force.choices import ACTUATORS, CONTROLLERS, NOISE_KINDS
 
 MAX_DEMO_S = 60.0
@@ -25,56 +24,10 @@ MAX_OVERRIDES = 64  # --set options per command (a scenario list's longest, too)
 MAX_AXES = 16  # --vary options per sweep
 MAX_REALTIME_RATE = 100.0
 MIN_REALTIME_RATE = 0.01
-HANDLED_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
-
-
-class Interrupted(BaseException):
-    """A handled signal, raised in the main thread so that every `finally` runs."""
-    def __init__(self, signum):
-        super().__init__(signum)
-        self.signum = signum
-
-
-# While C extensions initialize (pydrake, pyarrow, ...), an exception raised by a signal
-# handler becomes "ImportError: initialization failed": there the signal is held and
-# raised as soon as the imports are done.
-_held = {"on": False, "signum": None}
-
-
-def _raise_interrupted(signum, frame):
-    if _held["on"]:
-        _held["signum"] = _held["signum"] or signum
-        return
-    raise Interrupted(signum)
-
-
-@contextlib.contextmanager
-def _signals_held():
-    _held["on"] = True
-    try:
-        yield
-    finally:
-        _held["on"] = False
-        signum, _held["signum"] = _held["signum"], None
-        if signum is not None:
-            raise Interrupted(signum)
-
-
-def _import_held(names) -> None:
-    """Imports `names` (modules with C extensions) with signals held."""
-    with _signals_held():
-        if "matplotlib.pyplot" in names:
-            import matplotlib
-
-            matplotlib.use("Agg")
-        for name in names:
-            importlib.import_module(name)
-
-
-# Drake and the project's diagrams, for every command; the table, plotting and Dask
-# libraries once a command's paths are checked (matplotlib writes a font cache).
-DRAKE_MODULES = ["bounded_force.diagrams.scenario", "bounded_force.app.experiment"]
-ENGINE_MODULES = ["distributed", "pandas", "pyarrow.parquet", "matplotlib.pyplot"]
+DRAKE_MODULES = ("bounded_force.diagrams.scenario", "bounded_force.app.experiment")
+# The table and Dask libraries, once a command's paths are checked (matplotlib, which
+# writes a font cache, is imported where figures are drawn).
+ENGINE_MODULES = ("distributed", "pandas", "pyarrow.parquet")
 
 
 class UsageError(ValueError):
@@ -151,7 +104,7 @@ def _run(args) -> int:
                                         kind={".csv": CSV, ".parquet": PARQUET, ".npz": NPZ}[suffix])
     plot_folder = OutputFolder(args.plot, command="run --plot", field="--plot") if args.plot is not None else None
     if args.plot is not None or args.timeseries is not None:
-        _import_held(ENGINE_MODULES[1:])
+        import_held(*ENGINE_MODULES[1:])
     scenario = scenario_from_args(args)
 
     import numpy as np
@@ -197,6 +150,7 @@ def _run(args) -> int:
         write_timeseries(result, series_path)
         print(f"wrote {args.timeseries}")
     if plot_folder is not None:
+        import_held("matplotlib.pyplot")
         from bounded_force.app.figures import write_figures  # matplotlib: only when plotting
 
         with plot_folder as folder:
@@ -261,7 +215,7 @@ def _reproduce(args) -> int:
     engine.check_scheduler(args.scheduler)
     OutputFolder(args.out, command="reproduce")  # checks the folder before any run
     scenario = scenario_from_args(args)
-    _import_held(ENGINE_MODULES)
+    import_held(*ENGINE_MODULES)
     from bounded_force.app.reproduce import reproduce
 
     _interrupt_note["text"] = f"{args.out} left as it was"
@@ -313,7 +267,7 @@ def _sweep(args) -> int:
     study = study_from_args(args)
     engine.check_scheduler(args.scheduler)
     ResumableFolder(args.out, command="sweep")  # checks the folder before any run
-    _import_held(ENGINE_MODULES)
+    import_held(*ENGINE_MODULES)
     from bounded_force.app.sweep import plan, sweep
 
     total = study.num_points()
@@ -544,14 +498,14 @@ def _exit_code_for(err: BaseException) -> int | None:
 
 
 def main(argv=None) -> int:
-    previous = {s: signal.signal(s, _raise_interrupted) for s in HANDLED_SIGNALS}
+    previous = {s: signal.signal(s, raise_interrupted) for s in HANDLED_SIGNALS}
     command = ""
     try:
         try:
             args = build_parser().parse_args(argv)
             command = args.command
             _check_counts(args)
-            _import_held(DRAKE_MODULES + (["scipy.linalg"] if args.command == "analyze" else []))
+            import_held(*DRAKE_MODULES, *(["scipy.linalg"] if args.command == "analyze" else []))
             from bounded_force.diagrams.arm_plant import quiet_drake_logging
 
             quiet_drake_logging()

@@ -12,6 +12,7 @@ import numpy as np
 import yaml
 
 from bounded_force.app import engine
+from bounded_force.app.signals import import_held
 from bounded_force.app.experiment import run
 from bounded_force.metrics import INDEX_LABELS, PAPER_TABLE2
 from bounded_force.app.output_paths import OutputFolder, marked_html
@@ -370,6 +371,7 @@ def reproduce(*, scenario: Scenario, out: str | Path = "results", html: bool = T
         folder.write("table2.json", json.dumps(indices, indent=2) + "\n")
         folder.write("conclusions.json", json.dumps(verdicts, indent=2) + "\n")
         folder.write("table2.md", table2_markdown(indices, verdicts, spread, scenario_differences(scenario)))
+        import_held("matplotlib.pyplot")  # a signal here must not break its C import
         from bounded_force.app.figures import write_figures  # matplotlib: only when writing
 
         figures = write_figures(logs, tmp, x_d=scenario.x_d, f_d=scenario.f_d,

@@ -26,6 +26,7 @@ import numpy as np
 import yaml
 
 from bounded_force.app import engine
+from bounded_force.app.signals import import_held
 from bounded_force.app.experiment import run
 from bounded_force.errors import SimulationStopped
 from bounded_force.app.output_paths import JSON_MARK_KEY, TOOL, ResumableFolder, tool_version, write_file_atomic
@@ -496,6 +497,7 @@ def write_outputs(frame, study: Study, out: Path) -> list[Path]:
     summary = summarize(frame, study)
     written.append(write_file_atomic(out / "summary.json", json.dumps(summary, indent=2, default=_json_default) + "\n"))
     written.append(write_file_atomic(out / "summary.md", summary_markdown(summary, study)))
+    import_held("matplotlib.pyplot")  # a signal here must not break its C import
     from bounded_force.app.sweep_figures import write_sweep_figures  # matplotlib: only when writing
 
     return written + list(write_sweep_figures(frame, study, out))

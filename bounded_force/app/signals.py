@@ -1,0 +1,56 @@
+"""The command's signals: SIGINT, SIGTERM and SIGHUP raise Interrupted in the main thread,
+except while C extensions are imported (pydrake, pyarrow, matplotlib, ...), where an
+exception raised by a handler would become "ImportError: initialization failed": there
+the signal is held and raised as soon as the import is done. No heavy imports here."""
+
+from __future__ import annotations
+
+import contextlib
+import importlib
+import signal
+
+HANDLED_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
+class Interrupted(BaseException):
+    """A handled signal, raised in the main thread so that every `finally` runs."""
+    def __init__(self, signum):
+        super().__init__(signum)
+        self.signum = signum
+
+
+_held = {"on": False, "signum": None}
+
+
+def raise_interrupted(signum, frame):
+    if _held["on"]:
+        _held["signum"] = _held["signum"] or signum
+        return
+    raise Interrupted(signum)
+
+
+@contextlib.contextmanager
+def signals_held():
+    """Signals are held in the block and raised, as Interrupted, at its end. Nested blocks
+    hold until the outermost ends."""
+    outer = not _held["on"]
+    _held["on"] = True
+    try:
+        yield
+    finally:
+        if outer:
+            _held["on"] = False
+            signum, _held["signum"] = _held["signum"], None
+            if signum is not None:
+                raise Interrupted(signum)
+
+
+def import_held(*names: str) -> None:
+    """Imports `names` with signals held (matplotlib with its file-only Agg backend)."""
+    with signals_held():
+        if "matplotlib.pyplot" in names:
+            import matplotlib
+
+            matplotlib.use("Agg")
+        for name in names:
+            importlib.import_module(name)
