@@ -70,10 +70,10 @@ def parse_arm(plant, urdf_path, *, where: str | None = None, warnings: list | No
         parser = Parser(plant)
         (model,) = parser.AddModels(str(urdf_path))
     except (RuntimeError, ValueError) as err:
-        raise RobotModelError(f"{where}: cannot parse it: {' '.join(str(err).split())[:240]}") from None
+        raise RobotModelError(f"{where}: cannot parse it: {' '.join(str(err).split())[:500]}") from None
     finally:
         drake_log.removeFilter(collect)
-    said = [" ".join(r.getMessage().split())[:240] for r in collect.records if r.levelno >= logging.WARNING]
+    said = [" ".join(r.getMessage().split())[:500] for r in collect.records if r.levelno >= logging.WARNING]
     if warnings is not None:
         warnings += said
     elif said:

@@ -58,7 +58,7 @@ ROWS = [
     (["run"] + ["--set", "t_final=1"] * 65, "--set: at most 64 overrides"),
     (["run", "--set", f"t_final={BOMB}"], "YAML aliases (*name) are not accepted"),
     (["run", "--scenario", "fifo.yaml"], "is not a regular file"),
-    (["run", "--set", "robot_urdf={missing_mesh}"], "does not exist"),
+    (["run", "--set", "robot_urdf={missing_mesh}"], "missing_mesh.urdf:16: error: URI 'missing_mesh.obj'"),
     (["run", "--set", "robot_urdf={package_mesh}"], "unknown package 'nopkg'"),
     (["run", "--set", "robot_urdf={negative_mass}"], "negative_mass.urdf:"),
     (["run", "--set", "robot_urdf={zero_effort}"], "zero effort limit"),
@@ -86,7 +86,7 @@ def test_one_line_exit_2_nothing_written(work, capsys, args, message):
     lines = err.strip().splitlines()
     assert code == 2, err[-3000:]
     assert len(lines) == 1 and message in lines[0], err[-3000:]
-    assert "Traceback" not in err and len(lines[0]) < 800
+    assert "Traceback" not in err and len(lines[0]) < 1200
     assert sorted(p.name for p in work.iterdir()) == before
     assert time.monotonic() - start < 30
 

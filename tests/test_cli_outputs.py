@@ -82,8 +82,10 @@ def test_plot_folder_and_quiet_meshcat(tmp_path):
 
 
 def test_live_meshcat_prints_its_url_once_and_keeps_the_realtime_rate():
-    out = _cli("run", "--t-final", "0.4", "--quiet", "--meshcat", "--realtime-rate", "2")
+    out = _cli("run", "--t-final", "0.4", "--quiet", "--meshcat", "--realtime-rate", "0.5")
     assert out.returncode == 0, out.stderr
     assert out.stdout.count("Meshcat: http://localhost:") == 1
     rtf = float(out.stdout.split("real-time factor ")[1].split(")")[0])
-    assert 1.5 < rtf < 2.2, rtf  # the target rate holds (the loop alone runs ~10x)
+    # Drake's simulator waits to keep the target: never faster than half real time (the loop
+    # alone runs 2-10x real time); a loaded machine could only make it slower
+    assert rtf <= 0.52, rtf

@@ -167,8 +167,8 @@ def _serve_until_interrupted(meshcat) -> None:
     """--keep-open: the live scene stays served (its last frame) until a signal."""
     import time
 
-    print(f"Meshcat: still serving {meshcat.web_url()}; Ctrl-C to quit", flush=True)
     try:
+        print(f"Meshcat: still serving {meshcat.web_url()}; Ctrl-C to quit", flush=True)
         while True:
             time.sleep(0.2)
     except (KeyboardInterrupt, Interrupted):
