@@ -16,10 +16,6 @@ FIGURES = ["fig2_position_error_gsf.png", "fig3_force_error_gsf.png", "fig4_grav
            "fig8_force_error_ref17.png", "fig9_torque_ref17.png"]
 
 
-# One worker runs this file, so that its shared reproduce folder is made once.
-pytestmark = pytest.mark.xdist_group("reproduce")
-
-
 def _cli(*args):
     return subprocess.run([sys.executable, "-m", "bounded_force.app.cli", *args], capture_output=True, text=True)
 
