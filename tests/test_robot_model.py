@@ -159,3 +159,23 @@ def test_a_tool_frame_of_another_name(tmp_path):
     scenario = load_scenario(overrides=[f"robot_urdf={path}", "tool_frame=flange"])
     loop = build_closed_loop(scenario)
     assert loop.handles.tool_frame.name() == "flange" and loop.controller.fast_path
+
+
+def test_an_arm_whose_tool_and_joints_have_other_names_runs_replays_and_is_checked(tmp_path, monkeypatch, capsys):
+    """The replay and the tuning report used to assume a link "tool" and joints "joint1..3"."""
+    from bounded_force.app.cli import main
+
+    text = default_urdf().read_text()
+    for old, new in (('<link name="tool">', '<link name="flange">'), ('<child link="tool"/>', '<child link="flange"/>'),
+                     ('"joint1"', '"shoulder_yaw"'), ('"joint2"', '"shoulder_pitch"'), ('"joint3"', '"elbow"')):
+        assert old in text
+        text = text.replace(old, new)
+    urdf = tmp_path / "renamed.urdf"
+    urdf.write_text(text)
+    monkeypatch.chdir(tmp_path)
+    args = ["--set", f"robot_urdf={urdf}", "--set", "tool_frame=flange"]
+    assert main(["run", "--t-final", "0.3", "--quiet", "--html", "r.html", *args]) == 0
+    assert (tmp_path / "r.html").stat().st_size > 0
+    assert main(["check-tuning", "--samples", "20", *args]) == 0
+    out, err = capsys.readouterr()
+    assert "Eq. (38)" in out and err == ""

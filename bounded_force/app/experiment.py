@@ -41,7 +41,7 @@ def run(*, scenario: Scenario, meshcat=None, html: str | Path | None = None, pro
                           t_final=scenario.t_final)
     if meshcat is not None:
         page = replay(meshcat, logs.t, logs.q, logs.qdot, urdf_path=scenario.urdf_path, plane=plane,
-                      x=logs.x, f_e=logs.f_e, x_d=scenario.x_d, f_d=scenario.f_d)
+                      x=logs.x, f_e=logs.f_e, x_d=scenario.x_d, f_d=scenario.f_d, tool_frame=scenario.tool_frame)
         if html is not None:
             write_file_atomic(html, marked_html(page), field="--html")
     return Result(**{f.name: getattr(logs, f.name) for f in dataclasses.fields(RunLogs)}, indices=indices,
