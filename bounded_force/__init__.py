@@ -8,9 +8,6 @@ Import packages: `bounded_force` (model, metrics, scenario, CLI),
 from pathlib import Path
 from importlib.resources import files
 
-URDF_DIR = Path(__file__).resolve().parent.parent / "urdf"
-
-
 def default_urdf() -> Path:
     """The arm's URDF, whether installed editable or as a wheel."""
     return Path(str(files("bounded_force.urdf") / "anthropomorphic_3dof.urdf"))

@@ -138,32 +138,6 @@ def inverse_kinematics_autodiff(x) -> np.ndarray:
     return np.array([q1, q2, q3], dtype=object)
 
 
-def task_terms(q):
-    """(x, J, G_x) in one pass, the controllers' hot path; raises if singular."""
-    s1, c1 = math.sin(q[0]), math.cos(q[0])
-    s2, c2 = math.sin(q[1]), math.cos(q[1])
-    s23, c23 = math.sin(q[1] + q[2]), math.cos(q[1] + q[2])
-    s, c = s2 + s23, c2 + c23
-    s3 = math.sin(q[2])
-    if abs(s3) < SIN_Q3_MIN or abs(A * s) < RADIUS_MIN:
-        check_regular(q)
-    x = np.array([D * c1 - A * s1 * s, D * s1 + A * c1 * s, -A * c])
-    J = np.array([
-        [-D * s1 - A * c1 * s, -A * s1 * c, -A * s1 * c23],
-        [D * c1 - A * s1 * s, A * c1 * c, A * c1 * c23],
-        [0.0, A * s, A * s23],
-    ])
-    # J^{-T} G has a closed form (the paper's delta_1..3 of Eq. 49): with G's first row
-    # zero, G_x = [col_2 | col_3] of J^{-T} times rows 2, 3 of G.
-    Jinv_T = np.linalg.inv(J).T
-    Gx = np.empty((3, 4))
-    Gx[:, 0] = Jinv_T[:, 1] * s2
-    Gx[:, 1] = Jinv_T[:, 1] * c2
-    Gx[:, 2] = (Jinv_T[:, 1] + Jinv_T[:, 2]) * s23
-    Gx[:, 3] = (Jinv_T[:, 1] + Jinv_T[:, 2]) * c23
-    return x, J, Gx
-
-
 def nearest_rotation(R, *, field_name: str = "rotation", tol: float = 1e-3) -> np.ndarray:
     """Projects a near-rotation (like the paper's 3-digit R_e) onto SO(3).
 
@@ -216,10 +190,6 @@ class Plane:
         """The point of the surface nearest x (its projection along the normal)."""
         x = np.asarray(x, dtype=float)
         return x - float((x - self.origin) @ self.normal) * self.normal
-
-    def x_pe(self, x) -> np.ndarray:
-        """Tool point in the user frame, x_pe = R_e^T (x - o_e) (Eq. 40)."""
-        return self.rotation.T @ (np.asarray(x) - self.origin)
 
     def penetration(self, x) -> float:
         """delta = -x_pe3, positive inside the surface."""

@@ -71,8 +71,9 @@ def settling_time(t, signal, target: float, band: float, dwell: float = SETTLE_D
     return settled if t[-1] - settled >= dwell else None
 
 
-def table2_indices(t, x, x_d, f_e, f_d, u, tau, normal, t_final: float) -> dict:
-    """The indices of Table 2 and the extra rows, as plain floats and lists."""
+def table2_indices(t, x, x_d, f_e, f_d, normal, t_final: float, *, u_linf, tau_linf) -> dict:
+    """The indices of Table 2 and the extra rows, as plain floats and lists; the torque
+    peaks are given (they are taken over every integrator step, not the log grid)."""
     ex = np.asarray(x) - np.asarray(x_d)
     ef = np.asarray(f_e) - np.asarray(f_d)
     f_n = np.asarray(f_e) @ -np.asarray(normal)  # normal push of the robot on the surface
@@ -83,8 +84,8 @@ def table2_indices(t, x, x_d, f_e, f_d, u, tau, normal, t_final: float) -> dict:
         "position_error_l2_ss": l2_norm(t, ex, SS_START, t_final) if steady else None,
         "force_error_l2_ts": l2_norm(t, ef, *ts),
         "force_error_l2_ss": l2_norm(t, ef, SS_START, t_final) if steady else None,
-        "commanded_torque_linf": linf_norm(u).tolist(),
-        "applied_torque_linf": linf_norm(tau).tolist(),
+        "commanded_torque_linf": np.asarray(u_linf, dtype=float).tolist(),
+        "applied_torque_linf": np.asarray(tau_linf, dtype=float).tolist(),
         "peak_contact_force": float(np.max(np.linalg.norm(f_e, axis=1))),
         "final_contact_force": np.asarray(f_e)[-1].tolist(),
         "final_normal_force": float(f_n[-1]),
@@ -97,9 +98,9 @@ def table2_indices(t, x, x_d, f_e, f_d, u, tau, normal, t_final: float) -> dict:
 def run_indices(logs, *, x_d, f_d, normal, t_final: float) -> dict:
     """Table 2's indices of one run's logs (closed_loop.RunLogs), torque peaks over every
     integrator step, the final estimates, simulated and wall seconds."""
-    indices = table2_indices(logs.t, logs.x, x_d, logs.f_e, f_d, logs.u, logs.tau, normal, t_final)
-    indices["commanded_torque_linf"] = np.asarray(logs.step_peaks["torque_commanded"]["run"]).tolist()
-    indices["applied_torque_linf"] = np.asarray(logs.step_peaks["torque_applied"]["run"]).tolist()
+    indices = table2_indices(logs.t, logs.x, x_d, logs.f_e, f_d, normal, t_final,
+                             u_linf=logs.step_peaks["torque_commanded"]["run"],
+                             tau_linf=logs.step_peaks["torque_applied"]["run"])
     if logs.theta_hat is not None:
         indices["final_theta_hat"] = logs.theta_hat[-1].tolist()
     indices["sim_s"] = float(logs.sim_s)

@@ -13,6 +13,7 @@ from pydrake.systems.framework import DiagramBuilder, EventStatus, TriggerType
 from pydrake.systems.primitives import LogVectorOutput
 
 from bounded_force.errors import SimulationStopped
+from bounded_force.signals import Interrupted, pending_signal, signals_held
 from bounded_force.diagrams.visualization import add_live_view, target_on_surface
 from bounded_force.diagrams.step_logs import StepLogFolder
 from bounded_force import arm_model
@@ -203,6 +204,9 @@ def _step_rate_monitor(integrator, max_rate: float):
     last = {"steps": 0, "t": 0.0}
 
     def monitor(root_context):
+        signum = pending_signal()  # a Ctrl-C held while C++ calls back into Python
+        if signum is not None:
+            raise Interrupted(signum)
         steps = integrator.get_num_steps_taken()
         if steps - last["steps"] >= STEP_WINDOW:
             t = root_context.get_time()
@@ -253,33 +257,37 @@ def run(*, scenario: Scenario, progress=None, keep_step_logs: bool = False,
     # The controllers stop a diverging run (|qdot| > max_joint_speed) themselves: a
     # Simulator monitor would cost a Python call per step.
     wall = 0.0
-    try:
-        simulator.Initialize()
-        t, chunk = 0.0, 0
-        while t < scenario.t_final:
-            chunk += 1
-            t = min(chunk * CHUNK_S, scenario.t_final)
-            start = time.perf_counter()
-            try:
-                simulator.AdvanceTo(t)
-            except RuntimeError as err:  # the integrator's own refusals: a run it cannot carry on
-                text = " ".join(str(err).split())
-                if not any(k in text for k in INTEGRATOR_STALLS):
-                    raise
-                raise SimulationStopped(f"the integrator stalled: error control asked for a step below its "
-                                        f"minimum at simulator.accuracy = {scenario.simulator.accuracy:g} (a loop "
-                                        f"too stiff to simulate, e.g. a huge gsf.epsilon or gsf.Gamma)") from None
-            wall += time.perf_counter() - start
-            folder.fold(context, final=t >= scenario.t_final)
-            if integrator.get_num_steps_taken() > max_steps:
-                raise SimulationStopped(
-                    f"the integrator took {integrator.get_num_steps_taken()} steps, over "
-                    f"budget.max_steps = {max_steps} (raise it with --set budget.max_steps=N)")
-            if progress is not None:
-                progress(t, scenario.t_final)
-    except SimulationStopped as err:
-        raise SimulationStopped(f"simulation of {scenario.run_key} stopped near t = "
-                                f"{context.get_time():.4f} s: {err}") from None
+    # Signals are held while the simulator calls back into Python (a handler's exception
+    # inside pybind11's argument conversion would become a TypeError); the step monitor
+    # raises them between steps.
+    with signals_held():
+        try:
+            simulator.Initialize()
+            t, chunk = 0.0, 0
+            while t < scenario.t_final:
+                chunk += 1
+                t = min(chunk * CHUNK_S, scenario.t_final)
+                start = time.perf_counter()
+                try:
+                    simulator.AdvanceTo(t)
+                except RuntimeError as err:  # the integrator's own refusals: a run it cannot carry on
+                    text = " ".join(str(err).split())
+                    if not any(k in text for k in INTEGRATOR_STALLS):
+                        raise
+                    raise SimulationStopped(f"the integrator stalled: error control asked for a step below its "
+                                            f"minimum at simulator.accuracy = {scenario.simulator.accuracy:g} (a loop "
+                                            f"too stiff to simulate, e.g. a huge gsf.epsilon or gsf.Gamma)") from None
+                wall += time.perf_counter() - start
+                folder.fold(context, final=t >= scenario.t_final)
+                if integrator.get_num_steps_taken() > max_steps:
+                    raise SimulationStopped(
+                        f"the integrator took {integrator.get_num_steps_taken()} steps, over "
+                        f"budget.max_steps = {max_steps} (raise it with --set budget.max_steps=N)")
+                if progress is not None:
+                    progress(t, scenario.t_final)
+        except SimulationStopped as err:
+            raise SimulationStopped(f"simulation of {scenario.run_key} stopped near t = "
+                                    f"{context.get_time():.4f} s: {err}") from None
 
     logs = folder.out
     t = grid

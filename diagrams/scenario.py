@@ -380,6 +380,17 @@ def _parse_yaml(text: str):
         raise ValueError(f"nested deeper than {MAX_YAML_DEPTH} levels") from None
 
 
+@functools.lru_cache(maxsize=32)
+def _parse_yaml_cached(text: str):
+    """_parse_yaml, remembered per text. The tree is shared: callers never mutate it
+    (_merge copies what it changes)."""
+    return _parse_yaml(text)
+
+
+# LibYAML's emitter where PyYAML has it (the same representers: the same values back).
+_DUMPER = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
+
+
 def read_scenario_text(filename) -> str:
     """The file's text, or a one-line ValueError naming it (missing, a folder, unreadable,
     over MAX_SCENARIO_BYTES, not UTF-8)."""
@@ -438,7 +449,7 @@ def load_scenario(filename: str | Path | None = None, *, data: str | None = None
     where = filename or "scenario"
     text = read_scenario_text(filename) if filename is not None else data
     try:
-        raw = _parse_yaml(text)
+        raw = _parse_yaml_cached(text)  # a sweep loads the same base text once per point
     except yaml.YAMLError as err:
         raise ValueError(f"{where}: not valid YAML: {short(' '.join(str(err).split()), 200)}") from None
     except ValueError as err:
@@ -457,7 +468,7 @@ def load_scenario(filename: str | Path | None = None, *, data: str | None = None
     except ValueError as err:
         raise ValueError(f"{where}: {err}") from None
     try:
-        scenario = yaml_load_typed(schema=Scenario, data=yaml.safe_dump(raw) if raw else "{}",
+        scenario = yaml_load_typed(schema=Scenario, data=yaml.dump(raw, Dumper=_DUMPER) if raw else "{}",
                                    defaults=Scenario())
     except (RuntimeError, TypeError, KeyError, ValueError) as err:
         message = " ".join(str(err).split())

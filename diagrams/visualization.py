@@ -21,6 +21,7 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import DiagramBuilder
 
 from bounded_force.diagrams.arm_plant import TOOL_FRAME, add_arm_and_plane
+from bounded_force.signals import Interrupted, pending_signal, signals_held
 from bounded_force.systems.scene_overlay import SceneOverlay
 
 FPS = 60.0
@@ -178,14 +179,18 @@ def replay(meshcat: Meshcat, t, q, qdot, *, urdf_path=None, plane=None, fps: flo
     animation = meshcat.get_mutable_recording()
     frame_times = np.arange(t[0], t[-1] + 0.5 / fps, 1.0 / fps)
     zero = np.zeros(3)
-    for frame, frame_time in enumerate(frame_times):
-        i = min(int(np.searchsorted(t, frame_time)), len(t) - 1)
-        context.SetTime(float(t[i]))
-        plant.SetPositions(plant_context, q[i])
-        plant.SetVelocities(plant_context, qdot[i])
-        visualizer.ForcedPublish(viz_context)
-        scene.draw(frame_time, x[i] if draw_force else zero, f_e[i] if draw_force else zero,
-                   animation=animation, frame=frame)
+    with signals_held():  # raised between two frames, never inside a binding's conversion
+        for frame, frame_time in enumerate(frame_times):
+            signum = pending_signal()
+            if signum is not None:
+                raise Interrupted(signum)
+            i = min(int(np.searchsorted(t, frame_time)), len(t) - 1)
+            context.SetTime(float(t[i]))
+            plant.SetPositions(plant_context, q[i])
+            plant.SetVelocities(plant_context, qdot[i])
+            visualizer.ForcedPublish(viz_context)
+            scene.draw(frame_time, x[i] if draw_force else zero, f_e[i] if draw_force else zero,
+                       animation=animation, frame=frame)
     animation.set_autoplay(False)
     meshcat.StopRecording()
     meshcat.PublishRecording()

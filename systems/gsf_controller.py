@@ -122,11 +122,6 @@ class GsfParams:
         linear_tanh_saturation_inverse(self.theta_hat0, self.lin("a"), self.M_a, name="gsf.theta_hat0")
         return self
 
-    def phi0(self) -> np.ndarray:
-        """phi(0) = s_a^{-1}(theta_hat(0)) (docs/model.md §3)."""
-        return linear_tanh_saturation_inverse(self.theta_hat0, self.lin("a"), self.M_a, name="gsf.theta_hat0")
-
-
 def true_parameters(plane: arm_model.Plane, theta_g=arm_model.THETA_G) -> np.ndarray:
     """theta = (theta_g, theta_e) of Eq. (32): theta_e = K_e's diagonal (0, 1000, 1732.05)."""
     return np.concatenate([theta_g, plane.stiffness_components])
@@ -151,6 +146,7 @@ class Adaptation:
         return len(self.M_a)
 
     def phi0(self) -> np.ndarray:
+        """phi(0) = s_a^{-1}(theta_hat(0)) (docs/model.md §3)."""
         return linear_tanh_saturation_inverse(self.theta_hat0, self.L_a, self.M_a, name="gsf.theta_hat0")
 
 

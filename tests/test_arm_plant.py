@@ -51,10 +51,6 @@ def test_forward_kinematics_and_jacobian_match_plant(arm, q):
         pc, JacobianWrtVariable.kV, handles.tool_frame, np.zeros(3),
         handles.plant.world_frame(), handles.plant.world_frame())
     np.testing.assert_allclose(J_plant, am.jacobian(q), atol=1e-12)
-    x, J, Gx = am.task_terms(q)
-    np.testing.assert_allclose(x, am.forward_kinematics(q), atol=1e-15)
-    np.testing.assert_allclose(J, am.jacobian(q), atol=1e-15)
-    np.testing.assert_allclose(Gx, np.linalg.solve(J.T, am.gravity_regressor(q)), atol=1e-9)
 
 
 @pytest.mark.parametrize("q", CONFIGS[:10])
@@ -217,8 +213,6 @@ def test_inverse_kinematics_of_initial_configuration():
 def test_singular_configurations_raise(q, what):
     with pytest.raises(am.SingularConfigurationError, match=what):
         am.check_regular(q)
-    with pytest.raises(am.SingularConfigurationError, match=what):
-        am.task_terms(np.array(q))
     with pytest.raises(am.SingularConfigurationError):
         am.task_gravity_regressor(q)
 

@@ -173,7 +173,7 @@ def max_stable_sample_period(parts, low: float = 1e-6, high: float = 0.1, growth
     return float(high)
 
 
-def analyze(scenario: Scenario, *, sensitivity: bool = True) -> dict:
+def analyze(scenario: Scenario) -> dict:
     """Runs the scenario noise-free, linearizes at its final state and reports (see module)."""
     scenario = dataclasses.replace(scenario, noise=dataclasses.replace(scenario.noise, kind="none"),
                                    gsf=dataclasses.replace(scenario.gsf, sample_period=0.0)).validate()
@@ -185,17 +185,16 @@ def analyze(scenario: Scenario, *, sensitivity: bool = True) -> dict:
     scale = float(np.max(np.abs(lam)))
     neutral = np.abs(lam) < NEUTRAL * scale
     active = [complex(v) for v, z in zip(lam, neutral) if not z]
-    loops = {}
-    if sensitivity:
-        reference = np.array(active)
-        for loop_name, gains in LOOPS[scenario.controller].items():
-            moved = np.zeros(len(reference))
-            for group, name in gains:
-                lam2 = np.linalg.eigvals(closed_loop_matrix(_scaled(scenario, group, name, SENSITIVITY_STEP), x0))
-                lam2 = lam2[np.abs(lam2) >= NEUTRAL * scale]
-                if len(lam2) == len(reference):
-                    moved += np.abs(_match(reference, lam2) - reference) / np.abs(reference)
-            loops[loop_name] = moved
+    loops = {}  # each mode's loop: the gain whose change moves it most
+    reference = np.array(active)
+    for loop_name, gains in LOOPS[scenario.controller].items():
+        moved = np.zeros(len(reference))
+        for group, name in gains:
+            lam2 = np.linalg.eigvals(closed_loop_matrix(_scaled(scenario, group, name, SENSITIVITY_STEP), x0))
+            lam2 = lam2[np.abs(lam2) >= NEUTRAL * scale]
+            if len(lam2) == len(reference):
+                moved += np.abs(_match(reference, lam2) - reference) / np.abs(reference)
+        loops[loop_name] = moved
     modes = []
     for i, value in enumerate(active):
         mode = _mode(value)

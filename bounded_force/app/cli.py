@@ -15,7 +15,7 @@ import os
 import signal
 import sys
 
-from bounded_force.app.signals import HANDLED_SIGNALS, Interrupted, import_held, raise_interrupted
+from bounded_force.signals import HANDLED_SIGNALS, Interrupted, import_held, raise_interrupted
 from bounded_force.choices import ACTUATORS, CONTROLLERS, NOISE_KINDS
 
 MAX_DEMO_S = 60.0
@@ -361,7 +361,6 @@ def build_parser() -> argparse.ArgumentParser:
                       help=f"simulated seconds, in (0, {MAX_DEMO_S:g}] (3)")
     demo.add_argument("--html", default="demo.html", help="output HTML file (demo.html)")
     demo.add_argument("--free-fall", action="store_true", help="the arm falling with zero torque instead")
-    demo.add_argument("--quiet", action="store_true", help="no progress output")
     demo.set_defaults(func=_demo)
 
     run = sub.add_parser("run", description="Simulates one closed-loop scenario (the paper's by default, or --scenario FILE with --set overrides) and prints its Table 2 indices beside the paper's. --json writes the indices, --html a Meshcat replay of the run.", help="simulate one scenario and print its Table 2 indices")

@@ -12,7 +12,7 @@ import numpy as np
 import yaml
 
 from bounded_force.app import engine
-from bounded_force.app.signals import import_held
+from bounded_force.signals import import_held
 from bounded_force.app.experiment import run
 from bounded_force.metrics import INDEX_LABELS, PAPER_TABLE2
 from bounded_force.app.output_paths import OutputFolder, marked_html

@@ -26,7 +26,7 @@ import numpy as np
 import yaml
 
 from bounded_force.app import engine
-from bounded_force.app.signals import import_held
+from bounded_force.signals import import_held
 from bounded_force.app.experiment import run
 from bounded_force.errors import SimulationStopped
 from bounded_force.app.output_paths import JSON_MARK_KEY, TOOL, ResumableFolder, tool_version, write_file_atomic

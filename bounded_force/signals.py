@@ -1,7 +1,11 @@
 """The command's signals: SIGINT, SIGTERM and SIGHUP raise Interrupted in the main thread,
-except while C extensions are imported (pydrake, pyarrow, matplotlib, ...), where an
-exception raised by a handler would become "ImportError: initialization failed": there
-the signal is held and raised as soon as the import is done. No heavy imports here."""
+except where an exception raised by a handler at an arbitrary bytecode would be turned
+into another one by C++ bindings: while C extensions are imported (pydrake, pyarrow,
+matplotlib: "ImportError: initialization failed") and while a simulation calls back into
+Python (pybind11's argument conversion: "TypeError: incompatible function arguments").
+There the signal is held, and raised at a safe point (pending_signal) or at the end of
+the block. Without the command's handler installed (a library user), holding does
+nothing. No heavy imports here."""
 
 from __future__ import annotations
 
@@ -43,6 +47,13 @@ def signals_held():
             signum, _held["signum"] = _held["signum"], None
             if signum is not None:
                 raise Interrupted(signum)
+
+
+def pending_signal() -> int | None:
+    """A held signal, taken (so that it is raised once): for a safe point inside a held
+    block, e.g. a Simulator monitor, to raise Interrupted(signum) itself."""
+    signum, _held["signum"] = _held["signum"], None
+    return signum
 
 
 def import_held(*names: str) -> None:
