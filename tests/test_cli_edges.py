@@ -155,8 +155,11 @@ def test_a_cluster_that_cannot_start_is_one_line(work, capsys):
 def test_a_task_that_kills_its_worker_is_a_failed_result_with_its_reason():
     from bounded_force.app import engine
 
+    def task(x):
+        return os._exit(3) if x else "fine"
+
     with engine.open_client(workers=1, tasks=2) as client:
-        results = dict(engine.map_unordered(client, lambda x: os._exit(3) if x else "fine", [0, 1],
-                                            on_worker_death=lambda reason: f"died: {reason}"))
-    assert results[0] == "fine"
-    assert results[1].startswith("died: every Dask worker that ran it died")
+        (_, died), = engine.map_unordered(client, task, [1], on_worker_death=lambda reason: f"died: {reason}")
+        # the cluster carries on: the next task runs on the restarted worker
+        (_, fine), = engine.map_unordered(client, task, [0], on_worker_death=lambda reason: f"died: {reason}")
+    assert died.startswith("died: every Dask worker that ran it died") and fine == "fine"

@@ -230,6 +230,7 @@ class _GuardedFolder:
             raise OutputPathError(f"{field} {out}: refused, it is {reason}")
         self._check_target()
         _check_parent(self.out, field)
+        self._probe_lock()
         self._lock_fd = None
         self._lock_ino = None
         self.path = None
@@ -317,6 +318,23 @@ class _GuardedFolder:
     @property
     def _lock_path(self) -> Path:
         return self.out.parent / f".{self.out.name}.lock"
+
+    def _probe_lock(self) -> None:
+        """Before any work: a folder another run is writing is refused at once (the lock
+        is only looked at: nothing is created, truncated or left locked)."""
+        try:
+            fd = os.open(self._lock_path, os.O_RDONLY | os.O_NOFOLLOW | os.O_CLOEXEC)
+        except OSError:
+            return  # none yet, or a link: _lock says why when it is taken
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as err:
+            if err.errno in (errno.EAGAIN, errno.EACCES):
+                holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "?"
+                raise OutputPathError(f"{self.field} {self.out}: another {TOOL} (pid {holder}) is "
+                                      f"writing it; wait for it or choose another folder") from None
+        finally:
+            os.close(fd)  # closing releases a lock taken by the probe
 
     def _lock(self) -> None:
         path = self._lock_path
