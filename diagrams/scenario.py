@@ -91,7 +91,7 @@ class PlaneConfig:
                                stiffness=self.stiffness)
 
 
-def _default_simulator_config() -> SimulatorConfig:
+def default_simulator_config() -> SimulatorConfig:
     return SimulatorConfig(integration_scheme="runge_kutta3", accuracy=1e-3, use_error_control=True,
                            max_step_size=0.01, target_realtime_rate=0.0,
                            publish_every_time_step=False)
@@ -128,7 +128,7 @@ class Scenario:
     log_period: float = 0.001
     # Stop with an error when |qdot| exceeds this (rad/s): a diverging run.
     max_joint_speed: float = 50.0
-    simulator: SimulatorConfig = field(default_factory=_default_simulator_config)
+    simulator: SimulatorConfig = field(default_factory=default_simulator_config)
     budget: Budget = field(default_factory=Budget)
 
     def validate(self) -> "Scenario":

@@ -173,3 +173,15 @@ def test_state_only_logging_equals_logging_every_output():
     assert set(b.raw) >= {"state", "torque_commanded", "torque_applied", "contact_force"}
     with pytest.raises(ValueError, match="state-only logging needs"):
         build_closed_loop(load_scenario(overrides=["noise.kind=white"]), state_only_logging=True)
+
+
+def test_a_noisy_sampled_run_is_marked_like_a_noise_free_one(report):
+    """The bound is the noise-free loop's (the noise block does not convert to AutoDiffXd):
+    white noise changes neither the warning nor the bound it quotes."""
+    from bounded_force.app.analyze import discretization_warning
+
+    T = report["max_stable_sample_period"]
+    for period, warned in ((0.9 * T, False), (1.2 * T, True)):
+        clean = discretization_warning(load_scenario(overrides=[f"gsf.sample_period={period}"]))
+        noisy = discretization_warning(load_scenario(overrides=[f"gsf.sample_period={period}", "noise.kind=white"]))
+        assert bool(noisy) == warned and noisy == clean, (noisy, clean)

@@ -173,10 +173,15 @@ def max_stable_sample_period(parts, low: float = 1e-6, high: float = 0.1, growth
     return float(high)
 
 
+def noise_free_continuous(scenario: Scenario) -> Scenario:
+    """The scenario as analyze linearizes it: no noise, a continuous GSF controller."""
+    return dataclasses.replace(scenario, noise=dataclasses.replace(scenario.noise, kind="none"),
+                               gsf=dataclasses.replace(scenario.gsf, sample_period=0.0))
+
+
 def analyze(scenario: Scenario) -> dict:
     """Runs the scenario noise-free, linearizes at its final state and reports (see module)."""
-    scenario = dataclasses.replace(scenario, noise=dataclasses.replace(scenario.noise, kind="none"),
-                                   gsf=dataclasses.replace(scenario.gsf, sample_period=0.0)).validate()
+    scenario = noise_free_continuous(scenario).validate()
     logs = closed_loop.run(scenario=scenario)
     x0 = logs.final_state
     A = closed_loop_matrix(scenario, x0)
@@ -274,14 +279,9 @@ def _rest_state(continuous_yaml: str) -> tuple:
 def rest_state(scenario: Scenario) -> np.ndarray:
     """The state `analyze` linearizes at: the end of the scenario run noise-free, with a
     continuous controller and error control (cached per scenario)."""
-    from bounded_force.diagrams.scenario import dump_scenario
+    from bounded_force.diagrams.scenario import default_simulator_config, dump_scenario
 
-    sim = scenario.simulator
-    continuous = dataclasses.replace(
-        scenario, noise=dataclasses.replace(scenario.noise, kind="none"),
-        gsf=dataclasses.replace(scenario.gsf, sample_period=0.0),
-        simulator=type(sim)(integration_scheme="runge_kutta3", accuracy=1e-3, use_error_control=True,
-                            max_step_size=0.01, target_realtime_rate=0.0, publish_every_time_step=False))
+    continuous = dataclasses.replace(noise_free_continuous(scenario), simulator=default_simulator_config())
     return np.array(_rest_state(dump_scenario(continuous.validate())))
 
 
@@ -296,7 +296,7 @@ def discretization_warning(scenario: Scenario) -> str | None:
     sampled = scenario.controller == "gsf" and scenario.gsf.sample_period > 0
     if not (fixed or sampled) or scenario.controller != "gsf" or not scenario.robot_model().is_paper_arm:
         return None
-    continuous = dataclasses.replace(scenario, gsf=dataclasses.replace(scenario.gsf, sample_period=0.0))
+    continuous = noise_free_continuous(scenario)  # the noise block has no AutoDiffXd
     x0 = rest_state(scenario)
     lam = np.linalg.eigvals(closed_loop_matrix(continuous, x0))
     # Where the continuous loop itself grows (a point off its rest), only what the
