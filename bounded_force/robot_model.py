@@ -92,8 +92,9 @@ def parse_arm(plant, urdf_path, *, where: str | None = None, warnings: list | No
 
 
 def check_physical(plant, model, where: str) -> None:
-    """Masses >= 0, inertias physically valid (positive semi-definite, triangle
-    inequality), joint and effort limits ordered, for every link of the model."""
+    """Masses >= 0 and inertias physically valid (positive semi-definite, triangle
+    inequality) for every link, joint position limits ordered (the effort limits are
+    checked where the actuators are, in RobotModel)."""
     for i in plant.GetBodyIndices(model):
         body = plant.get_body(i)
         m = body.default_mass()

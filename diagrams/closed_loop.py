@@ -14,7 +14,7 @@ from pydrake.systems.primitives import LogVectorOutput
 
 from bounded_force.errors import SimulationStopped
 from bounded_force.signals import Interrupted, pending_signal, signals_held
-from bounded_force.diagrams.visualization import add_live_view, target_on_surface
+from bounded_force.diagrams.visualization import add_live_view
 from bounded_force.diagrams.step_logs import StepLogFolder
 from bounded_force import arm_model
 from bounded_force.diagrams.scenario import Scenario
@@ -55,7 +55,7 @@ def build_closed_loop(scenario: Scenario, *, meshcat=None, contact: str = "plant
     handles = add_arm_and_plane(builder, urdf_path=scenario.urdf_path, plane=plane, tool_frame=scenario.tool_frame,
                                 plant_contact=contact == "plant",
                                 effort_limits=scenario.T if clip_in_plant else "lifted",
-                                patch_center=target_on_surface(plane, scenario.x_d) if meshcat is not None else None)
+                                patch_center=plane.surface_point(scenario.x_d) if meshcat is not None else None)
     plant = handles.plant
 
     robot = scenario.robot_model()

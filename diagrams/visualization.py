@@ -74,11 +74,6 @@ def recording_html(meshcat: Meshcat) -> str:
     return static_html(meshcat)
 
 
-def target_on_surface(plane, x_d) -> np.ndarray:
-    """The point of the surface above x_d (its projection along the normal)."""
-    return plane.surface_point(x_d)
-
-
 def arrow_scale(f_e) -> float:
     """Metres per newton for a run whose largest contact force is max |f_e|."""
     peak = float(np.max(np.linalg.norm(np.atleast_2d(f_e), axis=1))) if f_e is not None and len(f_e) else 0.0
@@ -116,7 +111,7 @@ class SceneDrawing:
         self.f_d = None if f_d is None else np.asarray(f_d, float)
         self.scale = meters_per_newton
         self.offset = ARROW_OFFSET * plane.rotation[:, 0]  # along the user frame's x axis
-        self.target = target_on_surface(plane, x_d) if x_d is not None else None
+        self.target = plane.surface_point(x_d) if x_d is not None else None
         meshcat.SetProperty("/Grid", "visible", False)
         meshcat.SetProperty("/Axes", "visible", False)
         look_at = self.target if self.target is not None else np.array([0.3, 0.45, -0.3])
@@ -162,7 +157,7 @@ def replay(meshcat: Meshcat, t, q, qdot, *, urdf_path=None, plane=None, fps: flo
     like q) the force is drawn; with f_d and x_d, the target."""
     builder = DiagramBuilder()
     handles = add_arm_and_plane(builder, urdf_path=urdf_path, plane=plane, tool_frame=tool_frame,
-                                patch_center=target_on_surface(plane, x_d) if (plane and x_d is not None) else None)
+                                patch_center=plane.surface_point(x_d) if (plane and x_d is not None) else None)
     visualizer = MeshcatVisualizer.AddToBuilder(
         builder, handles.scene_graph, meshcat, MeshcatVisualizerParams(role=Role.kIllustration))
     diagram = builder.Build()

@@ -230,7 +230,7 @@ def _reproduce(args) -> int:
     return 0
 
 
-def study_from_args(args, progress=None):
+def study_from_args(args):
     """The study file (or an empty study) with the command line's axes and overrides."""
     from bounded_force.app.sweep import Study, load_study, parse_vary
     from bounded_force.diagrams.scenario import parse_override
@@ -499,6 +499,7 @@ def _exit_code_for(err: BaseException) -> int | None:
 def main(argv=None) -> int:
     previous = {s: signal.signal(s, raise_interrupted) for s in HANDLED_SIGNALS}
     command = ""
+    _interrupt_note["text"] = "no file written"  # until a command makes a folder (main may run again)
     try:
         try:
             args = build_parser().parse_args(argv)

@@ -184,6 +184,23 @@ def marked_html(html: str) -> str:
     return f"{HTML_MARK}\n{html}"
 
 
+def marked_parquet(frame, metadata: dict | None = None) -> bytes:
+    """A pandas frame as Parquet bytes whose schema metadata carries the tool's mark and
+    `metadata` (str -> str)."""
+    import io
+
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    table = pa.Table.from_pandas(frame, preserve_index=False)
+    extra = {JSON_MARK_KEY: f"{TOOL} {tool_version()}", **(metadata or {})}
+    table = table.replace_schema_metadata({**(table.schema.metadata or {}),
+                                           **{k.encode(): v.encode() for k, v in extra.items()}})
+    buffer = io.BytesIO()
+    pq.write_table(table, buffer)
+    return buffer.getvalue()
+
+
 def _read_manifest(folder: Path) -> dict | None:
     try:
         fd = os.open(folder / MANIFEST, os.O_RDONLY | os.O_NOFOLLOW)
@@ -255,11 +272,12 @@ class _GuardedFolder:
                 if not os.access(root, os.W_OK | os.X_OK):
                     raise OutputPathError(f"{field} {out}: cannot replace it, {root} is not writable")
 
-    def _owns(self, manifest: dict, rel: str) -> bool:
+    def _owns(self, listed: set, rel: str) -> bool:
+        """rel is the tool's: listed in its manifest, or named by an owned folder's pattern."""
         parts = rel.split(os.sep)
         if len(parts) == 2 and parts[0] in self.owned:
             return re.fullmatch(self.owned[parts[0]], parts[1]) is not None
-        return rel in set(manifest.get("files", [])) | {MANIFEST}
+        return rel in listed or rel == MANIFEST
 
     def _foreign_entry(self, folder: Path, manifest: dict) -> str | None:
         """What in `folder` is not the tool's (a symbolic link anywhere, or a file the
@@ -276,7 +294,7 @@ class _GuardedFolder:
                 if name in subdirs:
                     if rel not in dirs:
                         return f"holds {rel!r}, which {TOOL} did not write"
-                elif not self._owns(manifest, rel):
+                elif not self._owns(listed, rel):
                     return f"holds {rel!r}, which {TOOL} did not write"
         return None
 
@@ -319,6 +337,11 @@ class _GuardedFolder:
     def _lock_path(self) -> Path:
         return self.out.parent / f".{self.out.name}.lock"
 
+    def _busy(self, lock_content: bytes) -> OutputPathError:
+        holder = lock_content.decode(errors="replace").strip() or "?"
+        return OutputPathError(f"{self.field} {self.out}: another {TOOL} (pid {holder}) is "
+                               f"writing it; wait for it or choose another folder")
+
     def _probe_lock(self) -> None:
         """Before any work: a folder another run is writing is refused at once (the lock
         is only looked at: nothing is created, truncated or left locked)."""
@@ -330,9 +353,7 @@ class _GuardedFolder:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError as err:
             if err.errno in (errno.EAGAIN, errno.EACCES):
-                holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "?"
-                raise OutputPathError(f"{self.field} {self.out}: another {TOOL} (pid {holder}) is "
-                                      f"writing it; wait for it or choose another folder") from None
+                raise self._busy(os.pread(fd, 64, 0)) from None
         finally:
             os.close(fd)  # closing releases a lock taken by the probe
 
@@ -355,11 +376,9 @@ class _GuardedFolder:
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except OSError as err:
-                holder = content.decode(errors="replace").strip() or "?"
                 os.close(fd)
                 if err.errno in (errno.EAGAIN, errno.EACCES):
-                    raise OutputPathError(f"{self.field} {self.out}: another {TOOL} (pid {holder}) is "
-                                          f"writing it; wait for it or choose another folder") from None
+                    raise self._busy(content) from None
                 raise
             # The holder before us may have unlinked the file after we opened it.
             try:

@@ -12,7 +12,6 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import hashlib
-import io
 import itertools
 import json
 import math
@@ -29,7 +28,7 @@ from bounded_force.app import engine
 from bounded_force.signals import import_held
 from bounded_force.app.experiment import run
 from bounded_force.errors import SimulationStopped
-from bounded_force.app.output_paths import JSON_MARK_KEY, TOOL, ResumableFolder, tool_version, write_file_atomic
+from bounded_force.app.output_paths import ResumableFolder, marked_parquet, write_file_atomic
 from bounded_force.diagrams.scenario import (MAX_LIST_LENGTH, Scenario, _field_types, _parse_yaml,
                                     dump_scenario, load_scenario, read_scenario_text, short)
 
@@ -484,16 +483,7 @@ def study_text(study: Study) -> str:
 def write_outputs(frame, study: Study, out: Path) -> list[Path]:
     """runs.parquet (its metadata: the tool and the study), summaries and figures; returns
     the paths written."""
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
-    table = pa.Table.from_pandas(frame, preserve_index=False)
-    table = table.replace_schema_metadata({**(table.schema.metadata or {}),
-                                           JSON_MARK_KEY.encode(): f"{TOOL} {tool_version()}".encode(),
-                                           b"study": study_text(study).encode()})
-    buffer = io.BytesIO()
-    pq.write_table(table, buffer)
-    written = [write_file_atomic(out / "runs.parquet", buffer.getvalue())]
+    written = [write_file_atomic(out / "runs.parquet", marked_parquet(frame, {"study": study_text(study)}))]
     summary = summarize(frame, study)
     written.append(write_file_atomic(out / "summary.json", json.dumps(summary, indent=2, default=_json_default) + "\n"))
     written.append(write_file_atomic(out / "summary.md", summary_markdown(summary, study)))

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bounded_force.app.output_paths import JSON_MARK_KEY, TOOL, tool_version, write_file_atomic
+from bounded_force.app.output_paths import JSON_MARK_KEY, TOOL, marked_parquet, tool_version, write_file_atomic
 
 FORMATS = (".csv", ".parquet", ".npz")
 SIGNALS = ("q", "qdot", "q_meas", "qdot_meas", "x", "f_e", "f_measured", "u", "tau", "theta_hat")
@@ -59,12 +59,4 @@ def write_timeseries(result, path) -> Path:
     frame = pd.DataFrame(data)
     if suffix == ".csv":
         return write_file_atomic(path, frame.to_csv(index=False), field="--timeseries")
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
-    table = pa.Table.from_pandas(frame, preserve_index=False)
-    table = table.replace_schema_metadata({**(table.schema.metadata or {}),
-                                           **{k.encode(): v.encode() for k, v in meta.items()}})
-    buffer = io.BytesIO()
-    pq.write_table(table, buffer)
-    return write_file_atomic(path, buffer.getvalue(), field="--timeseries")
+    return write_file_atomic(path, marked_parquet(frame, meta), field="--timeseries")

@@ -90,15 +90,13 @@ def task_region(robot: RobotModel, q0, x_d, margin_deg: float = 10.0, samples: i
     return points, description
 
 
-def plant_constants(points, *, urdf_path=None, tool_frame: str = "tool") -> dict:
+def plant_constants(points, robot: RobotModel) -> dict:
     """mu_m, mu_M (H_x), k_c (C_x), f_m, f_M (F_x) and sampled B_J, from the plant."""
     builder = DiagramBuilder()
-    handles = add_arm_and_plane(builder, urdf_path=urdf_path, tool_frame=tool_frame)
+    handles = add_arm_and_plane(builder, urdf_path=robot.urdf_path, tool_frame=robot.tool_frame.name())
     plant = handles.plant
     context = plant.CreateDefaultContext()
-    joints = sorted((plant.get_joint(i) for i in plant.GetJointIndices(handles.model_instance)
-                     if plant.get_joint(i).num_velocities()), key=lambda j: j.velocity_start())
-    F = np.diag([j.default_damping() for j in joints])  # the URDF's joint damping, whatever their names
+    F = np.diag([j.default_damping() for j in sorted(robot.joints, key=lambda j: j.velocity_start())])
     tool, world = handles.tool_frame, plant.world_frame()
     directions = [d / np.linalg.norm(d) for d in itertools.product((-1.0, 0.0, 1.0), repeat=3) if any(d)]
     mu, f, k_c, b_j = [], [], 0.0, np.zeros(3)
@@ -180,7 +178,7 @@ def check_tuning(params: GsfParams | None = None, *, q0=arm_model.Q0, x_d=(0.307
 
     if constants is None:
         points, description = task_region(robot, np.asarray(q0), np.asarray(x_d), margin_deg, samples, seed)
-        constants = plant_constants(points, urdf_path=robot.urdf_path, tool_frame=robot.tool_frame.name())
+        constants = plant_constants(points, robot)
         report.region = {"description": description}
     else:
         report.region = {"description": "constants given"}
