@@ -62,6 +62,7 @@ ROWS = [
     (["run", "--set", "robot_urdf={package_mesh}"], "unknown package 'nopkg'"),
     (["run", "--set", "robot_urdf={negative_mass}"], "negative_mass.urdf:"),
     (["run", "--set", "robot_urdf={zero_effort}"], "zero effort limit"),
+    (["run", "--set", "robot_urdf={no_triangle}"], "triangle inequality"),  # 0.01 + 0.01 < 0.05 kg m^2
     (["run", "--set", "plane.stiffness=1e308"], "plane.stiffness must be a number in [1, 1e+07] N/m"),
     (["run", "--realtime-rate", "1e-300", "--meshcat"], "--realtime-rate: must be 0 or a number in [0.01, 100]"),
     (["run", "--realtime-rate", "2"], "--realtime-rate: only with --meshcat"),
@@ -78,7 +79,9 @@ def test_one_line_exit_2_nothing_written(work, capsys, args, message):
              "package_mesh": _urdf(work, "package_mesh", '<cylinder radius="0.05" length="0.9"/>',
                                    '<mesh filename="package://nopkg/m.obj"/>'),
              "negative_mass": _urdf(work, "negative_mass", '<mass value="14.0"/>', '<mass value="-14.0"/>'),
-             "zero_effort": _urdf(work, "zero_effort", 'effort="50"', 'effort="0"')}
+             "zero_effort": _urdf(work, "zero_effort", 'effort="50"', 'effort="0"'),
+             "no_triangle": _urdf(work, "no_triangle", 'ixx="0.35" ixy="0" ixz="0" iyy="0.35"',
+                                  'ixx="0.01" ixy="0" ixz="0" iyy="0.01"')}
     before = sorted(p.name for p in work.iterdir())
     start = time.monotonic()
     code = main([a.format(**urdfs) for a in args])
