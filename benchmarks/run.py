@@ -44,7 +44,7 @@ def time_run(scenario, repeat):
         simulator = Simulator(loop.diagram)
         ApplySimulatorConfig(scenario.simulator, simulator)
         context = simulator.get_mutable_context()
-        plant = loop.handles.plant
+        plant = loop.plant
         plant.SetPositions(plant.GetMyMutableContextFromRoot(context), scenario.q0)
         simulator.Initialize()
         start = time.perf_counter()
@@ -81,7 +81,7 @@ def per_evaluation_costs(scenario):
         s = dataclasses.replace(scenario, controller=controller_name)
         loop = build_closed_loop(s)
         context = loop.diagram.CreateDefaultContext()
-        plant = loop.handles.plant
+        plant = loop.plant
         plant_context = plant.GetMyMutableContextFromRoot(context)
         plant.SetPositions(plant_context, s.q0)
         plant.SetVelocities(plant_context, [0.1, -0.2, 0.3])
@@ -94,13 +94,14 @@ def per_evaluation_costs(scenario):
         base = median_us(lambda: None, invalidate)
         costs[f"{controller_name}_controller_output_us"] = median_us(lambda: port.Eval(c_context), invalidate) - base
         if controller_name == "gsf":
-            sensor = loop.diagram.GetSubsystemByName("contact_force_sensor")
+            sensor = loop.station.GetSubsystemByName("contact_force_sensor")
             s_context = sensor.GetMyContextFromRoot(context)
             q = plant.GetPositions(plant_context)
             sensor_port = sensor.get_output_port()
             inval_plant = lambda: plant.SetPositions(plant_context, q)  # noqa: E731
-            base = median_us(lambda: loop.handles.scene_graph.get_query_output_port().Eval(
-                loop.handles.scene_graph.GetMyContextFromRoot(context)), inval_plant)
+            scene_graph = loop.station.GetSubsystemByName("scene_graph")
+            base = median_us(lambda: scene_graph.get_query_output_port().Eval(
+                scene_graph.GetMyContextFromRoot(context)), inval_plant)
             costs["sensor_output_us"] = median_us(lambda: sensor_port.Eval(s_context), inval_plant) - base
     return costs
 

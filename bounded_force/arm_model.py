@@ -44,34 +44,70 @@ def check_regular(q) -> None:
             f"it must be >= {RADIUS_MIN} m away")
 
 
+def kinematics(q1, q2, q3, sin=math.sin, cos=math.cos):
+    """x(q) and J(q) of docs/model.md §1 (the paper's Eq. 49 model), the one closed form of
+    the arm: with math's sin/cos on floats (the controllers' scalar kernels), pydrake.math's
+    on AutoDiffXd, numpy's on arrays (one sample per element, for batches).
+
+    Returns (x, J, S, s23, s3), x = (x1, x2, x3), J = ((j11, j12, j13), (j21, j22, j23),
+    (0, j32, j33)) with J31 = 0, S = sin q2 + sin(q2 + q3), s23 = sin(q2 + q3), s3 = sin q3."""
+    s1, c1 = sin(q1), cos(q1)
+    s2, c2 = sin(q2), cos(q2)
+    s23, c23 = sin(q2 + q3), cos(q2 + q3)
+    S, C = s2 + s23, c2 + c23
+    x = (D * c1 - A * s1 * S, D * s1 + A * c1 * S, -A * C)
+    J = ((-D * s1 - A * c1 * S, -A * s1 * C, -A * s1 * c23),  # (1): J = dx/dq
+         (D * c1 - A * s1 * S, A * c1 * C, A * c1 * c23),
+         (0.0 * q1, A * S, A * s23))
+    return x, J, S, s23, sin(q3)
+
+
 def forward_kinematics(q) -> np.ndarray:
-    """Tool point x = K(q) in the world frame (docs/model.md §1; the paper's Eq. 49 model)."""
-    s1, c1 = math.sin(q[0]), math.cos(q[0])
-    s = math.sin(q[1]) + math.sin(q[1] + q[2])
-    c = math.cos(q[1]) + math.cos(q[1] + q[2])
-    return np.array([D * c1 - A * s1 * s, D * s1 + A * c1 * s, -A * c])
+    """Tool point x = K(q) in the world frame (docs/model.md §1)."""
+    return np.array(kinematics(*(float(v) for v in q))[0])
 
 
 def forward_kinematics_batch(q) -> np.ndarray:
     """forward_kinematics of every row of q (N x 3), vectorized."""
     q = np.asarray(q, dtype=float)
-    s1, c1 = np.sin(q[:, 0]), np.cos(q[:, 0])
-    s = np.sin(q[:, 1]) + np.sin(q[:, 1] + q[:, 2])
-    c = np.cos(q[:, 1]) + np.cos(q[:, 1] + q[:, 2])
-    return np.column_stack([D * c1 - A * s1 * s, D * s1 + A * c1 * s, -A * c])
+    return np.column_stack(kinematics(q[:, 0], q[:, 1], q[:, 2], np.sin, np.cos)[0])
 
 
 def jacobian(q) -> np.ndarray:
     """Analytic Jacobian J = dx/dq (Eq. 1)."""
-    s1, c1 = math.sin(q[0]), math.cos(q[0])
-    s23, c23 = math.sin(q[1] + q[2]), math.cos(q[1] + q[2])
-    s = math.sin(q[1]) + s23
-    c = math.cos(q[1]) + c23
-    return np.array([
-        [-D * s1 - A * c1 * s, -A * s1 * c, -A * s1 * c23],
-        [D * c1 - A * s1 * s, A * c1 * c, A * c1 * c23],
-        [0.0, A * s, A * s23],
-    ])
+    return np.array(kinematics(*(float(v) for v in q))[1])
+
+
+def jacobian_batch(q) -> np.ndarray:
+    """jacobian of every row of q (N x 3 x 3), vectorized."""
+    q = np.asarray(q, dtype=float)
+    J = kinematics(q[:, 0], q[:, 1], q[:, 2], np.sin, np.cos)[1]
+    return np.stack([np.column_stack(row) for row in J], axis=1)
+
+
+def _positive(d):
+    return d if d > 0 else 0.0 * d
+
+
+def positive_batch(d):
+    return np.maximum(d, 0.0)
+
+
+def contact_force(x, origin, normal, stiffness: float, positive=_positive):
+    """f_e = k delta (-n), delta = -n . (x - o), zero off the surface (docs/model.md §2): the
+    force of the robot on the surface, as 3 components. x: 3 floats or AutoDiffXd, or 3
+    arrays of N samples with positive=positive_batch."""
+    o, n = origin, normal
+    depth = -(n[0] * (x[0] - o[0]) + n[1] * (x[1] - o[1]) + n[2] * (x[2] - o[2]))
+    push = stiffness * positive(depth)
+    return (-push * n[0], -push * n[1], -push * n[2])
+
+
+def contact_force_batch(q, origin, normal, stiffness: float) -> np.ndarray:
+    """contact_force at the tool point of every row of q (N x 3)."""
+    q = np.asarray(q, dtype=float)
+    x = kinematics(q[:, 0], q[:, 1], q[:, 2], np.sin, np.cos)[0]
+    return np.column_stack(contact_force(x, origin, normal, stiffness, positive_batch))
 
 
 def gravity_regressor(q) -> np.ndarray:
@@ -197,8 +233,7 @@ class Plane:
 
     def force_on_surface(self, x) -> np.ndarray:
         """f_e of docs/model.md §2: the force of the robot on the surface (zero out of contact)."""
-        delta = self.penetration(x)
-        return (self.stiffness * delta if delta > 0 else 0.0) * -self.normal
+        return np.array(contact_force(np.asarray(x, dtype=float), self.origin, self.normal, self.stiffness))
 
     @property
     def stiffness_components(self) -> np.ndarray:

@@ -1,6 +1,5 @@
 """The names a scenario and the command line choose among (no heavy imports: the CLI's
 --help and argument checks read them before Drake is loaded)."""
 
-CONTROLLERS = ("gsf", "ref17")
 ACTUATORS = ("paper", "clipped", "ideal")
 NOISE_KINDS = ("none", "white")

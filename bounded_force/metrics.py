@@ -109,15 +109,21 @@ def run_indices(logs, *, x_d, f_d, normal, t_final: float) -> dict:
 
 
 def format_against_paper(indices: dict, run_key: str) -> str:
-    """A two-column text table: this run's indices next to the paper's (Table 2)."""
-    paper = PAPER_TABLE2[run_key]
+    """A two-column text table: this run's indices next to the paper's (Table 2; "-" for a
+    controller the paper did not run)."""
+    paper = PAPER_TABLE2.get(run_key)
+
+    def theirs(key, i=None, digits=3):
+        if paper is None:
+            return f"{'-':>10s}"
+        return f"{(paper[key] if i is None else paper[key][i]):10.{digits}f}"
     rows = [f"{'index':34s} {'ours':>10s} {'paper':>10s}"]
     for key, label in INDEX_LABELS.items():
         ours = "-" if indices[key] is None else f"{indices[key]:.4f}"
-        rows.append(f"{label:34s} {ours:>10s} {paper[key]:10.3f}")
+        rows.append(f"{label:34s} {ours:>10s} {theirs(key)}")
     for i in range(3):
         rows.append(f"{f'commanded torque {i + 1} Linf (N m)':34s} "
-                    f"{indices['commanded_torque_linf'][i]:10.2f} {paper['commanded_torque_linf'][i]:10.2f}")
+                    f"{indices['commanded_torque_linf'][i]:10.2f} {theirs('commanded_torque_linf', i, 2)}")
     for i in range(3):
         rows.append(f"{f'applied torque {i + 1} Linf (N m)':34s} {indices['applied_torque_linf'][i]:10.2f} {'-':>10s}")
     rows.append(f"{'peak contact force (N)':34s} {indices['peak_contact_force']:10.3f} {'-':>10s}")

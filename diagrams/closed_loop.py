@@ -1,5 +1,6 @@
-"""The closed loop of any scenario: plant + plane + force sensor + controller + actuators
-+ loggers (+ Meshcat), and `run(*, scenario)` that simulates it and returns the logs."""
+"""The closed loop of any scenario: the arm station and the scenario's controller,
+connected by port name, with loggers (+ Meshcat), and `run(*, scenario)` that simulates
+it and returns the logs."""
 
 from __future__ import annotations
 
@@ -14,89 +15,46 @@ from pydrake.systems.primitives import LogVectorOutput
 
 from bounded_force.errors import SimulationStopped
 from bounded_force.signals import Interrupted, pending_signal, signals_held
-from bounded_force.diagrams.visualization import add_live_view
 from bounded_force.diagrams.step_logs import StepLogFolder
+from bounded_force.diagrams.visualization import collect_garbage_here
 from bounded_force import arm_model
+from bounded_force.diagrams.arm_station import make_arm_station, station_plant
+from bounded_force.diagrams.controllers import file_slug, make_controller
 from bounded_force.diagrams.scenario import Scenario
-from bounded_force.diagrams.arm_plant import add_arm_and_plane, add_contact_force_sensor, add_contact_spring
-from bounded_force.systems.actuator_limit import make_actuator_limit
-from bounded_force.systems.gsf_controller import GsfAdaptiveController
-from bounded_force.systems.measurement_noise import MeasurementNoise
-from bounded_force.systems.ref17_controller import make_ref17_controller
 
 
 @dataclass
 class ClosedLoop:
     diagram: object
-    handles: object  # diagrams.arm_plant.ArmPlant
+    station: object  # diagrams.arm_station.make_arm_station's Diagram
+    plant: object  # the station's MultibodyPlant
     controller: object
     loggers: dict  # name -> VectorLogSink
-    visualizer: object = None
     controller_robot: object = None  # the RobotModel the controller uses
     # derive(chunk) -> the outputs recomputed from the logged states (state-only logging)
     derive: object = None
 
 
+# Logged beside the station's truth when a controller has an output of this name.
+ESTIMATES_PORT = "theta_hat"
+
+
 def build_closed_loop(scenario: Scenario, *, meshcat=None, contact: str = "plant",
                       state_only_logging: bool | None = None) -> ClosedLoop:
-    """Builds the scenario's diagram (validated first); with `meshcat`, visualized live.
-    contact: "plant" (the plant's point contact) or "spring" (the same force applied by
-    ContactSpring, which converts to AutoDiffXd: for linearization).
+    """The scenario's arm station and controller, connected by port name, with loggers;
+    with `meshcat`, visualized live. contact: see make_arm_station.
     state_only_logging: log only what C++ computes at every step (the plant's state and
-    phi) and recompute f_e, u, tau and theta_hat afterwards, vectorized (run's derive);
-    default: where it can (noise-free, continuous GSF on the paper's arm)."""
-    if contact not in ("plant", "spring"):
-        raise ValueError(f"contact must be plant or spring, got {contact!r}")
+    the controller's own state) and recompute f_e, u, tau and theta_hat afterwards,
+    vectorized (run's derive): where the controller offers it (the continuous GSF law on
+    the paper's arm, noise-free); default: where it can."""
     scenario.validate()
     builder = DiagramBuilder()
-    plane = scenario.plane.build()
-    # Eq. (2) has one owner: the plant clamps only when actuator_clipping is "plant".
-    clip_in_plant = scenario.actuator_mode == "clipped" and scenario.actuator_clipping == "plant"
-    handles = add_arm_and_plane(builder, urdf_path=scenario.urdf_path, plane=plane, tool_frame=scenario.tool_frame,
-                                plant_contact=contact == "plant",
-                                effort_limits=scenario.T if clip_in_plant else "lifted",
-                                patch_center=plane.surface_point(scenario.x_d) if meshcat is not None else None)
-    plant = handles.plant
-
+    station = builder.AddNamedSystem("station", make_arm_station(scenario, meshcat, contact=contact))
     robot = scenario.robot_model()
-    # On the paper's arm (and the plant's own contact) x(q) has a closed form: the sensor
-    # reads it from the state (no geometry query per call).
-    closed_form = contact == "plant" and robot.is_paper_arm and scenario.tool_frame == "tool"
-    sensor = add_contact_force_sensor(builder, handles, from_pose=contact == "spring", from_state=closed_form)
-    if contact == "spring":
-        add_contact_spring(builder, handles, sensor)
-
-    if scenario.controller == "gsf":
-        # Noise-free on the paper's arm, the controller computes the ideal sensor's force
-        # itself (tested equal); the sensor stays in the diagram for the loggers.
-        fused = closed_form and scenario.noise.kind == "none" and scenario.gsf.gravity_parameters in ("auto", "paper")
-        controller = GsfAdaptiveController(scenario.gsf, x_d=scenario.x_d, f_d=scenario.f_d, robot=robot,
-                                           plane=plane, max_joint_speed=scenario.max_joint_speed,
-                                           ideal_force_stiffness=handles.contact_stiffness if fused else None)
-    else:
-        controller = make_ref17_controller(scenario.ref17, x_d=scenario.x_d, f_d=scenario.f_d, robot=robot,
-                                           q_branch=scenario.q0, max_joint_speed=scenario.max_joint_speed)
-    builder.AddSystem(controller)
-    controller.set_name(f"{scenario.controller}_controller")
-    if scenario.noise.kind == "none":  # the ideal, continuous measurement path
-        state_measured, force_measured = plant.get_state_output_port(), sensor.get_output_port()
-    else:
-        noise = builder.AddSystem(MeasurementNoise(scenario.noise))
-        noise.set_name("measurement_noise")
-        builder.Connect(plant.get_state_output_port(), noise.GetInputPort("state"))
-        builder.Connect(sensor.get_output_port(), noise.GetInputPort("contact_force"))
-        state_measured = noise.GetOutputPort("state_measured")
-        force_measured = noise.GetOutputPort("force_measured")
-    builder.Connect(state_measured, controller.GetInputPort("state_measured"))
-    builder.Connect(force_measured, controller.GetInputPort("force_measured"))
-
-    torque_commanded = controller.GetOutputPort("torque_commanded")
-    if scenario.actuator_mode == "clipped" and not clip_in_plant:
-        actuators = builder.AddSystem(make_actuator_limit(scenario.T))
-        builder.Connect(torque_commanded, actuators.get_input_port())
-        builder.Connect(actuators.get_output_port(), plant.get_actuation_input_port())
-    else:
-        builder.Connect(torque_commanded, plant.get_actuation_input_port())
+    controller = builder.AddNamedSystem("controller", make_controller(scenario, robot))
+    builder.Connect(station.GetOutputPort("state_measured"), controller.GetInputPort("state_measured"))
+    builder.Connect(station.GetOutputPort("force_measured"), controller.GetInputPort("force_measured"))
+    builder.Connect(controller.GetOutputPort("torque_commanded"), station.GetInputPort("torque_commanded"))
 
     # Loggers record at every integrator step (per-step publish), not on a periodic event:
     # 1 ms events would cut the integrator's steps and cost ~40 % more evaluations.
@@ -106,55 +64,45 @@ def build_closed_loop(scenario: Scenario, *, meshcat=None, contact: str = "plant
         logger.set_name(f"log_{name}")
         return logger
 
-    can_recompute = (scenario.noise.kind == "none" and scenario.controller == "gsf"
-                     and controller.fast_path and scenario.gsf.sample_period == 0 and contact == "plant"
-                     and scenario.actuator_mode in ("clipped", "ideal"))
+    can_recompute = (contact == "plant" and scenario.measures_ideal_force
+                     and scenario.actuator_mode in ("clipped", "ideal")
+                     and getattr(controller, "batchable", False))
     if state_only_logging and not can_recompute:
         raise ValueError("state-only logging needs a noise-free, continuous GSF run on the paper's arm")
     if state_only_logging is None:
         state_only_logging = can_recompute
+    plant = station_plant(station)
     if state_only_logging:
-        loggers = {"state": log(plant.get_state_output_port(), "state"),
+        loggers = {"state": log(station.GetOutputPort("state"), "state"),
                    "phi": log(controller.GetOutputPort("phi"), "phi")}
-        derive = _recompute_outputs(controller, plane, handles.contact_stiffness,
-                                    scenario.T if scenario.actuator_mode == "clipped" else None)
-        visualizer = _live_view(builder, handles, meshcat, scenario, robot, sensor)
-        diagram = builder.Build()
-        diagram.set_name(f"closed_loop_{scenario.controller}")
-        return ClosedLoop(diagram, handles, controller, loggers, visualizer, robot, derive)
-    loggers = {
-        "state": log(plant.get_state_output_port(), "state"),
-        "contact_force": log(sensor.get_output_port(), "contact_force"),
-        "torque_commanded": log(controller.GetOutputPort("torque_commanded"), "torque_commanded"),
-        # What the plant applied, in its own account (after any clamping of its own).
-        "torque_applied": log(plant.get_net_actuation_output_port(), "torque_applied"),
-        "force_measured": log(force_measured, "force_measured"),
-    }
-    if scenario.noise.kind != "none":  # noise-free, the measured state is the state
-        loggers["state_measured"] = log(state_measured, "state_measured")
-    if scenario.controller == "gsf":
-        loggers["theta_hat"] = log(controller.GetOutputPort("theta_hat"), "theta_hat")
-    visualizer = _live_view(builder, handles, meshcat, scenario, robot, sensor)
+        plane = scenario.plane.build()
+        derive = _recompute_outputs(controller, plane, scenario.T if scenario.actuator_mode == "clipped" else None)
+    else:
+        derive = None
+        loggers = {
+            "state": log(station.GetOutputPort("state"), "state"),
+            "contact_force": log(station.GetOutputPort("contact_force"), "contact_force"),
+            "torque_commanded": log(controller.GetOutputPort("torque_commanded"), "torque_commanded"),
+            # What the plant applied, in its own account (its net actuation).
+            "torque_applied": log(station.GetOutputPort("torque_applied"), "torque_applied"),
+            "force_measured": log(station.GetOutputPort("force_measured"), "force_measured"),
+        }
+        if scenario.noise.kind != "none":  # noise-free, the measured state is the state
+            loggers["state_measured"] = log(station.GetOutputPort("state_measured"), "state_measured")
+        if controller.HasOutputPort(ESTIMATES_PORT):
+            loggers["theta_hat"] = log(controller.GetOutputPort(ESTIMATES_PORT), "theta_hat")
     diagram = builder.Build()
-    diagram.set_name(f"closed_loop_{scenario.controller}")
-    return ClosedLoop(diagram, handles, controller, loggers, visualizer, robot)
+    diagram.set_name(f"closed_loop_{file_slug(scenario.controller)}")
+    return ClosedLoop(diagram, station, plant, controller, loggers, robot, derive)
 
 
-def _live_view(builder, handles, meshcat, scenario, robot, sensor):
-    if meshcat is None:
-        return None
-    return add_live_view(builder, handles, meshcat, robot=robot, x_d=scenario.x_d, f_d=scenario.f_d,
-                         t_final=scenario.t_final, contact_force_port=sensor.get_output_port())
-
-
-def _recompute_outputs(controller, plane, stiffness: float, torque_limits):
+def _recompute_outputs(controller, plane, torque_limits):
     """What the loggers of f_e (the sensor), u, tau (Eq. 2, or u when ideal) and theta_hat
     would have recorded, from the plant's state and phi at the same steps."""
     def derive(chunk):
         state, phi = chunk["state"][1], chunk["phi"][1]
         q, qdot = state[:, :3], state[:, 3:]
-        depth = -(arm_model.forward_kinematics_batch(q) - plane.origin) @ plane.normal  # docs/model.md §2
-        f_e = np.where(depth[:, None] > 0, -stiffness * depth[:, None] * plane.normal, 0.0)
+        f_e = arm_model.contact_force_batch(q, plane.origin, plane.normal, plane.stiffness)  # docs/model.md §2
         u, theta_hat = controller.compute_batch(q, qdot, f_e, phi)
         tau = u if torque_limits is None else np.clip(u, -torque_limits, torque_limits)  # (2)
         return {"contact_force": f_e, "torque_commanded": u, "torque_applied": tau,
@@ -225,7 +173,7 @@ def _step_rate_monitor(integrator, max_rate: float):
 INTEGRATOR_STALLS = ("smaller than minimum", "minimum step size", "step size below")
 
 
-def run(*, scenario: Scenario, progress=None, keep_step_logs: bool = False,
+def simulate(*, scenario: Scenario, progress=None, keep_step_logs: bool = False,
         state_only_logging: bool | None = None, live_meshcat=None, realtime_rate: float = 0.0) -> RunLogs:
     """Simulates `scenario` over [0, t_final] and returns its logs (one job: indices are
     bounded_force.metrics', replays diagrams.visualization's).
@@ -237,13 +185,21 @@ def run(*, scenario: Scenario, progress=None, keep_step_logs: bool = False,
     integrator's steps, so the numbers differ slightly from a run without it), at
     realtime_rate (0: as fast as possible).
     """
+    try:
+        return _simulate(scenario, progress, keep_step_logs, state_only_logging, live_meshcat, realtime_rate)
+    finally:
+        if live_meshcat is not None:
+            collect_garbage_here()
+
+
+def _simulate(scenario, progress, keep_step_logs, state_only_logging, live_meshcat, realtime_rate) -> RunLogs:
     loop = build_closed_loop(scenario, state_only_logging=state_only_logging, meshcat=live_meshcat)
     simulator = Simulator(loop.diagram)
     ApplySimulatorConfig(scenario.simulator, simulator)
     if realtime_rate:
         simulator.set_target_realtime_rate(realtime_rate)
     context = simulator.get_mutable_context()
-    plant = loop.handles.plant
+    plant = loop.plant
     plant_context = plant.GetMyMutableContextFromRoot(context)
     plant.SetPositions(plant_context, scenario.q0)
     plant.SetVelocities(plant_context, np.asarray(scenario.qdot0, dtype=float))
@@ -293,7 +249,7 @@ def run(*, scenario: Scenario, progress=None, keep_step_logs: bool = False,
     t = grid
     q, qdot = logs["state"][:, :3], logs["state"][:, 3:]
     robot = loop.controller_robot
-    x = np.array([robot.position(qi) for qi in q])
+    x = arm_model.forward_kinematics_batch(q) if robot.is_paper_arm else np.array([robot.position(qi) for qi in q])
     f_e = logs["contact_force"]
     u, tau = logs["torque_commanded"], logs["torque_applied"]
     theta_hat = logs.get("theta_hat")
@@ -304,8 +260,14 @@ def run(*, scenario: Scenario, progress=None, keep_step_logs: bool = False,
     return RunLogs(scenario=scenario, t=t, q=q, qdot=qdot, x=x, f_e=f_e, u=u, tau=tau,
                    theta_hat=theta_hat, f_measured=f_measured, q_measured=q_measured,
                    qdot_measured=qdot_measured,
-                   theta_true=loop.controller.true_parameters() if theta_hat is not None else None,
+                   theta_true=_true_parameters(loop.controller) if theta_hat is not None else None,
                    raw=folder.step_logs(), step_peaks=folder.peaks, sim_s=float(context.get_time()),
                    wall_s=wall, num_steps=integrator.get_num_steps_taken(),
                    num_derivative_evaluations=integrator.get_num_derivative_evaluations(),
                    final_state=context.get_continuous_state_vector().CopyToVector())
+
+
+def _true_parameters(controller):
+    """What the estimates estimate, where the controller says (true_parameters())."""
+    method = getattr(controller, "true_parameters", None)
+    return None if method is None else np.asarray(method(), dtype=float)

@@ -25,8 +25,8 @@ from bounded_force.systems.gsf_controller import SIGMA_MIN_J, GsfParams
 from bounded_force.systems.measurement_noise import NoiseConfig
 from bounded_force.systems.ref17_controller import Ref17Gains
 
-from bounded_force.choices import ACTUATORS, CONTROLLERS  # noqa: F401 (re-exported)
-CLIPPING_OWNERS = ("block", "plant")
+from bounded_force.choices import ACTUATORS
+from bounded_force.diagrams.controllers import resolve as resolve_controller
 MAX_SCENARIO_BYTES = 1 << 20  # a scenario file is read only up to 1 MiB
 MAX_LIST_LENGTH = 64  # no scenario list is longer (the longest has 9 numbers)
 MIN_ACCURACY = 1e-10  # the integrator's relative accuracy: tighter is below round-off here
@@ -111,17 +111,20 @@ class Scenario:
     # f_d is the force of the robot on the surface (docs/model.md §2), 10 N along -n.
     f_d: List[float] = field(default_factory=lambda: [0.0, 5.0, -8.66])
     t_final: float = 5.0
+    # A built-in (gsf, ref17), an installed entry point, package.module:factory or
+    # path/to/file.py:factory (diagrams/controllers.py).
     controller: str = "gsf"
+    # A user controller's own settings, free-form (e.g. --set controller_config.kp=300).
+    # (Loaded and dumped beside yaml_load_typed, which has no schema for free-form values.)
+    controller_config: dict = field(default_factory=dict)
     gsf: GsfParams = field(default_factory=GsfParams)
     ref17: Ref17Gains = field(default_factory=Ref17Gains)
     noise: NoiseConfig = field(default_factory=NoiseConfig)
     # "paper": the paper's choice per controller (gsf: clipped by Eq. 2; ref17: ideal,
-    # since Table 2's 518 N m at joint 2 shows it applied them unclipped).
+    # since Table 2's 518 N m at joint 2 shows it applied them unclipped; a user's
+    # controller: clipped). Eq. (2) is the station's Saturation block; the plant's own
+    # effort limits are lifted.
     actuators: str = "paper"
-    # Who applies Eq. (2) when clipped: "block" (a Saturation block before the plant, whose
-    # own effort limits are lifted) or "plant" (the MultibodyPlant's effort limits, set to
-    # torque_limits). Never both. Ideal actuators lift the plant's limits.
-    actuator_clipping: str = "block"
     torque_limits: List[float] = field(default_factory=list)  # N m; [] = the URDF's effort limits
     # The tool point: the origin of this URDF frame (or link).
     tool_frame: str = "tool"
@@ -133,13 +136,11 @@ class Scenario:
 
     def validate(self) -> "Scenario":
         """Raises ValueError naming the first field out of range."""
-        if self.controller not in CONTROLLERS:
-            raise ValueError(f"controller must be one of {', '.join(CONTROLLERS)}; got {short(self.controller)}")
+        resolve_controller(self.controller)
         if self.actuators not in ACTUATORS:
             raise ValueError(f"actuators must be one of {', '.join(ACTUATORS)}; got {short(self.actuators)}")
-        if self.actuator_clipping not in CLIPPING_OWNERS:
-            raise ValueError(f"actuator_clipping must be one of {', '.join(CLIPPING_OWNERS)}; "
-                             f"got {short(self.actuator_clipping)}")
+        if not isinstance(self.controller_config, dict):
+            raise ValueError(f"controller_config must be a mapping, got {short(self.controller_config)}")
         for name in ("q0_deg", "qdot0", "x_d", "f_d", "torque_limits"):
             v = np.asarray(getattr(self, name), dtype=float)
             if name == "torque_limits" and v.size == 0:
@@ -265,9 +266,15 @@ class Scenario:
 
     @property
     def actuator_mode(self) -> str:
+        """clipped (Eq. 2) or ideal."""
         if self.actuators != "paper":
             return self.actuators
-        return {"gsf": "clipped", "ref17": "ideal"}[self.controller]
+        return resolve_controller(self.controller).paper_actuators
+
+    @property
+    def measures_ideal_force(self) -> bool:
+        """Whether the station's force_measured is the ideal sensor's f_e, continuous."""
+        return self.noise.kind == "none"
 
 
 @functools.lru_cache(maxsize=8)
@@ -320,6 +327,10 @@ def check_keys(tree, schema=None, path: str = "") -> None:
         if key not in fields:
             raise ValueError(f"{where}: unknown key; valid keys here: {', '.join(fields)}")
         kind = fields[key]
+        if kind is dict:  # free-form: any YAML mapping with string keys
+            if not isinstance(value, dict) or not all(isinstance(k, str) for k in value):
+                raise ValueError(f"{where}: must be a mapping with string keys, got {short(value)}")
+            continue
         if typing.get_origin(kind) in (list, List):
             if not isinstance(value, list):
                 raise ValueError(f"{where}: must be a list, got {short(value)}")
@@ -467,9 +478,11 @@ def load_scenario(filename: str | Path | None = None, *, data: str | None = None
         check_keys(raw)
     except ValueError as err:
         raise ValueError(f"{where}: {err}") from None
+    config = raw.get(FREE_FORM, {})
+    raw = {k: v for k, v in raw.items() if k != FREE_FORM}
     try:
         scenario = yaml_load_typed(schema=Scenario, data=yaml.dump(raw, Dumper=_DUMPER) if raw else "{}",
-                                   defaults=Scenario())
+                                   defaults=Scenario(controller_config=config))
     except (RuntimeError, TypeError, KeyError, ValueError) as err:
         message = " ".join(str(err).split())
         raise ValueError(f"{where}: {short(message, 200)}") from None
@@ -485,6 +498,16 @@ def with_overrides(scenario: Scenario, **changes) -> Scenario:
     return dataclasses.replace(scenario, **changes).validate()
 
 
+FREE_FORM = "controller_config"
+# The scenario without its free-form field, for yaml_dump_typed.
+_TYPED_SCENARIO = dataclasses.make_dataclass(
+    "Scenario", [(f.name, f.type, f) for f in dataclasses.fields(Scenario) if f.name != FREE_FORM])
+
+
 def dump_scenario(scenario: Scenario) -> str:
     """The scenario as YAML that load_scenario reads back to an equal scenario."""
-    return yaml_dump_typed(scenario)
+    typed = _TYPED_SCENARIO(**{f.name: getattr(scenario, f.name) for f in dataclasses.fields(_TYPED_SCENARIO)})
+    text = yaml_dump_typed(typed)
+    if scenario.controller_config:
+        text += yaml.dump({FREE_FORM: scenario.controller_config}, Dumper=_DUMPER, sort_keys=True)
+    return text

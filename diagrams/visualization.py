@@ -14,6 +14,8 @@ simulated time as a bar along the plane's far edge with a tick per second.
 
 from __future__ import annotations
 
+import gc
+
 import numpy as np
 from pydrake.geometry import (Box, Cylinder, Meshcat, MeshcatCone, MeshcatParams, MeshcatVisualizer,
                               MeshcatVisualizerParams, Rgba, Role, Sphere)
@@ -149,12 +151,27 @@ class SceneDrawing:
         self._clock(target, frame, t)
 
 
-def replay(meshcat: Meshcat, t, q, qdot, *, urdf_path=None, plane=None, fps: float = FPS,
-           x=None, f_e=None, x_d=None, f_d=None, tool_frame: str = TOOL_FRAME) -> str:
+def collect_garbage_here() -> None:
+    """Frees now, in this thread, the reference cycles a diagram with a Meshcat leaves: a
+    Meshcat destroyed by the garbage collector on another thread (tqdm's monitor, a
+    notebook's heartbeat) aborts the process (drake: meshcat.cc ~Impl() IsThread)."""
+    gc.collect()
+
+
+def replay(meshcat: Meshcat, t, q, qdot, **options) -> str:
     """Plays logged states (rows of q, qdot at times t) into `meshcat` as an animation and
     returns it as a self-contained page that opens at t = 0 (see the module for the
-    scene). With x and f_e (the tool point and the force of the robot on the surface, rows
-    like q) the force is drawn; with f_d and x_d, the target."""
+    scene). Options: urdf_path, plane, fps, tool_frame; with x and f_e (the tool point and
+    the force of the robot on the surface, rows like q) the force is drawn; with f_d and
+    x_d, the target."""
+    try:
+        return _replay(meshcat, t, q, qdot, **options)
+    finally:
+        collect_garbage_here()
+
+
+def _replay(meshcat: Meshcat, t, q, qdot, *, urdf_path=None, plane=None, fps: float = FPS,
+            x=None, f_e=None, x_d=None, f_d=None, tool_frame: str = TOOL_FRAME) -> str:
     builder = DiagramBuilder()
     handles = add_arm_and_plane(builder, urdf_path=urdf_path, plane=plane, tool_frame=tool_frame,
                                 patch_center=plane.surface_point(x_d) if (plane and x_d is not None) else None)

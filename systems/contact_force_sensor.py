@@ -56,17 +56,8 @@ class _ContactForceSensorBase:
         """f_e = k delta (-n), delta = -n . (x(q) - o) > 0, x(q) of docs/model.md §1 (the hot path
         of the paper's arm: no geometry query)."""
         q1, q2, q3 = self._state.Eval(context).tolist()[:3]
-        sin, cos, A, D = self._sin, self._cos, arm_model.A, arm_model.D
-        s1, c1 = sin(q1), cos(q1)
-        S, C = sin(q2) + sin(q2 + q3), cos(q2) + cos(q2 + q3)
-        n, o = self._n, self._o
-        depth = -(n[0] * (D * c1 - A * s1 * S - o[0]) + n[1] * (D * s1 + A * c1 * S - o[1])
-                  + n[2] * (-A * C - o[2]))
-        if depth > 0:
-            k = self._k * depth
-            output.SetFromVector(np.array([-k * n[0], -k * n[1], -k * n[2]], dtype=self._zero.dtype))
-        else:
-            output.SetFromVector(self._zero)
+        x = arm_model.kinematics(q1, q2, q3, self._sin, self._cos)[0]
+        output.SetFromVector(np.array(arm_model.contact_force(x, self._o, self._n, self._k), dtype=self._zero.dtype))
 
     def _calc(self, context, output):
         if self._from_pose:
@@ -88,12 +79,8 @@ class _ContactForceSensorBase:
         """f_e = k delta (-n), delta = -n . (p_tool - o) > 0 (docs/model.md §2): the sphere and
         the half-space shifted by its radius give exactly this pair."""
         p = self._query.Eval(context).GetPoseInWorld(self._tool).translation()  # the sphere's centre
-        n, o = self._plane_model.normal, self._plane_model.origin
-        depth = -sum(n[i] * (p[i] - o[i]) for i in range(3))
-        if depth > 0:
-            output.SetFromVector(np.array([-self._k * depth * n[i] for i in range(3)], dtype=object))
-        else:
-            output.SetFromVector(self._zero)
+        f = arm_model.contact_force(p, self._plane_model.origin, self._plane_model.normal, self._k)
+        output.SetFromVector(np.array(f, dtype=self._zero.dtype))
 
 
 @TemplateSystem.define("ContactForceSensor_")

@@ -209,14 +209,8 @@ class _Terms:
 
 
 def _ad_sigma(s, L, M, W):
-    """sigma_s (Eqs. 43-44) of one AutoDiffXd (the scalar kernel's, with pydrake's tanh)."""
-    if M == 0.0:
-        return 0.0 * s
-    if s > L:
-        return L + W * pdmath.tanh((s - L) / W) if W > 0.0 else 0.0 * s + L
-    if s < -L:
-        return -L + W * pdmath.tanh((s + L) / W) if W > 0.0 else 0.0 * s - L
-    return s
+    """sigma_s of one AutoDiffXd: the scalar kernel's, with pydrake's tanh."""
+    return _sigma_s(s, L, M, W, pdmath.tanh)
 
 
 class _GsfAdaptiveControllerBase:
@@ -302,6 +296,12 @@ class _GsfAdaptiveControllerBase:
         if self._period == 0:  # phi itself, copied in C++ (logging it costs no Python call)
             self.DeclareStateOutputPort("phi", ContinuousStateIndex(0))
 
+    @property
+    def batchable(self) -> bool:
+        """Whether compute_batch can recompute the logged outputs after a run (the continuous
+        law on the paper's arm: its "phi" output is the whole state)."""
+        return self.fast_path and self._period == 0
+
     def true_parameters(self) -> np.ndarray:
         """theta of this arm and plane, in the controller's parameter basis."""
         return self.adaptation.theta_true
@@ -367,20 +367,13 @@ class _GsfAdaptiveControllerBase:
         v_max = self._v_max
         if not (-v_max < qd1 < v_max and -v_max < qd2 < v_max and -v_max < qd3 < v_max):
             raise SimulationStopped(diverged_message(v_max, self._values((qd1, qd2, qd3))))
-        sin, cos, sig = self._sin, self._cos, self._sigma  # math on floats, pydrake.math on AutoDiff
-        A, D = arm_model.A, arm_model.D
-        s1, c1 = sin(q1), cos(q1)
-        s2, c2 = sin(q2), cos(q2)
-        s23, c23 = sin(q2 + q3), cos(q2 + q3)
-        S, C = s2 + s23, c2 + c23
-        s3 = sin(q3)
+        sig = self._sigma  # math on floats, pydrake.math on AutoDiff
+        A = arm_model.A
+        (x1, x2, x3), ((j11, j12, j13), (j21, j22, j23), (_, j32, j33)), S, s23, s3 = \
+            arm_model.kinematics(q1, q2, q3, self._sin, self._cos)  # x(q), J (1)
         if abs(s3) < arm_model.SIN_Q3_MIN or abs(A * S) < arm_model.RADIUS_MIN:
             stop_if_singular(self._values((q1, q2, q3)))
-        x1, x2, x3 = D * c1 - A * s1 * S, D * s1 + A * c1 * S, -A * C
-        # J (Eq. 1), row by row; J31 = 0
-        j11, j12, j13 = -D * s1 - A * c1 * S, -A * s1 * C, -A * s1 * c23
-        j21, j22, j23 = D * c1 - A * s1 * S, A * c1 * C, A * c1 * c23
-        j32, j33 = A * S, A * s23
+        s2, c2, c23 = self._sin(q2), self._cos(q2), self._cos(q2 + q3)
         v1 = j11 * qd1 + j12 * qd2 + j13 * qd3  # xdot = J qdot
         v2 = j21 * qd1 + j22 * qd2 + j23 * qd3
         v3 = j32 * qd2 + j33 * qd3
@@ -402,9 +395,8 @@ class _GsfAdaptiveControllerBase:
             fe2, fe3 = -sig(x_pe3, *e2), sig(x_pe3, *e3)
         else:
             fe2 = fe3 = 0.0
-        if f1 is None:  # the ideal sensor, fused: f_e = k delta (-n), delta = -x_pe3 (docs/model.md §2)
-            k = self._k_ideal * min(x_pe3, 0.0)
-            f1, f2, f3 = k * n[0], k * n[1], k * n[2]
+        if f1 is None:  # the ideal sensor, fused: the same f_e from the same x(q) (docs/model.md §2)
+            f1, f2, f3 = arm_model.contact_force((x1, x2, x3), o, n, self._k_ideal)
         g1 = a1 * (s2 * t1 + c2 * t2) + ab1 * (s23 * t3 + c23 * t4)  # G_x theta_hat_g
         g2 = a2 * (s2 * t1 + c2 * t2) + ab2 * (s23 * t3 + c23 * t4)
         g3 = a3 * (s2 * t1 + c2 * t2) + ab3 * (s23 * t3 + c23 * t4)
@@ -443,16 +435,11 @@ class _GsfAdaptiveControllerBase:
         if not self.fast_path:
             raise ValueError("compute_batch is the paper arm's closed form")
         q, qdot, f_e, phi = (np.atleast_2d(np.asarray(v, float)) for v in (q, qdot, f_e, phi))
-        A, D = arm_model.A, arm_model.D
         q1, q2, q3 = q.T
-        s1, c1, s2, c2 = np.sin(q1), np.cos(q1), np.sin(q2), np.cos(q2)
-        s23, c23 = np.sin(q2 + q3), np.cos(q2 + q3)
-        S, C, s3 = s2 + s23, c2 + c23, np.sin(q3)
-        x = np.column_stack([D * c1 - A * s1 * S, D * s1 + A * c1 * S, -A * C])
-        J = np.empty((len(q), 3, 3))
-        J[:, 0] = np.column_stack([-D * s1 - A * c1 * S, -A * s1 * C, -A * s1 * c23])
-        J[:, 1] = np.column_stack([D * c1 - A * s1 * S, A * c1 * C, A * c1 * c23])
-        J[:, 2] = np.column_stack([np.zeros(len(q)), A * S, A * s23])
+        s2, c2, c23 = np.sin(q2), np.cos(q2), np.cos(q2 + q3)
+        xs, _, _, s23, _ = arm_model.kinematics(q1, q2, q3, np.sin, np.cos)
+        x = np.column_stack(xs)
+        J = arm_model.jacobian_batch(q)
         xdot = np.einsum("nij,nj->ni", J, qdot)
         G = np.zeros((len(q), 3, 4))
         G[:, 1] = np.column_stack([s2, c2, s23, c23])
@@ -550,3 +537,15 @@ def _three(v, name):
     if v.shape != (3,) or not np.all(np.isfinite(v)):
         raise ValueError(f"{name} must be 3 finite numbers, got {v.tolist()}")
     return v
+
+
+def make_gsf_controller(scenario, robot: RobotModel):
+    """The registry's factory: the GSF law of the scenario's gsf section. Where the station
+    measures the ideal force on the paper's arm, the controller computes that f_e itself
+    from its own x(q) (the same closed form, tested equal; one Python call fewer per
+    evaluation) and leaves its force input unread."""
+    fused = (robot.is_paper_arm and scenario.measures_ideal_force
+             and scenario.gsf.gravity_parameters in ("auto", "paper"))
+    return GsfAdaptiveController(scenario.gsf, x_d=scenario.x_d, f_d=scenario.f_d, robot=robot,
+                                 plane=scenario.plane.build(), max_joint_speed=scenario.max_joint_speed,
+                                 ideal_force_stiffness=scenario.plane.stiffness if fused else None)

@@ -154,3 +154,9 @@ def make_ref17_controller(gains: Ref17Gains | None = None, *, x_d, f_d, robot: R
     diagram = builder.Build()
     diagram.set_name("ref17_controller")
     return diagram
+
+
+def make_ref17(scenario, robot: RobotModel) -> Diagram:
+    """The registry's factory: Ref. [17] with the scenario's ref17 gains, the IK on the branch of q(0)."""
+    return make_ref17_controller(scenario.ref17, x_d=scenario.x_d, f_d=scenario.f_d, robot=robot,
+                                 q_branch=scenario.q0, max_joint_speed=scenario.max_joint_speed)

@@ -81,9 +81,8 @@ def test_ideal_ref17_applies_its_528_N_m_and_differs_from_the_clipped_one():
         assert abs(ideal.indices[key] - clipped.indices[key]) > 0.03 * clipped.indices[key], key
 
 
-@pytest.mark.parametrize("owner", ["block", "plant"])
-def test_clipped_run_applies_T_sat_u_over_T_wherever_u_exceeds_T(owner):
-    r = paper_run(controller="ref17", actuators="clipped", actuator_clipping=owner, t_final=0.6)
+def test_clipped_run_applies_T_sat_u_over_T_wherever_u_exceeds_T():
+    r = paper_run(controller="ref17", actuators="clipped", t_final=0.6)
     t_u, u = r.raw["torque_commanded"]
     t_tau, tau = r.raw["torque_applied"]
     np.testing.assert_array_equal(t_u, t_tau)
@@ -91,13 +90,6 @@ def test_clipped_run_applies_T_sat_u_over_T_wherever_u_exceeds_T(owner):
     assert over[:, 1].any() and over[:, 2].any()
     np.testing.assert_array_equal(tau[over], (np.sign(u) * T)[over])  # Eq. (2)
     np.testing.assert_array_equal(tau[~over], u[~over])
-
-
-def test_block_and_plant_clipping_are_the_same_run():
-    block = paper_run(controller="ref17", actuators="clipped", actuator_clipping="block", t_final=0.6)
-    plant = paper_run(controller="ref17", actuators="clipped", actuator_clipping="plant", t_final=0.6)
-    np.testing.assert_allclose(plant.q, block.q, atol=1e-9)
-    np.testing.assert_allclose(plant.tau, block.tau, atol=1e-6)
 
 
 def test_gsf_white_noise_command_above_T3_is_applied_as_exactly_T3():
@@ -119,13 +111,6 @@ def test_noise_free_gsf_clipping_never_acts(paper_gsf_run):
     _, u = paper_gsf_run.raw["torque_commanded"]
     _, tau = paper_gsf_run.raw["torque_applied"]
     np.testing.assert_array_equal(tau, u)
-
-
-def test_scenario_refuses_an_unknown_clipping_owner():
-    from bounded_force.diagrams.scenario import load_scenario
-
-    with pytest.raises(ValueError, match="actuator_clipping must be one of block, plant"):
-        dataclasses.replace(load_scenario(), actuator_clipping="both").validate()
 
 
 # -- Drake's other silent effects, each pinned to docs/model.md -----------------------------

@@ -13,7 +13,7 @@ from bounded_force.app.analyze import (analyze, closed_loop_matrix, finite_diffe
                                        plant_and_controller, sampled_loop)
 from bounded_force.app.experiment import run
 from bounded_force.diagrams.closed_loop import build_closed_loop
-from bounded_force.diagrams.closed_loop import run as simulate
+from bounded_force.diagrams.closed_loop import simulate
 from bounded_force.diagrams.scenario import load_scenario
 from bounded_force.systems.gsf_controller import GsfAdaptiveController
 from bounded_force.systems.ref17_controller import Ref17Gains, Ref17Reference

@@ -25,7 +25,7 @@ def test_run_gsf_prints_indices_beside_paper_and_writes_json(tmp_path):
 
 
 @pytest.mark.parametrize("args, message", [
-    (["run", "--controller", "pid"], "invalid choice: 'pid'"),
+    (["run", "--controller", "pid"], "controller must be one of gsf, ref17"),
     (["run", "--t-final", "-1"], "t_final must be a finite number > 0"),
     (["run", "--scenario", "/no/such.yaml"], "scenario file not found"),
 ])

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from pydrake.geometry import Meshcat
 
-from bounded_force.diagrams.closed_loop import run
+from bounded_force.diagrams.closed_loop import simulate as run
 from bounded_force.diagrams.scenario import load_scenario
 from bounded_force.diagrams.visualization import FORCE_RGBA, METERS_PER_NEWTON, _arrow_poses, replay
 

@@ -90,12 +90,23 @@ def test_ref17_bad_gains(field, value):
 
 @pytest.mark.parametrize("args, message", [
     (["run", "--noise", "pink"], "invalid choice: 'pink' (choose from 'none', 'white')"),
-    (["run", "--controller", "pid"], "invalid choice: 'pid' (choose from 'gsf', 'ref17')"),
+    (["run", "--controller", "pid"], "controller must be one of gsf, ref17, package.module:factory or "
+                                     "path/to/file.py:factory; got 'pid'"),
+    (["run", "--controller", "nosuchmodule:make"], "controller 'nosuchmodule:make': cannot import nosuchmodule: "
+                                                   "ModuleNotFoundError"),
+    (["run", "--controller", "json:nosuch"], "controller 'json:nosuch': json has no function 'nosuch'"),
+    (["run", "--controller", "/nonexistent/c.py:make"], "no such file: /nonexistent/c.py"),
+    (["run", "--controller", "json:dumps"], "controller 'json:dumps': its factory raised TypeError"),
+    (["run", "--controller", "json:loads"], "controller 'json:loads': its factory raised TypeError"),
+    (["run", "--controller", "builtins:slice"], "controller 'builtins:slice': its factory returned slice, not a Drake System"),
     (["run", "--actuators", "soft"], "invalid choice: 'soft'"),
 ])
-def test_cli_lists_valid_values(args, message):
-    out = subprocess.run([sys.executable, "-m", "bounded_force.app.cli", *args], capture_output=True, text=True)
-    assert out.returncode == 2 and message in out.stderr
+def test_cli_lists_valid_values(args, message, capsys):
+    from bounded_force.app.cli import main
+
+    assert main([*args, "--t-final", "0.1"]) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1, err
 
 
 def test_cli_ref17_noise_json(tmp_path):

@@ -158,7 +158,8 @@ def test_a_tool_frame_of_another_name(tmp_path):
     np.testing.assert_allclose(model.position(am.Q0), am.forward_kinematics(am.Q0), atol=1e-12)
     scenario = load_scenario(overrides=[f"robot_urdf={path}", "tool_frame=flange"])
     loop = build_closed_loop(scenario)
-    assert loop.handles.tool_frame.name() == "flange" and loop.controller.fast_path
+    assert loop.plant.HasFrameNamed("flange") and not loop.plant.HasFrameNamed("tool")
+    assert loop.controller.fast_path and loop.controller_robot.tool_frame.name() == "flange"
 
 
 def test_an_arm_whose_tool_and_joints_have_other_names_runs_replays_and_is_checked(tmp_path, monkeypatch, capsys):

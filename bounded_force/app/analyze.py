@@ -49,7 +49,11 @@ def _scaled(scenario: Scenario, group: str, name: str, factor: float) -> Scenari
 def closed_loop_matrix(scenario: Scenario, x0) -> np.ndarray:
     """A = d xdot / d x of the closed loop at x0, by AutoDiffXd (ContactSpring contact)."""
     loop = closed_loop.build_closed_loop(scenario, contact="spring")
-    ad = loop.diagram.ToAutoDiffXd()
+    try:
+        ad = loop.diagram.ToAutoDiffXd()
+    except RuntimeError as err:  # a controller without AutoDiffXd (Drake names the system)
+        raise ValueError(f"analyze needs every system of the loop in AutoDiffXd, and controller "
+                         f"{scenario.controller!r} has none: {' '.join(str(err).split())[:200]}") from None
     context = ad.CreateDefaultContext()
     context.SetContinuousState(InitializeAutoDiff(np.asarray(x0, float)).ravel())
     return _gradient(ad.EvalTimeDerivatives(context).CopyToVector(), len(x0))
@@ -182,7 +186,7 @@ def noise_free_continuous(scenario: Scenario) -> Scenario:
 def analyze(scenario: Scenario) -> dict:
     """Runs the scenario noise-free, linearizes at its final state and reports (see module)."""
     scenario = noise_free_continuous(scenario).validate()
-    logs = closed_loop.run(scenario=scenario)
+    logs = closed_loop.simulate(scenario=scenario)
     x0 = logs.final_state
     A = closed_loop_matrix(scenario, x0)
     A_fd = finite_difference_matrix(scenario, x0)
@@ -192,7 +196,7 @@ def analyze(scenario: Scenario) -> dict:
     active = [complex(v) for v, z in zip(lam, neutral) if not z]
     loops = {}  # each mode's loop: the gain whose change moves it most
     reference = np.array(active)
-    for loop_name, gains in LOOPS[scenario.controller].items():
+    for loop_name, gains in LOOPS.get(scenario.controller, {}).items():
         moved = np.zeros(len(reference))
         for group, name in gains:
             lam2 = np.linalg.eigvals(closed_loop_matrix(_scaled(scenario, group, name, SENSITIVITY_STEP), x0))
@@ -212,7 +216,8 @@ def analyze(scenario: Scenario) -> dict:
     q_names = 3
     report = {
         "scenario": scenario.run_key, "t": float(logs.sim_s),
-        "state": {"q": x0[:q_names].tolist(), "qdot": x0[q_names:6].tolist(), "phi": x0[6:].tolist()},
+        "state": {"q": x0[:q_names].tolist(), "qdot": x0[q_names:6].tolist(),
+                  ("phi" if scenario.controller == "gsf" else "controller"): x0[6:].tolist()},
         "eigenvalues": [[float(v.real), float(v.imag)] for v in lam],
         "neutral_modes": int(neutral.sum()),
         "fastest_mode": max(modes, key=lambda m: abs(complex(m["re"], m["im"]))) if modes else None,
@@ -273,7 +278,7 @@ def _amplification(z: np.ndarray, order: int) -> np.ndarray:
 def _rest_state(continuous_yaml: str) -> tuple:
     from bounded_force.diagrams.scenario import load_scenario
 
-    return tuple(closed_loop.run(scenario=load_scenario(data=continuous_yaml)).final_state)
+    return tuple(closed_loop.simulate(scenario=load_scenario(data=continuous_yaml)).final_state)
 
 
 def rest_state(scenario: Scenario) -> np.ndarray:

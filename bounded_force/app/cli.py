@@ -16,7 +16,7 @@ import signal
 import sys
 
 from bounded_force.signals import HANDLED_SIGNALS, Interrupted, import_held, raise_interrupted
-from bounded_force.choices import ACTUATORS, CONTROLLERS, NOISE_KINDS
+from bounded_force.choices import ACTUATORS, NOISE_KINDS
 
 MAX_DEMO_S = 60.0
 MAX_TUNING_SAMPLES = 100_000
@@ -28,6 +28,10 @@ DRAKE_MODULES = ("bounded_force.diagrams.scenario", "bounded_force.app.experimen
 # The table and Dask libraries, once a command's paths are checked (matplotlib, which
 # writes a font cache, is imported where figures are drawn).
 ENGINE_MODULES = ("distributed", "pandas", "pyarrow.parquet")
+
+
+CONTROLLER_HELP = ("gsf, ref17, an installed controller, package.module:factory or path/to/file.py:factory "
+                   "(overrides the scenario's)")
 
 
 class UsageError(ValueError):
@@ -365,7 +369,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     run = sub.add_parser("run", description="Simulates one closed-loop scenario (the paper's by default, or --scenario FILE with --set overrides) and prints its Table 2 indices beside the paper's. --json writes the indices, --html a Meshcat replay of the run.", help="simulate one scenario and print its Table 2 indices")
     run.add_argument("--scenario", help="scenario YAML (default: the paper's)")
-    run.add_argument("--controller", choices=CONTROLLERS, help="overrides the scenario's")
+    run.add_argument("--controller", metavar="NAME", help=CONTROLLER_HELP)
     run.add_argument("--actuators", choices=ACTUATORS, help="overrides the scenario's")
     run.add_argument("--noise", choices=NOISE_KINDS, help="measurement noise (overrides the scenario's)")
     run.add_argument("--seed", type=_whole_number(0, 2**63 - 1), help="seed of the measurement noise")
@@ -430,7 +434,7 @@ def build_parser() -> argparse.ArgumentParser:
     an = sub.add_parser("analyze", description='Runs the scenario noise-free and linearizes the closed loop at its final state with AutoDiffXd: eigenvalues, the fastest, least damped and slowest modes, the loop each mode belongs to, and the largest sample period at which the GSF controller keeps the sampled loop stable.', help="linearize the noise-free closed loop at its final state: modes, "
                                         "loops, the largest stable controller sample period")
     an.add_argument("--scenario", help="scenario YAML (default: the paper's)")
-    an.add_argument("--controller", choices=CONTROLLERS, help="overrides the scenario's")
+    an.add_argument("--controller", metavar="NAME", help=CONTROLLER_HELP)
     an.add_argument("--t-final", type=float, help="horizon in s (overrides the scenario's)")
     an.add_argument("--json", help="write the report to this JSON file")
     an.add_argument("--set", action="append", metavar="KEY=VALUE",

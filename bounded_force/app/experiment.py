@@ -28,13 +28,13 @@ class Result(RunLogs):
 
 def run(*, scenario: Scenario, meshcat=None, html: str | Path | None = None, progress=None,
         keep_step_logs: bool = False, live_meshcat=None, realtime_rate: float = 0.0) -> Result:
-    """Simulates `scenario` (diagrams.closed_loop.run) and measures it. With `meshcat`,
+    """Simulates `scenario` (diagrams.closed_loop.simulate) and measures it. With `meshcat`,
     the logged run is replayed into it afterwards (the simulation has no visualizer, so
     the numbers do not depend on it); with `html` too, the recording is written there."""
     from bounded_force.app.analyze import discretization_warning
 
     warning = discretization_warning(scenario)
-    logs = closed_loop.run(scenario=scenario, progress=progress, keep_step_logs=keep_step_logs,
+    logs = closed_loop.simulate(scenario=scenario, progress=progress, keep_step_logs=keep_step_logs,
                            live_meshcat=live_meshcat, realtime_rate=realtime_rate)
     plane = scenario.plane.build()
     indices = run_indices(logs, x_d=scenario.x_d, f_d=scenario.f_d, normal=plane.normal,

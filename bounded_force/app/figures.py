@@ -10,7 +10,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from bounded_force.diagrams.controllers import file_slug  # noqa: E402
 from bounded_force.systems.gsf_controller import true_parameters  # noqa: E402
+
+# The paper's figure numbers of each of its controllers (any other gets unnumbered ones).
+PAPER_FIGURES = {"gsf": ((2, 3, 6), "proposed GSF controller"), "ref17": ((7, 8, 9), "controller of Ref. [17]")}
 
 # The noise-free curve is drawn over the noisy one (zorder), so that it stays visible.
 STYLES = {"": dict(color="tab:blue", lw=1.4, label="noise-free", zorder=3),
@@ -76,7 +80,8 @@ def _zero_note(i, columns):
 
 
 def write_figures(runs: dict, out: Path, *, x_d, f_d, torque_limits, plane) -> list[Path]:
-    """runs: key (gsf, gsf_noise, ref17, ref17_noise) -> dict of logs. Returns the files."""
+    """runs: run key (the controller's name, + "_noise" with noise) -> dict of logs.
+    Returns the files."""
     out.mkdir(parents=True, exist_ok=True)
     x_d, f_d, T = np.asarray(x_d), np.asarray(f_d), np.asarray(torque_limits)
     gsf_runs = [r for k, r in runs.items() if k.startswith("gsf") and r.get("theta_true") is not None]
@@ -90,26 +95,27 @@ def write_figures(runs: dict, out: Path, *, x_d, f_d, torque_limits, plane) -> l
         written.append(path)
 
     axis = "xyz"
-    for controller, figs, name in (("gsf", (2, 3, 6), "proposed GSF controller"),
-                                   ("ref17", (7, 8, 9), "controller of Ref. [17]")):
+    for controller in dict.fromkeys(k.removesuffix("_noise") for k in runs):
+        figs, name = PAPER_FIGURES.get(controller, (None, f"controller {controller}"))
         pair = {s: runs[controller + s] for s in ("", "_noise") if controller + s in runs}
-        if not pair:
-            continue
-        save(_panel_figure(f"Fig. {figs[0]}: position errors, {name}", 3,
+        number = (lambda i: f"Fig. {figs[i]}: ") if figs else (lambda i: "")
+        prefix = (lambda i: f"fig{figs[i]}_") if figs else (lambda i: "fig_")
+        slug = file_slug(controller)
+        save(_panel_figure(f"{number(0)}position errors, {name}", 3,
                            lambda i: f"x̄{i + 1} = {axis[i]} - {axis[i]}_d (m)", pair,
-                           lambda r: r["x"] - x_d), f"fig{figs[0]}_position_error_{controller}.png")
-        save(_panel_figure(f"Fig. {figs[1]}: force errors, {name}", 3,
+                           lambda r: r["x"] - x_d), f"{prefix(0)}position_error_{slug}.png")
+        save(_panel_figure(f"{number(1)}force errors, {name}", 3,
                            lambda i: f"f̄{i + 1} (N)", pair, lambda r: r["f_e"] - f_d, note=_zero_note),
-             f"fig{figs[1]}_force_error_{controller}.png")
+             f"{prefix(1)}force_error_{slug}.png")
 
         def limits(ax, i):
             ax.axhline(T[i], color="0.3", ls=":", lw=1.2, label="limits ±T_i")
             ax.axhline(-T[i], color="0.3", ls=":", lw=1.2)
-        save(_panel_figure(f"Fig. {figs[2]}: commanded u (solid) and applied τ (dashed) torques, {name}", 3,
+        save(_panel_figure(f"{number(2)}commanded u (solid) and applied τ (dashed) torques, {name}", 3,
                            lambda i: f"u{i + 1}, τ{i + 1} (N m)", pair, lambda r: r["u"], extra=limits,
                            overlay=("applied τ", lambda r: r["tau"]),
                            inset=(0.0, 0.3) if controller == "ref17" else None),
-             f"fig{figs[2]}_torque_{controller}.png")
+             f"{prefix(2)}torque_{slug}.png")
 
     gsf = {s: runs["gsf" + s] for s in ("", "_noise") if "gsf" + s in runs}
     if gsf:
@@ -127,7 +133,7 @@ def write_figures(runs: dict, out: Path, *, x_d, f_d, torque_limits, plane) -> l
                            lambda i: f"θ̂{stiff[i] + 1} (N/m)", gsf,
                            lambda r: r["theta_hat"][:, stiff], extra=truth(stiff)),
              "fig5_stiffness_estimates.png")
-    contact = {k: runs[k] for k in ("gsf", "ref17", "gsf_noise", "ref17_noise") if k in runs}
+    contact = dict(runs)
     if contact:
         save(_contact_figure(contact, f_d, np.asarray(plane.normal)), "fig10_contact_force.png")
     return written
@@ -150,8 +156,9 @@ def _contact_figure(runs, f_d, n):
         f_n = run["f_e"] @ -n
         tangential = np.linalg.norm(run["f_e"] - np.outer(run["f_e"] @ n, n), axis=1)
         peak = max(peak, float(tangential.max()))
-        axes[0].plot(run["t"], f_n, **CONTACT_STYLES[key])
-        axes[1].plot(run["t"], tangential, **CONTACT_STYLES[key])
+        style = CONTACT_STYLES.get(key, dict(lw=1.0, label=key))
+        axes[0].plot(run["t"], f_n, **style)
+        axes[1].plot(run["t"], tangential, **style)
     axes[0].axhline(float(np.asarray(f_d) @ -n), color="k", ls="--", lw=1, label="f_d (normal)")
     f_d_t = float(np.linalg.norm(np.asarray(f_d) - (np.asarray(f_d) @ n) * n))
     axes[1].axhline(f_d_t, color="k", ls="--", lw=1, label="f_d (tangential)")

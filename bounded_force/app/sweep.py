@@ -164,6 +164,8 @@ class Study:
 def _check_path(path: str, where: str) -> None:
     schema = Scenario
     for part in path.split("."):
+        if schema is dict:  # controller_config: free-form below
+            return
         fields = _field_types(schema)
         if part not in fields:
             raise ValueError(f"{where}: {path!r} is not a scenario path ({part!r} unknown; valid here: "

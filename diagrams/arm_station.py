@@ -1,0 +1,90 @@
+"""The arm station: everything of a run but the controller, as one Diagram with named ports
+(in the manner of Drake's hardware_sim and the manipulation course's MakeHardwareStation).
+
+    inputs:  torque_commanded (n)
+    outputs: state_measured (2n: q then qdot, as measured), force_measured (3: the force of
+             the robot on the surface, world frame, as measured), and the truth: state (2n),
+             contact_force (3, robot on surface) and torque_applied (n, the plant's net
+             actuation: what it applied)
+
+It holds the plant with the arm and the compliant plane, Eq. (2)'s actuators, the ideal
+force sensor and the measurement noise. A controller is added outside and connected by
+port name (diagrams.closed_loop).
+"""
+
+from __future__ import annotations
+
+from pydrake.systems.framework import Diagram, DiagramBuilder
+
+from bounded_force.diagrams.arm_plant import add_arm_and_plane, add_contact_force_sensor, add_contact_spring
+from bounded_force.diagrams.visualization import add_live_view
+from bounded_force.systems.actuator_limit import make_actuator_limit
+from bounded_force.systems.measurement_noise import MeasurementNoise
+
+CONTACTS = ("plant", "spring")
+INPUTS = ("torque_commanded",)
+OUTPUTS = ("state_measured", "force_measured", "state", "contact_force", "torque_applied")
+
+
+def make_arm_station(scenario, meshcat=None, *, contact: str = "plant") -> Diagram:
+    """The station of `scenario` (validated by its loader). With `meshcat`, the run is drawn
+    live. contact: "plant" (the plant's point contact) or "spring" (the same force applied
+    by ContactSpring, which converts to AutoDiffXd: for linearization, noise-free only).
+
+    Subsystems by name: plant, scene_graph, contact_force_sensor, and where present
+    actuator_limit, measurement_noise, contact_spring."""
+    if contact not in CONTACTS:
+        raise ValueError(f"contact must be one of {', '.join(CONTACTS)}, got {contact!r}")
+    builder = DiagramBuilder()
+    plane = scenario.plane.build()
+    # Eq. (2) has one owner, the actuator_limit block; the plant's own effort limits are lifted.
+    handles = add_arm_and_plane(builder, urdf_path=scenario.urdf_path, plane=plane, tool_frame=scenario.tool_frame,
+                                plant_contact=contact == "plant", effort_limits="lifted",
+                                patch_center=plane.surface_point(scenario.x_d) if meshcat is not None else None)
+    plant = handles.plant
+    robot = scenario.robot_model()
+    # On the paper's arm (and the plant's own contact) x(q) has a closed form: the sensor
+    # reads it from the state (no geometry query per call).
+    sensor = add_contact_force_sensor(builder, handles, from_pose=contact == "spring",
+                                      from_state=contact == "plant" and closed_form_sensor(scenario))
+    if contact == "spring":
+        add_contact_spring(builder, handles, sensor)
+
+    if scenario.noise.kind == "none":  # the ideal, continuous measurement path
+        state_measured, force_measured = plant.get_state_output_port(), sensor.get_output_port()
+    else:
+        if contact == "spring":
+            raise ValueError("the spring contact (linearization) is noise-free only")
+        noise = builder.AddNamedSystem("measurement_noise", MeasurementNoise(scenario.noise))
+        builder.Connect(plant.get_state_output_port(), noise.GetInputPort("state"))
+        builder.Connect(sensor.get_output_port(), noise.GetInputPort("contact_force"))
+        state_measured, force_measured = noise.GetOutputPort("state_measured"), noise.GetOutputPort("force_measured")
+
+    if scenario.actuator_mode == "clipped":
+        actuators = builder.AddSystem(make_actuator_limit(scenario.T))  # Eq. (2)
+        builder.ExportInput(actuators.get_input_port(), "torque_commanded")
+        builder.Connect(actuators.get_output_port(), plant.get_actuation_input_port())
+    else:  # ideal: the plant applies what it is sent
+        builder.ExportInput(plant.get_actuation_input_port(), "torque_commanded")
+
+    builder.ExportOutput(state_measured, "state_measured")
+    builder.ExportOutput(force_measured, "force_measured")
+    builder.ExportOutput(plant.get_state_output_port(), "state")
+    builder.ExportOutput(sensor.get_output_port(), "contact_force")
+    builder.ExportOutput(plant.get_net_actuation_output_port(), "torque_applied")
+    if meshcat is not None:
+        add_live_view(builder, handles, meshcat, robot=robot, x_d=scenario.x_d, f_d=scenario.f_d,
+                      t_final=scenario.t_final, contact_force_port=sensor.get_output_port())
+    station = builder.Build()
+    station.set_name("arm_station")
+    return station
+
+
+def closed_form_sensor(scenario) -> bool:
+    """Whether the sensor (and a controller) may compute f_e from the paper arm's closed-form
+    x(q): the paper's arm, its tool point."""
+    return scenario.robot_model().is_paper_arm and scenario.tool_frame == "tool"
+
+
+def station_plant(station: Diagram):
+    return station.GetSubsystemByName("plant")

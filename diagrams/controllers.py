@@ -1,0 +1,170 @@
+"""The controllers a scenario can name, and the interface every one of them meets.
+
+A controller is a Drake System with
+    inputs  state_measured (2n: q then qdot, as measured) and force_measured (3: the force
+            of the robot on the surface, world frame, as measured),
+    output  torque_commanded (n),
+built by a factory make(scenario, robot) -> System, where robot is the controller-side
+RobotModel (position(q), jacobian(q), gravity(q), ...) and scenario the loaded Scenario
+(a controller's own settings: its typed section, or the free-form scenario.controller_config).
+
+`scenario.controller` names one of:
+    a built-in (REGISTRY below: one line per controller),
+    a factory of an installed package's entry-point group `bounded_force.controllers`,
+    package.module:factory (importable here and in every Dask worker), or
+    path/to/file.py:factory (a file, relative to the working folder).
+
+A factory may carry two attributes: `title` (for tables and figures) and
+`paper_actuators` ("clipped" or "ideal": what `actuators: paper` means for it; a user's
+controller gets "clipped", the torque-limited actuators of Eq. (2)).
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import importlib
+import importlib.util
+import re
+import sys
+from dataclasses import dataclass
+from importlib.metadata import entry_points
+from pathlib import Path
+
+ENTRY_POINT_GROUP = "bounded_force.controllers"
+# name -> (factory, title, what "actuators: paper" means for it)
+REGISTRY = {
+    "gsf": ("bounded_force.systems.gsf_controller:make_gsf_controller", "GSF adaptive", "clipped"),
+    "ref17": ("bounded_force.systems.ref17_controller:make_ref17", "Ref. [17]", "ideal"),
+}
+PAPER_ACTUATORS = ("clipped", "ideal")
+_MODULE_FACTORY = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*:[A-Za-z_][A-Za-z0-9_]*")
+MAX_NAME = 300
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    name: str
+    make: object  # make(scenario, robot) -> System
+    title: str
+    paper_actuators: str = "clipped"
+
+
+def builtin_names() -> tuple:
+    return tuple(REGISTRY)
+
+
+@functools.lru_cache(maxsize=1)
+def _entry_points() -> dict:
+    return {ep.name: ep for ep in entry_points(group=ENTRY_POINT_GROUP)}
+
+
+def _choices() -> str:
+    installed = [n for n in _entry_points() if n not in REGISTRY]
+    names = ", ".join(list(REGISTRY) + installed)
+    return f"{names}, package.module:factory or path/to/file.py:factory"
+
+
+def _load_file(path: Path, mtime: float):
+    """The module of a user's .py file (one per path and modification time)."""
+    name = "bounded_force_user_" + hashlib.sha256(f"{path}:{mtime}".encode()).hexdigest()[:12]
+    if name in sys.modules:
+        return sys.modules[name]
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    try:
+        spec.loader.exec_module(module)
+    except BaseException:
+        del sys.modules[name]
+        raise
+    return module
+
+
+def _import(name: str):
+    """The factory `name` names (module:attr or file.py:attr), or ValueError in one line."""
+    where, _, attr = name.rpartition(":")
+    try:
+        if where.endswith(".py"):
+            path = Path(where).resolve()
+            if not path.is_file():
+                raise ValueError(f"controller {name!r}: no such file: {where}")
+            module = _load_file(path, path.stat().st_mtime)
+        else:
+            module = importlib.import_module(where)
+    except ValueError:
+        raise
+    except Exception as err:  # noqa: BLE001 (a user's module may raise anything on import)
+        text = " ".join(str(err).split())[:200]
+        raise ValueError(f"controller {name!r}: cannot import {where}: {type(err).__name__}: {text}") from None
+    factory = getattr(module, attr, None)
+    if not callable(factory):
+        raise ValueError(f"controller {name!r}: {where} has no function {attr!r}")
+    return factory
+
+
+def _spec(name: str, factory, title=None, paper_actuators=None) -> ControllerSpec:
+    title = title or getattr(factory, "title", None) or name
+    actuators = paper_actuators or getattr(factory, "paper_actuators", "clipped")
+    if actuators not in PAPER_ACTUATORS:
+        raise ValueError(f"controller {name!r}: its paper_actuators must be one of "
+                         f"{', '.join(PAPER_ACTUATORS)}, got {actuators!r}")
+    return ControllerSpec(name=name, make=factory, title=str(title), paper_actuators=actuators)
+
+
+@functools.lru_cache(maxsize=64)
+def resolve(name: str) -> ControllerSpec:
+    """The controller `name` names; ValueError (one line) when it names none."""
+    if not isinstance(name, str) or not name or len(name) > MAX_NAME:
+        raise ValueError(f"controller must be one of {_choices()}; got {str(name)[:80]!r}")
+    if name in REGISTRY:
+        target, title, actuators = REGISTRY[name]
+        return _spec(name, _import(target), title, actuators)
+    if ":" in name:
+        where = name.rpartition(":")[0]
+        if where.endswith(".py") or _MODULE_FACTORY.fullmatch(name):
+            return _spec(name, _import(name))
+    if name in _entry_points():
+        try:
+            factory = _entry_points()[name].load()
+        except Exception as err:  # noqa: BLE001
+            raise ValueError(f"controller {name!r}: its entry point cannot be loaded: "
+                             f"{type(err).__name__}: {' '.join(str(err).split())[:200]}") from None
+        return _spec(name, factory)
+    raise ValueError(f"controller must be one of {_choices()}; got {name[:80]!r}")
+
+
+def make_controller(scenario, robot):
+    """The scenario's controller, built and checked against the interface."""
+    spec = resolve(scenario.controller)
+    try:
+        system = spec.make(scenario, robot)
+    except (ValueError, KeyboardInterrupt):
+        raise
+    except Exception as err:  # noqa: BLE001 (a user's factory may raise anything: one line)
+        raise ValueError(f"controller {spec.name!r}: its factory raised {type(err).__name__}: "
+                         f"{' '.join(str(err).split())[:200]}") from None
+    check_interface(system, spec.name, n=len(scenario.q0))
+    return system
+
+
+def check_interface(system, name: str, *, n: int) -> None:
+    """ValueError naming what a controller's system lacks (ports and sizes)."""
+    if not hasattr(system, "HasInputPort"):
+        raise ValueError(f"controller {name!r}: its factory returned {type(system).__name__}, not a Drake System")
+    for kind, port, size in (("input", "state_measured", 2 * n), ("input", "force_measured", 3),
+                             ("output", "torque_commanded", n)):
+        has = system.HasInputPort(port) if kind == "input" else system.HasOutputPort(port)
+        if not has:
+            raise ValueError(f"controller {name!r}: its system has no {kind} port {port!r} "
+                             f"(a controller has inputs state_measured, force_measured and the output "
+                             f"torque_commanded)")
+        got = (system.GetInputPort(port) if kind == "input" else system.GetOutputPort(port)).size()
+        if got != size:
+            raise ValueError(f"controller {name!r}: its {kind} port {port!r} has size {got}; it must be {size}")
+
+
+def file_slug(name: str) -> str:
+    """A controller name as part of a file name (gsf stays gsf; pkg.mod:make -> pkg_mod_make)."""
+    return re.sub(r"[^A-Za-z0-9_]+", "_", Path(name).name if name.count(":") == 1 and
+                  name.rpartition(":")[0].endswith(".py") else name).strip("_") or "controller"
