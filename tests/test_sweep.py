@@ -162,22 +162,30 @@ def test_interrupted_sweep_keeps_its_finished_rows(tmp_path):
     assert summary["runs_skipped"] >= 1
 
 
-def test_over_seeds_conclusions_agree_with_sweep_rows(client, tmp_path):
+def test_reproduce_decides_its_conclusions_from_its_own_rows(client, tmp_path):
+    """reproduce runs on the sweep engine: its runs.parquet holds a row per run, and the
+    verdicts and spreads are those of the rows."""
+    import pandas as pd
+
     from bounded_force.app.reproduce import reproduce
 
     scenario = load_scenario(overrides=["t_final=1.5"])
     result = reproduce(scenario=scenario, out=tmp_path / "rep", html=False, seeds=4, client=client)
-    rows = sweep(Study(set={"t_final": 1.5, "noise.kind": "white"},
-                       axes=[Axis(key="noise.seed", start=0, stop=4)]), client=client)
-    T = np.array([50.0, 150.0, 15.0])
-    peaks = rows[[f"commanded_torque_linf_{i}" for i in (1, 2, 3)]].to_numpy()
+    frame = pd.read_parquet(tmp_path / "rep" / "runs.parquet")
+    assert sorted(frame["key"].value_counts().items()) == [("gsf", 1), ("gsf_noise", 4), ("ref17", 1),
+                                                            ("ref17_noise", 4)]
+    rows = frame[frame["key"] == "gsf_noise"]
+    assert sorted(rows["run_seed"].astype(int)) == [0, 1, 2, 3]
+    T = np.array([50.0, 150.0, 15.0])  # model §1
+    peaks = rows[[f"u_peak_{i}" for i in (1, 2, 3)]].to_numpy()
     verdict = next(v for v in result["conclusions"]
                    if v["statement"] == "GSF adaptive (WN): commanded torques stay inside T at all times")
     assert verdict["n"] == 4 and verdict["n_holds"] == int(np.all(peaks < T, axis=1).sum())
     stat = result["indices"]["gsf_noise"]["over_seeds"]["indices"]
-    np.testing.assert_array_equal(stat["commanded_torque_linf"]["max"], peaks.max(axis=0))
+    linf = rows[[f"commanded_torque_linf_{i}" for i in (1, 2, 3)]].to_numpy()
+    np.testing.assert_array_equal(stat["commanded_torque_linf"]["max"], linf.max(axis=0))
     assert stat["force_error_l2_ss"]["mean"] == pytest.approx(rows["force_error_l2_ss"].mean(), rel=1e-12)
-    worst = int(rows.loc[rows["force_error_l2_ss"].idxmax(), "noise.seed"])
+    worst = int(rows.loc[rows["force_error_l2_ss"].idxmax(), "run_seed"])
     assert stat["force_error_l2_ss"]["worst_seed"] == worst
 
 

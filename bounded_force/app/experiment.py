@@ -8,6 +8,8 @@ import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from bounded_force.app.output_paths import marked_html, write_file_atomic
 from bounded_force.diagrams import closed_loop
 from bounded_force.diagrams.closed_loop import RunLogs
@@ -46,3 +48,40 @@ def run(*, scenario: Scenario, meshcat=None, html: str | Path | None = None, pro
             write_file_atomic(html, marked_html(page), field="--html")
     return Result(**{f.name: getattr(logs, f.name) for f in dataclasses.fields(RunLogs)}, indices=indices,
                   warnings=[warning] if warning else [])
+
+
+FINAL_WINDOW_S = 0.5  # "the force error goes to zero": |mean f_e - f_d| over the last 0.5 s
+
+
+def result_logs(result) -> dict:
+    """The arrays of a Result that figures and recordings use (picklable); u_peak /
+    u_peak_ts: max |u| over every integrator step of the run / of [0, 1] s."""
+    peaks = result.step_peaks["torque_commanded"]
+    return {"t": result.t, "q": result.q, "qdot": result.qdot, "x": result.x, "f_e": result.f_e,
+            "u": result.u, "tau": result.tau,
+            "theta_hat": result.theta_hat, "theta_true": result.theta_true,
+            "u_peak": peaks["run"], "u_peak_ts": peaks["ts"]}
+
+
+def run_extras(result) -> dict:
+    """What the paper's conclusions need from one run beyond Table 2, as flat numbers:
+    u_peak_i / u_peak_ts_i (max |u_i| over every step / over [0, 1] s), the final force
+    error, the steady normal-force std and, with estimates, theta_rel_error_k (component k
+    of theta_hat at t_f against the true value, where that is not 0)."""
+    s = result.scenario
+    peaks = result.step_peaks["torque_commanded"]
+    extras = {**{f"u_peak_{i}": float(v) for i, v in enumerate(peaks["run"], 1)},
+              **{f"u_peak_ts_{i}": float(v) for i, v in enumerate(peaks["ts"], 1)}}
+    t, f_e, f_d = result.t, result.f_e, np.asarray(s.f_d)
+    if t[-1] > 1.0:
+        last = t >= t[-1] - FINAL_WINDOW_S
+        extras["final_force_error"] = float(np.linalg.norm(f_e[last].mean(axis=0) - f_d))
+        # steady oscillation: std of the normal force over the second half of [1, t_f]
+        f_n = f_e @ -np.asarray(s.plane.build().normal)
+        late = t >= (1.0 + t[-1]) / 2
+        extras["steady_force_std"] = float(f_n[late].std())
+    if result.theta_hat is not None and result.theta_true is not None:
+        theta = result.theta_true
+        for k in np.flatnonzero(np.abs(theta) > 0):
+            extras[f"theta_rel_error_{k + 1}"] = float(abs(result.theta_hat[-1][k] - theta[k]) / abs(theta[k]))
+    return extras

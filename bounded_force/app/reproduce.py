@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import time
 from pathlib import Path
 
@@ -13,9 +14,11 @@ import yaml
 
 from bounded_force.app import engine
 from bounded_force.signals import import_held
-from bounded_force.app.experiment import run
+from bounded_force.app.experiment import FINAL_WINDOW_S
+from bounded_force.app.sweep import map_rows
+from bounded_force.errors import SimulationStopped
 from bounded_force.metrics import INDEX_LABELS, PAPER_TABLE2
-from bounded_force.app.output_paths import OutputFolder, marked_html
+from bounded_force.app.output_paths import OutputFolder, marked_html, marked_parquet
 from bounded_force.diagrams.scenario import Scenario, dump_scenario, load_scenario
 from bounded_force.app.tuning import eq38_sides
 
@@ -24,7 +27,6 @@ TITLES = {"gsf": "GSF adaptive", "gsf_noise": "GSF adaptive (WN)", "ref17": "Ref
           "ref17_noise": "Ref. [17] (WN)"}
 DEFAULT_SEEDS = 20
 MAX_SEEDS = 1000
-FINAL_WINDOW_S = 0.5  # "the force error goes to zero": |mean f_e - f_d| over the last 0.5 s
 FORCE_TOLERANCE_N = 0.1
 THETA_TOLERANCE = 0.05  # "estimates converge": every non-zero component within 5 %
 
@@ -36,48 +38,32 @@ def run_variant(base: Scenario, key: str, seed: int | None = None) -> Scenario:
     return dataclasses.replace(base, controller=controller, noise=noise).validate()
 
 
-def result_logs(result) -> dict:
-    """The arrays of a Result that figures and conclusions use (picklable); u_peak /
-    u_peak_ts: max |u| over every integrator step of the run / of [0, 1] s."""
-    peaks = result.step_peaks["torque_commanded"]
-    return {"t": result.t, "q": result.q, "qdot": result.qdot, "x": result.x, "f_e": result.f_e,
-            "u": result.u, "tau": result.tau,
-            "theta_hat": result.theta_hat, "theta_true": result.theta_true,
-            "u_peak": peaks["run"], "u_peak_ts": peaks["ts"]}
+def row_entry(row: dict) -> dict:
+    """A run's row (sweep.run_scenario_row) as {"seed", "indices", "extras"}: the indices
+    regrouped (name_1 ... name_n back into a list), the extras with u_peak, u_peak_ts as
+    vectors and theta_rel_error as {component: error}."""
+    flat = {k: v for k, v in row.items() if k not in ROW_BOOKKEEPING}
+    vectors = {}
+    for key in list(flat):
+        base, sep, digits = key.rpartition("_")
+        if sep and digits.isdigit() and base not in flat:
+            vectors.setdefault(base, {})[int(digits)] = flat.pop(key)
+    nan_to_none = lambda v: None if isinstance(v, float) and math.isnan(v) else v  # noqa: E731
+    indices = {k: nan_to_none(v) for k, v in flat.items() if k not in EXTRA_SCALARS}
+    extras = {k: nan_to_none(flat[k]) for k in EXTRA_SCALARS if k in flat}
+    for base, parts in vectors.items():
+        ordered = [parts[i] for i in sorted(parts)]
+        if base == "theta_rel_error":
+            extras[base] = dict(sorted(parts.items()))
+        elif base in ("u_peak", "u_peak_ts"):
+            extras[base] = ordered
+        else:
+            indices[base] = ordered
+    return {"seed": row.get("run_seed"), "indices": indices, "extras": extras}
 
 
-def run_extras(result) -> dict:
-    """What the conclusions need from one run, as plain numbers."""
-    s = result.scenario
-    peaks = result.step_peaks["torque_commanded"]
-    extras = {"u_peak": peaks["run"].tolist(), "u_peak_ts": peaks["ts"].tolist()}
-    t, f_e, f_d = result.t, result.f_e, np.asarray(s.f_d)
-    if t[-1] > 1.0:
-        last = t >= t[-1] - FINAL_WINDOW_S
-        extras["final_force_error"] = float(np.linalg.norm(f_e[last].mean(axis=0) - f_d))
-        # steady oscillation: std of the normal force over the second half of [1, t_f]
-        f_n = f_e @ -np.asarray(s.plane.build().normal)
-        late = t >= (1.0 + t[-1]) / 2
-        extras["steady_force_std"] = float(f_n[late].std())
-    if result.theta_hat is not None:
-        theta = result.theta_true
-        nonzero = np.abs(theta) > 0
-        rel = np.abs(result.theta_hat[-1][nonzero] - theta[nonzero]) / np.abs(theta[nonzero])
-        extras["theta_rel_error"] = dict(zip([int(i) + 1 for i in np.flatnonzero(nonzero)], rel.tolist()))
-    return extras
-
-
-def _one_run(job):
-    """Worker: one run, and its logs when asked. No Meshcat here: recordings are made in
-    the main process from the logs (a Meshcat must die on the thread that made it)."""
-    key, seed, scenario_yaml, with_logs = job
-    scenario = load_scenario(data=scenario_yaml)
-    result = run(scenario=scenario)
-    out = {"key": key, "seed": seed, "indices": result.indices, "extras": run_extras(result),
-           "derivative_evaluations": result.num_derivative_evaluations}
-    if with_logs:
-        out["logs"] = result_logs(result)
-    return out
+ROW_BOOKKEEPING = {"status", "error", "warning", "seed", "run_seed", "key", "logs", "indices"}
+EXTRA_SCALARS = ("final_force_error", "steady_force_std")
 
 
 def _recording(scenario: Scenario, logs: dict) -> str:
@@ -87,6 +73,15 @@ def _recording(scenario: Scenario, logs: dict) -> str:
     return replay(make_meshcat(), logs["t"], logs["q"], logs["qdot"], urdf_path=scenario.urdf_path,
                   plane=scenario.plane.build(), x=logs["x"], f_e=logs["f_e"], x_d=scenario.x_d,
                   f_d=scenario.f_d, tool_frame=scenario.tool_frame)
+
+
+def _runs_frame(rows):
+    """Every run's row (as a sweep writes them), its key and seed first."""
+    import pandas as pd
+
+    keep = [{"key": r["key"], "run_seed": r["run_seed"],
+             **{k: v for k, v in r.items() if k not in ("logs", "indices", "key", "run_seed")}} for r in rows]
+    return pd.DataFrame(keep)
 
 
 def sensor_noise_std(scenario: Scenario) -> float:
@@ -342,22 +337,27 @@ def reproduce(*, scenario: Scenario, out: str | Path = "results", html: bool = T
     start = time.perf_counter()
     with OutputFolder(out, command="reproduce") as folder:
         tmp = folder.path
-        results = []
+        rows = [None] * len(jobs)
         with engine.open_client(client=client, workers=workers, tasks=len(jobs), scheduler=scheduler) as c:
-            for n, (_, r) in enumerate(engine.map_unordered(c, _one_run, jobs), 1):  # EngineError if a worker dies
-                results.append(r)
+            for n, (k, row) in enumerate(map_rows(c, [(text, keep) for _, _, text, keep in jobs]), 1):
+                key, seed = jobs[k][:2]
+                if row["status"] != "ok":
+                    raise SimulationStopped(f"{key}{_seed_text(seed)}: {row['error']}")
+                rows[k] = {**row, "key": key, "run_seed": seed}
                 line = None
-                if "logs" in r:
-                    i = r["indices"]
-                    n_main = sum("logs" in x for x in results)
-                    line = (f"[{n_main}/{len(RUNS)}] {r['key']:12s} {i['sim_s']:.2f} s simulated, {i['wall_s']:.2f} s in AdvanceTo "
-                            f"(real-time factor {i['sim_s'] / i['wall_s']:.2f}), {r['derivative_evaluations']} "
-                            f"derivative evaluations; final normal force {i['final_normal_force']:.3f} N")
+                if "logs" in row:
+                    i = row["indices"]
+                    n_main = sum(r is not None and "logs" in r for r in rows)
+                    line = (f"[{n_main}/{len(RUNS)}] {key:12s} {i['sim_s']:.2f} s simulated, {i['wall_s']:.2f} s in AdvanceTo "
+                            f"(real-time factor {i['sim_s'] / i['wall_s']:.2f}); final normal force "
+                            f"{i['final_normal_force']:.3f} N")
                 if progress:
                     progress(n, len(jobs), line)
-        main = {r["key"]: r for r in results if "logs" in r}
-        by_key = {k: sorted((r for r in results if r["key"] == k), key=lambda r: r["seed"] or 0) for k in RUNS}
-        indices = {k: dict(main[k]["indices"]) for k in RUNS}
+        main = {r["key"]: r for r in rows if "logs" in r}
+        # Everything below is computed from the rows (the logs only draw figures and recordings).
+        by_key = {k: sorted((row_entry(r) for r in rows if r["key"] == k), key=lambda e: e["seed"] or 0)
+                  for k in RUNS}
+        indices = {k: dict(row_entry(main[k])["indices"]) for k in RUNS}
         spread = {k: over_seeds(by_key[k]) for k in RUNS if k.endswith("_noise")}
         for k, stat in spread.items():
             indices[k]["seed"] = base_seed
@@ -368,6 +368,7 @@ def reproduce(*, scenario: Scenario, out: str | Path = "results", html: bool = T
             folder.write(f"scenario_{key}.yaml", dump_scenario(run_variant(scenario, key)))
             if html:
                 folder.write(f"{key}.html", marked_html(_recording(scenario, main[key]["logs"])))
+        folder.write("runs.parquet", marked_parquet(_runs_frame(rows), {"study": "reproduce"}))
         folder.write("table2.json", json.dumps(indices, indent=2) + "\n")
         folder.write("conclusions.json", json.dumps(verdicts, indent=2) + "\n")
         folder.write("table2.md", table2_markdown(indices, verdicts, spread, scenario_differences(scenario)))
@@ -382,7 +383,7 @@ def reproduce(*, scenario: Scenario, out: str | Path = "results", html: bool = T
     summary = ["", f"The paper's conclusions in our runs ({n_hold} of {len(verdicts)} hold in every run; "
                    f"white noise over {seeds} seeds):"]
     summary += [f"  [{v['label']}] {v['statement']}: {v['evidence']}" for v in verdicts]
-    summary.append(f"wrote {out}/ (table2.md, table2.json, conclusions.json, scenarios, {len(figures)} "
+    summary.append(f"wrote {out}/ (table2.md, table2.json, conclusions.json, runs.parquet, scenarios, {len(figures)} "
                    f"figures{', 4 Meshcat recordings' if html else ''}; {len(jobs)} runs) in {wall:.1f} s")
     return {"indices": indices, "conclusions": verdicts, "out": out, "wall_s": wall,
             "summary": "\n".join(summary)}

@@ -26,7 +26,7 @@ import yaml
 
 from bounded_force.app import engine
 from bounded_force.signals import import_held
-from bounded_force.app.experiment import run
+from bounded_force.app.experiment import result_logs, run, run_extras
 from bounded_force.errors import SimulationStopped
 from bounded_force.app.output_paths import ResumableFolder, marked_parquet, write_file_atomic
 from bounded_force.diagrams.scenario import (MAX_LIST_LENGTH, Scenario, _field_types, _parse_yaml,
@@ -268,8 +268,12 @@ def flatten_indices(indices: dict) -> dict:
     return row
 
 
-def run_scenario_row(scenario_yaml: str) -> dict:
-    """Worker task: one run -> its row (status ok, or failed with the one-line message)."""
+def run_scenario_row(task) -> dict:
+    """Worker task: one run -> its row (status ok, or failed with the one-line message):
+    every index (vectors split), the run's extras (experiment.run_extras) and wall_s.
+    task: the scenario's YAML, or (YAML, keep): with keep, the row also carries "logs"
+    (experiment.result_logs) and "indices" (nested), for the caller, never stored."""
+    scenario_yaml, keep = (task, False) if isinstance(task, str) else task
     scenario = load_scenario(data=scenario_yaml)
     start = time.perf_counter()
     try:
@@ -278,9 +282,17 @@ def run_scenario_row(scenario_yaml: str) -> dict:
         return {"status": "failed", "error": " ".join(str(err).split()),
                 "wall_s": time.perf_counter() - start}
     row = {"status": "ok", "error": "", "warning": " ".join(result.warnings), "seed": scenario.noise.seed,
-           **flatten_indices(result.indices)}
+           **flatten_indices(result.indices), **run_extras(result)}
     row["wall_s"] = result.wall_s
+    if keep:
+        row["logs"], row["indices"] = result_logs(result), result.indices
     return row
+
+
+def map_rows(client, tasks: list):
+    """The one batch engine of sweeps and reproduce: yields (index, row) as runs finish
+    (run_scenario_row on the Dask client); a run whose worker died is a failed row."""
+    yield from engine.map_unordered(client, run_scenario_row, tasks, on_worker_death=_worker_died_row)
 
 
 @dataclass
@@ -373,8 +385,7 @@ def sweep(study: Study, *, client=None, out: str | Path | None = None, workers: 
         if progress:
             progress(done, total, failed)
         if todo:
-            for k, row in engine.map_unordered(c, run_scenario_row, [p.scenario_yaml[i] for i in todo],
-                                               on_worker_death=_worker_died_row):
+            for k, row in map_rows(c, [p.scenario_yaml[i] for i in todo]):
                 finish(todo[k], row)
                 executed += 1
                 done += 1
