@@ -74,3 +74,12 @@ def paper_ref17_run():
 @pytest.fixture(scope="session")
 def paper_gsf_noise_run():
     return paper_run(noise=dict(kind="white"))
+
+
+@pytest.fixture(scope="session")
+def client():
+    """One embedded Dask cluster per pytest worker, shared by every test that runs on it."""
+    from bounded_force.app.engine import open_client
+
+    with open_client(workers=2, tasks=2) as c:
+        yield c

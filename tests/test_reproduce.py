@@ -20,6 +20,10 @@ def _cli(*args):
     return subprocess.run([sys.executable, "-m", "bounded_force.app.cli", *args], capture_output=True, text=True)
 
 
+# The tests of one shared reproduce run stay on one pytest worker (--dist loadgroup).
+pytestmark = pytest.mark.xdist_group("reproduce")
+
+
 @pytest.fixture(scope="module")
 def results(tmp_path_factory):
     out = tmp_path_factory.mktemp("repro") / "results"
@@ -131,23 +135,29 @@ def _tree(folder):
     return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
 
 
-def test_failed_reproduce_leaves_earlier_results_untouched(tmp_path):
+def test_failed_reproduce_leaves_earlier_results_untouched(tmp_path, client):
+    from bounded_force.app.reproduce import reproduce
+    from bounded_force.diagrams.scenario import load_scenario
+    from bounded_force.errors import SimulationStopped
+
     out = tmp_path / "results"
-    assert _cli("reproduce", "--out", str(out), "--t-final", "0.3", "--no-html", "--seeds", "2").returncode == 0
+    reproduce(scenario=load_scenario(overrides=["t_final=0.3"]), out=out, html=False, seeds=2, client=client)
     before = _tree(out)
-    bad = tmp_path / "bad.yaml"
-    bad.write_text("t_final: 0.5\nref17:\n  K_Pf: [1.0, 1.0, 1.0]\n")  # x_r leaves the workspace
-    proc = _cli("reproduce", "--out", str(out), "--scenario", str(bad), "--no-html", "--seeds", "2")
-    assert proc.returncode == 2 and "outside the workspace" in proc.stderr
+    bad = load_scenario(data="t_final: 0.5\nref17:\n  K_Pf: [1.0, 1.0, 1.0]\n")  # x_r leaves the workspace
+    with pytest.raises(SimulationStopped, match="outside the workspace"):
+        reproduce(scenario=bad, out=out, html=False, seeds=2, client=client)
     assert _tree(out) == before
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.yaml", "results"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["results"]
 
 
-def test_rerun_replaces_its_own_results(tmp_path):
+def test_rerun_replaces_its_own_results(tmp_path, client):
+    from bounded_force.app.reproduce import reproduce
+    from bounded_force.diagrams.scenario import load_scenario
+
     out = tmp_path / "results"
-    assert _cli("reproduce", "--out", str(out), "--t-final", "0.3", "--no-html", "--seeds", "2").returncode == 0
-    proc = _cli("reproduce", "--out", str(out), "--t-final", "0.4", "--no-html", "--seeds", "2")
-    assert proc.returncode == 0, proc.stderr
+    for t_final in (0.3, 0.4):
+        reproduce(scenario=load_scenario(overrides=[f"t_final={t_final}"]), out=out, html=False, seeds=2,
+                  client=client)
     assert json.loads((out / "table2.json").read_text())["gsf"]["sim_s"] == pytest.approx(0.4)
     assert oct(out.stat().st_mode & 0o777) != oct(0o700)  # the umask's mode, not mkdtemp's
 

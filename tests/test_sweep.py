@@ -16,15 +16,6 @@ from bounded_force.diagrams.scenario import dump_scenario, load_scenario
 from bounded_force.app.sweep import Axis, Study, flatten_indices, load_study, parse_vary, sweep
 
 
-@pytest.fixture(scope="module")
-def client():
-    from bounded_force.app.engine import open_client
-
-    with open_client(workers=2, tasks=2) as c:
-        assert len(c.scheduler_info()["workers"]) == min(2, __import__("os").cpu_count())
-        yield c
-
-
 def _cli(*args, cwd=None):
     return subprocess.run([sys.executable, "-m", "bounded_force.app.cli", *args], capture_output=True,
                           text=True, cwd=cwd, timeout=300)

@@ -114,7 +114,7 @@ def _run(args) -> int:
     import numpy as np
 
     from bounded_force.app.experiment import run
-    from bounded_force.app.reproduce import result_logs
+    from bounded_force.app.experiment import result_logs
     from bounded_force.diagrams.visualization import make_meshcat
     from bounded_force.metrics import format_against_paper
     from bounded_force.systems.gsf_controller import adaptation

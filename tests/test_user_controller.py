@@ -1,0 +1,109 @@
+"""A user's controller, taken from the README's example, without editing the package:
+by file, by module, by entry point; in run, sweep, the figures and analyze."""
+
+import re
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bounded_force.app.experiment import run
+from bounded_force.diagrams.scenario import load_scenario
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+K_PLANE = 2000.0  # N/m, model §2
+
+
+@pytest.fixture(scope="module")
+def example(tmp_path_factory):
+    """The README's example, written as my_controllers.py in a fresh folder."""
+    text = README.read_text()
+    code = re.search(r"<!-- user-controller-example -->\n```python\n(.*?)```", text, re.S).group(1)
+    assert len(code.strip().splitlines()) <= 26
+    folder = tmp_path_factory.mktemp("user")
+    (folder / "my_controllers.py").write_text(code)
+    return folder
+
+
+@pytest.mark.parametrize("kp", [300.0, 500.0])
+def test_the_example_settles_where_two_springs_in_series_balance(example, kp):
+    """At rest, frictionless: the PD's pull kp (x_d - x) is the plane's push k delta along
+    the normal, so |f| = (k kp / (k + kp)) delta_d with delta_d x_d's own depth (statics of
+    two springs in series), and the tool sits kp-to-k of the way from x_d to the surface."""
+    scenario = load_scenario(overrides=[f"controller={example / 'my_controllers.py'}:make", "t_final=8",
+                                        f"controller_config.kp={kp}"])
+    r = run(scenario=scenario)
+    plane = scenario.plane.build()
+    depth_d = plane.penetration(scenario.x_d)
+    assert depth_d > 0.019  # x_d is about 20 mm inside the surface (model §4)
+    series = K_PLANE * kp / (K_PLANE + kp)
+    assert r.f_e[-1] @ -plane.normal == pytest.approx(series * depth_d, rel=1e-4)
+    np.testing.assert_allclose(r.f_e[-1] - (r.f_e[-1] @ plane.normal) * plane.normal, 0.0, atol=1e-9)
+    np.testing.assert_allclose(r.x[-1], scenario.x_d + K_PLANE * plane.penetration(r.x[-1]) / kp * plane.normal,
+                               atol=1e-6)
+    assert r.theta_hat is None and "final_theta_hat" not in r.indices  # no estimates: none reported
+    assert scenario.actuator_mode == "clipped"  # a user's controller meets Eq. (2)
+
+
+def test_by_module_and_by_entry_point(example, monkeypatch, capsys):
+    from bounded_force.app.cli import main
+    from bounded_force.diagrams import controllers
+
+    monkeypatch.syspath_prepend(str(example))
+    assert main(["run", "--controller", "my_controllers:make", "--t-final", "0.2", "--quiet"]) == 0
+    assert "run my_controllers:make" in capsys.readouterr().out
+    dist = example / "my_pd-1.0.dist-info"
+    dist.mkdir(exist_ok=True)
+    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: my-pd\nVersion: 1.0\n")
+    (dist / "entry_points.txt").write_text("[bounded_force.controllers]\njt_pd = my_controllers:make\n")
+    controllers._entry_points.cache_clear()
+    controllers.resolve.cache_clear()
+    try:
+        assert main(["run", "--controller", "jt_pd", "--t-final", "0.2", "--quiet"]) == 0
+        assert "run jt_pd:" in capsys.readouterr().out
+    finally:
+        controllers._entry_points.cache_clear()
+        controllers.resolve.cache_clear()
+
+
+def test_in_a_sweep_beside_the_built_ins_with_its_figures(example, client, tmp_path, monkeypatch):
+    from bounded_force.app.figures import write_figures
+    from bounded_force.app.experiment import result_logs
+    from bounded_force.app.sweep import Axis, Study, sweep
+
+    path = f"{example / 'my_controllers.py'}:make"
+    study = Study(set={"t_final": 0.3}, axes=[Axis(key="controller", values=["gsf", "ref17", path])])
+    frame = sweep(study, client=client)
+    assert list(frame["status"]) == ["ok"] * 3 and list(frame["controller"]) == ["gsf", "ref17", path]
+    estimates = frame["final_theta_hat_1"].to_numpy()
+    assert np.isfinite(estimates[0]) and np.isnan(estimates[1:]).all()  # theta_hat: the GSF's only
+    scenario = load_scenario(overrides=[f"controller={path}", "t_final=0.3"])
+    r = run(scenario=scenario)
+    written = write_figures({scenario.run_key: result_logs(r)}, tmp_path, x_d=scenario.x_d, f_d=scenario.f_d,
+                            torque_limits=scenario.T, plane=scenario.plane.build())
+    assert sorted(p.name for p in written) == ["fig10_contact_force.png", "fig_force_error_my_controllers_py_make.png",
+                                               "fig_position_error_my_controllers_py_make.png",
+                                               "fig_torque_my_controllers_py_make.png"]
+
+
+def test_analyze_says_in_one_line_that_the_example_has_no_autodiff(example):
+    from bounded_force.app.analyze import closed_loop_matrix
+
+    scenario = load_scenario(overrides=[f"controller={example / 'my_controllers.py'}:make", "t_final=0.1"])
+    with pytest.raises(ValueError, match="analyze needs every system of the loop in AutoDiffXd"):
+        closed_loop_matrix(scenario, np.zeros(6))
+
+
+def test_a_controller_with_wrong_ports_is_refused_naming_the_port(tmp_path):
+    (tmp_path / "bad.py").write_text(
+        "from pydrake.systems.framework import LeafSystem\n"
+        "def make(scenario, robot):\n"
+        "    s = LeafSystem()\n"
+        "    s.DeclareVectorInputPort('state_measured', 6)\n"
+        "    s.DeclareVectorInputPort('force_measured', 2)\n"
+        "    s.DeclareVectorOutputPort('torque_commanded', 3, lambda c, o: None)\n"
+        "    return s\n")
+    scenario = load_scenario(overrides=[f"controller={tmp_path / 'bad.py'}:make", "t_final=0.1"])
+    with pytest.raises(ValueError, match="its input port 'force_measured' has size 2; it must be 3"):
+        run(scenario=scenario)
