@@ -28,6 +28,7 @@ from bounded_force.app.experiment import run  # noqa: E402
 from bounded_force.diagrams.closed_loop import build_closed_loop  # noqa: E402
 from bounded_force.app.reproduce import RUNS, run_variant  # noqa: E402
 from bounded_force.diagrams.scenario import load_scenario  # noqa: E402
+from bounded_force.systems.gsf_controller import GENERIC_GSF  # noqa: E402
 
 DRAKE_IMPORT_S = time.perf_counter() - t_import
 SCALAR_INDICES = ("position_error_l2_ts", "position_error_l2_ss", "force_error_l2_ts", "force_error_l2_ss")
@@ -35,11 +36,11 @@ TIGHT = SimulatorConfig(integration_scheme="runge_kutta5", accuracy=1e-8, use_er
                         max_step_size=0.01)
 
 
-def time_run(scenario, repeat):
+def time_run(scenario, repeat, state_only_logging=None):
     best, walls = None, []
     for _ in range(repeat):
         start = time.perf_counter()
-        loop = build_closed_loop(scenario)
+        loop = build_closed_loop(scenario, state_only_logging=state_only_logging)
         build_s = time.perf_counter() - start
         simulator = Simulator(loop.diagram)
         ApplySimulatorConfig(scenario.simulator, simulator)
@@ -77,7 +78,7 @@ def per_evaluation_costs(scenario):
     """Median cost of one output calculation of each Python system, in the loop's context
     at a contact configuration; the cache is invalidated before each call."""
     costs = {}
-    for controller_name in ("gsf", "ref17"):
+    for controller_name in ("gsf", GENERIC_GSF, "ref17"):
         s = dataclasses.replace(scenario, controller=controller_name)
         loop = build_closed_loop(s)
         context = loop.diagram.CreateDefaultContext()
@@ -92,7 +93,8 @@ def per_evaluation_costs(scenario):
         port.Eval(c_context)  # upstream (plant, sensor) computed once, then cached
         invalidate = lambda: c_context.SetContinuousState(xc)  # noqa: E731
         base = median_us(lambda: None, invalidate)
-        costs[f"{controller_name}_controller_output_us"] = median_us(lambda: port.Eval(c_context), invalidate) - base
+        name = "gsf_generic" if controller_name == GENERIC_GSF else controller_name
+        costs[f"{name}_controller_output_us"] = median_us(lambda: port.Eval(c_context), invalidate) - base
         if controller_name == "gsf":
             sensor = loop.station.GetSubsystemByName("contact_force_sensor")
             s_context = sensor.GetMyContextFromRoot(context)
@@ -157,20 +159,28 @@ def main(argv=None):
         print(f"{key:12s} {row['wall_s']:7.3f} {row['sim_s']:6.2f} {row['real_time_factor']:6.1f} "
               f"{row['derivative_evaluations']:7d} {row['steps']:6d} {row['us_per_evaluation']:8.1f} "
               f"{row['build_s']:8.3f} {row['median_wall_s']:9.3f} {row['median_real_time_factor']:8.1f}")
-    # The generic path (RobotModel kinematics and regressor in numpy, any arm): on the
-    # paper's arm (gravity parameters from its URDF) and on the shipped second arm.
-    generic = {"gsf_generic_paper_arm": load_scenario(overrides=["gsf.gravity_parameters=urdf"]),
-               "gsf_unequal_arm": load_scenario(Path(__file__).resolve().parent.parent / "scenarios" / "unequal_arm.yaml")}
-    for key, scenario in generic.items():
-        row = time_run(scenario, 1)
+    # The generic path (any arm: the law compiled on its closed form), against the fast path
+    # on the same run: the paper's arm, every output logged in both (the fast path's own
+    # state-only logging aside), then the shipped second arm.
+    same = {"gsf_fast_all_logged": (base, False),
+            "gsf_generic_paper_arm": (dataclasses.replace(base, controller=GENERIC_GSF), False),
+            "gsf_unequal_arm": (load_scenario(Path(__file__).resolve().parent.parent / "scenarios" /
+                                              "unequal_arm.yaml"), None)}
+    for key, (scenario, state_only) in same.items():
+        row = time_run(scenario, args.repeat, state_only_logging=state_only)
         report["runs"][key] = row
         print(f"{key:12s} {row['wall_s']:7.3f} {row['sim_s']:6.2f} {row['real_time_factor']:6.1f} "
               f"{row['derivative_evaluations']:7d} {row['steps']:6d} {row['us_per_evaluation']:8.1f} "
-              f"{row['build_s']:8.3f}")
+              f"{row['build_s']:8.3f} {row['median_wall_s']:9.3f} {row['median_real_time_factor']:8.1f}")
+    ratio = report["runs"]["gsf_generic_paper_arm"]["median_wall_s"] / report["runs"]["gsf_fast_all_logged"]["median_wall_s"]
+    report["generic_over_fast_run"] = ratio
+    print(f"generic path / fast path, the same paper run: {ratio:.2f}x (median wall)")
     costs = per_evaluation_costs(base)
     report["per_evaluation"] = costs
     print("median cost of one output calculation: " +
           ", ".join(f"{k.replace('_us', '')} {v:.1f} us" for k, v in costs.items()))
+    report["generic_over_fast_output"] = costs["gsf_generic_controller_output_us"] / costs["gsf_controller_output_us"]
+    print(f"generic / fast controller output: {report['generic_over_fast_output']:.2f}x")
     if not args.skip_tight:
         print("agreement with a tight run (RK5, accuracy 1e-8), max relative difference:")
         report["agreement_with_tight"] = {}

@@ -38,6 +38,7 @@ NUM_JOINTS = 3
 IDENTIFICATION_SAMPLES = 40
 RANK_TOLERANCE = 1e-9
 AXIS_TOLERANCE = 1e-6  # m: a tool point closer than this to a joint axis is on it
+CONTACT_RADIUS = 0.01  # m: the tool's collision sphere, by which the plane is shifted
 
 
 class RobotModelError(ValueError):
@@ -128,11 +129,12 @@ class RobotModel:
         self.urdf_path = path
         where = f"robot_urdf {urdf_path}"
         # A scene graph too, so that the URDF's geometry (meshes) is loaded and checked here.
-        plant, _ = AddMultibodyPlantSceneGraph(DiagramBuilder(), 0.0)
+        plant, scene_graph = AddMultibodyPlantSceneGraph(DiagramBuilder(), 0.0)
         warnings: list = []
         model = parse_arm(plant, path, where=where, warnings=warnings)
         try:
             self._build(plant, model, where, tool_frame)
+            self.contact_at_tool_point = self._contact_sphere_at_tool(scene_graph)
         except RobotModelError as err:
             raise RobotModelError(f"{err} (the parser: {warnings[0]})" if warnings else str(err)) from None
         if warnings:  # a model that passes every check but made the parser warn
@@ -174,6 +176,23 @@ class RobotModel:
         self._check_tool_off_the_axes(where)
         self.gravity_basis = self._identify_gravity_basis()
         self.is_paper_arm = self._matches_paper_arm()
+
+    def _contact_sphere_at_tool(self, scene_graph) -> bool:
+        """Whether the tool body's one collision geometry is a sphere of CONTACT_RADIUS centred
+        on the tool point: then the plane's push is k times the tool point's penetration
+        (the plane is shifted by the radius, diagrams/arm_plant.py), and a controller may
+        compute the ideal sensor's f_e from x(q)."""
+        from pydrake.geometry import Sphere
+
+        ids = self.plant.GetCollisionGeometriesForBody(self.tool_frame.body())
+        if len(ids) != 1:
+            return False
+        inspector = scene_graph.model_inspector()
+        shape = inspector.GetShape(ids[0])
+        centre = inspector.GetPoseInFrame(ids[0]).translation()
+        offset = self.tool_frame.GetFixedPoseInBodyFrame().translation()
+        return (isinstance(shape, Sphere) and abs(shape.radius() - CONTACT_RADIUS) < 1e-12
+                and np.allclose(centre, offset, rtol=0, atol=1e-12))
 
     # -- kinematics ---------------------------------------------------------------------
     def _set(self, q) -> None:

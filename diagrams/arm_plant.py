@@ -27,7 +27,7 @@ from pydrake.multibody.plant import (
 
 from bounded_force import default_urdf
 from bounded_force.arm_model import GRAVITY, Plane
-from bounded_force.robot_model import parse_arm
+from bounded_force.robot_model import CONTACT_RADIUS, parse_arm
 from bounded_force.systems.contact_force_sensor import ContactForceSensor
 from bounded_force.systems.contact_spring import ContactSpring
 
@@ -52,7 +52,7 @@ def quiet_drake_logging() -> None:
         drake.addFilter(_DropDeformableHalfSpaceWarning())
 # Radius of the tool's collision sphere (the URDF's). The half-space is shifted by
 # it along -n, so the sphere's penetration equals the tool point's.
-TOOL_RADIUS = 0.01
+TOOL_RADIUS = CONTACT_RADIUS
 
 
 @dataclass

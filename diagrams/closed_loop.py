@@ -249,7 +249,12 @@ def _simulate(scenario, progress, keep_step_logs, state_only_logging, live_meshc
     t = grid
     q, qdot = logs["state"][:, :3], logs["state"][:, 3:]
     robot = loop.controller_robot
-    x = arm_model.forward_kinematics_batch(q) if robot.is_paper_arm else np.array([robot.position(qi) for qi in q])
+    if robot.is_paper_arm:
+        x = arm_model.forward_kinematics_batch(q)
+    else:
+        from bounded_force.chain_model import chain_model  # numba: only for other arms
+
+        x = chain_model(robot).positions(q)
     f_e = logs["contact_force"]
     u, tau = logs["torque_commanded"], logs["torque_applied"]
     theta_hat = logs.get("theta_hat")

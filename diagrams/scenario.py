@@ -272,6 +272,12 @@ class Scenario:
         return resolve_controller(self.controller).paper_actuators
 
     @property
+    def tool_frame_is_contact_point(self) -> bool:
+        """Whether the plane's push is k times the tool point's own penetration (the tool
+        sphere centred on the tool frame, RobotModel.contact_at_tool_point)."""
+        return self.robot_model().contact_at_tool_point
+
+    @property
     def measures_ideal_force(self) -> bool:
         """Whether the station's force_measured is the ideal sensor's f_e, continuous."""
         return self.noise.kind == "none"

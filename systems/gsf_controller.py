@@ -7,8 +7,11 @@
 
 with the GSFs of Eqs. (42)-(48) and the regressor Y_x = [J^-T G(q), F_e] of Eq. (49).
 The arm is a RobotModel (from its URDF): x(q), J(q) and the gravity regressor G(q) come
-from it. On the paper's arm the closed-form scalar kernel is the fast path (tested equal
-to the generic path); on any other arm the generic path evaluates the model.
+from it. Two paths, tested equal to 1e-10: on the paper's arm the closed-form scalar
+kernel (which also takes AutoDiffXd); on any other arm the generic path, the same law
+compiled with numba on the arm's product-of-exponentials closed form (chain_model,
+checked against the plant). compute_generic, on the plant's own kinematics, is the
+reference both are tested against.
 """
 
 from dataclasses import dataclass, field
@@ -208,6 +211,9 @@ class _Terms:
         self.phidot = (0.0,) * num_params
 
 
+_NO_FORCE = np.zeros(3)  # the force input, unread when the controller computes the ideal f_e
+
+
 def _ad_sigma(s, L, M, W):
     """sigma_s of one AutoDiffXd: the scalar kernel's, with pydrake's tanh."""
     return _sigma_s(s, L, M, W, pdmath.tanh)
@@ -220,10 +226,11 @@ class _GsfAdaptiveControllerBase:
 
     def _setup(self, T, params: GsfParams | None = None, *, x_d, f_d, robot: RobotModel | None = None,
                plane: arm_model.Plane | None = None, max_joint_speed: float = float("inf"),
-               ideal_force_stiffness: float | None = None):
-        """robot: the arm (default: the paper's, from its URDF). max_joint_speed (rad/s): a
+               ideal_force_stiffness: float | None = None, generic: bool = False):
+        """generic: the compiled generic path even on the paper's arm (benchmarks, tests).
+        robot: the arm (default: the paper's, from its URDF). max_joint_speed (rad/s): a
         measured |qdot| above it stops the simulation with an error (a diverging run).
-        ideal_force_stiffness (N/m): on the fast path of a noise-free run, compute the ideal
+        ideal_force_stiffness (N/m): in a noise-free run (double), compute the ideal
         sensor's f_e = k delta (-n) from the kernel's own x(q) instead of evaluating the
         force input (it equals the sensor's output; one Python call fewer per evaluation)."""
         self._T = T
@@ -242,12 +249,11 @@ class _GsfAdaptiveControllerBase:
         self._f_d = _three(f_d, "f_d")
         self._plane = plane or arm_model.Plane()
         self.adaptation = ad = adaptation(p, self.robot, self._plane)
-        self.fast_path = self.robot.is_paper_arm and ad.mode == "paper"
+        self._generic = bool(generic)
+        self.fast_path = self.robot.is_paper_arm and ad.mode == "paper" and not generic
         if T is not float and not self.fast_path:
             raise ValueError("the GSF controller supports AutoDiffXd on the paper's arm only (its closed-form "
                              "kernel); the generic path is double only")
-        if self._k_ideal is not None and not self.fast_path:
-            raise ValueError("ideal_force_stiffness needs the paper arm's fast path")
         n = self._n = ad.num_params
         self._K_P, self._K_F, self._K_D = (np.asarray(v, float) for v in (p.K_P, p.K_F, p.K_D))
         self._L_P, self._M_P = p.lin("P"), np.asarray(p.M_P, float)
@@ -324,6 +330,36 @@ class _GsfAdaptiveControllerBase:
             G = G @ self.adaptation.basis_map
         return robot.position(q), J, np.linalg.solve(J.T, G)
 
+    def _compiled(self):
+        """The compiled generic law and its arguments for this arm (built on first use)."""
+        if getattr(self, "_compiled_args", None) is None:
+            from bounded_force.chain_model import chain_model
+            from bounded_force.systems.gsf_generic_law import generic_terms
+
+            p, ad = self.params, self.adaptation
+            r = ad.num_params - 3
+            basis = ad.basis_map if ad.basis_map is not None else np.eye(r)
+            law = np.vstack([self._x_d, self._f_d, self._K_P, self._L_P, self._M_P, self._K_F, self._L_F,
+                             self._M_F, self._K_D, self._M_D, self._L_e, self._M_e, self._plane.normal,
+                             self._plane.origin])
+            ideal = 0.0 if self._k_ideal is None else self._k_ideal  # > 0: f_e from x(q), f_e unread
+            self._compiled_args = generic_terms, (
+                ideal, *chain_model(self.robot).packed(), np.ascontiguousarray(law),
+                np.ascontiguousarray(np.vstack([ad.L_a, ad.M_a, ad.Gamma])),
+                np.ascontiguousarray(basis, dtype=float), float(p.epsilon))
+        return self._compiled_args
+
+    def compute_compiled(self, q, qdot, f_e, phi, terms: _Terms | None = None) -> _Terms:
+        """compute_generic's equations on the arm's compiled closed form (chain_model): the
+        generic path of the simulation (tested equal to compute_generic)."""
+        terms = terms or _Terms(self._n)
+        law, args = self._compiled()
+        u, phidot, det = law(q, qdot, f_e, phi, *args)
+        if -1e-6 < det < 1e-6:  # near singular: the exact check (sigma_min of J)
+            self._task_terms(q)
+        terms.u, terms.phidot = tuple(u.tolist()), tuple(phidot.tolist())
+        return terms
+
     def compute_generic(self, q, qdot, f_e, phi, terms: _Terms | None = None) -> _Terms:
         """Eqs. (7)-(9) and (49) for one sample, in numpy, on the robot model: the path
         of any arm, and the reference the paper arm's scalar kernel is tested against."""
@@ -352,12 +388,12 @@ class _GsfAdaptiveControllerBase:
         return terms
 
     def compute(self, q, qdot, f_e, phi, terms: _Terms | None = None) -> _Terms:
-        """Eqs. (7)-(9) and (49) for one sample: the scalar kernel on the paper's arm (the
-        hot path: a handful of numpy calls would cost more than all of its arithmetic),
-        the generic path on any other."""
+        """Eqs. (7)-(9) and (49) for one sample, on the path the simulation takes: the scalar
+        kernel on the paper's arm (a handful of numpy calls would cost more than all of its
+        arithmetic), the compiled generic path on any other. f_e None: the ideal sensor's."""
         if not self.fast_path:
-            return self.compute_generic(np.asarray(q, float), np.asarray(qdot, float),
-                                        np.asarray(f_e, float), np.asarray(phi, float), terms)
+            f_e = _NO_FORCE if f_e is None else f_e
+            return self.compute_compiled(*(np.ascontiguousarray(v, dtype=float) for v in (q, qdot, f_e, phi)), terms)
         terms = terms or _Terms(self._n)
         f = (None, None, None) if f_e is None else tuple(map(float, f_e))
         terms.u, terms.phidot = self._kernel(*map(float, q), *map(float, qdot), *f, [float(v) for v in phi])
@@ -460,9 +496,12 @@ class _GsfAdaptiveControllerBase:
         terms = value.get_mutable_value()
         if not self.fast_path:
             state = self._state_in.Eval(context)
-            if not np.all(np.abs(state[3:]) < self._v_max):
-                raise SimulationStopped(diverged_message(self._v_max, state[3:]))
-            self.compute_generic(state[:3], state[3:], self._force_in.Eval(context), self._phi(context), terms)
+            v_max = self._v_max
+            qd1, qd2, qd3 = state[3:].tolist()
+            if not (-v_max < qd1 < v_max and -v_max < qd2 < v_max and -v_max < qd3 < v_max):
+                raise SimulationStopped(diverged_message(v_max, (qd1, qd2, qd3)))
+            force = self._force_in.Eval(context) if self._k_ideal is None else _NO_FORCE
+            self.compute_compiled(state[:3], state[3:], force, self._phi(context), terms)
             return
         q1, q2, q3, qd1, qd2, qd3 = self._state_in.Eval(context).tolist()
         if self._k_ideal is None:
@@ -504,15 +543,15 @@ def GsfAdaptiveController_(T):
     class Impl(_GsfAdaptiveControllerBase, LeafSystem_[T]):
         def _construct(self, params: GsfParams | None = None, *, x_d, f_d, robot: RobotModel | None = None,
                        plane: arm_model.Plane | None = None, max_joint_speed: float = float("inf"),
-                       ideal_force_stiffness: float | None = None, converter=None):
+                       ideal_force_stiffness: float | None = None, generic: bool = False, converter=None):
             LeafSystem_[T].__init__(self, converter)
             self._setup(T, params, x_d=x_d, f_d=f_d, robot=robot, plane=plane, max_joint_speed=max_joint_speed,
-                        ideal_force_stiffness=ideal_force_stiffness)
+                        ideal_force_stiffness=ideal_force_stiffness, generic=generic)
 
         def _construct_copy(self, other, converter=None):
             Impl._construct(self, other.params, x_d=other._x_d, f_d=other._f_d, robot=other.robot,
                             plane=other._plane, max_joint_speed=other._v_max,
-                            ideal_force_stiffness=other._k_ideal, converter=converter)
+                            ideal_force_stiffness=other._k_ideal, generic=other._generic, converter=converter)
     return Impl
 
 
@@ -544,8 +583,18 @@ def make_gsf_controller(scenario, robot: RobotModel):
     measures the ideal force on the paper's arm, the controller computes that f_e itself
     from its own x(q) (the same closed form, tested equal; one Python call fewer per
     evaluation) and leaves its force input unread."""
-    fused = (robot.is_paper_arm and scenario.measures_ideal_force
-             and scenario.gsf.gravity_parameters in ("auto", "paper"))
+    return make_gsf_generic(scenario, robot, generic=False)
+
+
+def make_gsf_generic(scenario, robot: RobotModel, generic: bool = True):
+    """The GSF law on the compiled generic path even on the paper's arm (tested equal to the
+    kernel): `--controller bounded_force.systems.gsf_controller:make_gsf_generic`, for the
+    benchmark's comparison of the two paths."""
+    fused = scenario.measures_ideal_force and scenario.tool_frame_is_contact_point
     return GsfAdaptiveController(scenario.gsf, x_d=scenario.x_d, f_d=scenario.f_d, robot=robot,
                                  plane=scenario.plane.build(), max_joint_speed=scenario.max_joint_speed,
-                                 ideal_force_stiffness=scenario.plane.stiffness if fused else None)
+                                 ideal_force_stiffness=scenario.plane.stiffness if fused else None, generic=generic)
+
+
+make_gsf_generic.title = "GSF adaptive (generic path)"
+GENERIC_GSF = "bounded_force.systems.gsf_controller:make_gsf_generic"
