@@ -458,8 +458,10 @@ def load_scenario(filename: str | Path | None = None, *, data: str | None = None
                   overrides=()) -> Scenario:
     """Loads and validates a scenario (default: the paper's); keys left out keep defaults.
 
-    overrides: strings 'key.subkey=YAML value', applied on top of the file.
-    Raises FileNotFoundError or ValueError (one line, naming the field).
+    The Drake way, one layer at a time: the file (or `data`), then each override
+    'key.subkey=YAML value', each read by yaml_load_typed with the layer below as its
+    defaults; then one validation, at the edge. Raises FileNotFoundError or ValueError
+    (one line, naming the field).
     """
     if filename is None and data is None:
         filename = paper_scenario_file()
@@ -475,27 +477,38 @@ def load_scenario(filename: str | Path | None = None, *, data: str | None = None
         raise ValueError(f"{where}: a scenario is a mapping of keys, got {type(raw).__name__}")
     if len(overrides) > MAX_LIST_LENGTH:
         raise ValueError(f"at most {MAX_LIST_LENGTH} --set overrides, got {len(overrides)}")
-    raw = raw or {}
-    for text in overrides:
-        raw = _merge(raw, parse_override(text))
+    layers = [(str(where), raw or {})] + [(f"{where} with --set {short(o, 120)}", parse_override(o)) for o in overrides]
+    scenario = Scenario()
+    for label, tree in layers:
+        scenario = _load_layer(scenario, tree, label)
     if overrides:
         where = f"{where} with --set {short(' '.join(overrides), 120)}"
-    try:
-        check_keys(raw)
-    except ValueError as err:
-        raise ValueError(f"{where}: {err}") from None
-    config = raw.get(FREE_FORM, {})
-    raw = {k: v for k, v in raw.items() if k != FREE_FORM}
-    try:
-        scenario = yaml_load_typed(schema=Scenario, data=yaml.dump(raw, Dumper=_DUMPER) if raw else "{}",
-                                   defaults=Scenario(controller_config=config))
-    except (RuntimeError, TypeError, KeyError, ValueError) as err:
-        message = " ".join(str(err).split())
-        raise ValueError(f"{where}: {short(message, 200)}") from None
     try:
         return scenario.validate()
     except ValueError as err:
         raise ValueError(f"{where}: {err}") from None
+
+
+def _load_layer(below: Scenario, tree: dict, where: str) -> Scenario:
+    """One layer of YAML over `below` (its keys and types checked first, so that an error
+    names the field; yaml_load_typed's own messages do not)."""
+    try:
+        check_keys(tree)
+    except ValueError as err:
+        raise ValueError(f"{where}: {err}") from None
+    # controller_config is free-form (yaml_load_typed has no schema for it): merged beside.
+    config = _merge(below.controller_config, tree[FREE_FORM]) if FREE_FORM in tree else below.controller_config
+    typed = {k: v for k, v in tree.items() if k != FREE_FORM}
+    if not typed:
+        return dataclasses.replace(below, controller_config=config)
+    try:
+        loaded = yaml_load_typed(schema=Scenario, data=yaml.dump(typed, Dumper=_DUMPER),
+                                 defaults=dataclasses.replace(below, controller_config={}))
+    except (RuntimeError, TypeError, KeyError, ValueError) as err:
+        message = " ".join(str(err).split())
+        raise ValueError(f"{where}: {short(message, 200)}") from None
+    loaded.controller_config = config
+    return loaded
 
 
 def with_overrides(scenario: Scenario, **changes) -> Scenario:

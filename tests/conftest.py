@@ -81,5 +81,5 @@ def client():
     """One embedded Dask cluster per pytest worker, shared by every test that runs on it."""
     from bounded_force.app.engine import open_client
 
-    with open_client(workers=2, tasks=2) as c:
+    with open_client(workers=1, tasks=1) as c:  # one per pytest worker: two on CI's two cores
         yield c

@@ -195,14 +195,17 @@ def test_json_written_by_the_tool_is_replaced_and_carries_its_mark(sandbox):
     assert data["written_by"].startswith("bounded-force") and "force_error_l2_ts" in data
 
 
-def test_results_folder_with_a_users_file_added_is_refused(sandbox):
-    code, _, err, _, _ = _run_cli(sandbox, ["reproduce", "--t-final", "0.2", "--no-html", "--quiet",
-                                            "--out", "res", "--seeds", "2"])
-    assert code == 0, err
+def test_results_folder_with_a_users_file_added_is_refused(sandbox, client, capsys):
+    from bounded_force.app.cli import main
+    from bounded_force.app.reproduce import reproduce
+    from bounded_force.diagrams.scenario import load_scenario
+
+    reproduce(scenario=load_scenario(overrides=["t_final=0.2"]), out=sandbox / "res", html=False, seeds=2,
+              client=client)
     (sandbox / "res" / "my_notes.txt").write_text("mine\n")
     before = _checksums(sandbox)
-    code, _, err, _, _ = _run_cli(sandbox, ["reproduce", "--t-final", "0.2", "--no-html", "--out", "res"])
-    assert code == 2 and "holds 'my_notes.txt', which bounded-force did not write" in err
+    assert main(["reproduce", "--t-final", "0.2", "--no-html", "--out", str(sandbox / "res")]) == 2
+    assert "holds 'my_notes.txt', which bounded-force did not write" in capsys.readouterr().err
     assert _checksums(sandbox) == before
 
 

@@ -71,3 +71,16 @@ def test_scenario_files_end_in_a_run_or_one_line(capsys, tmp_path_factory, docum
 def test_the_paths_cover_nested_fields():
     assert "gsf.K_P" in PATHS and "simulator.accuracy" in PATHS and "budget.max_steps" in PATHS
     assert len(PATHS) > len(dataclasses.fields(Scenario))
+
+
+def test_the_readmes_field_table_is_the_declared_units():
+    import re
+    from pathlib import Path
+
+    from bounded_force.app.scenario_template import UNITS, scenario_fields_markdown
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    block = re.search(r"<!-- scenario-fields -->\n(.*?)<!-- /scenario-fields -->", readme, re.S).group(1)
+    assert block == scenario_fields_markdown()  # regenerate: bounded-force scenario --markdown
+    for key in UNITS:
+        assert f"| `{key}` |" in block, key  # every declared unit names a real field

@@ -37,7 +37,7 @@ def results(tmp_path_factory):
 
 def test_writes_tables_figures_and_recordings(results):
     out, stdout = results
-    for name in ["table2.md", "table2.json", "conclusions.json", *FIGURES,
+    for name in ["table2.md", "table2.json", "conclusions.json", "runs.parquet", *FIGURES,
                  *[f"{k}.html" for k in RUNS], *[f"scenario_{k}.yaml" for k in RUNS]]:
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name
     table = json.loads((out / "table2.json").read_text())
@@ -52,7 +52,10 @@ def test_writes_tables_figures_and_recordings(results):
     # a 1.5 s horizon is not the paper's scenario: its columns are left out, and it says why
     assert "518.57" not in md and "This scenario differs from the paper's** (t_final)" in md
     assert sum(line.startswith("[") for line in stdout.splitlines()) == 4  # a line per run
-    assert "of" in stdout and "hold" in stdout
+    verdicts = json.loads((out / "conclusions.json").read_text())
+    n_hold = sum(v["holds"] for v in verdicts)
+    assert f"({n_hold} of {len(verdicts)} hold in every run; white noise over 3 seeds)" in stdout
+    assert all(f"[{v['label']}] {v['statement']}" in stdout for v in verdicts)
 
 
 def test_png_figures_are_images(results):

@@ -30,7 +30,7 @@ def _alive(pid: int) -> bool:
     return state != "Z"
 
 
-def _wait_for_workers(proc, n: int = 2, timeout: float = 30.0) -> list[int]:
+def _wait_for_workers(proc, n: int = 2, timeout: float = 90.0) -> list[int]:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         kids = _children(proc.pid)

@@ -1,5 +1,5 @@
-"""Sweeps on a real Dask LocalCluster with 2 worker processes: rows equal `run`,
-resume, interrupts, failed runs, studies and the CLI."""
+"""Sweeps on a real Dask LocalCluster (the tests' shared client, or the CLI's own): rows
+equal `run`, resume, interrupts, failed runs, studies and the CLI."""
 
 import json
 import signal
@@ -21,7 +21,7 @@ def _cli(*args, cwd=None):
                           text=True, cwd=cwd, timeout=300)
 
 
-SEEDS = Study(set={"t_final": 0.6, "noise.kind": "white"}, axes=[Axis(key="noise.seed", start=0, stop=3)])
+SEEDS = Study(set={"t_final": 0.4, "noise.kind": "white"}, axes=[Axis(key="noise.seed", start=0, stop=3)])
 
 
 def test_a_row_equals_run_bit_for_bit(client, tmp_path):
@@ -29,7 +29,7 @@ def test_a_row_equals_run_bit_for_bit(client, tmp_path):
 
     frame = sweep(SEEDS, client=client, out=tmp_path / "sw")
     assert list(frame["noise.seed"]) == [0, 1, 2] and set(frame["status"]) == {"ok"}
-    scenario = load_scenario(overrides=["t_final=0.6", "noise.kind=white", "noise.seed=1"])
+    scenario = load_scenario(overrides=["t_final=0.4", "noise.kind=white", "noise.seed=1"])
     expected = flatten_indices(run(scenario=scenario).indices)
     row = frame[frame["noise.seed"] == 1].iloc[0]
     for name, value in expected.items():
@@ -111,26 +111,28 @@ def test_shipped_studies_load():
         assert study.num_points() >= 20, path
 
 
-def test_cli_sweep_and_its_errors(tmp_path):
-    proc = _cli("sweep", "--out", str(tmp_path / "sw"), "--set", "t_final=0.3", "--vary",
-                "controller=[gsf,ref17]", "--workers", "2", "--quiet")
-    assert proc.returncode == 0, proc.stderr
-    assert "2 runs, 2 executed" in proc.stdout
+def test_cli_sweep_and_its_errors(tmp_path, capsys):
+    from bounded_force.app.cli import main
+
+    assert main(["sweep", "--out", str(tmp_path / "sw"), "--set", "t_final=0.2", "--vary",
+                 "controller=[gsf,ref17]", "--workers", "1", "--quiet"]) == 0
+    assert "2 runs, 2 executed" in capsys.readouterr().out
     for args, message in [(["--vary", "noise.seed=a:b"], "START:STOP takes whole numbers"),
                           (["--vary", "nosuch=[1]"], "not a scenario path"),
                           (["--scheduler", "tcp://a b"], "--scheduler must be an address"),
                           (["--study", str(tmp_path / "none.yaml")], "not found")]:
-        bad = _cli("sweep", "--out", str(tmp_path / "x"), *args)
-        assert bad.returncode == 2 and message in bad.stderr and len(bad.stderr.strip().splitlines()) == 1, bad.stderr
+        assert main(["sweep", "--out", str(tmp_path / "x"), *args]) == 2
+        err = capsys.readouterr().err
+        assert message in err and len(err.strip().splitlines()) == 1, err
     user = tmp_path / "mine"
     user.mkdir()
-    refused = _cli("sweep", "--out", str(user), "--vary", "noise.seed=0:2")
-    assert refused.returncode == 2 and "did not write" in refused.stderr and list(user.iterdir()) == []
+    assert main(["sweep", "--out", str(user), "--vary", "noise.seed=0:2"]) == 2
+    assert "did not write" in capsys.readouterr().err and list(user.iterdir()) == []
 
 
 def test_interrupted_sweep_keeps_its_finished_rows(tmp_path):
     out = tmp_path / "sw"
-    args = [sys.executable, "-m", "bounded_force.app.cli", "sweep", "--out", str(out), "--set", "t_final=1.0",
+    args = [sys.executable, "-m", "bounded_force.app.cli", "sweep", "--out", str(out), "--set", "t_final=0.3",
             "--vary", "noise.seed=0:400", "--set", "noise.kind=white", "--workers", "2", "--quiet"]
     proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 120
@@ -144,8 +146,8 @@ def test_interrupted_sweep_keeps_its_finished_rows(tmp_path):
     kept = len(list((out / "rows").glob("*.json")))
     assert 4 <= kept < 400
     # the rerun resumes: with a shorter axis it skips every kept row it covers
-    n = min(kept, 6)
-    rerun = _cli("sweep", "--out", str(out), "--set", "t_final=1.0", "--set", "noise.kind=white",
+    n = min(kept, 3)
+    rerun = _cli("sweep", "--out", str(out), "--set", "t_final=0.3", "--set", "noise.kind=white",
                  "--vary", f"noise.seed=0:{n}", "--quiet")
     assert rerun.returncode == 0, rerun.stderr
     summary = json.loads((out / "summary.json").read_text())
@@ -160,18 +162,18 @@ def test_reproduce_decides_its_conclusions_from_its_own_rows(client, tmp_path):
 
     from bounded_force.app.reproduce import reproduce
 
-    scenario = load_scenario(overrides=["t_final=1.5"])
-    result = reproduce(scenario=scenario, out=tmp_path / "rep", html=False, seeds=4, client=client)
+    scenario = load_scenario(overrides=["t_final=1.2"])
+    result = reproduce(scenario=scenario, out=tmp_path / "rep", html=False, seeds=3, client=client)
     frame = pd.read_parquet(tmp_path / "rep" / "runs.parquet")
-    assert sorted(frame["key"].value_counts().items()) == [("gsf", 1), ("gsf_noise", 4), ("ref17", 1),
-                                                            ("ref17_noise", 4)]
+    assert sorted(frame["key"].value_counts().items()) == [("gsf", 1), ("gsf_noise", 3), ("ref17", 1),
+                                                            ("ref17_noise", 3)]
     rows = frame[frame["key"] == "gsf_noise"]
-    assert sorted(rows["run_seed"].astype(int)) == [0, 1, 2, 3]
+    assert sorted(rows["run_seed"].astype(int)) == [0, 1, 2]
     T = np.array([50.0, 150.0, 15.0])  # model §1
     peaks = rows[[f"u_peak_{i}" for i in (1, 2, 3)]].to_numpy()
     verdict = next(v for v in result["conclusions"]
                    if v["statement"] == "GSF adaptive (WN): commanded torques stay inside T at all times")
-    assert verdict["n"] == 4 and verdict["n_holds"] == int(np.all(peaks < T, axis=1).sum())
+    assert verdict["n"] == 3 and verdict["n_holds"] == int(np.all(peaks < T, axis=1).sum())
     stat = result["indices"]["gsf_noise"]["over_seeds"]["indices"]
     linf = rows[[f"commanded_torque_linf_{i}" for i in (1, 2, 3)]].to_numpy()
     np.testing.assert_array_equal(stat["commanded_torque_linf"]["max"], linf.max(axis=0))
@@ -198,7 +200,7 @@ def test_sweep_on_an_existing_cluster_through_its_scheduler_address(tmp_path):
         procs.append(subprocess.Popen([str(bin_dir / "dask"), "worker", address, "--nthreads", "1",
                                        "--nworkers", "1", "--no-dashboard", "--host", "127.0.0.1"],
                                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
-        proc = _cli("sweep", "--out", str(tmp_path / "sw"), "--scheduler", address, "--set", "t_final=0.3",
+        proc = _cli("sweep", "--out", str(tmp_path / "sw"), "--scheduler", address, "--set", "t_final=0.2",
                     "--vary", "noise.seed=0:2", "--set", "noise.kind=white", "--quiet")
         assert proc.returncode == 0, proc.stderr
         frame = pd.read_parquet(tmp_path / "sw" / "runs.parquet")

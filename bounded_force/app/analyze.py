@@ -18,10 +18,8 @@ import math
 
 import numpy as np
 from pydrake.autodiffutils import ExtractGradient, InitializeAutoDiff
-from pydrake.systems.framework import DiagramBuilder
-
 from bounded_force.diagrams import closed_loop
-from bounded_force.diagrams.arm_plant import add_arm_and_plane, add_contact_force_sensor, add_contact_spring
+from bounded_force.diagrams.arm_station import make_arm_station
 from bounded_force.diagrams.scenario import Scenario
 from bounded_force.systems.gsf_controller import GsfAdaptiveController
 
@@ -99,14 +97,9 @@ def plant_and_controller(scenario: Scenario, x0):
     """The parts of the sampled-data loop at x0: the plant with its force sensor
     (xdot_p = A_p x_p + B_p u, f = C_f x_p) and the GSF controller (phidot = A_c phi +
     B_c y, u = C_c phi + D_c y, y = (q, qdot, f))."""
-    builder = DiagramBuilder()
-    handles = add_arm_and_plane(builder, urdf_path=scenario.urdf_path, plane=scenario.plane.build(),
-                                effort_limits="lifted", tool_frame=scenario.tool_frame, plant_contact=False)
-    sensor = add_contact_force_sensor(builder, handles, from_pose=True)
-    add_contact_spring(builder, handles, sensor)
-    builder.ExportInput(handles.plant.get_actuation_input_port(), "u")
-    builder.ExportOutput(sensor.get_output_port(), "f")
-    plant_diagram = builder.Build()
+    # The station with ideal actuators and the spring contact: u in, the sensor's f out.
+    plant_diagram = make_arm_station(dataclasses.replace(scenario, actuators="ideal"), contact="spring")
+    u_port, f_port = plant_diagram.GetInputPort("torque_commanded"), plant_diagram.GetOutputPort("contact_force")
     n_p = 6
     x_p0, phi0 = np.asarray(x0[:n_p], float), np.asarray(x0[n_p:], float)
     controller = GsfAdaptiveController(scenario.gsf, x_d=scenario.x_d, f_d=scenario.f_d,
@@ -117,8 +110,8 @@ def plant_and_controller(scenario: Scenario, x0):
     # controller: variables (phi, y)
     f_double = plant_diagram.CreateDefaultContext()
     f_double.SetContinuousState(x_p0)
-    plant_diagram.get_input_port(0).FixValue(f_double, np.zeros(3))
-    f0 = plant_diagram.get_output_port(0).Eval(f_double)
+    u_port.FixValue(f_double, np.zeros(3))
+    f0 = f_port.Eval(f_double)
     z = InitializeAutoDiff(np.concatenate([phi0, x_p0, f0])).ravel()
     cc.SetContinuousState(z[:n_c])
     c_ad.GetInputPort("state_measured").FixValue(cc, z[n_c:n_c + 6])
@@ -133,10 +126,10 @@ def plant_and_controller(scenario: Scenario, x0):
     pc = p_ad.CreateDefaultContext()
     w = InitializeAutoDiff(np.concatenate([x_p0, u0])).ravel()
     pc.SetContinuousState(w[:n_p])
-    p_ad.get_input_port(0).FixValue(pc, w[n_p:])
+    p_ad.GetInputPort("torque_commanded").FixValue(pc, w[n_p:])
     xdot = _gradient(p_ad.EvalTimeDerivatives(pc).CopyToVector(), len(w))
     A_p, B_p = xdot[:, :n_p], xdot[:, n_p:]
-    C_f = _gradient(p_ad.get_output_port(0).Eval(pc), len(w))[:, :n_p]
+    C_f = _gradient(p_ad.GetOutputPort("contact_force").Eval(pc), len(w))[:, :n_p]
     C_y = np.vstack([np.eye(n_p), C_f])
     return A_p, B_p, C_y, A_c, B_c, C_c, D_c
 

@@ -52,20 +52,22 @@ def _progress_bar(args, total: float, unit: str):
 
 
 def scenario_from_args(args):
-    """The scenario file (default: the paper's) with the command line's overrides."""
-    import dataclasses
+    """The scenario file (default: the paper's) with the command line's overrides: --set,
+    then the flags (--controller, --t-final, --actuators, --noise, --seed), each one more
+    yaml_load_typed layer; validated once."""
+    import yaml
 
-    from bounded_force.diagrams.scenario import load_scenario, with_overrides
+    from bounded_force.diagrams.scenario import load_scenario
 
-    scenario = load_scenario(args.scenario, overrides=getattr(args, "set", None) or ())
-    noise = scenario.noise
-    if getattr(args, "noise", None) is not None:
-        noise = dataclasses.replace(noise, kind=args.noise)
-    if getattr(args, "seed", None) is not None:
-        noise = dataclasses.replace(noise, seed=args.seed)
-    return with_overrides(scenario, controller=getattr(args, "controller", None),
-                          t_final=getattr(args, "t_final", None),
-                          actuators=getattr(args, "actuators", None), noise=noise)
+    def text(value):
+        return yaml.safe_dump(value, default_flow_style=True).strip().removesuffix("...").strip()
+
+    flags = {"controller": getattr(args, "controller", None), "t_final": getattr(args, "t_final", None),
+             "actuators": getattr(args, "actuators", None), "noise.kind": getattr(args, "noise", None),
+             "noise.seed": getattr(args, "seed", None)}
+    overrides = [*(getattr(args, "set", None) or ()),
+                 *(f"{key}={text(value)}" for key, value in flags.items() if value is not None)]
+    return load_scenario(args.scenario, overrides=overrides)
 
 
 def _demo(args) -> int:
@@ -180,9 +182,10 @@ def _serve_until_interrupted(meshcat) -> None:
 
 
 def _scenario(args) -> int:
-    from bounded_force.app.scenario_template import scenario_template
+    from bounded_force.app.scenario_template import scenario_fields_markdown, scenario_template
 
-    print(scenario_template(scenario_from_args(args)), end="")
+    scenario = scenario_from_args(args)
+    print(scenario_fields_markdown(scenario) if args.markdown else scenario_template(scenario), end="")
     return 0
 
 
@@ -355,6 +358,17 @@ def build_parser() -> argparse.ArgumentParser:
         description="Adaptive force/position control with bounded inputs (GSF), on Drake.")
     parser.add_argument("--version", action="version", version=f"bounded-force {_version()}")
     sub = parser.add_subparsers(dest="command", required=True)
+    # Argument groups shared by several commands (argparse parents).
+    scenario_args = argparse.ArgumentParser(add_help=False)
+    scenario_args.add_argument("--scenario", help="scenario YAML (default: the paper's)")
+    scenario_args.add_argument("--set", action="append", metavar="KEY=VALUE",
+                               help="override any scenario field, e.g. gsf.K_P=[600,700,40] (repeatable)")
+    horizon_args = argparse.ArgumentParser(add_help=False)
+    horizon_args.add_argument("--t-final", type=float, help="horizon in s (overrides the scenario's)")
+    controller_args = argparse.ArgumentParser(add_help=False)
+    controller_args.add_argument("--controller", metavar="NAME", help=CONTROLLER_HELP)
+    quiet_args = argparse.ArgumentParser(add_help=False)
+    quiet_args.add_argument("--quiet", action="store_true", help="no progress output on stderr")
 
     demo = sub.add_parser("demo", description="The paper's GSF controller brings the arm from q(0) onto the "
                           "inclined plane and presses 10 N into it; the recording shows the force of the robot on "
@@ -367,14 +381,10 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--free-fall", action="store_true", help="the arm falling with zero torque instead")
     demo.set_defaults(func=_demo)
 
-    run = sub.add_parser("run", description="Simulates one closed-loop scenario (the paper's by default, or --scenario FILE with --set overrides) and prints its Table 2 indices beside the paper's. --json writes the indices, --html a Meshcat replay of the run.", help="simulate one scenario and print its Table 2 indices")
-    run.add_argument("--scenario", help="scenario YAML (default: the paper's)")
-    run.add_argument("--controller", metavar="NAME", help=CONTROLLER_HELP)
+    run = sub.add_parser("run", parents=[scenario_args, horizon_args, controller_args, quiet_args], description="Simulates one closed-loop scenario (the paper's by default, or --scenario FILE with --set overrides) and prints its Table 2 indices beside the paper's. --json writes the indices, --html a Meshcat replay of the run.", help="simulate one scenario and print its Table 2 indices")
     run.add_argument("--actuators", choices=ACTUATORS, help="overrides the scenario's")
     run.add_argument("--noise", choices=NOISE_KINDS, help="measurement noise (overrides the scenario's)")
     run.add_argument("--seed", type=_whole_number(0, 2**63 - 1), help="seed of the measurement noise")
-    run.add_argument("--quiet", action="store_true", help="no progress bar on stderr")
-    run.add_argument("--t-final", type=float, help="horizon in s (overrides the scenario's)")
     run.add_argument("--json", help="write the indices to this JSON file")
     run.add_argument("--html", help="write a Meshcat recording of the run to this HTML file")
     run.add_argument("--meshcat", action="store_true",
@@ -388,31 +398,21 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--timeseries", help="write t, q, qdot, x, f_e, f_measured, u, tau, theta_hat to this "
                                           ".csv, .parquet or .npz file (one column per component)")
     run.add_argument("--plot", help="write the run's figures into this folder (new, or one it wrote)")
-    run.add_argument("--set", action="append", metavar="KEY=VALUE",
-                        help="override any scenario field, e.g. gsf.K_P=[600,700,40] (repeatable)")
     run.set_defaults(func=_run)
 
-    rep = sub.add_parser("reproduce", description="The paper's experiment: the GSF controller and Ref. [17], noise-free and with white noise over --seeds noise seeds, on the Dask engine. Writes Table 2 (markdown and JSON), the conclusions decided over the seeds, Figures 2-9, the scenarios and four Meshcat recordings into --out.", help="the paper's four runs: Table 2, Figures 2-9, Meshcat HTML")
+    rep = sub.add_parser("reproduce", parents=[scenario_args, horizon_args, quiet_args], description="The paper's experiment: the GSF controller and Ref. [17], noise-free and with white noise over --seeds noise seeds, on the Dask engine. Writes Table 2 (markdown and JSON), the conclusions decided over the seeds, Figures 2-9, the scenarios and four Meshcat recordings into --out.", help="the paper's four runs: Table 2, Figures 2-9, Meshcat HTML")
     rep.add_argument("--out", default="results", help="output folder (results)")
-    rep.add_argument("--scenario", help="base scenario YAML (default: the paper's)")
-    rep.add_argument("--t-final", type=float, help="horizon in s (overrides the scenario's)")
     rep.add_argument("--seed", type=_whole_number(0, 2**63 - 1), help="seed of the noise runs")
     rep.add_argument("--seeds", type=_whole_number(1, 1000), default=20,
                      help="noise seeds of each white-noise column, from --seed on (20)")
     _add_engine_arguments(rep)
-    rep.add_argument("--quiet", action="store_true", help="no progress output")
     rep.add_argument("--no-html", action="store_true", help="skip the Meshcat recordings")
-    rep.add_argument("--set", action="append", metavar="KEY=VALUE",
-                        help="override any scenario field, e.g. gsf.K_P=[600,700,40] (repeatable)")
     rep.set_defaults(func=_reproduce)
 
-    sw = sub.add_parser("sweep", description='Runs a scenario many times over axes (--vary KEY=VALUES or a --study file): a grid, or --samples random points. Rows go to DIR/runs.parquet as runs finish; a rerun skips finished runs. Writes per-group summaries and figures.', help="many runs over seeds and parameters, on Dask: runs.parquet, "
+    sw = sub.add_parser("sweep", parents=[scenario_args, quiet_args], description='Runs a scenario many times over axes (--vary KEY=VALUES or a --study file): a grid, or --samples random points. Rows go to DIR/runs.parquet as runs finish; a rerun skips finished runs. Writes per-group summaries and figures.', help="many runs over seeds and parameters, on Dask: runs.parquet, "
                                       "summaries, figures; resumable")
     sw.add_argument("--out", required=True, help="output folder (new, or one an earlier sweep wrote)")
     sw.add_argument("--study", help="study YAML: base scenario, set, axes, samples, seed, figures")
-    sw.add_argument("--scenario", help="base scenario YAML (default: the paper's)")
-    sw.add_argument("--set", action="append", metavar="KEY=VALUE",
-                    help="override a scenario field in every run (repeatable)")
     sw.add_argument("--vary", action="append", metavar="KEY=VALUES",
                     help="an axis: KEY=[a, b, c], KEY=START:STOP (integers, STOP excluded), "
                          "KEY=uniform:LOW:HIGH[:COUNT] or KEY=log:LOW:HIGH[:COUNT] (repeatable; axes make a grid)")
@@ -421,28 +421,20 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--seed", dest="sample_seed", type=_whole_number(0, 2**63 - 1),
                     help="seed of the random points (0)")
     _add_engine_arguments(sw)
-    sw.add_argument("--quiet", action="store_true", help="no progress bar")
     sw.set_defaults(func=_sweep)
 
-    sc = sub.add_parser("scenario", description="Prints every scenario field with its default (or the value "
+    sc = sub.add_parser("scenario", parents=[scenario_args], description="Prints every scenario field with its default (or the value "
                         "from --scenario and --set) and its unit, as commented YAML that --scenario reads back.",
                         help="print every scenario field, its default and unit, as YAML")
-    sc.add_argument("--scenario", help="scenario YAML to print (default: the paper's)")
-    sc.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a field (repeatable)")
+    sc.add_argument("--markdown", action="store_true", help="a markdown table instead (the README's)")
     sc.set_defaults(func=_scenario)
 
-    an = sub.add_parser("analyze", description='Runs the scenario noise-free and linearizes the closed loop at its final state with AutoDiffXd: eigenvalues, the fastest, least damped and slowest modes, the loop each mode belongs to, and the largest sample period at which the GSF controller keeps the sampled loop stable.', help="linearize the noise-free closed loop at its final state: modes, "
+    an = sub.add_parser("analyze", parents=[scenario_args, horizon_args, controller_args], description='Runs the scenario noise-free and linearizes the closed loop at its final state with AutoDiffXd: eigenvalues, the fastest, least damped and slowest modes, the loop each mode belongs to, and the largest sample period at which the GSF controller keeps the sampled loop stable.', help="linearize the noise-free closed loop at its final state: modes, "
                                         "loops, the largest stable controller sample period")
-    an.add_argument("--scenario", help="scenario YAML (default: the paper's)")
-    an.add_argument("--controller", metavar="NAME", help=CONTROLLER_HELP)
-    an.add_argument("--t-final", type=float, help="horizon in s (overrides the scenario's)")
     an.add_argument("--json", help="write the report to this JSON file")
-    an.add_argument("--set", action="append", metavar="KEY=VALUE",
-                    help="override any scenario field, e.g. gsf.K_F=[3500,800,800] (repeatable)")
     an.set_defaults(func=_analyze)
 
-    tuning = sub.add_parser("check-tuning", description="Evaluates the paper's sufficient tuning conditions, Eqs. (10), (11), (29) and (38)-(39), for the scenario's GSF parameters and arm, with the margins of each; --strict exits 1 when one fails.", help="evaluate the paper's tuning conditions")
-    tuning.add_argument("--scenario", help="scenario YAML whose gsf parameters to check")
+    tuning = sub.add_parser("check-tuning", parents=[scenario_args], description="Evaluates the paper's sufficient tuning conditions, Eqs. (10), (11), (29) and (38)-(39), for the scenario's GSF parameters and arm, with the margins of each; --strict exits 1 when one fails.", help="evaluate the paper's tuning conditions")
     tuning.add_argument("--strict", action="store_true", help="exit 1 when a condition fails")
     tuning.add_argument("--margin-deg", type=_number(0, 180), default=10.0,
                         help="widening of the task's joint box, deg, in [0, 180] (10)")
@@ -450,8 +442,6 @@ def build_parser() -> argparse.ArgumentParser:
                         help=f"random samples of the box, in [1, {MAX_TUNING_SAMPLES}] (400)")
     tuning.add_argument("--seed", dest="region_seed", type=_whole_number(0, 2**32 - 1), default=0,
                         help="seed of the region's samples (0)")
-    tuning.add_argument("--set", action="append", metavar="KEY=VALUE",
-                        help="override any scenario field, e.g. gsf.K_P=[600,700,40] (repeatable)")
     tuning.set_defaults(func=_check_tuning)
     return parser
 

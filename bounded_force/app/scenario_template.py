@@ -79,3 +79,24 @@ def scenario_template(scenario: Scenario | None = None) -> str:
     head = ["# A bounded-force scenario: every field, its default and its unit.",
             "# Edit and pass back with --scenario FILE; a key left out keeps its default."]
     return "\n".join(head + _lines(scenario, Scenario, "", 0)) + "\n"
+
+
+def _rows(obj, schema, path: str) -> list[tuple]:
+    out = []
+    for name, kind in _field_types(schema).items():
+        key, value = f"{path}{name}", getattr(obj, name)
+        if _field_types(kind):
+            out += _rows(value, kind, key + ".")
+        else:
+            text = yaml.safe_dump(_rounded(value), default_flow_style=True, width=10_000).strip()
+            out.append((key, text.removesuffix("...").strip(), UNITS.get(key, "")))
+    return out
+
+
+def scenario_fields_markdown(scenario: Scenario | None = None) -> str:
+    """Every field, its default and its unit as a markdown table: the README's (from the
+    same UNITS as the YAML template, so that each unit is declared once)."""
+    lines = ["| field | default | unit, meaning |", "|---|---|---|"]
+    for key, value, unit in _rows(scenario or Scenario(), Scenario, ""):
+        lines.append(f"| `{key}` | `{value}` | {unit.replace('|', '/')} |")
+    return "\n".join(lines) + "\n"
