@@ -9,7 +9,7 @@ def child_processes(pid: int) -> list[int]:
     it), less multiprocessing's resource tracker."""
     def tracker(k):
         try:
-            return b"resource_tracker" in Path(f"/proc/{k}/cmdline").read_bytes()
+            return b"multiprocessing.resource_tracker import main" in Path(f"/proc/{k}/cmdline").read_bytes()
         except OSError:
             return False
     try:

@@ -166,3 +166,18 @@ def test_a_task_that_kills_its_worker_is_a_failed_result_with_its_reason():
         # the cluster carries on: the next task runs on the restarted worker
         (_, fine), = engine.map_unordered(client, task, [0], on_worker_death=lambda reason: f"died: {reason}")
     assert died.startswith("died: every Dask worker that ran it died") and fine == "fine"
+
+
+def test_the_engine_leaves_the_environment_as_it_was_while_it_runs():
+    """Dask sets its workers' variables (PYTHONWARNINGS, OMP_NUM_THREADS, PYTHONHASHSEED,
+    ...) in this process to spawn them; a subprocess started while the cluster runs must
+    not inherit them (one did: the workers' -W flag made a process filter miss them)."""
+    import os
+
+    from bounded_force.app.engine import open_client
+
+    before = dict(os.environ)
+    with open_client(workers=1, tasks=1) as c:
+        assert dict(os.environ) == before
+        assert c.submit(os.getpid).result() != os.getpid()  # a real worker process
+    assert dict(os.environ) == before

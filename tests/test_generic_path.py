@@ -66,9 +66,13 @@ def test_the_compiled_law_equals_the_law_on_the_plants_model(which, skewed):
     controller = GsfAdaptiveController(GsfParams(), x_d=robot.position(am.Q0), f_d=[0.0, 5.0, -8.66],
                                        robot=robot)
     assert not controller.fast_path
-    rng = np.random.default_rng(6)
-    for q, qdot, f_e, phi in _states(controller, rng):
-        a, b = controller.compute(q, qdot, f_e, phi), controller.compute_generic(q, qdot, f_e, phi)
+    _assert_equal_laws(controller, controller.compute, controller.compute_generic, seed=6)
+
+
+def _assert_equal_laws(controller, ours, reference, seed):
+    """u and phidot of two computations of the law agree to 1e-10 over random states."""
+    for q, qdot, f_e, phi in _states(controller, np.random.default_rng(seed)):
+        a, b = ours(q, qdot, f_e, phi), reference(q, qdot, f_e, phi)
         np.testing.assert_allclose(a.u, b.u, rtol=1e-10, atol=1e-9)
         np.testing.assert_allclose(a.phidot, b.phidot, rtol=1e-10, atol=1e-6)
 
@@ -78,11 +82,7 @@ def test_on_the_paper_arm_the_generic_path_equals_the_kernel():
     fast = GsfAdaptiveController(x_d=x_d, f_d=f_d)
     generic = GsfAdaptiveController(x_d=x_d, f_d=f_d, generic=True)
     assert fast.fast_path and not generic.fast_path
-    rng = np.random.default_rng(7)
-    for q, qdot, f_e, phi in _states(fast, rng):
-        a, b = fast.compute(q, qdot, f_e, phi), generic.compute(q, qdot, f_e, phi)
-        np.testing.assert_allclose(b.u, a.u, rtol=1e-10, atol=1e-9)
-        np.testing.assert_allclose(b.phidot, a.phidot, rtol=1e-10, atol=1e-6)
+    _assert_equal_laws(fast, generic.compute, fast.compute, seed=7)
 
 
 def test_the_generic_fused_force_is_the_ideal_sensors():

@@ -137,15 +137,17 @@ def open_client(*, workers: int | None = None, tasks: int = 1, scheduler: str | 
                                    preload=["bounded_force.app.dask_preload"], silence_logs=logging.CRITICAL)
     except Exception as err:  # noqa: BLE001 (Dask raises many kinds; each is one line here)
         text = " ".join(str(err).split())[:200] or type(err).__name__
-        _restore(environment)
         raise EngineError(f"cannot start the local Dask cluster ({n} workers): {text}") from None
+    finally:
+        # At once, not at close: a subprocess started meanwhile (a library user's, a test's)
+        # must not inherit the workers' variables (PYTHONWARNINGS, OMP_NUM_THREADS, ...).
+        _restore(environment)
     try:
         with Client(cluster) as local:
             yield local
     finally:
         with contextlib.suppress(Exception):
             cluster.close(timeout=10)
-        _restore(environment)
 
 
 def _restore(environment: dict) -> None:
