@@ -93,14 +93,11 @@ def test_clipped_run_applies_T_sat_u_over_T_wherever_u_exceeds_T():
 
 
 def test_gsf_white_noise_command_above_T3_is_applied_as_exactly_T3():
-    # Under noise some seeds command |u3| > T3 (Eq. 38 fails at joint 3): find one.
-    for seed in range(10):
-        r = paper_run(noise=dict(kind="white", seed=seed))
-        _, u = r.raw["torque_commanded"]
-        if np.abs(u[:, 2]).max() > T[2]:
-            break
-    else:
-        pytest.fail("no seed in 0-9 commands |u3| > 15 N m; the premise of this test is gone")
+    # Under noise some seeds command |u3| > T3 (Eq. 38 fails at joint 3); seed 2 is one
+    # (max |u3| = 15.14 N m; seeds 0 and 1 stay below, 14.85 and 14.74).
+    r = paper_run(noise=dict(kind="white", seed=2))
+    _, u = r.raw["torque_commanded"]
+    assert np.abs(u[:, 2]).max() > T[2], "seed 2 no longer commands |u3| > 15 N m: pick another"
     _, tau = r.raw["torque_applied"]
     assert np.abs(tau[:, 2]).max() == T[2]
     over = np.abs(u[:, 2]) > T[2]

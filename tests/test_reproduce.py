@@ -138,7 +138,7 @@ def _tree(folder):
     return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
 
 
-def test_failed_reproduce_leaves_earlier_results_untouched(tmp_path, client):
+def test_a_failed_reproduce_leaves_earlier_results_untouched_and_a_rerun_replaces_them(tmp_path, client):
     from bounded_force.app.reproduce import reproduce
     from bounded_force.diagrams.scenario import load_scenario
     from bounded_force.errors import SimulationStopped
@@ -151,18 +151,33 @@ def test_failed_reproduce_leaves_earlier_results_untouched(tmp_path, client):
         reproduce(scenario=bad, out=out, html=False, seeds=2, client=client)
     assert _tree(out) == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["results"]
-
-
-def test_rerun_replaces_its_own_results(tmp_path, client):
-    from bounded_force.app.reproduce import reproduce
-    from bounded_force.diagrams.scenario import load_scenario
-
-    out = tmp_path / "results"
-    for t_final in (0.3, 0.4):
-        reproduce(scenario=load_scenario(overrides=[f"t_final={t_final}"]), out=out, html=False, seeds=2,
-                  client=client)
+    reproduce(scenario=load_scenario(overrides=["t_final=0.4"]), out=out, html=False, seeds=1, client=client)
     assert json.loads((out / "table2.json").read_text())["gsf"]["sim_s"] == pytest.approx(0.4)
     assert oct(out.stat().st_mode & 0o777) != oct(0o700)  # the umask's mode, not mkdtemp's
+
+
+def test_conclusions_and_spreads_are_those_of_its_own_rows(results):
+    """reproduce runs on the sweep engine: runs.parquet holds a row per run, and the
+    verdicts and spreads of table2.json and conclusions.json are those of the rows."""
+    import pandas as pd
+
+    out, _ = results
+    frame = pd.read_parquet(out / "runs.parquet")
+    assert sorted(frame["key"].value_counts().items()) == [("gsf", 1), ("gsf_noise", 3), ("ref17", 1),
+                                                            ("ref17_noise", 3)]
+    rows = frame[frame["key"] == "gsf_noise"]
+    assert sorted(rows["run_seed"].astype(int)) == [0, 1, 2]
+    T = np.array([50.0, 150.0, 15.0])  # model §1
+    peaks = rows[[f"u_peak_{i}" for i in (1, 2, 3)]].to_numpy()
+    verdict = next(v for v in json.loads((out / "conclusions.json").read_text())
+                   if v["statement"] == "GSF adaptive (WN): commanded torques stay inside T at all times")
+    assert verdict["n"] == 3 and verdict["n_holds"] == int(np.all(peaks < T, axis=1).sum())
+    stat = json.loads((out / "table2.json").read_text())["gsf_noise"]["over_seeds"]["indices"]
+    linf = rows[[f"commanded_torque_linf_{i}" for i in (1, 2, 3)]].to_numpy()
+    np.testing.assert_array_equal(stat["commanded_torque_linf"]["max"], linf.max(axis=0))
+    assert stat["force_error_l2_ss"]["mean"] == pytest.approx(rows["force_error_l2_ss"].mean(), rel=1e-12)
+    worst = int(rows.loc[rows["force_error_l2_ss"].idxmax(), "run_seed"])
+    assert stat["force_error_l2_ss"]["worst_seed"] == worst
 
 
 @pytest.mark.parametrize("yaml_text, message", [

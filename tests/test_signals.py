@@ -76,7 +76,7 @@ def test_sigkill_kills_the_workers_and_the_next_run_removes_the_partial_folder(t
     _wait_dead(workers)
     assert len(_partials(tmp_path)) == 1  # what a SIGKILL leaves
     done = subprocess.run([sys.executable, "-m", "bounded_force.app.cli", "reproduce", "--out", "res",
-                           "--t-final", "0.2", "--no-html", "--quiet"], cwd=tmp_path,
+                           "--t-final", "0.2", "--no-html", "--quiet", "--seeds", "1"], cwd=tmp_path,
                           capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     assert _partials(tmp_path) == []

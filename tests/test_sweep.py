@@ -130,7 +130,7 @@ def test_cli_sweep_and_its_errors(tmp_path, capsys):
     assert "did not write" in capsys.readouterr().err and list(user.iterdir()) == []
 
 
-def test_interrupted_sweep_keeps_its_finished_rows(tmp_path):
+def test_interrupted_sweep_keeps_its_finished_rows(tmp_path, client):
     out = tmp_path / "sw"
     args = [sys.executable, "-m", "bounded_force.app.cli", "sweep", "--out", str(out), "--set", "t_final=0.3",
             "--vary", "noise.seed=0:400", "--set", "noise.kind=white", "--workers", "2", "--quiet"]
@@ -147,39 +147,11 @@ def test_interrupted_sweep_keeps_its_finished_rows(tmp_path):
     assert 4 <= kept < 400
     # the rerun resumes: with a shorter axis it skips every kept row it covers
     n = min(kept, 3)
-    rerun = _cli("sweep", "--out", str(out), "--set", "t_final=0.3", "--set", "noise.kind=white",
-                 "--vary", f"noise.seed=0:{n}", "--quiet")
-    assert rerun.returncode == 0, rerun.stderr
+    sweep(Study(set={"t_final": 0.3, "noise.kind": "white"}, axes=[Axis(key="noise.seed", start=0, stop=n)]),
+          client=client, out=out)
     summary = json.loads((out / "summary.json").read_text())
     assert summary["runs_total"] == n and summary["runs_skipped"] + summary["runs_executed"] == n
     assert summary["runs_skipped"] >= 1
-
-
-def test_reproduce_decides_its_conclusions_from_its_own_rows(client, tmp_path):
-    """reproduce runs on the sweep engine: its runs.parquet holds a row per run, and the
-    verdicts and spreads are those of the rows."""
-    import pandas as pd
-
-    from bounded_force.app.reproduce import reproduce
-
-    scenario = load_scenario(overrides=["t_final=1.2"])
-    result = reproduce(scenario=scenario, out=tmp_path / "rep", html=False, seeds=3, client=client)
-    frame = pd.read_parquet(tmp_path / "rep" / "runs.parquet")
-    assert sorted(frame["key"].value_counts().items()) == [("gsf", 1), ("gsf_noise", 3), ("ref17", 1),
-                                                            ("ref17_noise", 3)]
-    rows = frame[frame["key"] == "gsf_noise"]
-    assert sorted(rows["run_seed"].astype(int)) == [0, 1, 2]
-    T = np.array([50.0, 150.0, 15.0])  # model §1
-    peaks = rows[[f"u_peak_{i}" for i in (1, 2, 3)]].to_numpy()
-    verdict = next(v for v in result["conclusions"]
-                   if v["statement"] == "GSF adaptive (WN): commanded torques stay inside T at all times")
-    assert verdict["n"] == 3 and verdict["n_holds"] == int(np.all(peaks < T, axis=1).sum())
-    stat = result["indices"]["gsf_noise"]["over_seeds"]["indices"]
-    linf = rows[[f"commanded_torque_linf_{i}" for i in (1, 2, 3)]].to_numpy()
-    np.testing.assert_array_equal(stat["commanded_torque_linf"]["max"], linf.max(axis=0))
-    assert stat["force_error_l2_ss"]["mean"] == pytest.approx(rows["force_error_l2_ss"].mean(), rel=1e-12)
-    worst = int(rows.loc[rows["force_error_l2_ss"].idxmax(), "run_seed"])
-    assert stat["force_error_l2_ss"]["worst_seed"] == worst
 
 
 def test_sweep_on_an_existing_cluster_through_its_scheduler_address(tmp_path):
