@@ -19,17 +19,20 @@ import os
 import re
 import time
 from dataclasses import dataclass, field
+import typing
+from typing import List
 from pathlib import Path
 
 import numpy as np
 import yaml
+from pydrake.common.yaml import yaml_load_typed
 
 from bounded_force.app import engine
 from bounded_force.signals import import_held
 from bounded_force.app.experiment import result_logs, run, run_extras
 from bounded_force.errors import SimulationStopped
 from bounded_force.app.output_paths import ResumableFolder, marked_parquet, write_file_atomic
-from bounded_force.diagrams.scenario import (MAX_LIST_LENGTH, Scenario, _field_types, _parse_yaml,
+from bounded_force.diagrams.scenario import (MAX_LIST_LENGTH, Scenario, _field_types, _parse_yaml, check_keys,
                                     dump_scenario, load_scenario, read_scenario_text, short)
 
 MAX_RUNS = 100_000
@@ -123,7 +126,7 @@ class Study:
     axes: list = field(default_factory=list)  # of Axis
     samples: int = 0  # > 0: this many random points instead of the grid
     seed: int = 0  # seed of the random points
-    figures: list = field(default_factory=lambda: list(DEFAULT_FIGURE_INDICES))
+    figures: List[str] = field(default_factory=lambda: list(DEFAULT_FIGURE_INDICES))
 
     def validate(self) -> "Study":
         if not isinstance(self.set, dict) or len(self.set) > MAX_LIST_LENGTH:
@@ -183,6 +186,12 @@ def _axis_from(raw, where: str) -> Axis:
     return Axis(**raw)
 
 
+_TYPED_STUDY_FIELDS = ("scenario", "samples", "seed", "figures")
+_STUDY_TYPES = typing.get_type_hints(Study)  # real types (this module's annotations are strings)
+_TypedStudy = dataclasses.make_dataclass(
+    "Study", [(f.name, _STUDY_TYPES[f.name], f) for f in dataclasses.fields(Study) if f.name in _TYPED_STUDY_FIELDS])
+
+
 def load_study(filename=None, *, data: str | None = None) -> Study:
     """A study from YAML (keys checked, values validated, errors naming the field)."""
     where = filename or "study"
@@ -201,8 +210,14 @@ def load_study(filename=None, *, data: str | None = None) -> Study:
         axes = raw.get("axes", [])
         if not isinstance(axes, list):
             raise ValueError("axes: must be a list")
-        raw["axes"] = [_axis_from(a, f"axes[{i}]") for i, a in enumerate(axes)]
-        study = Study(**raw)
+        # The typed fields by yaml_load_typed (their types checked first, naming the field);
+        # set and the axes' values are free-form (any scenario value), which it has no schema for.
+        typed = {k: v for k, v in raw.items() if k in _TYPED_STUDY_FIELDS}
+        check_keys(typed, _TypedStudy)
+        loaded = yaml_load_typed(schema=_TypedStudy, data=yaml.safe_dump(typed) if typed else "{}",
+                                 defaults=_TypedStudy())
+        study = Study(**dataclasses.asdict(loaded), set=raw.get("set", {}),
+                      axes=[_axis_from(a, f"axes[{i}]") for i, a in enumerate(axes)])
         if study.scenario and filename is not None and not Path(study.scenario).is_absolute():
             study.scenario = str(Path(filename).parent / study.scenario)
         return study.validate()
