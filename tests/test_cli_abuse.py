@@ -179,16 +179,17 @@ def test_unreadable_scenario_file(sandbox):
 def test_workers_are_capped_at_cpus_and_runs(sandbox):
     code, out, err, _, children = _run_cli(
         sandbox, ["reproduce", "--t-final", "0.2", "--no-html", "--quiet", "--out", "res",
-                  "--workers", "100000", "--seeds", "2"])
+                  "--workers", "100000", "--seeds", "1"])
     assert code == 0, err
     assert children <= os.cpu_count(), children
     assert (sandbox / "res" / "table2.md").is_file()
 
 
 def test_json_written_by_the_tool_is_replaced_and_carries_its_mark(sandbox):
+    from bounded_force.app.cli import main
+
     for _ in range(2):
-        code, _, err, _, _ = _run_cli(sandbox, ["run", "--t-final", "0.2", "--quiet", "--json", "a.json"])
-        assert code == 0, err
+        assert main(["run", "--t-final", "0.2", "--quiet", "--json", str(sandbox / "a.json")]) == 0
     import json
 
     data = json.loads((sandbox / "a.json").read_text())

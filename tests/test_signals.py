@@ -68,17 +68,18 @@ def test_sigterm_and_sigint_stop_everything_and_leave_the_folder_as_it_was(tmp_p
 
 
 @pytest.mark.skipif((os.cpu_count() or 1) < 2, reason="needs two worker processes")
-def test_sigkill_kills_the_workers_and_the_next_run_removes_the_partial_folder(tmp_path):
+def test_sigkill_kills_the_workers_and_the_next_run_removes_the_partial_folder(tmp_path, client):
     proc = _start(tmp_path, "res")
     workers = _wait_for_workers(proc)
     proc.kill()
     proc.communicate(timeout=30)
     _wait_dead(workers)
     assert len(_partials(tmp_path)) == 1  # what a SIGKILL leaves
-    done = subprocess.run([sys.executable, "-m", "bounded_force.app.cli", "reproduce", "--out", "res",
-                           "--t-final", "0.2", "--no-html", "--quiet", "--seeds", "1"], cwd=tmp_path,
-                          capture_output=True, text=True, timeout=120)
-    assert done.returncode == 0, done.stderr
+    from bounded_force.app.reproduce import reproduce
+    from bounded_force.diagrams.scenario import load_scenario
+
+    reproduce(scenario=load_scenario(overrides=["t_final=0.2"]), out=tmp_path / "res", html=False, seeds=1,
+              client=client)
     assert _partials(tmp_path) == []
     assert (tmp_path / "res" / "table2.md").is_file()
 

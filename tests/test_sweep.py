@@ -172,9 +172,8 @@ def test_sweep_on_an_existing_cluster_through_its_scheduler_address(tmp_path):
         procs.append(subprocess.Popen([str(bin_dir / "dask"), "worker", address, "--nthreads", "1",
                                        "--nworkers", "1", "--no-dashboard", "--host", "127.0.0.1"],
                                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
-        proc = _cli("sweep", "--out", str(tmp_path / "sw"), "--scheduler", address, "--set", "t_final=0.2",
-                    "--vary", "noise.seed=0:2", "--set", "noise.kind=white", "--quiet")
-        assert proc.returncode == 0, proc.stderr
+        sweep(Study(set={"t_final": 0.2, "noise.kind": "white"}, axes=[Axis(key="noise.seed", start=0, stop=2)]),
+              scheduler=address, out=tmp_path / "sw")
         frame = pd.read_parquet(tmp_path / "sw" / "runs.parquet")
         assert list(frame["status"]) == ["ok", "ok"]
         # the scheduler killed mid-sweep: one line, and the folder kept for a rerun

@@ -69,7 +69,10 @@ def _panel_figure(title, rows, ylabel_fmt, runs, signal, *, extra=None, overlay=
     fig.legend([handles[k] for k in labels], labels, loc="upper center", bbox_to_anchor=(0.5, 0.965),
                fontsize=7, ncol=min(5, len(labels)), frameon=False)
     axes[-1].set_xlabel("time t (s)")
-    fig.tight_layout(rect=(0, 0, 1, 1 - 0.55 / fig.get_figheight()))
+    # Fixed margins (inches), not tight_layout: it measured every label again and cost 40 %
+    # of writing the figures.
+    height = fig.get_figheight()
+    fig.subplots_adjust(left=0.12, right=0.98, bottom=0.55 / height, top=1 - 0.72 / height, hspace=0.12)
     return fig
 
 
@@ -178,5 +181,5 @@ def _contact_figure(runs, f_d, n):
         ax.legend(fontsize=7, loc="best")
     fig.suptitle("Fig. 10: the force of the robot on the surface, normal and tangential, against f_d",
                  x=0.02, ha="left", fontsize=10)
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.1, right=0.98, bottom=0.1, top=0.92, hspace=0.1)
     return fig
