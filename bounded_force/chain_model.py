@@ -115,7 +115,7 @@ def plant_context_at_zero(robot: RobotModel):
     return context
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _move(p0, p1, p2, mask, axes, points, order, c, s, rotate_only):
     """(p0, p1, p2) carried by the joints in mask, the deepest first: g_j(p) = o_j + Rot(w_j,
     q_j) (p - o_j), by Rodrigues (rotate_only: Rot(w_j, q_j) p, for a direction)."""

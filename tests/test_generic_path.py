@@ -15,6 +15,9 @@ from bounded_force.systems.gsf_controller import GsfAdaptiveController, GsfParam
 from conftest import random_regular_configurations
 
 URDF_DIR = Path(__file__).resolve().parents[1] / "urdf"
+# The generic path's compiled law: on one pytest worker, so that numba compiles it once there
+# (a fresh clone's first compile takes ~9 s; the others then load it from its cache).
+pytestmark = pytest.mark.xdist_group("generic")
 SECOND = URDF_DIR / "unequal_3dof.urdf"
 
 

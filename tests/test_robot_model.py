@@ -15,6 +15,9 @@ from bounded_force.robot_model import RobotModel, RobotModelError
 
 URDF_DIR = Path(default_urdf()).parent
 SECOND = URDF_DIR / "unequal_3dof.urdf"
+# The generic path's compiled law: on one pytest worker, so that numba compiles it once there
+# (a fresh clone's first compile takes ~9 s; the others then load it from its cache).
+pytestmark = pytest.mark.xdist_group("generic")
 CONFIGS = np.random.default_rng(11).uniform(-np.pi, np.pi, (20, 3))
 
 

@@ -133,7 +133,7 @@ def test_cli_sweep_and_its_errors(tmp_path, capsys):
 def test_interrupted_sweep_keeps_its_finished_rows(tmp_path, client):
     out = tmp_path / "sw"
     args = [sys.executable, "-m", "bounded_force.app.cli", "sweep", "--out", str(out), "--set", "t_final=0.3",
-            "--vary", "noise.seed=0:400", "--set", "noise.kind=white", "--workers", "2", "--quiet"]
+            "--vary", "noise.seed=0:40", "--set", "noise.kind=white", "--workers", "2", "--quiet"]
     proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 120
     while len(list((out / "rows").glob("*.json"))) < 4:
@@ -144,7 +144,7 @@ def test_interrupted_sweep_keeps_its_finished_rows(tmp_path, client):
     assert proc.returncode == 143, err
     assert err.strip().splitlines()[-1].endswith(f"finished runs kept in {out}; rerun to resume")
     kept = len(list((out / "rows").glob("*.json")))
-    assert 4 <= kept < 400
+    assert 4 <= kept < 40
     # the rerun resumes: with a shorter axis it skips every kept row it covers
     n = min(kept, 3)
     sweep(Study(set={"t_final": 0.3, "noise.kind": "white"}, axes=[Axis(key="noise.seed", start=0, stop=n)]),
