@@ -1,4 +1,8 @@
+import contextlib
+import io
+import os
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -83,3 +87,19 @@ def client():
 
     with open_client(workers=1, tasks=1) as c:  # one per pytest worker: two on CI's two cores
         yield c
+
+
+def cli_in_process(*args, cwd=None):
+    """`bounded-force ARGS` run by main() in this process (no interpreter and Drake start),
+    with its exit code and its standard output and error, like subprocess.run's result."""
+    from bounded_force.app.cli import main
+
+    out, err, here = io.StringIO(), io.StringIO(), os.getcwd()
+    try:
+        if cwd is not None:
+            os.chdir(cwd)
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            code = main([str(a) for a in args])
+    finally:
+        os.chdir(here)
+    return SimpleNamespace(returncode=code, stdout=out.getvalue(), stderr=err.getvalue())

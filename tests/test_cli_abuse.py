@@ -151,9 +151,10 @@ def test_bad_input_is_one_line_exit_2_and_touches_nothing(sandbox, args, message
     entries_before = sorted(p.name for p in sandbox.iterdir())
     monkeypatch.chdir(sandbox)
     monkeypatch.setenv("HOME", str(sandbox.parent / "home"))
+    kids_before = set(_children(os.getpid()))  # the tests' shared Dask worker may be one
     start = time.monotonic()
     code = main(args)
-    wall, children = time.monotonic() - start, len(_children(os.getpid()))
+    wall, children = time.monotonic() - start, len(set(_children(os.getpid())) - kids_before)
     out, err = capsys.readouterr()
     lines = err.strip().splitlines()
     assert code == 2, (code, err[-2000:])

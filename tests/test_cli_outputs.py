@@ -7,12 +7,13 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from conftest import cli_in_process
+
 from bounded_force.diagrams.scenario import dump_scenario, load_scenario
 
 
 def _cli(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "bounded_force.app.cli", *args], capture_output=True,
-                          text=True, cwd=cwd, timeout=300)
+    return cli_in_process(*args, cwd=cwd)
 
 
 def test_version_and_help_paragraphs():

@@ -4,14 +4,15 @@ import sys
 
 import pytest
 
+from conftest import cli_in_process
+
 KEYS = {"position_error_l2_ts", "position_error_l2_ss", "force_error_l2_ts", "force_error_l2_ss",
         "commanded_torque_linf", "applied_torque_linf", "peak_contact_force",
         "final_contact_force", "final_theta_hat", "sim_s", "wall_s"}
 
 
-def _cli(*args):
-    return subprocess.run([sys.executable, "-m", "bounded_force.app.cli", *args],
-                          capture_output=True, text=True)
+def _cli(*args, cwd=None):
+    return cli_in_process(*args, cwd=cwd)
 
 
 def test_run_gsf_prints_indices_beside_paper_and_writes_json(tmp_path):
