@@ -211,6 +211,11 @@ class RobotModel:
             self.context, JacobianWrtVariable.kV, self.tool_frame, np.zeros(3),
             self.plant.world_frame(), self.plant.world_frame())
 
+    def mass_matrix(self, q) -> np.ndarray:
+        """M(q) (n x n) of the model."""
+        self._set(q)
+        return self.plant.CalcMassMatrix(self.context)
+
     def gravity(self, q) -> np.ndarray:
         """g(q) = dU/dq, the torque that holds the arm still (Eq. 1's sign)."""
         self._set(q)

@@ -23,6 +23,7 @@ from bounded_force.metrics import SS_START
 from bounded_force.robot_model import RobotModel, RobotModelError
 from bounded_force.systems.gsf_controller import SIGMA_MIN_J, GsfParams
 from bounded_force.systems.measurement_noise import NoiseConfig
+from bounded_force.systems.explicit_force import ExplicitForceGains
 from bounded_force.systems.ref17_controller import Ref17Gains
 
 from bounded_force.choices import ACTUATORS
@@ -119,6 +120,7 @@ class Scenario:
     controller_config: dict = field(default_factory=dict)
     gsf: GsfParams = field(default_factory=GsfParams)
     ref17: Ref17Gains = field(default_factory=Ref17Gains)
+    osc: ExplicitForceGains = field(default_factory=ExplicitForceGains)  # the clipped OSC baseline
     noise: NoiseConfig = field(default_factory=NoiseConfig)
     # "paper": the paper's choice per controller (gsf: clipped by Eq. 2; ref17: ideal,
     # since Table 2's 518 N m at joint 2 shows it applied them unclipped; a user's
@@ -181,6 +183,7 @@ class Scenario:
                              f"n = {np.round(plane.normal, 4).tolist()}); it is {push:.4g} N")
         self.gsf.validate()
         self.ref17.validate()
+        self.osc.validate("osc")
         self.noise.validate()
         self._validate_simulator()
         self.budget.validate()

@@ -1,0 +1,69 @@
+"""The baselines of the comparison (issue 19) behind the controller interface: so far the
+clipped operational-space controller `osc` on the shared explicit-force law."""
+
+import numpy as np
+import pytest
+
+from bounded_force import arm_model as am
+from bounded_force.app.experiment import run
+from bounded_force.diagrams.controllers import make_controller
+from bounded_force.diagrams.scenario import load_scenario
+
+T = np.array([50.0, 150.0, 15.0])  # N m, model §1
+
+
+@pytest.fixture(scope="module")
+def osc_run():
+    return run(scenario=load_scenario(overrides=["controller=osc", "t_final=4"]))
+
+
+def test_osc_presses_10_N_along_the_normal_and_nothing_along_the_plane(osc_run):
+    plane = load_scenario().plane.build()
+    f = osc_run.f_e[-1]
+    assert f @ -plane.normal == pytest.approx(10.0, abs=0.1)  # model §4's 10 N
+    assert np.linalg.norm(f - (f @ plane.normal) * plane.normal) < 0.1
+
+
+def test_osc_commands_beyond_T_and_the_station_applies_at_most_T():
+    """With tighter limits (the paper's run stays inside T), tau* is commanded beyond them and
+    Eq. (2) applies sat_T(tau*), at every integrator step."""
+    limits = np.array([20.0, 45.0, 4.0])
+    r = run(scenario=load_scenario(overrides=["controller=osc", "t_final=0.8", f"torque_limits={limits.tolist()}"]),
+            keep_step_logs=True)
+    _, u = r.raw["torque_commanded"]
+    _, tau = r.raw["torque_applied"]
+    assert np.any(np.abs(u) > limits)
+    np.testing.assert_array_equal(tau, np.clip(u, -limits, limits))
+
+
+def test_the_shared_law_at_rest_is_gravity_plus_f_d_with_the_nominal_parameters():
+    """At x = x_d, qdot = 0, f_m = f_d and z = 0: F = f_d and tau* = J^T f_d + g_hat(q), with
+    g_hat from the GSF's theta_hat(0) (Table 1: 51, 0.1, 1.2, 0.4), not the true theta_g."""
+    scenario = load_scenario(overrides=["controller=osc"])
+    controller = make_controller(scenario, scenario.robot_model())
+    q = am.inverse_kinematics(scenario.x_d)
+    F, tau_star, J, _, error = controller.task_force(q, np.zeros(3), np.asarray(scenario.f_d), 0.0)
+    np.testing.assert_allclose(F, scenario.f_d, atol=1e-9)
+    g_hat = am.gravity_torque(q, [51.0, 0.1, 1.2, 0.4])
+    np.testing.assert_allclose(tau_star, am.jacobian(q).T @ scenario.f_d + g_hat, atol=1e-9)
+    assert not np.allclose(g_hat, am.gravity_torque(q))  # the nominal, not the true, gravity
+
+
+def test_the_osc_force_integral_stops_while_clipped():
+    """Conditional integration: with a command beyond T the integral's derivative is 0; inside
+    the limits it is n . (f_d - f_m)."""
+    from pydrake.systems.framework import DiagramBuilder  # noqa: F401 (the controller alone)
+
+    scenario = load_scenario(overrides=["controller=osc"])
+    controller = make_controller(scenario, scenario.robot_model())
+    context = controller.CreateDefaultContext()
+    n = scenario.plane.build().normal
+    q = am.inverse_kinematics(scenario.x_d)
+    controller.GetInputPort("state_measured").FixValue(context, np.concatenate([q, np.zeros(3)]))
+    controller.GetInputPort("force_measured").FixValue(context, np.zeros(3))  # off the surface
+    inside = controller.EvalTimeDerivatives(context).CopyToVector()[0]
+    assert inside == pytest.approx(float(n @ scenario.f_d))  # 10 N short: the integral runs
+    controller.GetInputPort("state_measured").FixValue(context, np.concatenate([q, [0.0, 5.0, 0.0]]))
+    u = controller.GetOutputPort("torque_commanded").Eval(context)
+    assert np.any(np.abs(u) > T)  # the damping on 5 rad/s drives tau* beyond T
+    assert controller.EvalTimeDerivatives(context).CopyToVector()[0] == 0.0
