@@ -121,6 +121,7 @@ class Scenario:
     gsf: GsfParams = field(default_factory=GsfParams)
     ref17: Ref17Gains = field(default_factory=Ref17Gains)
     osc: ExplicitForceGains = field(default_factory=ExplicitForceGains)  # the clipped OSC baseline
+    qp_dir: ExplicitForceGains = field(default_factory=ExplicitForceGains)  # the direction-keeping QP
     noise: NoiseConfig = field(default_factory=NoiseConfig)
     # "paper": the paper's choice per controller (gsf: clipped by Eq. 2; ref17: ideal,
     # since Table 2's 518 N m at joint 2 shows it applied them unclipped; a user's
@@ -184,6 +185,7 @@ class Scenario:
         self.gsf.validate()
         self.ref17.validate()
         self.osc.validate("osc")
+        self.qp_dir.validate("qp_dir")
         self.noise.validate()
         self._validate_simulator()
         self.budget.validate()

@@ -12,7 +12,6 @@ never the true ones. A subclass maps tau* to the commanded torque (clip, QP, ...
 when the integral stops.
 """
 
-from __future__ import annotations
 
 from dataclasses import dataclass, field
 from typing import List
@@ -95,7 +94,7 @@ class ExplicitForceController(LeafSystem):
         return self.robot.gravity_regressor(q) @ self._theta_g
 
     def task_force(self, q, qdot, f_m, z):
-        """F and tau* of the shared law (module docstring), and J."""
+        """F, tau* and g_hat of the shared law (module docstring), J, M and n . (f_d - f_m)."""
         robot = self.robot
         if self._paper:
             x, J = arm_model.forward_kinematics(q), arm_model.jacobian(q)
@@ -107,9 +106,10 @@ class ExplicitForceController(LeafSystem):
         force_error = float(n @ (self._f_d - f_m))
         F = (Lambda @ (self._S @ (self._K_p * (self._x_d - x)) - self._K_d * (J @ qdot)) + self._f_d
              + n * (g.K_Pf * force_error + g.K_If * z))
-        return F, J.T @ F + self.nominal_gravity(q), J, M, force_error
+        g_hat = self.nominal_gravity(q)
+        return F, J.T @ F + g_hat, g_hat, J, M, force_error
 
-    def command(self, tau_star, J, M):
+    def command(self, tau_star, g_hat, J, M):
         """(u, integrate): the commanded torque and whether the force integral runs."""
         raise NotImplementedError
 
@@ -120,8 +120,8 @@ class ExplicitForceController(LeafSystem):
         if not np.all(np.abs(qdot) < self._v_max):
             raise SimulationStopped(diverged_message(self._v_max, qdot))
         z = context.get_continuous_state_vector().GetAtIndex(0)
-        _, tau_star, J, M, force_error = self.task_force(q, qdot, self._force_in.Eval(context), z)
-        u, integrate = self.command(tau_star, J, M)
+        _, tau_star, g_hat, J, M, force_error = self.task_force(q, qdot, self._force_in.Eval(context), z)
+        u, integrate = self.command(tau_star, g_hat, J, M)
         terms.u, terms.tau_star, terms.zdot = u, tau_star, force_error if integrate else 0.0
 
     def _output_u(self, context, output):

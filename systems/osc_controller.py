@@ -16,7 +16,7 @@ from bounded_force.systems.explicit_force import ExplicitForceController
 
 
 class ClippedOscController(ExplicitForceController):
-    def command(self, tau_star, J, M):
+    def command(self, tau_star, g_hat, J, M):
         return tau_star, not bool(np.any(np.abs(tau_star) > self.T))
 
 

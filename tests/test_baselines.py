@@ -42,10 +42,11 @@ def test_the_shared_law_at_rest_is_gravity_plus_f_d_with_the_nominal_parameters(
     scenario = load_scenario(overrides=["controller=osc"])
     controller = make_controller(scenario, scenario.robot_model())
     q = am.inverse_kinematics(scenario.x_d)
-    F, tau_star, J, _, error = controller.task_force(q, np.zeros(3), np.asarray(scenario.f_d), 0.0)
+    F, tau_star, g_hat_law, _, _, _ = controller.task_force(q, np.zeros(3), np.asarray(scenario.f_d), 0.0)
     np.testing.assert_allclose(F, scenario.f_d, atol=1e-9)
     g_hat = am.gravity_torque(q, [51.0, 0.1, 1.2, 0.4])
     np.testing.assert_allclose(tau_star, am.jacobian(q).T @ scenario.f_d + g_hat, atol=1e-9)
+    np.testing.assert_allclose(g_hat_law, g_hat, atol=1e-12)
     assert not np.allclose(g_hat, am.gravity_torque(q))  # the nominal, not the true, gravity
 
 
@@ -67,3 +68,39 @@ def test_the_osc_force_integral_stops_while_clipped():
     u = controller.GetOutputPort("torque_commanded").Eval(context)
     assert np.any(np.abs(u) > T)  # the damping on 5 rad/s drives tau* beyond T
     assert controller.EvalTimeDerivatives(context).CopyToVector()[0] == 0.0
+
+
+@pytest.fixture(scope="module")
+def qp_dir_run():
+    return run(scenario=load_scenario(overrides=["controller=qp_dir", "t_final=4"]), keep_step_logs=True)
+
+
+def test_qp_dir_presses_10_N_and_commands_inside_T_at_every_step(qp_dir_run):
+    plane = load_scenario().plane.build()
+    f = qp_dir_run.f_e[-1]
+    assert f @ -plane.normal == pytest.approx(10.0, abs=0.1)  # model §4's 10 N
+    assert np.linalg.norm(f - (f @ plane.normal) * plane.normal) < 0.1
+    _, u = qp_dir_run.raw["torque_commanded"]
+    assert np.all(np.abs(u) <= T)
+
+
+def test_qp_dir_keeps_the_direction_of_the_task_torque():
+    """With tight limits the task torque J^T F is scaled, not clipped: u - g_hat stays
+    parallel to it (cosine 1 to 1e-9), and some joint sits on its limit."""
+    scenario = load_scenario(overrides=["controller=qp_dir", "torque_limits=[20, 60, 4]"])  # above g_hat
+    controller = make_controller(scenario, scenario.robot_model())
+    rng = np.random.default_rng(11)
+    scaled = 0
+    for _ in range(50):
+        q = am.inverse_kinematics(np.asarray(scenario.x_d) + rng.uniform(-0.05, 0.05, 3))
+        qdot, f_m = rng.uniform(-2, 2, 3), rng.uniform(0, 20, 3)
+        _, tau_star, g_hat, J, M, _ = controller.task_force(q, qdot, f_m, 0.0)
+        u, integrate = controller.command(tau_star, g_hat, J, M)
+        a, b = u - g_hat, tau_star - g_hat
+        assert np.all(np.abs(u) <= controller.T + 1e-12)
+        if np.linalg.norm(a) > 1e-9:
+            assert a @ b / (np.linalg.norm(a) * np.linalg.norm(b)) == pytest.approx(1.0, abs=1e-9)
+        if not integrate:  # scaled: the force integral stops, and a joint is at its limit
+            scaled += 1
+            assert np.isclose(np.abs(u), controller.T, rtol=0, atol=1e-9).any()
+    assert scaled > 10
