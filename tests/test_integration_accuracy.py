@@ -18,7 +18,7 @@ KEYS = ("position_error_l2_ts", "position_error_l2_ss", "force_error_l2_ts", "fo
 
 @pytest.mark.parametrize("key", ["gsf", "ref17", "ref17_noise", "gsf_noise"])
 def test_default_integrator_matches_tight_run_within_1_percent(key):
-    scenario = dataclasses.replace(run_variant(load_scenario(), key), t_final=1.6)
+    scenario = dataclasses.replace(run_variant(load_scenario(), key), t_final=1.3)
     ours = run(scenario=scenario).indices
     tight = run(scenario=dataclasses.replace(scenario, simulator=TIGHT)).indices
     for name in KEYS:

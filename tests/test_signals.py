@@ -126,7 +126,8 @@ def test_a_signal_while_starting_up_is_one_line(tmp_path, delay):
     time.sleep(delay)
     proc.send_signal(signal.SIGINT)
     line, _ = _one_line_exit(proc, 130)
-    assert line.startswith("bounded-force reproduce: interrupted; ")
+    # (before argparse has read the command, the line names the program only)
+    assert line.startswith(("bounded-force reproduce: interrupted; ", "bounded-force: interrupted; "))
     assert sorted(p.name for p in tmp_path.iterdir()) == []
 
 
