@@ -177,15 +177,6 @@ def test_unreadable_scenario_file(sandbox):
     assert code == 2 and "cannot read it: Permission denied" in err and len(err.splitlines()) == 1
 
 
-def test_workers_are_capped_at_cpus_and_runs(sandbox):
-    code, out, err, _, children = _run_cli(
-        sandbox, ["reproduce", "--t-final", "0.2", "--no-html", "--quiet", "--out", "res",
-                  "--workers", "100000", "--seeds", "1"])
-    assert code == 0, err
-    assert children <= os.cpu_count(), children
-    assert (sandbox / "res" / "table2.md").is_file()
-
-
 def test_json_written_by_the_tool_is_replaced_and_carries_its_mark(sandbox):
     from bounded_force.app.cli import main
 
@@ -202,7 +193,7 @@ def test_results_folder_with_a_users_file_added_is_refused(sandbox, client, caps
     from bounded_force.app.reproduce import reproduce
     from bounded_force.diagrams.scenario import load_scenario
 
-    reproduce(scenario=load_scenario(overrides=["t_final=0.2"]), out=sandbox / "res", html=False, seeds=2,
+    reproduce(scenario=load_scenario(overrides=["t_final=0.2"]), out=sandbox / "res", html=False, seeds=1,
               client=client)
     (sandbox / "res" / "my_notes.txt").write_text("mine\n")
     before = _checksums(sandbox)

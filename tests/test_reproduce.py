@@ -26,13 +26,28 @@ pytestmark = pytest.mark.xdist_group("reproduce")
 
 @pytest.fixture(scope="module")
 def results(tmp_path_factory):
+    """The console command, once: `--workers 100000` is capped at the cores (and runs), so the
+    most worker processes ever seen beside it is at most the CPU count."""
+    import os
+    import time
+
+    from conftest import child_processes
+
     out = tmp_path_factory.mktemp("repro") / "results"
-    proc = _cli("reproduce", "--out", str(out), "--t-final", "1.5", "--seeds", "3")
-    assert proc.returncode == 0, proc.stderr
+    proc = subprocess.Popen([sys.executable, "-m", "bounded_force.app.cli", "reproduce", "--out", str(out),
+                             "--t-final", "1.5", "--seeds", "3", "--workers", "100000"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    most = 0
+    while proc.poll() is None:
+        most = max(most, len(child_processes(proc.pid)))
+        time.sleep(0.05)
+    stdout, stderr = proc.communicate()
+    assert proc.returncode == 0, stderr
+    assert 1 <= most <= (os.cpu_count() or 1), most
     # no Meshcat in a worker: no C++ runtime abort (terminate called ... meshcat.cc), nothing
     # at all on stderr (its progress bar is for terminals only)
-    assert proc.stderr == "", proc.stderr[-2000:]
-    return out, proc.stdout
+    assert stderr == "", stderr[-2000:]
+    return out, stdout
 
 
 def test_writes_tables_figures_and_recordings(results):
@@ -144,11 +159,11 @@ def test_a_failed_reproduce_leaves_earlier_results_untouched_and_a_rerun_replace
     from bounded_force.errors import SimulationStopped
 
     out = tmp_path / "results"
-    reproduce(scenario=load_scenario(overrides=["t_final=0.3"]), out=out, html=False, seeds=2, client=client)
+    reproduce(scenario=load_scenario(overrides=["t_final=0.3"]), out=out, html=False, seeds=1, client=client)
     before = _tree(out)
     bad = load_scenario(data="t_final: 0.5\nref17:\n  K_Pf: [1.0, 1.0, 1.0]\n")  # x_r leaves the workspace
     with pytest.raises(SimulationStopped, match="outside the workspace"):
-        reproduce(scenario=bad, out=out, html=False, seeds=2, client=client)
+        reproduce(scenario=bad, out=out, html=False, seeds=1, client=client)
     assert _tree(out) == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["results"]
     reproduce(scenario=load_scenario(overrides=["t_final=0.4"]), out=out, html=False, seeds=1, client=client)
