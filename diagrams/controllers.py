@@ -37,6 +37,7 @@ REGISTRY = {
     "gsf": ("bounded_force.systems.gsf_controller:make_gsf_controller", "GSF adaptive", "clipped"),
     "ref17": ("bounded_force.systems.ref17_controller:make_ref17", "Ref. [17]", "ideal"),
     "osc": ("bounded_force.systems.osc_controller:make_osc", "clipped OSC", "clipped"),
+    "qp": ("bounded_force.systems.qp_controller:make_qp", "torque-limited QP", "clipped"),
     "qp_dir": ("bounded_force.systems.qp_dir_controller:make_qp_dir", "direction-keeping QP", "clipped"),
 }
 PAPER_ACTUATORS = ("clipped", "ideal")

@@ -24,6 +24,7 @@ from bounded_force.robot_model import RobotModel, RobotModelError
 from bounded_force.systems.gsf_controller import SIGMA_MIN_J, GsfParams
 from bounded_force.systems.measurement_noise import NoiseConfig
 from bounded_force.systems.explicit_force import ExplicitForceGains
+from bounded_force.systems.qp_controller import QpGains
 from bounded_force.systems.ref17_controller import Ref17Gains
 
 from bounded_force.choices import ACTUATORS
@@ -121,6 +122,7 @@ class Scenario:
     gsf: GsfParams = field(default_factory=GsfParams)
     ref17: Ref17Gains = field(default_factory=Ref17Gains)
     osc: ExplicitForceGains = field(default_factory=ExplicitForceGains)  # the clipped OSC baseline
+    qp: QpGains = field(default_factory=QpGains)  # the torque-limited QP baseline
     qp_dir: ExplicitForceGains = field(default_factory=ExplicitForceGains)  # the direction-keeping QP
     noise: NoiseConfig = field(default_factory=NoiseConfig)
     # "paper": the paper's choice per controller (gsf: clipped by Eq. 2; ref17: ideal,
@@ -185,6 +187,7 @@ class Scenario:
         self.gsf.validate()
         self.ref17.validate()
         self.osc.validate("osc")
+        self.qp.validate("qp")
         self.qp_dir.validate("qp_dir")
         self.noise.validate()
         self._validate_simulator()

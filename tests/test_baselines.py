@@ -104,3 +104,38 @@ def test_qp_dir_keeps_the_direction_of_the_task_torque():
             scaled += 1
             assert np.isclose(np.abs(u), controller.T, rtol=0, atol=1e-9).any()
     assert scaled > 10
+
+
+@pytest.fixture(scope="module")
+def qp_run():
+    return run(scenario=load_scenario(overrides=["controller=qp", "t_final=4"]), keep_step_logs=True)
+
+
+def test_qp_presses_10_N_and_commands_inside_T_at_every_step(qp_run):
+    plane = load_scenario().plane.build()
+    f = qp_run.f_e[-1]
+    assert f @ -plane.normal == pytest.approx(10.0, abs=0.1)  # model §4's 10 N
+    assert np.linalg.norm(f - (f @ plane.normal) * plane.normal) < 0.1
+    _, u = qp_run.raw["torque_commanded"]
+    assert np.all(np.abs(u) <= T)
+
+
+def test_the_qp_is_tau_star_inside_the_limits_and_the_clip_when_the_task_metric_is_diagonal():
+    """Inside T the QP's optimum is tau* itself; with J = I and a diagonal M the cost
+    |M^-1 (u - tau*)|^2 + rho |u - tau*|^2 separates per joint, so its optimum is the clip."""
+    scenario = load_scenario(overrides=["controller=qp"])
+    controller = make_controller(scenario, scenario.robot_model())
+    rng = np.random.default_rng(12)
+    J, M = np.eye(3), np.diag([0.8, 2.5, 0.3])
+    for _ in range(30):
+        inside = rng.uniform(-0.9, 0.9, 3) * T
+        u, integrate = controller.command(inside, np.zeros(3), J, M)
+        np.testing.assert_array_equal(u, inside)
+        assert integrate
+        np.testing.assert_allclose(controller.solve(inside, J, M), inside, atol=1e-9)  # the solver agrees
+        beyond = rng.uniform(-3, 3, 3) * T
+        if np.all(np.abs(beyond) <= T):
+            continue
+        u, integrate = controller.command(beyond, np.zeros(3), J, M)
+        np.testing.assert_allclose(u, np.clip(beyond, -T, T), atol=1e-9)
+        assert not integrate  # anti-windup while a bound is active

@@ -90,7 +90,7 @@ def test_ref17_bad_gains(field, value):
 
 @pytest.mark.parametrize("args, message", [
     (["run", "--noise", "pink"], "invalid choice: 'pink' (choose from 'none', 'white')"),
-    (["run", "--controller", "pid"], "controller must be one of gsf, ref17, osc, qp_dir, package.module:factory or "
+    (["run", "--controller", "pid"], "controller must be one of gsf, ref17, osc, qp, qp_dir, package.module:factory or "
                                      "path/to/file.py:factory; got 'pid'"),
     (["run", "--controller", "nosuchmodule:make"], "controller 'nosuchmodule:make': cannot import nosuchmodule: "
                                                    "ModuleNotFoundError"),
