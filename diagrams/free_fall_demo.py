@@ -11,13 +11,21 @@ from pydrake.systems.primitives import ConstantVectorSource
 
 from bounded_force.arm_model import Q0
 from bounded_force.diagrams.arm_plant import add_arm_and_plane
-from bounded_force.diagrams.visualization import FPS, METERS_PER_NEWTON, make_meshcat, recording_html
+from bounded_force.diagrams.visualization import (FPS, METERS_PER_NEWTON, collect_garbage_here, make_meshcat,
+                                                 recording_html)
 
 
 def run_free_fall(*, duration: float = 2.0, meshcat: Meshcat | None = None) -> str:
     """Simulates the fall; returns its Meshcat recording as a self-contained page."""
     if not duration > 0:
         raise ValueError(f"duration must be > 0 s, got {duration!r}")
+    try:
+        return _free_fall(duration, meshcat)
+    finally:
+        collect_garbage_here()  # the diagram's cycles hold the Meshcat: free them on this thread
+
+
+def _free_fall(duration: float, meshcat: Meshcat | None) -> str:
     builder = DiagramBuilder()
     handles = add_arm_and_plane(builder)
     zero = builder.AddSystem(ConstantVectorSource(np.zeros(3)))

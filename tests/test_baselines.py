@@ -70,17 +70,14 @@ def test_the_osc_force_integral_stops_while_clipped():
     assert controller.EvalTimeDerivatives(context).CopyToVector()[0] == 0.0
 
 
-@pytest.fixture(scope="module")
-def qp_dir_run():
-    return run(scenario=load_scenario(overrides=["controller=qp_dir", "t_final=4"]), keep_step_logs=True)
-
-
-def test_qp_dir_presses_10_N_and_commands_inside_T_at_every_step(qp_dir_run):
+@pytest.mark.parametrize("controller", ["qp", "qp_dir"])
+def test_the_qps_press_10_N_and_command_inside_T_at_every_step(controller):
+    r = run(scenario=load_scenario(overrides=[f"controller={controller}", "t_final=4"]), keep_step_logs=True)
     plane = load_scenario().plane.build()
-    f = qp_dir_run.f_e[-1]
+    f = r.f_e[-1]
     assert f @ -plane.normal == pytest.approx(10.0, abs=0.1)  # model §4's 10 N
     assert np.linalg.norm(f - (f @ plane.normal) * plane.normal) < 0.1
-    _, u = qp_dir_run.raw["torque_commanded"]
+    _, u = r.raw["torque_commanded"]
     assert np.all(np.abs(u) <= T)
 
 
@@ -104,20 +101,6 @@ def test_qp_dir_keeps_the_direction_of_the_task_torque():
             scaled += 1
             assert np.isclose(np.abs(u), controller.T, rtol=0, atol=1e-9).any()
     assert scaled > 10
-
-
-@pytest.fixture(scope="module")
-def qp_run():
-    return run(scenario=load_scenario(overrides=["controller=qp", "t_final=4"]), keep_step_logs=True)
-
-
-def test_qp_presses_10_N_and_commands_inside_T_at_every_step(qp_run):
-    plane = load_scenario().plane.build()
-    f = qp_run.f_e[-1]
-    assert f @ -plane.normal == pytest.approx(10.0, abs=0.1)  # model §4's 10 N
-    assert np.linalg.norm(f - (f @ plane.normal) * plane.normal) < 0.1
-    _, u = qp_run.raw["torque_commanded"]
-    assert np.all(np.abs(u) <= T)
 
 
 def test_the_qp_is_tau_star_inside_the_limits_and_the_clip_when_the_task_metric_is_diagonal():

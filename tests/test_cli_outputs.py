@@ -83,7 +83,10 @@ def test_plot_folder_and_quiet_meshcat(tmp_path):
 
 
 def test_live_meshcat_prints_its_url_once_and_keeps_the_realtime_rate():
-    out = _cli("run", "--t-final", "0.4", "--quiet", "--meshcat", "--realtime-rate", "0.5")
+    # A real process: the live view's diagram keeps its Meshcat alive until the program ends,
+    # and a Meshcat destroyed later on another thread of a long-lived process aborts it.
+    out = subprocess.run([sys.executable, "-m", "bounded_force.app.cli", "run", "--t-final", "0.4", "--quiet",
+                          "--meshcat", "--realtime-rate", "0.5"], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     assert out.stdout.count("Meshcat: http://localhost:") == 1
     rtf = float(out.stdout.split("real-time factor ")[1].split(")")[0])

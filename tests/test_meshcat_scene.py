@@ -2,6 +2,7 @@
 
 import shutil
 import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -169,10 +170,18 @@ def test_meshcat_listens_on_loopback_only():
 
 
 def test_the_live_view_draws_the_recordings_scene():
-    from bounded_force.diagrams.visualization import make_meshcat
-
-    meshcat = make_meshcat()
-    run(scenario=load_scenario(overrides=["t_final=0.5"]), live_meshcat=meshcat)
-    for path in ("/forces/f_e", "/forces/f_d", "/forces/x_d", "/clock/bar", "/drake/visualizer"):
-        assert meshcat.HasPath(path), path
-    assert not meshcat.HasPath("/drake/contact_forces")  # no ContactVisualizer arrow in the plane
+    # In a process of its own: the live view's diagram keeps its Meshcat alive to the end of the
+    # process, and a Meshcat destroyed later on another thread of a long-lived one aborts it.
+    code = """
+from bounded_force.diagrams.closed_loop import simulate
+from bounded_force.diagrams.scenario import load_scenario
+from bounded_force.diagrams.visualization import make_meshcat
+meshcat = make_meshcat()
+simulate(scenario=load_scenario(overrides=["t_final=0.5"]), live_meshcat=meshcat)
+for path in ("/forces/f_e", "/forces/f_d", "/forces/x_d", "/clock/bar", "/drake/visualizer"):
+    assert meshcat.HasPath(path), path
+assert not meshcat.HasPath("/drake/contact_forces")  # no ContactVisualizer arrow in the plane
+print("ok")
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr[-2000:]

@@ -542,6 +542,11 @@ def main(argv=None) -> int:
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
+        # A Meshcat left in a reference cycle must die on this (the main) thread: collected
+        # on another (Dask's loop, tqdm's monitor) it aborts the process (drake meshcat.cc).
+        import gc
+
+        gc.collect()
 
 
 if __name__ == "__main__":
