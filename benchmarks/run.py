@@ -172,6 +172,13 @@ def main(argv=None):
         print(f"{key:12s} {row['wall_s']:7.3f} {row['sim_s']:6.2f} {row['real_time_factor']:6.1f} "
               f"{row['derivative_evaluations']:7d} {row['steps']:6d} {row['us_per_evaluation']:8.1f} "
               f"{row['build_s']:8.3f} {row['median_wall_s']:9.3f} {row['median_real_time_factor']:8.1f}")
+    # The comparison's baselines (issue 19) on the same paper scenario, every output logged.
+    for key in ("osc", "qp", "qp_dir"):
+        row = time_run(dataclasses.replace(base, controller=key), args.repeat)
+        report["runs"][key] = row
+        print(f"{key:12s} {row['wall_s']:7.3f} {row['sim_s']:6.2f} {row['real_time_factor']:6.1f} "
+              f"{row['derivative_evaluations']:7d} {row['steps']:6d} {row['us_per_evaluation']:8.1f} "
+              f"{row['build_s']:8.3f} {row['median_wall_s']:9.3f} {row['median_real_time_factor']:8.1f}")
     ratio = report["runs"]["gsf_generic_paper_arm"]["median_wall_s"] / report["runs"]["gsf_fast_all_logged"]["median_wall_s"]
     report["generic_over_fast_run"] = ratio
     print(f"generic path / fast path, the same paper run: {ratio:.2f}x (median wall)")
