@@ -64,6 +64,12 @@ def time_run(scenario, repeat, state_only_logging=None):
     return best
 
 
+def print_row(key: str, row: dict) -> None:
+    print(f"{key:12s} {row['wall_s']:7.3f} {row['sim_s']:6.2f} {row['real_time_factor']:6.1f} "
+          f"{row['derivative_evaluations']:7d} {row['steps']:6d} {row['us_per_evaluation']:8.1f} "
+          f"{row['build_s']:8.3f} {row['median_wall_s']:9.3f} {row['median_real_time_factor']:8.1f}")
+
+
 def median_us(fn, invalidate, n=3000):
     samples = []
     for _ in range(n):
@@ -156,9 +162,7 @@ def main(argv=None):
     for key in RUNS:
         row = time_run(run_variant(base, key), args.repeat)
         report["runs"][key] = row
-        print(f"{key:12s} {row['wall_s']:7.3f} {row['sim_s']:6.2f} {row['real_time_factor']:6.1f} "
-              f"{row['derivative_evaluations']:7d} {row['steps']:6d} {row['us_per_evaluation']:8.1f} "
-              f"{row['build_s']:8.3f} {row['median_wall_s']:9.3f} {row['median_real_time_factor']:8.1f}")
+        print_row(key, row)
     # The generic path (any arm: the law compiled on its closed form), against the fast path
     # on the same run: the paper's arm, every output logged in both (the fast path's own
     # state-only logging aside), then the shipped second arm.
@@ -169,16 +173,12 @@ def main(argv=None):
     for key, (scenario, state_only) in same.items():
         row = time_run(scenario, args.repeat, state_only_logging=state_only)
         report["runs"][key] = row
-        print(f"{key:12s} {row['wall_s']:7.3f} {row['sim_s']:6.2f} {row['real_time_factor']:6.1f} "
-              f"{row['derivative_evaluations']:7d} {row['steps']:6d} {row['us_per_evaluation']:8.1f} "
-              f"{row['build_s']:8.3f} {row['median_wall_s']:9.3f} {row['median_real_time_factor']:8.1f}")
+        print_row(key, row)
     # The comparison's baselines (issue 19) on the same paper scenario, every output logged.
     for key in ("osc", "qp", "qp_dir"):
         row = time_run(dataclasses.replace(base, controller=key), args.repeat)
         report["runs"][key] = row
-        print(f"{key:12s} {row['wall_s']:7.3f} {row['sim_s']:6.2f} {row['real_time_factor']:6.1f} "
-              f"{row['derivative_evaluations']:7d} {row['steps']:6d} {row['us_per_evaluation']:8.1f} "
-              f"{row['build_s']:8.3f} {row['median_wall_s']:9.3f} {row['median_real_time_factor']:8.1f}")
+        print_row(key, row)
     ratio = report["runs"]["gsf_generic_paper_arm"]["median_wall_s"] / report["runs"]["gsf_fast_all_logged"]["median_wall_s"]
     report["generic_over_fast_run"] = ratio
     print(f"generic path / fast path, the same paper run: {ratio:.2f}x (median wall)")

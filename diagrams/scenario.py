@@ -439,6 +439,12 @@ def read_scenario_text(filename) -> str:
         raise ValueError(f"scenario file {filename} is not UTF-8 text (byte {err.start})") from None
 
 
+def override_text(key: str, value) -> str:
+    """The --set text of one value: override_text('gsf.K_P', [600, 700, 40]) ->
+    'gsf.K_P=[600, 700, 40]' (parse_override reads it back)."""
+    return f"{key}={yaml.safe_dump(value, default_flow_style=True).strip().removesuffix('...').strip()}"
+
+
 def parse_override(text: str):
     """'gsf.K_P=[600, 700, 40]' -> {'gsf': {'K_P': [600, 700, 40]}} (the value is YAML)."""
     path, sep, value = text.partition("=")

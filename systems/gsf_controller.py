@@ -578,22 +578,27 @@ def _three(v, name):
     return v
 
 
-def make_gsf_controller(scenario, robot: RobotModel):
-    """The registry's factory: the GSF law of the scenario's gsf section. Where the station
-    measures the ideal force on the paper's arm, the controller computes that f_e itself
+def _gsf_from_scenario(scenario, robot: RobotModel, *, generic: bool):
+    """The GSF law of the scenario's gsf section. Where the station measures the ideal force
+    and the tool sphere is centred on the tool point, the controller computes that f_e itself
     from its own x(q) (the same closed form, tested equal; one Python call fewer per
     evaluation) and leaves its force input unread."""
-    return make_gsf_generic(scenario, robot, generic=False)
-
-
-def make_gsf_generic(scenario, robot: RobotModel, generic: bool = True):
-    """The GSF law on the compiled generic path even on the paper's arm (tested equal to the
-    kernel): `--controller bounded_force.systems.gsf_controller:make_gsf_generic`, for the
-    benchmark's comparison of the two paths."""
     fused = scenario.measures_ideal_force and scenario.tool_frame_is_contact_point
     return GsfAdaptiveController(scenario.gsf, x_d=scenario.x_d, f_d=scenario.f_d, robot=robot,
                                  plane=scenario.plane.build(), max_joint_speed=scenario.max_joint_speed,
                                  ideal_force_stiffness=scenario.plane.stiffness if fused else None, generic=generic)
+
+
+def make_gsf_controller(scenario, robot: RobotModel):
+    """The registry's factory: the kernel on the paper's arm, the compiled path on any other."""
+    return _gsf_from_scenario(scenario, robot, generic=False)
+
+
+def make_gsf_generic(scenario, robot: RobotModel):
+    """The GSF law on the compiled generic path even on the paper's arm (tested equal to the
+    kernel): `--controller bounded_force.systems.gsf_controller:make_gsf_generic`, for the
+    benchmark's comparison of the two paths."""
+    return _gsf_from_scenario(scenario, robot, generic=True)
 
 
 make_gsf_generic.title = "GSF adaptive (generic path)"

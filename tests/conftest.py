@@ -25,6 +25,17 @@ def child_processes(pid: int) -> list[int]:
 
 
 
+def worker_processes(pid: int) -> list[int]:
+    """The worker processes among a process's children (multiprocessing's spawned ones;
+    not a short-lived helper or a zombie, whose command line is empty)."""
+    def is_worker(k):
+        try:
+            return b"spawn_main" in Path(f"/proc/{k}/cmdline").read_bytes()
+        except OSError:
+            return False
+    return [k for k in child_processes(pid) if is_worker(k)]
+
+
 def random_regular_configurations(n, seed=0):
     """Random q away from the singularities (|sin q3| and the shoulder radius large)."""
     rng = np.random.default_rng(seed)

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import child_processes as _children
+from conftest import child_processes as _children, worker_processes
 
 WALL_LIMIT_S = 30.0
 
@@ -50,17 +50,6 @@ def _write_scenarios(work: Path) -> None:
     (s / "type.yaml").write_text("gsf:\n  K_P: [1, five, 3]\n")
 
 
-def _workers(pid: int) -> list[int]:
-    """The worker processes among a process's children (multiprocessing's spawned ones;
-    not a short-lived helper or a zombie, whose command line is empty)."""
-    def is_worker(k):
-        try:
-            return b"spawn_main" in Path(f"/proc/{k}/cmdline").read_bytes()
-        except OSError:
-            return False
-    return [k for k in _children(pid) if is_worker(k)]
-
-
 def _run_cli(work: Path, args, timeout=WALL_LIMIT_S):
     env = {**os.environ, "HOME": str(work.parent / "home")}
     start = time.monotonic()
@@ -68,7 +57,7 @@ def _run_cli(work: Path, args, timeout=WALL_LIMIT_S):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     most_children = 0
     while proc.poll() is None:
-        most_children = max(most_children, len(_workers(proc.pid)))
+        most_children = max(most_children, len(worker_processes(proc.pid)))
         if time.monotonic() - start > timeout:
             proc.kill()
             pytest.fail(f"{args} ran over {timeout} s")

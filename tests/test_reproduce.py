@@ -1,7 +1,6 @@
 """`bounded-force reproduce`: everything it writes, its atomicity, and its conclusions."""
 
 import json
-from pathlib import Path
 import shutil
 import subprocess
 import sys
@@ -32,23 +31,15 @@ def results(tmp_path_factory):
     import os
     import time
 
-    from conftest import child_processes
+    from conftest import worker_processes
 
     out = tmp_path_factory.mktemp("repro") / "results"
     proc = subprocess.Popen([sys.executable, "-m", "bounded_force.app.cli", "reproduce", "--out", str(out),
                              "--t-final", "1.5", "--seeds", "3", "--workers", "100000"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    def workers():  # multiprocessing's spawned processes (not a short-lived helper, not a zombie)
-        def is_worker(k):
-            try:
-                return b"spawn_main" in Path(f"/proc/{k}/cmdline").read_bytes()
-            except OSError:
-                return False
-        return [k for k in child_processes(proc.pid) if is_worker(k)]
-
     most = 0
     while proc.poll() is None:
-        most = max(most, len(workers()))
+        most = max(most, len(worker_processes(proc.pid)))
         time.sleep(0.05)
     stdout, stderr = proc.communicate()
     assert proc.returncode == 0, stderr

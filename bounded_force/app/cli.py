@@ -55,18 +55,13 @@ def scenario_from_args(args):
     """The scenario file (default: the paper's) with the command line's overrides: --set,
     then the flags (--controller, --t-final, --actuators, --noise, --seed), each one more
     yaml_load_typed layer; validated once."""
-    import yaml
-
-    from bounded_force.diagrams.scenario import load_scenario
-
-    def text(value):
-        return yaml.safe_dump(value, default_flow_style=True).strip().removesuffix("...").strip()
+    from bounded_force.diagrams.scenario import load_scenario, override_text
 
     flags = {"controller": getattr(args, "controller", None), "t_final": getattr(args, "t_final", None),
              "actuators": getattr(args, "actuators", None), "noise.kind": getattr(args, "noise", None),
              "noise.seed": getattr(args, "seed", None)}
     overrides = [*(getattr(args, "set", None) or ()),
-                 *(f"{key}={text(value)}" for key, value in flags.items() if value is not None)]
+                 *(override_text(key, value) for key, value in flags.items() if value is not None)]
     return load_scenario(args.scenario, overrides=overrides)
 
 

@@ -33,7 +33,7 @@ from bounded_force.app.experiment import result_logs, run, run_extras
 from bounded_force.errors import SimulationStopped
 from bounded_force.app.output_paths import ResumableFolder, marked_parquet, write_file_atomic
 from bounded_force.diagrams.scenario import (MAX_LIST_LENGTH, Scenario, _field_types, _parse_yaml, check_keys,
-                                    dump_scenario, load_scenario, read_scenario_text, short)
+                                    dump_scenario, load_scenario, override_text, read_scenario_text, short)
 
 MAX_RUNS = 100_000
 SCALES = ("uniform", "log")
@@ -263,10 +263,6 @@ def parse_vary(text: str) -> Axis:
     return Axis(key=key, values=values).validate(where)
 
 
-def _override(key: str, value) -> str:
-    return f"{key}={yaml.safe_dump(value, default_flow_style=True).strip().removesuffix('...').strip()}"
-
-
 def _run_id(text: str) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
@@ -325,10 +321,10 @@ def plan(study: Study, progress=None) -> Plan:
     base_file = study.scenario or None
     if base_file is not None:
         read_scenario_text(base_file)  # the study's own file: one error for the study, not a row per point
-    common = [_override(k, v) for k, v in study.set.items()]
+    common = [override_text(k, v) for k, v in study.set.items()]
     out = Plan([], [], [], [])
     for point in study.points():
-        overrides = common + [_override(k, v) for k, v in point.items()]
+        overrides = common + [override_text(k, v) for k, v in point.items()]
         try:
             scenario = load_scenario(base_file, overrides=overrides)
             text, error = dump_scenario(scenario), ""
