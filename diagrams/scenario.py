@@ -227,6 +227,8 @@ class Scenario:
         periods = {"noise.sample_period": self.noise.sample_period if noisy else 0,
                    "noise.force_sample_period": self.noise.force_sample_period if noisy else 0,
                    "gsf.sample_period": self.gsf.sample_period if self.controller == "gsf" else 0}
+        for name in ("osc", "qp", "qp_dir"):
+            periods[f"{name}.sample_period"] = getattr(self, name).sample_period if self.controller == name else 0
         for name, period in periods.items():
             if period > 0 and self.t_final / period > b.max_discrete_samples:
                 raise ValueError(

@@ -20,9 +20,10 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 
-from bounded_force import arm_model
+from bounded_force.chain_model import chain_model
 from bounded_force.errors import SimulationStopped
-from bounded_force.systems.gsf_controller import adaptation, diverged_message
+from bounded_force.systems.explicit_force_law import explicit_force_terms
+from bounded_force.systems.gsf_controller import SIGMA_MIN_J, adaptation, diverged_message
 
 
 def _vec(*values):
@@ -38,16 +39,18 @@ class ExplicitForceGains:
     K_d: List[float] = _vec(40.0, 40.0, 40.0)  # 1/s, damping in every direction (times Lambda)
     K_Pf: float = 0.5  # 1, force P along n
     K_If: float = 5.0  # 1/s, force I along n
+    sample_period: float = 0.0  # s; 0 = continuous controller
 
     def validate(self, name: str) -> "ExplicitForceGains":
         for key in ("K_p", "K_d"):
             v = np.asarray(getattr(self, key), dtype=float)
             if v.shape != (3,) or not np.all(np.isfinite(v)) or np.any(v < 0):
                 raise ValueError(f"{name}.{key} must be 3 finite numbers >= 0, got {getattr(self, key)!r}")
-        for key in ("K_Pf", "K_If"):
+        for key in ("K_Pf", "K_If", "sample_period"):
             v = getattr(self, key)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (np.isfinite(v) and v >= 0):
-                raise ValueError(f"{name}.{key} must be a finite number >= 0, got {v!r}")
+                unit = " s (0 = continuous)" if key == "sample_period" else ""
+                raise ValueError(f"{name}.{key} must be a finite number >= 0{unit}, got {v!r}")
         return self
 
 
@@ -59,73 +62,96 @@ class _Terms:
 
 
 class ExplicitForceController(LeafSystem):
-    """Inputs state_measured (6), force_measured (3); output torque_commanded (3); state: z.
-    Subclasses define command(tau_star, context) -> (u, integrate)."""
+    """Inputs state_measured (6), force_measured (3); output torque_commanded (3); state: z
+    (continuous), or with gains.sample_period > 0 the discrete [z, u] updated every period
+    (z by forward Euler) and u held between samples. Subclasses define command()."""
+
+    # why analyze refuses it (the README's baselines section)
+    double_only = "the baselines' law is compiled with numba for double only"
 
     def __init__(self, gains: ExplicitForceGains, *, scenario, robot, name: str):
         super().__init__()
         self.gains = gains.validate(name)
         self.robot = robot
         plane = scenario.plane.build()
-        self._n = plane.normal.copy()
-        self._S = np.eye(3) - np.outer(self._n, self._n)
+        n = plane.normal.copy()
         self._x_d, self._f_d = np.asarray(scenario.x_d, float), np.asarray(scenario.f_d, float)
-        self._K_p, self._K_d = np.asarray(gains.K_p, float), np.asarray(gains.K_d, float)
         self.T = np.asarray(scenario.T, dtype=float)
         self._v_max = float(scenario.max_joint_speed)
-        # g_hat(q) = G(q) theta_hat_g(0): the GSF's nominal gravity parameters, in the arm's basis
+        self._chain = chain_model(robot).packed()
+        # g_hat(q) = G(q) theta_hat_g(0): the GSF's nominal gravity parameters, mapped to the
+        # model's regressor basis where the GSF uses the paper's (G_paper = G_model B)
         ad = adaptation(scenario.gsf, robot, plane)
         theta_g = np.asarray(ad.theta_hat0[:ad.num_params - 3], float)
-        # the paper's basis (Property 3) on its arm; the model's own (G_paper = G_model B) elsewhere
-        self._paper = robot.is_paper_arm and ad.basis_map is not None
-        self._theta_g = theta_g if self._paper or ad.basis_map is None else ad.basis_map @ theta_g
+        self._theta_g = np.ascontiguousarray(theta_g if ad.basis_map is None else ad.basis_map @ theta_g)
+        self._law = np.ascontiguousarray(np.vstack([
+            self._x_d, self._f_d, n, np.asarray(gains.K_p, float), np.asarray(gains.K_d, float),
+            [gains.K_Pf, gains.K_If, self._v_max], self.T]))
         self._state_in = self.DeclareVectorInputPort("state_measured", 6)
         self._force_in = self.DeclareVectorInputPort("force_measured", 3)
-        self.DeclareContinuousState(BasicVector([0.0]))
+        self._period = float(gains.sample_period)
+        if self._period == 0:
+            self.DeclareContinuousState(BasicVector([0.0]))
+            state_ticket = self.xc_ticket()
+        else:
+            self.DeclareDiscreteState(BasicVector(np.zeros(4)))  # [z, u]
+            self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.0, self._discrete_update)
+            state_ticket = self.xd_ticket()
         self._terms = self.DeclareCacheEntry(
             "terms", ValueProducer(allocate=AbstractValue.Make(_Terms()).Clone, calc=self._calc_terms),
-            {self.all_input_ports_ticket(), self.xc_ticket()})
-        self.DeclareVectorOutputPort("torque_commanded", 3, self._output_u, {self._terms.ticket()})
+            {self.all_input_ports_ticket(), state_ticket})
+        if self._period == 0:
+            self.DeclareVectorOutputPort("torque_commanded", 3, self._output_u, {self._terms.ticket()})
+        else:  # the held sample: no feedthrough
+            self.DeclareVectorOutputPort("torque_commanded", 3, self._output_u_held, {self.xd_ticket()})
 
     def nominal_gravity(self, q) -> np.ndarray:
         """g_hat(q) (the nominal parameters)."""
-        if self._paper:
-            return arm_model.gravity_regressor(q) @ self._theta_g
-        return self.robot.gravity_regressor(q) @ self._theta_g
+        return self.task_force(q, np.zeros(3), self._f_d, 0.0)[2]
 
     def task_force(self, q, qdot, f_m, z):
-        """F, tau* and g_hat of the shared law (module docstring), J, M and n . (f_d - f_m)."""
-        robot = self.robot
-        if self._paper:
-            x, J = arm_model.forward_kinematics(q), arm_model.jacobian(q)
-        else:
-            x, J = robot.position(q), robot.jacobian(q)
-        M = robot.mass_matrix(q)
-        Lambda = np.linalg.inv(J @ np.linalg.solve(M, J.T))  # (J M^-1 J^T)^-1
-        n, g = self._n, self.gains
-        force_error = float(n @ (self._f_d - f_m))
-        F = (Lambda @ (self._S @ (self._K_p * (self._x_d - x)) - self._K_d * (J @ qdot)) + self._f_d
-             + n * (g.K_Pf * force_error + g.K_If * z))
-        g_hat = self.nominal_gravity(q)
-        return F, J.T @ F + g_hat, g_hat, J, M, force_error
+        """F, tau* and g_hat of the shared law (module docstring), J, J M^-1, n . (f_d - f_m),
+        and whether |tau*| <= T (every joint)."""
+        q, qdot = np.asarray(q, dtype=float), np.asarray(qdot, dtype=float)
+        F, tau_star, g_hat, J, JMinv, force_error, det, inside, slow = explicit_force_terms(
+            q, qdot, np.asarray(f_m, dtype=float), float(z), self.robot.mass_matrix(q),
+            *self._chain, self._theta_g, self._law)
+        if not slow:
+            raise SimulationStopped(diverged_message(self._v_max, qdot))
+        if -1e-6 < det < 1e-6 and np.linalg.svd(J, compute_uv=False)[-1] < SIGMA_MIN_J:
+            raise SimulationStopped(f"singular configuration q = {np.round(q, 6).tolist()} rad: "
+                                    f"the smallest singular value of J is below {SIGMA_MIN_J} m")
+        return F, tau_star, g_hat, J, JMinv, force_error, inside
 
-    def command(self, tau_star, g_hat, J, M):
-        """(u, integrate): the commanded torque and whether the force integral runs."""
+    def command(self, tau_star, g_hat, JMinv, inside):
+        """(u, integrate): the commanded torque and whether the force integral runs, given
+        tau*, g_hat, J M^-1 and whether |tau*| <= T."""
         raise NotImplementedError
+
+    def _z(self, context) -> float:
+        if self._period == 0:
+            return context.get_continuous_state_vector().GetAtIndex(0)
+        return context.get_discrete_state_vector().GetAtIndex(0)
 
     def _calc_terms(self, context, value):
         terms = value.get_mutable_value()
         state = self._state_in.Eval(context)
-        q, qdot = state[:3], state[3:]
-        if not np.all(np.abs(qdot) < self._v_max):
-            raise SimulationStopped(diverged_message(self._v_max, qdot))
-        z = context.get_continuous_state_vector().GetAtIndex(0)
-        _, tau_star, g_hat, J, M, force_error = self.task_force(q, qdot, self._force_in.Eval(context), z)
-        u, integrate = self.command(tau_star, g_hat, J, M)
+        _, tau_star, g_hat, _, JMinv, force_error, inside = self.task_force(
+            state[:3], state[3:], self._force_in.Eval(context), self._z(context))
+        u, integrate = self.command(tau_star, g_hat, JMinv, inside)
         terms.u, terms.tau_star, terms.zdot = u, tau_star, force_error if integrate else 0.0
 
     def _output_u(self, context, output):
         output.SetFromVector(self._terms.Eval(context).u)
 
+    def _output_u_held(self, context, output):
+        output.SetFromVector(context.get_discrete_state_vector().value()[1:])
+
     def DoCalcTimeDerivatives(self, context, derivatives):
-        derivatives.get_mutable_vector().SetAtIndex(0, self._terms.Eval(context).zdot)
+        if self._period == 0:
+            derivatives.get_mutable_vector().SetAtIndex(0, self._terms.Eval(context).zdot)
+
+    def _discrete_update(self, context, discrete_state):
+        terms = self._terms.Eval(context)
+        discrete_state.get_mutable_vector().SetFromVector(
+            np.concatenate([[self._z(context) + self._period * terms.zdot], terms.u]))

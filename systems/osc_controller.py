@@ -10,14 +10,12 @@ stops while any joint of tau* is beyond its limit.
 
 from __future__ import annotations
 
-import numpy as np
-
 from bounded_force.systems.explicit_force import ExplicitForceController
 
 
 class ClippedOscController(ExplicitForceController):
-    def command(self, tau_star, g_hat, J, M):
-        return tau_star, not bool(np.any(np.abs(tau_star) > self.T))
+    def command(self, tau_star, g_hat, JMinv, inside):
+        return tau_star, inside
 
 
 def make_osc(scenario, robot) -> ClippedOscController:

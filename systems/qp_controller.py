@@ -36,6 +36,8 @@ class QpGains(ExplicitForceGains):
 
 
 class TorqueLimitedQpController(ExplicitForceController):
+    double_only = "its QP is solved by daqp, in double only"
+
     def __init__(self, gains: QpGains, **kwargs):
         super().__init__(gains, **kwargs)
         self._rho = float(gains.rho)
@@ -43,19 +45,17 @@ class TorqueLimitedQpController(ExplicitForceController):
         self._qp.setup(np.eye(3), np.zeros(3), np.zeros((0, 3)), self.T.copy(), -self.T.copy(),
                        np.zeros(3, dtype=c_int))
 
-    def solve(self, tau_star, J, M) -> np.ndarray:
-        """The QP's u (module docstring)."""
-        A = J @ np.linalg.inv(M)  # J M^-1
-        H = A.T @ A + self._rho * np.eye(3)
+    def solve(self, tau_star, JMinv) -> np.ndarray:
+        """The QP's u (module docstring); JMinv = J M^-1."""
+        H = JMinv.T @ JMinv + self._rho * np.eye(3)
         self._qp.update(H=H, f=-H @ tau_star)
         u, _, flag, _ = self._qp.solve()
         if flag < 1:
             raise SimulationStopped(f"the qp controller's QP failed (daqp exit flag {flag})")
         return np.clip(u, -self.T, self.T)  # the solver's tolerance: never a hair beyond T
 
-    def command(self, tau_star, g_hat, J, M):
-        inside = bool(np.all(np.abs(tau_star) <= self.T))
-        return (tau_star.copy() if inside else self.solve(tau_star, J, M)), inside
+    def command(self, tau_star, g_hat, JMinv, inside):
+        return (tau_star.copy() if inside else self.solve(tau_star, JMinv)), inside
 
 
 def make_qp(scenario, robot) -> TorqueLimitedQpController:

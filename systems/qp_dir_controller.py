@@ -15,23 +15,13 @@ from __future__ import annotations
 import numpy as np
 
 from bounded_force.systems.explicit_force import ExplicitForceController
-
-
-def direction_scale(a, g, T) -> float:
-    """The largest s in [0, 1] with |s a_i + g_i| <= T_i for every joint (0 if none)."""
-    s = 1.0
-    for a_i, g_i, T_i in zip(a, g, T):
-        if abs(g_i) > T_i:
-            return 0.0
-        if a_i > 0.0:
-            s = min(s, (T_i - g_i) / a_i)
-        elif a_i < 0.0:
-            s = min(s, (-T_i - g_i) / a_i)
-    return max(s, 0.0)
+from bounded_force.systems.explicit_force_law import direction_scale
 
 
 class DirectionQpController(ExplicitForceController):
-    def command(self, tau_star, g_hat, J, M):
+    def command(self, tau_star, g_hat, JMinv, inside):
+        if inside:
+            return tau_star, True
         a = tau_star - g_hat  # J^T F
         s = direction_scale(a, g_hat, self.T)
         return np.clip(s * a + g_hat, -self.T, self.T), s >= 1.0

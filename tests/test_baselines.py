@@ -42,7 +42,7 @@ def test_the_shared_law_at_rest_is_gravity_plus_f_d_with_the_nominal_parameters(
     scenario = load_scenario(overrides=["controller=osc"])
     controller = make_controller(scenario, scenario.robot_model())
     q = am.inverse_kinematics(scenario.x_d)
-    F, tau_star, g_hat_law, _, _, _ = controller.task_force(q, np.zeros(3), np.asarray(scenario.f_d), 0.0)
+    F, tau_star, g_hat_law, *_ = controller.task_force(q, np.zeros(3), np.asarray(scenario.f_d), 0.0)
     np.testing.assert_allclose(F, scenario.f_d, atol=1e-9)
     g_hat = am.gravity_torque(q, [51.0, 0.1, 1.2, 0.4])
     np.testing.assert_allclose(tau_star, am.jacobian(q).T @ scenario.f_d + g_hat, atol=1e-9)
@@ -91,8 +91,8 @@ def test_qp_dir_keeps_the_direction_of_the_task_torque():
     for _ in range(50):
         q = am.inverse_kinematics(np.asarray(scenario.x_d) + rng.uniform(-0.05, 0.05, 3))
         qdot, f_m = rng.uniform(-2, 2, 3), rng.uniform(0, 20, 3)
-        _, tau_star, g_hat, J, M, _ = controller.task_force(q, qdot, f_m, 0.0)
-        u, integrate = controller.command(tau_star, g_hat, J, M)
+        _, tau_star, g_hat, _, JMinv, _, inside = controller.task_force(q, qdot, f_m, 0.0)
+        u, integrate = controller.command(tau_star, g_hat, JMinv, inside)
         a, b = u - g_hat, tau_star - g_hat
         assert np.all(np.abs(u) <= controller.T + 1e-12)
         if np.linalg.norm(a) > 1e-9:
@@ -109,16 +109,40 @@ def test_the_qp_is_tau_star_inside_the_limits_and_the_clip_when_the_task_metric_
     scenario = load_scenario(overrides=["controller=qp"])
     controller = make_controller(scenario, scenario.robot_model())
     rng = np.random.default_rng(12)
-    J, M = np.eye(3), np.diag([0.8, 2.5, 0.3])
+    JMinv = np.linalg.inv(np.diag([0.8, 2.5, 0.3]))  # J = I, M diagonal
     for _ in range(30):
         inside = rng.uniform(-0.9, 0.9, 3) * T
-        u, integrate = controller.command(inside, np.zeros(3), J, M)
+        u, integrate = controller.command(inside, np.zeros(3), JMinv, True)
         np.testing.assert_array_equal(u, inside)
         assert integrate
-        np.testing.assert_allclose(controller.solve(inside, J, M), inside, atol=1e-9)  # the solver agrees
+        np.testing.assert_allclose(controller.solve(inside, JMinv), inside, atol=1e-9)  # the solver agrees
         beyond = rng.uniform(-3, 3, 3) * T
         if np.all(np.abs(beyond) <= T):
             continue
-        u, integrate = controller.command(beyond, np.zeros(3), J, M)
+        u, integrate = controller.command(beyond, np.zeros(3), JMinv, False)
         np.testing.assert_allclose(u, np.clip(beyond, -T, T), atol=1e-9)
         assert not integrate  # anti-windup while a bound is active
+
+
+@pytest.mark.parametrize("controller", ["osc", "qp_dir"])
+def test_a_sampled_baseline_holds_its_torque_between_samples_and_still_presses_10_N(controller):
+    """sample_period = 1 ms: the commanded torque changes only at multiples of 1 ms (a zero-
+    order hold, read from every integrator step), and the loop still settles at 10 N."""
+    period = 1e-3
+    r = run(scenario=load_scenario(overrides=[f"controller={controller}", "t_final=4",
+                                              f"{controller}.sample_period={period}"]), keep_step_logs=True)
+    t, u = r.raw["torque_commanded"]
+    changed = np.flatnonzero(np.any(np.diff(u, axis=0) != 0, axis=1)) + 1
+    assert len(changed) > 1000
+    phase = t[changed] / period
+    np.testing.assert_allclose(phase, np.round(phase), atol=1e-6)
+    assert r.f_e[-1] @ -load_scenario().plane.build().normal == pytest.approx(10.0, abs=0.1)
+
+
+@pytest.mark.parametrize("controller, why", [("osc", "numba for double only"), ("qp", "daqp, in double only")])
+def test_analyze_refuses_a_double_only_baseline_in_one_line(controller, why):
+    from conftest import cli_in_process
+
+    r = cli_in_process("analyze", "--controller", controller)
+    assert r.returncode == 2 and r.stdout == ""
+    assert r.stderr.count("\n") == 1 and why in r.stderr and f"'{controller}'" in r.stderr

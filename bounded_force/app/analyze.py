@@ -50,8 +50,9 @@ def closed_loop_matrix(scenario: Scenario, x0) -> np.ndarray:
     try:
         ad = loop.diagram.ToAutoDiffXd()
     except RuntimeError as err:  # a controller without AutoDiffXd (Drake names the system)
+        why = getattr(loop.controller, "double_only", None) or ' '.join(str(err).split())[:200]
         raise ValueError(f"analyze needs every system of the loop in AutoDiffXd, and controller "
-                         f"{scenario.controller!r} has none: {' '.join(str(err).split())[:200]}") from None
+                         f"{scenario.controller!r} has none: {why}") from None
     context = ad.CreateDefaultContext()
     context.SetContinuousState(InitializeAutoDiff(np.asarray(x0, float)).ravel())
     return _gradient(ad.EvalTimeDerivatives(context).CopyToVector(), len(x0))

@@ -31,16 +31,6 @@ UNITS = {
     "gsf.gravity_parameters": "auto | paper | urdf | given",
     "ref17.K_Pf": "m/N", "ref17.K_If": "m/(N s)", "ref17.K_p": "N m/rad", "ref17.K_i": "N m/(rad s)",
     "ref17.K_d": "N m s/rad",
-    "osc.K_p": "1/s^2, tangential impedance (times the task inertia)",
-    "osc.K_d": "1/s, damping in every direction (times the task inertia)",
-    "osc.K_Pf": "1, force P along n", "osc.K_If": "1/s, force I along n",
-    "qp.K_p": "1/s^2, tangential impedance (times the task inertia)",
-    "qp.K_d": "1/s, damping in every direction (times the task inertia)",
-    "qp.K_Pf": "1, force P along n", "qp.K_If": "1/s, force I along n",
-    "qp.rho": "(m/s^2 per N m)^2, weight of |u - tau*| in the QP",
-    "qp_dir.K_p": "1/s^2, tangential impedance (times the task inertia)",
-    "qp_dir.K_d": "1/s, damping in every direction (times the task inertia)",
-    "qp_dir.K_Pf": "1, force P along n", "qp_dir.K_If": "1/s, force I along n",
     "noise.kind": "none | white", "noise.seed": "whole number", "noise.sample_period": "s, encoders",
     "noise.force_sample_period": "s, force channel", "noise.encoder_pulse": "rad",
     "noise.angle_error_pulses": "pulses", "noise.derivative_time_constant": "s, dirty derivative",
@@ -55,7 +45,15 @@ UNITS = {
     "simulator.use_error_control": "true | false (false: fixed steps of max_step_size)",
     "simulator.publish_every_time_step": "true | false",
     "gsf.u_M": "N m, the torque bound u_M of Eqs. (38)-(39)",
+    "qp.rho": "(m/s^2 per N m)^2, weight of |u - tau*| in the QP",
 }
+EXPLICIT_FORCE_UNITS = {  # the baselines' shared law (systems/explicit_force.py)
+    "K_p": "1/s^2, tangential impedance (times the task inertia)",
+    "K_d": "1/s, damping in every direction (times the task inertia)",
+    "K_Pf": "1, force P along n", "K_If": "1/s, force I along n",
+    "sample_period": "s; 0 = continuous controller",
+}
+UNITS.update({f"{name}.{key}": unit for name in ("osc", "qp", "qp_dir") for key, unit in EXPLICIT_FORCE_UNITS.items()})
 SIGNIFICANT_DIGITS = 12  # printed values: no 0.9999999999999999 for a rounded 1
 
 
