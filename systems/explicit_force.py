@@ -32,12 +32,12 @@ def _vec(*values):
 
 @dataclass
 class ExplicitForceGains:
-    """Gains of the shared law (per task axis where a list). Defaults: see the README's
-    baselines section for how they were chosen."""
+    """Gains of the shared law (per task axis where a list). Defaults: what `bounded-force
+    tune-baselines` chose on the paper's scenario (the README's baselines section)."""
 
     K_p: List[float] = _vec(100.0, 100.0, 100.0)  # 1/s^2, tangential impedance (times Lambda)
-    K_d: List[float] = _vec(40.0, 40.0, 40.0)  # 1/s, damping in every direction (times Lambda)
-    K_Pf: float = 0.5  # 1, force P along n
+    K_d: List[float] = _vec(30.0, 30.0, 30.0)  # 1/s, damping in every direction (times Lambda)
+    K_Pf: float = 4.0  # 1, force P along n
     K_If: float = 5.0  # 1/s, force I along n
     sample_period: float = 0.0  # s; 0 = continuous controller
 

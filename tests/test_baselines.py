@@ -14,7 +14,7 @@ T = np.array([50.0, 150.0, 15.0])  # N m, model §1
 
 @pytest.fixture(scope="module")
 def osc_run():
-    return run(scenario=load_scenario(overrides=["controller=osc", "t_final=4"]))
+    return run(scenario=load_scenario(overrides=["controller=osc"]))
 
 
 def test_osc_presses_10_N_along_the_normal_and_nothing_along_the_plane(osc_run):
@@ -72,7 +72,7 @@ def test_the_osc_force_integral_stops_while_clipped():
 
 @pytest.mark.parametrize("controller", ["qp", "qp_dir"])
 def test_the_qps_press_10_N_and_command_inside_T_at_every_step(controller):
-    r = run(scenario=load_scenario(overrides=[f"controller={controller}", "t_final=4"]), keep_step_logs=True)
+    r = run(scenario=load_scenario(overrides=[f"controller={controller}"]), keep_step_logs=True)
     plane = load_scenario().plane.build()
     f = r.f_e[-1]
     assert f @ -plane.normal == pytest.approx(10.0, abs=0.1)  # model §4's 10 N
@@ -129,8 +129,8 @@ def test_a_sampled_baseline_holds_its_torque_between_samples_and_still_presses_1
     """sample_period = 1 ms: the commanded torque changes only at multiples of 1 ms (a zero-
     order hold, read from every integrator step), and the loop still settles at 10 N."""
     period = 1e-3
-    r = run(scenario=load_scenario(overrides=[f"controller={controller}", "t_final=4",
-                                              f"{controller}.sample_period={period}"]), keep_step_logs=True)
+    r = run(scenario=load_scenario(overrides=[f"controller={controller}", f"{controller}.sample_period={period}"]),
+            keep_step_logs=True)
     t, u = r.raw["torque_commanded"]
     changed = np.flatnonzero(np.any(np.diff(u, axis=0) != 0, axis=1)) + 1
     assert len(changed) > 1000

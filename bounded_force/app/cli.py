@@ -232,6 +232,68 @@ def _reproduce(args) -> int:
     return 0
 
 
+def _compare(args) -> int:
+    from bounded_force.app import engine
+    from bounded_force.app.output_paths import OutputFolder
+
+    engine.check_scheduler(args.scheduler)
+    OutputFolder(args.out, command="compare")  # checks the folder before any run
+    scenario = scenario_from_args(args)
+    import_held(*ENGINE_MODULES)
+    from bounded_force.app.compare import check_arguments, compare
+
+    controllers = tuple(c.strip() for c in args.controllers.split(",")) if args.controllers else None
+    stiffness = args.stiffness
+    from bounded_force.app.compare import CONTROLLERS, STIFFNESS
+
+    controllers, stiffness = controllers or CONTROLLERS, stiffness if stiffness is not None else STIFFNESS
+    check_arguments(args.seeds, stiffness, controllers)
+    _interrupt_note["text"] = f"{args.out} left as it was"
+    total = len(controllers) * (1 + args.seeds + len(set(stiffness) - {scenario.plane.stiffness}))
+    with _progress_bar(args, total, "runs") as bar:
+        def progress(done, total):
+            bar.update(done - bar.n)
+        result = compare(scenario=scenario, out=args.out, seeds=args.seeds, stiffness=stiffness,
+                         controllers=controllers, workers=args.workers, scheduler=args.scheduler, progress=progress)
+    print(result["line"])
+    return 0
+
+
+def _tune_baselines(args) -> int:
+    from bounded_force.app import engine
+    from bounded_force.app.output_paths import OutputFolder
+
+    engine.check_scheduler(args.scheduler)
+    OutputFolder(args.out, command="tune-baselines")  # checks the folder before any run
+    scenario = scenario_from_args(args)
+    from bounded_force.app.baseline_tuning import GRID, grid_points, load_grid, tune_baselines
+
+    grid = load_grid(args.grid) if args.grid else GRID
+    import_held(*ENGINE_MODULES)
+    _interrupt_note["text"] = f"{args.out} left as it was"
+    with _progress_bar(args, 1 + 3 * len(grid_points(grid)), "runs") as bar:
+        def progress(done, total):
+            bar.update(done - bar.n)
+        result = tune_baselines(scenario=scenario, out=args.out, grid=grid, workers=args.workers,
+                                scheduler=args.scheduler, progress=progress)
+    for name, c in result["report"]["chosen"].items():
+        g = c["gains"]
+        print(f"{name}: " + (f"K_p {g['K_p'][0]:g}, K_d {g['K_d'][0]:g}, K_Pf {g['K_Pf']:g}, K_If {g['K_If']:g}: "
+                             if g else "") + c["why"])
+    print(result["line"])
+    return 0
+
+
+def _stiffness_list(text: str) -> tuple:
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be comma-separated numbers in [1, 1e6] N/m, got {text!r}") from None
+    if not values or len(values) > 64 or not all(math.isfinite(v) and 1 <= v <= 1e6 for v in values):
+        raise argparse.ArgumentTypeError(f"must be 1 to 64 comma-separated numbers in [1, 1e6] N/m, got {text!r}")
+    return values
+
+
 def study_from_args(args):
     """The study file (or an empty study) with the command line's axes and overrides."""
     from bounded_force.app.sweep import Study, load_study, parse_vary
@@ -417,6 +479,23 @@ def build_parser() -> argparse.ArgumentParser:
                     help="seed of the random points (0)")
     _add_engine_arguments(sw)
     sw.set_defaults(func=_sweep)
+
+    cmp_ = sub.add_parser("compare", parents=[scenario_args, horizon_args, quiet_args], description="The GSF law beside Ref. [17] and today's baselines (osc, qp, qp_dir) on the same arm, measured signals, nominal model and limits: noise-free, over --seeds white-noise seeds, and over the plane's stiffness (noise-free), on the Dask engine. Writes compare.md, compare.json (per controller and index: the noise-free value and mean, std, min, max over seeds), runs.parquet and the figures (pareto.png, stiffness.png) into --out.", help="the GSF law against Ref. [17] and the baselines, over seeds and stiffness")
+    cmp_.add_argument("--out", required=True, help="output folder (new, or one an earlier compare wrote)")
+    cmp_.add_argument("--seeds", type=_whole_number(0, 1000), default=20,
+                      help="white-noise seeds per controller, from the scenario's noise.seed on (20)")
+    cmp_.add_argument("--stiffness", type=_stiffness_list,
+                      help="plane stiffnesses of the study, N/m, comma-separated (500,1000,2000,5000,10000,20000)")
+    cmp_.add_argument("--controllers", help="comma-separated controllers (gsf,ref17,osc,qp,qp_dir); any "
+                                            "--controller form")
+    _add_engine_arguments(cmp_)
+    cmp_.set_defaults(func=_compare)
+
+    tb = sub.add_parser("tune-baselines", parents=[scenario_args, quiet_args], description="The written procedure that chose the gains of osc, qp and qp_dir: the same grid of the shared law's gains (the same number of noise-free runs) for each, the admissible runs (settled within 0.1 N of f_d), and among those with peak contact force at most the GSF's the one whose first contact is nearest the GSF's. Writes gains.yaml (a scenario file), tuning.md, tuning.json and candidates.parquet into --out.", help="the baselines' gain-tuning procedure, with an equal budget")
+    tb.add_argument("--out", required=True, help="output folder (new, or one an earlier tune-baselines wrote)")
+    tb.add_argument("--grid", help="YAML with lists K_p, K_d, K_Pf, K_If (default: the README's grid)")
+    _add_engine_arguments(tb)
+    tb.set_defaults(func=_tune_baselines)
 
     sc = sub.add_parser("scenario", parents=[scenario_args], description="Prints every scenario field with its default (or the value "
                         "from --scenario and --set) and its unit, as commented YAML that --scenario reads back.",

@@ -50,6 +50,7 @@ def run(*, scenario: Scenario, meshcat=None, html: str | Path | None = None, pro
                   warnings=[warning] if warning else [])
 
 
+LIMIT_RTOL = 1e-6  # |tau_i| >= T_i (1 - 1e-6): the joint is at its limit
 FINAL_WINDOW_S = 0.5  # "the force error goes to zero": |mean f_e - f_d| over the last 0.5 s
 
 
@@ -66,12 +67,22 @@ def result_logs(result) -> dict:
 def run_extras(result) -> dict:
     """What the paper's conclusions need from one run beyond Table 2, as flat numbers:
     u_peak_i / u_peak_ts_i (max |u_i| over every step / over [0, 1] s), the final force
-    error, the steady normal-force std and, with estimates, theta_rel_error_k (component k
+    error, the steady normal-force std, the torque peaks over T and the time at a limit
+    (limit_time_fraction) and, with estimates, theta_rel_error_k (component k
     of theta_hat at t_f against the true value, where that is not 0)."""
     s = result.scenario
     peaks = result.step_peaks["torque_commanded"]
     extras = {**{f"u_peak_{i}": float(v) for i, v in enumerate(peaks["run"], 1)},
               **{f"u_peak_ts_{i}": float(v) for i, v in enumerate(peaks["ts"], 1)}}
+    # against the limits: max |u_i| / T_i commanded (every step), max |tau_i| / T_i applied,
+    # and the fraction of the logged samples at which some joint's applied torque is at T_i
+    T = np.asarray(s.T, dtype=float)
+    for name, key in (("u", "torque_commanded"), ("tau", "torque_applied")):
+        ratio = np.asarray(result.step_peaks[key]["run"], dtype=float) / T
+        extras.update({f"{name}_over_T_{i}": float(v) for i, v in enumerate(ratio, 1)})
+        extras[f"peak_{name}_over_T"] = float(ratio.max())
+    if result.tau is not None:
+        extras["limit_time_fraction"] = float(np.mean(np.any(np.abs(result.tau) >= T * (1 - LIMIT_RTOL), axis=1)))
     t, f_e, f_d = result.t, result.f_e, np.asarray(s.f_d)
     if t[-1] > 1.0:
         last = t >= t[-1] - FINAL_WINDOW_S

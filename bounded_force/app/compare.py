@@ -1,0 +1,220 @@
+"""`bounded-force compare`: the GSF law beside Ref. [17] and today's baselines (clipped OSC,
+torque-limited QP, direction-keeping QP) on the same arm, signals, nominal model and limits,
+on the sweep engine: noise-free and over white-noise seeds, and over plane stiffness.
+
+Writes compare.md, compare.json (per controller and index: the noise-free value, and mean,
+std, min, max over seeds), runs.parquet (one row per run) and the figures (pareto.png: peak
+|u|/T against force settling time, one marker per controller and seed; stiffness.png)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from bounded_force.app import engine
+from bounded_force.app.output_paths import OutputFolder, marked_parquet
+from bounded_force.app.sweep import map_rows
+from bounded_force.diagrams.controllers import REGISTRY, resolve
+from bounded_force.diagrams.scenario import Scenario, dump_scenario
+from bounded_force.errors import SimulationStopped
+
+CONTROLLERS = ("gsf", "ref17", "osc", "qp", "qp_dir")
+STIFFNESS = (500.0, 1000.0, 2000.0, 5000.0, 10000.0, 20000.0)  # N/m, the stiffness study
+DEFAULT_SEEDS = 20
+# What compare reports per run: Table 2, then the comparison's own indices (run_extras).
+TABLE2 = ("position_error_l2_ts", "position_error_l2_ss", "force_error_l2_ts", "force_error_l2_ss",
+          *(f"commanded_torque_linf_{i}" for i in (1, 2, 3)), *(f"applied_torque_linf_{i}" for i in (1, 2, 3)))
+OWN = ("peak_u_over_T", *(f"u_over_T_{i}" for i in (1, 2, 3)), "peak_tau_over_T",
+       *(f"tau_over_T_{i}" for i in (1, 2, 3)), "limit_time_fraction", "force_settling_time",
+       "time_to_first_contact", "peak_contact_force", "final_normal_force")
+INDICES = TABLE2 + OWN
+LABELS = {
+    "position_error_l2_ts": "position error L2, TS (m)", "position_error_l2_ss": "position error L2, SS (m)",
+    "force_error_l2_ts": "force error L2, TS (N)", "force_error_l2_ss": "force error L2, SS (N)",
+    **{f"commanded_torque_linf_{i}": f"max |u_{i}| commanded (N m)" for i in (1, 2, 3)},
+    **{f"applied_torque_linf_{i}": f"max |tau_{i}| applied (N m)" for i in (1, 2, 3)},
+    "peak_u_over_T": "max_i max |u_i| / T_i, commanded", **{f"u_over_T_{i}": f"max |u_{i}| / T_{i}, commanded" for i in (1, 2, 3)},
+    "peak_tau_over_T": "max_i max |tau_i| / T_i, applied",
+    **{f"tau_over_T_{i}": f"max |tau_{i}| / T_{i}, applied" for i in (1, 2, 3)},
+    "limit_time_fraction": "fraction of time a joint is at its limit",
+    "force_settling_time": "force settling time, 2 % (s)", "time_to_first_contact": "time to first contact (s)",
+    "peak_contact_force": "peak contact force (N)", "final_normal_force": "final normal force (N)",
+}
+
+
+def check_arguments(seeds: int, stiffness, controllers) -> None:
+    if isinstance(seeds, bool) or not isinstance(seeds, int) or not 0 <= seeds <= 1000:
+        raise ValueError(f"--seeds must be a whole number in [0, 1000], got {seeds!r}")
+    for k in stiffness:
+        if not (math.isfinite(k) and 1.0 <= k <= 1e6):
+            raise ValueError(f"--stiffness values must be in [1, 1e6] N/m, got {k!r}")
+    if not controllers or len(set(controllers)) != len(controllers):
+        raise ValueError(f"--controllers must name at least one controller, each once; got {','.join(controllers)!r}")
+    for name in controllers:
+        resolve(name)  # one line naming the allowed forms
+
+
+def plan(scenario: Scenario, *, seeds: int, stiffness, controllers) -> list[dict]:
+    """Every run: {study, controller, seed, stiffness, yaml}. Noise seeds from the
+    scenario's noise.seed on; the stiffness study is noise-free. Every controller meets the
+    same actuators (Eq. 2's sat_T unless the scenario says ideal)."""
+    jobs = []
+    # the same limits for all: "paper" actuators would leave Ref. [17] unlimited, as the paper ran it
+    actuators = "clipped" if scenario.actuators == "paper" else scenario.actuators
+    for name in controllers:
+        base = dataclasses.replace(scenario, controller=name, actuators=actuators)
+        clean = dataclasses.replace(base, noise=dataclasses.replace(base.noise, kind="none"))
+        jobs.append({"study": "noise_free", "controller": name, "seed": None, "stiffness": scenario.plane.stiffness,
+                     "yaml": dump_scenario(clean)})
+        for i in range(seeds):
+            noisy = dataclasses.replace(base, noise=dataclasses.replace(base.noise, kind="white",
+                                                                        seed=scenario.noise.seed + i))
+            jobs.append({"study": "white_noise", "controller": name, "seed": scenario.noise.seed + i,
+                         "stiffness": scenario.plane.stiffness, "yaml": dump_scenario(noisy)})
+        for k in stiffness:
+            if k == scenario.plane.stiffness:
+                continue  # the noise-free run above
+            stiff = dataclasses.replace(clean, plane=dataclasses.replace(clean.plane, stiffness=float(k)))
+            jobs.append({"study": "stiffness", "controller": name, "seed": None, "stiffness": float(k),
+                         "yaml": dump_scenario(stiff)})
+    return jobs
+
+
+def _value(row, key):
+    v = row.get(key)
+    return None if v is None or (isinstance(v, float) and math.isnan(v)) else float(v)
+
+
+def _stats(values) -> dict:
+    """mean, std, min, max over the runs that have the index (n of them); a run that never
+    settles has no settling time, and `unsettled` counts those."""
+    have = np.array([v for v in values if v is not None], dtype=float)
+    out = {"n": int(have.size), "missing": int(len(values) - have.size)}
+    if have.size:
+        out.update(mean=float(have.mean()), std=float(have.std(ddof=1)) if have.size > 1 else 0.0,
+                   min=float(have.min()), max=float(have.max()))
+    return out
+
+
+def gains_used(scenario: Scenario, name: str):
+    """The scenario's gains of a built-in controller (what the comparison ran)."""
+    part = getattr(scenario, name, None) if name in REGISTRY else None
+    return dataclasses.asdict(part) if dataclasses.is_dataclass(part) else scenario.controller_config or None
+
+
+def summarize(rows: list[dict], scenario: Scenario, controllers, seeds: int, stiffness) -> dict:
+    """compare.json: per controller the noise-free indices, their spread over seeds, the
+    stiffness study and the failed runs."""
+    out = {"controllers": list(controllers), "seeds": seeds,
+           "seed_range": [scenario.noise.seed, scenario.noise.seed + seeds - 1] if seeds else [],
+           "stiffness": [float(k) for k in sorted({*stiffness, scenario.plane.stiffness})],
+           "torque_limits": [float(t) for t in scenario.T], "f_d": float(np.linalg.norm(scenario.f_d)),
+           "t_final": scenario.t_final, "actuators": "clipped" if scenario.actuators == "paper" else scenario.actuators,
+           "gains": {name: gains_used(scenario, name) for name in controllers},
+           "indices": {}, "stiffness_study": {}, "failed": []}
+    for row in rows:
+        if row["status"] != "ok":
+            out["failed"].append({k: row[k] for k in ("study", "controller", "seed", "stiffness", "error")})
+    for name in controllers:
+        mine = [r for r in rows if r["controller"] == name and r["status"] == "ok"]
+        clean = next((r for r in mine if r["study"] == "noise_free"), None)
+        noisy = [r for r in mine if r["study"] == "white_noise"]
+        out["indices"][name] = {key: {"noise_free": _value(clean, key) if clean else None,
+                                      "over_seeds": _stats([_value(r, key) for r in noisy])} for key in INDICES}
+        study = {}
+        for r in mine:
+            if r["study"] in ("noise_free", "stiffness"):
+                study[f"{r['stiffness']:g}"] = {key: _value(r, key) for key in INDICES}
+        out["stiffness_study"][name] = dict(sorted(study.items(), key=lambda kv: float(kv[0])))
+    return out
+
+
+def _fmt(v, digits=3):
+    if v is None:
+        return "-"
+    return f"{v:.{digits}g}" if abs(v) < 1e-3 and v != 0 else f"{v:.{digits}f}"
+
+
+def _cell(text: str) -> str:
+    return text.replace("|", "\\|")  # a bar inside a markdown table cell
+
+
+def markdown(summary: dict) -> str:
+    names, seeds = summary["controllers"], summary["seeds"]
+    lines = ["# GSF law against Ref. [17] and today's baselines", "",
+             f"Same arm, measured signals, nominal model and torque limits T = {summary['torque_limits']} N m; "
+             f"f_d = {summary['f_d']:g} N, {summary['t_final']:g} s runs. Noise-free, and white noise over "
+             f"{seeds} seeds ({'-'.join(str(s) for s in summary['seed_range'])}): each cell is the noise-free value; "
+             "then mean ± std [min, max] over seeds. Every controller meets the same actuators "
+             f"({summary['actuators']}). "
+             "A run that never settles (2 % band) has no settling time: `n` counts the ones that did.", ""]
+    lines += ["| index | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+    for key in INDICES:
+        cells = []
+        for name in names:
+            entry = summary["indices"][name][key]
+            cell = _fmt(entry["noise_free"])
+            s = entry["over_seeds"]
+            if seeds and s["n"]:
+                cell += f"; {_fmt(s['mean'])} ± {_fmt(s['std'])} [{_fmt(s['min'])}, {_fmt(s['max'])}]"
+                if s["missing"]:
+                    cell += f" (n = {s['n']})"
+            cells.append(cell)
+        lines.append(f"| {_cell(LABELS[key])} | " + " | ".join(cells) + " |")
+    lines += ["", "## Stiffness study (noise-free)", ""]
+    ks = summary["stiffness"]
+    for key in ("final_normal_force", "peak_contact_force", "peak_u_over_T", "force_settling_time"):
+        lines += [f"{_cell(LABELS[key])}:", "", "| k (N/m) | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+        for k in ks:
+            lines.append(f"| {k:g} | " + " | ".join(
+                _fmt(summary["stiffness_study"][n].get(f"{k:g}", {}).get(key)) for n in names) + " |")
+        lines.append("")
+    if summary["failed"]:
+        lines += ["## Failed runs", ""] + [f"- {f['controller']} {f['study']} seed {f['seed']} k {f['stiffness']:g}: "
+                                           f"{f['error']}" for f in summary["failed"]] + [""]
+    lines += ["## Gains used", ""] + [f"- `{n}`: {json.dumps(summary['gains'][n])}" for n in names] + [""]
+    return "\n".join(lines)
+
+
+def compare(*, scenario: Scenario, out, seeds: int = DEFAULT_SEEDS, stiffness=STIFFNESS,
+            controllers=CONTROLLERS, workers: int | None = None, scheduler: str | None = None,
+            client=None, progress=None) -> dict:
+    """Runs the comparison on the Dask engine and writes `out` (checked before any run,
+    written beside and moved into place at the end: see output_paths.OutputFolder).
+    progress(done, total) after each run. Returns the summary and a text line."""
+    scenario.validate()
+    controllers = tuple(controllers)
+    check_arguments(seeds, stiffness, controllers)
+    engine.check_scheduler(scheduler)
+    jobs = plan(scenario, seeds=seeds, stiffness=stiffness, controllers=controllers)
+    start = time.perf_counter()
+    with OutputFolder(out, command="compare") as folder:
+        rows = [None] * len(jobs)
+        with engine.open_client(client=client, workers=workers, tasks=len(jobs), scheduler=scheduler) as c:
+            for n, (k, row) in enumerate(map_rows(c, [j["yaml"] for j in jobs]), 1):
+                job = jobs[k]
+                rows[k] = {**{key: job[key] for key in ("study", "controller", "seed", "stiffness")}, **row}
+                if progress:
+                    progress(n, len(jobs))
+        if all(r["status"] != "ok" for r in rows):
+            raise SimulationStopped(f"every run of the comparison failed; the first: {rows[0]['error']}")
+        summary = summarize(rows, scenario, controllers, seeds, stiffness)
+        import pandas as pd
+
+        folder.write("runs.parquet", marked_parquet(pd.DataFrame(rows), {"study": "compare"}))
+        folder.write("compare.json", json.dumps(summary, indent=2) + "\n")
+        folder.write("compare.md", markdown(summary))
+        folder.write("scenario.yaml", dump_scenario(scenario))
+        from bounded_force.app.compare_figures import write_compare_figures  # matplotlib: only when writing
+
+        figures = write_compare_figures(rows, summary, folder.path)
+    wall = time.perf_counter() - start
+    failed = len(summary["failed"])
+    line = (f"wrote {folder.out}/ (compare.md, compare.json, runs.parquet, {len(figures)} figures; {len(jobs)} runs, "
+            f"{failed} failed) in {wall:.1f} s")
+    return {"summary": summary, "out": folder.out, "wall_s": wall, "line": line}

@@ -1,0 +1,83 @@
+"""The comparison's figures: the Pareto plot of peak |u|/T against force settling time (one
+marker per controller and seed; a run that never settles is drawn hollow at t_final), and the
+stiffness study (final normal force, peak contact force, peak |u|/T against k)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from bounded_force.app.sweep_figures import _save  # noqa: E402
+
+MARKERS = {"gsf": "o", "ref17": "s", "osc": "^", "qp": "v", "qp_dir": "D"}
+
+
+def _style(name, k):
+    return {"marker": MARKERS.get(name, "P"), "color": f"C{k}"}
+
+
+def pareto(rows, summary, out: Path) -> Path:
+    fig, ax = plt.subplots(figsize=(7.5, 5.0))
+    fig.subplots_adjust(left=0.11, right=0.97, top=0.9, bottom=0.12)
+    t_final = summary["t_final"]
+    for k, name in enumerate(summary["controllers"]):
+        mine = [r for r in rows if r["controller"] == name and r["status"] == "ok"
+                and r["study"] in ("noise_free", "white_noise")]
+        if not mine:
+            continue
+        settle = np.array([r.get("force_settling_time", np.nan) for r in mine], dtype=float)
+        peak = np.array([r["peak_u_over_T"] for r in mine], dtype=float)
+        noisy = np.array([r["study"] == "white_noise" for r in mine])
+        style = _style(name, k)
+        done = noisy & np.isfinite(settle)
+        ax.scatter(settle[done], peak[done], s=28, alpha=0.75, label=f"{name} (white noise, per seed)", **style)
+        never = noisy & ~np.isfinite(settle)
+        if never.any():
+            ax.scatter(np.full(never.sum(), t_final), peak[never], s=40, facecolors="none",
+                       edgecolors=style["color"], marker=style["marker"])
+        clean = ~noisy
+        if clean.any():
+            x = settle[clean] if np.isfinite(settle[clean]).all() else np.full(clean.sum(), t_final)
+            ax.scatter(x, peak[clean], s=140, marker="*", color=style["color"], edgecolors="k", linewidths=0.6,
+                       zorder=3)
+    ax.axhline(1.0, color="k", lw=0.8, ls="--")
+    ax.text(0.01, 1.0, " |u| = T", va="bottom", transform=ax.get_yaxis_transform(), fontsize=8)
+    ax.set_xlabel("force settling time, 2 % band (s); hollow at t_final: never settled")
+    ax.set_ylabel("peak commanded |u_i| / T_i (max over joints)")
+    ax.set_title("Peak torque against settling: one marker per run (star: noise-free)")
+    ax.legend(fontsize=8, loc="best")
+    ax.grid(alpha=0.3)
+    return _save(fig, out / "pareto.png")
+
+
+def stiffness(summary, out: Path) -> Path:
+    fig, axes = plt.subplots(3, 1, figsize=(7.5, 8.0), sharex=True)
+    fig.subplots_adjust(left=0.12, right=0.97, top=0.94, bottom=0.07, hspace=0.12)
+    panels = (("final_normal_force", "final normal force (N)"), ("peak_contact_force", "peak contact force (N)"),
+              ("peak_u_over_T", "peak |u_i| / T_i"))
+    for k, name in enumerate(summary["controllers"]):
+        study = summary["stiffness_study"][name]
+        ks = np.array([float(s) for s in study], dtype=float)
+        for ax, (key, _) in zip(axes, panels):
+            v = np.array([np.nan if study[s][key] is None else study[s][key] for s in study], dtype=float)
+            ax.plot(ks, v, label=name, **_style(name, k))
+    for ax, (key, label) in zip(axes, panels):
+        ax.set_xscale("log")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3, which="both")
+    axes[0].axhline(summary["f_d"], color="k", lw=0.8, ls="--")
+    axes[2].axhline(1.0, color="k", lw=0.8, ls="--")
+    axes[0].legend(fontsize=8, ncol=5)
+    axes[-1].set_xlabel("plane stiffness k (N/m), noise-free")
+    axes[0].set_title("Stiffness study")
+    return _save(fig, out / "stiffness.png")
+
+
+def write_compare_figures(rows, summary, out: Path) -> list[Path]:
+    out = Path(out)
+    return [pareto(rows, summary, out), stiffness(summary, out)]
