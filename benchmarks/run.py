@@ -70,6 +70,35 @@ def print_row(key: str, row: dict) -> None:
           f"{row['build_s']:8.3f} {row['median_wall_s']:9.3f} {row['median_real_time_factor']:8.1f}")
 
 
+def qp_solver_share(scenario, repeat):
+    """time_run of the qp baseline with its solve() timed: solves, us per solve and the
+    solver's share of the wall time (the run with the least wall)."""
+    from bounded_force.systems.qp_controller import TorqueLimitedQpController
+
+    original, spent = TorqueLimitedQpController.solve, [0.0, 0]
+
+    def timed(self, *a):
+        start = time.perf_counter()
+        try:
+            return original(self, *a)
+        finally:
+            spent[0] += time.perf_counter() - start
+            spent[1] += 1
+    best = None
+    TorqueLimitedQpController.solve = timed
+    try:
+        for _ in range(repeat):
+            spent[:] = [0.0, 0]
+            row = time_run(scenario, 1)
+            row.update(solves=spent[1], us_per_solve=1e6 * spent[0] / max(spent[1], 1),
+                       solver_share=spent[0] / row["wall_s"])
+            if best is None or row["wall_s"] < best["wall_s"]:
+                best = row
+    finally:
+        TorqueLimitedQpController.solve = original
+    return best
+
+
 def median_us(fn, invalidate, n=3000):
     samples = []
     for _ in range(n):
@@ -84,7 +113,7 @@ def per_evaluation_costs(scenario):
     """Median cost of one output calculation of each Python system, in the loop's context
     at a contact configuration; the cache is invalidated before each call."""
     costs = {}
-    for controller_name in ("gsf", GENERIC_GSF, "ref17"):
+    for controller_name in ("gsf", GENERIC_GSF, "ref17", "osc", "qp", "qp_dir"):
         s = dataclasses.replace(scenario, controller=controller_name)
         loop = build_closed_loop(s)
         context = loop.diagram.CreateDefaultContext()
@@ -174,11 +203,20 @@ def main(argv=None):
         row = time_run(scenario, args.repeat, state_only_logging=state_only)
         report["runs"][key] = row
         print_row(key, row)
-    # The comparison's baselines (issue 19) on the same paper scenario, every output logged.
+    # The comparison's baselines (issue 19) on the same paper scenario, every output logged;
+    # noise-free (where no limit is reached) and with white noise; qp also with the tests'
+    # T = [20, 60, 15] N m, where its QP is solved (2.7 % of the time), with the solver's share.
     for key in ("osc", "qp", "qp_dir"):
-        row = time_run(dataclasses.replace(base, controller=key), args.repeat)
-        report["runs"][key] = row
-        print_row(key, row)
+        for suffix, scenario in (("", dataclasses.replace(base, controller=key)),
+                                 ("_noise", run_variant(dataclasses.replace(base, controller=key), "gsf_noise"))):
+            row = time_run(dataclasses.replace(scenario, controller=key), args.repeat)
+            report["runs"][key + suffix] = row
+            print_row(key + suffix, row)
+    row = qp_solver_share(dataclasses.replace(base, controller="qp", torque_limits=[20.0, 60.0, 15.0]), args.repeat)
+    report["runs"]["qp_tight_limits"] = row
+    print_row("qp_tight", row)
+    print(f"  qp with T = [20, 60, 15] N m: {row['solves']} QP solves, {row['us_per_solve']:.1f} us each, "
+          f"{100 * row['solver_share']:.1f} % of the wall time in daqp")
     ratio = report["runs"]["gsf_generic_paper_arm"]["median_wall_s"] / report["runs"]["gsf_fast_all_logged"]["median_wall_s"]
     report["generic_over_fast_run"] = ratio
     print(f"generic path / fast path, the same paper run: {ratio:.2f}x (median wall)")

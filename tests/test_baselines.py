@@ -146,3 +146,25 @@ def test_analyze_refuses_a_double_only_baseline_in_one_line(controller, why):
     r = cli_in_process("analyze", "--controller", controller)
     assert r.returncode == 2 and r.stdout == ""
     assert r.stderr.count("\n") == 1 and why in r.stderr and f"'{controller}'" in r.stderr
+
+
+def test_a_baseline_runs_on_the_second_arm_with_its_time_series_and_figures(tmp_path):
+    """run --controller qp_dir on the unequal arm (scenarios/unequal_arm.yaml): its own URDF's
+    model, 10 N within 0.1 N at 5 s, a CSV pandas reads as it is, the baseline's figures."""
+    import pandas as pd
+    from pathlib import Path
+
+    from conftest import cli_in_process
+
+    scenario = Path(__file__).resolve().parent.parent / "scenarios" / "unequal_arm.yaml"
+    r = cli_in_process("run", "--controller", "qp_dir", "--scenario", scenario, "--timeseries", tmp_path / "s.csv",
+                       "--plot", tmp_path / "plots", "--json", tmp_path / "i.json")
+    assert r.returncode == 0, r.stderr
+    import json
+
+    assert json.loads((tmp_path / "i.json").read_text())["final_normal_force"] == pytest.approx(10.0, abs=0.1)
+    series = pd.read_csv(tmp_path / "s.csv")
+    assert series.columns[0] == "t" and series["t"].iloc[-1] == pytest.approx(5.0)
+    u = series[[c for c in series.columns if c.startswith("u_")]].to_numpy()
+    assert np.all(np.abs(u) <= load_scenario(scenario).T + 1e-9)
+    assert (tmp_path / "plots" / "fig_torque_qp_dir.png").exists()

@@ -45,10 +45,11 @@ def pareto(rows, summary, out: Path) -> Path:
             x = settle[clean] if np.isfinite(settle[clean]).all() else np.full(clean.sum(), t_final)
             ax.scatter(x, peak[clean], s=140, marker="*", color=style["color"], edgecolors="k", linewidths=0.6,
                        zorder=3)
+    ax.set_yscale("log")
     ax.axhline(1.0, color="k", lw=0.8, ls="--")
     ax.text(0.01, 1.0, " |u| = T", va="bottom", transform=ax.get_yaxis_transform(), fontsize=8)
     ax.set_xlabel("force settling time, 2 % band (s); hollow at t_final: never settled")
-    ax.set_ylabel("peak commanded |u_i| / T_i (max over joints)")
+    ax.set_ylabel("peak commanded |u_i| / T_i (max over joints, log)")
     ax.set_title("Peak torque against settling: one marker per run (star: noise-free)")
     ax.legend(fontsize=8, loc="best")
     ax.grid(alpha=0.3)
