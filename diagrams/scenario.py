@@ -99,6 +99,9 @@ def default_simulator_config() -> SimulatorConfig:
                            publish_every_time_step=False)
 
 
+SAMPLED_CONTROLLERS = ("gsf", "osc", "qp", "qp_dir")  # the built-ins with a sample_period
+
+
 @dataclass
 class Scenario:
     """Everything one run needs. Angles in degrees, lengths in m, forces in N, time in s."""
@@ -226,9 +229,7 @@ class Scenario:
         noisy = self.noise.kind != "none"
         periods = {"noise.sample_period": self.noise.sample_period if noisy else 0,
                    "noise.force_sample_period": self.noise.force_sample_period if noisy else 0,
-                   "gsf.sample_period": self.gsf.sample_period if self.controller == "gsf" else 0}
-        for name in ("osc", "qp", "qp_dir"):
-            periods[f"{name}.sample_period"] = getattr(self, name).sample_period if self.controller == name else 0
+                   **({f"{self.controller}.sample_period": self.sample_period} if self.sample_period else {})}
         for name, period in periods.items():
             if period > 0 and self.t_final / period > b.max_discrete_samples:
                 raise ValueError(
@@ -280,6 +281,12 @@ class Scenario:
         if self.actuators != "paper":
             return self.actuators
         return resolve_controller(self.controller).paper_actuators
+
+    @property
+    def sample_period(self) -> float:
+        """The controller's sample period (its section's sample_period; 0: continuous, or a
+        controller without one)."""
+        return getattr(self, self.controller).sample_period if self.controller in SAMPLED_CONTROLLERS else 0.0
 
     @property
     def tool_frame_is_contact_point(self) -> bool:

@@ -17,9 +17,12 @@ from dataclasses import dataclass, field
 from typing import List
 
 import numpy as np
+from pydrake import math as pdmath
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
+from pydrake.systems.framework import BasicVector_, LeafSystem_, ValueProducer
+from pydrake.systems.scalar_conversion import TemplateSystem
 
+from bounded_force import arm_model
 from bounded_force.chain_model import chain_model
 from bounded_force.errors import SimulationStopped
 from bounded_force.systems.explicit_force_law import explicit_force_terms
@@ -61,16 +64,21 @@ class _Terms:
         self.u, self.zdot, self.tau_star = np.zeros(3), 0.0, np.zeros(3)
 
 
-class ExplicitForceController(LeafSystem):
+class ExplicitForceBase:
     """Inputs state_measured (6), force_measured (3); output torque_commanded (3); state: z
     (continuous), or with gains.sample_period > 0 the discrete [z, u] updated every period
-    (z by forward Euler) and u held between samples. Subclasses define command()."""
+    (z by forward Euler) and u held between samples. A controller mixes in command().
 
-    # why analyze refuses it (the README's baselines section)
-    double_only = "the baselines' law is compiled with numba for double only"
+    Scalar types: double (the law compiled with numba on the chain model) and, on the
+    paper's arm, AutoDiffXd (the same law in Python on its closed form, M from the model's
+    plant in AutoDiffXd; for analyze's linearization)."""
 
-    def __init__(self, gains: ExplicitForceGains, *, scenario, robot, name: str):
-        super().__init__()
+    # why analyze refuses it, where it does (None: AutoDiffXd on the paper's arm)
+    double_only = None
+
+    def _setup(self, T, gains: ExplicitForceGains, *, scenario, robot, name: str):
+        self._scalar = T
+        self._args = (gains, scenario, robot, name)
         self.gains = gains.validate(name)
         self.robot = robot
         plane = scenario.plane.build()
@@ -83,18 +91,25 @@ class ExplicitForceController(LeafSystem):
         # model's regressor basis where the GSF uses the paper's (G_paper = G_model B)
         ad = adaptation(scenario.gsf, robot, plane)
         theta_g = np.asarray(ad.theta_hat0[:ad.num_params - 3], float)
+        self._theta_paper = theta_g if robot.is_paper_arm and ad.basis_map is not None else None
         self._theta_g = np.ascontiguousarray(theta_g if ad.basis_map is None else ad.basis_map @ theta_g)
         self._law = np.ascontiguousarray(np.vstack([
             self._x_d, self._f_d, n, np.asarray(gains.K_p, float), np.asarray(gains.K_d, float),
             [gains.K_Pf, gains.K_If, self._v_max], self.T]))
+        if T is not float:
+            if self._theta_paper is None:
+                raise ValueError(f"{name} supports AutoDiffXd on the paper's arm only (its closed form); "
+                                 f"elsewhere it is double only")
+            self._plant_ad = robot.plant.ToAutoDiffXd()
+            self._plant_ad_context = self._plant_ad.CreateDefaultContext()
         self._state_in = self.DeclareVectorInputPort("state_measured", 6)
         self._force_in = self.DeclareVectorInputPort("force_measured", 3)
         self._period = float(gains.sample_period)
         if self._period == 0:
-            self.DeclareContinuousState(BasicVector([0.0]))
+            self.DeclareContinuousState(BasicVector_[T]([T(0.0)]))
             state_ticket = self.xc_ticket()
         else:
-            self.DeclareDiscreteState(BasicVector(np.zeros(4)))  # [z, u]
+            self.DeclareDiscreteState(BasicVector_[T]([T(0.0)] * 4))  # [z, u]
             self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.0, self._discrete_update)
             state_ticket = self.xd_ticket()
         self._terms = self.DeclareCacheEntry(
@@ -112,6 +127,8 @@ class ExplicitForceController(LeafSystem):
     def task_force(self, q, qdot, f_m, z):
         """F, tau* and g_hat of the shared law (module docstring), J, J M^-1, n . (f_d - f_m),
         and whether |tau*| <= T (every joint)."""
+        if self._scalar is not float:
+            return self._task_force_autodiff(q, qdot, f_m, z)
         q, qdot = np.asarray(q, dtype=float), np.asarray(qdot, dtype=float)
         F, tau_star, g_hat, J, JMinv, force_error, det, inside, slow = explicit_force_terms(
             q, qdot, np.asarray(f_m, dtype=float), float(z), self.robot.mass_matrix(q),
@@ -123,12 +140,36 @@ class ExplicitForceController(LeafSystem):
                                     f"the smallest singular value of J is below {SIGMA_MIN_J} m")
         return F, tau_star, g_hat, J, JMinv, force_error, inside
 
+    def _task_force_autodiff(self, q, qdot, f_m, z):
+        """The same law on AutoDiffXd, the paper's arm: x, J of arm_model.kinematics, G of
+        Property 3 (paper basis), M of the model's plant (explicit_force_law's equations)."""
+        x, J, _, s23, _ = arm_model.kinematics(*q, sin=pdmath.sin, cos=pdmath.cos)
+        x, J = np.array(x, dtype=object), np.array(J, dtype=object)
+        s2, c2, c23 = pdmath.sin(q[1]), pdmath.cos(q[1]), pdmath.cos(q[1] + q[2])
+        zero = 0.0 * q[0]
+        G = np.array([[zero] * 4, [s2, c2, s23, c23], [zero, zero, s23, c23]], dtype=object)  # Property 3
+        g_hat = G @ self._theta_paper
+        self._plant_ad.SetPositions(self._plant_ad_context, np.asarray(q, dtype=object))
+        M = self._plant_ad.CalcMassMatrix(self._plant_ad_context)
+        JMinv = J @ pdmath.inv(M)
+        Lambda = pdmath.inv(JMinv @ J.T)  # (J M^-1 J^T)^-1
+        n, g = self._law[2], self.gains
+        force_error = n @ (self._f_d - np.asarray(f_m, dtype=object))
+        e = self._x_d - x
+        e_t = e - n * (n @ e)  # S (x_d - x)
+        K_p, K_d = np.asarray(g.K_p, float), np.asarray(g.K_d, float)
+        F = Lambda @ (K_p * e_t - K_d * (J @ np.asarray(qdot, dtype=object))) + self._f_d + n * (
+            g.K_Pf * force_error + g.K_If * z)
+        tau_star = J.T @ F + g_hat
+        inside = all(abs(v.value()) <= t for v, t in zip(tau_star, self.T))
+        return F, tau_star, g_hat, J, JMinv, force_error, inside
+
     def command(self, tau_star, g_hat, JMinv, inside):
         """(u, integrate): the commanded torque and whether the force integral runs, given
         tau*, g_hat, J M^-1 and whether |tau*| <= T."""
         raise NotImplementedError
 
-    def _z(self, context) -> float:
+    def _z(self, context):
         if self._period == 0:
             return context.get_continuous_state_vector().GetAtIndex(0)
         return context.get_discrete_state_vector().GetAtIndex(0)
@@ -139,7 +180,7 @@ class ExplicitForceController(LeafSystem):
         _, tau_star, g_hat, _, JMinv, force_error, inside = self.task_force(
             state[:3], state[3:], self._force_in.Eval(context), self._z(context))
         u, integrate = self.command(tau_star, g_hat, JMinv, inside)
-        terms.u, terms.tau_star, terms.zdot = u, tau_star, force_error if integrate else 0.0
+        terms.u, terms.tau_star, terms.zdot = u, tau_star, force_error if integrate else 0.0 * force_error
 
     def _output_u(self, context, output):
         output.SetFromVector(self._terms.Eval(context).u)
@@ -155,3 +196,20 @@ class ExplicitForceController(LeafSystem):
         terms = self._terms.Eval(context)
         discrete_state.get_mutable_vector().SetFromVector(
             np.concatenate([[self._z(context) + self._period * terms.zdot], terms.u]))
+
+
+def explicit_force_template(name: str, command_mixin):
+    """A TemplateSystem (double, AutoDiffXd) of the shared law with the controller's
+    command() mixed in (osc, qp_dir): Drake's scalar conversion rebuilds it from its args."""
+    @TemplateSystem.define(name)
+    def Template(T):
+        class Impl(command_mixin, ExplicitForceBase, LeafSystem_[T]):
+            def _construct(self, gains, *, scenario, robot, name, converter=None):
+                LeafSystem_[T].__init__(self, converter)
+                self._setup(T, gains, scenario=scenario, robot=robot, name=name)
+
+            def _construct_copy(self, other, converter=None):
+                gains, scenario, robot, name = other._args
+                Impl._construct(self, gains, scenario=scenario, robot=robot, name=name, converter=converter)
+        return Impl
+    return Template

@@ -10,15 +10,19 @@ stops while any joint of tau* is beyond its limit.
 
 from __future__ import annotations
 
-from bounded_force.systems.explicit_force import ExplicitForceController
+from bounded_force.systems.explicit_force import explicit_force_template
 
 
-class ClippedOscController(ExplicitForceController):
+class _Clip:
     def command(self, tau_star, g_hat, JMinv, inside):
         return tau_star, inside
 
 
-def make_osc(scenario, robot) -> ClippedOscController:
+ClippedOscController_ = explicit_force_template("ClippedOscController_", _Clip)
+ClippedOscController = ClippedOscController_[None]  # double
+
+
+def make_osc(scenario, robot):
     """The registry's factory: the scenario's osc gains."""
     return ClippedOscController(scenario.osc, scenario=scenario, robot=robot, name="osc")
 

@@ -19,7 +19,9 @@ import daqp
 import numpy as np
 
 from bounded_force.errors import SimulationStopped
-from bounded_force.systems.explicit_force import ExplicitForceController, ExplicitForceGains
+from pydrake.systems.framework import LeafSystem
+
+from bounded_force.systems.explicit_force import ExplicitForceBase, ExplicitForceGains
 
 
 @dataclass
@@ -35,11 +37,12 @@ class QpGains(ExplicitForceGains):
         return self
 
 
-class TorqueLimitedQpController(ExplicitForceController):
+class TorqueLimitedQpController(ExplicitForceBase, LeafSystem):
     double_only = "its QP is solved by daqp, in double only"
 
-    def __init__(self, gains: QpGains, **kwargs):
-        super().__init__(gains, **kwargs)
+    def __init__(self, gains: QpGains, *, scenario, robot, name: str):
+        LeafSystem.__init__(self)
+        self._setup(float, gains, scenario=scenario, robot=robot, name=name)
         self._rho = float(gains.rho)
         self._qp = daqp.Model()
         self._qp.setup(np.eye(3), np.zeros(3), np.zeros((0, 3)), self.T.copy(), -self.T.copy(),

@@ -14,20 +14,44 @@ from __future__ import annotations
 
 import numpy as np
 
-from bounded_force.systems.explicit_force import ExplicitForceController
+from bounded_force.systems.explicit_force import explicit_force_template
 from bounded_force.systems.explicit_force_law import direction_scale
 
 
-class DirectionQpController(ExplicitForceController):
+def direction_scale_scalar(a, g, T):
+    """direction_scale on any scalar type (AutoDiffXd for analyze): the same rule."""
+    s = 1.0
+    for a_i, g_i, T_i in zip(a, g, T):
+        if abs(g_i) > T_i:
+            return 0.0 * a_i
+        if a_i > 0.0:
+            s = min(s, (T_i - g_i) / a_i, key=_value)
+        elif a_i < 0.0:
+            s = min(s, (-T_i - g_i) / a_i, key=_value)
+    return max(s, 0.0, key=_value)
+
+
+def _value(v):
+    return v.value() if hasattr(v, "value") else v
+
+
+class _ScaleDirection:
     def command(self, tau_star, g_hat, JMinv, inside):
         if inside:
             return tau_star, True
         a = tau_star - g_hat  # J^T F
-        s = direction_scale(a, g_hat, self.T)
-        return np.clip(s * a + g_hat, -self.T, self.T), s >= 1.0
+        if self._scalar is float:
+            s = direction_scale(a, g_hat, self.T)
+            return np.clip(s * a + g_hat, -self.T, self.T), s >= 1.0
+        s = direction_scale_scalar(a, g_hat, self.T)
+        return s * a + g_hat, _value(s) >= 1.0
 
 
-def make_qp_dir(scenario, robot) -> DirectionQpController:
+DirectionQpController_ = explicit_force_template("DirectionQpController_", _ScaleDirection)
+DirectionQpController = DirectionQpController_[None]  # double
+
+
+def make_qp_dir(scenario, robot):
     """The registry's factory: the scenario's qp_dir gains."""
     return DirectionQpController(scenario.qp_dir, scenario=scenario, robot=robot, name="qp_dir")
 

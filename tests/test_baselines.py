@@ -139,13 +139,54 @@ def test_a_sampled_baseline_holds_its_torque_between_samples_and_still_presses_1
     assert r.f_e[-1] @ -load_scenario().plane.build().normal == pytest.approx(10.0, abs=0.1)
 
 
-@pytest.mark.parametrize("controller, why", [("osc", "numba for double only"), ("qp", "daqp, in double only")])
-def test_analyze_refuses_a_double_only_baseline_in_one_line(controller, why):
+def test_analyze_refuses_the_double_only_qp_in_one_line():
     from conftest import cli_in_process
 
-    r = cli_in_process("analyze", "--controller", controller)
+    r = cli_in_process("analyze", "--controller", "qp")
     assert r.returncode == 2 and r.stdout == ""
-    assert r.stderr.count("\n") == 1 and why in r.stderr and f"'{controller}'" in r.stderr
+    assert r.stderr.count("\n") == 1 and "daqp, in double only" in r.stderr and "'qp'" in r.stderr
+
+
+@pytest.mark.parametrize("controller", ["osc", "qp_dir"])
+def test_the_autodiff_law_equals_the_compiled_one(controller):
+    """osc and qp_dir convert to AutoDiffXd (analyze): their output and z-derivative equal
+    the numba law's at random states, tight limits making qp_dir scale (to 1e-9)."""
+    from pydrake.autodiffutils import ExtractValue, InitializeAutoDiff
+
+    scenario = load_scenario(overrides=[f"controller={controller}", "torque_limits=[20, 60, 4]"])
+    double = make_controller(scenario, scenario.robot_model())
+    autodiff = double.ToAutoDiffXd()
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        q = am.inverse_kinematics(np.asarray(scenario.x_d) + rng.uniform(-0.05, 0.05, 3))
+        state, f, z = np.concatenate([q, rng.uniform(-1, 1, 3)]), rng.uniform(0, 20, 3), rng.uniform(-1, 1)
+        c = double.CreateDefaultContext()
+        c.SetContinuousState([z])
+        double.GetInputPort("state_measured").FixValue(c, state)
+        double.GetInputPort("force_measured").FixValue(c, f)
+        a = autodiff.CreateDefaultContext()
+        a.SetContinuousState(InitializeAutoDiff(np.array([z])).ravel())
+        autodiff.GetInputPort("state_measured").FixValue(a, InitializeAutoDiff(state).ravel())
+        autodiff.GetInputPort("force_measured").FixValue(a, f)
+        np.testing.assert_allclose(ExtractValue(autodiff.GetOutputPort("torque_commanded").Eval(a)).ravel(),
+                                   double.GetOutputPort("torque_commanded").Eval(c), rtol=0, atol=1e-9)
+        np.testing.assert_allclose(ExtractValue(autodiff.EvalTimeDerivatives(a).CopyToVector()).ravel(),
+                                   double.EvalTimeDerivatives(c).CopyToVector(), rtol=0, atol=1e-9)
+
+
+def test_the_osc_sample_period_bound_of_analyze_holds_in_simulation():
+    """analyze's largest stable sample period of osc (the linearized sampled loop): sampled
+    at 0.8 of it the loop settles at 10 N, at 1.15 of it the simulated loop loses the plane."""
+    from bounded_force.app.analyze import analyze
+
+    bound = analyze(load_scenario(overrides=["controller=osc"]))["max_stable_sample_period"]
+    assert 0.01 < bound < 0.2
+    plane = load_scenario().plane.build()
+    for factor, stable in ((0.8, True), (1.15, False)):
+        r = run(scenario=load_scenario(overrides=["controller=osc", f"osc.sample_period={factor * bound}", "t_final=8"]))
+        f_n = r.f_e @ -plane.normal
+        assert (abs(f_n[-1] - 10.0) < 0.1 and f_n[r.t > 6].std() < 0.05) == stable, (factor, f_n[-1])
+        assert bool(r.warnings) == (not stable)
 
 
 def test_a_baseline_runs_on_the_second_arm_with_its_time_series_and_figures(tmp_path):

@@ -5,9 +5,9 @@ by ContactSpring (the plant's own point contact cannot convert, drake#22312; the
 the same derivatives, and the report shows by how much A differs from central differences
 of the real loop). It reports the eigenvalues, the fastest, least damped and slowest
 modes, the stiffness ratio, which loop each mode belongs to (the gain whose 5 % change
-moves it most), and the largest sample period of the GSF controller at which the sampled
-loop (u held, the plant discretized exactly, phi by forward Euler as the discrete
-controller does) keeps every eigenvalue inside the unit circle.
+moves it most), and the largest sample period of the controller (gsf, osc, qp_dir) at which
+the sampled loop (u held, the plant discretized exactly, the controller's state by forward
+Euler as its discrete version does) keeps every eigenvalue inside the unit circle.
 """
 
 from __future__ import annotations
@@ -20,8 +20,8 @@ import numpy as np
 from pydrake.autodiffutils import ExtractGradient, InitializeAutoDiff
 from bounded_force.diagrams import closed_loop
 from bounded_force.diagrams.arm_station import make_arm_station
-from bounded_force.diagrams.scenario import Scenario
-from bounded_force.systems.gsf_controller import GsfAdaptiveController
+from bounded_force.diagrams.controllers import make_controller
+from bounded_force.diagrams.scenario import SAMPLED_CONTROLLERS, Scenario
 
 NEUTRAL = 1e-7  # |lambda| below this fraction of the fastest: a neutral (zero) mode
 SENSITIVITY_STEP = 1.05
@@ -96,16 +96,14 @@ def _match(reference, moved):
 
 def plant_and_controller(scenario: Scenario, x0):
     """The parts of the sampled-data loop at x0: the plant with its force sensor
-    (xdot_p = A_p x_p + B_p u, f = C_f x_p) and the GSF controller (phidot = A_c phi +
-    B_c y, u = C_c phi + D_c y, y = (q, qdot, f))."""
+    (xdot_p = A_p x_p + B_p u, f = C_f x_p) and the scenario's continuous controller (the
+    GSF's phi, a baseline's z: phidot = A_c phi + B_c y, u = C_c phi + D_c y, y = (q, qdot, f))."""
     # The station with ideal actuators and the spring contact: u in, the sensor's f out.
     plant_diagram = make_arm_station(dataclasses.replace(scenario, actuators="ideal"), contact="spring")
     u_port, f_port = plant_diagram.GetInputPort("torque_commanded"), plant_diagram.GetOutputPort("contact_force")
     n_p = 6
     x_p0, phi0 = np.asarray(x0[:n_p], float), np.asarray(x0[n_p:], float)
-    controller = GsfAdaptiveController(scenario.gsf, x_d=scenario.x_d, f_d=scenario.f_d,
-                                       robot=scenario.robot_model(), plane=scenario.plane.build())
-    c_ad = controller.ToAutoDiffXd()
+    c_ad = make_controller(scenario, scenario.robot_model()).ToAutoDiffXd()
     cc = c_ad.CreateDefaultContext()
     n_c = len(phi0)
     # controller: variables (phi, y)
@@ -172,9 +170,12 @@ def max_stable_sample_period(parts, low: float = 1e-6, high: float = 0.1, growth
 
 
 def noise_free_continuous(scenario: Scenario) -> Scenario:
-    """The scenario as analyze linearizes it: no noise, a continuous GSF controller."""
-    return dataclasses.replace(scenario, noise=dataclasses.replace(scenario.noise, kind="none"),
-                               gsf=dataclasses.replace(scenario.gsf, sample_period=0.0))
+    """The scenario as analyze linearizes it: no noise, a continuous controller."""
+    scenario = dataclasses.replace(scenario, noise=dataclasses.replace(scenario.noise, kind="none"))
+    if scenario.controller in SAMPLED_CONTROLLERS:
+        section = getattr(scenario, scenario.controller)
+        scenario = dataclasses.replace(scenario, **{scenario.controller: dataclasses.replace(section, sample_period=0.0)})
+    return scenario
 
 
 def analyze(scenario: Scenario) -> dict:
@@ -221,9 +222,9 @@ def analyze(scenario: Scenario) -> dict:
         "modes": modes,
         "linearization_check": {"max_abs_difference": float(np.abs(A - A_fd).max()),
                                 "max_abs_entry": float(np.abs(A).max())},
-        "max_stable_sample_period": None,
+        "max_stable_sample_period": None, "controller": scenario.controller,
     }
-    if scenario.controller == "gsf":
+    if scenario.controller in SAMPLED_CONTROLLERS:
         parts = plant_and_controller(scenario, x0)
         report["max_stable_sample_period"] = max_stable_sample_period(parts)
     return report
@@ -253,7 +254,8 @@ def format_report(r: dict) -> str:
         lines.append(f"    {m['re']:12.5g} {m['im']:+12.5g}j  {m['frequency_hz']:8.2f}  {zeta:>6s}  {m.get('loop', '')}")
     T = r["max_stable_sample_period"]
     if T is not None:
-        lines.append(f"  largest stable sample period of the GSF controller: {1e3 * T:.4f} ms ({1 / T:.0f} Hz)")
+        lines.append(f"  largest stable sample period of the {r['controller']} controller: {1e3 * T:.4f} ms "
+                     f"({1 / T:.0f} Hz)")
     return "\n".join(lines)
 
 
@@ -292,19 +294,24 @@ def discretization_warning(scenario: Scenario) -> str | None:
     implicit scheme; a model without AutoDiffXd)."""
     sim = scenario.simulator
     fixed = not sim.use_error_control and sim.integration_scheme in _EXPLICIT
-    sampled = scenario.controller == "gsf" and scenario.gsf.sample_period > 0
-    if not (fixed or sampled) or scenario.controller != "gsf" or not scenario.robot_model().is_paper_arm:
+    sampled = scenario.sample_period > 0
+    if not (fixed or sampled) or scenario.controller not in SAMPLED_CONTROLLERS \
+            or not scenario.robot_model().is_paper_arm:
         return None
     continuous = noise_free_continuous(scenario)  # the noise block has no AutoDiffXd
     x0 = rest_state(scenario)
-    lam = np.linalg.eigvals(closed_loop_matrix(continuous, x0))
+    try:
+        lam = np.linalg.eigvals(closed_loop_matrix(continuous, x0))
+    except ValueError:  # a controller without AutoDiffXd (qp): it cannot tell
+        return None
     # Where the continuous loop itself grows (a point off its rest), only what the
     # discretization adds counts.
     growth = max(float(np.max(lam.real)), 0.0)
     if sampled:
         bound = max_stable_sample_period(plant_and_controller(continuous, x0), growth=growth)
-        if bound is not None and scenario.gsf.sample_period > bound:
-            return (f"gsf.sample_period = {scenario.gsf.sample_period:g} s is above the largest stable sample period "
+        if bound is not None and scenario.sample_period > bound:
+            return (f"{scenario.controller}.sample_period = {scenario.sample_period:g} s is above the largest stable "
+                    f"sample period "
                     f"{bound:.4g} s of the loop (as `analyze` finds it): the result is not the controller's")
     if fixed:
         h, order = sim.max_step_size, _EXPLICIT[sim.integration_scheme]
