@@ -81,6 +81,18 @@ def test_the_qps_press_10_N_and_command_inside_T_at_every_step(controller):
     assert np.all(np.abs(u) <= T)
 
 
+@pytest.mark.parametrize("controller", ["qp", "qp_dir"])
+def test_the_qps_command_inside_tighter_limits_that_they_reach(controller):
+    """T = [20, 60, 15] N m, which the task torque exceeds at the start: at every integrator
+    step the commanded |u_i| <= T_i, and the limit is reached (so the bound is what acts)."""
+    limits = np.array([20.0, 60.0, 15.0])
+    r = run(scenario=load_scenario(overrides=[f"controller={controller}", "t_final=1",
+                                              f"torque_limits={limits.tolist()}"]), keep_step_logs=True)
+    _, u = r.raw["torque_commanded"]
+    assert np.all(np.abs(u) <= limits)
+    assert np.isclose(np.abs(u[:, 0]), limits[0], rtol=0, atol=1e-9).sum() >= 5
+
+
 def test_qp_dir_keeps_the_direction_of_the_task_torque():
     """With tight limits the task torque J^T F is scaled, not clipped: u - g_hat stays
     parallel to it (cosine 1 to 1e-9), and some joint sits on its limit."""
@@ -124,10 +136,11 @@ def test_the_qp_is_tau_star_inside_the_limits_and_the_clip_when_the_task_metric_
         assert not integrate  # anti-windup while a bound is active
 
 
-@pytest.mark.parametrize("controller", ["osc", "qp_dir"])
-def test_a_sampled_baseline_holds_its_torque_between_samples_and_still_presses_10_N(controller):
-    """sample_period = 1 ms: the commanded torque changes only at multiples of 1 ms (a zero-
-    order hold, read from every integrator step), and the loop still settles at 10 N."""
+def test_a_sampled_baseline_holds_its_torque_between_samples_and_still_presses_10_N():
+    """sample_period = 1 ms (the shared base's, for every baseline; osc here): the commanded
+    torque changes only at multiples of 1 ms (a zero-order hold, read from every integrator
+    step), and the loop still settles at 10 N."""
+    controller = "osc"
     period = 1e-3
     r = run(scenario=load_scenario(overrides=[f"controller={controller}", f"{controller}.sample_period={period}"]),
             keep_step_logs=True)
@@ -183,9 +196,9 @@ def test_the_osc_sample_period_bound_of_analyze_holds_in_simulation():
     assert 0.01 < bound < 0.2
     plane = load_scenario().plane.build()
     for factor, stable in ((0.8, True), (1.15, False)):
-        r = run(scenario=load_scenario(overrides=["controller=osc", f"osc.sample_period={factor * bound}", "t_final=8"]))
+        r = run(scenario=load_scenario(overrides=["controller=osc", f"osc.sample_period={factor * bound}", "t_final=6"]))
         f_n = r.f_e @ -plane.normal
-        assert (abs(f_n[-1] - 10.0) < 0.1 and f_n[r.t > 6].std() < 0.05) == stable, (factor, f_n[-1])
+        assert (abs(f_n[-1] - 10.0) < 0.1 and f_n[r.t > 4.5].std() < 0.05) == stable, (factor, f_n[-1])
         assert bool(r.warnings) == (not stable)
 
 

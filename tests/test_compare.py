@@ -19,7 +19,7 @@ pytestmark = pytest.mark.xdist_group("compare")  # one worker: the comparison ru
 @pytest.fixture(scope="module")
 def compared(client, tmp_path_factory):
     out = tmp_path_factory.mktemp("compare") / "out"
-    scenario = load_scenario(overrides=["t_final=1.2"])
+    scenario = load_scenario(overrides=["t_final=0.8"])  # past every first contact
     result = compare(scenario=scenario, out=out, seeds=2, stiffness=(2000.0, 5000.0), client=client)
     return out, result
 
@@ -108,3 +108,16 @@ def test_the_tuning_procedure_picks_by_its_written_rule(client, tmp_path):
     made.append({**made[0], "name": "unsettled", "force_settling_time": math.nan, "peak_contact_force": 10.0})
     assert select(made, ref, 10.0)[0]["name"] == "mid_low"
     assert select(made[:1], ref, 10.0)[1].startswith("aim missed")
+
+
+@pytest.mark.parametrize("text, message", [
+    ("K_p: [100]\nK_d: [30]\n", "the tuning grid must have exactly the keys K_p, K_d, K_Pf, K_If"),
+    ("K_p: [100]\nK_d: [30]\nK_Pf: [1]\nK_If: [-1]\n", "grid.K_If must be a non-empty list of finite numbers >= 0"),
+    ("K_p: [100\n", "--grid"),
+])
+def test_tune_baselines_refuses_a_bad_grid_in_one_line_before_any_folder(tmp_path, text, message):
+    grid = tmp_path / "grid.yaml"
+    grid.write_text(text)
+    r = cli_in_process("tune-baselines", "--out", tmp_path / "out", "--grid", grid)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and message in r.stderr, r.stderr
+    assert not (tmp_path / "out").exists()

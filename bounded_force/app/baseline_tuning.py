@@ -54,8 +54,18 @@ def check_grid(grid: dict) -> dict:
 
 
 def load_grid(path) -> dict:
-    with open(path, encoding="utf-8") as f:
-        return check_grid(yaml.safe_load(f))
+    """The --grid file (check_grid's rules); anything else: one line naming the file."""
+    from bounded_force.diagrams.scenario import _parse_yaml, read_scenario_text
+
+    try:
+        data = _parse_yaml(read_scenario_text(path))
+    except (yaml.YAMLError, ValueError, FileNotFoundError) as err:
+        text = " ".join(str(err).replace(f"scenario file {path}", "it").split())
+        raise ValueError(f"--grid {path}: {text.replace('scenario file not found', 'no such file')[:200]}") from None
+    try:
+        return check_grid(data)
+    except ValueError as err:
+        raise ValueError(f"--grid {path}: {err}") from None
 
 
 def grid_points(grid: dict) -> list[dict]:

@@ -210,17 +210,24 @@ def _check_tuning(args) -> int:
     return 1 if (args.strict and not report.all_hold) else 0
 
 
-def _reproduce(args) -> int:
+def _batch_scenario(args, command: str):
+    """What a command writing one results folder on the engine checks before any run: the
+    scheduler address, the folder (new, or one this command wrote), the scenario."""
     from bounded_force.app import engine
     from bounded_force.app.output_paths import OutputFolder
 
     engine.check_scheduler(args.scheduler)
-    OutputFolder(args.out, command="reproduce")  # checks the folder before any run
+    OutputFolder(args.out, command=command)
     scenario = scenario_from_args(args)
     import_held(*ENGINE_MODULES)
+    _interrupt_note["text"] = f"{args.out} left as it was"
+    return scenario
+
+
+def _reproduce(args) -> int:
+    scenario = _batch_scenario(args, "reproduce")
     from bounded_force.app.reproduce import reproduce
 
-    _interrupt_note["text"] = f"{args.out} left as it was"
     with _progress_bar(args, 2 + 2 * args.seeds, "runs") as bar:
         def progress(done, total, line):
             bar.update(done - bar.n)
@@ -233,22 +240,14 @@ def _reproduce(args) -> int:
 
 
 def _compare(args) -> int:
-    from bounded_force.app import engine
-    from bounded_force.app.output_paths import OutputFolder
+    from bounded_force.app.compare import CONTROLLERS, STIFFNESS, check_arguments
 
-    engine.check_scheduler(args.scheduler)
-    OutputFolder(args.out, command="compare")  # checks the folder before any run
-    scenario = scenario_from_args(args)
-    import_held(*ENGINE_MODULES)
-    from bounded_force.app.compare import check_arguments, compare
-
-    controllers = tuple(c.strip() for c in args.controllers.split(",")) if args.controllers else None
-    stiffness = args.stiffness
-    from bounded_force.app.compare import CONTROLLERS, STIFFNESS
-
-    controllers, stiffness = controllers or CONTROLLERS, stiffness if stiffness is not None else STIFFNESS
+    controllers = tuple(c.strip() for c in args.controllers.split(",")) if args.controllers else CONTROLLERS
+    stiffness = STIFFNESS if args.stiffness is None else args.stiffness
     check_arguments(args.seeds, stiffness, controllers)
-    _interrupt_note["text"] = f"{args.out} left as it was"
+    scenario = _batch_scenario(args, "compare")
+    from bounded_force.app.compare import compare
+
     total = len(controllers) * (1 + args.seeds + len(set(stiffness) - {scenario.plane.stiffness}))
     with _progress_bar(args, total, "runs") as bar:
         def progress(done, total):
@@ -260,17 +259,12 @@ def _compare(args) -> int:
 
 
 def _tune_baselines(args) -> int:
-    from bounded_force.app import engine
-    from bounded_force.app.output_paths import OutputFolder
-
-    engine.check_scheduler(args.scheduler)
-    OutputFolder(args.out, command="tune-baselines")  # checks the folder before any run
-    scenario = scenario_from_args(args)
-    from bounded_force.app.baseline_tuning import GRID, grid_points, load_grid, tune_baselines
+    from bounded_force.app.baseline_tuning import GRID, grid_points, load_grid
 
     grid = load_grid(args.grid) if args.grid else GRID
-    import_held(*ENGINE_MODULES)
-    _interrupt_note["text"] = f"{args.out} left as it was"
+    scenario = _batch_scenario(args, "tune-baselines")
+    from bounded_force.app.baseline_tuning import tune_baselines
+
     with _progress_bar(args, 1 + 3 * len(grid_points(grid)), "runs") as bar:
         def progress(done, total):
             bar.update(done - bar.n)
