@@ -6,7 +6,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 OUT ?= results
 
-.PHONY: test reproduce studies bench install clean chromium notebook
+.PHONY: test reproduce studies bench install clean chromium notebook warm
 
 install: $(STAMP)
 
@@ -15,8 +15,12 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet --disable-pip-version-check -e '.[test]'
 	touch $(STAMP)
 
-test: $(STAMP) chromium
+test: $(STAMP) chromium warm
 	$(PY) -m pytest -q
+
+# The numba kernels compiled once into their cache before many processes need them.
+warm: $(STAMP)
+	$(PY) -m bounded_force.app.warm
 
 # Debian's chromium for the headless-browser check of the Meshcat HTML, and graphviz for
 # the notebook's diagram drawing; each check is skipped (with a message) where it cannot
@@ -34,7 +38,7 @@ notebook: $(STAMP)
 	$(PY) -m pip install --quiet --disable-pip-version-check jupyterlab
 	$(VENV)/bin/jupyter lab notebooks/paper_experiment.ipynb
 
-reproduce: $(STAMP)
+reproduce: $(STAMP) warm
 	$(VENV)/bin/bounded-force reproduce --out $(OUT)
 
 # The shipped studies (studies/*.yaml), each into studies_results/NAME; resumable.

@@ -1,0 +1,35 @@
+"""Compiles every numba kernel once into its on-disk cache (`make test` and `make reproduce`
+run this first), so that the test and Dask worker processes load the kernels instead of each
+compiling them at the same time on a fresh checkout.
+
+    python -m bounded_force.app.warm
+"""
+
+import time
+
+import numpy as np
+
+
+def warm() -> float:
+    """Calls each compiled kernel once on the paper's arm; returns the seconds it took."""
+    start = time.perf_counter()
+    from bounded_force.diagrams.controllers import make_controller
+    from bounded_force.diagrams.scenario import load_scenario
+    from bounded_force.systems.explicit_force_law import direction_scale
+    from bounded_force.systems.gsf_controller import make_gsf_generic
+
+    scenario = load_scenario(overrides=["controller=osc"])
+    robot = scenario.robot_model()
+    q = np.asarray(scenario.q0, dtype=float)
+    make_controller(scenario, robot).task_force(q, np.zeros(3), np.zeros(3), 0.0)  # chain model, the law
+    direction_scale(np.ones(3), np.zeros(3), np.ones(3))
+    gsf = make_gsf_generic(scenario, robot)
+    context = gsf.CreateDefaultContext()
+    gsf.GetInputPort("state_measured").FixValue(context, np.concatenate([q, np.zeros(3)]))
+    gsf.GetInputPort("force_measured").FixValue(context, np.zeros(3))
+    gsf.GetOutputPort("torque_commanded").Eval(context)  # the generic GSF law
+    return time.perf_counter() - start
+
+
+if __name__ == "__main__":
+    print(f"numba kernels ready in {warm():.1f} s")
