@@ -57,7 +57,40 @@ class _Collect(logging.Filter):
         return False
 
 
-def parse_arm(plant, urdf_path, *, where: str | None = None, warnings: list | None = None):
+def scaled_urdf_text(urdf_path, link_mass_scale) -> str:
+    """The URDF's text with the mass and inertia of the links its revolute joints move (in the
+    URDF's joint order) scaled by link_mass_scale (the centre of mass stays); relative mesh
+    paths made absolute, so that the text parses from a string."""
+    import xml.etree.ElementTree as ET
+
+    path = Path(urdf_path).resolve()
+    root = ET.fromstring(path.read_text(encoding="utf-8"))
+    moved = [j.find("child").get("link") for j in root.iter("joint")
+             if j.get("type") in ("revolute", "continuous") and j.find("child") is not None]
+    if len(moved) != len(link_mass_scale):
+        raise RobotModelError(f"plant_model.link_mass_scale: {len(link_mass_scale)} numbers for "
+                              f"{len(moved)} moving links of {urdf_path}")
+    links = {link.get("name"): link for link in root.iter("link")}
+    for name, scale in zip(moved, link_mass_scale):
+        inertial = links[name].find("inertial") if name in links else None
+        if inertial is None:
+            continue
+        mass, inertia = inertial.find("mass"), inertial.find("inertia")
+        if mass is not None:
+            mass.set("value", repr(float(mass.get("value")) * scale))
+        if inertia is not None:
+            for key in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz"):
+                if inertia.get(key) is not None:
+                    inertia.set(key, repr(float(inertia.get(key)) * scale))
+    for mesh in root.iter("mesh"):
+        name = mesh.get("filename", "")
+        if name and "://" not in name and not Path(name).is_absolute():
+            mesh.set("filename", str(path.parent / name))
+    return ET.tostring(root, encoding="unicode")
+
+
+def parse_arm(plant, urdf_path, *, where: str | None = None, warnings: list | None = None,
+              link_mass_scale=None):
     """Adds the URDF's model to `plant` (not finalized) and welds its root link to the
     world, unless the URDF joins it to the world itself. Returns the model instance.
     A parser error becomes one RobotModelError naming the file (Drake's own message names
@@ -69,7 +102,10 @@ def parse_arm(plant, urdf_path, *, where: str | None = None, warnings: list | No
     drake_log.addFilter(collect)
     try:
         parser = Parser(plant)
-        (model,) = parser.AddModels(str(urdf_path))
+        if link_mass_scale is None:
+            (model,) = parser.AddModels(str(urdf_path))
+        else:  # the plant's own, scaled copy of the model (plant_model.link_mass_scale)
+            (model,) = parser.AddModelsFromString(scaled_urdf_text(urdf_path, link_mass_scale), "urdf")
     except (RuntimeError, ValueError) as err:
         raise RobotModelError(f"{where}: cannot parse it: {' '.join(str(err).split())[:500]}") from None
     finally:

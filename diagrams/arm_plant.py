@@ -18,6 +18,7 @@ from pydrake.geometry import (
     SceneGraphConfig,
 )
 from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.multibody.tree import SpatialInertia, UnitInertia
 from pydrake.multibody.plant import (
     AddMultibodyPlant,
     CoulombFriction,
@@ -73,18 +74,25 @@ class ArmPlant:
         return self.plant.GetFrameByName(self.tool_frame_name, self.model_instance)
 
 
-def _contact_properties(stiffness: float) -> ProximityProperties:
+def _contact_properties(stiffness: float, dissipation: float = 0.0, friction: float = 0.0) -> ProximityProperties:
     props = ProximityProperties()
-    AddContactMaterial(dissipation=0.0, point_stiffness=stiffness,
-                       friction=CoulombFriction(0.0, 0.0), properties=props)
+    AddContactMaterial(dissipation=dissipation, point_stiffness=stiffness,
+                       friction=CoulombFriction(friction, friction), properties=props)
     return props
 
 
 def add_arm_and_plane(builder, *, urdf_path: str | Path | None = None,
                       plane: Plane | None = None, effort_limits="urdf",
-                      tool_frame: str = TOOL_FRAME, plant_contact: bool = True, patch_center=None) -> ArmPlant:
+                      tool_frame: str = TOOL_FRAME, plant_contact: bool = True, patch_center=None,
+                      dissipation: float = 0.0, friction: float = 0.0, stiction_tolerance: float | None = None,
+                      payload_mass: float = 0.0, link_mass_scale=None) -> ArmPlant:
     """Adds a finalized MultibodyPlant with the arm and the plane to `builder`: the
     paper's continuous model (time_step = 0) with point contact.
+
+    dissipation (Hunt-Crossley, s/m) and friction (Coulomb mu, static = dynamic) of the pair;
+    stiction_tolerance (m/s): Drake's regularized friction's (None: Drake's default).
+    payload_mass (kg): a point mass welded at the tool frame; link_mass_scale: the moving
+    links' mass and inertia scaled (robot_model.scaled_urdf_text).
 
     patch_center: where the plane's visual patch is centred (a point of the plane; default
     its origin). Only the drawing: the contact half-space is infinite.
@@ -109,16 +117,19 @@ def add_arm_and_plane(builder, *, urdf_path: str | Path | None = None,
     scene_config.default_proximity_properties.point_stiffness = None
     plant, scene_graph = AddMultibodyPlant(config, scene_config, builder)
     plant.mutable_gravity_field().set_gravity_vector([0.0, 0.0, -GRAVITY])
-    model = parse_arm(plant, urdf_path, where=f"urdf_path {urdf_path}")
+    model = parse_arm(plant, urdf_path, where=f"urdf_path {urdf_path}", link_mass_scale=link_mass_scale)
 
     # Drake combines two point stiffnesses in series, k1 k2 / (k1 + k2); giving each
-    # geometry 2k makes the pair exactly k. Every contact parameter is set, so no
+    # geometry 2k makes the pair exactly k. Dissipations combine as (k2 d1 + k1 d2) / (k1 +
+    # k2) and friction coefficients as 2 mu1 mu2 / (mu1 + mu2): equal values on both
+    # geometries give the pair exactly d and mu. Every contact parameter is set, so no
     # Drake default (penetration allowance, dissipation, friction) fills in.
     k_each = 2.0 * plane.stiffness
+    d, mu = float(dissipation), float(friction)
     R = RotationMatrix(plane.rotation)
     X_WH = RigidTransform(R, plane.origin - TOOL_RADIUS * plane.normal)
     plane_geometry = plant.RegisterCollisionGeometry(
-        plant.world_body(), X_WH, HalfSpace(), "inclined_plane", _contact_properties(k_each))
+        plant.world_body(), X_WH, HalfSpace(), "inclined_plane", _contact_properties(k_each, d, mu))
     patch = Box(0.7, 0.7, 0.004)
     center = plane.origin if patch_center is None else np.asarray(patch_center, float)
     plant.RegisterVisualGeometry(
@@ -137,11 +148,17 @@ def add_arm_and_plane(builder, *, urdf_path: str | Path | None = None,
             f"(found {len(tool_geoms)} on {tool_body.name()!r}, {len(all_geoms)} in the model)")
     (tool_geometry,) = tool_geoms
     _set_effort_limits(plant, model, effort_limits)
+    if payload_mass > 0:  # a point mass at the tool point
+        payload = plant.AddRigidBody("payload", model, SpatialInertia(
+            mass=float(payload_mass), p_PScm_E=np.zeros(3), G_SP_E=UnitInertia(0.0, 0.0, 0.0)))
+        plant.WeldFrames(plant.GetFrameByName(tool_frame, model), payload.body_frame())
     if not plant_contact:
         scene_graph.collision_filter_manager().Apply(CollisionFilterDeclaration().ExcludeBetween(
             GeometrySet(tool_geometry), GeometrySet(plane_geometry)))
     scene_graph.AssignRole(plant.get_source_id(), tool_geometry,
-                           _contact_properties(k_each), RoleAssign.kReplace)
+                           _contact_properties(k_each, d, mu), RoleAssign.kReplace)
+    if stiction_tolerance is not None:
+        plant.set_stiction_tolerance(float(stiction_tolerance))
     plant.Finalize()
     return ArmPlant(plant=plant, scene_graph=scene_graph, model_instance=model,
                     plane=plane, tool_geometry=tool_geometry, plane_geometry=plane_geometry,

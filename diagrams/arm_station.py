@@ -7,19 +7,24 @@
              contact_force (3, robot on surface) and torque_applied (n, the plant's net
              actuation: what it applied)
 
-It holds the plant with the arm and the compliant plane, Eq. (2)'s actuators, the ideal
-force sensor and the measurement noise. A controller is added outside and connected by
+It holds the plant with the arm and the compliant plane, the digital link (sampling, delay,
+rate limit: control.*, actuator_rate_limit), Eq. (2)'s actuators, the ideal force sensor and
+the measurement noise. A controller is added outside and connected by
 port name (diagrams.closed_loop).
 """
 
 from __future__ import annotations
 
+import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.primitives import FirstOrderLowPassFilter, ZeroOrderHold
 
 from bounded_force.diagrams.arm_plant import add_arm_and_plane, add_contact_force_sensor, add_contact_spring
 from bounded_force.diagrams.visualization import add_live_view
 from bounded_force.systems.actuator_limit import make_actuator_limit
+from bounded_force.systems.contact_results_sensor import ContactResultsSensor
 from bounded_force.systems.measurement_noise import MeasurementNoise
+from bounded_force.systems.torque_sampler import TorqueSampler
 
 CONTACTS = ("plant", "spring")
 INPUTS = ("torque_commanded",)
@@ -32,26 +37,46 @@ def make_arm_station(scenario, meshcat=None, *, contact: str = "plant") -> Diagr
     by ContactSpring, which converts to AutoDiffXd: for linearization, noise-free only).
 
     Subsystems by name: plant, scene_graph, contact_force_sensor, and where present
-    actuator_limit, measurement_noise, contact_spring."""
+    torque_sampler, actuator_limit, measurement_noise, force_filter, contact_spring."""
     if contact not in CONTACTS:
         raise ValueError(f"contact must be one of {', '.join(CONTACTS)}, got {contact!r}")
     builder = DiagramBuilder()
     plane = scenario.plane.build()
     # Eq. (2) has one owner, the actuator_limit block; the plant's own effort limits are lifted.
-    handles = add_arm_and_plane(builder, urdf_path=scenario.urdf_path, plane=plane, tool_frame=scenario.tool_frame,
+    config = scenario.plane
+    if contact == "spring" and not config.ideal:
+        raise ValueError("the spring contact (linearization) is frictionless and undamped only: "
+                         "plane.friction and plane.dissipation must be 0")
+    model = scenario.plant_model  # the plant's, never the controller's
+    handles = add_arm_and_plane(builder, urdf_path=scenario.plant_urdf_path, plane=plane, tool_frame=scenario.tool_frame,
+                                payload_mass=model.payload_mass,
+                                link_mass_scale=model.link_mass_scale or None,
                                 plant_contact=contact == "plant", effort_limits="lifted",
-                                patch_center=plane.surface_point(scenario.x_d) if meshcat is not None else None)
+                                patch_center=plane.surface_point(scenario.x_d) if meshcat is not None else None,
+                                dissipation=config.dissipation, friction=config.friction,
+                                stiction_tolerance=None if config.ideal else config.stiction_tolerance)
     plant = handles.plant
     robot = scenario.robot_model()
-    # On the paper's arm (and the plant's own contact) x(q) has a closed form: the sensor
-    # reads it from the state (no geometry query per call).
-    sensor = add_contact_force_sensor(builder, handles, from_pose=contact == "spring",
-                                      from_state=contact == "plant" and closed_form_sensor(scenario))
+    if config.ideal:
+        # On the paper's arm (and the plant's own contact) x(q) has a closed form: the sensor
+        # reads it from the state (no geometry query per call).
+        sensor = add_contact_force_sensor(builder, handles, from_pose=contact == "spring",
+                                          from_state=contact == "plant" and closed_form_sensor(scenario))
+    else:  # friction or dissipation: what the plant's contact applies
+        sensor = builder.AddNamedSystem("contact_force_sensor", ContactResultsSensor(
+            tool_body_index=handles.tool_frame.body().index()))
+        builder.Connect(plant.get_contact_results_output_port(), sensor.get_input_port())
     if contact == "spring":
         add_contact_spring(builder, handles, sensor)
 
     if scenario.noise.kind == "none":  # the ideal, continuous measurement path
         state_measured, force_measured = plant.get_state_output_port(), sensor.get_output_port()
+        if not config.ideal:
+            # The plant's contact results depend (for Drake) on its inputs: fed back, they close
+            # an algebraic loop. A real F/T sensor samples: held every noise.force_sample_period.
+            hold = builder.AddNamedSystem("force_sample_hold", ZeroOrderHold(scenario.noise.force_sample_period, 3))
+            builder.Connect(force_measured, hold.get_input_port())
+            force_measured = hold.get_output_port()
     else:
         if contact == "spring":
             raise ValueError("the spring contact (linearization) is noise-free only")
@@ -60,12 +85,26 @@ def make_arm_station(scenario, meshcat=None, *, contact: str = "plant") -> Diagr
         builder.Connect(sensor.get_output_port(), noise.GetInputPort("contact_force"))
         state_measured, force_measured = noise.GetOutputPort("state_measured"), noise.GetOutputPort("force_measured")
 
+    if scenario.noise.force_filter_cutoff > 0:  # tau = 1 / (2 pi f_c)
+        lowpass = builder.AddNamedSystem("force_filter", force_filter(scenario.noise.force_filter_cutoff))
+        builder.Connect(force_measured, lowpass.get_input_port())
+        force_measured = lowpass.get_output_port()
+
+    # torque_commanded -> [the digital link: sampled, delayed, rate-limited, held] -> [Eq. (2)] -> plant
+    actuation = plant.get_actuation_input_port()
     if scenario.actuator_mode == "clipped":
         actuators = builder.AddSystem(make_actuator_limit(scenario.T))  # Eq. (2)
-        builder.ExportInput(actuators.get_input_port(), "torque_commanded")
-        builder.Connect(actuators.get_output_port(), plant.get_actuation_input_port())
-    else:  # ideal: the plant applies what it is sent
-        builder.ExportInput(plant.get_actuation_input_port(), "torque_commanded")
+        builder.Connect(actuators.get_output_port(), actuation)
+        actuation = actuators.get_input_port()
+    control = scenario.control
+    if control.sample_period > 0:
+        rates = np.asarray(scenario.actuator_rate_limit, dtype=float) if scenario.actuator_rate_limit else None
+        sampler = builder.AddNamedSystem("torque_sampler", TorqueSampler(
+            period=control.sample_period, delay_samples=control.delay_samples,
+            rate_limit=None if rates is None else np.where(rates > 0, rates, np.inf)))
+        builder.Connect(sampler.get_output_port(), actuation)
+        actuation = sampler.get_input_port()
+    builder.ExportInput(actuation, "torque_commanded")
 
     builder.ExportOutput(state_measured, "state_measured")
     builder.ExportOutput(force_measured, "force_measured")
@@ -80,10 +119,15 @@ def make_arm_station(scenario, meshcat=None, *, contact: str = "plant") -> Diagr
     return station
 
 
+def force_filter(cutoff_hz: float) -> FirstOrderLowPassFilter:
+    """The measured force's first-order low-pass: y' = (f - y) / tau, tau = 1 / (2 pi f_c)."""
+    return FirstOrderLowPassFilter(1.0 / (2.0 * np.pi * cutoff_hz), 3)
+
+
 def closed_form_sensor(scenario) -> bool:
     """Whether the sensor (and a controller) may compute f_e from the paper arm's closed-form
     x(q): the paper's arm, its tool point."""
-    return scenario.robot_model().is_paper_arm and scenario.tool_frame == "tool"
+    return scenario.robot_model().is_paper_arm and scenario.tool_frame == "tool" and not scenario.plant_model.urdf
 
 
 def station_plant(station: Diagram):

@@ -64,7 +64,7 @@ def build_closed_loop(scenario: Scenario, *, meshcat=None, contact: str = "plant
         logger.set_name(f"log_{name}")
         return logger
 
-    can_recompute = (contact == "plant" and scenario.measures_ideal_force
+    can_recompute = (contact == "plant" and scenario.measures_ideal_force and scenario.control.sample_period == 0
                      and scenario.actuator_mode in ("clipped", "ideal")
                      and getattr(controller, "batchable", False))
     if state_only_logging and not can_recompute:

@@ -71,6 +71,17 @@ class PlaneConfig:
     # R_e, row-major (9 numbers); the default is Eq. (41) with cos 30 deg exact.
     rotation: List[float] = field(default_factory=lambda: arm_model.Plane().rotation.ravel().tolist())
     stiffness: float = 2000.0  # N/m
+    friction: float = 0.0  # Coulomb mu (static = dynamic), Drake's regularized point-contact friction
+    dissipation: float = 0.0  # s/m, Hunt-Crossley: f_n = k delta (1 + d delta_dot)
+    # m/s, Drake's stiction tolerance v_s: below ~v_s the regularized friction is a stiff
+    # viscous band, from 2 v_s on it is mu f_n. 1 mm/s: full Coulomb friction for the
+    # studies' 1-10 cm/s sliding, without Drake's 0.1 mm/s default making the ODE stiffer.
+    stiction_tolerance: float = 1e-3
+
+    @property
+    def ideal(self) -> bool:
+        """Frictionless and undamped: the paper's plane (f_e = k delta (-n) exactly)."""
+        return self.friction == 0 and self.dissipation == 0
 
     def validate(self) -> "PlaneConfig":
         if not (isinstance(self.stiffness, (int, float)) and np.isfinite(self.stiffness)
@@ -83,6 +94,13 @@ class PlaneConfig:
                 raise ValueError(f"plane.{name} must hold finite numbers of magnitude <= 1000, got {short(getattr(self, name))}")
         if len(self.origin) != 3:
             raise ValueError(f"plane.origin must be 3 numbers, got {short(self.origin)}")
+        for name, high, unit in (("friction", 10.0, ""), ("dissipation", 1e4, " s/m")):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (np.isfinite(v) and 0 <= v <= high):
+                raise ValueError(f"plane.{name} must be a number in [0, {high:g}]{unit}, got {short(v)}")
+        v = self.stiction_tolerance
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (np.isfinite(v) and 1e-6 <= v <= 1.0):
+            raise ValueError(f"plane.stiction_tolerance must be a number in [1e-6, 1] m/s, got {short(v)}")
         return self
 
     def build(self) -> arm_model.Plane:
@@ -91,6 +109,94 @@ class PlaneConfig:
         return arm_model.Plane(origin=np.array(self.origin),
                                rotation=np.array(self.rotation, dtype=float).reshape(3, 3),
                                stiffness=self.stiffness)
+
+
+def _resolve_urdf(text: str) -> Path:
+    """"" is the packaged URDF; a relative path that does not exist from the working folder
+    is looked up in the packaged urdf/ folder."""
+    if not text:
+        return default_urdf()
+    path = Path(text)
+    if not path.is_absolute() and not path.exists() and (default_urdf().parent / path).is_file():
+        return default_urdf().parent / path
+    return path
+
+
+@dataclass
+class PlantModelConfig:
+    """What the simulated arm has that the controller's model (robot_urdf) does not; the
+    controllers never see it. The defaults: none (the paper)."""
+
+    payload_mass: float = 0.0  # kg, a point mass welded at the tool point
+    link_mass_scale: List[float] = field(default_factory=list)  # per moving link, mass and inertia; [] = 1
+    urdf: str = ""  # a different URDF for the plant ("" = robot_urdf)
+
+    def validate(self) -> "PlantModelConfig":
+        m = self.payload_mass
+        if isinstance(m, bool) or not isinstance(m, (int, float)) or not (np.isfinite(m) and 0 <= m <= 1000):
+            raise ValueError(f"plant_model.payload_mass must be a number in [0, 1000] kg, got {short(m)}")
+        s = np.asarray(self.link_mass_scale, dtype=float)
+        if s.size and (s.shape != (3,) or not np.all(np.isfinite(s)) or np.any(s <= 0) or np.any(s > 100)):
+            raise ValueError(f"plant_model.link_mass_scale must be [] or 3 numbers in (0, 100], "
+                             f"got {short(self.link_mass_scale)}")
+        if self.urdf and not _resolve_urdf(self.urdf).is_file():
+            raise ValueError(f"plant_model.urdf: no such file: {self.urdf} (nor in {default_urdf().parent})")
+        return self
+
+    @property
+    def exact(self) -> bool:
+        """The plant is the controller's model."""
+        return self.payload_mass == 0 and not self.link_mass_scale and not self.urdf
+
+
+@dataclass
+class TargetConfig:
+    """The desired tool point's motion (bounded_force/target.py): fixed (the paper), or from
+    x_d along a line or around a circle, parallel to the plane, at `speed`."""
+
+    kind: str = "fixed"  # fixed | line | circle
+    speed: float = 0.0  # m/s
+    direction: List[float] = field(default_factory=lambda: [1.0, 0.0, 0.0])  # projected on the plane
+    radius: float = 0.05  # m, circle
+
+    def validate(self) -> "TargetConfig":
+        from bounded_force.target import KINDS
+
+        if self.kind not in KINDS:
+            raise ValueError(f"target.kind must be one of {', '.join(KINDS)}; got {short(self.kind)}")
+        for name, low, high, unit in (("speed", 0.0, 10.0, "m/s"), ("radius", 1e-4, 10.0, "m")):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (np.isfinite(v) and low <= v <= high):
+                raise ValueError(f"target.{name} must be a number in [{low:g}, {high:g}] {unit}, got {short(v)}")
+        d = np.asarray(self.direction, dtype=float)
+        if d.shape != (3,) or not np.all(np.isfinite(d)):
+            raise ValueError(f"target.direction must be 3 finite numbers, got {short(self.direction)}")
+        return self
+
+
+@dataclass
+class ControlConfig:
+    """The digital link from any controller to the actuators (systems/torque_sampler.py):
+    the commanded torque sampled every sample_period, delayed by delay_samples whole
+    samples and held. 0 = continuous (the paper)."""
+
+    sample_period: float = 0.0  # s; 0 = continuous
+    delay_samples: int = 0  # whole samples, measurement to torque (1 on most real arms)
+
+    def validate(self) -> "ControlConfig":
+        if isinstance(self.sample_period, bool) or not isinstance(self.sample_period, (int, float)) or not (
+                np.isfinite(self.sample_period) and 0 <= self.sample_period <= 1.0):
+            raise ValueError(f"control.sample_period must be a number in [0, 1] s (0 = continuous), "
+                             f"got {short(self.sample_period)}")
+        k = self.delay_samples
+        if isinstance(k, bool) or not isinstance(k, int) or not 0 <= k <= MAX_DELAY_SAMPLES:
+            raise ValueError(f"control.delay_samples must be a whole number in [0, {MAX_DELAY_SAMPLES}], got {short(k)}")
+        if k and self.sample_period == 0:
+            raise ValueError(f"control.delay_samples = {k} needs control.sample_period > 0 (whole samples of it)")
+        return self
+
+
+MAX_DELAY_SAMPLES = 1000
 
 
 def default_simulator_config() -> SimulatorConfig:
@@ -134,6 +240,11 @@ class Scenario:
     # effort limits are lifted.
     actuators: str = "paper"
     torque_limits: List[float] = field(default_factory=list)  # N m; [] = the URDF's effort limits
+    target: TargetConfig = field(default_factory=TargetConfig)
+    control: ControlConfig = field(default_factory=ControlConfig)
+    plant_model: PlantModelConfig = field(default_factory=PlantModelConfig)
+    # N m/s per joint (libfranka's limitRate, per control sample); [] = none, 0 = that joint unlimited
+    actuator_rate_limit: List[float] = field(default_factory=list)
     # The tool point: the origin of this URDF frame (or link).
     tool_frame: str = "tool"
     log_period: float = 0.001
@@ -193,6 +304,18 @@ class Scenario:
         self.qp.validate("qp")
         self.qp_dir.validate("qp_dir")
         self.noise.validate()
+        self.control.validate()
+        self.plant_model.validate()
+        self.target.validate()
+        self.target_path()  # a direction along the plane
+        if self.actuator_rate_limit:
+            r = np.asarray(self.actuator_rate_limit, dtype=float)
+            if r.shape != (3,) or not np.all(np.isfinite(r)) or np.any(r < 0):
+                raise ValueError(f"actuator_rate_limit must be [] or 3 numbers >= 0 N m/s (0 = unlimited), "
+                                 f"got {short(self.actuator_rate_limit)}")
+            if self.control.sample_period == 0:
+                raise ValueError("actuator_rate_limit needs control.sample_period > 0 (it limits the change "
+                                 "per control sample, as libfranka's limitRate)")
         self._validate_simulator()
         self.budget.validate()
         self.check_cost()
@@ -229,7 +352,8 @@ class Scenario:
         noisy = self.noise.kind != "none"
         periods = {"noise.sample_period": self.noise.sample_period if noisy else 0,
                    "noise.force_sample_period": self.noise.force_sample_period if noisy else 0,
-                   **({f"{self.controller}.sample_period": self.sample_period} if self.sample_period else {})}
+                   **({f"{self.controller}.sample_period": self.sample_period} if self.sample_period else {}),
+                   "control.sample_period": self.control.sample_period}
         for name, period in periods.items():
             if period > 0 and self.t_final / period > b.max_discrete_samples:
                 raise ValueError(
@@ -256,12 +380,23 @@ class Scenario:
 
     @property
     def urdf_path(self) -> Path:
-        if not self.robot_urdf:
-            return default_urdf()
-        path = Path(self.robot_urdf)
-        if not path.is_absolute() and not path.exists() and (default_urdf().parent / path).is_file():
-            return default_urdf().parent / path
-        return path
+        return _resolve_urdf(self.robot_urdf)
+
+    def target_path(self):
+        """x_d(t) (bounded_force.target.TargetPath)."""
+        from bounded_force.target import TargetPath
+
+        t = self.target
+        try:
+            return TargetPath(t.kind, self.x_d, self.plane.build().normal, speed=t.speed, direction=t.direction,
+                              radius=t.radius)
+        except ValueError as err:
+            raise ValueError(str(err)) from None
+
+    @property
+    def plant_urdf_path(self) -> Path:
+        """The simulated arm's URDF: plant_model.urdf, or the controller's robot_urdf."""
+        return _resolve_urdf(self.plant_model.urdf) if self.plant_model.urdf else self.urdf_path
 
     @property
     def T(self) -> np.ndarray:
@@ -297,7 +432,8 @@ class Scenario:
     @property
     def measures_ideal_force(self) -> bool:
         """Whether the station's force_measured is the ideal sensor's f_e, continuous."""
-        return self.noise.kind == "none"
+        return (self.noise.kind == "none" and self.noise.force_filter_cutoff == 0 and self.plane.ideal
+                and not self.plant_model.urdf)  # (another plant URDF: another x(q) than the controller's)
 
 
 @functools.lru_cache(maxsize=8)

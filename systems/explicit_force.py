@@ -112,9 +112,14 @@ class ExplicitForceBase:
             self.DeclareDiscreteState(BasicVector_[T]([T(0.0)] * 4))  # [z, u]
             self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.0, self._discrete_update)
             state_ticket = self.xd_ticket()
+        # a moving x_d(t) (scenario.target), read at the context's time into the law's row 0
+        path = scenario.target_path()
+        self._target = path if path.moving else None
+        tickets = {self.all_input_ports_ticket(), state_ticket}
+        if self._target is not None:
+            tickets.add(self.time_ticket())
         self._terms = self.DeclareCacheEntry(
-            "terms", ValueProducer(allocate=AbstractValue.Make(_Terms()).Clone, calc=self._calc_terms),
-            {self.all_input_ports_ticket(), state_ticket})
+            "terms", ValueProducer(allocate=AbstractValue.Make(_Terms()).Clone, calc=self._calc_terms), tickets)
         if self._period == 0:
             self.DeclareVectorOutputPort("torque_commanded", 3, self._output_u, {self._terms.ticket()})
         else:  # the held sample: no feedthrough
@@ -176,6 +181,9 @@ class ExplicitForceBase:
 
     def _calc_terms(self, context, value):
         terms = value.get_mutable_value()
+        if self._target is not None:
+            self._x_d = self._target.position(context.get_time())
+            self._law[0] = self._x_d
         state = self._state_in.Eval(context)
         _, tau_star, g_hat, _, JMinv, force_error, inside = self.task_force(
             state[:3], state[3:], self._force_in.Eval(context), self._z(context))

@@ -226,8 +226,9 @@ class _GsfAdaptiveControllerBase:
 
     def _setup(self, T, params: GsfParams | None = None, *, x_d, f_d, robot: RobotModel | None = None,
                plane: arm_model.Plane | None = None, max_joint_speed: float = float("inf"),
-               ideal_force_stiffness: float | None = None, generic: bool = False):
-        """generic: the compiled generic path even on the paper's arm (benchmarks, tests).
+               ideal_force_stiffness: float | None = None, generic: bool = False, target=None):
+        """target: a moving x_d(t) (bounded_force.target.TargetPath), read at the context's
+        time (None or fixed: x_d). generic: the compiled generic path even on the paper's arm (benchmarks, tests).
         robot: the arm (default: the paper's, from its URDF). max_joint_speed (rad/s): a
         measured |qdot| above it stops the simulation with an error (a diverging run).
         ideal_force_stiffness (N/m): in a noise-free run (double), compute the ideal
@@ -288,10 +289,13 @@ class _GsfAdaptiveControllerBase:
             self._xd_index = self.DeclareDiscreteState(BasicVector_[T]([T(v) for v in np.concatenate([phi0, np.zeros(3)])]))
             self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.0, self._discrete_update)
             state_ticket = self.xd_ticket()
+        self._target = target if target is not None and target.moving else None
+        tickets = {self.all_input_ports_ticket(), state_ticket}
+        if self._target is not None:
+            tickets.add(self.time_ticket())
         self._terms = self.DeclareCacheEntry(
             "gsf_terms", ValueProducer(allocate=AbstractValue.Make(_Terms(n)).Clone,
-                                       calc=self._calc_terms),
-            {self.all_input_ports_ticket(), state_ticket})
+                                       calc=self._calc_terms), tickets)
         if self._period == 0:
             self.DeclareVectorOutputPort("torque_commanded", 3, self._output_u,
                                          {self._terms.ticket()})
@@ -306,7 +310,7 @@ class _GsfAdaptiveControllerBase:
     def batchable(self) -> bool:
         """Whether compute_batch can recompute the logged outputs after a run (the continuous
         law on the paper's arm: its "phi" output is the whole state)."""
-        return self.fast_path and self._period == 0
+        return self.fast_path and self._period == 0 and self._target is None
 
     def true_parameters(self) -> np.ndarray:
         """theta of this arm and plane, in the controller's parameter basis."""
@@ -492,8 +496,17 @@ class _GsfAdaptiveControllerBase:
         u_x = -s_P - s_F - s_D + np.einsum("nij,nj->ni", Gx, theta_hat[:, :4]) + fe * theta_hat[:, 4:]  # (7)
         return np.einsum("nji,nj->ni", J, u_x), theta_hat  # u = J^T u_x
 
+    def _set_target(self, x_d) -> None:
+        """x_d for this evaluation (a moving target): the kernel's, numpy's and the compiled law's."""
+        self._x_d = np.asarray(x_d, dtype=float)
+        self._xd = tuple(float(v) for v in x_d)
+        if getattr(self, "_compiled_args", None) is not None:
+            self._compiled_args[1][3][0] = self._x_d  # the law's row 0
+
     def _calc_terms(self, context, value):
         terms = value.get_mutable_value()
+        if self._target is not None:
+            self._set_target(self._target.position(context.get_time()))
         if not self.fast_path:
             state = self._state_in.Eval(context)
             v_max = self._v_max
@@ -543,15 +556,17 @@ def GsfAdaptiveController_(T):
     class Impl(_GsfAdaptiveControllerBase, LeafSystem_[T]):
         def _construct(self, params: GsfParams | None = None, *, x_d, f_d, robot: RobotModel | None = None,
                        plane: arm_model.Plane | None = None, max_joint_speed: float = float("inf"),
-                       ideal_force_stiffness: float | None = None, generic: bool = False, converter=None):
+                       ideal_force_stiffness: float | None = None, generic: bool = False, target=None,
+                       converter=None):
             LeafSystem_[T].__init__(self, converter)
             self._setup(T, params, x_d=x_d, f_d=f_d, robot=robot, plane=plane, max_joint_speed=max_joint_speed,
-                        ideal_force_stiffness=ideal_force_stiffness, generic=generic)
+                        ideal_force_stiffness=ideal_force_stiffness, generic=generic, target=target)
 
         def _construct_copy(self, other, converter=None):
             Impl._construct(self, other.params, x_d=other._x_d, f_d=other._f_d, robot=other.robot,
                             plane=other._plane, max_joint_speed=other._v_max,
-                            ideal_force_stiffness=other._k_ideal, generic=other._generic, converter=converter)
+                            ideal_force_stiffness=other._k_ideal, generic=other._generic, target=other._target,
+                            converter=converter)
     return Impl
 
 
@@ -586,7 +601,8 @@ def _gsf_from_scenario(scenario, robot: RobotModel, *, generic: bool):
     fused = scenario.measures_ideal_force and scenario.tool_frame_is_contact_point
     return GsfAdaptiveController(scenario.gsf, x_d=scenario.x_d, f_d=scenario.f_d, robot=robot,
                                  plane=scenario.plane.build(), max_joint_speed=scenario.max_joint_speed,
-                                 ideal_force_stiffness=scenario.plane.stiffness if fused else None, generic=generic)
+                                 ideal_force_stiffness=scenario.plane.stiffness if fused else None, generic=generic,
+                                 target=scenario.target_path())
 
 
 def make_gsf_controller(scenario, robot: RobotModel):

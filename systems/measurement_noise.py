@@ -39,6 +39,9 @@ class NoiseConfig:
     # within +-force_relative_std |f| (the same floor applies to the bound).
     force_distribution: str = "gaussian"
     force_sample_period: float = 0.0025  # s; the encoders' is sample_period
+    # Hz: a first-order low-pass on the measured force (the station's, after the noise if
+    # any; time constant 1 / (2 pi f_c)); 0 = none
+    force_filter_cutoff: float = 0.0
 
     def validate(self) -> "NoiseConfig":
         if self.kind not in NOISE_KINDS:
@@ -54,6 +57,9 @@ class NoiseConfig:
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"noise.{name} must be >= 0, got {v!r}")
+        c = self.force_filter_cutoff
+        if isinstance(c, bool) or not isinstance(c, (int, float)) or not (np.isfinite(c) and 0 <= c <= 1e5):
+            raise ValueError(f"noise.force_filter_cutoff must be a number in [0, 1e5] Hz (0 = no filter), got {c!r}")
         if int(self.angle_error_pulses) != self.angle_error_pulses or self.angle_error_pulses < 0:
             raise ValueError(f"noise.angle_error_pulses must be a whole number >= 0, got "
                              f"{self.angle_error_pulses!r}")

@@ -52,7 +52,7 @@ class _Ref17ReferenceBase:
     State: the integral of fbar (3). Scalar types double and AutoDiffXd (the paper's arm)."""
 
     def _setup(self, T, gains: Ref17Gains, *, x_d, f_d, robot: RobotModel, q_branch,
-               max_joint_speed: float = float("inf")):
+               max_joint_speed: float = float("inf"), target=None):
         """q_branch: the IK branch (the paper's arm: closed form, elbow q3 < 0; any other
         arm: damped Newton from IK(x_d) on the branch of q_branch)."""
         self._T, self._gains, self._q_branch0 = T, gains, np.asarray(q_branch, dtype=float)
@@ -71,10 +71,14 @@ class _Ref17ReferenceBase:
         self._state_in = self.DeclareVectorInputPort("state_measured", 6)
         self._force_in = self.DeclareVectorInputPort("force_measured", 3)
         self.DeclareContinuousState(BasicVector_[T]([T(0.0)] * 3))
+        # target: a moving x_d(t) (bounded_force.target.TargetPath), read at the context's time
+        self._target = target if target is not None and target.moving else None
+        tickets = {self.all_input_ports_ticket(), self.xc_ticket()}
+        if self._target is not None:
+            tickets.add(self.time_ticket())
         self._terms = self.DeclareCacheEntry(
             "ref17_terms", ValueProducer(allocate=AbstractValue.Make(_Terms(T)).Clone,
-                                         calc=self._calc_terms),
-            {self.all_input_ports_ticket(), self.xc_ticket()})
+                                         calc=self._calc_terms), tickets)
         deps = {self._terms.ticket()}
         self.DeclareVectorOutputPort("desired_state", 6, self._output_desired, deps)
         self.DeclareVectorOutputPort("reference", 6, self._output_reference, deps)
@@ -87,7 +91,8 @@ class _Ref17ReferenceBase:
             raise SimulationStopped(diverged_message(self._v_max, [v if isinstance(v, float) else v.value()
                                                                    for v in qdot]))
         fbar = self._force_in.Eval(context) - self._f_d
-        x_r = self._x_d - self._K_Pf * fbar - self._K_If * integral  # (50)
+        x_d = self._x_d if self._target is None else self._target.position(context.get_time())
+        x_r = x_d - self._K_Pf * fbar - self._K_If * integral  # (50)
         try:
             q_r = self._ik(x_r)
         except ValueError as err:
@@ -117,15 +122,16 @@ class _Terms:
 @TemplateSystem.define("Ref17Reference_")
 def Ref17Reference_(T):
     class Impl(_Ref17ReferenceBase, LeafSystem_[T]):
-        def _construct(self, gains: Ref17Gains, *, x_d, f_d, robot: RobotModel, q_branch,
+        def _construct(self, gains: Ref17Gains, *, x_d, f_d, robot: RobotModel, q_branch, target=None,
                        max_joint_speed: float = float("inf"), converter=None):
             LeafSystem_[T].__init__(self, converter)
             self._setup(T, gains, x_d=x_d, f_d=f_d, robot=robot, q_branch=q_branch,
-                        max_joint_speed=max_joint_speed)
+                        max_joint_speed=max_joint_speed, target=target)
 
         def _construct_copy(self, other, converter=None):
             Impl._construct(self, other._gains, x_d=other._x_d, f_d=other._f_d, robot=other._robot,
-                            q_branch=other._q_branch0, max_joint_speed=other._v_max, converter=converter)
+                            q_branch=other._q_branch0, max_joint_speed=other._v_max, target=other._target,
+                            converter=converter)
     return Impl
 
 
@@ -133,7 +139,7 @@ Ref17Reference = Ref17Reference_[None]  # double
 
 
 def make_ref17_controller(gains: Ref17Gains | None = None, *, x_d, f_d, robot: RobotModel | None = None,
-                          q_branch=arm_model.Q0, max_joint_speed: float = float("inf")) -> Diagram:
+                          q_branch=arm_model.Q0, max_joint_speed: float = float("inf"), target=None) -> Diagram:
     """The comparator as one system: Eq. (50) and the IK, then Drake's PidController
     with q_r as the desired position and zero desired velocity,
     tau = K_p (q_r - q) + K_i * integral(q_r - q) - K_d qdot (no gravity compensation).
@@ -142,7 +148,7 @@ def make_ref17_controller(gains: Ref17Gains | None = None, *, x_d, f_d, robot: R
     robot = robot or load_robot_model()
     builder = DiagramBuilder()
     reference = builder.AddNamedSystem("ref17_reference", Ref17Reference(
-        gains, x_d=x_d, f_d=f_d, robot=robot, q_branch=q_branch, max_joint_speed=max_joint_speed))
+        gains, x_d=x_d, f_d=f_d, robot=robot, q_branch=q_branch, max_joint_speed=max_joint_speed, target=target))
     pid = builder.AddNamedSystem("joint_pid", PidController(
         kp=np.asarray(gains.K_p, float), ki=np.asarray(gains.K_i, float), kd=np.asarray(gains.K_d, float)))
     builder.Connect(reference.GetOutputPort("desired_state"), pid.get_input_port_desired_state())
@@ -159,4 +165,5 @@ def make_ref17_controller(gains: Ref17Gains | None = None, *, x_d, f_d, robot: R
 def make_ref17(scenario, robot: RobotModel) -> Diagram:
     """The registry's factory: Ref. [17] with the scenario's ref17 gains, the IK on the branch of q(0)."""
     return make_ref17_controller(scenario.ref17, x_d=scenario.x_d, f_d=scenario.f_d, robot=robot,
-                                 q_branch=scenario.q0, max_joint_speed=scenario.max_joint_speed)
+                                 q_branch=scenario.q0, max_joint_speed=scenario.max_joint_speed,
+                                 target=scenario.target_path())

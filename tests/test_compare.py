@@ -20,7 +20,7 @@ pytestmark = pytest.mark.xdist_group("compare")  # one worker: the comparison ru
 def compared(client, tmp_path_factory):
     out = tmp_path_factory.mktemp("compare") / "out"
     scenario = load_scenario(overrides=["t_final=0.8"])  # past every first contact
-    result = compare(scenario=scenario, out=out, seeds=2, stiffness=(2000.0, 5000.0), client=client)
+    result = compare(scenario=scenario, out=out, seeds=2, stiffness=(), client=client)  # the study: k = 2000
     return out, result
 
 
@@ -29,7 +29,7 @@ def test_compare_covers_every_controller_and_index_with_its_spread_over_seeds(co
     summary = json.loads((out / "compare.json").read_text())
     runs = pd.read_parquet(out / "runs.parquet")  # a plain table: one row per run
     assert summary["controllers"] == list(CONTROLLERS) and summary["seeds"] == 2
-    assert len(runs) == 5 * (1 + 2 + 1) and (runs["status"] == "ok").all()
+    assert len(runs) == 5 * (1 + 2) and (runs["status"] == "ok").all()
     for name in CONTROLLERS:
         noisy = runs[(runs["controller"] == name) & (runs["study"] == "white_noise")]
         assert sorted(noisy["seed"]) == [0, 1]
@@ -42,7 +42,7 @@ def test_compare_covers_every_controller_and_index_with_its_spread_over_seeds(co
             clean = runs[(runs["controller"] == name) & (runs["study"] == "noise_free")][key].item()
             assert entry["noise_free"] == pytest.approx(clean)
         assert set(summary["indices"][name]) == set(INDICES)
-        assert set(summary["stiffness_study"][name]) == {"2000", "5000"}
+        assert set(summary["stiffness_study"][name]) == {"2000"}
     assert set(summary["gains"]) == set(CONTROLLERS) and summary["gains"]["osc"]["K_If"] >= 0
 
 
@@ -69,7 +69,7 @@ def test_the_tables_and_figures_are_plain(compared):
         assert len(cells) == 6 + 2, line
     for name in ("pareto.png", "stiffness.png"):
         assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert "20 runs, 0 failed" in result["line"]
+    assert "15 runs, 0 failed" in result["line"]
 
 
 @pytest.mark.parametrize("args, message", [

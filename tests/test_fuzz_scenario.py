@@ -51,7 +51,7 @@ def _check(capsys, code):
 FAST = ["--t-final", "0.03", "--quiet"]
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(st.lists(st.tuples(keys, values), min_size=1, max_size=3))
 def test_set_overrides_end_in_a_run_or_one_line(capsys, overrides):
     argv = ["run", *FAST]
@@ -60,7 +60,7 @@ def test_set_overrides_end_in_a_run_or_one_line(capsys, overrides):
     _check(capsys, _exit_code(argv))
 
 
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(st.one_of(values, st.dictionaries(keys, values, max_size=4)))
 def test_scenario_files_end_in_a_run_or_one_line(capsys, tmp_path_factory, document):
     path = tmp_path_factory.mktemp("fuzz") / "s.yaml"

@@ -17,6 +17,7 @@ def test_notebook_is_committed_with_cleared_outputs():
 
 def test_notebook_executes(monkeypatch):
     monkeypatch.setenv("BOUNDED_FORCE_T_FINAL", "0.6")
+    monkeypatch.setenv("BOUNDED_FORCE_WORKERS", "1")  # the test machine's other core runs other tests
     monkeypatch.setenv("MPLBACKEND", "Agg")
     nb = nbformat.read(NOTEBOOK, as_version=4)
     NotebookClient(nb, timeout=300, kernel_name="python3",

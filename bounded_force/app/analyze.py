@@ -145,6 +145,56 @@ def sampled_loop(parts, T: float) -> np.ndarray:
                      [T * B_c @ C_y, np.eye(len(A_c)) + T * A_c]])
 
 
+def held_loop(parts, T: float, delay: int = 0) -> np.ndarray:
+    """The loop through the digital link (control.sample_period T, control.delay_samples k):
+    plant and controller continuous between samples, s = (x_p, phi), s' = A_s s + B_s h with
+    the held torque h_j = u(t_{j-k}), u = K s; exactly discretized, the k samples in flight
+    part of the state: z_j = (s_j, u_{j-1}, ..., u_{j-k})."""
+    from scipy.linalg import expm
+
+    A_p, B_p, C_y, A_c, B_c, C_c, D_c = parts
+    n_p, m = B_p.shape
+    n_c = A_c.shape[0]
+    n = n_p + n_c
+    A_s = np.block([[A_p, np.zeros((n_p, n_c))], [B_c @ C_y, A_c]])
+    B_s = np.vstack([B_p, np.zeros((n_c, m))])
+    K = np.hstack([D_c @ C_y, C_c])
+    E = expm(np.block([[A_s, B_s], [np.zeros((m, n + m))]]) * T)
+    Phi, Gam = E[:n, :n], E[:n, n:]
+    if delay == 0:
+        return Phi + Gam @ K
+    M = np.zeros((n + delay * m, n + delay * m))
+    M[:n, :n] = Phi
+    M[:n, n + (delay - 1) * m:] = Gam  # h_j = u_{j-k}
+    M[n:n + m, :n] = K  # u_j enters the line
+    for i in range(1, delay):  # the line shifts
+        M[n + i * m:n + (i + 1) * m, n + (i - 1) * m:n + i * m] = np.eye(m)
+    return M
+
+
+def max_stable_control_period(parts, delay: int = 0, low: float = 1e-6, high: float = 0.1,
+                              growth: float = 0.0) -> float | None:
+    """The largest control.sample_period (first crossing from below) at which the loop through
+    the digital link with `delay` samples keeps every eigenvalue inside the unit circle."""
+    return _first_unstable(lambda T: held_loop(parts, T, delay), low, high, growth)
+
+
+def _first_unstable(matrix, low: float, high: float, growth: float) -> float | None:
+    grid = np.geomspace(low, high, 120)
+    previous = None
+    for T in grid:
+        if _unstable(matrix(T), T, growth):
+            if previous is None:
+                return None
+            a, b = previous, T
+            for _ in range(60):
+                mid = 0.5 * (a + b)
+                a, b = (a, mid) if _unstable(matrix(mid), mid, growth) else (mid, b)
+            return float(a)
+        previous = T
+    return float(high)
+
+
 def _unstable(M, T: float = 0.0, growth: float = 0.0) -> bool:
     """An eigenvalue outside the circle of radius exp(growth T): `growth` >= 0 allows for
     a continuous loop that itself grows that fast (a point off its equilibrium)."""
@@ -153,25 +203,15 @@ def _unstable(M, T: float = 0.0, growth: float = 0.0) -> bool:
 
 def max_stable_sample_period(parts, low: float = 1e-6, high: float = 0.1, growth: float = 0.0) -> float | None:
     """The largest T (first crossing from below) with every eigenvalue inside the unit
-    circle (widened by exp(growth T), see _unstable)."""
-    grid = np.geomspace(low, high, 120)
-    previous = None
-    for T in grid:
-        if _unstable(sampled_loop(parts, T), T, growth):
-            if previous is None:
-                return None
-            a, b = previous, T
-            for _ in range(60):
-                mid = 0.5 * (a + b)
-                a, b = (a, mid) if _unstable(sampled_loop(parts, mid), mid, growth) else (mid, b)
-            return float(a)
-        previous = T
-    return float(high)
+    circle (widened by exp(growth T), see _unstable): the controller's own discretization."""
+    return _first_unstable(lambda T: sampled_loop(parts, T), low, high, growth)
 
 
 def noise_free_continuous(scenario: Scenario) -> Scenario:
     """The scenario as analyze linearizes it: no noise, a continuous controller."""
-    scenario = dataclasses.replace(scenario, noise=dataclasses.replace(scenario.noise, kind="none"))
+    scenario = dataclasses.replace(scenario, noise=dataclasses.replace(scenario.noise, kind="none"),
+                                   control=dataclasses.replace(scenario.control, sample_period=0.0, delay_samples=0),
+                                   actuator_rate_limit=[])
     if scenario.controller in SAMPLED_CONTROLLERS:
         section = getattr(scenario, scenario.controller)
         scenario = dataclasses.replace(scenario, **{scenario.controller: dataclasses.replace(section, sample_period=0.0)})
@@ -180,6 +220,9 @@ def noise_free_continuous(scenario: Scenario) -> Scenario:
 
 def analyze(scenario: Scenario) -> dict:
     """Runs the scenario noise-free, linearizes at its final state and reports (see module)."""
+    delay = scenario.control.delay_samples
+    if scenario.target_path().moving:
+        raise ValueError("analyze linearizes the loop at rest: target.kind must be fixed (or target.speed 0)")
     scenario = noise_free_continuous(scenario).validate()
     logs = closed_loop.simulate(scenario=scenario)
     x0 = logs.final_state
@@ -224,9 +267,11 @@ def analyze(scenario: Scenario) -> dict:
                                 "max_abs_entry": float(np.abs(A).max())},
         "max_stable_sample_period": None, "controller": scenario.controller,
     }
+    parts = plant_and_controller(scenario, x0)
     if scenario.controller in SAMPLED_CONTROLLERS:
-        parts = plant_and_controller(scenario, x0)
         report["max_stable_sample_period"] = max_stable_sample_period(parts)
+    report["control_delay_samples"] = delay
+    report["max_stable_control_period"] = max_stable_control_period(parts, delay)
     return report
 
 
@@ -252,6 +297,10 @@ def format_report(r: dict) -> str:
     for m in r["modes"]:
         zeta = "-" if m["damping_ratio"] is None else f"{m['damping_ratio']:.3f}"
         lines.append(f"    {m['re']:12.5g} {m['im']:+12.5g}j  {m['frequency_hz']:8.2f}  {zeta:>6s}  {m.get('loop', '')}")
+    T, k = r.get("max_stable_control_period"), r.get("control_delay_samples", 0)
+    if T is not None:
+        lines.append(f"  largest stable control.sample_period with {k} sample{'s' if k != 1 else ''} of delay "
+                     f"(any controller, through the digital link): {1e3 * T:.4f} ms ({1 / T:.0f} Hz)")
     T = r["max_stable_sample_period"]
     if T is not None:
         lines.append(f"  largest stable sample period of the {r['controller']} controller: {1e3 * T:.4f} ms "
@@ -295,8 +344,11 @@ def discretization_warning(scenario: Scenario) -> str | None:
     sim = scenario.simulator
     fixed = not sim.use_error_control and sim.integration_scheme in _EXPLICIT
     sampled = scenario.sample_period > 0
-    if not (fixed or sampled) or scenario.controller not in SAMPLED_CONTROLLERS \
-            or not scenario.robot_model().is_paper_arm:
+    held = scenario.control.sample_period > 0
+    if not (fixed or sampled or held) or not scenario.robot_model().is_paper_arm \
+            or not scenario.plane.ideal or not scenario.plant_model.exact:
+        return None
+    if (fixed or sampled) and not held and scenario.controller not in SAMPLED_CONTROLLERS:
         return None
     continuous = noise_free_continuous(scenario)  # the noise block has no AutoDiffXd
     x0 = rest_state(scenario)
@@ -307,6 +359,13 @@ def discretization_warning(scenario: Scenario) -> str | None:
     # Where the continuous loop itself grows (a point off its rest), only what the
     # discretization adds counts.
     growth = max(float(np.max(lam.real)), 0.0)
+    if held:
+        k = scenario.control.delay_samples
+        bound = max_stable_control_period(plant_and_controller(continuous, x0), k, growth=growth)
+        if bound is not None and scenario.control.sample_period > bound:
+            return (f"control.sample_period = {scenario.control.sample_period:g} s with {k} sample(s) of delay is "
+                    f"above the largest stable one, {bound:.4g} s, of the loop (as `analyze` finds it): the result "
+                    f"is not the controller's")
     if sampled:
         bound = max_stable_sample_period(plant_and_controller(continuous, x0), growth=growth)
         if bound is not None and scenario.sample_period > bound:

@@ -39,8 +39,9 @@ def run(*, scenario: Scenario, meshcat=None, html: str | Path | None = None, pro
     logs = closed_loop.simulate(scenario=scenario, progress=progress, keep_step_logs=keep_step_logs,
                            live_meshcat=live_meshcat, realtime_rate=realtime_rate)
     plane = scenario.plane.build()
-    indices = run_indices(logs, x_d=scenario.x_d, f_d=scenario.f_d, normal=plane.normal,
-                          t_final=scenario.t_final)
+    path = scenario.target_path()  # x_d(t): a moving target's on the log grid
+    indices = run_indices(logs, x_d=path.positions(logs.t) if path.moving else scenario.x_d, f_d=scenario.f_d,
+                          normal=plane.normal, t_final=scenario.t_final)
     if meshcat is not None:
         page = replay(meshcat, logs.t, logs.q, logs.qdot, urdf_path=scenario.urdf_path, plane=plane,
                       x=logs.x, f_e=logs.f_e, x_d=scenario.x_d, f_d=scenario.f_d, tool_frame=scenario.tool_frame)
@@ -50,6 +51,7 @@ def run(*, scenario: Scenario, meshcat=None, html: str | Path | None = None, pro
                   warnings=[warning] if warning else [])
 
 
+THETA_CONVERGED = 0.05  # the surface-following study's "theta_hat converges"
 LIMIT_RTOL = 1e-6  # |tau_i| >= T_i (1 - 1e-6): the joint is at its limit
 FINAL_WINDOW_S = 0.5  # "the force error goes to zero": |mean f_e - f_d| over the last 0.5 s
 
@@ -58,7 +60,9 @@ def result_logs(result) -> dict:
     """The arrays of a Result that figures and recordings use (picklable); u_peak /
     u_peak_ts: max |u| over every integrator step of the run / of [0, 1] s."""
     peaks = result.step_peaks["torque_commanded"]
+    path = result.scenario.target_path()
     return {"t": result.t, "q": result.q, "qdot": result.qdot, "x": result.x, "f_e": result.f_e,
+            "x_d": path.positions(result.t) if path.moving else np.asarray(result.scenario.x_d, dtype=float),
             "u": result.u, "tau": result.tau,
             "theta_hat": result.theta_hat, "theta_true": result.theta_true,
             "u_peak": peaks["run"], "u_peak_ts": peaks["ts"]}
@@ -95,4 +99,7 @@ def run_extras(result) -> dict:
         theta = result.theta_true
         for k in np.flatnonzero(np.abs(theta) > 0):
             extras[f"theta_rel_error_{k + 1}"] = float(abs(result.theta_hat[-1][k] - theta[k]) / abs(theta[k]))
+        # surface following: every non-zero component within THETA_CONVERGED of the truth at t_f
+        errors = [v for k, v in extras.items() if k.startswith("theta_rel_error_")]
+        extras["theta_converged"] = float(bool(errors) and max(errors) <= THETA_CONVERGED)
     return extras

@@ -106,7 +106,7 @@ def write_figures(runs: dict, out: Path, *, x_d, f_d, torque_limits, plane) -> l
         slug = file_slug(controller)
         save(_panel_figure(f"{number(0)}position errors, {name}", 3,
                            lambda i: f"x̄{i + 1} = {axis[i]} - {axis[i]}_d (m)", pair,
-                           lambda r: r["x"] - x_d), f"{prefix(0)}position_error_{slug}.png")
+                           lambda r: r["x"] - r.get("x_d", x_d)), f"{prefix(0)}position_error_{slug}.png")
         save(_panel_figure(f"{number(1)}force errors, {name}", 3,
                            lambda i: f"f̄{i + 1} (N)", pair, lambda r: r["f_e"] - f_d, note=_zero_note),
              f"{prefix(1)}force_error_{slug}.png")

@@ -1,0 +1,47 @@
+"""The digital link between any controller and the actuators: the commanded torque sampled
+every period T, delayed by k whole samples, optionally rate-limited, and held (a zero-order
+hold after a pure delay), as a real arm's control loop applies it:
+
+    at t_j = j T:  w_j = u(t_{j-k})                                   (delay line)
+                   h_j = h_{j-1} + clip(w_j - h_{j-1}, -r T, r T)     (libfranka's limitRate; r = inf: h_j = w_j)
+    between:       tau_cmd(t) = h_j  for t in [t_j, t_{j+1})
+
+The first sample fills the delay line and the held torque (the arm starts as if that command
+had been held before t = 0). State: [started, the k delayed samples, h]; no feedthrough.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+
+class TorqueSampler(LeafSystem):
+    def __init__(self, *, period: float, delay_samples: int, rate_limit=None, size: int = 3):
+        super().__init__()
+        if not period > 0:
+            raise ValueError(f"the torque sampler's period must be > 0 s, got {period!r}")
+        self._T, self._k, self._n = float(period), int(delay_samples), int(size)
+        limit = np.full(size, np.inf) if rate_limit is None else np.asarray(rate_limit, dtype=float)
+        self._step = limit * self._T  # the largest change per sample, N m
+        self._limited = bool(np.any(np.isfinite(limit)))
+        self._in = self.DeclareVectorInputPort("torque_in", size)
+        self._state = self.DeclareDiscreteState(BasicVector(np.zeros(1 + (self._k + 1) * size)))
+        self.DeclarePeriodicDiscreteUpdateEvent(self._T, 0.0, self._update)
+        self.DeclareVectorOutputPort("torque_out", size, self._output, {self.xd_ticket()})
+
+    def _update(self, context, discrete_state):
+        x = context.get_discrete_state(self._state).value()
+        n, k = self._n, self._k
+        u = self._in.Eval(context)
+        if x[0] == 0.0:  # the first sample: the delay line and the hold start full
+            line, held = np.tile(u, k), u
+        else:
+            line, held = x[1:1 + k * n], x[1 + k * n:]
+            target = line[:n] if k else u
+            line = np.concatenate([line[n:], u]) if k else line
+            held = held + np.clip(target - held, -self._step, self._step) if self._limited else target
+        discrete_state.get_mutable_vector(self._state).SetFromVector(np.concatenate([[1.0], line, held]))
+
+    def _output(self, context, output):
+        output.SetFromVector(context.get_discrete_state(self._state).value()[1 + self._k * self._n:])
