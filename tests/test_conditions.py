@@ -257,3 +257,22 @@ def test_sliding_behind_a_line_target_friction_is_mu_times_the_normal_force():
     e1 = scenario.target_path().e1
     speed = np.diff(r.x[late] @ e1) / np.diff(r.t[late])
     assert np.all(speed > 10 * scenario.plane.stiction_tolerance), speed.min()
+
+
+def _arm_masses(plant):
+    model = plant.GetBodyByName("tool").model_instance()
+    return sorted(round(plant.get_body(i).default_mass(), 9) for i in plant.GetBodyIndices(model))
+
+
+def test_another_plant_urdf_is_the_plants_only():
+    """plant_model.urdf: the station simulates the second arm (its URDF's link masses, 8, 11
+    and 2.2 kg) while the controller's model stays the paper's."""
+    from pathlib import Path
+
+    other = Path(__file__).resolve().parent.parent / "urdf" / "unequal_3dof.urdf"
+    scenario = load_scenario(overrides=[f"plant_model.urdf={other}"])
+    masses = _arm_masses(station_plant(make_arm_station(scenario)))
+    assert {8.0, 11.0, 2.2} <= set(masses)
+    assert not {8.0, 11.0, 2.2} & set(_arm_masses(station_plant(make_arm_station(load_scenario()))))
+    assert scenario.robot_model().is_paper_arm
+    assert not scenario.measures_ideal_force  # no controller computes f_e from its own x(q) here

@@ -196,3 +196,15 @@ def test_sweep_on_an_existing_cluster_through_its_scheduler_address(tmp_path):
             p.terminate()
         for p in procs:
             p.wait(timeout=30)
+
+
+def test_a_section_varied_whole_groups_by_its_text(client, tmp_path):
+    """An axis whose values are mappings (a scenario section, e.g. target or noise): the runs
+    apply each, and the summary groups by the mapping's text (no unhashable-dict crash)."""
+    study = Study(set={"t_final": 0.2}, axes=[Axis(key="target", values=[{"kind": "line", "speed": 0.01},
+                                                                         {"kind": "circle", "speed": 0.02}])])
+    frame = sweep(study, client=client, out=tmp_path / "sw")
+    assert list(frame["status"]) == ["ok", "ok"]
+    summary = json.loads((tmp_path / "sw" / "summary.json").read_text())
+    assert sorted(g["axes"]["target"] for g in summary["groups"]) == [
+        '{"kind": "circle", "speed": 0.02}', '{"kind": "line", "speed": 0.01}']

@@ -453,8 +453,8 @@ def summarize(frame, study: Study) -> dict:
     counts = dict(frame.attrs.get("counts", {}))
     ok = frame[frame["status"] == "ok"].copy()
     keys = group_axes(study)
-    for key in keys:  # list values (a vector field varied whole) group by their text
-        ok[key] = ok[key].map(lambda v: json.dumps(np.asarray(v).tolist()) if isinstance(v, (list, np.ndarray)) else v)
+    for key in keys:  # list and mapping values (a field or a section varied whole) group by their text
+        ok[key] = ok[key].map(_group_text)
     groups = []
     grouped = ok.groupby(keys, dropna=False, sort=True) if keys else [((), ok)]
     for values, group in grouped:
@@ -472,6 +472,14 @@ def summarize(frame, study: Study) -> dict:
         groups.append({"axes": {k: _plain(v) for k, v in zip(keys, values)}, "count": int(len(group)),
                        "indices": stats})
     return {**counts, "group_by": keys, "groups": groups}
+
+
+def _group_text(value):
+    if isinstance(value, (list, np.ndarray)):
+        return json.dumps(np.asarray(value).tolist())
+    if isinstance(value, dict):
+        return json.dumps(value, sort_keys=True, default=_json_default)
+    return value
 
 
 def _plain(value):

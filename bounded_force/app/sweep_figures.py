@@ -40,6 +40,12 @@ def _save(fig, path: Path) -> Path:
     return write_file_atomic(path, buffer.getvalue())
 
 
+def _label(value) -> str:
+    if isinstance(value, dict):
+        return ", ".join(f"{k} {v}" for k, v in value.items())
+    return str(value)
+
+
 def _groups(frame, base_controller):
     if "controller" in frame.columns:
         return [(c, frame[frame["controller"] == c]) for c in sorted(frame["controller"].dropna().unique())]
@@ -82,6 +88,33 @@ def write_sweep_figures(frame, study, out: Path) -> list[Path]:
         fig.suptitle(f"indices against {axis}")
         fig.tight_layout()
         written.append(_save(fig, out / f"vs_{axis.replace('.', '_')}.png"))
+    # a field or a section varied by value (kinds, mappings): the index per value, a marker per
+    # controller (median) with its min-max range
+    for axis in [a.key for a in study.axes if not a.is_seed and a.key != "controller" and a.key not in numeric]:
+        labels = ok[axis].map(_label)
+        values = list(dict.fromkeys(labels))
+        fig, axes = plt.subplots(len(indices), 1, figsize=(max(7, 1.3 * len(values) + 2), 2.2 * len(indices) + 1.0),
+                                 sharex=True)
+        axes = np.atleast_1d(axes)
+        groups = _groups(ok.assign(**{"_label": labels}), base.controller)
+        width = 0.8 / max(len(groups), 1)
+        for k, (controller, group) in enumerate(groups):
+            position = np.arange(len(values)) - 0.4 + width * (k + 0.5)
+            for ax, index in zip(axes, indices):
+                by = group.groupby("_label")[index]
+                median = by.median().reindex(values).to_numpy(dtype=float)
+                low, high = by.min().reindex(values).to_numpy(dtype=float), by.max().reindex(values).to_numpy(dtype=float)
+                ax.errorbar(position, median, yerr=[median - low, high - median], fmt="o", ms=4, capsize=2,
+                            label=controller)
+        for ax, index in zip(axes, indices):
+            ax.set_ylabel(index, fontsize=8)
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=7, loc="best", ncol=len(groups))
+        axes[-1].set_xticks(np.arange(len(values)), values, fontsize=7, rotation=15)
+        axes[-1].set_xlabel(axis)
+        fig.suptitle(f"indices by {axis} (median, min-max)")
+        fig.tight_layout()
+        written.append(_save(fig, out / f"by_{axis.replace('.', '_')}.png"))
     if any(a.is_seed for a in study.axes):
         groups = _groups(ok, base.controller)
         fig, axes = plt.subplots(len(indices), len(groups), squeeze=False,
