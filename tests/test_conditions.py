@@ -219,9 +219,9 @@ def test_the_delayed_bound_of_analyze_holds_in_simulation(osc_parts):
     plane = load_scenario().plane.build()
     for factor, stable in ((0.8, True), (1.2, False)):
         r = run(scenario=load_scenario(overrides=["controller=osc", f"control.sample_period={factor * bound}",
-                                                  "control.delay_samples=1", "t_final=6"]))
+                                                  "control.delay_samples=1", "t_final=5"]))
         f_n = r.f_e @ -plane.normal
-        assert (abs(f_n[-1] - 10.0) < 0.1 and f_n[r.t > 4.5].std() < 0.05) == stable, (factor, f_n[-1])
+        assert (abs(f_n[-1] - 10.0) < 0.1 and f_n[r.t > 4.0].std() < 0.05) == stable, (factor, f_n[-1])
         assert bool(r.warnings) == (not stable)
 
 
