@@ -121,3 +121,19 @@ def test_tune_baselines_refuses_a_bad_grid_in_one_line_before_any_folder(tmp_pat
     r = cli_in_process("tune-baselines", "--out", tmp_path / "out", "--grid", grid)
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and message in r.stderr, r.stderr
     assert not (tmp_path / "out").exists()
+
+
+def test_the_tuning_report_says_when_the_reference_never_settles_or_never_touches(client, tmp_path):
+    """A horizon too short for the GSF reference: at 1 s it touches but does not settle (the
+    report says so, no formatting of a missing number); at 0.2 s it never touches (one line)."""
+    from bounded_force.app.baseline_tuning import tune_baselines
+    from bounded_force.errors import SimulationStopped
+
+    grid = {"K_p": [100.0], "K_d": [30.0], "K_Pf": [4.0], "K_If": [5.0]}
+    tune_baselines(scenario=load_scenario(overrides=["t_final=1"]), out=tmp_path / "a", grid=grid,
+                   baselines=("osc",), client=client)
+    assert "settling none within t_final." in (tmp_path / "a" / "tuning.md").read_text()
+    with pytest.raises(SimulationStopped, match="never touches the plane in t_final = 0.2 s"):
+        tune_baselines(scenario=load_scenario(overrides=["t_final=0.2"]), out=tmp_path / "b", grid=grid,
+                       baselines=("osc",), client=client)
+    assert not (tmp_path / "b").exists()

@@ -131,6 +131,9 @@ def tune_baselines(*, scenario: Scenario, out, grid: dict = GRID, baselines=BASE
         reference = rows[0]
         if reference["status"] != "ok":
             raise SimulationStopped(f"the GSF reference run failed: {reference['error']}")
+        if _num(reference, "time_to_first_contact") is None:
+            raise SimulationStopped(f"the GSF reference run never touches the plane in t_final = "
+                                    f"{scenario.t_final:g} s: the procedure has no first contact to aim at")
         keys = ("time_to_first_contact", "peak_contact_force", "force_settling_time", "final_normal_force",
                 "peak_u_over_T", "position_error_l2_ss")
         report = {"budget_runs_per_baseline": len(grid_points(grid)), "grid": grid,
@@ -164,7 +167,9 @@ def tuning_markdown(report: dict) -> str:
              f"Budget: {report['budget_runs_per_baseline']} noise-free runs per baseline, the grid "
              f"{json.dumps(report['grid'])}.", "",
              f"GSF reference: first contact {ref['time_to_first_contact']:.3f} s, peak contact force "
-             f"{ref['peak_contact_force']:.2f} N, settling {ref['force_settling_time']:.3f} s.", "",
+             f"{ref['peak_contact_force']:.2f} N, settling "
+             + ("none within t_final." if ref["force_settling_time"] is None else f"{ref['force_settling_time']:.3f} s."),
+             "",
              "| baseline | K_p | K_d | K_Pf | K_If | first contact (s) | peak force (N) | settling (s) | why |",
              "|---|---|---|---|---|---|---|---|---|"]
     for name, c in report["chosen"].items():
