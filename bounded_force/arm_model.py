@@ -110,10 +110,11 @@ def contact_force_batch(q, origin, normal, stiffness: float) -> np.ndarray:
     return np.column_stack(contact_force(x, origin, normal, stiffness, positive_batch))
 
 
-def gravity_regressor(q) -> np.ndarray:
-    """G(q) of Property 3, so that g(q) = G(q) theta_g."""
-    s2, c2 = math.sin(q[1]), math.cos(q[1])
-    s23, c23 = math.sin(q[1] + q[2]), math.cos(q[1] + q[2])
+def gravity_regressor(q, sin=math.sin, cos=math.cos) -> np.ndarray:
+    """G(q) of Property 3, so that g(q) = G(q) theta_g (pydrake.math's sin/cos: AutoDiffXd,
+    an object array)."""
+    s2, c2 = sin(q[1]), cos(q[1])
+    s23, c23 = sin(q[1] + q[2]), cos(q[1] + q[2])
     return np.array([
         [0.0, 0.0, 0.0, 0.0],
         [s2, c2, s23, c23],

@@ -1,7 +1,8 @@
 """Contact-force sensor from the plant's own contact results: f_e, the force of the robot on
 the surface, with whatever the contact model adds to k delta (Hunt-Crossley dissipation,
-regularized Coulomb friction). Used where the plane has friction or dissipation; depends on
-the plant's state only (continuous point contact), so feeding it back is no algebraic loop.
+regularized Coulomb friction). Used where the plane has friction or dissipation. Drake
+declares the plant's contact-results port dependent on its inputs, so fed back directly it
+closes an algebraic loop: the station holds it (a sampled F/T sensor) before any controller.
 """
 
 from __future__ import annotations

@@ -8,8 +8,8 @@ plane's tangent directions, damping in every direction, a force PI along the nor
 with S = I - n n^T (n the plane's unit normal), Lambda = (J M^-1 J^T)^-1 from the
 controller-side model, f_d and f_m forces of the robot on the surface (F the force the
 tool exerts), and g_hat the gravity of the nominal parameters: the GSF's theta_hat(0),
-never the true ones. A subclass maps tau* to the commanded torque (clip, QP, ...) and says
-when the integral stops.
+never the true ones. A controller's command() (mixed in: clip, QP, direction scale) maps
+tau* to the commanded torque and says when the integral stops.
 """
 
 
@@ -148,12 +148,9 @@ class ExplicitForceBase:
     def _task_force_autodiff(self, q, qdot, f_m, z):
         """The same law on AutoDiffXd, the paper's arm: x, J of arm_model.kinematics, G of
         Property 3 (paper basis), M of the model's plant (explicit_force_law's equations)."""
-        x, J, _, s23, _ = arm_model.kinematics(*q, sin=pdmath.sin, cos=pdmath.cos)
+        x, J, *_ = arm_model.kinematics(*q, sin=pdmath.sin, cos=pdmath.cos)
         x, J = np.array(x, dtype=object), np.array(J, dtype=object)
-        s2, c2, c23 = pdmath.sin(q[1]), pdmath.cos(q[1]), pdmath.cos(q[1] + q[2])
-        zero = 0.0 * q[0]
-        G = np.array([[zero] * 4, [s2, c2, s23, c23], [zero, zero, s23, c23]], dtype=object)  # Property 3
-        g_hat = G @ self._theta_paper
+        g_hat = arm_model.gravity_regressor(q, pdmath.sin, pdmath.cos) @ self._theta_paper  # Property 3
         self._plant_ad.SetPositions(self._plant_ad_context, np.asarray(q, dtype=object))
         M = self._plant_ad.CalcMassMatrix(self._plant_ad_context)
         JMinv = J @ pdmath.inv(M)

@@ -36,16 +36,3 @@ def explicit_force_terms(q, qdot, f_m, z, M, chain_floats, chain_ints, theta_g, 
         slow = slow and abs(qdot[i]) < v_max
     return F, tau_star, g_hat, J, JMinv, force_error, det, inside, slow
 
-
-@njit(cache=True)
-def direction_scale(a, g, T) -> float:
-    """The largest s in [0, 1] with |s a_i + g_i| <= T_i for every joint (0 if none)."""
-    s = 1.0
-    for i in range(a.shape[0]):
-        if abs(g[i]) > T[i]:
-            return 0.0
-        if a[i] > 0.0:
-            s = min(s, (T[i] - g[i]) / a[i])
-        elif a[i] < 0.0:
-            s = min(s, (-T[i] - g[i]) / a[i])
-    return max(s, 0.0)

@@ -347,8 +347,9 @@ class _GsfAdaptiveControllerBase:
                              self._M_F, self._K_D, self._M_D, self._L_e, self._M_e, self._plane.normal,
                              self._plane.origin])
             ideal = 0.0 if self._k_ideal is None else self._k_ideal  # > 0: f_e from x(q), f_e unread
+            self._compiled_law = np.ascontiguousarray(law)  # row 0 follows a moving target
             self._compiled_args = generic_terms, (
-                ideal, *chain_model(self.robot).packed(), np.ascontiguousarray(law),
+                ideal, *chain_model(self.robot).packed(), self._compiled_law,
                 np.ascontiguousarray(np.vstack([ad.L_a, ad.M_a, ad.Gamma])),
                 np.ascontiguousarray(basis, dtype=float), float(p.epsilon))
         return self._compiled_args
@@ -500,8 +501,8 @@ class _GsfAdaptiveControllerBase:
         """x_d for this evaluation (a moving target): the kernel's, numpy's and the compiled law's."""
         self._x_d = np.asarray(x_d, dtype=float)
         self._xd = tuple(float(v) for v in x_d)
-        if getattr(self, "_compiled_args", None) is not None:
-            self._compiled_args[1][3][0] = self._x_d  # the law's row 0
+        if getattr(self, "_compiled_law", None) is not None:
+            self._compiled_law[0] = self._x_d
 
     def _calc_terms(self, context, value):
         terms = value.get_mutable_value()

@@ -15,11 +15,11 @@ from __future__ import annotations
 import numpy as np
 
 from bounded_force.systems.explicit_force import explicit_force_template
-from bounded_force.systems.explicit_force_law import direction_scale
 
 
-def direction_scale_scalar(a, g, T):
-    """direction_scale on any scalar type (AutoDiffXd for analyze): the same rule."""
+def direction_scale(a, g, T):
+    """The largest s in [0, 1] with |s a_i + g_i| <= T_i for every joint (0 if none), on
+    floats or AutoDiffXd (analyze)."""
     s = 1.0
     for a_i, g_i, T_i in zip(a, g, T):
         if abs(g_i) > T_i:
@@ -40,11 +40,11 @@ class _ScaleDirection:
         if inside:
             return tau_star, True
         a = tau_star - g_hat  # J^T F
+        s = direction_scale(a, g_hat, self.T)
+        u = s * a + g_hat
         if self._scalar is float:
-            s = direction_scale(a, g_hat, self.T)
-            return np.clip(s * a + g_hat, -self.T, self.T), s >= 1.0
-        s = direction_scale_scalar(a, g_hat, self.T)
-        return s * a + g_hat, _value(s) >= 1.0
+            u = np.clip(u, -self.T, self.T)  # round-off: never a hair beyond T
+        return u, _value(s) >= 1.0
 
 
 DirectionQpController_ = explicit_force_template("DirectionQpController_", _ScaleDirection)

@@ -133,14 +133,19 @@ def plant_and_controller(scenario: Scenario, x0):
     return A_p, B_p, C_y, A_c, B_c, C_c, D_c
 
 
-def sampled_loop(parts, T: float) -> np.ndarray:
-    """The sampled closed loop's matrix for period T: x_p held u, phi by forward Euler."""
+def _held_input(A, B, T: float):
+    """x' = A x + B u with u held over T, exactly: x+ = Phi x + Gam u."""
     from scipy.linalg import expm  # heavy (0.17 s): only when analyzing, not at every CLI start
 
+    n, m = B.shape
+    E = expm(np.block([[A, B], [np.zeros((m, n + m))]]) * T)
+    return E[:n, :n], E[:n, n:]
+
+
+def sampled_loop(parts, T: float) -> np.ndarray:
+    """The sampled closed loop's matrix for period T: x_p held u, phi by forward Euler."""
     A_p, B_p, C_y, A_c, B_c, C_c, D_c = parts
-    n, m = B_p.shape
-    E = expm(np.block([[A_p, B_p], [np.zeros((m, n + m))]]) * T)
-    Phi, Gam = E[:n, :n], E[:n, n:]
+    Phi, Gam = _held_input(A_p, B_p, T)
     return np.block([[Phi + Gam @ D_c @ C_y, Gam @ C_c],
                      [T * B_c @ C_y, np.eye(len(A_c)) + T * A_c]])
 
@@ -150,8 +155,6 @@ def held_loop(parts, T: float, delay: int = 0) -> np.ndarray:
     plant and controller continuous between samples, s = (x_p, phi), s' = A_s s + B_s h with
     the held torque h_j = u(t_{j-k}), u = K s; exactly discretized, the k samples in flight
     part of the state: z_j = (s_j, u_{j-1}, ..., u_{j-k})."""
-    from scipy.linalg import expm
-
     A_p, B_p, C_y, A_c, B_c, C_c, D_c = parts
     n_p, m = B_p.shape
     n_c = A_c.shape[0]
@@ -159,8 +162,7 @@ def held_loop(parts, T: float, delay: int = 0) -> np.ndarray:
     A_s = np.block([[A_p, np.zeros((n_p, n_c))], [B_c @ C_y, A_c]])
     B_s = np.vstack([B_p, np.zeros((n_c, m))])
     K = np.hstack([D_c @ C_y, C_c])
-    E = expm(np.block([[A_s, B_s], [np.zeros((m, n + m))]]) * T)
-    Phi, Gam = E[:n, :n], E[:n, n:]
+    Phi, Gam = _held_input(A_s, B_s, T)
     if delay == 0:
         return Phi + Gam @ K
     M = np.zeros((n + delay * m, n + delay * m))

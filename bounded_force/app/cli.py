@@ -239,37 +239,37 @@ def _reproduce(args) -> int:
     return 0
 
 
+def _runs_progress(bar):
+    """progress(done, total) for a command that counts its own runs (the bar starts empty)."""
+    def progress(done, total):
+        bar.total = total
+        bar.update(done - bar.n)
+    return progress
+
+
 def _compare(args) -> int:
-    from bounded_force.app.compare import CONTROLLERS, STIFFNESS, check_arguments
+    scenario = _batch_scenario(args, "compare")
+    from bounded_force.app.compare import CONTROLLERS, STIFFNESS, compare
 
     controllers = tuple(c.strip() for c in args.controllers.split(",")) if args.controllers else CONTROLLERS
-    stiffness = STIFFNESS if args.stiffness is None else args.stiffness
-    check_arguments(args.seeds, stiffness, controllers)
-    scenario = _batch_scenario(args, "compare")
-    from bounded_force.app.compare import compare
-
-    total = len(controllers) * (1 + args.seeds + len(set(stiffness) - {scenario.plane.stiffness}))
-    with _progress_bar(args, total, "runs") as bar:
-        def progress(done, total):
-            bar.update(done - bar.n)
-        result = compare(scenario=scenario, out=args.out, seeds=args.seeds, stiffness=stiffness,
-                         controllers=controllers, workers=args.workers, scheduler=args.scheduler, progress=progress)
+    with _progress_bar(args, 0, "runs") as bar:
+        result = compare(scenario=scenario, out=args.out, seeds=args.seeds,
+                         stiffness=STIFFNESS if args.stiffness is None else args.stiffness, controllers=controllers,
+                         workers=args.workers, scheduler=args.scheduler, progress=_runs_progress(bar))
     print(result["line"])
     return 0
 
 
 def _tune_baselines(args) -> int:
-    from bounded_force.app.baseline_tuning import GRID, grid_points, load_grid
+    from bounded_force.app.baseline_tuning import GRID, load_grid
 
     grid = load_grid(args.grid) if args.grid else GRID
     scenario = _batch_scenario(args, "tune-baselines")
     from bounded_force.app.baseline_tuning import tune_baselines
 
-    with _progress_bar(args, 1 + 3 * len(grid_points(grid)), "runs") as bar:
-        def progress(done, total):
-            bar.update(done - bar.n)
+    with _progress_bar(args, 0, "runs") as bar:
         result = tune_baselines(scenario=scenario, out=args.out, grid=grid, workers=args.workers,
-                                scheduler=args.scheduler, progress=progress)
+                                scheduler=args.scheduler, progress=_runs_progress(bar))
     for name, c in result["report"]["chosen"].items():
         g = c["gains"]
         print(f"{name}: " + (f"K_p {g['K_p'][0]:g}, K_d {g['K_d'][0]:g}, K_Pf {g['K_Pf']:g}, K_If {g['K_If']:g}: "

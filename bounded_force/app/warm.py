@@ -15,14 +15,12 @@ def warm() -> float:
     start = time.perf_counter()
     from bounded_force.diagrams.controllers import make_controller
     from bounded_force.diagrams.scenario import load_scenario
-    from bounded_force.systems.explicit_force_law import direction_scale
     from bounded_force.systems.gsf_controller import make_gsf_generic
 
     scenario = load_scenario(overrides=["controller=osc"])
     robot = scenario.robot_model()
     q = np.asarray(scenario.q0, dtype=float)
     make_controller(scenario, robot).task_force(q, np.zeros(3), np.zeros(3), 0.0)  # chain model, the law
-    direction_scale(np.ones(3), np.zeros(3), np.ones(3))
     gsf = make_gsf_generic(scenario, robot)
     context = gsf.CreateDefaultContext()
     gsf.GetInputPort("state_measured").FixValue(context, np.concatenate([q, np.zeros(3)]))
