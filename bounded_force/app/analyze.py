@@ -95,23 +95,24 @@ def _match(reference, moved):
 
 
 def plant_and_controller(scenario: Scenario, x0):
-    """The parts of the sampled-data loop at x0: the plant with its force sensor
-    (xdot_p = A_p x_p + B_p u, f = C_f x_p) and the scenario's continuous controller (the
-    GSF's phi, a baseline's z: phidot = A_c phi + B_c y, u = C_c phi + D_c y, y = (q, qdot, f))."""
-    # The station with ideal actuators and the spring contact: u in, the sensor's f out.
+    """The parts of the sampled-data loop at x0: the station with its measurements
+    (xdot_p = A_p x_p + B_p u, y = C_y x_p, y = (q, qdot, f measured): a force filter's
+    states are the station's too) and the scenario's continuous controller (the GSF's phi,
+    a baseline's z: phidot = A_c phi + B_c y, u = C_c phi + D_c y)."""
+    # The station with ideal actuators and the spring contact: u in, the measurements out.
     plant_diagram = make_arm_station(dataclasses.replace(scenario, actuators="ideal"), contact="spring")
-    u_port, f_port = plant_diagram.GetInputPort("torque_commanded"), plant_diagram.GetOutputPort("contact_force")
-    n_p = 6
+    n_p = plant_diagram.CreateDefaultContext().num_continuous_states()
     x_p0, phi0 = np.asarray(x0[:n_p], float), np.asarray(x0[n_p:], float)
+    ports = [plant_diagram.GetOutputPort(name) for name in ("state_measured", "force_measured")]
     c_ad = make_controller(scenario, scenario.robot_model()).ToAutoDiffXd()
     cc = c_ad.CreateDefaultContext()
     n_c = len(phi0)
     # controller: variables (phi, y)
     f_double = plant_diagram.CreateDefaultContext()
     f_double.SetContinuousState(x_p0)
-    u_port.FixValue(f_double, np.zeros(3))
-    f0 = f_port.Eval(f_double)
-    z = InitializeAutoDiff(np.concatenate([phi0, x_p0, f0])).ravel()
+    plant_diagram.GetInputPort("torque_commanded").FixValue(f_double, np.zeros(3))
+    y0 = np.concatenate([port.Eval(f_double) for port in ports])
+    z = InitializeAutoDiff(np.concatenate([phi0, y0])).ravel()
     cc.SetContinuousState(z[:n_c])
     c_ad.GetInputPort("state_measured").FixValue(cc, z[n_c:n_c + 6])
     c_ad.GetInputPort("force_measured").FixValue(cc, z[n_c + 6:])
@@ -120,7 +121,7 @@ def plant_and_controller(scenario: Scenario, x0):
     A_c, B_c = phidot[:, :n_c], phidot[:, n_c:]
     C_c, D_c = u_grad[:, :n_c], u_grad[:, n_c:]
     u0 = np.array([v.value() for v in c_ad.GetOutputPort("torque_commanded").Eval(cc)])
-    # plant: variables (x_p, u)
+    # station: variables (x_p, u)
     p_ad = plant_diagram.ToAutoDiffXd()
     pc = p_ad.CreateDefaultContext()
     w = InitializeAutoDiff(np.concatenate([x_p0, u0])).ravel()
@@ -128,8 +129,8 @@ def plant_and_controller(scenario: Scenario, x0):
     p_ad.GetInputPort("torque_commanded").FixValue(pc, w[n_p:])
     xdot = _gradient(p_ad.EvalTimeDerivatives(pc).CopyToVector(), len(w))
     A_p, B_p = xdot[:, :n_p], xdot[:, n_p:]
-    C_f = _gradient(p_ad.GetOutputPort("contact_force").Eval(pc), len(w))[:, :n_p]
-    C_y = np.vstack([np.eye(n_p), C_f])
+    C_y = np.vstack([_gradient(p_ad.GetOutputPort(name).Eval(pc), len(w))[:, :n_p]
+                     for name in ("state_measured", "force_measured")])
     return A_p, B_p, C_y, A_c, B_c, C_c, D_c
 
 

@@ -251,11 +251,15 @@ def _compare(args) -> int:
     scenario = _batch_scenario(args, "compare")
     from bounded_force.app.compare import CONTROLLERS, STIFFNESS, compare
 
+    from bounded_force.app.compare import with_gains
+
     controllers = tuple(c.strip() for c in args.controllers.split(",")) if args.controllers else CONTROLLERS
+    scenario, sources = with_gains(scenario, args.gains or (), controllers)
     with _progress_bar(args, 0, "runs") as bar:
         result = compare(scenario=scenario, out=args.out, seeds=args.seeds,
                          stiffness=STIFFNESS if args.stiffness is None else args.stiffness, controllers=controllers,
-                         workers=args.workers, scheduler=args.scheduler, progress=_runs_progress(bar))
+                         workers=args.workers, scheduler=args.scheduler, progress=_runs_progress(bar),
+                         gains_source=sources)
     print(result["line"])
     return 0
 
@@ -276,6 +280,36 @@ def _tune_baselines(args) -> int:
                              if g else "") + c["why"])
     print(result["line"])
     return 0
+
+
+def _tune(args) -> int:
+    from bounded_force.app import engine
+    from bounded_force.app.output_paths import ResumableFolder
+    from bounded_force.app.tune import TuneSettings
+    from bounded_force.app.tune_space import Margins, TUNABLE
+
+    settings = TuneSettings(sample_period=args.sample_period, delay_samples=args.delay_samples, noise=args.noise,
+                            seeds=args.seeds, trials=args.trials, time_limit_s=args.time_limit,
+                            seed=args.optimizer_seed,
+                            margins=Margins(certificate=args.certificate_margin, period=args.period_margin,
+                                            parameter=args.parameter_margin, stiffness=args.stiffness_margin)).validate()
+    engine.check_scheduler(args.scheduler)
+    ResumableFolder(args.out, command="tune")  # checks the folder before any run
+    scenario = scenario_from_args(args)
+    if scenario.controller not in TUNABLE:
+        raise ValueError(f"--controller: tune knows the gains of {', '.join(TUNABLE)}; got {scenario.controller!r}")
+    import_held(*ENGINE_MODULES, "optuna")
+    from bounded_force.app.tune import tune
+
+    _interrupt_note["text"] = f"finished runs kept in {args.out}; rerun to resume"
+    with _progress_bar(args, settings.trials, "trials") as bar:
+        def progress(done, total, feasible):
+            bar.set_postfix_str(f"{feasible} feasible", refresh=False)
+            bar.update(done - bar.n)
+        result = tune(scenario=scenario, out=args.out, settings=settings, workers=args.workers,
+                      scheduler=args.scheduler, progress=progress)
+    print(result["line"])
+    return result["exit_code"]
 
 
 def _stiffness_list(text: str) -> tuple:
@@ -482,6 +516,9 @@ def build_parser() -> argparse.ArgumentParser:
                       help="plane stiffnesses of the study, N/m, comma-separated (500,1000,2000,5000,10000,20000)")
     cmp_.add_argument("--controllers", help="comma-separated controllers (gsf,ref17,osc,qp,qp_dir); any "
                                             "--controller form")
+    cmp_.add_argument("--gains", action="append", metavar="FILE",
+                      help="a scenario file whose controller's gains to use, e.g. a tuned.yaml of bounded-force tune "
+                           "(repeatable, one per controller)")
     _add_engine_arguments(cmp_)
     cmp_.set_defaults(func=_compare)
 
@@ -490,6 +527,31 @@ def build_parser() -> argparse.ArgumentParser:
     tb.add_argument("--grid", help="YAML with lists K_p, K_d, K_Pf, K_If (default: the README's grid)")
     _add_engine_arguments(tb)
     tb.set_defaults(func=_tune_baselines)
+
+    tu = sub.add_parser("tune", parents=[scenario_args, horizon_args, controller_args, quiet_args], description="The paper's tuning procedure automated for the scenario's arm at a controller rate, delay and noise: steps 1-2 by rule, the GSF's bounds inside Eq. (38) by construction, the gains searched by a seeded multi-objective optimizer (optuna) with constraints (the certificate, the linearized loop stable through the link with a margin, |u| < T, settling and the final force in every seed), trials on the Dask engine. Writes tuned.yaml, report.md, trials.parquet, pareto.png and tune.json into --out; a rerun resumes. Exit 1 when no trial meets every constraint (report.md says so and names the best uncertified tuning).", help="search certified gains for an arm, controller rate, delay and noise")
+    tu.add_argument("--out", required=True, help="output folder (new, or one an earlier tune wrote: it resumes)")
+    tu.add_argument("--sample-period", type=_number(0, 0.1, open_low=True), default=0.001,
+                    help="control.sample_period, s, in (0, 0.1] (0.001)")
+    tu.add_argument("--delay-samples", type=_whole_number(0, 20), default=1,
+                    help="control.delay_samples, in [0, 20] (1)")
+    tu.add_argument("--noise", choices=("white", "none"), default="white", help="measurement noise (white)")
+    tu.add_argument("--seeds", type=_whole_number(1, 1000), default=20,
+                    help="noise seeds every constraint must hold over, from the scenario's noise.seed on (20)")
+    tu.add_argument("--trials", type=_whole_number(1, 10000), default=32,
+                    help="optimizer trials, the same budget for every controller (32)")
+    tu.add_argument("--time-limit", type=_number(0, 1e6, open_low=True), default=480.0,
+                    help="no batch of trials that would end after this many seconds of search (480)")
+    tu.add_argument("--optimizer-seed", type=_whole_number(0, 2**32 - 1), default=0, help="the sampler's seed (0)")
+    tu.add_argument("--certificate-margin", type=_number(0, 0.5), default=0.02,
+                    help="Eq. (38): LHS <= (1 - margin) u_M, in [0, 0.5] (0.02)")
+    tu.add_argument("--period-margin", type=_number(1, 100), default=1.5,
+                    help="the linearized loop stays stable up to this times the sample period, in [1, 100] (1.5)")
+    tu.add_argument("--parameter-margin", type=_number(0, 10), default=0.2,
+                    help="step 1: M_a = (1 + margin) |theta_g| of the robot model, in [0, 10] (0.2)")
+    tu.add_argument("--stiffness-margin", type=_number(0, 10), default=0.2,
+                    help="steps 1-2: the plane's stiffness within a factor (1 + margin), in [0, 10] (0.2)")
+    _add_engine_arguments(tu)
+    tu.set_defaults(func=_tune)
 
     sc = sub.add_parser("scenario", parents=[scenario_args], description="Prints every scenario field with its default (or the value "
                         "from --scenario and --set) and its unit, as commented YAML that --scenario reads back.",

@@ -26,6 +26,7 @@ from bounded_force.errors import SimulationStopped
 CONTROLLERS = ("gsf", "ref17", "osc", "qp", "qp_dir")
 STIFFNESS = (500.0, 1000.0, 2000.0, 5000.0, 10000.0, 20000.0)  # N/m, the stiffness study
 DEFAULT_SEEDS = 20
+DEFAULT_GAINS = "the scenario's gains"
 # What compare reports per run: Table 2, then the comparison's own indices (run_extras).
 TABLE2 = ("position_error_l2_ts", "position_error_l2_ss", "force_error_l2_ts", "force_error_l2_ss",
           *(f"commanded_torque_linf_{i}" for i in (1, 2, 3)), *(f"applied_torque_linf_{i}" for i in (1, 2, 3)))
@@ -107,6 +108,25 @@ def gains_used(scenario: Scenario, name: str):
     return dataclasses.asdict(part) if dataclasses.is_dataclass(part) else scenario.controller_config or None
 
 
+def with_gains(scenario: Scenario, files, controllers) -> tuple[Scenario, dict]:
+    """The scenario with each file's controller section (a tuned.yaml names its controller),
+    and where each controller's gains come from."""
+    from bounded_force.diagrams.scenario import load_scenario
+
+    sources = {name: DEFAULT_GAINS for name in controllers}
+    for path in files:
+        other = load_scenario(path)
+        name = other.controller
+        if name not in controllers or not dataclasses.is_dataclass(getattr(other, name, None)):
+            raise ValueError(f"--gains {path}: its controller {name!r} is not a built-in one of the comparison "
+                             f"({', '.join(c for c in controllers if c in REGISTRY)})")
+        if sources[name] != DEFAULT_GAINS:
+            raise ValueError(f"--gains {path}: the gains of {name} are given twice")
+        scenario = dataclasses.replace(scenario, **{name: getattr(other, name)})
+        sources[name] = f"from {path}"
+    return scenario, sources
+
+
 def summarize(rows: list[dict], scenario: Scenario, controllers, seeds: int, stiffness) -> dict:
     """compare.json: per controller the noise-free indices, their spread over seeds, the
     stiffness study and the failed runs."""
@@ -177,13 +197,15 @@ def markdown(summary: dict) -> str:
     if summary["failed"]:
         lines += ["## Failed runs", ""] + [f"- {f['controller']} {f['study']} seed {f['seed']} k {f['stiffness']:g}: "
                                            f"{f['error']}" for f in summary["failed"]] + [""]
-    lines += ["## Gains used", ""] + [f"- `{n}`: {json.dumps(summary['gains'][n])}" for n in names] + [""]
+    source = summary.get("gains_source") or {}
+    lines += ["## Gains used", ""] + [f"- `{n}` ({source.get(n, DEFAULT_GAINS)}): {json.dumps(summary['gains'][n])}"
+                                      for n in names] + [""]
     return "\n".join(lines)
 
 
 def compare(*, scenario: Scenario, out, seeds: int = DEFAULT_SEEDS, stiffness=STIFFNESS,
             controllers=CONTROLLERS, workers: int | None = None, scheduler: str | None = None,
-            client=None, progress=None) -> dict:
+            client=None, progress=None, gains_source: dict | None = None) -> dict:
     """Runs the comparison on the Dask engine and writes `out` (checked before any run,
     written beside and moved into place at the end: see output_paths.OutputFolder).
     progress(done, total) after each run. Returns the summary and a text line."""
@@ -204,6 +226,7 @@ def compare(*, scenario: Scenario, out, seeds: int = DEFAULT_SEEDS, stiffness=ST
         if all(r["status"] != "ok" for r in rows):
             raise SimulationStopped(f"every run of the comparison failed; the first: {rows[0]['error']}")
         summary = summarize(rows, scenario, controllers, seeds, stiffness)
+        summary["gains_source"] = {n: (gains_source or {}).get(n, DEFAULT_GAINS) for n in controllers}
         import pandas as pd
 
         folder.write("runs.parquet", marked_parquet(pd.DataFrame(rows), {"study": "compare"}))

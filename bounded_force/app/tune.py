@@ -1,0 +1,380 @@
+"""`bounded-force tune`: the paper's tuning procedure (section 4.3) automated for one arm,
+controller rate, delay and noise, with its certificate enforced.
+
+A multi-objective optimizer (optuna's TPE sampler with constraints, seeded) proposes gains
+in batches (tune_space: the paper's steps 1-3 as rules, the rest searched); every trial is
+evaluated on the sweep engine:
+1. the certificate, Eqs. (10), (11), (29), (38), (39) (GSF law): by construction, recomputed;
+2. the loop linearized at its rest and discretized through the link (analyze.held_loop):
+   stable at the sample period and delay, and still stable at `margins.period` times it;
+3. RACE_SEEDS noisy runs; only a trial admissible on all of them (|u_i| < T_i, settles in the
+   2 % band, ends within 0.1 N of f_d) gets the other seeds.
+Objectives over the seeds: the worst force settling time, the mean steady force error (L2,
+SS), the mean transient position error (L2, TS) and the largest contact force. The choice
+among the feasible Pareto front: the fastest settling among the points whose steady force
+error is at most STEADY_RATIO times the front's best.
+
+Every run and linearization is a file in DIR/rows named by its content, so a rerun replays
+the seeded search from them and goes on where it stopped.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import os
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from bounded_force.app import engine
+from bounded_force.app.output_paths import ResumableFolder
+from bounded_force.app.sweep import run_scenario_row
+from bounded_force.app.tune_report import CONSTRAINT_LABELS, FINAL_FORCE_TOL_N, OBJECTIVES, admissible, write_outputs
+from bounded_force.app.tune_space import Margins, make_space
+from bounded_force.diagrams.scenario import Scenario, dump_scenario, load_scenario
+
+BATCH = 4  # trials asked at once (fixed, so that a rerun replays the same search)
+RACE_SEEDS = 2
+DEFAULT_TRIALS = 32
+DEFAULT_TIME_LIMIT_S = 480.0
+STEADY_RATIO = 1.5
+CONSTRAINTS = tuple(CONSTRAINT_LABELS)
+GROWTH_TOL = 0.05  # 1/s: an e-folding time of 20 s, four times the paper's t_f
+PENALTY = {"force_error_l2_ss": 100.0, "position_error_l2_ts": 10.0, "peak_contact_force": 1000.0}
+
+
+@dataclass
+class TuneSettings:
+    """What one tune is over (the CLI's flags)."""
+
+    sample_period: float = 0.001  # s, control.sample_period
+    delay_samples: int = 1
+    noise: str = "white"  # white | none
+    seeds: int = 20
+    trials: int = DEFAULT_TRIALS
+    time_limit_s: float = DEFAULT_TIME_LIMIT_S
+    seed: int = 0  # the optimizer's
+    margins: Margins = field(default_factory=Margins)
+
+    def validate(self) -> "TuneSettings":
+        if not (isinstance(self.sample_period, (int, float)) and 0 < self.sample_period <= 0.1):
+            raise ValueError(f"--sample-period must be in (0, 0.1] s, got {self.sample_period!r}")
+        if not (isinstance(self.delay_samples, int) and 0 <= self.delay_samples <= 20):
+            raise ValueError(f"--delay-samples must be a whole number in [0, 20], got {self.delay_samples!r}")
+        if self.noise not in ("white", "none"):
+            raise ValueError(f"--noise must be white or none, got {self.noise!r}")
+        if not (isinstance(self.seeds, int) and 1 <= self.seeds <= 1000):
+            raise ValueError(f"--seeds must be a whole number in [1, 1000], got {self.seeds!r}")
+        if not (isinstance(self.trials, int) and 1 <= self.trials <= 10_000):
+            raise ValueError(f"--trials must be a whole number in [1, 10000], got {self.trials!r}")
+        if not (math.isfinite(self.time_limit_s) and self.time_limit_s > 0):
+            raise ValueError(f"--time-limit must be > 0 s, got {self.time_limit_s!r}")
+        m = self.margins
+        for flag, value, low, high in (("--certificate-margin", m.certificate, 0, 0.5), ("--period-margin", m.period, 1, 100),
+                                       ("--parameter-margin", m.parameter, 0, 10),
+                                       ("--stiffness-margin", m.stiffness, 0, 10)):
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and low <= value <= high):
+                raise ValueError(f"{flag} must be in [{low:g}, {high:g}], got {value!r}")
+        return self
+
+
+def conditions(scenario: Scenario, settings: TuneSettings) -> Scenario:
+    """The scenario as tuned: through the digital link, with the tuning's noise (its first
+    seed is the scenario's noise.seed)."""
+    return dataclasses.replace(
+        scenario, control=dataclasses.replace(scenario.control, sample_period=float(settings.sample_period),
+                                              delay_samples=int(settings.delay_samples)),
+        noise=dataclasses.replace(scenario.noise, kind=settings.noise)).validate()
+
+
+def seed_runs(scenario: Scenario, settings: TuneSettings) -> list[Scenario]:
+    if settings.noise == "none":
+        return [scenario]
+    return [dataclasses.replace(scenario, noise=dataclasses.replace(scenario.noise, seed=scenario.noise.seed + i))
+            for i in range(settings.seeds)]
+
+
+def noise_free_continuous(scenario: Scenario) -> Scenario:
+    """The paper's own setting: no noise, no link (the 1.28 s of Table 1's gains)."""
+    return dataclasses.replace(scenario, noise=dataclasses.replace(scenario.noise, kind="none"),
+                               control=dataclasses.replace(scenario.control, sample_period=0.0, delay_samples=0))
+
+
+# --- worker tasks -----------------------------------------------------------------------------
+
+def stability_row(scenario_yaml: str, period_margin: float) -> dict:
+    """The loop linearized at its rest (analyze.rest_state) through the link at the scenario's
+    control.sample_period S and delay k: |lambda|max at S without the neutral modes (the
+    adaptation's equilibrium set, |lambda| = 1 exactly), the largest stable period, its ratio to S."""
+    from bounded_force.app import analyze
+    from bounded_force.errors import SimulationStopped
+
+    scenario = load_scenario(data=scenario_yaml)
+    S, k = scenario.control.sample_period, scenario.control.delay_samples
+    continuous = analyze.noise_free_continuous(scenario)
+    try:
+        x0 = analyze.rest_state(scenario)
+        A = analyze.closed_loop_matrix(continuous, x0)
+    except SimulationStopped as err:
+        return {"supported": True, "stable": False, "error": " ".join(str(err).split())}
+    except ValueError as err:  # a controller without AutoDiffXd
+        return {"supported": False, "stable": True, "error": " ".join(str(err).split())}
+    lam = np.linalg.eigvals(A)
+    scale = float(np.max(np.abs(lam)))
+    neutral = int(np.sum(np.abs(lam) < analyze.NEUTRAL * scale))
+    active = lam[np.abs(lam) >= analyze.NEUTRAL * scale]
+    growth = float(np.max(active.real)) if active.size else 0.0
+    parts = analyze.plant_and_controller(continuous, x0)
+    z = np.linalg.eigvals(analyze.held_loop(parts, S, k))
+    z = z[np.argsort(np.abs(z - 1.0))][neutral:]  # the neutral modes stay at 1
+    rho = float(np.max(np.abs(z))) if z.size else 0.0
+    # where the continuous loop itself grows (round-off in its neutral modes), only what the
+    # link adds counts (as analyze.discretization_warning does)
+    bound = analyze.max_stable_control_period(parts, k, high=max(0.1, 4 * period_margin * S),
+                                              growth=max(float(np.max(lam.real)), 0.0))
+    # stable: the continuous loop grows at most GROWTH_TOL (the rest is a point of an
+    # equilibrium set, reached to the run's accuracy) and the link adds no growth of its own
+    allowed = math.exp(max(growth, 0.0) * S) + 1e-9
+    return {"supported": True, "error": "", "continuous_growth": growth, "neutral_modes": neutral,
+            "rho": rho, "bound": bound, "ratio": None if bound is None else bound / S,
+            "stable": bool(growth <= GROWTH_TOL and rho <= allowed)}
+
+
+def tune_task(task: dict) -> dict:
+    if task["kind"] == "stability":
+        return stability_row(task["yaml"], task["period_margin"])
+    return run_scenario_row(task["yaml"])
+
+
+def _task_id(task: dict) -> str:
+    text = json.dumps({k: task[k] for k in sorted(task)}, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _died(reason: str) -> dict:
+    return {"status": "failed", "error": f"worker died: {reason}", "supported": True, "stable": False}
+
+
+class _Runner:
+    """Runs tasks on the engine, each once: DIR/rows/<id>.json is its result."""
+
+    def __init__(self, client, folder):
+        self.client, self.folder = client, folder
+        self.executed = self.reused = 0
+
+    def _path(self, task_id):
+        return self.folder.out / "rows" / f"{task_id}.json"
+
+    def run(self, tasks: list[dict]) -> list[dict]:
+        results, todo = [None] * len(tasks), []
+        for i, task in enumerate(tasks):
+            try:
+                results[i] = json.loads(self._path(_task_id(task)).read_text())
+                self.reused += 1
+            except (OSError, ValueError):
+                todo.append(i)
+        for j, row in engine.map_unordered(self.client, tune_task, [tasks[i] for i in todo], on_worker_death=_died):
+            i = todo[j]
+            results[i] = row
+            self.folder.write(os.path.join("rows", f"{_task_id(tasks[i])}.json"),
+                              json.dumps(row, default=_plain) + "\n")
+            self.executed += 1
+        return results
+
+
+def _plain(value):
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    raise TypeError(type(value).__name__)
+
+
+# --- one trial's verdict ------------------------------------------------------------------------
+
+def _num(row: dict, key: str):
+    v = row.get(key) if row else None
+    return None if v is None or (isinstance(v, float) and math.isnan(v)) else float(v)
+
+
+def verdict(certificate: dict, stability: dict | None, rows: list[dict], *, seeds: int, f_d: float,
+            t_final: float, margins: Margins) -> dict:
+    """Objectives (finite; a missing value is a penalty) and constraints (<= 0 holds)."""
+    ok = [r for r in rows if r.get("status") == "ok"]
+    c = {}
+    ratio = certificate.get("lhs_over_u_M")
+    c["certificate"] = 0.0 if ratio is None else (ratio - (1 - margins.certificate)
+                                                  if certificate.get("others_hold", True) else max(ratio, 1.0))
+    if stability is None:
+        c["stability"] = margins.period
+    elif not stability.get("supported", True):
+        c["stability"] = 0.0
+    else:
+        r = stability.get("ratio")
+        c["stability"] = margins.period if not stability.get("stable") or r is None else margins.period - r
+    # over the seeds run; "seeds": the fraction raced out (every value says how far off it is)
+    peaks = [r["peak_u_over_T"] for r in ok if _num(r, "peak_u_over_T") is not None]
+    c["torque"] = (max(peaks) - 1.0 + 1e-9) if peaks and len(ok) == len(rows) else 1.0
+    settled = [r for r in ok if _num(r, "force_settling_time") is not None]
+    c["settling"] = (len(rows) - len(settled)) / len(rows) if rows else 1.0
+    finals = [abs(r["final_normal_force"] - f_d) for r in ok if _num(r, "final_normal_force") is not None]
+    c["final_force"] = (max(finals) - FINAL_FORCE_TOL_N) if finals and len(finals) == len(rows) else f_d
+    c["seeds"] = (seeds - len(rows)) / seeds
+    obj = {}
+    times = [_num(r, "force_settling_time") for r in ok]
+    obj["force_settling_time"] = max((t_final if t is None else t) for t in times) if times else t_final
+    obj["force_settling_time"] = obj["force_settling_time"] if len(ok) == seeds else t_final
+    for key, reduce in (("force_error_l2_ss", np.mean), ("position_error_l2_ts", np.mean),
+                        ("peak_contact_force", np.max)):
+        values = [_num(r, key) for r in ok]
+        obj[key] = float(reduce(values)) if values and all(v is not None for v in values) else PENALTY[key]
+    return {"objectives": obj, "constraints": c, "feasible": all(v <= 0 for v in c.values()),
+            "regulates": all(v <= 0 for k, v in c.items() if k != "certificate")}
+
+
+# --- the search -------------------------------------------------------------------------------
+
+def _sampler(seed: int):
+    import optuna
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    import warnings
+
+    warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
+    # infeasible trials are ranked by their summed violations (trial.set_constraint)
+    return optuna.samplers.TPESampler(seed=seed, multivariate=True, n_startup_trials=8)
+
+
+def _evaluate(runner, space, settings: TuneSettings, candidates: list, f_d: float, t_final: float) -> list[dict]:
+    """Stages 1-3 for a batch of (scenario or None, info), each stage only for the trials the
+    one before admits: the linearization, RACE_SEEDS seeds, the other seeds."""
+    records = []
+    for scenario, info in candidates:
+        rec = {"info": info, "scenario": scenario, "certificate": {}, "stability": None, "rows": [], "runs": []}
+        if scenario is not None:
+            rec["certificate"] = space.certificate(scenario)
+            rec["runs"] = seed_runs(scenario, settings)
+        records.append(rec)
+    built = [r for r in records if r["scenario"] is not None]
+    tasks = [{"kind": "stability", "yaml": dump_scenario(r["scenario"]), "period_margin": settings.margins.period}
+             for r in built]
+    for rec, row in zip(built, runner.run(tasks)):
+        rec["stability"] = row
+    stable = [r for r in built if r["stability"].get("stable", False)]
+    for chosen_runs, admitted in ((slice(0, RACE_SEEDS), stable), (slice(RACE_SEEDS, None), None)):
+        if admitted is None:  # the other seeds: only where every raced seed is admissible
+            admitted = [r for r in stable if all(admissible(x, f_d) for x in r["rows"])]
+        jobs = [(r, {"kind": "run", "yaml": dump_scenario(x)}) for r in admitted for x in r["runs"][chosen_runs]]
+        for (rec, _), row in zip(jobs, runner.run([t for _, t in jobs])):
+            rec["rows"].append(row)
+    seeds = len(seed_runs(space.scenario, settings))
+    for rec in records:
+        rec.update(verdict(rec["certificate"], rec["stability"], rec["rows"], seeds=seeds, f_d=f_d,
+                           t_final=t_final, margins=settings.margins))
+    return records
+
+
+def search(space, settings: TuneSettings, runner, *, progress=None) -> list[dict]:
+    """The seeded optimizer's trials (batches of BATCH), until `trials` or the time limit."""
+    import optuna
+
+    study = optuna.create_study(directions=["minimize"] * len(OBJECTIVES), sampler=_sampler(settings.seed))
+    for params in space.initial():
+        study.enqueue_trial(params)
+    f_d = float(np.linalg.norm(space.scenario.f_d))
+    start, records, batches = time.perf_counter(), [], 0
+    while len(records) < settings.trials:
+        elapsed = time.perf_counter() - start
+        # no batch that would end past the limit (at the mean batch's pace so far)
+        if batches and elapsed + elapsed / batches > settings.time_limit_s:
+            break
+        batches += 1
+        trials = [study.ask() for _ in range(min(BATCH, settings.trials - len(records)))]
+        batch = _evaluate(runner, space, settings, [space.suggest(t) for t in trials], f_d, space.scenario.t_final)
+        for trial, rec in zip(trials, batch):
+            rec["number"], rec["params"] = trial.number, dict(trial.params)
+            for key in CONSTRAINTS:
+                trial.set_constraint(key, float(rec["constraints"][key]))
+            study.tell(trial, [rec["objectives"][k] for k in OBJECTIVES])
+            records.append(rec)
+        if progress:
+            progress(len(records), settings.trials, sum(r["feasible"] for r in records))
+    return records
+
+
+def pareto_front(records: list[dict]) -> list[dict]:
+    def dominates(a, b):
+        x, y = [a["objectives"][k] for k in OBJECTIVES], [b["objectives"][k] for k in OBJECTIVES]
+        return all(p <= q for p, q in zip(x, y)) and any(p < q for p, q in zip(x, y))
+    return [r for r in records if not any(dominates(o, r) for o in records if o is not r)]
+
+
+def choose(records: list[dict], key: str = "feasible") -> tuple[dict | None, list[dict], str]:
+    """The choice rule over the records that meet `key`: (chosen, their front, why)."""
+    pool = [r for r in records if r[key]]
+    front = pareto_front(pool)
+    if not front:
+        return None, [], ""
+    best = min(r["objectives"]["force_error_l2_ss"] for r in front)
+    near = [r for r in front if r["objectives"]["force_error_l2_ss"] <= STEADY_RATIO * best + 1e-12]
+    chosen = min(near, key=lambda r: (r["objectives"]["force_settling_time"], r["objectives"]["peak_contact_force"]))
+    why = (f"the fastest worst-seed settling ({chosen['objectives']['force_settling_time']:.3f} s) among the "
+           f"{len(near)} of {len(front)} front point(s) whose mean steady force error is at most {STEADY_RATIO:g} x "
+           f"the front's best ({best:.4g} N): settling is what the gains buy, the steady error is what they must "
+           f"not give up")
+    return chosen, front, why
+
+
+def tune(*, scenario: Scenario, out, settings: TuneSettings | None = None, workers: int | None = None,
+         scheduler: str | None = None, client=None, progress=None) -> dict:
+    """Tunes scenario.controller (see module) and writes `out` (resumable). progress(done,
+    total, feasible) after each batch of trials. Returns the summary, the exit code (0: a
+    tuning meets every constraint, 1: none does) and a text line."""
+    settings = (settings or TuneSettings()).validate()
+    engine.check_scheduler(scheduler)
+    tuned_conditions = conditions(scenario, settings)
+    space = make_space(tuned_conditions, settings.margins)
+    start = time.perf_counter()
+    with ResumableFolder(out, command="tune") as folder:
+        with engine.open_client(client=client, workers=workers, tasks=4 * BATCH, scheduler=scheduler) as c:
+            runner = _Runner(c, folder)
+            records = search(space, settings, runner, progress=progress)
+            chosen, front, why = choose(records)
+            uncertified, _, why_uncertified = choose([r for r in records if not r["feasible"]], "regulates")
+            reference = reference_runs(runner, space, tuned_conditions, settings, chosen or uncertified)
+        summary = write_outputs(folder, space=space, settings=settings, records=records, chosen=chosen, front=front,
+                                why=why, uncertified=uncertified, why_uncertified=why_uncertified,
+                                reference=reference, wall_s=time.perf_counter() - start,
+                                runs={"executed": runner.executed, "reused": runner.reused})
+    wall = time.perf_counter() - start
+    found = chosen is not None
+    line = (f"wrote {folder.out}/ ({'tuned.yaml, ' if found else 'no tuned.yaml: no trial meets every constraint; '}"
+            f"report.md, trials.parquet, pareto.png; {len(records)} trials, {runner.executed} runs and "
+            f"linearizations, {runner.reused} reused) in {wall:.1f} s")
+    return {"summary": summary, "out": folder.out, "exit_code": 0 if found else 1, "line": line}
+
+
+def reference_runs(runner, space, tuned_conditions: Scenario, settings: TuneSettings, chosen: dict | None) -> dict:
+    """The scenario's own gains (Table 1's for the GSF) on the same runs as the chosen point,
+    and both noise-free in continuous time (the paper's setting)."""
+    f_d = float(np.linalg.norm(tuned_conditions.f_d))
+    runs = seed_runs(tuned_conditions, settings)
+    scenarios = {"reference": runs, "reference_continuous": [noise_free_continuous(tuned_conditions)]}
+    if chosen is not None:
+        scenarios["chosen_continuous"] = [noise_free_continuous(chosen["scenario"])]
+    tasks = [(name, {"kind": "run", "yaml": dump_scenario(s)}) for name, group in scenarios.items() for s in group]
+    tasks.append(("reference_stability", {"kind": "stability", "yaml": dump_scenario(tuned_conditions),
+                                          "period_margin": settings.margins.period}))
+    out = {name: [] for name in scenarios}
+    for (name, _), row in zip(tasks, runner.run([t for _, t in tasks])):
+        out.setdefault(name, []).append(row)
+    out["reference_stability"] = out["reference_stability"][0]
+    out["reference_certificate"] = space.certificate(tuned_conditions)
+    out["reference_verdict"] = verdict(out["reference_certificate"], out["reference_stability"], out["reference"],
+                                       seeds=len(runs), f_d=f_d, t_final=tuned_conditions.t_final,
+                                       margins=settings.margins)
+    return out

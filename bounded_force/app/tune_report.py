@@ -1,0 +1,302 @@
+"""What `bounded-force tune` writes: tuned.yaml (or, when no trial meets every constraint,
+uncertified.yaml, labelled so), report.md, tune.json, trials.parquet and pareto.png."""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+
+import numpy as np
+import yaml
+
+from bounded_force.app.output_paths import marked_json, marked_parquet
+from bounded_force.diagrams.scenario import dump_scenario
+
+FINAL_FORCE_TOL_N = 0.1
+OBJECTIVES = ("force_settling_time", "force_error_l2_ss", "position_error_l2_ts", "peak_contact_force")
+OBJECTIVE_LABELS = {"force_settling_time": "force settling time, worst seed (s)",
+                    "force_error_l2_ss": "force error L2, SS, mean (N)",
+                    "position_error_l2_ts": "position error L2, TS, mean (m)",
+                    "peak_contact_force": "peak contact force, worst seed (N)"}
+CONSTRAINT_LABELS = {"certificate": "fail the certificate (with its margin)",
+                     "stability": "are not stable through the link with the period margin",
+                     "torque": "command |u_i| >= T_i in a seed", "settling": "do not settle in a seed run",
+                     "final_force": "end more than 0.1 N off f_d in a seed run",
+                     "seeds": "did not run every seed (not stable, or raced out)"}
+SEED_INDICES = ("force_settling_time", "final_normal_force", "force_error_l2_ss", "position_error_l2_ts",
+                "peak_contact_force", "peak_u_over_T")
+SEED_LABELS = {"force_settling_time": "force settling time, 2 % (s)", "final_normal_force": "final normal force (N)",
+               "force_error_l2_ss": "force error L2, SS (N)", "position_error_l2_ts": "position error L2, TS (m)",
+               "peak_contact_force": "peak contact force (N)", "peak_u_over_T": "max_i max |u_i| / T_i, commanded"}
+
+
+def _num(row, key):
+    v = row.get(key) if row else None
+    return None if v is None or (isinstance(v, float) and math.isnan(v)) else float(v)
+
+
+def admissible(row: dict, f_d: float) -> bool:
+    """One run that meets the acceptance: ends, |u_i| < T_i, settles, ends within 0.1 N of f_d."""
+    return (row.get("status") == "ok" and _num(row, "peak_u_over_T") is not None and row["peak_u_over_T"] < 1.0
+            and _num(row, "force_settling_time") is not None
+            and abs(row["final_normal_force"] - f_d) <= FINAL_FORCE_TOL_N)
+
+
+def _fmt(v, digits=4):
+    if v is None:
+        return "-"
+    return f"{v:.{digits}g}"
+
+
+def _spread(rows, key) -> str:
+    values = [_num(r, key) for r in rows if r.get("status") == "ok"]
+    have = [v for v in values if v is not None]
+    if not have:
+        return f"none of {len(rows)}"
+    text = f"{np.mean(have):.4g} [{min(have):.4g}, {max(have):.4g}]"
+    return text + (f" ({len(have)} of {len(rows)})" if len(have) < len(rows) else "")
+
+
+def section(scenario) -> dict:
+    part = getattr(scenario, scenario.controller)
+    return dataclasses.asdict(part)
+
+
+def _flat(prefix: str, values: dict) -> dict:
+    out = {}
+    for k, v in values.items():
+        if isinstance(v, list):
+            out.update({f"{prefix}{k}_{i}": float(x) for i, x in enumerate(v, 1)})
+        elif isinstance(v, (int, float)) and not isinstance(v, bool):
+            out[f"{prefix}{k}"] = float(v)
+    return out
+
+
+def scenario_id(scenario) -> str:
+    return hashlib.sha256(dump_scenario(scenario).encode()).hexdigest()[:16]
+
+
+def trial_rows(records, chosen, front) -> list[dict]:
+    on_front = {id(r) for r in front}
+    rows = []
+    for r in records:
+        s = r["stability"] or {}
+        row = {"trial": r["number"], "feasible": r["feasible"], "regulates": r["regulates"],
+               "on_front": id(r) in on_front, "chosen": r is chosen,
+               "why_not_built": r["info"].get("why", ""), "seeds_run": len(r["rows"]),
+               "seeds_admissible": sum(1 for x in r["rows"] if _admissible(x, r)),
+               "lhs_over_u_M": r["certificate"].get("lhs_over_u_M"),
+               "stable": s.get("stable"), "rho": s.get("rho"), "period_ratio": s.get("ratio"),
+               **{f"param_{k}": v for k, v in r["params"].items()},
+               **{k: v for k, v in r["objectives"].items()},
+               **{f"constraint_{k}": v for k, v in r["constraints"].items()}}
+        if r["scenario"] is not None:
+            row["scenario_file"] = f"scenarios/{scenario_id(r['scenario'])}.yaml"
+            row.update(_flat(f"{r['scenario'].controller}.", section(r["scenario"])))
+        rows.append(row)
+    return rows
+
+
+def _admissible(row, record) -> bool:
+    return admissible(row, float(np.linalg.norm(record["scenario"].f_d)))
+
+
+def _certificate_lines(chosen_cert: dict, reference_cert: dict, label: str, margin: float) -> list[str]:
+    if not chosen_cert.get("checks"):
+        return ["The controller has no certificate of its own (not the GSF law): the torque bound is checked "
+                "over the seeds only.", ""]
+    ref = {c["name"]: c for c in reference_cert.get("checks", [])}
+    lines = [f"| condition | {label}: left | right | margin | holds | scenario's gains: margin | holds |",
+             "|---|---|---|---|---|---|---|"]
+    for c in chosen_cert["checks"]:
+        r = ref.get(c["name"], {})
+        lines.append(f"| {c['name']} | {c['lhs']:.6g} | {c['rhs']:.6g} | {c['margin']:+.4g} | "
+                     f"{'yes' if c['holds'] else 'NO'} | {_fmt(r.get('margin'))} | "
+                     f"{'yes' if r.get('holds') else 'NO' if r else '-'} |")
+    return lines + ["", f"LHS / u_M of Eq. (38): {label} {chosen_cert['lhs_over_u_M']:.4f}, the scenario's gains "
+                        f"{_fmt(reference_cert.get('lhs_over_u_M'))} (the tuner certifies at most {1 - margin:g})", ""]
+
+
+def _stability_text(s: dict | None, S: float, k: int) -> str:
+    if not s:
+        return "not computed"
+    if not s.get("supported", True):
+        return f"no linearization: {s.get('error', '')}"
+    if s.get("error"):
+        return s["error"]
+    ratio = s.get("ratio")
+    return (f"|lambda|max {s['rho']:.6f} at {S * 1e3:g} ms and {k} sample(s) of delay (neutral modes left out: "
+            f"{s['neutral_modes']}); largest stable period "
+            + ("none (unstable at rest)" if ratio is None else f"{s['bound'] * 1e3:.4g} ms = {ratio:.3g} x the sample period"))
+
+
+def report_markdown(space, settings, records, chosen, front, why, uncertified, why_uncertified, reference,
+                    wall_s, runs) -> str:
+    sc = space.scenario
+    name = sc.controller
+    S, k = settings.sample_period, settings.delay_samples
+    m = settings.margins
+    feasible = [r for r in records if r["feasible"]]
+    lines = [f"# `bounded-force tune`: {name}", "",
+             f"Conditions: control.sample_period {S * 1e3:g} ms, {k} sample(s) of delay, noise {settings.noise}"
+             + (f" over {settings.seeds} seeds ({sc.noise.seed}-{sc.noise.seed + settings.seeds - 1})"
+                if settings.noise != "none" else "")
+             + f", t_final {sc.t_final:g} s, T = {np.asarray(sc.T).tolist()} N m, f_d = {np.linalg.norm(sc.f_d):.4g} N.",
+             f"Search: {len(records)} trials (budget {settings.trials} trials or {settings.time_limit_s:g} s), optimizer "
+             f"seed {settings.seed}, optuna TPE with constraints; {runs['executed']} runs and linearizations "
+             f"executed, {runs['reused']} reused from the folder; {wall_s:.0f} s.",
+             f"Margins: Eq. (38) LHS <= {1 - m.certificate:g} u_M; the loop stable up to {m.period:g} x the sample "
+             f"period; |u_i| < T_i, settling (2 % band) and |f_n(t_f) - f_d| <= 0.1 N in every seed.", ""]
+    if getattr(space, "rules", None):
+        lines += ["Steps 1-2 of the paper, by rule:", ""] + [f"- {r}" for r in space.rules] + [""]
+    lines += [f"{len(feasible)} of {len(records)} trials meet every constraint; the front has {len(front)}.", ""]
+    if chosen is None:
+        lines += ["## No tuning meets every constraint", "",
+                  "**Impossible within this search**: no trial is certified, stable with the margin and admissible "
+                  "in every seed at once."]
+        built = [r for r in records if r["scenario"] is not None]
+        counts = {k: sum(r["constraints"][k] > 0 for r in built) for k in CONSTRAINT_LABELS}
+        lines.append(f"Of the {len(built)} trials built ({len(records) - len(built)} left no room in Eq. (38)): "
+                     + "; ".join(f"{n} {CONSTRAINT_LABELS[k]}" for k, n in counts.items()) + ".")
+        regulating = [r for r in records if r["regulates"] and r["certificate"].get("lhs_over_u_M") is not None]
+        if regulating:
+            best = min(r["certificate"]["lhs_over_u_M"] for r in regulating)
+            lines.append(f"The smallest LHS / u_M of Eq. (38) among the {len(regulating)} trials that regulate f_d in "
+                         f"every seed: {best:.4f} (certified needs <= {1 - m.certificate:g}).")
+        reached = [r["certificate"]["lhs_over_u_M"] for r in records if r["certificate"].get("lhs_over_u_M")]
+        if reached:
+            lines.append(f"The smallest LHS / u_M over all trials: {min(reached):.4f}.")
+        lines.append("")
+        if uncertified is not None:
+            lines += ["## Best UNCERTIFIED tuning (uncertified.yaml): not certified, do not rely on its torque bound",
+                      "", f"Trial {uncertified['number']}: {why_uncertified}.", "",
+                      "```yaml", yaml.safe_dump({name: section(uncertified["scenario"])}, sort_keys=False).rstrip(),
+                      "```", ""]
+        shown = uncertified
+    else:
+        lines += ["## Chosen", "", f"Trial {chosen['number']}: {why}.", "",
+                  "```yaml", yaml.safe_dump({name: section(chosen["scenario"])}, sort_keys=False).rstrip(), "```", ""]
+        shown = chosen
+    if shown is not None:
+        label = "chosen" if shown is chosen else "uncertified"
+        lines += ["## Certificate (check_tuning)", ""]
+        lines += _certificate_lines(shown["certificate"], reference["reference_certificate"], label, m.certificate)
+        lines += ["## Stability of the loop through the link", "",
+                  f"- {label}: {_stability_text(shown['stability'], S, k)}",
+                  f"- the scenario's gains: {_stability_text(reference['reference_stability'], S, k)}", ""]
+        lines += [f"## {label.capitalize()} against the scenario's gains on the same runs", "",
+                  "Each cell: mean [min, max] over the seeds.", "",
+                  f"| index | {label} | scenario's gains |", "|---|---|---|"]
+        for key in SEED_INDICES:
+            lines.append(f"| {SEED_LABELS[key]} | {_spread(shown['rows'], key)} | {_spread(reference['reference'], key)} |")
+        f_d = float(np.linalg.norm(sc.f_d))
+        lines.append(f"| seeds admissible (|u| < T, settles, within 0.1 N) | "
+                     f"{sum(admissible(r, f_d) for r in shown['rows'])} of {len(shown['rows'])} | "
+                     f"{sum(admissible(r, f_d) for r in reference['reference'])} of {len(reference['reference'])} |")
+        lines.append("")
+    mine = reference.get("chosen_continuous", [{}])[0]
+    ref = reference["reference_continuous"][0]
+    label = "chosen" if chosen is not None else "uncertified" if uncertified is not None else None
+    lines += ["## Noise-free, continuous time (the paper's setting)", "",
+              (f"Force settling time: {label} {_fmt(_num(mine, 'force_settling_time'))} s (final normal force "
+               f"{_fmt(_num(mine, 'final_normal_force'))} N), " if label else "Force settling time: ")
+              + f"the scenario's gains {_fmt(_num(ref, 'force_settling_time'))} s (final normal force "
+              f"{_fmt(_num(ref, 'final_normal_force'))} N; the paper's Table 1 gains: 1.28 s). '-': never settles "
+              "in t_final.", ""]
+    lines += ["## Pareto front (feasible trials)", "",
+              "| trial | " + " | ".join(_short(k) for k in OBJECTIVES) + " | LHS / u_M | period ratio |",
+              "|---|" + "---|" * (len(OBJECTIVES) + 2)]
+    for r in sorted(front, key=lambda r: r["objectives"]["force_settling_time"]):
+        s = r["stability"] or {}
+        mark = " (chosen)" if r is chosen else ""
+        lines.append(f"| {r['number']}{mark} | " + " | ".join(_fmt(r["objectives"][k]) for k in OBJECTIVES)
+                     + f" | {_fmt(r['certificate'].get('lhs_over_u_M'))} | {_fmt(s.get('ratio'))} |")
+    if not front:
+        lines.append("| - | none |" + " |" * (len(OBJECTIVES) + 1))
+    lines += ["", "Objectives: " + "; ".join(f"{_short(k)} = {v}" for k, v in OBJECTIVE_LABELS.items()) + ".", ""]
+    return "\n".join(lines)
+
+
+def _short(key: str) -> str:
+    return {"force_settling_time": "settling (s)", "force_error_l2_ss": "SS force (N)",
+            "position_error_l2_ts": "TS position (m)", "peak_contact_force": "peak force (N)"}[key]
+
+
+def pareto_figure(records, front, chosen, reference) -> bytes:
+    """pareto.png: the trials on two pairs of objectives, the front, the choice, the scenario's gains."""
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.4))
+    pairs = (("force_settling_time", "force_error_l2_ss"), ("position_error_l2_ts", "peak_contact_force"))
+    ref = reference["reference_verdict"]["objectives"]
+    for ax, (x, y) in zip(axes, pairs):
+        # the trials that ran a seed (the others have only penalty values to show)
+        other = [r for r in records if not r["feasible"] and any(x.get("status") == "ok" for x in r["rows"])]
+        ok = [r for r in records if r["feasible"]]
+        ax.scatter([r["objectives"][x] for r in other], [r["objectives"][y] for r in other], s=10, c="0.75",
+                   label="fails a constraint (settling at t_final: unsettled or raced out)")
+        ax.scatter([r["objectives"][x] for r in ok], [r["objectives"][y] for r in ok], s=18, c="tab:blue",
+                   label="feasible")
+        ax.scatter([r["objectives"][x] for r in front], [r["objectives"][y] for r in front], s=40,
+                   facecolors="none", edgecolors="tab:orange", label="Pareto front")
+        if chosen is not None:
+            ax.scatter([chosen["objectives"][x]], [chosen["objectives"][y]], marker="*", s=220, c="tab:red",
+                       label="chosen")
+        ax.scatter([ref[x]], [ref[y]], marker="X", s=90, c="k", label="scenario's gains")
+        ax.set_xlabel(OBJECTIVE_LABELS[x])
+        ax.set_ylabel(OBJECTIVE_LABELS[y])
+        ax.set_yscale("log")
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=110)
+    plt.close(fig)
+    return buffer.getvalue()
+
+
+def write_outputs(folder, *, space, settings, records, chosen, front, why, uncertified, why_uncertified, reference,
+                  wall_s, runs) -> dict:
+    import pandas as pd
+
+    name = space.scenario.controller
+    header = (f"# bounded-force tune: {name} at control.sample_period {settings.sample_period:g} s, "
+              f"{settings.delay_samples} sample(s) of delay, noise {settings.noise}, {settings.seeds} seeds.\n")
+    if chosen is not None:
+        folder.write("tuned.yaml", header + "# Meets every constraint of report.md (run --scenario, check-tuning "
+                     "--strict).\n" + dump_scenario(chosen["scenario"]))
+    elif uncertified is not None:
+        folder.write("uncertified.yaml", header + "# UNCERTIFIED: regulates f_d in every seed but fails the "
+                     "certificate (report.md). Not a tuned result.\n" + dump_scenario(uncertified["scenario"]))
+    md = report_markdown(space, settings, records, chosen, front, why, uncertified, why_uncertified, reference,
+                         wall_s, runs)
+    folder.write("report.md", md)
+    rows = trial_rows(records, chosen, front)
+    for r in records:  # each trial's scenario, named in trials.parquet's scenario_file
+        if r["scenario"] is not None:
+            folder.write(f"scenarios/{scenario_id(r['scenario'])}.yaml", dump_scenario(r["scenario"]))
+    settings_dict = dataclasses.asdict(settings)
+    folder.write("trials.parquet", marked_parquet(pd.DataFrame(rows), {"study": "tune", "controller": name,
+                                                                       "settings": json.dumps(settings_dict)}))
+    folder.write("pareto.png", pareto_figure(records, front, chosen, reference))
+    summary = {"controller": name, "settings": settings_dict, "trials": len(records),
+               "feasible": sum(r["feasible"] for r in records), "front": [r["number"] for r in front],
+               "chosen": None if chosen is None else {"trial": chosen["number"], "why": why,
+                                                      "gains": section(chosen["scenario"]),
+                                                      "objectives": chosen["objectives"],
+                                                      "constraints": chosen["constraints"]},
+               "uncertified": None if uncertified is None or chosen is not None else {
+                   "trial": uncertified["number"], "gains": section(uncertified["scenario"]),
+                   "objectives": uncertified["objectives"], "constraints": uncertified["constraints"]},
+               "reference": {"objectives": reference["reference_verdict"]["objectives"],
+                             "constraints": reference["reference_verdict"]["constraints"]},
+               "wall_s": wall_s, "runs": runs}
+    folder.write("tune.json", marked_json(summary))
+    return summary

@@ -1,0 +1,228 @@
+"""What `bounded-force tune` searches: the gains and bounds of one controller, as an optuna
+trial's suggestions, and the paper's tuning steps 1-3 (section 4.3) as rules.
+
+GSF law (Eqs. 7-9):
+- step 1 (Eqs. 10-11): M_a = (1 + rho_g) |theta_g| for the gravity parameters of the robot
+  model (its URDF) and (1 + rho_k) k |n_j| for the stiffness ones (the plane's stiffness
+  bound k_max = (1 + rho_k) k); raised to 1.05 |theta_hat(0)| where the scenario's initial
+  estimate would lie outside (-M_a, M_a); L_a = 0.9 M_a (Table 1's rule).
+- step 2: M_e = the largest deformation expected, |f_d| / k_min with k_min = k / (1 + rho_k),
+  on the axes where the plane has stiffness; L_e = 0.7 M_e (Table 1's rule).
+- step 3 (Eq. 38): the bounds M_P, M_F, M_D by construction: a fraction `room` of the right
+  side min_i (T_i - B_gi) / B_Ji is shared over the axes (weights w_j) and, on each axis, among
+  D, F and P (shares); room <= 1 - margin is certified, above it is not (the search reaches
+  there so that it can say how far from certified the regulating tunings are). u_M (Eq. 39)
+  is set to that right side.
+- steps 4-9 are the search: K_P, K_F, K_D per axis and the gravity and stiffness adaptation
+  gains as factors of the scenario's Gamma. L_P, L_F stay Table 1's 0.9 M; epsilon (step 8)
+  is half of Eq. (29)'s bound, with our constants and with the paper's (its effect over t_f is
+  nil at that size: Gamma_e eps sigma_e ~ 1e-3 1/s).
+- an axis the plane's normal does not reach has no force error: M_F there is a token 0.1 %.
+
+Baselines (osc, qp, qp_dir): the shared law's K_p, K_d (the same on every axis), K_Pf, K_If.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from bounded_force.app import tuning
+from bounded_force.diagrams.scenario import Scenario
+from bounded_force.systems.gsf_controller import LINEAR_ZONE, NUM_STIFFNESS, GsfParams, adaptation
+
+TUNABLE = ("gsf", "osc", "qp", "qp_dir")
+TOKEN_SHARE = 1e-3  # M_F on an axis without force, of that axis's share
+EPSILON_FRACTION = 0.5  # epsilon = half of Eq. (29)'s bound
+THETA_HAT0_ROOM = 1.05  # M_a at least 1.05 |theta_hat(0)|: the initial estimate inside (-M_a, M_a)
+
+
+@dataclass(frozen=True)
+class Margins:
+    """The tuner's documented margins (README, "Tuning")."""
+
+    certificate: float = 0.02  # Eq. (38): LHS <= (1 - 0.02) min_i RHS_i
+    period: float = 1.5  # the loop through the link stays stable up to 1.5 x the sample period
+    parameter: float = 0.2  # rho_g: the gravity parameters' bounds 20 % above the model's
+    stiffness: float = 0.2  # rho_k: the plane's stiffness known within a factor 1.2
+
+
+def _log(trial, name, low, high):
+    return 10.0 ** trial.suggest_float(name, math.log10(low), math.log10(high))
+
+
+class GsfSpace:
+    """The GSF law's search space on one scenario (steps 1-3 fixed by the rules above)."""
+
+    controller = "gsf"
+    # log ranges of the gains (Table 1's are inside)
+    K_P, K_F, K_D = (10.0, 1000.0), (0.5, 100.0), (10.0, 1000.0)
+    GAMMA_GRAVITY, GAMMA_STIFFNESS = (0.3, 3.0), (0.1, 3.0)  # factors of the scenario's Gamma
+    ROOM = (0.3, 1.3)
+
+    def __init__(self, scenario: Scenario, margins: Margins = Margins()):
+        self.scenario, self.margins = scenario, margins
+        self.robot = scenario.robot_model()
+        self.plane = scenario.plane.build()
+        self.T = np.asarray(scenario.T, dtype=float)
+        self.base = scenario.gsf
+        self.bounds, self.rules = paper_steps(scenario, margins)
+        params = dataclasses.replace(self.base, **self.bounds)
+        self.ad = adaptation(params, self.robot, self.plane)
+        r = self.ad.num_params - NUM_STIFFNESS
+        self.contact = np.asarray(self.bounds["M_a"][r:]) * np.asarray(self.bounds["M_e"])  # M_a(p+j) M_ej
+        B_g = tuning.gravity_regressor_bounds(self.robot, self.ad) @ np.asarray(self.bounds["M_a"][:r])  # (11)
+        self.rhs = (self.T - B_g) / np.asarray(tuning.jacobian_bound(self.robot))  # (38)'s right side
+        self.u_M = float(self.rhs.min())
+        self.force_axes = np.abs(self.plane.normal) > 1e-9
+        # room below what the contact term alone takes builds nothing: start a little above it
+        self.room_range = (min(max(self.ROOM[0], float(np.linalg.norm(self.contact)) / self.u_M + 0.05),
+                               self.ROOM[1] - 0.1), self.ROOM[1])
+        points, _ = tuning.task_region(self.robot, np.asarray(scenario.q0), np.asarray(scenario.x_d))
+        self.constants = tuning.plant_constants(points, self.robot)
+
+    def epsilon_bound(self, p: GsfParams) -> float:
+        """min(eps1, eps2) of Eqs. (24), (28), with our constants and with the paper's (29)."""
+        return min(min(tuning.epsilon_bounds(p, self.plane, c)) for c in (self.constants, tuning.PAPER_CONSTANTS))
+
+    def bounds_for(self, room: float, w, share_D: float, share_F: float):
+        """M_P, M_F, M_D with sqrt(sum_j (M_Pj + M_Fj + M_Dj + c_j)^2) = room u_M (Eq. 38),
+        b_j = lam w_j the axis j's P + F + D; None when the contact term alone exceeds it."""
+        w, c = np.asarray(w, float), self.contact
+        R = room * self.u_M
+        a, b, cc = w @ w, 2 * w @ c, c @ c - R * R
+        disc = b * b - 4 * a * cc
+        if cc >= 0 or disc < 0:
+            return None
+        lam = (-b + math.sqrt(disc)) / (2 * a)
+        total = lam * w
+        M_D = share_D * total
+        # an axis the plane's normal does not reach has no force error: a token F bound there
+        M_F = np.where(self.force_axes, share_F, TOKEN_SHARE) * (total - M_D)
+        return {"M_P": (total - M_D - M_F).tolist(), "M_F": M_F.tolist(), "M_D": M_D.tolist()}
+
+    def suggest(self, trial) -> tuple[Scenario | None, dict]:
+        """The trial's scenario (None when no bounds fit) and what it was built from."""
+        K_P = [_log(trial, f"K_P_{j}", *self.K_P) for j in (1, 2, 3)]
+        K_F = [_log(trial, f"K_F_{j}", *self.K_F) for j in (1, 2, 3)]
+        K_D = [_log(trial, f"K_D_{j}", *self.K_D) for j in (1, 2, 3)]
+        room = trial.suggest_float("room", *self.room_range)
+        w = [trial.suggest_float(f"w_{j}", 0.05, 1.0) for j in (1, 2, 3)]
+        share_D = trial.suggest_float("share_D", 0.05, 0.9)
+        share_F = trial.suggest_float("share_F", 0.05, 0.9)
+        gamma_g = _log(trial, "Gamma_gravity_factor", *self.GAMMA_GRAVITY)
+        gamma_e = _log(trial, "Gamma_stiffness_factor", *self.GAMMA_STIFFNESS)
+        bounds = self.bounds_for(room, w, share_D, share_F)
+        info = {"room": room}
+        if bounds is None:
+            return None, {**info, "why": "the contact term M_a M_e alone exceeds the room of Eq. (38)"}
+        r = self.ad.num_params - NUM_STIFFNESS
+        gamma = np.asarray(self.ad.Gamma, float) * np.r_[np.full(r, gamma_g), np.full(NUM_STIFFNESS, gamma_e)]
+        p = dataclasses.replace(self.base, **{
+            **self.bounds, **bounds, "K_P": K_P, "K_F": K_F, "K_D": K_D, "Gamma": gamma.tolist(),
+            "L_P": [], "L_F": [], "u_M": math.floor(self.u_M * 1e4) / 1e4})  # L: Table 1's 0.9 M
+        # step 8: epsilon inside Eq. (29), a fixed fraction of its bound
+        p = dataclasses.replace(p, epsilon=float(EPSILON_FRACTION * self.epsilon_bound(p)))
+        return dataclasses.replace(self.scenario, gsf=p), info
+
+    def initial(self) -> list[dict]:
+        """Trials to start from: Table 1's gains with its bounds' proportions brought inside
+        the certificate, and a slow, well-damped design."""
+        b = self.base
+        total = np.asarray(b.M_P) + np.asarray(b.M_F) + np.asarray(b.M_D)
+        share_D = float(np.mean(np.asarray(b.M_D) / total))
+        share_F = float(np.mean(np.asarray(b.M_F) / (total - np.asarray(b.M_D))))
+        table1 = {**{f"K_{n}_{j}": math.log10(v) for n in ("P", "F", "D")
+                     for j, v in enumerate(getattr(b, f"K_{n}"), 1)},
+                  "room": 1 - self.margins.certificate, **{f"w_{j}": float(v / total.max()) for j, v in enumerate(total, 1)},
+                  "share_D": share_D, "share_F": share_F, "Gamma_gravity_factor": 0.0, "Gamma_stiffness_factor": 0.0}
+        # a slow approach (small M_P), a damped force loop at K_F = 8, half Table 1's stiffness adaptation
+        damped = {"K_P_1": 2.0, "K_P_2": 2.0, "K_P_3": 2.0, "K_F_1": 0.0, "K_F_2": 0.9, "K_F_3": 0.9,
+                  "K_D_1": 1.78, "K_D_2": 1.78, "K_D_3": 1.78, "room": 1 - self.margins.certificate - 0.005,
+                  "w_1": 0.29, "w_2": 0.81, "w_3": 1.0, "share_D": 0.45, "share_F": 0.7,
+                  "Gamma_gravity_factor": 0.0, "Gamma_stiffness_factor": -0.3}
+        return [_clip(table1, self), _clip(damped, self)]
+
+    def certificate(self, scenario: Scenario) -> dict:
+        """Eq. (38)'s LHS / u_M and whether every condition of check_tuning holds."""
+        lhs, rhs = tuning.eq38_sides(scenario.gsf, self.T, robot=self.robot, plane=self.plane)
+        report = tuning.check_tuning(scenario.gsf, q0=scenario.q0, x_d=scenario.x_d, plane=self.plane,
+                                     torque_limits=self.T, robot=self.robot, constants=self.constants)
+        return {"lhs_over_u_M": float(lhs / rhs.min()),
+                "others_hold": all(c.holds for c in report.checks if not c.name.startswith("Eq. (38)")),
+                "checks": [{"name": c.name, "lhs": c.lhs, "rhs": c.rhs, "margin": c.margin, "holds": c.holds}
+                           for c in report.checks]}
+
+
+def _clip(values: dict, space) -> dict:
+    """An initial trial inside the space's ranges (log10 for the gains)."""
+    ranges = {**{f"K_{n}_{j}": tuple(map(math.log10, getattr(space, f"K_{n}"))) for n in ("P", "F", "D")
+                 for j in (1, 2, 3)},
+              "room": space.room_range, **{f"w_{j}": (0.05, 1.0) for j in (1, 2, 3)}, "share_D": (0.05, 0.9),
+              "share_F": (0.05, 0.9),
+              "Gamma_gravity_factor": tuple(map(math.log10, space.GAMMA_GRAVITY)),
+              "Gamma_stiffness_factor": tuple(map(math.log10, space.GAMMA_STIFFNESS))}
+    return {k: float(min(max(v, ranges[k][0]), ranges[k][1])) for k, v in values.items()}
+
+
+def paper_steps(scenario: Scenario, margins: Margins) -> tuple[dict, list[str]]:
+    """Steps 1-2: M_a, L_a, M_e, L_e from the robot model, the plane and f_d (module text)."""
+    robot, plane = scenario.robot_model(), scenario.plane.build()
+    ad = adaptation(scenario.gsf, robot, plane)
+    r = ad.num_params - NUM_STIFFNESS
+    theta, theta0 = np.abs(ad.theta_true), np.abs(ad.theta_hat0)
+    scale = np.r_[np.full(r, 1 + margins.parameter), np.full(NUM_STIFFNESS, 1 + margins.stiffness)]
+    M_a = np.maximum(scale * theta, THETA_HAT0_ROOM * theta0)
+    M_a[(theta == 0) & (theta0 == 0)] = 0.0  # an identically zero component stays off
+    if ad.mode == "paper":
+        M_a[r] = 0.0  # F_e11 = 0 in Eq. (49)
+    k = plane.stiffness
+    delta_max = float(np.linalg.norm(scenario.f_d)) * (1 + margins.stiffness) / k
+    stiff = np.asarray(plane.stiffness_components) > 0
+    M_e = np.where(stiff, delta_max, 0.0)
+    M_e[0] = 0.0  # F_e11 = 0
+    M_a[r:][M_e == 0] = 0.0
+    bounds = {"M_a": M_a.tolist(), "L_a": (LINEAR_ZONE["a"] * M_a).tolist(), "M_e": M_e.tolist(),
+              "L_e": (LINEAR_ZONE["e"] * M_e).tolist()}
+    if ad.mode != "paper":  # the arm's own parameters, given explicitly
+        bounds.update(gravity_parameters="given", Gamma=np.asarray(ad.Gamma, float).tolist(),
+                      theta_hat0=np.asarray(ad.theta_hat0, float).tolist())
+    rules = [f"M_a (Eq. 10): (1 + {margins.parameter:g}) |theta_g| of the robot model, (1 + {margins.stiffness:g}) k |n_j| "
+             f"for the stiffness; at least {THETA_HAT0_ROOM:g} |theta_hat(0)|; L_a = {LINEAR_ZONE['a']:g} M_a",
+             f"M_e: the largest expected deformation |f_d| (1 + {margins.stiffness:g}) / k = {delta_max * 1e3:.3g} mm; "
+             f"L_e = {LINEAR_ZONE['e']:g} M_e"]
+    return bounds, rules
+
+
+class BaselineSpace:
+    """The shared law's gains of osc, qp and qp_dir (the same on the three task axes)."""
+
+    RANGES = {"K_p": (10.0, 1000.0), "K_d": (1.0, 300.0), "K_Pf": (0.01, 30.0), "K_If": (0.1, 100.0)}
+
+    def __init__(self, scenario: Scenario, controller: str, margins: Margins = Margins()):
+        self.scenario, self.controller, self.margins = scenario, controller, margins
+        self.base = getattr(scenario, controller)
+
+    def suggest(self, trial) -> tuple[Scenario, dict]:
+        g = {k: _log(trial, k, *r) for k, r in self.RANGES.items()}
+        part = dataclasses.replace(self.base, K_p=[g["K_p"]] * 3, K_d=[g["K_d"]] * 3, K_Pf=g["K_Pf"], K_If=g["K_If"])
+        return dataclasses.replace(self.scenario, **{self.controller: part}), {}
+
+    def initial(self) -> list[dict]:
+        b = self.base
+        start = {"K_p": b.K_p[0], "K_d": b.K_d[0], "K_Pf": b.K_Pf, "K_If": b.K_If}
+        return [{k: math.log10(min(max(v, self.RANGES[k][0]), self.RANGES[k][1])) for k, v in start.items()}]
+
+    def certificate(self, scenario: Scenario) -> dict:
+        return {"lhs_over_u_M": None, "others_hold": True, "checks": []}
+
+
+def make_space(scenario: Scenario, margins: Margins = Margins()):
+    if scenario.controller not in TUNABLE:
+        raise ValueError(f"--controller: tune knows the gains of {', '.join(TUNABLE)}; got {scenario.controller!r}")
+    if scenario.controller == "gsf":
+        return GsfSpace(scenario, margins)
+    return BaselineSpace(scenario, scenario.controller, margins)

@@ -1,0 +1,268 @@
+"""`bounded-force tune` (issue 21): the search space keeps the certificate by construction,
+the tuner's claims hold when recomputed independently, its folder resumes, its outputs are
+plain, and bad input is one line."""
+
+import dataclasses
+import json
+import math
+
+import numpy as np
+import optuna
+import pandas as pd
+import pytest
+import yaml
+
+from bounded_force.app.tune import TuneSettings, choose, tune, verdict
+from bounded_force.app.tune_report import write_outputs
+from bounded_force.app.tune_space import GsfSpace, Margins, make_space
+from bounded_force.diagrams.scenario import load_scenario
+from conftest import cli_in_process
+
+# SPEC.md / model §1: the torque limits, the link lengths, theta_g
+T = np.array([50.0, 150.0, 15.0])
+A, D = 0.45, 0.25
+B_J = np.array([math.sqrt(D * D + 4 * A * A), 2 * A, A])  # max_q ||J_i^T|| of the paper's arm
+THETA = np.array([55.628, 0.273, 1.996, 0.696, 0.0, 1000.0, 2000.0 * math.cos(math.radians(30))])
+pytestmark = pytest.mark.xdist_group("tune")  # one worker: the tiny tune runs once
+
+
+def eq38_by_hand(gsf) -> tuple[float, np.ndarray]:
+    """Eq. (38)'s sides from the numbers alone: sum_j (M_Pj + M_Fj + M_Dj + M_a(4+j) M_ej)^2,
+    B_g1 = 0, B_g2 = M_a1 + ... + M_a4, B_g3 = M_a3 + M_a4 (the regressor's sines and cosines)."""
+    M_a = np.asarray(gsf.M_a)
+    per_axis = np.asarray(gsf.M_P) + np.asarray(gsf.M_F) + np.asarray(gsf.M_D) + M_a[4:] * np.asarray(gsf.M_e)
+    B_g = np.array([0.0, M_a[:4].sum(), M_a[2] + M_a[3]])
+    return float(np.sqrt(np.sum(per_axis ** 2))), (T - B_g) / B_J
+
+
+@pytest.fixture(scope="module")
+def space():
+    return GsfSpace(load_scenario(), Margins())
+
+
+def random_trial(space, rng):
+    params = {**{f"K_{n}_{j}": rng.uniform(*np.log10(getattr(space, f"K_{n}"))) for n in "PFD" for j in (1, 2, 3)},
+              "room": rng.uniform(*space.room_range), **{f"w_{j}": rng.uniform(0.05, 1.0) for j in (1, 2, 3)},
+              "share_D": rng.uniform(0.05, 0.9), "share_F": rng.uniform(0.05, 0.9),
+              "Gamma_gravity_factor": rng.uniform(*np.log10(space.GAMMA_GRAVITY)),
+              "Gamma_stiffness_factor": rng.uniform(*np.log10(space.GAMMA_STIFFNESS))}
+    return optuna.trial.FixedTrial(params), params
+
+
+def test_steps_1_and_2_follow_their_written_rules(space):
+    b = space.bounds
+    M_a = np.asarray(b["M_a"])
+    theta0 = np.array([51, 0.1, 1.2, 0.4, 0, 1500, 2200])  # SPEC: theta_hat(0)
+    expected = np.maximum(1.2 * np.abs(THETA), 1.05 * theta0)
+    assert np.allclose(M_a, expected, rtol=1e-4)
+    on = THETA != 0
+    assert np.all(np.abs(THETA[on]) < M_a[on]) and M_a[4] == 0  # Eq. (10); M_a5 off (F_e11 = 0)
+    delta = np.linalg.norm([0.0, 5.0, -8.66]) * 1.2 / 2000  # |f_d| (1 + rho_k) / k
+    assert np.allclose(b["M_e"], [0.0, delta, delta], rtol=1e-12)
+    assert np.allclose(b["L_a"], 0.9 * M_a) and np.allclose(b["L_e"], 0.7 * np.asarray(b["M_e"]))
+
+
+def test_the_bounds_meet_eq38_by_construction_as_computed_by_hand(space):
+    rng = np.random.default_rng(3)
+    built = certified = 0
+    for _ in range(40):
+        trial, params = random_trial(space, rng)
+        scenario, info = space.suggest(trial)
+        if scenario is None:
+            continue
+        built += 1
+        lhs, rhs = eq38_by_hand(scenario.gsf)
+        assert lhs / rhs.min() == pytest.approx(params["room"], rel=1e-9)  # the room is LHS / u_M
+        assert scenario.gsf.u_M <= rhs.min()  # Eq. (39)
+        cert = space.certificate(scenario)
+        assert cert["lhs_over_u_M"] == pytest.approx(lhs / rhs.min(), rel=1e-9)
+        if params["room"] <= 0.98:
+            certified += 1
+            assert all(c["holds"] for c in cert["checks"]), [c for c in cert["checks"] if not c["holds"]]
+        elif params["room"] > 1.0:
+            assert not all(c["holds"] for c in cert["checks"] if c["name"] == "Eq. (38) at joint 3")
+        v = verdict(cert, None, [], seeds=1, f_d=10.0, t_final=5.0, margins=Margins())
+        assert (v["constraints"]["certificate"] <= 0) == (params["room"] <= 0.98)  # the tuner's margin
+    assert built >= 20 and certified >= 10
+
+
+def test_the_choice_rule_is_the_fastest_near_the_best_steady_error():
+    def rec(number, settling, ss, feasible=True):
+        return {"number": number, "feasible": feasible, "regulates": feasible,
+                "objectives": {"force_settling_time": settling, "force_error_l2_ss": ss,
+                               "position_error_l2_ts": 0.1, "peak_contact_force": 20.0}}
+    records = [rec(0, 1.0, 0.30), rec(1, 2.0, 0.10), rec(2, 1.5, 0.14), rec(3, 0.5, 0.01, feasible=False)]
+    chosen, front, why = choose(records)
+    assert chosen["number"] == 2  # 0.14 <= 1.5 x 0.10, faster than trial 1; trial 0 is too far off
+    assert {r["number"] for r in front} == {0, 1, 2} and "1.5" in why
+    assert choose([records[3]])[0] is None
+
+
+def test_the_verdict_needs_every_seed(space):
+    ok = {"status": "ok", "peak_u_over_T": 0.5, "force_settling_time": 2.0, "final_normal_force": 10.05,
+          "force_error_l2_ss": 0.02, "position_error_l2_ts": 0.08, "peak_contact_force": 20.0}
+    stable = {"supported": True, "stable": True, "ratio": 3.0}
+    cert = {"lhs_over_u_M": 0.9, "others_hold": True}
+    m = Margins()
+    assert verdict(cert, stable, [ok, ok], seeds=2, f_d=10.0, t_final=5.0, margins=m)["feasible"]
+    assert not verdict(cert, stable, [ok], seeds=2, f_d=10.0, t_final=5.0, margins=m)["feasible"]  # raced out
+    off = {**ok, "final_normal_force": 10.15}
+    assert not verdict(cert, stable, [ok, off], seeds=2, f_d=10.0, t_final=5.0, margins=m)["feasible"]
+    v = verdict({"lhs_over_u_M": 1.01, "others_hold": True}, stable, [ok, ok], seeds=2, f_d=10.0, t_final=5.0, margins=m)
+    assert not v["feasible"] and v["regulates"]  # the best uncertified kind
+    assert not verdict(cert, {**stable, "ratio": 1.2}, [ok, ok], seeds=2, f_d=10.0, t_final=5.0, margins=m)["feasible"]
+
+
+def test_a_tuned_yaml_is_a_scenario_that_check_tuning_strict_accepts(space, tmp_path):
+    from bounded_force.app.output_paths import ResumableFolder
+
+    _, params = random_trial(space, np.random.default_rng(0))
+    params["room"] = 0.9
+    scenario, _ = space.suggest(optuna.trial.FixedTrial(params))
+    row = {"status": "ok", "peak_u_over_T": 0.5, "force_settling_time": 2.0, "final_normal_force": 10.0,
+           "force_error_l2_ss": 0.02, "position_error_l2_ts": 0.08, "peak_contact_force": 20.0}
+    record = {"number": 0, "params": params, "info": {}, "scenario": scenario, "certificate": space.certificate(scenario),
+              "stability": {"supported": True, "stable": True, "ratio": 3.0, "rho": 0.99, "bound": 0.003,
+                            "neutral_modes": 7}, "rows": [row],
+              **verdict(space.certificate(scenario), {"supported": True, "stable": True, "ratio": 3.0}, [row],
+                        seeds=1, f_d=10.0, t_final=5.0, margins=Margins())}
+    assert record["feasible"]
+    reference = {"reference": [row], "reference_continuous": [row], "chosen_continuous": [row],
+                 "reference_stability": record["stability"], "reference_certificate": space.certificate(space.scenario),
+                 "reference_verdict": record}
+    with ResumableFolder(tmp_path / "out", command="tune") as folder:
+        write_outputs(folder, space=space, settings=TuneSettings(seeds=1), records=[record], chosen=record,
+                      front=[record], why="by test", uncertified=None, why_uncertified="", reference=reference,
+                      wall_s=1.0, runs={"executed": 0, "reused": 0})
+    tuned = tmp_path / "out" / "tuned.yaml"
+    loaded = load_scenario(tuned)
+    lhs, rhs = eq38_by_hand(loaded.gsf)
+    assert lhs / rhs.min() == pytest.approx(0.9, rel=1e-9)
+    assert cli_in_process("check-tuning", "--strict", "--scenario", tuned).returncode == 0
+    table = pd.read_parquet(tmp_path / "out" / "trials.parquet")
+    assert table.columns[0] == "trial" and bool(table["chosen"].iloc[0])
+    assert (tmp_path / "out" / table["scenario_file"].iloc[0]).exists()
+
+
+def _held_loop_by_scipy(parts, S, k):
+    """The loop through the link, assembled independently of analyze.held_loop: scipy's
+    zero-order-hold discretization of s' = A_s s + B_s h, then the k-sample delay line."""
+    from scipy.signal import cont2discrete
+
+    A_p, B_p, C_y, A_c, B_c, C_c, D_c = parts
+    n_p, m = B_p.shape
+    n_c = A_c.shape[0]
+    A_s = np.zeros((n_p + n_c, n_p + n_c))
+    A_s[:n_p, :n_p], A_s[n_p:, :n_p], A_s[n_p:, n_p:] = A_p, B_c @ C_y, A_c
+    B_s = np.vstack([B_p, np.zeros((n_c, m))])
+    Ad, Bd, *_ = cont2discrete((A_s, B_s, np.eye(n_p + n_c), np.zeros((n_p + n_c, m))), S, method="zoh")
+    K = np.hstack([D_c @ C_y, C_c])
+    n = n_p + n_c
+    if k == 0:
+        return Ad + Bd @ K
+    blocks = [[Ad] + [np.zeros((n, m))] * (k - 1) + [Bd]]
+    blocks.append([K] + [np.zeros((m, m))] * k)
+    for i in range(1, k):
+        row = [np.zeros((m, n))] + [np.zeros((m, m))] * k
+        row[i] = np.eye(m)
+        blocks.append(row)
+    return np.block(blocks)
+
+
+@pytest.fixture(scope="module")
+def tiny(client, tmp_path_factory):
+    """The tuner with a tiny budget on the LocalCluster: 1 s runs, 3 trials, 2 seeds."""
+    out = tmp_path_factory.mktemp("tune") / "out"
+    scenario = load_scenario(overrides=["t_final=1.0"])
+    settings = TuneSettings(trials=3, seeds=2, time_limit_s=120.0)
+    result = tune(scenario=scenario, out=out, settings=settings, client=client)
+    return out, result, scenario, settings
+
+
+def test_the_tiny_tune_writes_plain_outputs_and_says_what_it_found(tiny):
+    out, result, _, _ = tiny
+    table = pd.read_parquet(out / "trials.parquet")  # a plain table: one row per trial
+    assert list(table["trial"]) == [0, 1, 2]
+    report = (out / "report.md").read_text()
+    summary = json.loads((out / "tune.json").read_text())
+    assert (out / "pareto.png").read_bytes()[:4] == b"\x89PNG"
+    if result["exit_code"] == 0:
+        assert (out / "tuned.yaml").exists() and "## Chosen" in report and summary["chosen"] is not None
+    else:  # 1 s is short: nothing settles, and the report says so
+        assert not (out / "tuned.yaml").exists() and "Impossible" in report and summary["chosen"] is None
+    assert summary["trials"] == 3 and "Table 1 gains: 1.28 s" in report
+
+
+def test_the_tuners_claims_hold_when_recomputed(tiny):
+    from bounded_force.app import analyze
+    from bounded_force.app.experiment import run
+
+    out, _, base, settings = tiny
+    table = pd.read_parquet(out / "trials.parquet")
+    built = table[table["scenario_file"].notna()]
+    assert len(built) >= 1
+    for _, row in built.iterrows():
+        scenario = load_scenario(out / row["scenario_file"])
+        assert scenario.control.sample_period == 0.001 and scenario.control.delay_samples == 1
+        lhs, rhs = eq38_by_hand(scenario.gsf)
+        assert row["lhs_over_u_M"] == pytest.approx(lhs / rhs.min(), rel=1e-9)
+    # the stability claim of the first linearized trial, by an independent discretization
+    row = built[built["rho"].notna() & (built["seeds_run"] > 0)].iloc[0]
+    scenario = load_scenario(out / row["scenario_file"])
+    continuous = analyze.noise_free_continuous(scenario)
+    parts = analyze.plant_and_controller(continuous, analyze.rest_state(scenario))
+    z = np.linalg.eigvals(_held_loop_by_scipy(parts, 0.001, 1))
+    lam = np.abs(np.linalg.eigvals(analyze.closed_loop_matrix(continuous, analyze.rest_state(scenario))))
+    neutral = int(np.sum(lam < 1e-7 * lam.max()))  # the adaptation's equilibrium set: z = 1
+    rest = np.sort(np.abs(z[np.argsort(np.abs(z - 1))][neutral:]))
+    assert row["rho"] == pytest.approx(rest[-1], abs=1e-6)
+    # the torque claim: a seed run again, its logged commanded torque against T
+    seeded = dataclasses.replace(scenario, noise=dataclasses.replace(scenario.noise, kind="white", seed=base.noise.seed))
+    result = run(scenario=seeded)
+    logged = float(np.max(np.abs(result.u) / T))
+    claimed = row["constraint_torque"] + 1.0  # max over the seeds run of max_i max |u_i| / T_i
+    assert logged <= claimed + 1e-9
+
+
+def test_a_rerun_resumes_from_the_folder(tiny, client):
+    out, first, scenario, settings = tiny
+    again = tune(scenario=scenario, out=out, settings=settings, client=client)
+    assert "0 runs and linearizations" in again["line"]  # every run and linearization replayed
+    a = pd.read_parquet(out / "trials.parquet")
+    assert a["trial"].tolist() == [0, 1, 2]
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--seeds", "0"], "--seeds"),
+    (["--sample-period", "0"], "--sample-period"),
+    (["--controller", "ref17"], "tune knows the gains of gsf, osc, qp, qp_dir"),
+    (["--set", "gsf.K_P=[1,2]"], "gsf.K_P"),
+])
+def test_tune_refuses_bad_input_in_one_line_before_any_folder(tmp_path, args, message):
+    r = cli_in_process("tune", "--out", tmp_path / "out", *args)
+    assert r.returncode == 2 and message in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "out").exists()
+
+
+def test_compare_takes_tuned_gains_and_says_so(tmp_path):
+    from bounded_force.app.compare import with_gains
+
+    tuned = tmp_path / "tuned.yaml"
+    tuned.write_text("controller: osc\nosc:\n  K_p: [200.0, 200.0, 200.0]\n")
+    scenario, sources = with_gains(load_scenario(), [tuned], ("gsf", "osc"))
+    assert scenario.osc.K_p == [200.0, 200.0, 200.0] and sources["osc"] == f"from {tuned}"
+    assert sources["gsf"] == "the scenario's gains"
+    with pytest.raises(ValueError, match="given twice"):
+        with_gains(load_scenario(), [tuned, tuned], ("gsf", "osc"))
+    with pytest.raises(ValueError, match="not a built-in one of the comparison"):
+        with_gains(load_scenario(), [tuned], ("gsf",))
+
+
+def test_the_baselines_search_their_shared_laws_gains_from_their_defaults():
+    space = make_space(load_scenario(overrides=["controller=osc"]))
+    (start,) = space.initial()
+    scenario, _ = space.suggest(optuna.trial.FixedTrial(start))
+    assert scenario.osc.K_p == pytest.approx([100.0] * 3) and scenario.osc.K_d == pytest.approx([30.0] * 3)
+    assert scenario.osc.K_Pf == pytest.approx(4.0) and scenario.osc.K_If == pytest.approx(5.0)
+    with pytest.raises(ValueError, match="tune knows the gains of"):
+        make_space(load_scenario(overrides=["controller=ref17"]))
