@@ -276,3 +276,24 @@ def test_another_plant_urdf_is_the_plants_only():
     assert not {8.0, 11.0, 2.2} & set(_arm_masses(station_plant(make_arm_station(load_scenario()))))
     assert scenario.robot_model().is_paper_arm
     assert not scenario.measures_ideal_force  # no controller computes f_e from its own x(q) here
+
+
+def test_the_loop_through_the_link_holds_a_force_filters_states():
+    """A filtered force: the filter's 3 states are the station's, the held loop still tends to
+    the continuous closed loop (its eigenvalues, filter included), and a run through the link
+    is marked or not without an error (it raised an IndexError)."""
+    from bounded_force.app.analyze import closed_loop_matrix, held_loop, plant_and_controller, rest_state
+
+    scenario = load_scenario(overrides=["controller=osc", "noise.force_filter_cutoff=30", "t_final=1"])
+    x0 = rest_state(scenario)
+    parts = plant_and_controller(scenario, x0)
+    assert parts[0].shape == (9, 9)  # q, qdot and the filter's state
+    continuous = np.linalg.eigvals(closed_loop_matrix(scenario, x0))
+    T = 1e-5
+    discrete = np.log(np.linalg.eigvals(held_loop(parts, T, 0)).astype(complex)) / T
+    for lam in continuous:
+        assert np.min(np.abs(discrete - lam)) < 1e-3 * max(1.0, abs(lam)), lam
+    assert any(abs(lam + 2 * np.pi * 30) < 1.0 for lam in continuous)  # the filter's pole, -2 pi f_c
+    r = run(scenario=load_scenario(overrides=["controller=osc", "noise.force_filter_cutoff=30", "t_final=0.2",
+                                              "control.sample_period=0.001", "control.delay_samples=1"]))
+    assert r.warnings == []
