@@ -42,7 +42,7 @@ THETA_HAT0_ROOM = 1.05  # M_a at least 1.05 |theta_hat(0)|: the initial estimate
 
 @dataclass(frozen=True)
 class Margins:
-    """The tuner's documented margins (README, "Tuning")."""
+    """The tuner's documented margins (README, "Certified gains"), each a CLI flag."""
 
     certificate: float = 0.02  # Eq. (38): LHS <= (1 - 0.02) min_i RHS_i
     period: float = 1.5  # the loop through the link stays stable up to 1.5 x the sample period
@@ -58,7 +58,8 @@ class GsfSpace:
     """The GSF law's search space on one scenario (steps 1-3 fixed by the rules above)."""
 
     controller = "gsf"
-    # log ranges of the gains (Table 1's are inside)
+    # log ranges of the gains; Table 1's K_F (800-3500) lies above: such a force loop needs a
+    # controller faster than 1.5 kHz (analyze), so its start trial is clipped to 100
     K_P, K_F, K_D = (10.0, 1000.0), (0.5, 100.0), (10.0, 1000.0)
     GAMMA_GRAVITY, GAMMA_STIFFNESS = (0.3, 3.0), (0.1, 3.0)  # factors of the scenario's Gamma
     ROOM = (0.3, 1.3)
