@@ -139,6 +139,7 @@ def test_a_tuned_yaml_is_a_scenario_that_check_tuning_strict_accepts(space, tmp_
     lhs, rhs = eq38_by_hand(loaded.gsf)
     assert lhs / rhs.min() == pytest.approx(0.9, rel=1e-9)
     assert cli_in_process("check-tuning", "--strict", "--scenario", tuned).returncode == 0
+    assert "max_i max |u_i| / T_i = 0.5000: consistent with it" in (tmp_path / "out" / "report.md").read_text()
     table = pd.read_parquet(tmp_path / "out" / "trials.parquet")
     assert table.columns[0] == "trial" and bool(table["chosen"].iloc[0])
     assert (tmp_path / "out" / table["scenario_file"].iloc[0]).exists()

@@ -239,14 +239,16 @@ def verdict(certificate: dict, stability: dict | None, rows: list[dict], *, seed
 # --- the search -------------------------------------------------------------------------------
 
 def _sampler(seed: int):
+    """Seeded multivariate TPE; infeasible trials are ranked by their summed violations
+    (trial.set_constraint). Its "multivariate is experimental" warning is not the user's."""
+    import warnings
+
     import optuna
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    import warnings
-
-    warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
-    # infeasible trials are ranked by their summed violations (trial.set_constraint)
-    return optuna.samplers.TPESampler(seed=seed, multivariate=True, n_startup_trials=8)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        return optuna.samplers.TPESampler(seed=seed, multivariate=True, n_startup_trials=8)
 
 
 def _evaluate(runner, space, settings: TuneSettings, candidates: list, f_d: float, t_final: float) -> list[dict]:

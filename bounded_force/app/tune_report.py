@@ -183,6 +183,12 @@ def report_markdown(space, settings, records, chosen, front, why, uncertified, w
         label = "chosen" if shown is chosen else "uncertified"
         lines += ["## Certificate (check_tuning)", ""]
         lines += _certificate_lines(shown["certificate"], reference["reference_certificate"], label, m.certificate)
+        peaks = [_num(r, "peak_u_over_T") for r in shown["rows"] if _num(r, "peak_u_over_T") is not None]
+        if shown["certificate"].get("checks") and shown["constraints"]["certificate"] <= 0 and peaks:
+            worst = max(peaks)
+            lines += [f"The certificate bounds every commanded |u_i| below T_i whatever the measurements; over the "
+                      f"{len(peaks)} seeds max_i max |u_i| / T_i = {worst:.4f}: "
+                      + ("consistent with it." if worst < 1 else "CONTRADICTS it (a defect to report)."), ""]
         lines += ["## Stability of the loop through the link", "",
                   f"- {label}: {_stability_text(shown['stability'], S, k)}",
                   f"- the scenario's gains: {_stability_text(reference['reference_stability'], S, k)}", ""]
