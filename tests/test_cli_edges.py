@@ -121,7 +121,9 @@ def test_an_unreachable_scheduler_is_one_line_and_leaves_no_folder(work, capsys,
     assert f"--scheduler tcp://127.0.0.1:{port}: cannot connect" in line
     line = _fail_in(capsys, ["reproduce", "--out", "r", "--no-html", "--seeds", "1", "--scheduler", "tls://127.0.0.1:1"])
     assert "--scheduler tls://127.0.0.1:1" in line
-    assert not (work / "s").exists() and not (work / "r").exists()
+    line = _fail_in(capsys, ["tune", "--out", "t", "--trials", "1", "--scheduler", f"tcp://127.0.0.1:{port}"])
+    assert f"--scheduler tcp://127.0.0.1:{port}: cannot connect" in line
+    assert not (work / "s").exists() and not (work / "r").exists() and not (work / "t").exists()
     assert [p.name for p in work.iterdir() if p.name.startswith(".")] == []
 
 

@@ -341,13 +341,14 @@ def tune(*, scenario: Scenario, out, settings: TuneSettings | None = None, worke
     tuned_conditions = conditions(scenario, settings)
     space = make_space(tuned_conditions, settings.margins)
     start = time.perf_counter()
-    with ResumableFolder(out, command="tune") as folder:
-        with engine.open_client(client=client, workers=workers, tasks=4 * BATCH, scheduler=scheduler) as c:
-            runner = _Runner(c, folder)
-            records = search(space, settings, runner, progress=progress)
-            chosen, front, why = choose(records)
-            uncertified, _, why_uncertified = choose([r for r in records if not r["feasible"]], "regulates")
-            reference = reference_runs(runner, space, tuned_conditions, settings, chosen or uncertified)
+    # the engine first: a cluster or scheduler that fails leaves no folder
+    with engine.open_client(client=client, workers=workers, tasks=4 * BATCH, scheduler=scheduler) as c, \
+            ResumableFolder(out, command="tune") as folder:
+        runner = _Runner(c, folder)
+        records = search(space, settings, runner, progress=progress)
+        chosen, front, why = choose(records)
+        uncertified, _, why_uncertified = choose([r for r in records if not r["feasible"]], "regulates")
+        reference = reference_runs(runner, space, tuned_conditions, settings, chosen or uncertified)
         summary = write_outputs(folder, space=space, settings=settings, records=records, chosen=chosen, front=front,
                                 why=why, uncertified=uncertified, why_uncertified=why_uncertified,
                                 reference=reference, wall_s=time.perf_counter() - start,
