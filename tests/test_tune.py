@@ -41,11 +41,7 @@ def space():
 
 
 def random_trial(space, rng):
-    params = {**{f"K_{n}_{j}": rng.uniform(*np.log10(getattr(space, f"K_{n}"))) for n in "PFD" for j in (1, 2, 3)},
-              "room": rng.uniform(*space.room_range), **{f"w_{j}": rng.uniform(0.05, 1.0) for j in (1, 2, 3)},
-              "share_D": rng.uniform(0.05, 0.9), "share_F": rng.uniform(0.05, 0.9),
-              "Gamma_gravity_factor": rng.uniform(*np.log10(space.GAMMA_GRAVITY)),
-              "Gamma_stiffness_factor": rng.uniform(*np.log10(space.GAMMA_STIFFNESS))}
+    params = {name: rng.uniform(low, high) for name, (low, high) in space.ranges.items()}
     return optuna.trial.FixedTrial(params), params
 
 

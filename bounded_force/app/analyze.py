@@ -103,7 +103,7 @@ def plant_and_controller(scenario: Scenario, x0):
     plant_diagram = make_arm_station(dataclasses.replace(scenario, actuators="ideal"), contact="spring")
     n_p = plant_diagram.CreateDefaultContext().num_continuous_states()
     x_p0, phi0 = np.asarray(x0[:n_p], float), np.asarray(x0[n_p:], float)
-    ports = [plant_diagram.GetOutputPort(name) for name in ("state_measured", "force_measured")]
+    measured = ("state_measured", "force_measured")  # y, what the controller reads
     c_ad = make_controller(scenario, scenario.robot_model()).ToAutoDiffXd()
     cc = c_ad.CreateDefaultContext()
     n_c = len(phi0)
@@ -111,7 +111,7 @@ def plant_and_controller(scenario: Scenario, x0):
     f_double = plant_diagram.CreateDefaultContext()
     f_double.SetContinuousState(x_p0)
     plant_diagram.GetInputPort("torque_commanded").FixValue(f_double, np.zeros(3))
-    y0 = np.concatenate([port.Eval(f_double) for port in ports])
+    y0 = np.concatenate([plant_diagram.GetOutputPort(name).Eval(f_double) for name in measured])
     z = InitializeAutoDiff(np.concatenate([phi0, y0])).ravel()
     cc.SetContinuousState(z[:n_c])
     c_ad.GetInputPort("state_measured").FixValue(cc, z[n_c:n_c + 6])
@@ -129,8 +129,7 @@ def plant_and_controller(scenario: Scenario, x0):
     p_ad.GetInputPort("torque_commanded").FixValue(pc, w[n_p:])
     xdot = _gradient(p_ad.EvalTimeDerivatives(pc).CopyToVector(), len(w))
     A_p, B_p = xdot[:, :n_p], xdot[:, n_p:]
-    C_y = np.vstack([_gradient(p_ad.GetOutputPort(name).Eval(pc), len(w))[:, :n_p]
-                     for name in ("state_measured", "force_measured")])
+    C_y = np.vstack([_gradient(p_ad.GetOutputPort(name).Eval(pc), len(w))[:, :n_p] for name in measured])
     return A_p, B_p, C_y, A_c, B_c, C_c, D_c
 
 

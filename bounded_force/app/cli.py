@@ -249,9 +249,7 @@ def _runs_progress(bar):
 
 def _compare(args) -> int:
     scenario = _batch_scenario(args, "compare")
-    from bounded_force.app.compare import CONTROLLERS, STIFFNESS, compare
-
-    from bounded_force.app.compare import with_gains
+    from bounded_force.app.compare import CONTROLLERS, STIFFNESS, compare, with_gains
 
     controllers = tuple(c.strip() for c in args.controllers.split(",")) if args.controllers else CONTROLLERS
     scenario, sources = with_gains(scenario, args.gains or (), controllers)
@@ -286,18 +284,16 @@ def _tune(args) -> int:
     from bounded_force.app import engine
     from bounded_force.app.output_paths import ResumableFolder
     from bounded_force.app.tune import TuneSettings
-    from bounded_force.app.tune_space import Margins, TUNABLE
+    from bounded_force.app.tune_space import Margins
 
     settings = TuneSettings(sample_period=args.sample_period, delay_samples=args.delay_samples, noise=args.noise,
                             seeds=args.seeds, trials=args.trials, time_limit_s=args.time_limit,
                             seed=args.optimizer_seed,
                             margins=Margins(certificate=args.certificate_margin, period=args.period_margin,
-                                            parameter=args.parameter_margin, stiffness=args.stiffness_margin)).validate()
+                                            parameter=args.parameter_margin, stiffness=args.stiffness_margin))
     engine.check_scheduler(args.scheduler)
     ResumableFolder(args.out, command="tune")  # checks the folder before any run
-    scenario = scenario_from_args(args)
-    if scenario.controller not in TUNABLE:
-        raise ValueError(f"--controller: tune knows the gains of {', '.join(TUNABLE)}; got {scenario.controller!r}")
+    scenario = scenario_from_args(args)  # tune() validates the settings and the controller before any run
     import_held(*ENGINE_MODULES, "optuna")
     from bounded_force.app.tune import tune
 

@@ -21,7 +21,6 @@ the seeded search from them and goes on where it stopped.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import math
 import os
@@ -32,8 +31,9 @@ import numpy as np
 
 from bounded_force.app import engine
 from bounded_force.app.output_paths import ResumableFolder
-from bounded_force.app.sweep import run_scenario_row
-from bounded_force.app.tune_report import CONSTRAINT_LABELS, FINAL_FORCE_TOL_N, OBJECTIVES, admissible, write_outputs
+from bounded_force.app.sweep import _json_default, _read_row, _run_id, run_scenario_row
+from bounded_force.app.tune_report import (CONSTRAINT_LABELS, FINAL_FORCE_TOL_N, OBJECTIVES, admissible, number,
+                                          write_outputs)
 from bounded_force.app.tune_space import Margins, make_space
 from bounded_force.diagrams.scenario import Scenario, dump_scenario, load_scenario
 
@@ -91,11 +91,14 @@ def conditions(scenario: Scenario, settings: TuneSettings) -> Scenario:
         noise=dataclasses.replace(scenario.noise, kind=settings.noise)).validate()
 
 
+def seed_count(settings: TuneSettings) -> int:
+    return 1 if settings.noise == "none" else settings.seeds
+
+
 def seed_runs(scenario: Scenario, settings: TuneSettings) -> list[Scenario]:
-    if settings.noise == "none":
-        return [scenario]
+    """The runs every constraint must hold over: one per noise seed (one noise-free run)."""
     return [dataclasses.replace(scenario, noise=dataclasses.replace(scenario.noise, seed=scenario.noise.seed + i))
-            for i in range(settings.seeds)]
+            for i in range(seed_count(settings))]
 
 
 def noise_free_continuous(scenario: Scenario) -> Scenario:
@@ -120,9 +123,9 @@ def stability_row(scenario_yaml: str, period_margin: float) -> dict:
         x0 = analyze.rest_state(scenario)
         A = analyze.closed_loop_matrix(continuous, x0)
     except SimulationStopped as err:
-        return {"supported": True, "stable": False, "error": " ".join(str(err).split())}
+        return {"status": "ok", "supported": True, "stable": False, "error": " ".join(str(err).split())}
     except ValueError as err:  # a controller without AutoDiffXd
-        return {"supported": False, "stable": True, "error": " ".join(str(err).split())}
+        return {"status": "ok", "supported": False, "stable": True, "error": " ".join(str(err).split())}
     lam = np.linalg.eigvals(A)
     scale = float(np.max(np.abs(lam)))
     neutral = int(np.sum(np.abs(lam) < analyze.NEUTRAL * scale))
@@ -139,7 +142,7 @@ def stability_row(scenario_yaml: str, period_margin: float) -> dict:
     # stable: the continuous loop grows at most GROWTH_TOL (the rest is a point of an
     # equilibrium set, reached to the run's accuracy) and the link adds no growth of its own
     allowed = math.exp(max(growth, 0.0) * S) + 1e-9
-    return {"supported": True, "error": "", "continuous_growth": growth, "neutral_modes": neutral,
+    return {"status": "ok", "supported": True, "error": "", "continuous_growth": growth, "neutral_modes": neutral,
             "rho": rho, "bound": bound, "ratio": None if bound is None else bound / S,
             "stable": bool(growth <= GROWTH_TOL and rho <= allowed)}
 
@@ -151,8 +154,7 @@ def tune_task(task: dict) -> dict:
 
 
 def _task_id(task: dict) -> str:
-    text = json.dumps({k: task[k] for k in sorted(task)}, sort_keys=True)
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
+    return _run_id(json.dumps(task, sort_keys=True))
 
 
 def _died(reason: str) -> dict:
@@ -166,40 +168,24 @@ class _Runner:
         self.client, self.folder = client, folder
         self.executed = self.reused = 0
 
-    def _path(self, task_id):
-        return self.folder.out / "rows" / f"{task_id}.json"
-
     def run(self, tasks: list[dict]) -> list[dict]:
         results, todo = [None] * len(tasks), []
         for i, task in enumerate(tasks):
-            try:
-                results[i] = json.loads(self._path(_task_id(task)).read_text())
-                self.reused += 1
-            except (OSError, ValueError):
+            results[i] = _read_row(self.folder.out, _task_id(task))  # the sweep's reader of its own rows
+            if results[i] is None:
                 todo.append(i)
+            else:
+                self.reused += 1
         for j, row in engine.map_unordered(self.client, tune_task, [tasks[i] for i in todo], on_worker_death=_died):
             i = todo[j]
             results[i] = row
             self.folder.write(os.path.join("rows", f"{_task_id(tasks[i])}.json"),
-                              json.dumps(row, default=_plain) + "\n")
+                              json.dumps(row, default=_json_default) + "\n")
             self.executed += 1
         return results
 
 
-def _plain(value):
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    raise TypeError(type(value).__name__)
-
-
 # --- one trial's verdict ------------------------------------------------------------------------
-
-def _num(row: dict, key: str):
-    v = row.get(key) if row else None
-    return None if v is None or (isinstance(v, float) and math.isnan(v)) else float(v)
-
 
 def verdict(certificate: dict, stability: dict | None, rows: list[dict], *, seeds: int, f_d: float,
             t_final: float, margins: Margins) -> dict:
@@ -217,20 +203,20 @@ def verdict(certificate: dict, stability: dict | None, rows: list[dict], *, seed
         r = stability.get("ratio")
         c["stability"] = margins.period if not stability.get("stable") or r is None else margins.period - r
     # over the seeds run; "seeds": the fraction raced out (every value says how far off it is)
-    peaks = [r["peak_u_over_T"] for r in ok if _num(r, "peak_u_over_T") is not None]
+    peaks = [r["peak_u_over_T"] for r in ok if number(r, "peak_u_over_T") is not None]
     c["torque"] = (max(peaks) - 1.0 + 1e-9) if peaks and len(ok) == len(rows) else 1.0
-    settled = [r for r in ok if _num(r, "force_settling_time") is not None]
+    settled = [r for r in ok if number(r, "force_settling_time") is not None]
     c["settling"] = (len(rows) - len(settled)) / len(rows) if rows else 1.0
-    finals = [abs(r["final_normal_force"] - f_d) for r in ok if _num(r, "final_normal_force") is not None]
+    finals = [abs(r["final_normal_force"] - f_d) for r in ok if number(r, "final_normal_force") is not None]
     c["final_force"] = (max(finals) - FINAL_FORCE_TOL_N) if finals and len(finals) == len(rows) else f_d
     c["seeds"] = (seeds - len(rows)) / seeds
     obj = {}
-    times = [_num(r, "force_settling_time") for r in ok]
+    times = [number(r, "force_settling_time") for r in ok]
     obj["force_settling_time"] = max((t_final if t is None else t) for t in times) if times else t_final
     obj["force_settling_time"] = obj["force_settling_time"] if len(ok) == seeds else t_final
     for key, reduce in (("force_error_l2_ss", np.mean), ("position_error_l2_ts", np.mean),
                         ("peak_contact_force", np.max)):
-        values = [_num(r, key) for r in ok]
+        values = [number(r, key) for r in ok]
         obj[key] = float(reduce(values)) if values and all(v is not None for v in values) else PENALTY[key]
     return {"objectives": obj, "constraints": c, "feasible": all(v <= 0 for v in c.values()),
             "regulates": all(v <= 0 for k, v in c.items() if k != "certificate")}
@@ -273,7 +259,7 @@ def _evaluate(runner, space, settings: TuneSettings, candidates: list, f_d: floa
         jobs = [(r, {"kind": "run", "yaml": dump_scenario(x)}) for r in admitted for x in r["runs"][chosen_runs]]
         for (rec, _), row in zip(jobs, runner.run([t for _, t in jobs])):
             rec["rows"].append(row)
-    seeds = len(seed_runs(space.scenario, settings))
+    seeds = seed_count(settings)
     for rec in records:
         rec.update(verdict(rec["certificate"], rec["stability"], rec["rows"], seeds=seeds, f_d=f_d,
                            t_final=t_final, margins=settings.margins))

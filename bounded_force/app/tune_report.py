@@ -4,7 +4,6 @@ uncertified.yaml, labelled so), report.md, tune.json, trials.parquet and pareto.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import math
 
@@ -12,6 +11,7 @@ import numpy as np
 import yaml
 
 from bounded_force.app.output_paths import marked_json, marked_parquet
+from bounded_force.app.sweep import _run_id
 from bounded_force.diagrams.scenario import dump_scenario
 
 FINAL_FORCE_TOL_N = 0.1
@@ -32,15 +32,16 @@ SEED_LABELS = {"force_settling_time": "force settling time, 2 % (s)", "final_nor
                "peak_contact_force": "peak contact force (N)", "peak_u_over_T": "max_i max |u_i| / T_i, commanded"}
 
 
-def _num(row, key):
+def number(row, key):
+    """row[key] as a float; None where it is missing or NaN (a run that never settled)."""
     v = row.get(key) if row else None
     return None if v is None or (isinstance(v, float) and math.isnan(v)) else float(v)
 
 
 def admissible(row: dict, f_d: float) -> bool:
     """One run that meets the acceptance: ends, |u_i| < T_i, settles, ends within 0.1 N of f_d."""
-    return (row.get("status") == "ok" and _num(row, "peak_u_over_T") is not None and row["peak_u_over_T"] < 1.0
-            and _num(row, "force_settling_time") is not None
+    return (row.get("status") == "ok" and number(row, "peak_u_over_T") is not None and row["peak_u_over_T"] < 1.0
+            and number(row, "force_settling_time") is not None
             and abs(row["final_normal_force"] - f_d) <= FINAL_FORCE_TOL_N)
 
 
@@ -51,7 +52,7 @@ def _fmt(v, digits=4):
 
 
 def _spread(rows, key) -> str:
-    values = [_num(r, key) for r in rows if r.get("status") == "ok"]
+    values = [number(r, key) for r in rows if r.get("status") == "ok"]
     have = [v for v in values if v is not None]
     if not have:
         return f"none of {len(rows)}"
@@ -75,7 +76,7 @@ def _flat(prefix: str, values: dict) -> dict:
 
 
 def scenario_id(scenario) -> str:
-    return hashlib.sha256(dump_scenario(scenario).encode()).hexdigest()[:16]
+    return _run_id(dump_scenario(scenario))
 
 
 def trial_rows(records, chosen, front) -> list[dict]:
@@ -183,7 +184,7 @@ def report_markdown(space, settings, records, chosen, front, why, uncertified, w
         label = "chosen" if shown is chosen else "uncertified"
         lines += ["## Certificate (check_tuning)", ""]
         lines += _certificate_lines(shown["certificate"], reference["reference_certificate"], label, m.certificate)
-        peaks = [_num(r, "peak_u_over_T") for r in shown["rows"] if _num(r, "peak_u_over_T") is not None]
+        peaks = [number(r, "peak_u_over_T") for r in shown["rows"] if number(r, "peak_u_over_T") is not None]
         if shown["certificate"].get("checks") and shown["constraints"]["certificate"] <= 0 and peaks:
             worst = max(peaks)
             lines += [f"The certificate bounds every commanded |u_i| below T_i whatever the measurements; over the "
@@ -206,10 +207,10 @@ def report_markdown(space, settings, records, chosen, front, why, uncertified, w
     ref = reference["reference_continuous"][0]
     label = "chosen" if chosen is not None else "uncertified" if uncertified is not None else None
     lines += ["## Noise-free, continuous time (the paper's setting)", "",
-              (f"Force settling time: {label} {_fmt(_num(mine, 'force_settling_time'))} s (final normal force "
-               f"{_fmt(_num(mine, 'final_normal_force'))} N), " if label else "Force settling time: ")
-              + f"the scenario's gains {_fmt(_num(ref, 'force_settling_time'))} s (final normal force "
-              f"{_fmt(_num(ref, 'final_normal_force'))} N; the paper's Table 1 gains: 1.28 s). '-': never settles "
+              (f"Force settling time: {label} {_fmt(number(mine, 'force_settling_time'))} s (final normal force "
+               f"{_fmt(number(mine, 'final_normal_force'))} N), " if label else "Force settling time: ")
+              + f"the scenario's gains {_fmt(number(ref, 'force_settling_time'))} s (final normal force "
+              f"{_fmt(number(ref, 'final_normal_force'))} N; the paper's Table 1 gains: 1.28 s). '-': never settles "
               "in t_final.", ""]
     lines += ["## Pareto front (feasible trials)", "",
               "| trial | " + " | ".join(_short(k) for k in OBJECTIVES) + " | LHS / u_M | period ratio |",

@@ -50,14 +50,29 @@ class Margins:
     stiffness: float = 0.2  # rho_k: the plane's stiffness known within a factor 1.2
 
 
-def _log(trial, name, low, high):
-    return 10.0 ** trial.suggest_float(name, math.log10(low), math.log10(high))
+class _Space:
+    """One table of the trial's parameters: `ranges` name -> (low, high) as optuna sees them
+    (log10 of the value for the names in `logs`), read by suggest and by the start trials."""
+
+    ranges: dict = {}
+    logs: frozenset = frozenset()
+
+    def _set_ranges(self, linear: dict, log: dict) -> None:
+        self.ranges = {**linear, **{k: (math.log10(lo), math.log10(hi)) for k, (lo, hi) in log.items()}}
+        self.logs = frozenset(log)
+
+    def _suggest(self, trial, name: str) -> float:
+        x = trial.suggest_float(name, *self.ranges[name])
+        return 10.0 ** x if name in self.logs else x
+
+    def _clip(self, params: dict) -> dict:
+        """A start trial inside the ranges (in the trial's own scale)."""
+        return {k: float(min(max(v, self.ranges[k][0]), self.ranges[k][1])) for k, v in params.items()}
 
 
-class GsfSpace:
+class GsfSpace(_Space):
     """The GSF law's search space on one scenario (steps 1-3 fixed by the rules above)."""
 
-    controller = "gsf"
     # log ranges of the gains; Table 1's K_F (800-3500) lies above: such a force loop needs a
     # controller faster than 1.5 kHz (analyze), so its start trial is clipped to 100
     K_P, K_F, K_D = (10.0, 1000.0), (0.5, 100.0), (10.0, 1000.0)
@@ -82,6 +97,10 @@ class GsfSpace:
         # room below what the contact term alone takes builds nothing: start a little above it
         self.room_range = (min(max(self.ROOM[0], float(np.linalg.norm(self.contact)) / self.u_M + 0.05),
                                self.ROOM[1] - 0.1), self.ROOM[1])
+        self._set_ranges({"room": self.room_range, **{f"w_{j}": (0.05, 1.0) for j in (1, 2, 3)},
+                          "share_D": (0.05, 0.9), "share_F": (0.05, 0.9)},
+                         {**{f"K_{n}_{j}": getattr(self, f"K_{n}") for n in "PFD" for j in (1, 2, 3)},
+                          "Gamma_gravity_factor": self.GAMMA_GRAVITY, "Gamma_stiffness_factor": self.GAMMA_STIFFNESS})
         points, _ = tuning.task_region(self.robot, np.asarray(scenario.q0), np.asarray(scenario.x_d))
         self.constants = tuning.plant_constants(points, self.robot)
 
@@ -107,15 +126,12 @@ class GsfSpace:
 
     def suggest(self, trial) -> tuple[Scenario | None, dict]:
         """The trial's scenario (None when no bounds fit) and what it was built from."""
-        K_P = [_log(trial, f"K_P_{j}", *self.K_P) for j in (1, 2, 3)]
-        K_F = [_log(trial, f"K_F_{j}", *self.K_F) for j in (1, 2, 3)]
-        K_D = [_log(trial, f"K_D_{j}", *self.K_D) for j in (1, 2, 3)]
-        room = trial.suggest_float("room", *self.room_range)
-        w = [trial.suggest_float(f"w_{j}", 0.05, 1.0) for j in (1, 2, 3)]
-        share_D = trial.suggest_float("share_D", 0.05, 0.9)
-        share_F = trial.suggest_float("share_F", 0.05, 0.9)
-        gamma_g = _log(trial, "Gamma_gravity_factor", *self.GAMMA_GRAVITY)
-        gamma_e = _log(trial, "Gamma_stiffness_factor", *self.GAMMA_STIFFNESS)
+        K_P, K_F, K_D = ([self._suggest(trial, f"K_{n}_{j}") for j in (1, 2, 3)] for n in "PFD")
+        room = self._suggest(trial, "room")
+        w = [self._suggest(trial, f"w_{j}") for j in (1, 2, 3)]
+        share_D, share_F = self._suggest(trial, "share_D"), self._suggest(trial, "share_F")
+        gamma_g = self._suggest(trial, "Gamma_gravity_factor")
+        gamma_e = self._suggest(trial, "Gamma_stiffness_factor")
         bounds = self.bounds_for(room, w, share_D, share_F)
         info = {"room": room}
         if bounds is None:
@@ -145,7 +161,7 @@ class GsfSpace:
                   "K_D_1": 1.78, "K_D_2": 1.78, "K_D_3": 1.78, "room": 1 - self.margins.certificate - 0.005,
                   "w_1": 0.29, "w_2": 0.81, "w_3": 1.0, "share_D": 0.45, "share_F": 0.7,
                   "Gamma_gravity_factor": 0.0, "Gamma_stiffness_factor": -0.3}
-        return [_clip(table1, self), _clip(damped, self)]
+        return [self._clip(table1), self._clip(damped)]
 
     def certificate(self, scenario: Scenario) -> dict:
         """Eq. (38)'s LHS / u_M and whether every condition of check_tuning holds."""
@@ -156,17 +172,6 @@ class GsfSpace:
                 "others_hold": all(c.holds for c in report.checks if not c.name.startswith("Eq. (38)")),
                 "checks": [{"name": c.name, "lhs": c.lhs, "rhs": c.rhs, "margin": c.margin, "holds": c.holds}
                            for c in report.checks]}
-
-
-def _clip(values: dict, space) -> dict:
-    """An initial trial inside the space's ranges (log10 for the gains)."""
-    ranges = {**{f"K_{n}_{j}": tuple(map(math.log10, getattr(space, f"K_{n}"))) for n in ("P", "F", "D")
-                 for j in (1, 2, 3)},
-              "room": space.room_range, **{f"w_{j}": (0.05, 1.0) for j in (1, 2, 3)}, "share_D": (0.05, 0.9),
-              "share_F": (0.05, 0.9),
-              "Gamma_gravity_factor": tuple(map(math.log10, space.GAMMA_GRAVITY)),
-              "Gamma_stiffness_factor": tuple(map(math.log10, space.GAMMA_STIFFNESS))}
-    return {k: float(min(max(v, ranges[k][0]), ranges[k][1])) for k, v in values.items()}
 
 
 def paper_steps(scenario: Scenario, margins: Margins) -> tuple[dict, list[str]]:
@@ -198,24 +203,25 @@ def paper_steps(scenario: Scenario, margins: Margins) -> tuple[dict, list[str]]:
     return bounds, rules
 
 
-class BaselineSpace:
+class BaselineSpace(_Space):
     """The shared law's gains of osc, qp and qp_dir (the same on the three task axes)."""
 
-    RANGES = {"K_p": (10.0, 1000.0), "K_d": (1.0, 300.0), "K_Pf": (0.01, 30.0), "K_If": (0.1, 100.0)}
+    RANGES = {"K_p": (10.0, 1000.0), "K_d": (1.0, 300.0), "K_Pf": (0.01, 30.0), "K_If": (0.1, 100.0)}  # log
 
     def __init__(self, scenario: Scenario, controller: str, margins: Margins = Margins()):
         self.scenario, self.controller, self.margins = scenario, controller, margins
         self.base = getattr(scenario, controller)
+        self._set_ranges({}, self.RANGES)
 
     def suggest(self, trial) -> tuple[Scenario, dict]:
-        g = {k: _log(trial, k, *r) for k, r in self.RANGES.items()}
+        g = {k: self._suggest(trial, k) for k in self.RANGES}
         part = dataclasses.replace(self.base, K_p=[g["K_p"]] * 3, K_d=[g["K_d"]] * 3, K_Pf=g["K_Pf"], K_If=g["K_If"])
         return dataclasses.replace(self.scenario, **{self.controller: part}), {}
 
     def initial(self) -> list[dict]:
         b = self.base
         start = {"K_p": b.K_p[0], "K_d": b.K_d[0], "K_Pf": b.K_Pf, "K_If": b.K_If}
-        return [{k: math.log10(min(max(v, self.RANGES[k][0]), self.RANGES[k][1])) for k, v in start.items()}]
+        return [self._clip({k: math.log10(v) for k, v in start.items()})]
 
     def certificate(self, scenario: Scenario) -> dict:
         return {"lhs_over_u_M": None, "others_hold": True, "checks": []}
