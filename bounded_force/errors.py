@@ -10,3 +10,13 @@ class SimulationStopped(RuntimeError):
 class EngineError(RuntimeError):
     """The Dask engine could not do the work: a cluster that did not start, a scheduler
     that went away, a worker that died (one line naming the cause)."""
+
+
+class UserCodeError(SimulationStopped):
+    """A user's controller raised (on import, in its factory or while the loop ran), said in
+    one line with the user's file and line (bounded_force.user_code). Bad input: exit 2.
+    `original` keeps the exception for --traceback."""
+
+    def __init__(self, text: str, original: BaseException | None = None):
+        super().__init__(text)
+        self.original = original

@@ -11,7 +11,10 @@ from __future__ import annotations
 
 import contextlib
 import importlib
+import os
 import signal
+import threading
+import time
 
 HANDLED_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
@@ -23,12 +26,38 @@ class Interrupted(BaseException):
         self.signum = signum
 
 
-_held = {"on": False, "signum": None}
+_held = {"on": False, "signum": None, "token": 0}
+# A held signal that no safe point takes within HOLD_GRACE_S (a user's controller blocked
+# in its calc, say), or a second signal while one is held, ends the process at once
+# through forced_exit(signum) (the CLI's: its one line, then os._exit(128 + signum)).
+HOLD_GRACE_S = 2.0
+_forced = {"exit": None}
+
+
+def set_forced_exit(function) -> None:
+    _forced["exit"] = function
+
+
+def _force(signum: int) -> None:
+    exit_ = _forced["exit"]
+    if exit_ is not None:
+        exit_(signum)
+    os._exit(128 + signum)
+
+
+def _watch(token: int, signum: int) -> None:
+    time.sleep(HOLD_GRACE_S)
+    if _held["signum"] is not None and _held["token"] == token:
+        _force(signum)
 
 
 def raise_interrupted(signum, frame):
     if _held["on"]:
-        _held["signum"] = _held["signum"] or signum
+        if _held["signum"] is not None:  # a second signal: the user means it
+            _force(signum)
+        _held["signum"] = signum
+        _held["token"] += 1
+        threading.Thread(target=_watch, args=(_held["token"], signum), daemon=True, name="held-signal").start()
         return
     raise Interrupted(signum)
 

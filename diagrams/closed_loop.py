@@ -13,13 +13,15 @@ from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from pydrake.systems.framework import DiagramBuilder, EventStatus, TriggerType
 from pydrake.systems.primitives import LogVectorOutput
 
-from bounded_force.errors import SimulationStopped
+from bounded_force.errors import SimulationStopped, UserCodeError
+from bounded_force.user_code import describe, is_users_interrupt
+from bounded_force.wall_budget import wall_budget
 from bounded_force.signals import Interrupted, pending_signal, signals_held
 from bounded_force.diagrams.step_logs import StepLogFolder
 from bounded_force.diagrams.visualization import collect_garbage_here
 from bounded_force import arm_model
 from bounded_force.diagrams.arm_station import make_arm_station, station_plant
-from bounded_force.diagrams.controllers import file_slug, make_controller
+from bounded_force.diagrams.controllers import file_slug, is_builtin, make_controller, user_file
 from bounded_force.diagrams.scenario import Scenario
 
 
@@ -215,35 +217,37 @@ def _simulate(scenario, progress, keep_step_logs, state_only_logging, live_meshc
     wall = 0.0
     # Signals are held while the simulator calls back into Python (a handler's exception
     # inside pybind11's argument conversion would become a TypeError); the step monitor
-    # raises them between steps.
-    with signals_held():
+    # raises them between steps. The wall budget stops a run whatever it does.
+    wall_limit = scenario.budget.max_wall_s
+    if wall_limit and realtime_rate:
+        wall_limit += scenario.t_final / realtime_rate
+    with signals_held(), wall_budget(wall_limit) as deadline:
         try:
-            simulator.Initialize()
-            t, chunk = 0.0, 0
-            while t < scenario.t_final:
-                chunk += 1
-                t = min(chunk * CHUNK_S, scenario.t_final)
-                start = time.perf_counter()
-                try:
+            try:
+                simulator.Initialize()
+                t, chunk = 0.0, 0
+                while t < scenario.t_final:
+                    chunk += 1
+                    t = min(chunk * CHUNK_S, scenario.t_final)
+                    start = time.perf_counter()
                     simulator.AdvanceTo(t)
-                except RuntimeError as err:  # the integrator's own refusals: a run it cannot carry on
-                    text = " ".join(str(err).split())
-                    if not any(k in text for k in INTEGRATOR_STALLS):
-                        raise
-                    raise SimulationStopped(f"the integrator stalled: error control asked for a step below its "
-                                            f"minimum at simulator.accuracy = {scenario.simulator.accuracy:g} (a loop "
-                                            f"too stiff to simulate, e.g. a huge gsf.epsilon or gsf.Gamma)") from None
-                wall += time.perf_counter() - start
-                folder.fold(context, final=t >= scenario.t_final)
-                if integrator.get_num_steps_taken() > max_steps:
-                    raise SimulationStopped(
-                        f"the integrator took {integrator.get_num_steps_taken()} steps, over "
-                        f"budget.max_steps = {max_steps} (raise it with --set budget.max_steps=N)")
-                if progress is not None:
-                    progress(t, scenario.t_final)
+                    wall += time.perf_counter() - start
+                    folder.fold(context, final=t >= scenario.t_final)
+                    if integrator.get_num_steps_taken() > max_steps:
+                        raise SimulationStopped(
+                            f"the integrator took {integrator.get_num_steps_taken()} steps, over "
+                            f"budget.max_steps = {max_steps} (raise it with --set budget.max_steps=N)")
+                    if progress is not None:
+                        progress(t, scenario.t_final)
+            except (SimulationStopped, Interrupted):
+                raise
+            except BaseException as err:  # noqa: BLE001 (sorted below: ours, the user's, or a bug)
+                raise _stopped_by(err, scenario, deadline, wall_limit) from None
         except SimulationStopped as err:
-            raise SimulationStopped(f"simulation of {scenario.run_key} stopped near t = "
-                                    f"{context.get_time():.4f} s: {err}") from None
+            at = getattr(err, "t", None)
+            raise type(err)(f"simulation of {scenario.run_key} stopped "
+                            + (f"at t = {at:.4f} s" if at is not None else f"near t = {context.get_time():.4f} s")
+                            + f": {err}", *_original(err)) from None
 
     logs = folder.out
     t = grid
@@ -270,6 +274,30 @@ def _simulate(scenario, progress, keep_step_logs, state_only_logging, live_meshc
                    wall_s=wall, num_steps=integrator.get_num_steps_taken(),
                    num_derivative_evaluations=integrator.get_num_derivative_evaluations(),
                    final_state=context.get_continuous_state_vector().CopyToVector())
+
+
+def _original(err) -> tuple:
+    return (err.original,) if isinstance(err, UserCodeError) else ()
+
+
+def _stopped_by(err: BaseException, scenario: Scenario, deadline, wall_limit: float) -> BaseException:
+    """What an exception out of the simulator means: the wall budget, a non-finite command,
+    an integrator that stalls, a user's controller that raised (its file and line); a
+    built-in's own exception is a bug and stays itself."""
+    text = " ".join(str(err).split())
+    name = scenario.controller
+    if deadline.expired:
+        return SimulationStopped(f"the run took over budget.max_wall_s = {wall_limit:g} s of wall time (a controller "
+                                 f"that blocks or loops in its calc?); raise it with --set budget.max_wall_s=S")
+    if isinstance(err, RuntimeError) and "Detected NaN in the actuation" in text:
+        return SimulationStopped(f"controller {name!r} commanded a non-finite torque (NaN)")
+    if isinstance(err, RuntimeError) and any(k in text for k in INTEGRATOR_STALLS):
+        return SimulationStopped(f"the integrator stalled: error control asked for a step below its minimum at "
+                                 f"simulator.accuracy = {scenario.simulator.accuracy:g} (a loop too stiff to "
+                                 f"simulate, e.g. a huge gsf.epsilon or gsf.Gamma)")
+    if not is_builtin(name) and (not isinstance(err, KeyboardInterrupt) or is_users_interrupt(err)):
+        return UserCodeError(f"controller {name!r} raised {describe(err, user_file(name))}", err)
+    return err
 
 
 def _true_parameters(controller):

@@ -85,8 +85,14 @@ def _load_file(path: Path, mtime: float):
 
 
 def _import(name: str):
-    """The factory `name` names (module:attr or file.py:attr), or ValueError in one line."""
+    """The factory `name` names (module:attr or file.py:attr), or ValueError in one line
+    (UserCodeError, naming the user's file and line, when the module itself raises)."""
+    from bounded_force.errors import UserCodeError
+    from bounded_force.signals import Interrupted
+    from bounded_force.user_code import describe, is_users_interrupt
+
     where, _, attr = name.rpartition(":")
+    path = None
     try:
         if where.endswith(".py"):
             path = Path(where).resolve()
@@ -95,11 +101,18 @@ def _import(name: str):
             module = _load_file(path, path.stat().st_mtime)
         else:
             module = importlib.import_module(where)
-    except ValueError:
+    except (ValueError, Interrupted):
         raise
-    except Exception as err:  # noqa: BLE001 (a user's module may raise anything on import)
-        text = " ".join(str(err).split())[:200]
-        raise ValueError(f"controller {name!r}: cannot import {where}: {type(err).__name__}: {text}") from None
+    except ModuleNotFoundError as err:
+        if err.name and where.split(".")[0] == err.name.split(".")[0]:
+            raise ValueError(f"controller {name!r}: no module named {err.name!r} here: a module must be importable "
+                             f"(its folder on PYTHONPATH, or installed), or name its file as path/to/file.py:{attr}") \
+                from None
+        raise UserCodeError(f"controller {name!r}: cannot import {where}: {describe(err, path)}", err) from None
+    except BaseException as err:  # noqa: BLE001 (a user's module may raise anything on import, sys.exit too)
+        if isinstance(err, KeyboardInterrupt) and not is_users_interrupt(err):
+            raise
+        raise UserCodeError(f"controller {name!r}: cannot import {where}: {describe(err, path)}", err) from None
     factory = getattr(module, attr, None)
     if not callable(factory):
         raise ValueError(f"controller {name!r}: {where} has no function {attr!r}")
@@ -138,17 +151,42 @@ def resolve(name: str) -> ControllerSpec:
 
 
 def make_controller(scenario, robot):
-    """The scenario's controller, built and checked against the interface."""
+    """The scenario's controller, built and checked against the interface. A user's factory
+    that raises is one line naming its file and line, and its settings."""
+    from bounded_force.errors import UserCodeError
+    from bounded_force.signals import Interrupted
+    from bounded_force.user_code import describe, is_users_interrupt
+
     spec = resolve(scenario.controller)
     try:
         system = spec.make(scenario, robot)
-    except (ValueError, KeyboardInterrupt):
+    except Interrupted:
         raise
-    except Exception as err:  # noqa: BLE001 (a user's factory may raise anything: one line)
-        raise ValueError(f"controller {spec.name!r}: its factory raised {type(err).__name__}: "
-                         f"{' '.join(str(err).split())[:200]}") from None
+    except ValueError:
+        if spec.name in REGISTRY:  # the built-ins' own one-line checks
+            raise
+        system = None
+        err = sys.exc_info()[1]
+    except BaseException as caught:  # noqa: BLE001 (a user's factory may raise anything: one line)
+        if isinstance(caught, KeyboardInterrupt) and not is_users_interrupt(caught):
+            raise
+        system, err = None, caught
+    if system is None:
+        config = f" (controller_config = {scenario.controller_config})" if scenario.controller_config else ""
+        raise UserCodeError(f"controller {spec.name!r}: its factory raised {describe(err, user_file(spec.name))}"
+                            f"{config}", err) from None
     check_interface(system, spec.name, n=len(scenario.q0))
     return system
+
+
+def is_builtin(name: str) -> bool:
+    return name in REGISTRY
+
+
+def user_file(name: str) -> Path | None:
+    """The file of a file.py:factory controller (where its errors are looked for first)."""
+    where = name.rpartition(":")[0]
+    return Path(where).resolve() if where.endswith(".py") else None
 
 
 def check_interface(system, name: str, *, n: int) -> None:

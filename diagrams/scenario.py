@@ -54,9 +54,17 @@ class Budget:
     # faster stops with a message (a loop too stiff to simulate, e.g. a huge gsf.epsilon
     # or Gamma). The paper's runs take 120-1000 on average, RK5 at 1e-8 15,000 at its densest.
     max_steps_per_second: int = 200_000
+    # s of wall time one run may take (plus t_final / a target real-time rate); a run still
+    # going then is stopped, whatever it does (a controller blocked in its calc). 0 = none.
+    max_wall_s: float = 600.0
 
     def validate(self) -> "Budget":
+        v = self.max_wall_s
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (np.isfinite(v) and 0 <= v <= 1e7):
+            raise ValueError(f"budget.max_wall_s must be a number in [0, 1e7] s (0 = no limit), got {short(v)}")
         for f in dataclasses.fields(self):
+            if f.name == "max_wall_s":
+                continue
             v = getattr(self, f.name)
             if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= 10**12:
                 raise ValueError(f"budget.{f.name} must be a whole number in [1, 1e12], got {short(v)}")

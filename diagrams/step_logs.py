@@ -10,7 +10,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from bounded_force.errors import SimulationStopped
 from bounded_force.metrics import TS
+
+COMMAND = "torque_commanded"  # the controller's output: it must be finite at every step
 
 
 def resample(t, t_raw, samples):
@@ -45,6 +48,12 @@ class StepLogFolder:
             self.kept.setdefault(name, [])
             if times.size == 0:
                 continue
+            if name == COMMAND and not np.all(np.isfinite(data)):
+                bad = times[np.flatnonzero(~np.all(np.isfinite(data), axis=1))[0]]
+                stop = SimulationStopped("the controller commanded a non-finite torque (inf or NaN), which "
+                                         "Eq. (2) would have clipped to T silently")
+                stop.t = float(bad)
+                raise stop
             if self.keep:
                 self.kept[name].append((times, data))
             self._peak(name, times, data)

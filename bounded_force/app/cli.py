@@ -15,7 +15,8 @@ import os
 import signal
 import sys
 
-from bounded_force.signals import HANDLED_SIGNALS, Interrupted, import_held, raise_interrupted
+from bounded_force.signals import HANDLED_SIGNALS, Interrupted, import_held, raise_interrupted, set_forced_exit
+from bounded_force.user_code import TRACEBACK_VARIABLE, print_traceback_if_wanted
 from bounded_force.choices import ACTUATORS, NOISE_KINDS
 
 MAX_DEMO_S = 60.0
@@ -444,6 +445,9 @@ def build_parser() -> argparse.ArgumentParser:
     scenario_args.add_argument("--scenario", help="scenario YAML (default: the paper's)")
     scenario_args.add_argument("--set", action="append", metavar="KEY=VALUE",
                                help="override any scenario field, e.g. gsf.K_P=[600,700,40] (repeatable)")
+    scenario_args.add_argument("--traceback", action="store_true",
+                               help=f"print the whole traceback of an error in a user's controller (or set "
+                                    f"{TRACEBACK_VARIABLE}=1)")
     horizon_args = argparse.ArgumentParser(add_help=False)
     horizon_args.add_argument("--t-final", type=float, help="horizon in s (overrides the scenario's)")
     controller_args = argparse.ArgumentParser(add_help=False)
@@ -616,63 +620,119 @@ def _exit_code_for(err: BaseException) -> int | None:
     return None
 
 
+def _interrupted_line(command: str, signum: int, how: str = "") -> str:
+    return f"bounded-force{' ' + command if command else ''}: interrupted{how}; {_interrupt_note['text']}"
+
+
+def _forced_exit(box: dict, signum: int) -> None:
+    """A held signal that no safe point took in time, or a second one (signals._force):
+    the line, then the process ends at once (from any thread)."""
+    line = _interrupted_line(box["command"], signum, " (at once: the work did not reach a safe point, e.g. a "
+                                                     "controller blocked in its calc)")
+    try:
+        os.write(2, (line + "\n").encode())
+    finally:
+        os._exit(128 + signum)
+
+
+def _collect_garbage() -> None:
+    # A Meshcat left in a reference cycle must die on this (the main) thread: collected
+    # on another (Dask's loop, tqdm's monitor) it aborts the process (drake meshcat.cc).
+    import gc
+
+    gc.collect()
+
+
 def main(argv=None) -> int:
+    """The command. As the program (argv None) it ends the process itself (os._exit), with
+    the handled signals blocked at the very end: a signal that arrives once the work is done
+    still ends it with 128 + the signal and its line, never by the signal's default action."""
     previous = {s: signal.signal(s, raise_interrupted) for s in HANDLED_SIGNALS}
-    command = ""
+    traceback_setting = os.environ.get(TRACEBACK_VARIABLE)
+    box = {"command": ""}
+    set_forced_exit(lambda signum: _forced_exit(box, signum))
     _interrupt_note["text"] = "no file written"  # until a command makes a folder (main may run again)
     try:
         try:
-            args = build_parser().parse_args(argv)
-            command = args.command
-            _check_counts(args)
-            import_held(*DRAKE_MODULES, *(["scipy.linalg"] if args.command == "analyze" else []))
-            from bounded_force.diagrams.arm_plant import quiet_drake_logging
-
-            quiet_drake_logging()
-            code = args.func(args)
-            _flush_stdout()
-            return code
+            code = _main(argv, box)
+            _interrupt_note["text"] = "the command had finished: what it wrote is complete"
+            _collect_garbage()
         except (KeyboardInterrupt, Interrupted) as err:
-            for s in HANDLED_SIGNALS:  # a second signal must not interrupt the message
-                signal.signal(s, signal.SIG_IGN)
-            signum = err.signum if isinstance(err, Interrupted) else signal.SIGINT
-            print(f"bounded-force{' ' + command if command else ''}: interrupted; {_interrupt_note['text']}",
-                  file=sys.stderr)
-            if argv is None:  # the program itself: skip atexit hooks of half-started libraries (Dask)
-                for stream in (sys.stdout, sys.stderr):
-                    try:
-                        stream.flush()
-                    except (OSError, ValueError):
-                        pass
-                os._exit(128 + signum)
-            return 128 + signum
-        except SystemExit as exit_:  # argparse: --help, --version and its one-line errors
-            return exit_.code if isinstance(exit_.code, int) else (0 if exit_.code is None else 2)
-        except BaseException as err:
-            code = _exit_code_for(err)
-            if code is None:
-                raise
-            if isinstance(err, OSError) and err.errno in (errno.ENOSPC, errno.EPIPE, errno.EBADF) \
-                    and err.filename is None:
-                text = f"cannot write to standard output: {err.strerror}"
-            elif isinstance(err, OSError):
-                text = _os_error_text(err)
-            else:
-                text = str(err)
-            print(_error_line(command, text), file=sys.stderr)
-            try:
-                _flush_stdout()
-            except (OSError, ValueError):
-                pass
-            return code
+            code = _on_interrupt(err, box["command"])
+        if argv is None:
+            _end_program(code, box["command"])
+        return code
     finally:
+        set_forced_exit(None)
+        if traceback_setting is None:  # --traceback sets it for this command only
+            os.environ.pop(TRACEBACK_VARIABLE, None)
+        else:
+            os.environ[TRACEBACK_VARIABLE] = traceback_setting
         for s, handler in previous.items():
             signal.signal(s, handler)
-        # A Meshcat left in a reference cycle must die on this (the main) thread: collected
-        # on another (Dask's loop, tqdm's monitor) it aborts the process (drake meshcat.cc).
-        import gc
 
-        gc.collect()
+
+def _on_interrupt(err: BaseException, command: str) -> int:
+    for s in HANDLED_SIGNALS:  # a second signal must not interrupt the message
+        signal.signal(s, signal.SIG_IGN)
+    signum = err.signum if isinstance(err, Interrupted) else signal.SIGINT
+    print(_interrupted_line(command, signum), file=sys.stderr)
+    return 128 + signum
+
+
+def _end_program(code: int, command: str) -> None:
+    """Blocks the handled signals, says a pending one (128 + it), flushes and ends the
+    process (no atexit hooks of half-started libraries, Dask's, to race a signal)."""
+    signal.pthread_sigmask(signal.SIG_BLOCK, set(HANDLED_SIGNALS))
+    pending = [s for s in HANDLED_SIGNALS if s in signal.sigpending()]
+    if pending and code < 128:
+        print(_interrupted_line(command, pending[0]), file=sys.stderr)
+        code = 128 + pending[0]
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(code)
+
+
+def _main(argv, box: dict) -> int:
+    command = ""
+    try:
+        args = build_parser().parse_args(argv)
+        command = box["command"] = args.command
+        _check_counts(args)
+        if getattr(args, "traceback", False):
+            os.environ[TRACEBACK_VARIABLE] = "1"  # the user's code's whole traceback, in workers too
+        import_held(*DRAKE_MODULES, *(["scipy.linalg"] if args.command == "analyze" else []))
+        from bounded_force.diagrams.arm_plant import quiet_drake_logging
+
+        quiet_drake_logging()
+        code = args.func(args)
+        _flush_stdout()
+        return code
+    except SystemExit as exit_:  # argparse: --help, --version and its one-line errors
+        return exit_.code if isinstance(exit_.code, int) else (0 if exit_.code is None else 2)
+    except (KeyboardInterrupt, Interrupted):
+        raise
+    except BaseException as err:
+        code = _exit_code_for(err)
+        if code is None:
+            raise
+        if isinstance(err, OSError) and err.errno in (errno.ENOSPC, errno.EPIPE, errno.EBADF) \
+                and err.filename is None:
+            text = f"cannot write to standard output: {err.strerror}"
+        elif isinstance(err, OSError):
+            text = _os_error_text(err)
+        else:
+            text = str(err)
+        print_traceback_if_wanted(getattr(err, "original", None) or err)
+        print(_error_line(command, text), file=sys.stderr)
+        try:
+            _flush_stdout()
+        except (OSError, ValueError):
+            pass
+        return code
 
 
 if __name__ == "__main__":

@@ -177,8 +177,8 @@ def map_unordered(client, function, items: list, *, on_worker_death=None):
             try:
                 yield index[future.key], future.result()
             except KilledWorker:
-                reason = ("every Dask worker that ran it died (out of memory, a crash or a kill); "
-                          "Dask's distributed.scheduler.allowed-failures = 1")
+                reason = ("every Dask worker that ran it died (out of memory, a crash, a kill, or a run blocked "
+                          "past budget.max_wall_s); Dask's distributed.scheduler.allowed-failures = 1")
                 if on_worker_death is None:
                     raise EngineError(f"a Dask worker died while running a task: {reason}") from None
                 yield index[future.key], on_worker_death(reason)

@@ -1,0 +1,73 @@
+"""Errors in a user's own code (a controller's module, its factory, its system's calc),
+said in one line that names where: the user's file and line, the exception and its text.
+
+Where a frame is the user's: the deepest frame of the traceback outside this tool, the
+standard library and installed packages (site-packages), preferring the user's own file
+when it is known. BOUNDED_FORCE_TRACEBACK=1 keeps the whole traceback (the CLI's
+--traceback sets it). No heavy imports here."""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import sysconfig
+import traceback
+from pathlib import Path
+
+TRACEBACK_VARIABLE = "BOUNDED_FORCE_TRACEBACK"
+MAX_TEXT = 200
+
+# This tool's own folders (the package and the user's top-level folders installed in it).
+_TOOL = {Path(__file__).resolve().parent, Path(__file__).resolve().parents[1] / "systems",
+         Path(__file__).resolve().parents[1] / "diagrams"}
+_LIBRARIES = {Path(p).resolve() for p in {sysconfig.get_paths()[k] for k in ("stdlib", "platstdlib", "purelib",
+                                                                             "platlib")} if p}
+
+
+def traceback_wanted() -> bool:
+    return os.environ.get(TRACEBACK_VARIABLE, "") not in ("", "0")
+
+
+def _is_users(filename: str) -> bool:
+    if not filename or filename.startswith("<"):
+        return False
+    path = Path(filename).resolve()
+    return not any(path.is_relative_to(root) for root in (*_TOOL, *_LIBRARIES))
+
+
+def where(err: BaseException, prefer: str | Path | None = None) -> str | None:
+    """'file.py:LINE' of the deepest frame of err's traceback in `prefer` (the user's own
+    file), else in any user file; None when no frame is the user's."""
+    frames = traceback.extract_tb(err.__traceback__)
+    if prefer is not None:
+        mine = [f for f in frames if f.filename and Path(f.filename).resolve() == Path(prefer).resolve()]
+        if mine:
+            return f"{mine[-1].filename}:{mine[-1].lineno}"
+    users = [f for f in frames if _is_users(f.filename)]
+    return f"{users[-1].filename}:{users[-1].lineno}" if users else None
+
+
+def describe(err: BaseException, prefer=None) -> str:
+    """'ZeroDivisionError at my.py:12: division by zero' (one line, cut)."""
+    at = where(err, prefer)
+    text = " ".join(str(err).split())[:MAX_TEXT]
+    if isinstance(err, SystemExit):
+        text = f"exit status {err.code!r}" if not isinstance(err.code, str) else text
+    return f"{type(err).__name__}{f' at {at}' if at else ''}{f': {text}' if text else ''}"
+
+
+def is_users_interrupt(err: BaseException) -> bool:
+    """Whether a KeyboardInterrupt or SystemExit came from the user's code rather than from a
+    signal: with the command's own handler installed (it raises signals.Interrupted), a
+    KeyboardInterrupt is raised by code, never by Ctrl-C; a SystemExit always is."""
+    from bounded_force.signals import raise_interrupted
+
+    if isinstance(err, SystemExit):
+        return True
+    return isinstance(err, KeyboardInterrupt) and signal.getsignal(signal.SIGINT) is raise_interrupted
+
+
+def print_traceback_if_wanted(err: BaseException) -> None:
+    if traceback_wanted():
+        traceback.print_exception(type(err), err, err.__traceback__, file=sys.stderr)

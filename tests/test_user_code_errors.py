@@ -1,0 +1,145 @@
+"""A user's controller that misbehaves: a NaN or infinite command, a raise, sys.exit or
+KeyboardInterrupt in its module, a factory that chokes on its settings, a calc that blocks
+or loops. Each is one line naming the controller (and its file and line, or the time),
+exit 2, a failed row in a sweep; never a traceback, a silent clip or a hang."""
+
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from conftest import cli_in_process
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+EXAMPLE = re.search(r"<!-- user-controller-example -->\n```python\n(.*?)```", README.read_text(), re.S).group(1)
+CALC = "        q, qdot = np.split"
+OUTPUT = "        output.SetFromVector(self.robot.gravity(q) + J.T @ f)"
+
+
+def _write(folder: Path, name: str, code: str) -> str:
+    (folder / name).write_text(code)
+    return f"{folder / name}:make"
+
+
+def _variant(folder, name, *, before_calc="", output=None, head=""):
+    code = head + EXAMPLE
+    if before_calc:
+        code = code.replace(CALC, before_calc + "\n" + CALC)
+    if output:
+        code = code.replace(OUTPUT, output)
+    assert code != EXAMPLE or not (before_calc or output or head)
+    return _write(folder, name, code)
+
+
+def _one_line(result):
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in result.stderr, result.stderr
+    return lines[0]
+
+
+def test_a_nan_command_is_one_line_naming_the_controller_and_the_time(tmp_path):
+    name = _variant(tmp_path, "nanctl.py", output="        output.SetFromVector(np.full(self.n, np.nan) "
+                    "if context.get_time() > 0.05 else self.robot.gravity(q) + J.T @ f)")
+    r = cli_in_process("run", "--controller", name, "--t-final", "0.3", "--quiet")
+    line = _one_line(r)
+    assert r.returncode == 2 and "nanctl.py:make" in line and "non-finite torque (NaN)" in line
+    t = float(re.search(r"t = ([0-9.]+) s", line).group(1))
+    assert 0.05 <= t <= 0.06
+
+
+def test_an_infinite_command_is_not_clipped_silently(tmp_path):
+    """Eq. (2) would clip inf to T and the run would exit 0 looking fine."""
+    name = _variant(tmp_path, "infctl.py", output="        output.SetFromVector(np.full(self.n, np.inf) "
+                    "if context.get_time() > 0.1 else self.robot.gravity(q) + J.T @ f)")
+    r = cli_in_process("run", "--controller", name, "--t-final", "0.3", "--quiet")
+    line = _one_line(r)
+    assert r.returncode == 2 and "non-finite torque" in line
+    assert 0.1 <= float(re.search(r"at t = ([0-9.]+) s", line).group(1)) <= 0.11
+
+
+def test_a_raise_in_calc_names_the_users_file_and_line(tmp_path):
+    name = _variant(tmp_path, "raisectl.py", before_calc="        1 / 0  # the bug")
+    line_no = next(i for i, text in enumerate((tmp_path / "raisectl.py").read_text().splitlines(), 1)
+                   if "the bug" in text)
+    r = cli_in_process("run", "--controller", name, "--t-final", "0.2", "--quiet")
+    line = _one_line(r)
+    assert r.returncode == 2 and f"ZeroDivisionError at {tmp_path / 'raisectl.py'}:{line_no}" in line
+    full = cli_in_process("run", "--controller", name, "--t-final", "0.2", "--quiet", "--traceback")
+    assert full.returncode == 2 and "Traceback" in full.stderr and "1 / 0" in full.stderr
+
+
+@pytest.mark.parametrize("head, what", [("import sys\nsys.exit(7)\n", "SystemExit"),
+                                        ("raise KeyboardInterrupt\n", "KeyboardInterrupt")])
+def test_a_module_that_exits_or_interrupts_on_import_is_an_error_in_it(tmp_path, head, what):
+    name = _variant(tmp_path, "bad.py", head=head)
+    r = subprocess.run([sys.executable, "-m", "bounded_force.app.cli", "run", "--controller", name,
+                        "--t-final", "0.1", "--quiet"], capture_output=True, text=True, timeout=120)
+    line = _one_line(r)
+    assert r.returncode == 2, (r.returncode, line)
+    assert f"{what} at {tmp_path / 'bad.py'}:" in line and "cannot import" in line
+
+
+def test_a_factory_that_chokes_on_its_settings_names_the_field_and_the_controller(tmp_path):
+    name = _write(tmp_path, "my.py", EXAMPLE)
+    r = cli_in_process("run", "--controller", name, "--set", "controller_config.kp=abc", "--t-final", "0.1")
+    line = _one_line(r)
+    assert r.returncode == 2 and "my.py:make" in line and "its factory raised ValueError at" in line
+    assert "controller_config = {'kp': 'abc'}" in line
+
+
+def test_a_module_that_cannot_be_imported_says_how_to_name_it(tmp_path):
+    r = cli_in_process("run", "--controller", "no_such_module_here:make", "--t-final", "0.1")
+    line = _one_line(r)
+    assert r.returncode == 2 and "PYTHONPATH" in line and "path/to/file.py:make" in line
+
+
+def test_a_calc_that_blocks_is_stopped_by_the_wall_budget(tmp_path):
+    name = _variant(tmp_path, "sleepy.py", head="import time\n",
+                    before_calc="        time.sleep(1000) if context.get_time() > 0.05 else None")
+    start = time.monotonic()
+    r = cli_in_process("run", "--controller", name, "--t-final", "0.3", "--quiet", "--set", "budget.max_wall_s=2")
+    assert time.monotonic() - start < 30
+    line = _one_line(r)
+    assert r.returncode == 2 and "budget.max_wall_s = 2 s" in line
+
+
+def test_ctrl_c_ends_a_run_blocked_in_a_users_calc(tmp_path):
+    """The signal is held for the simulator's next safe point, which never comes: it ends the
+    process within the grace period, and a second signal at once."""
+    name = _variant(tmp_path, "sleepy.py", head="import time\n",
+                    before_calc="        time.sleep(1000) if context.get_time() > 0.02 else None")
+    for second in (False, True):
+        proc = subprocess.Popen([sys.executable, "-m", "bounded_force.app.cli", "run", "--controller", name,
+                                 "--t-final", "0.3"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        time.sleep(6)  # Drake loaded, the run blocked
+        assert proc.poll() is None
+        start = time.monotonic()
+        proc.send_signal(signal.SIGINT)
+        if second:
+            time.sleep(0.2)
+            proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=20)
+        took = time.monotonic() - start
+        assert proc.returncode == (143 if second else 130), err
+        assert took < (1.5 if second else 5.0), took
+        assert err.strip().count("\n") == 0 and "interrupted" in err and "Traceback" not in err
+
+
+def test_a_sweep_makes_failed_rows_of_a_nan_a_raise_and_a_blocked_calc(tmp_path, client):
+    from bounded_force.app.sweep import Axis, Study, sweep
+
+    nan = _variant(tmp_path, "nanctl.py", output="        output.SetFromVector(np.full(self.n, np.nan))")
+    boom = _variant(tmp_path, "boom.py", before_calc="        raise RuntimeError('my bug')")
+    busy = _variant(tmp_path, "busy.py", before_calc="        while context.get_time() > 0.02: pass")
+    study = Study(set={"t_final": 0.2, "budget.max_wall_s": 2.0},
+                  axes=[Axis(key="controller", values=[nan, boom, busy, "gsf"])])
+    frame = sweep(study, client=client)
+    rows = {r["controller"]: r for r in frame.to_dict("records")}
+    assert rows["gsf"]["status"] == "ok"
+    assert rows[nan]["status"] == "failed" and "non-finite torque" in rows[nan]["error"]
+    assert rows[boom]["status"] == "failed" and f"RuntimeError at {tmp_path / 'boom.py'}:" in rows[boom]["error"]
+    assert rows[busy]["status"] == "failed" and "budget.max_wall_s" in rows[busy]["error"]
