@@ -20,3 +20,7 @@ class UserCodeError(SimulationStopped):
     def __init__(self, text: str, original: BaseException | None = None):
         super().__init__(text)
         self.original = original
+
+
+class MachineRefused(RuntimeError):
+    """The machine refused the work (a full disk, a read-only file system): one line, exit 1."""

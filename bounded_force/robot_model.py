@@ -180,7 +180,11 @@ class RobotModel:
         check_physical(plant, model, where)
         bodies = [plant.get_body(i) for i in plant.GetBodyIndices(model)]
         plant.mutable_gravity_field().set_gravity_vector(GRAVITY_VECTOR)
-        plant.Finalize()
+        try:
+            plant.Finalize()
+        except RuntimeError as err:  # e.g. joints that close a kinematic loop
+            text = " ".join(str(err).split())
+            raise RobotModelError(f"{where}: Drake cannot model it: {text.split(' See ')[0][:300]}") from None
         self.plant, self.model_instance = plant, model
         self.context = plant.CreateDefaultContext()
         joints = [plant.get_joint(i) for i in plant.GetJointIndices(model) if plant.get_joint(i).num_velocities()]

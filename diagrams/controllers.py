@@ -147,7 +147,8 @@ def resolve(name: str) -> ControllerSpec:
             raise ValueError(f"controller {name!r}: its entry point cannot be loaded: "
                              f"{type(err).__name__}: {' '.join(str(err).split())[:200]}") from None
         return _spec(name, factory)
-    raise ValueError(f"controller must be one of {_choices()}; got {name[:80]!r}")
+    hint = f" (a file names its factory too: {name}:make)" if name.endswith(".py") else ""
+    raise ValueError(f"controller must be one of {_choices()}; got {name[:80]!r}{hint}")
 
 
 def make_controller(scenario, robot):

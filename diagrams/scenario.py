@@ -314,6 +314,14 @@ class Scenario:
         self.noise.validate()
         self.control.validate()
         self.plant_model.validate()
+        if self.plant_model.urdf:  # the simulated arm must have the controller's joints
+            try:
+                plant_robot = _robot_model(str(self.plant_urdf_path), self.tool_frame, _mtime(self.plant_urdf_path))
+            except RobotModelError as err:
+                raise ValueError(f"plant_model.urdf: {err}") from None
+            if len(plant_robot.torque_limits) != len(robot.torque_limits):
+                raise ValueError(f"plant_model.urdf {self.plant_model.urdf}: {len(plant_robot.torque_limits)} "
+                                 f"actuated joints; robot_urdf has {len(robot.torque_limits)}: they must match")
         self.target.validate()
         self.target_path()  # a direction along the plane
         if self.actuator_rate_limit:
@@ -644,12 +652,14 @@ def load_scenario(filename: str | Path | None = None, *, data: str | None = None
         raise ValueError(f"{where}: a scenario is a mapping of keys, got {type(raw).__name__}")
     if len(overrides) > MAX_LIST_LENGTH:
         raise ValueError(f"at most {MAX_LIST_LENGTH} --set overrides, got {len(overrides)}")
-    layers = [(str(where), raw or {})] + [(f"{where} with --set {short(o, 120)}", parse_override(o)) for o in overrides]
+    # an override is 'key=value' (said as --set key=value) or ('key=value', how the user said it)
+    said = [o if isinstance(o, tuple) else (o, f"--set {short(o, 120)}") for o in overrides]
+    layers = [(str(where), raw or {})] + [(f"{where} with {label}", parse_override(text)) for text, label in said]
     scenario = Scenario()
     for label, tree in layers:
         scenario = _load_layer(scenario, tree, label)
     if overrides:
-        where = f"{where} with --set {short(' '.join(overrides), 120)}"
+        where = f"{where} with {short(' '.join(label for _, label in said), 160)}"
     try:
         return scenario.validate()
     except ValueError as err:

@@ -15,12 +15,13 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import re
 
 import numpy as np
 from pydrake.autodiffutils import ExtractGradient, InitializeAutoDiff
 from bounded_force.diagrams import closed_loop
 from bounded_force.diagrams.arm_station import make_arm_station
-from bounded_force.diagrams.controllers import make_controller
+from bounded_force.diagrams.controllers import is_builtin, make_controller
 from bounded_force.diagrams.scenario import SAMPLED_CONTROLLERS, Scenario
 
 NEUTRAL = 1e-7  # |lambda| below this fraction of the fastest: a neutral (zero) mode
@@ -44,15 +45,29 @@ def _scaled(scenario: Scenario, group: str, name: str, factor: float) -> Scenari
     return dataclasses.replace(scenario, **{group: dataclasses.replace(part, **{name: value})})
 
 
+def _short_reason(text: str) -> str:
+    """Drake's scalar-conversion message, whole sentences only: the system that lacks it."""
+    found = re.search(r"System (\S+) of type (\S+) does not support scalar conversion", text)
+    if found and "closed_loop" not in found.group(1).split("::")[-1]:
+        return f"its system {found.group(1)} of type {found.group(2)} has no AutoDiffXd form"
+    found = re.search(r"because System (\S+) of type (\S+)", text)
+    if found:
+        return f"its system {found.group(1).rstrip(',')} has no AutoDiffXd form"
+    return text.rstrip(" (") if len(text) < 150 else "it has no AutoDiffXd form"
+
+
 def closed_loop_matrix(scenario: Scenario, x0) -> np.ndarray:
     """A = d xdot / d x of the closed loop at x0, by AutoDiffXd (ContactSpring contact)."""
     loop = closed_loop.build_closed_loop(scenario, contact="spring")
     try:
         ad = loop.diagram.ToAutoDiffXd()
     except RuntimeError as err:  # a controller without AutoDiffXd (Drake names the system)
-        why = getattr(loop.controller, "double_only", None) or ' '.join(str(err).split())[:200]
-        raise ValueError(f"analyze needs every system of the loop in AutoDiffXd, and controller "
-                         f"{scenario.controller!r} has none: {why}") from None
+        why = getattr(loop.controller, "double_only", None) or ' '.join(str(err).split())
+        advice = "" if is_builtin(scenario.controller) else (
+            "; to make a controller linearizable, write it as a TemplateSystem (pydrake.systems.scalar_conversion) "
+            "instantiated for float and AutoDiffXd, with its calc in operations both support")
+        raise ValueError(f"analyze linearizes the loop with AutoDiffXd, and controller {scenario.controller!r} "
+                         f"does not convert to it ({_short_reason(why)}){advice}.") from None
     context = ad.CreateDefaultContext()
     context.SetContinuousState(InitializeAutoDiff(np.asarray(x0, float)).ravel())
     return _gradient(ad.EvalTimeDerivatives(context).CopyToVector(), len(x0))
@@ -209,11 +224,18 @@ def max_stable_sample_period(parts, low: float = 1e-6, high: float = 0.1, growth
     return _first_unstable(lambda T: sampled_loop(parts, T), low, high, growth)
 
 
+# The delay line is part of the linearized state (k x n numbers): beyond this many samples
+# its eigenvalues cost more than the run (a 1000-sample delay: a 3000-state matrix, bisected).
+MAX_LINEARIZED_DELAY = 50
+
+
 def noise_free_continuous(scenario: Scenario) -> Scenario:
-    """The scenario as analyze linearizes it: no noise, a continuous controller."""
+    """The scenario as analyze linearizes it: no noise, a continuous controller, and a fixed
+    target at x_d (a moving target's loop is time-varying: its regulation loop at the path's
+    start is what is linearized)."""
     scenario = dataclasses.replace(scenario, noise=dataclasses.replace(scenario.noise, kind="none"),
                                    control=dataclasses.replace(scenario.control, sample_period=0.0, delay_samples=0),
-                                   actuator_rate_limit=[])
+                                   actuator_rate_limit=[], target=dataclasses.replace(scenario.target, kind="fixed"))
     if scenario.controller in SAMPLED_CONTROLLERS:
         section = getattr(scenario, scenario.controller)
         scenario = dataclasses.replace(scenario, **{scenario.controller: dataclasses.replace(section, sample_period=0.0)})
@@ -223,8 +245,7 @@ def noise_free_continuous(scenario: Scenario) -> Scenario:
 def analyze(scenario: Scenario) -> dict:
     """Runs the scenario noise-free, linearizes at its final state and reports (see module)."""
     delay = scenario.control.delay_samples
-    if scenario.target_path().moving:
-        raise ValueError("analyze linearizes the loop at rest: target.kind must be fixed (or target.speed 0)")
+    moving = scenario.target.kind if scenario.target_path().moving else ""
     scenario = noise_free_continuous(scenario).validate()
     logs = closed_loop.simulate(scenario=scenario)
     x0 = logs.final_state
@@ -273,7 +294,12 @@ def analyze(scenario: Scenario) -> dict:
     if scenario.controller in SAMPLED_CONTROLLERS:
         report["max_stable_sample_period"] = max_stable_sample_period(parts)
     report["control_delay_samples"] = delay
-    report["max_stable_control_period"] = max_stable_control_period(parts, delay)
+    report["max_stable_control_period"] = max_stable_control_period(parts, delay) \
+        if delay <= MAX_LINEARIZED_DELAY else None
+    report["notes"] = ([f"the target is fixed at x_d for the linearization (the scenario's {moving} target makes "
+                        f"the loop time-varying)"] if moving else []) + \
+        ([f"the loop through {delay} samples of delay is not linearized (at most {MAX_LINEARIZED_DELAY})"]
+         if delay > MAX_LINEARIZED_DELAY else [])
     return report
 
 
@@ -307,6 +333,7 @@ def format_report(r: dict) -> str:
     if T is not None:
         lines.append(f"  largest stable sample period of the {r['controller']} controller: {1e3 * T:.4f} ms "
                      f"({1 / T:.0f} Hz)")
+    lines += [f"  note: {n}" for n in r.get("notes", [])]
     return "\n".join(lines)
 
 
@@ -361,6 +388,9 @@ def discretization_warning(scenario: Scenario) -> str | None:
     # Where the continuous loop itself grows (a point off its rest), only what the
     # discretization adds counts.
     growth = max(float(np.max(lam.real)), 0.0)
+    if held and scenario.control.delay_samples > MAX_LINEARIZED_DELAY:
+        return (f"control.delay_samples = {scenario.control.delay_samples}: the loop's stability through the link "
+                f"is not checked (analyze linearizes delays of at most {MAX_LINEARIZED_DELAY} samples)")
     if held:
         k = scenario.control.delay_samples
         bound = max_stable_control_period(plant_and_controller(continuous, x0), k, growth=growth)

@@ -58,11 +58,14 @@ def scenario_from_args(args):
     yaml_load_typed layer; validated once."""
     from bounded_force.diagrams.scenario import load_scenario, override_text
 
-    flags = {"controller": getattr(args, "controller", None), "t_final": getattr(args, "t_final", None),
-             "actuators": getattr(args, "actuators", None), "noise.kind": getattr(args, "noise", None),
-             "noise.seed": getattr(args, "seed", None)}
+    flags = {"controller": ("--controller", getattr(args, "controller", None)),
+             "t_final": ("--t-final", getattr(args, "t_final", None)),
+             "actuators": ("--actuators", getattr(args, "actuators", None)),
+             "noise.kind": ("--noise", getattr(args, "noise", None)),
+             "noise.seed": ("--seed", getattr(args, "seed", None))}
     overrides = [*(getattr(args, "set", None) or ()),
-                 *(override_text(key, value) for key, value in flags.items() if value is not None)]
+                 *((override_text(key, value), f"{flag} {value}") for key, (flag, value) in flags.items()
+                   if value is not None)]
     return load_scenario(args.scenario, overrides=overrides)
 
 
@@ -611,11 +614,11 @@ def _flush_stdout() -> None:
 def _exit_code_for(err: BaseException) -> int | None:
     """2 for bad input (and a run the project stopped), 1 for what the machine or the
     cluster refused; None for anything else: a bug, which surfaces as itself."""
-    from bounded_force.errors import EngineError, SimulationStopped
+    from bounded_force.errors import EngineError, MachineRefused, SimulationStopped
 
     if isinstance(err, (ValueError, FileNotFoundError, SimulationStopped)):
         return 2
-    if isinstance(err, (OSError, EngineError, MemoryError)):
+    if isinstance(err, (OSError, EngineError, MachineRefused, MemoryError)):
         return 1
     return None
 

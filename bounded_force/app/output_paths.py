@@ -15,6 +15,7 @@ Every check runs before any work, and fails with OutputPathError (one line).
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import fcntl
 import json
@@ -28,6 +29,8 @@ import time
 from pathlib import Path
 from importlib.metadata import PackageNotFoundError, version
 
+from bounded_force.errors import MachineRefused
+
 TOOL = "bounded-force"
 MANIFEST = ".bounded-force-manifest.json"
 # The mark a replaceable single file carries, where its format keeps one: HTML a first
@@ -39,6 +42,10 @@ CSV_HEADER = re.compile(r"t(,(q|qdot|q_meas|qdot_meas|x|f_e|f_measured|u|tau|the
 MAX_MARK_SCAN = 64 << 20
 HTML, JSON, CSV, PARQUET, NPZ = "html", "json", "csv", "parquet", "npz"
 NAME_MAX = 255  # bytes in one path component (Linux)
+PATH_MAX = 4096  # bytes in a path, its terminating NUL included (Linux)
+TEMPORARY_ROOM = 32  # bytes the tool's temporary name beside a file or folder adds (.NAME.XXXXXXXX.partial)
+# What the machine refuses when a checked path is written (exit 1, not bad input).
+MACHINE_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EIO, errno.EFBIG, errno.EROFS, errno.ENOMEM}
 
 
 class OutputPathError(ValueError):
@@ -133,9 +140,18 @@ def _carries_mark(path: Path, kind: str) -> bool:
 
 
 def check_name_lengths(path: Path, field: str) -> None:
-    for part in Path(path).parts:
-        if len(part.encode()) > NAME_MAX:
-            raise OutputPathError(f"{field} {str(path)[:60]}...: a name in it is longer than {NAME_MAX} bytes")
+    """Bad input, one line: a name over NAME_MAX bytes (the last one with room for the
+    tool's temporary name beside it), or a path over PATH_MAX bytes."""
+    parts = Path(path).parts
+    for i, part in enumerate(parts):
+        limit = NAME_MAX - (TEMPORARY_ROOM if i == len(parts) - 1 else 0)
+        if len(os.fsencode(part)) > limit:
+            raise OutputPathError(f"{field} {str(path)[:60]}...: a name in it is longer than {limit} bytes "
+                                  f"(at most {NAME_MAX}, the last one {NAME_MAX - TEMPORARY_ROOM})")
+    full = len(os.fsencode(str(Path(path).expanduser().absolute()))) + TEMPORARY_ROOM
+    if full >= PATH_MAX:
+        raise OutputPathError(f"{field} {str(path)[:60]}...: the path is {full - TEMPORARY_ROOM} bytes long; "
+                              f"at most {PATH_MAX - 1 - TEMPORARY_ROOM}")
 
 
 def check_output_file(path, *, field: str, kind: str) -> Path:
@@ -171,8 +187,15 @@ def write_file_atomic(path, data: str | bytes, *, field: str = "output") -> Path
             Path(tmp).unlink(missing_ok=True)
             raise
     except OSError as err:
-        raise OutputPathError(f"{field} {path}: cannot write it: {err.strerror or err}") from None
+        raise write_error(f"{field} {path}", err) from None
     return p
+
+
+def write_error(what: str, err: OSError) -> Exception:
+    """A write that failed: MachineRefused (exit 1) for a full disk and its kin, else bad
+    output path (exit 2)."""
+    text = f"{what}: cannot write it: {err.strerror or err}"
+    return MachineRefused(text) if err.errno in MACHINE_ERRNOS else OutputPathError(text)
 
 
 def marked_json(payload: dict) -> str:
@@ -327,8 +350,7 @@ class _GuardedFolder:
             prepare()
         except OSError as err:
             self._unlock()
-            raise OutputPathError(f"{self.field} {self.out}: cannot write here: "
-                                  f"{err.strerror or err}") from None
+            raise write_error(f"{self.field} {self.out}", err) from None
         except BaseException:
             self._unlock()
             raise
@@ -453,8 +475,12 @@ class OutputFolder(_GuardedFolder):
             self._remove_stale()
             self._check_target()  # again, now that no one else can write it
             self.path = Path(tempfile.mkdtemp(prefix=f".{self.out.name}.partial-", dir=self.out.parent))
-            os.chmod(self.path, umask_mode())
-            self._write_manifest(self.path, state="partial")
+            try:
+                os.chmod(self.path, umask_mode())
+                self._write_manifest(self.path, state="partial")
+            except BaseException:
+                _remove_empty(self.path, {})
+                raise
         self._locked(prepare)
         return self
 
@@ -511,6 +537,21 @@ class OutputFolder(_GuardedFolder):
                     _remove_tool_files(stale, manifest, self.owned)
 
 
+def _remove_empty(folder: Path, owned: dict) -> None:
+    """Removes a folder the tool has just made, its owned subfolders and any temporary file
+    of its own (.NAME.XXXX.partial), where nothing else is in it."""
+    try:
+        for name in owned:
+            with contextlib.suppress(OSError):
+                (folder / name).rmdir()
+        for entry in folder.iterdir():
+            if entry.name.startswith(".") and entry.name.endswith(".partial") and entry.is_file():
+                entry.unlink()
+        folder.rmdir()
+    except OSError:
+        pass
+
+
 class ResumableFolder(_GuardedFolder):
     """A results folder written in place, so that an interrupt keeps what was done and a
     rerun resumes (sweeps). The rows and scenarios, named by run id, are the tool's whether
@@ -521,13 +562,19 @@ class ResumableFolder(_GuardedFolder):
     def __enter__(self) -> "ResumableFolder":
         def prepare():
             self._check_target()  # again, now that no one else can write it
-            if not self.out.exists():
+            made = not self.out.exists()
+            if made:
                 self.out.mkdir(mode=umask_mode())
             self._previous = _read_manifest(self.out) or {}
-            for name in self.owned:
-                (self.out / name).mkdir(exist_ok=True)
-            self.path = self.out
-            self._write_manifest(self.out, state="running", previous=self._previous)
+            try:
+                for name in self.owned:
+                    (self.out / name).mkdir(exist_ok=True)
+                self.path = self.out
+                self._write_manifest(self.out, state="running", previous=self._previous)
+            except BaseException:
+                if made:  # a folder it made and could not mark (a full disk) must not lock the user out
+                    _remove_empty(self.out, self.owned)
+                raise
         self._locked(prepare)
         return self
 
