@@ -85,12 +85,51 @@ def pending_signal() -> int | None:
     return signum
 
 
+def matplotlib_config_dir() -> None:
+    """MPLCONFIGDIR, where matplotlib's own would not do (no HOME, an unwritable one): a
+    folder of this user's in the temporary folder, so that matplotlib neither warns on
+    stderr nor makes a new temporary folder each run. The user's MPLCONFIGDIR is kept."""
+    if os.environ.get("MPLCONFIGDIR"):
+        return
+    base = os.environ.get("XDG_CONFIG_HOME") or os.path.join(os.path.expanduser("~"), ".config")
+    wanted = os.path.join(base, "matplotlib")
+    try:
+        os.makedirs(wanted, exist_ok=True)
+        if os.access(wanted, os.W_OK | os.X_OK):
+            cache = os.path.join(os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"),
+                                 "matplotlib")
+            os.makedirs(cache, exist_ok=True)
+            if os.access(cache, os.W_OK | os.X_OK):
+                return
+    except OSError:
+        pass
+    import tempfile
+
+    own = os.path.join(tempfile.gettempdir(), f"bounded-force-matplotlib-{os.getuid()}")
+    try:
+        os.mkdir(own, 0o700)
+    except FileExistsError:
+        pass
+    except OSError:
+        return
+    st = os.lstat(own)
+    if os.path.isdir(own) and not os.path.islink(own) and st.st_uid == os.getuid():
+        os.environ["MPLCONFIGDIR"] = own
+
+
+def use_agg():
+    """matplotlib with its file-only Agg backend, quietly (see matplotlib_config_dir)."""
+    matplotlib_config_dir()
+    import matplotlib
+
+    matplotlib.use("Agg")
+    return matplotlib
+
+
 def import_held(*names: str) -> None:
     """Imports `names` with signals held (matplotlib with its file-only Agg backend)."""
     with signals_held():
         if "matplotlib.pyplot" in names:
-            import matplotlib
-
-            matplotlib.use("Agg")
+            use_agg()
         for name in names:
             importlib.import_module(name)

@@ -177,8 +177,9 @@ class TargetConfig:
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (np.isfinite(v) and low <= v <= high):
                 raise ValueError(f"target.{name} must be a number in [{low:g}, {high:g}] {unit}, got {short(v)}")
         d = np.asarray(self.direction, dtype=float)
-        if d.shape != (3,) or not np.all(np.isfinite(d)):
-            raise ValueError(f"target.direction must be 3 finite numbers, got {short(self.direction)}")
+        if d.shape != (3,) or not np.all(np.isfinite(d)) or np.any(np.abs(d) > 1e6) or not np.any(np.abs(d) > 1e-6):
+            raise ValueError(f"target.direction must be 3 finite numbers of magnitude at most 1e6, not all below "
+                             f"1e-6 (a direction), got {short(self.direction)}")
         return self
 
 
@@ -214,6 +215,20 @@ def default_simulator_config() -> SimulatorConfig:
 
 
 SAMPLED_CONTROLLERS = ("gsf", "osc", "qp", "qp_dir")  # the built-ins with a sample_period
+CONTROLLER_SECTIONS = ("gsf", "ref17", "osc", "qp", "qp_dir")
+# No gain, bound or rate of a controller is larger: beyond it the law's arithmetic overflows.
+MAX_MAGNITUDE = 1e9
+
+
+def _check_magnitudes(name: str, section) -> None:
+    for f in dataclasses.fields(section):
+        value = getattr(section, f.name)
+        if isinstance(value, bool) or isinstance(value, str):
+            continue
+        v = np.asarray(value, dtype=float) if isinstance(value, (int, float, list)) else None
+        if v is not None and v.size and np.any(np.abs(v[np.isfinite(v)]) > MAX_MAGNITUDE):
+            raise ValueError(f"{name}.{f.name} must be of magnitude at most {MAX_MAGNITUDE:g} in every component, "
+                             f"got {short(value)}")
 
 
 @dataclass
@@ -306,6 +321,8 @@ class Scenario:
         if not push > 0:
             raise ValueError(f"f_d = {self.f_d} N must push into the surface (f_d . (-n) > 0, "
                              f"n = {np.round(plane.normal, 4).tolist()}); it is {push:.4g} N")
+        for section in CONTROLLER_SECTIONS:  # before their own checks: arithmetic on 1e308 overflows
+            _check_magnitudes(section, getattr(self, section))
         self.gsf.validate()
         self.ref17.validate()
         self.osc.validate("osc")
@@ -659,7 +676,7 @@ def load_scenario(filename: str | Path | None = None, *, data: str | None = None
     for label, tree in layers:
         scenario = _load_layer(scenario, tree, label)
     if overrides:
-        where = f"{where} with {short(' '.join(label for _, label in said), 160)}"
+        where = f"{where} with {' '.join(label for _, label in said)[:160]}"
     try:
         return scenario.validate()
     except ValueError as err:

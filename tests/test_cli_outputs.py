@@ -30,22 +30,10 @@ def test_scenario_command_round_trips(tmp_path):
     path = tmp_path / "s.yaml"
     path.write_text(out.stdout)
     expected = load_scenario(overrides=["plane.stiffness=3000"])
-    # printed at 12 significant digits (no 0.9999999999999999), so equal to round-off
-    import yaml
-
-    def flat(tree, path=""):
-        if isinstance(tree, dict):
-            return {k: v for key, value in tree.items() for k, v in flat(value, f"{path}{key}.").items()}
-        return {path[:-1]: tree}
-    ours, theirs = flat(yaml.safe_load(dump_scenario(load_scenario(path)))), flat(yaml.safe_load(dump_scenario(expected)))
-    assert ours.keys() == theirs.keys()
-    for key in ours:
-        if isinstance(ours[key], (int, float, list)) and not isinstance(ours[key], bool):
-            np.testing.assert_allclose(np.asarray(ours[key], float), np.asarray(theirs[key], float), rtol=1e-11,
-                                       atol=1e-12, err_msg=key)
-        else:
-            assert ours[key] == theirs[key], key
-    assert "rotation: [0.0, -1.0, 0.0, 0.866025403784," in out.stdout  # no round-off printed
+    # floats printed exactly: the file reads back to the very scenario (it moved the settling
+    # time from 1.284 to 1.285 s when printed at 12 digits)
+    assert dump_scenario(load_scenario(path)) == dump_scenario(expected)
+    assert "rotation: [0.0, -0.9999999999999999, -1.1102230246251565e-16, 0.8660254037844386," in out.stdout
     assert "u_M: 96.6666  # N m" in out.stdout
 
 

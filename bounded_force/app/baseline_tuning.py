@@ -27,7 +27,7 @@ import yaml
 from bounded_force.app import engine
 from bounded_force.app.output_paths import OutputFolder, marked_parquet
 from bounded_force.app.sweep import map_rows
-from bounded_force.diagrams.scenario import Scenario, dump_scenario
+from bounded_force.diagrams.scenario import MAX_MAGNITUDE, Scenario, dump_scenario
 from bounded_force.errors import SimulationStopped
 
 BASELINES = ("osc", "qp", "qp_dir")
@@ -45,8 +45,10 @@ def check_grid(grid: dict) -> dict:
     out = {}
     for key, values in grid.items():
         if not isinstance(values, list) or not values or not all(
-                isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v >= 0 for v in values):
-            raise ValueError(f"grid.{key} must be a non-empty list of finite numbers >= 0, got {values!r}")
+                isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and 0 <= v <= MAX_MAGNITUDE
+                for v in values):
+            raise ValueError(f"grid.{key} must be a non-empty list of numbers in [0, {MAX_MAGNITUDE:g}], "
+                             f"got {str(values)[:120]}")
         out[key] = [float(v) for v in values]
     if math.prod(len(v) for v in out.values()) > MAX_GRID_POINTS:
         raise ValueError(f"the tuning grid has over {MAX_GRID_POINTS} points per baseline")

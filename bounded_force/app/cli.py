@@ -252,10 +252,14 @@ def _runs_progress(bar):
 
 
 def _compare(args) -> int:
-    scenario = _batch_scenario(args, "compare")
-    from bounded_force.app.compare import CONTROLLERS, STIFFNESS, compare, with_gains
+    from bounded_force.app.compare import CONTROLLERS, STIFFNESS, check_arguments, compare, with_gains
 
-    controllers = tuple(c.strip() for c in args.controllers.split(",")) if args.controllers else CONTROLLERS
+    controllers = CONTROLLERS if args.controllers is None else tuple(c.strip() for c in args.controllers.split(","))
+    if any(not c for c in controllers):
+        raise UsageError(f"--controllers: a comma-separated list of controllers, none empty "
+                         f"(e.g. {','.join(CONTROLLERS)}); got {args.controllers!r}")
+    check_arguments(args.seeds, STIFFNESS if args.stiffness is None else args.stiffness, controllers)
+    scenario = _batch_scenario(args, "compare")
     scenario, sources = with_gains(scenario, args.gains or (), controllers)
     with _progress_bar(args, 0, "runs") as bar:
         result = compare(scenario=scenario, out=args.out, seeds=args.seeds,

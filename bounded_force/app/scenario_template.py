@@ -45,6 +45,7 @@ UNITS = {
     "budget.max_log_samples": "t_final / log_period + 1", "budget.max_discrete_samples": "per sample period",
     "budget.max_steps": "integrator steps",
     "budget.max_steps_per_second": "integrator steps per simulated second (over every 2000 steps)",
+    "budget.max_wall_s": "s of wall time per run (+ t_final / a real-time rate); 0 = no limit",
     "simulator.use_error_control": "true | false (false: fixed steps of max_step_size)",
     "simulator.publish_every_time_step": "true | false",
     "gsf.u_M": "N m, the torque bound u_M of Eqs. (38)-(39)",
@@ -66,7 +67,7 @@ EXPLICIT_FORCE_UNITS = {  # the baselines' shared law (systems/explicit_force.py
     "sample_period": "s; 0 = continuous controller",
 }
 UNITS.update({f"{name}.{key}": unit for name in ("osc", "qp", "qp_dir") for key, unit in EXPLICIT_FORCE_UNITS.items()})
-SIGNIFICANT_DIGITS = 12  # printed values: no 0.9999999999999999 for a rounded 1
+SIGNIFICANT_DIGITS = 12  # the docs' table: no 0.9999999999999999 for a rounded 1 (the YAML is exact)
 
 
 def _rounded(value):
@@ -89,14 +90,16 @@ def _lines(obj, schema, path: str, indent: int) -> list[str]:
             out.append(f"{pad}{name}:{comment}")
             out += _lines(value, kind, key + ".", indent + 1)
         else:
-            text = yaml.safe_dump(_rounded(value), default_flow_style=True, width=10_000).strip().removesuffix("...").strip()
+            # floats exactly (Python's shortest repr): what is printed reads back to the same run
+            text = yaml.safe_dump(value, default_flow_style=True, width=10_000).strip().removesuffix("...").strip()
             out.append(f"{pad}{name}: {text}{comment}")
     return out
 
 
 def scenario_template(scenario: Scenario | None = None) -> str:
     scenario = scenario or Scenario()
-    head = ["# A bounded-force scenario: every field, its default and its unit.",
+    head = ["# A bounded-force scenario: every field, its default and its unit (floats exact: it reads back "
+            "to the same scenario).",
             "# Edit and pass back with --scenario FILE; a key left out keeps its default."]
     return "\n".join(head + _lines(scenario, Scenario, "", 0)) + "\n"
 

@@ -319,8 +319,8 @@ class Plan:
 def plan(study: Study, progress=None) -> Plan:
     """Expands and validates every point (progress(done) every 100 points)."""
     base_file = study.scenario or None
-    if base_file is not None:
-        read_scenario_text(base_file)  # the study's own file: one error for the study, not a row per point
+    if base_file is not None:  # the study's own file: one error for the study (before any folder), not a row per point
+        load_scenario(base_file)
     common = [override_text(k, v) for k, v in study.set.items()]
     out = Plan([], [], [], [])
     for point in study.points():

@@ -7,9 +7,9 @@ from pathlib import Path
 import io
 from pandas.api.types import is_numeric_dtype
 
-import matplotlib
+from bounded_force.signals import use_agg
 
-matplotlib.use("Agg")
+use_agg()
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 

@@ -235,9 +235,9 @@ def pareto_figure(records, front, chosen, reference) -> bytes:
     """pareto.png: the trials on two pairs of objectives, the front, the choice, the scenario's gains."""
     import io
 
-    import matplotlib
+    from bounded_force.signals import use_agg
 
-    matplotlib.use("Agg")
+    use_agg()
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.4))
