@@ -108,10 +108,11 @@ def run_indices(logs, *, x_d, f_d, normal, t_final: float) -> dict:
     return indices
 
 
-def format_against_paper(indices: dict, run_key: str) -> str:
+def format_against_paper(indices: dict, run_key: str, not_the_paper: str = "") -> str:
     """A two-column text table: this run's indices next to the paper's (Table 2; "-" for a
-    controller the paper did not run)."""
-    paper = PAPER_TABLE2.get(run_key)
+    controller the paper did not run). not_the_paper: why the scenario is not the paper's
+    experiment; then the paper's column is left out and the table says why."""
+    paper = None if not_the_paper else PAPER_TABLE2.get(run_key)
 
     def theirs(key, i=None, digits=3):
         if paper is None:
@@ -132,4 +133,7 @@ def format_against_paper(indices: dict, run_key: str) -> str:
                        ("force_settling_time", "force settling time, 2 % (s)")):
         v = indices[key]
         rows.append(f"{label:34s} {('%10.3f' % v) if v is not None else 'never':>10s} {'-':>10s}")
+    if not_the_paper:
+        rows = [row[:45].rstrip() for row in rows]
+        rows.append(f"(the paper's Table 2 is not beside it: {not_the_paper})")
     return "\n".join(rows)

@@ -186,7 +186,8 @@ def test_the_tiny_tune_writes_plain_outputs_and_says_what_it_found(tiny):
     if result["exit_code"] == 0:
         assert (out / "tuned.yaml").exists() and "## Chosen" in report and summary["chosen"] is not None
     else:  # 1 s is short: nothing settles, and the report says so
-        assert not (out / "tuned.yaml").exists() and "Impossible" in report and summary["chosen"] is None
+        assert not (out / "tuned.yaml").exists() and "## No trial met every constraint" in report
+        assert summary["chosen"] is None and "a small budget" in report
     assert summary["trials"] == 3 and "Table 1 gains: 1.28 s" in report
 
 
@@ -251,8 +252,14 @@ def test_compare_takes_tuned_gains_and_says_so(tmp_path):
     assert sources["gsf"] == "the scenario's gains"
     with pytest.raises(ValueError, match="given twice"):
         with_gains(load_scenario(), [tuned, tuned], ("gsf", "osc"))
-    with pytest.raises(ValueError, match="not a built-in one of the comparison"):
+    with pytest.raises(ValueError, match="--gains takes a scenario file whose controller: names one built-in"):
         with_gains(load_scenario(), [tuned], ("gsf",))
+    baselines = tmp_path / "gains.yaml"  # what tune-baselines writes: it says to give it as --scenario
+    baselines.write_text("# the gains bounded-force tune-baselines chose (--scenario reads this file)\n"
+                         "osc:\n  K_p: [90.0, 90.0, 90.0]\n")
+    with pytest.raises(ValueError, match="a tune-baselines gains.yaml holds the osc, qp and qp_dir sections at once: "
+                                         "give it as --scenario"):
+        with_gains(load_scenario(), [baselines], ("gsf", "osc"))
 
 
 def test_the_baselines_search_their_shared_laws_gains_from_their_defaults():

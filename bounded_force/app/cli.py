@@ -115,7 +115,7 @@ def _run(args) -> int:
     import numpy as np
 
     from bounded_force.app.experiment import run
-    from bounded_force.app.experiment import result_logs
+    from bounded_force.app.experiment import not_the_papers_experiment, result_logs
     from bounded_force.diagrams.visualization import make_meshcat
     from bounded_force.metrics import format_against_paper
     from bounded_force.systems.gsf_controller import adaptation
@@ -135,7 +135,7 @@ def _run(args) -> int:
     key = scenario.run_key
     print(f"run {key}: {result.sim_s:.2f} s simulated in {result.wall_s:.2f} s wall "
           f"(real-time factor {result.sim_s / result.wall_s:.2f})")
-    print(format_against_paper(result.indices, key))
+    print(format_against_paper(result.indices, key, not_the_papers_experiment(scenario)))
     if scenario.controller == "gsf":
         ad = adaptation(scenario.gsf, scenario.robot_model(), scenario.plane.build())
         if ad.mode != "paper":
@@ -294,14 +294,14 @@ def _tune(args) -> int:
     from bounded_force.app.tune import TuneSettings
     from bounded_force.app.tune_space import Margins
 
-    settings = TuneSettings(sample_period=args.sample_period, delay_samples=args.delay_samples, noise=args.noise,
-                            seeds=args.seeds, trials=args.trials, time_limit_s=args.time_limit,
-                            seed=args.optimizer_seed,
-                            margins=Margins(certificate=args.certificate_margin, period=args.period_margin,
-                                            parameter=args.parameter_margin, stiffness=args.stiffness_margin))
     engine.check_scheduler(args.scheduler)
     ResumableFolder(args.out, command="tune")  # checks the folder before any run
     scenario = scenario_from_args(args)  # tune() validates the settings and the controller before any run
+    conditions, origin = tune_conditions(args, scenario)
+    settings = TuneSettings(**conditions, seeds=args.seeds, trials=args.trials, time_limit_s=args.time_limit,
+                            seed=args.optimizer_seed, origin=origin,
+                            margins=Margins(certificate=args.certificate_margin, period=args.period_margin,
+                                            parameter=args.parameter_margin, stiffness=args.stiffness_margin))
     import_held(*ENGINE_MODULES, "optuna")
     from bounded_force.app.tune import tune
 
@@ -314,6 +314,42 @@ def _tune(args) -> int:
                       scheduler=args.scheduler, progress=progress)
     print(result["line"])
     return result["exit_code"]
+
+
+# tune's conditions: its flag, the scenario path it sets, tune's default
+TUNE_CONDITIONS = {"sample_period": ("--sample-period", "control.sample_period", 0.001),
+                   "delay_samples": ("--delay-samples", "control.delay_samples", 1),
+                   "noise": ("--noise", "noise.kind", "white")}
+
+
+def tune_conditions(args, scenario) -> tuple[dict, dict]:
+    """The link and noise tune runs at, and where each comes from: its flag; else a --set of
+    the same field; else the scenario file's link (control.sample_period > 0); else tune's
+    default. A flag and a --set that disagree are one line (neither silently wins)."""
+    from bounded_force.diagrams.scenario import parse_override
+
+    given = {}  # path -> (the --set text, its value)
+    for text in getattr(args, "set", None) or ():
+        key, tree = text.partition("=")[0].strip(), parse_override(text)
+        for part in key.split("."):
+            tree = tree[part]
+        given[key] = (text, tree)
+    values, origin = {}, {}
+    for name, (flag, path, default) in TUNE_CONDITIONS.items():
+        section, field_name = path.split(".")
+        current = getattr(getattr(scenario, section), field_name)
+        flag_value = getattr(args, name)
+        if flag_value is not None:
+            if path in given and given[path][1] != flag_value:
+                raise UsageError(f"{flag} {flag_value} and --set {given[path][0]} disagree; give one of them")
+            values[name], origin[name] = flag_value, flag
+        elif path in given:
+            values[name], origin[name] = current, f"--set {path}"
+        elif path.startswith("control.") and scenario.control.sample_period > 0:
+            values[name], origin[name] = current, f"the scenario's {path}"
+        else:
+            values[name], origin[name] = default, "tune's default"
+    return values, origin
 
 
 def _stiffness_list(text: str) -> tuple:
@@ -537,11 +573,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     tu = sub.add_parser("tune", parents=[scenario_args, horizon_args, controller_args, quiet_args], description="The paper's tuning procedure automated for the scenario's arm at a controller rate, delay and noise: steps 1-2 by rule, the GSF's bounds inside Eq. (38) by construction, the gains searched by a seeded multi-objective optimizer (optuna) with constraints (the certificate, the linearized loop stable through the link with a margin, |u| < T, settling and the final force in every seed), trials on the Dask engine. Writes tuned.yaml, report.md, trials.parquet, pareto.png and tune.json into --out; a rerun resumes. Exit 1 when no trial meets every constraint (report.md says so and names the best uncertified tuning).", help="search certified gains for an arm, controller rate, delay and noise")
     tu.add_argument("--out", required=True, help="output folder (new, or one an earlier tune wrote: it resumes)")
-    tu.add_argument("--sample-period", type=_number(0, 0.1, open_low=True), default=0.001,
-                    help="control.sample_period, s, in (0, 0.1] (0.001)")
-    tu.add_argument("--delay-samples", type=_whole_number(0, 20), default=1,
-                    help="control.delay_samples, in [0, 20] (1)")
-    tu.add_argument("--noise", choices=("white", "none"), default="white", help="measurement noise (white)")
+    tu.add_argument("--sample-period", type=_number(0, 0.1, open_low=True),
+                    help="control.sample_period, s, in (0, 0.1] (default: the scenario's, where it has a link; "
+                         "else 0.001)")
+    tu.add_argument("--delay-samples", type=_whole_number(0, 20),
+                    help="control.delay_samples, in [0, 20] (default: the scenario's, where it has a link; else 1)")
+    tu.add_argument("--noise", choices=("white", "none"),
+                    help="measurement noise (default: a --set noise.kind, else white)")
     tu.add_argument("--seeds", type=_whole_number(1, 1000), default=20,
                     help="noise seeds every constraint must hold over, from the scenario's noise.seed on (20)")
     tu.add_argument("--trials", type=_whole_number(1, 10000), default=32,

@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import re
 import time
 from pathlib import Path
 
@@ -105,21 +106,31 @@ def _stats(values) -> dict:
 def gains_used(scenario: Scenario, name: str):
     """The scenario's gains of a built-in controller (what the comparison ran)."""
     part = getattr(scenario, name, None) if name in REGISTRY else None
-    return dataclasses.asdict(part) if dataclasses.is_dataclass(part) else scenario.controller_config or None
+    if dataclasses.is_dataclass(part):
+        return dataclasses.asdict(part)
+    return ({"controller_config": scenario.controller_config} if scenario.controller_config
+            else "its own (no controller_config given)")
 
 
 def with_gains(scenario: Scenario, files, controllers) -> tuple[Scenario, dict]:
     """The scenario with each file's controller section (a tuned.yaml names its controller),
     and where each controller's gains come from."""
-    from bounded_force.diagrams.scenario import load_scenario
+    from bounded_force.diagrams.scenario import load_scenario, read_scenario_text
 
     sources = {name: DEFAULT_GAINS for name in controllers}
     for path in files:
         other = load_scenario(path)
         name = other.controller
-        if name not in controllers or not dataclasses.is_dataclass(getattr(other, name, None)):
-            raise ValueError(f"--gains {path}: its controller {name!r} is not a built-in one of the comparison "
-                             f"({', '.join(c for c in controllers if c in REGISTRY)})")
+        named = re.search(r"^controller:", read_scenario_text(path), re.M) is not None
+        if not named or name not in controllers or not dataclasses.is_dataclass(getattr(other, name, None)):
+            baselines = "tune-baselines" in read_scenario_text(path)[:200]
+            raise ValueError(
+                f"--gains {path}: --gains takes a scenario file whose controller: names one built-in controller of "
+                f"the comparison ({', '.join(c for c in controllers if c in REGISTRY)}), and uses that controller's "
+                f"section (a tuned.yaml of bounded-force tune); "
+                + (f"this file's controller is {name!r}" if named else "this file names no controller")
+                + ("; a tune-baselines gains.yaml holds the osc, qp and qp_dir sections at once: give it as "
+                   "--scenario" if baselines else ""))
         if sources[name] != DEFAULT_GAINS:
             raise ValueError(f"--gains {path}: the gains of {name} are given twice")
         scenario = dataclasses.replace(scenario, **{name: getattr(other, name)})
@@ -172,7 +183,9 @@ def markdown(summary: dict) -> str:
              f"{seeds} seeds ({'-'.join(str(s) for s in summary['seed_range'])}): each cell is the noise-free value; "
              "then mean ± std [min, max] over seeds. Every controller meets the same actuators "
              f"({summary['actuators']}). "
-             "A run that never settles (2 % band) has no settling time: `n` counts the ones that did.", ""]
+             "Every statistic over seeds says its n (the seeds that have the value) and how many are missing "
+             "(a run that never settles in the 2 % band has no settling time; a failed run has no value at all); "
+             "'-' is a missing noise-free value.", ""]
     lines += ["| index | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
     for key in INDICES:
         cells = []
@@ -180,10 +193,9 @@ def markdown(summary: dict) -> str:
             entry = summary["indices"][name][key]
             cell = _fmt(entry["noise_free"])
             s = entry["over_seeds"]
-            if seeds and s["n"]:
-                cell += f"; {_fmt(s['mean'])} ± {_fmt(s['std'])} [{_fmt(s['min'])}, {_fmt(s['max'])}]"
-                if s["missing"]:
-                    cell += f" (n = {s['n']})"
+            if seeds:
+                cell += (f"; {_fmt(s['mean'])} ± {_fmt(s['std'])} [{_fmt(s['min'])}, {_fmt(s['max'])}]" if s["n"]
+                         else "; none") + f" (n = {s['n']}, missing {s['missing']})"
             cells.append(cell)
         lines.append(f"| {_cell(LABELS[key])} | " + " | ".join(cells) + " |")
     lines += ["", "## Stiffness study (noise-free)", ""]

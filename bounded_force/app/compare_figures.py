@@ -22,8 +22,11 @@ def _style(name, k):
 
 
 def pareto(rows, summary, out: Path) -> Path:
+    return _save(pareto_figure(rows, summary), out / "pareto.png")
+
+
+def pareto_figure(rows, summary):
     fig, ax = plt.subplots(figsize=(7.5, 5.0))
-    fig.subplots_adjust(left=0.11, right=0.97, top=0.9, bottom=0.12)
     t_final = summary["t_final"]
     for k, name in enumerate(summary["controllers"]):
         mine = [r for r in rows if r["controller"] == name and r["status"] == "ok"
@@ -53,12 +56,12 @@ def pareto(rows, summary, out: Path) -> Path:
     ax.set_title("Peak torque against settling: one marker per run (star: noise-free)")
     ax.legend(fontsize=8, loc="best")
     ax.grid(alpha=0.3)
-    return _save(fig, out / "pareto.png")
+    fig.tight_layout()  # every label inside the figure (a fixed left margin cut the y label)
+    return fig
 
 
 def stiffness(summary, out: Path) -> Path:
     fig, axes = plt.subplots(3, 1, figsize=(7.5, 8.0), sharex=True)
-    fig.subplots_adjust(left=0.12, right=0.97, top=0.94, bottom=0.07, hspace=0.12)
     panels = (("final_normal_force", "final normal force (N)"), ("peak_contact_force", "peak contact force (N)"),
               ("peak_u_over_T", "peak |u_i| / T_i"))
     for k, name in enumerate(summary["controllers"]):
@@ -76,6 +79,7 @@ def stiffness(summary, out: Path) -> Path:
     axes[0].legend(fontsize=8, ncol=5)
     axes[-1].set_xlabel("plane stiffness k (N/m), noise-free")
     axes[0].set_title("Stiffness study")
+    fig.tight_layout()
     return _save(fig, out / "stiffness.png")
 
 

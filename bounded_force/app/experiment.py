@@ -103,3 +103,32 @@ def run_extras(result) -> dict:
         errors = [v for k, v in extras.items() if k.startswith("theta_rel_error_")]
         extras["theta_converged"] = float(bool(errors) and max(errors) <= THETA_CONVERGED)
     return extras
+
+
+def not_the_papers_experiment(scenario: Scenario) -> str:
+    """"" where the scenario is the paper's experiment (its arm, plane, start, target, force,
+    horizon, the controller's gains, limits and noise model; any noise seed) for a controller
+    the paper ran, else what differs first, for the reader of a table beside Table 2."""
+    from bounded_force.diagrams.scenario import load_scenario
+
+    if scenario.controller not in ("gsf", "ref17"):
+        return f"the paper ran gsf and ref17, not {scenario.controller}"
+    paper = load_scenario()
+    if scenario.urdf_path.resolve() != paper.urdf_path.resolve() or scenario.tool_frame != paper.tool_frame:
+        return f"another arm ({scenario.robot_urdf})"
+    checks = [("plane", scenario.plane, paper.plane), ("q0_deg", scenario.q0_deg, paper.q0_deg),
+              ("qdot0", scenario.qdot0, paper.qdot0), ("x_d", scenario.x_d, paper.x_d),
+              ("f_d", scenario.f_d, paper.f_d), ("t_final", scenario.t_final, paper.t_final),
+              (scenario.controller, getattr(scenario, scenario.controller), getattr(paper, scenario.controller)),
+              ("actuators", scenario.actuators, paper.actuators), ("torque_limits", list(scenario.T), list(paper.T)),
+              ("target", scenario.target, paper.target), ("control", scenario.control, paper.control),
+              ("plant_model", scenario.plant_model, paper.plant_model),
+              ("actuator_rate_limit", scenario.actuator_rate_limit, paper.actuator_rate_limit),
+              ("noise", dataclasses.replace(scenario.noise, seed=0, kind="none"),
+               dataclasses.replace(paper.noise, seed=0, kind="none"))]
+    for name, ours, theirs in checks:
+        if ours != theirs:
+            if name == "t_final":
+                return f"t_final is {ours:g} s, the paper's {theirs:g} s"
+            return f"its {name} differs from the paper's"
+    return ""

@@ -59,6 +59,7 @@ class TuneSettings:
     time_limit_s: float = DEFAULT_TIME_LIMIT_S
     seed: int = 0  # the optimizer's
     margins: Margins = field(default_factory=Margins)
+    origin: dict = field(default_factory=dict)  # condition -> where it came from (a flag, --set, the scenario)
 
     def validate(self) -> "TuneSettings":
         if not (isinstance(self.sample_period, (int, float)) and 0 < self.sample_period <= 0.1):
@@ -219,7 +220,57 @@ def verdict(certificate: dict, stability: dict | None, rows: list[dict], *, seed
         values = [number(r, key) for r in ok]
         obj[key] = float(reduce(values)) if values and all(v is not None for v in values) else PENALTY[key]
     return {"objectives": obj, "constraints": c, "feasible": all(v <= 0 for v in c.values()),
-            "regulates": all(v <= 0 for k, v in c.items() if k != "certificate")}
+            "regulates": all(v <= 0 for k, v in c.items() if k != "certificate"),
+            **measured(certificate, stability, rows, f_d=f_d, margins=margins, seeds=seeds)}
+
+
+# The stages of a trial, in order; a constraint is tested by the stage named beside it.
+STAGES = ("not built", "certificate", "linearization", "raced seeds", "all seeds")
+TESTED_AT = {"certificate": "certificate", "stability": "linearization", "torque": "raced seeds",
+             "settling": "raced seeds", "final_force": "raced seeds"}
+
+
+def measured(certificate: dict, stability: dict | None, rows: list[dict], *, f_d: float, margins: Margins,
+             seeds: int) -> dict:
+    """What a trial's report shows: each constraint's violation (<= 0 holds) only where the
+    stage that tests it ran (None elsewhere), the objectives over the seeds run (None where
+    none ran, or a seed never settled), the stage reached. Never a stand-in value (the
+    optimizer's penalties stay in "objectives" and "constraints")."""
+    ok = [r for r in rows if r.get("status") == "ok"]
+    tested = {key: None for key in TESTED_AT}
+    if certificate.get("lhs_over_u_M") is not None:
+        ratio = certificate["lhs_over_u_M"]
+        tested["certificate"] = ratio - (1 - margins.certificate) if certificate.get("others_hold", True) \
+            else max(ratio, 1.0)
+    if stability is not None and stability.get("supported", True):
+        r = stability.get("ratio") if stability.get("stable") else None
+        tested["stability"] = margins.period - (r or 0.0)  # unstable at S: short of the whole margin
+    if rows:
+        peaks = [number(r, "peak_u_over_T") for r in ok]
+        if ok and all(p is not None for p in peaks):
+            tested["torque"] = max(peaks) - 1.0 + 1e-9
+        tested["settling"] = sum(number(r, "force_settling_time") is None for r in rows) / len(rows)
+        finals = [number(r, "final_normal_force") for r in ok]
+        if ok and all(v is not None for v in finals):
+            tested["final_force"] = max(abs(v - f_d) for v in finals) - FINAL_FORCE_TOL_N
+    shown = {}
+    times = [number(r, "force_settling_time") for r in ok]
+    shown["force_settling_time"] = max(times) if ok and len(ok) == len(rows) and all(t is not None for t in times) \
+        else None
+    for key, reduce in (("force_error_l2_ss", np.mean), ("position_error_l2_ts", np.mean),
+                        ("peak_contact_force", np.max)):
+        values = [number(r, key) for r in ok]
+        shown[key] = float(reduce(values)) if values and all(v is not None for v in values) else None
+    if not certificate:
+        stage = "not built"
+    elif stability is None:
+        stage = "certificate"
+    elif not rows:
+        stage = "linearization"
+    else:
+        stage = "all seeds" if len(rows) >= seeds else "raced seeds"
+    return {"measured": shown, "tested": tested, "stage": stage, "seeds_run": len(rows),
+            "unsettled": sum(number(r, "force_settling_time") is None for r in rows)}
 
 
 # --- the search -------------------------------------------------------------------------------

@@ -84,15 +84,18 @@ def trial_rows(records, chosen, front) -> list[dict]:
     rows = []
     for r in records:
         s = r["stability"] or {}
+        failed, how = first_failure(r)
+        # measured values only: None (a null) where the trial's stage did not measure it
         row = {"trial": r["number"], "feasible": r["feasible"], "regulates": r["regulates"],
-               "on_front": id(r) in on_front, "chosen": r is chosen,
+               "on_front": id(r) in on_front, "chosen": r is chosen, "stage": r["stage"],
+               "first_failed": failed or None, "by_how_much": how or None,
                "why_not_built": r["info"].get("why", ""), "seeds_run": len(r["rows"]),
                "seeds_admissible": sum(1 for x in r["rows"] if _admissible(x, r)),
                "lhs_over_u_M": r["certificate"].get("lhs_over_u_M"),
                "stable": s.get("stable"), "rho": s.get("rho"), "period_ratio": s.get("ratio"),
                **{f"param_{k}": v for k, v in r["params"].items()},
-               **{k: v for k, v in r["objectives"].items()},
-               **{f"constraint_{k}": v for k, v in r["constraints"].items()}}
+               **{k: v for k, v in r["measured"].items()},
+               **{f"constraint_{k}": v for k, v in r["tested"].items()}}
         if r["scenario"] is not None:
             row["scenario_file"] = f"scenarios/{scenario_id(r['scenario'])}.yaml"
             row.update(_flat(f"{r['scenario'].controller}.", section(r["scenario"])))
@@ -133,6 +136,90 @@ def _stability_text(s: dict | None, S: float, k: int) -> str:
             + ("none (unstable at rest)" if ratio is None else f"{s['bound'] * 1e3:.4g} ms = {ratio:.3g} x the sample period"))
 
 
+# The constraints in the order the stages test them, with how a violation reads.
+FAILURE_TEXT = {
+    "certificate": lambda v: f"Eq. (38) LHS / u_M {v:+.3g} over the allowed",
+    "torque": lambda v: f"max |u_i| / T_i {1 + v:.3g}",
+    "settling": lambda v: f"{v:.0%} of the seeds run never settle",
+    "final_force": lambda v: f"|f_n(t_f) - f_d| {v + FINAL_FORCE_TOL_N:.3g} N",
+}
+
+
+def first_failure(record: dict) -> tuple[str, str]:
+    """The first constraint a trial failed, in the order of its stages, and by how much."""
+    if record["stage"] == "not built":
+        return "certificate", record["info"].get("why", "no room in Eq. (38)") or "no room in Eq. (38)"
+    tested = record["tested"]
+    for key in ("certificate", "stability", "torque", "settling", "final_force"):
+        v = tested.get(key)
+        if v is not None and v > 0:
+            if key == "stability":
+                s = record["stability"] or {}
+                ratio = s.get("ratio") if s.get("stable") else None
+                return key, ("unstable at the sample period through the link" if ratio is None else
+                             f"stable up to {ratio:.3g} x S, the margin asks {ratio + v:.3g} x S")
+            return key, FAILURE_TEXT[key](v)
+    if record["stage"] == "raced seeds":
+        return "seeds", f"raced out after {record['seeds_run']} seed(s)"
+    return "", ""
+
+
+def funnel_lines(records: list[dict], settings, wall_s: float) -> list[str]:
+    """How far the trials got, each constraint counted over the trials that reached the stage
+    testing it, and what the budget was worth."""
+    from bounded_force.app.tune import DEFAULT_TRIALS
+
+    n = len(records)
+    reached = {stage: sum(STAGE_ORDER[r["stage"]] >= STAGE_ORDER[stage] for r in records) for stage in STAGE_ORDER}
+    lines = [f"Stages reached by the {n} trials: {reached['certificate']} built (the other "
+             f"{n - reached['certificate']} left no room in Eq. (38)); {reached['linearization']} linearized through "
+             f"the link; {reached['raced seeds']} ran the raced seeds; {reached['all seeds']} ran every seed.", "",
+             "Each constraint counted over the trials that reached the stage testing it:", ""]
+    for key, stage in (("certificate", "certificate"), ("stability", "linearization"), ("torque", "raced seeds"),
+                       ("settling", "raced seeds"), ("final_force", "raced seeds")):
+        pool = [r for r in records if STAGE_ORDER[r["stage"]] >= STAGE_ORDER[stage]]
+        tested = [r for r in pool if r["tested"].get(key) is not None]
+        failed = sum(r["tested"][key] > 0 for r in tested)
+        untested = len(pool) - len(tested)
+        lines.append(f"- {failed} of {len(tested)} {CONSTRAINT_LABELS[key]}"
+                     + (f" ({untested} of the {len(pool)} could not be tested)" if untested else ""))
+    per_trial = wall_s / n if n else 0.0
+    small = n < DEFAULT_TRIALS
+    lines += ["", (f"This verdict comes from {n} trial(s): a small budget (tune's default is {DEFAULT_TRIALS}), "
+                   "so it says that this search found no tuning, not that none exists. " if small else
+                   f"This verdict comes from {n} trials: it says that this search found no tuning, not that none "
+                   "exists. ")
+              + f"At this search's pace ({per_trial:.0f} s per trial on this machine), --trials {max(2 * n, DEFAULT_TRIALS)} "
+              f"would take about {max(2 * n, DEFAULT_TRIALS) * per_trial / 60:.0f} min.", ""]
+    return lines
+
+
+def trials_table(records: list[dict]) -> list[str]:
+    """Every trial: the stage it reached, the first constraint it failed and by how much, and
+    what was measured ('-': not measured at the stage it reached)."""
+    lines = ["## Every trial", "",
+             "| trial | stage reached | first constraint failed | by how much | seeds run | " +
+             " | ".join(_short(k) for k in OBJECTIVES) + " | LHS / u_M |",
+             "|---|---|---|---|---|" + "---|" * (len(OBJECTIVES) + 1)]
+    for r in sorted(records, key=lambda r: r["number"]):
+        key, how = first_failure(r)
+        lines.append(f"| {r['number']}{' (feasible)' if r['feasible'] else ''} | {r['stage']} | "
+                     f"{_cell(CONSTRAINT_NAMES.get(key, key) or 'none')} | {_cell(how or '-')} | {r['seeds_run']} | "
+                     + " | ".join(_fmt(r["measured"][k]) for k in OBJECTIVES)
+                     + f" | {_fmt(r['certificate'].get('lhs_over_u_M'))} |")
+    return lines + [""]
+
+
+STAGE_ORDER = {"not built": 0, "certificate": 1, "linearization": 2, "raced seeds": 3, "all seeds": 4}
+CONSTRAINT_NAMES = {"certificate": "certificate", "stability": "stability through the link", "torque": "|u_i| < T_i",
+                    "settling": "settles (2 %)", "final_force": "final force within 0.1 N",
+                    "seeds": "every seed admissible"}
+
+
+def _cell(text: str) -> str:
+    return str(text).replace("|", "\\|")
+
+
 def report_markdown(space, settings, records, chosen, front, why, uncertified, why_uncertified, reference,
                     wall_s, runs) -> str:
     sc = space.scenario
@@ -144,7 +231,9 @@ def report_markdown(space, settings, records, chosen, front, why, uncertified, w
              f"Conditions: control.sample_period {S * 1e3:g} ms, {k} sample(s) of delay, noise {settings.noise}"
              + (f" over {settings.seeds} seeds ({sc.noise.seed}-{sc.noise.seed + settings.seeds - 1})"
                 if settings.noise != "none" else "")
-             + f", t_final {sc.t_final:g} s, T = {np.asarray(sc.T).tolist()} N m, f_d = {np.linalg.norm(sc.f_d):.4g} N.",
+             + f", t_final {sc.t_final:g} s, T = {np.asarray(sc.T).tolist()} N m, f_d = {np.linalg.norm(sc.f_d):.4g} N"
+             + (" (" + "; ".join(f"{k.replace('_', ' ')} from {v}" for k, v in settings.origin.items()) + ")"
+                if settings.origin else "") + ".",
              f"Search: {len(records)} trials (budget {settings.trials} trials or {settings.time_limit_s:g} s), optimizer "
              f"seed {settings.seed}, optuna TPE with constraints; {runs['executed']} runs and linearizations "
              f"executed, {runs['reused']} reused from the folder; {wall_s:.0f} s.",
@@ -154,22 +243,7 @@ def report_markdown(space, settings, records, chosen, front, why, uncertified, w
         lines += ["Steps 1-2 of the paper, by rule:", ""] + [f"- {r}" for r in space.rules] + [""]
     lines += [f"{len(feasible)} of {len(records)} trials meet every constraint; the front has {len(front)}.", ""]
     if chosen is None:
-        lines += ["## No tuning meets every constraint", "",
-                  "**Impossible within this search**: no trial is certified, stable with the margin and admissible "
-                  "in every seed at once."]
-        built = [r for r in records if r["scenario"] is not None]
-        counts = {k: sum(r["constraints"][k] > 0 for r in built) for k in CONSTRAINT_LABELS}
-        lines.append(f"Of the {len(built)} trials built ({len(records) - len(built)} left no room in Eq. (38)): "
-                     + "; ".join(f"{n} {CONSTRAINT_LABELS[k]}" for k, n in counts.items()) + ".")
-        regulating = [r for r in records if r["regulates"] and r["certificate"].get("lhs_over_u_M") is not None]
-        if regulating:
-            best = min(r["certificate"]["lhs_over_u_M"] for r in regulating)
-            lines.append(f"The smallest LHS / u_M of Eq. (38) among the {len(regulating)} trials that regulate f_d in "
-                         f"every seed: {best:.4f} (certified needs <= {1 - m.certificate:g}).")
-        reached = [r["certificate"]["lhs_over_u_M"] for r in records if r["certificate"].get("lhs_over_u_M")]
-        if reached:
-            lines.append(f"The smallest LHS / u_M over all trials: {min(reached):.4f}.")
-        lines.append("")
+        lines += ["## No trial met every constraint", ""] + funnel_lines(records, settings, wall_s)
         if uncertified is not None:
             lines += ["## Best UNCERTIFIED tuning (uncertified.yaml): not certified, do not rely on its torque bound",
                       "", f"Trial {uncertified['number']}: {why_uncertified}.", "",
@@ -223,6 +297,7 @@ def report_markdown(space, settings, records, chosen, front, why, uncertified, w
     if not front:
         lines.append("| - | none |" + " |" * (len(OBJECTIVES) + 1))
     lines += ["", "Objectives: " + "; ".join(f"{_short(k)} = {v}" for k, v in OBJECTIVE_LABELS.items()) + ".", ""]
+    lines += trials_table(records)
     return "\n".join(lines)
 
 
@@ -231,8 +306,9 @@ def _short(key: str) -> str:
             "position_error_l2_ts": "TS position (m)", "peak_contact_force": "peak force (N)"}[key]
 
 
-def pareto_figure(records, front, chosen, reference) -> bytes:
-    """pareto.png: the trials on two pairs of objectives, the front, the choice, the scenario's gains."""
+def pareto_figure(records, front, chosen, reference, controller: str = "") -> bytes:
+    """pareto.png: every trial on two pairs of objectives (log axes), the front, the choice,
+    the scenario's gains; a trial that cannot be drawn is counted on the figure, with why."""
     import io
 
     from bounded_force.signals import use_agg
@@ -240,28 +316,58 @@ def pareto_figure(records, front, chosen, reference) -> bytes:
     use_agg()
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.4))
+    fig, axes = plt.subplots(1, 2, figsize=(12, 5.4))
     pairs = (("force_settling_time", "force_error_l2_ss"), ("position_error_l2_ts", "peak_contact_force"))
-    ref = reference["reference_verdict"]["objectives"]
+    ref = reference["reference_verdict"].get("measured", {})
+    on_front = {id(r) for r in front}
+    groups = (("feasible, on the Pareto front", lambda r: r["feasible"] and id(r) in on_front,
+               dict(s=46, c="tab:orange", edgecolors="k", linewidths=0.5)),
+              ("feasible", lambda r: r["feasible"] and id(r) not in on_front, dict(s=22, c="tab:blue")),
+              ("fails a constraint", lambda r: not r["feasible"], dict(s=14, c="0.6")))
+    notes = []
     for ax, (x, y) in zip(axes, pairs):
-        # the trials that ran a seed (the others have only penalty values to show)
-        other = [r for r in records if not r["feasible"] and any(x.get("status") == "ok" for x in r["rows"])]
-        ok = [r for r in records if r["feasible"]]
-        ax.scatter([r["objectives"][x] for r in other], [r["objectives"][y] for r in other], s=10, c="0.75",
-                   label="fails a constraint (settling at t_final: unsettled or raced out)")
-        ax.scatter([r["objectives"][x] for r in ok], [r["objectives"][y] for r in ok], s=18, c="tab:blue",
-                   label="feasible")
-        ax.scatter([r["objectives"][x] for r in front], [r["objectives"][y] for r in front], s=40,
-                   facecolors="none", edgecolors="tab:orange", label="Pareto front")
-        if chosen is not None:
-            ax.scatter([chosen["objectives"][x]], [chosen["objectives"][y]], marker="*", s=220, c="tab:red",
-                       label="chosen")
-        ax.scatter([ref[x]], [ref[y]], marker="X", s=90, c="k", label="scenario's gains")
+        def drawable(r):
+            vx, vy = r["measured"][x], r["measured"][y]
+            return vx is not None and vy is not None and vx > 0 and vy > 0
+        for label, member, style in groups:
+            pool = [r for r in records if member(r) and drawable(r)]
+            if pool:
+                ax.scatter([r["measured"][x] for r in pool], [r["measured"][y] for r in pool], label=label, **style)
+        if chosen is not None and drawable(chosen):
+            ax.scatter([chosen["measured"][x]], [chosen["measured"][y]], marker="*", s=240, c="tab:red", label="chosen")
+        if ref.get(x) and ref.get(y) and ref[x] > 0 and ref[y] > 0:
+            ax.scatter([ref[x]], [ref[y]], marker="X", s=90, c="k", label="the scenario's gains")
+        reference_missing = not (ref.get(x) and ref.get(y) and ref[x] > 0 and ref[y] > 0)
+        missing = [r for r in records if not drawable(r)]
+        why = {}
+        for r in missing:
+            if r["seeds_run"] == 0:
+                reason = f"ran no seed ({r['stage']})"
+            elif any(r["measured"][k] == 0 for k in (x, y) if r["measured"][k] is not None):
+                reason = "at 0 (never touched the plane: no place on a log axis)"
+            else:
+                reason = "never settled in a seed run" if r["measured"][x] is None and x == "force_settling_time" \
+                    else "not measured"
+            why[reason] = why.get(reason, 0) + 1
+        text = "; ".join(f"{n} trial(s) {reason}" for reason, n in why.items())
+        if reference_missing:
+            text += ("; " if text else "") + "the scenario's gains (a seed never settled, or no value)"
+        notes.append(text)
+        drawn = len(records) - len(missing)
+        ax.set_title(f"{drawn} of {len(records)} trials drawn" + (f"; not drawn: {text}" if text else ""),
+                     fontsize=8, wrap=True)
         ax.set_xlabel(OBJECTIVE_LABELS[x])
         ax.set_ylabel(OBJECTIVE_LABELS[y])
-        ax.set_yscale("log")
-        ax.grid(True, alpha=0.3)
-    axes[0].legend(fontsize=8)
+        if ax.collections:
+            ax.set_xscale("log")
+            ax.set_yscale("log")
+            ax.legend(fontsize=8, loc="best", framealpha=0.6)
+        else:
+            ax.text(0.5, 0.5, "no trial to draw", transform=ax.transAxes, ha="center")
+        ax.grid(True, which="both", alpha=0.3)
+    feasible = sum(r["feasible"] for r in records)
+    fig.suptitle(f"bounded-force tune{' ' + controller if controller else ''}: {len(records)} trials, "
+                 f"{feasible} feasible, {len(front)} on the front")
     fig.tight_layout()
     buffer = io.BytesIO()
     fig.savefig(buffer, format="png", dpi=110)
@@ -292,18 +398,20 @@ def write_outputs(folder, *, space, settings, records, chosen, front, why, uncer
     settings_dict = dataclasses.asdict(settings)
     folder.write("trials.parquet", marked_parquet(pd.DataFrame(rows), {"study": "tune", "controller": name,
                                                                        "settings": json.dumps(settings_dict)}))
-    folder.write("pareto.png", pareto_figure(records, front, chosen, reference))
+    folder.write("pareto.png", pareto_figure(records, front, chosen, reference, controller=name))
     summary = {"controller": name, "settings": settings_dict, "trials": len(records),
                "feasible": sum(r["feasible"] for r in records), "front": [r["number"] for r in front],
                "chosen": None if chosen is None else {"trial": chosen["number"], "why": why,
                                                       "gains": section(chosen["scenario"]),
-                                                      "objectives": chosen["objectives"],
-                                                      "constraints": chosen["constraints"]},
+                                                      "objectives": chosen["measured"],
+                                                      "constraints": chosen["tested"]},
                "uncertified": None if uncertified is None or chosen is not None else {
                    "trial": uncertified["number"], "gains": section(uncertified["scenario"]),
-                   "objectives": uncertified["objectives"], "constraints": uncertified["constraints"]},
-               "reference": {"objectives": reference["reference_verdict"]["objectives"],
-                             "constraints": reference["reference_verdict"]["constraints"]},
+                   "objectives": uncertified["measured"], "constraints": uncertified["tested"]},
+               "reference": {"objectives": reference["reference_verdict"]["measured"],
+                             "constraints": reference["reference_verdict"]["tested"],
+                             "stage": reference["reference_verdict"]["stage"]},
+               "stages": {stage: sum(r["stage"] == stage for r in records) for stage in STAGE_ORDER},
                "wall_s": wall_s, "runs": runs}
     folder.write("tune.json", marked_json(summary))
     return summary
