@@ -112,7 +112,7 @@ def test_the_tuning_procedure_picks_by_its_written_rule(client, tmp_path):
 
 @pytest.mark.parametrize("text, message", [
     ("K_p: [100]\nK_d: [30]\n", "the tuning grid must have exactly the keys K_p, K_d, K_Pf, K_If"),
-    ("K_p: [100]\nK_d: [30]\nK_Pf: [1]\nK_If: [-1]\n", "grid.K_If must be a non-empty list of finite numbers >= 0"),
+    ("K_p: [100]\nK_d: [30]\nK_Pf: [1]\nK_If: [-1]\n", "grid.K_If must be a non-empty list of numbers in [0, 1e+09]"),
     ("K_p: [100\n", "--grid"),
 ])
 def test_tune_baselines_refuses_a_bad_grid_in_one_line_before_any_folder(tmp_path, text, message):

@@ -5,6 +5,7 @@ plain, and bad input is one line."""
 import dataclasses
 import json
 import math
+import time
 
 import numpy as np
 import optuna
@@ -172,8 +173,26 @@ def tiny(client, tmp_path_factory):
     out = tmp_path_factory.mktemp("tune") / "out"
     scenario = load_scenario(overrides=["t_final=1.0"])
     settings = TuneSettings(trials=3, seeds=2, time_limit_s=120.0)
-    result = tune(scenario=scenario, out=out, settings=settings, client=client)
+    calls = []
+    result = tune(scenario=scenario, out=out, settings=settings, client=client,
+                  progress=lambda *args, **kwargs: calls.append((time.monotonic(), args, kwargs)))
+    result["progress_calls"] = calls
     return out, result, scenario, settings
+
+
+def test_the_tunes_progress_moves_at_every_run_and_says_its_stage(tiny):
+    """It froze for 75 s on a stale estimate: now a call at the start, one per finished run or
+    linearization, each naming the stage."""
+    _, result, _, _ = tiny
+    calls = result["progress_calls"]
+    stages = [kwargs["stage"] for _, _, kwargs in calls]
+    runs = [kwargs["runs"] for _, _, kwargs in calls]
+    assert stages[0] == "certificates" and runs[0] == 0
+    executed = int(result["line"].split(" runs and linearizations")[0].split()[-1])
+    assert len(calls) >= executed and max(runs) >= executed - 4  # (the report's reference runs come after)
+    assert any("linearization" in s for s in stages) and any("raced seeds" in s for s in stages)
+    assert all(b >= a for a, b in zip(runs, runs[1:]))
+
 
 
 def test_the_tiny_tune_writes_plain_outputs_and_says_what_it_found(tiny):

@@ -126,10 +126,12 @@ def tune_baselines(*, scenario: Scenario, out, grid: dict = GRID, baselines=BASE
     with OutputFolder(out, command="tune-baselines") as folder:
         rows = [None] * len(jobs)
         with engine.open_client(client=client, workers=workers, tasks=len(jobs), scheduler=scheduler) as c:
+            if progress:
+                progress(0, len(jobs), stage="runs")
             for n, (k, row) in enumerate(map_rows(c, [j["yaml"] for j in jobs]), 1):
                 rows[k] = {"controller": jobs[k]["controller"], **(jobs[k]["point"] or {}), **row}
                 if progress:
-                    progress(n, len(jobs))
+                    progress(n, len(jobs), stage="writing the folder" if n == len(jobs) else "runs")
         reference = rows[0]
         if reference["status"] != "ok":
             raise SimulationStopped(f"the GSF reference run failed: {reference['error']}")

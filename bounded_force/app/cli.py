@@ -9,11 +9,13 @@ Each subcommand imports what it needs when it runs.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import errno
 import math
 import os
 import signal
 import sys
+import time
 
 from bounded_force.signals import HANDLED_SIGNALS, Interrupted, import_held, raise_interrupted, set_forced_exit
 from bounded_force.user_code import TRACEBACK_VARIABLE, print_traceback_if_wanted
@@ -43,13 +45,41 @@ class UsageError(ValueError):
 _interrupt_note = {"text": "no file written"}
 
 
-def _progress_bar(args, total: float, unit: str):
-    """A tqdm bar on stderr, shown only when the work takes over 2 s (and not --quiet)."""
+PROGRESS_DELAY_S = 2.0  # a bar appears once the work has taken this long
+HEARTBEAT_S = 1.0  # and is redrawn at least this often (its clock and stage move while a run works)
+
+
+@contextlib.contextmanager
+def _progress_bar(args, total: float, unit: str, stage: str = "", file=None):
+    """A tqdm bar on stderr (when it is a terminal, and not --quiet), shown once the work has
+    taken PROGRESS_DELAY_S and redrawn every HEARTBEAT_S by a thread of its own, so that it
+    moves while a long run or the engine's start works; `stage` is said beside it."""
+    import threading
+
     from tqdm import tqdm
 
-    return tqdm(total=total, unit=unit, file=sys.stderr, delay=2.0, leave=False,
-                disable=getattr(args, "quiet", False) or not sys.stderr.isatty(), dynamic_ncols=True,
-                bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} {unit} [{elapsed}<{remaining}, {rate_fmt}]")
+    file = file or sys.stderr
+    bar = tqdm(total=total, unit=unit, file=file, delay=PROGRESS_DELAY_S, leave=False,
+               disable=getattr(args, "quiet", False) or not file.isatty(), dynamic_ncols=True,
+               bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} {unit} [{elapsed}<{remaining}, {rate_fmt}]{postfix}")
+    if stage:
+        bar.set_postfix_str(stage, refresh=False)
+    done = threading.Event()
+
+    def beat():
+        while not done.wait(HEARTBEAT_S):
+            if time.time() - bar.start_t >= PROGRESS_DELAY_S:
+                bar.refresh()
+    ticker = None if bar.disable else threading.Thread(target=beat, daemon=True, name="progress")
+    if ticker:
+        ticker.start()
+    try:
+        with bar:
+            yield bar
+    finally:
+        done.set()
+        if ticker:
+            ticker.join()
 
 
 def scenario_from_args(args):
@@ -244,9 +274,12 @@ def _reproduce(args) -> int:
 
 
 def _runs_progress(bar):
-    """progress(done, total) for a command that counts its own runs (the bar starts empty)."""
-    def progress(done, total):
+    """progress(done, total, stage=) for a command that counts its own runs (the bar starts
+    empty, at "starting the engine")."""
+    def progress(done, total, stage=None):
         bar.total = total
+        if stage:
+            bar.set_postfix_str(stage, refresh=False)
         bar.update(done - bar.n)
     return progress
 
@@ -261,7 +294,7 @@ def _compare(args) -> int:
     check_arguments(args.seeds, STIFFNESS if args.stiffness is None else args.stiffness, controllers)
     scenario = _batch_scenario(args, "compare")
     scenario, sources = with_gains(scenario, args.gains or (), controllers)
-    with _progress_bar(args, 0, "runs") as bar:
+    with _progress_bar(args, 0, "runs", stage="starting the engine") as bar:
         result = compare(scenario=scenario, out=args.out, seeds=args.seeds,
                          stiffness=STIFFNESS if args.stiffness is None else args.stiffness, controllers=controllers,
                          workers=args.workers, scheduler=args.scheduler, progress=_runs_progress(bar),
@@ -277,7 +310,7 @@ def _tune_baselines(args) -> int:
     scenario = _batch_scenario(args, "tune-baselines")
     from bounded_force.app.baseline_tuning import tune_baselines
 
-    with _progress_bar(args, 0, "runs") as bar:
+    with _progress_bar(args, 0, "runs", stage="starting the engine") as bar:
         result = tune_baselines(scenario=scenario, out=args.out, grid=grid, workers=args.workers,
                                 scheduler=args.scheduler, progress=_runs_progress(bar))
     for name, c in result["report"]["chosen"].items():
@@ -306,10 +339,11 @@ def _tune(args) -> int:
     from bounded_force.app.tune import tune
 
     _interrupt_note["text"] = f"finished runs kept in {args.out}; rerun to resume"
-    with _progress_bar(args, settings.trials, "trials") as bar:
-        def progress(done, total, feasible):
-            bar.set_postfix_str(f"{feasible} feasible", refresh=False)
+    with _progress_bar(args, settings.trials, "trials", stage="starting the engine") as bar:
+        def progress(done, total, feasible, stage="", runs=0):
+            bar.set_postfix_str(f"{stage}; {runs} runs and linearizations; {feasible} feasible", refresh=False)
             bar.update(done - bar.n)
+            bar.refresh()
         result = tune(scenario=scenario, out=args.out, settings=settings, workers=args.workers,
                       scheduler=args.scheduler, progress=progress)
     print(result["line"])

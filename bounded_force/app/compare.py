@@ -230,11 +230,13 @@ def compare(*, scenario: Scenario, out, seeds: int = DEFAULT_SEEDS, stiffness=ST
     with OutputFolder(out, command="compare") as folder:
         rows = [None] * len(jobs)
         with engine.open_client(client=client, workers=workers, tasks=len(jobs), scheduler=scheduler) as c:
+            if progress:
+                progress(0, len(jobs), stage="runs")
             for n, (k, row) in enumerate(map_rows(c, [j["yaml"] for j in jobs]), 1):
                 job = jobs[k]
                 rows[k] = {**{key: job[key] for key in ("study", "controller", "seed", "stiffness")}, **row}
                 if progress:
-                    progress(n, len(jobs))
+                    progress(n, len(jobs), stage="writing the folder" if n == len(jobs) else "runs")
         if all(r["status"] != "ok" for r in rows):
             raise SimulationStopped(f"every run of the comparison failed; the first: {rows[0]['error']}")
         summary = summarize(rows, scenario, controllers, seeds, stiffness)

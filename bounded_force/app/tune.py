@@ -168,6 +168,8 @@ class _Runner:
     def __init__(self, client, folder):
         self.client, self.folder = client, folder
         self.executed = self.reused = 0
+        self.stage = "starting"
+        self.on_result = None  # called after every run or linearization, executed or reused
 
     def run(self, tasks: list[dict]) -> list[dict]:
         results, todo = [None] * len(tasks), []
@@ -177,12 +179,16 @@ class _Runner:
                 todo.append(i)
             else:
                 self.reused += 1
+                if self.on_result:
+                    self.on_result()
         for j, row in engine.map_unordered(self.client, tune_task, [tasks[i] for i in todo], on_worker_death=_died):
             i = todo[j]
             results[i] = row
             self.folder.write(os.path.join("rows", f"{_task_id(tasks[i])}.json"),
                               json.dumps(row, default=_json_default) + "\n")
             self.executed += 1
+            if self.on_result:
+                self.on_result()
         return results
 
 
@@ -301,10 +307,12 @@ def _evaluate(runner, space, settings: TuneSettings, candidates: list, f_d: floa
     built = [r for r in records if r["scenario"] is not None]
     tasks = [{"kind": "stability", "yaml": dump_scenario(r["scenario"]), "period_margin": settings.margins.period}
              for r in built]
+    runner.stage = "linearization"
     for rec, row in zip(built, runner.run(tasks)):
         rec["stability"] = row
     stable = [r for r in built if r["stability"].get("stable", False)]
     for chosen_runs, admitted in ((slice(0, RACE_SEEDS), stable), (slice(RACE_SEEDS, None), None)):
+        runner.stage = "raced seeds" if admitted is not None else "the other seeds"
         if admitted is None:  # the other seeds: only where every raced seed is admissible
             admitted = [r for r in stable if all(admissible(x, f_d) for x in r["rows"])]
         jobs = [(r, {"kind": "run", "yaml": dump_scenario(x)}) for r in admitted for x in r["runs"][chosen_runs]]
@@ -326,6 +334,14 @@ def search(space, settings: TuneSettings, runner, *, progress=None) -> list[dict
         study.enqueue_trial(params)
     f_d = float(np.linalg.norm(space.scenario.f_d))
     start, records, batches = time.perf_counter(), [], 0
+
+    def report(stage=None):
+        if progress:
+            progress(len(records), settings.trials, sum(r["feasible"] for r in records),
+                     stage=stage or f"trials {len(records) + 1}-{min(len(records) + BATCH, settings.trials)}: "
+                                    f"{runner.stage}", runs=runner.executed + runner.reused)
+    runner.on_result = report
+    report("certificates")
     while len(records) < settings.trials:
         elapsed = time.perf_counter() - start
         # no batch that would end past the limit (at the mean batch's pace so far)
@@ -340,8 +356,8 @@ def search(space, settings: TuneSettings, runner, *, progress=None) -> list[dict
                 trial.set_constraint(key, float(rec["constraints"][key]))
             study.tell(trial, [rec["objectives"][k] for k in OBJECTIVES])
             records.append(rec)
-        if progress:
-            progress(len(records), settings.trials, sum(r["feasible"] for r in records))
+        report("the next batch")
+    runner.on_result = None
     return records
 
 
@@ -371,7 +387,8 @@ def choose(records: list[dict], key: str = "feasible") -> tuple[dict | None, lis
 def tune(*, scenario: Scenario, out, settings: TuneSettings | None = None, workers: int | None = None,
          scheduler: str | None = None, client=None, progress=None) -> dict:
     """Tunes scenario.controller (see module) and writes `out` (resumable). progress(done,
-    total, feasible) after each batch of trials. Returns the summary, the exit code (0: a
+    total, feasible, stage=, runs=) at the start, after every run or linearization and after
+    each batch of trials. Returns the summary, the exit code (0: a
     tuning meets every constraint, 1: none does) and a text line."""
     settings = (settings or TuneSettings()).validate()
     engine.check_scheduler(scheduler)
@@ -383,6 +400,10 @@ def tune(*, scenario: Scenario, out, settings: TuneSettings | None = None, worke
             ResumableFolder(out, command="tune") as folder:
         runner = _Runner(c, folder)
         records = search(space, settings, runner, progress=progress)
+        if progress:
+            runner.on_result = lambda: progress(len(records), settings.trials, sum(r["feasible"] for r in records),
+                                                stage="the scenario's gains, for the report",
+                                                runs=runner.executed + runner.reused)
         chosen, front, why = choose(records)
         uncertified, _, why_uncertified = choose([r for r in records if not r["feasible"]], "regulates")
         reference = reference_runs(runner, space, tuned_conditions, settings, chosen or uncertified)
