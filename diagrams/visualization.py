@@ -117,7 +117,7 @@ class SceneDrawing:
         meshcat.SetProperty("/Grid", "visible", False)
         meshcat.SetProperty("/Axes", "visible", False)
         look_at = self.target if self.target is not None else np.array([0.3, 0.45, -0.3])
-        meshcat.SetCameraPose(camera_in_world=look_at + [1.0, -0.8, 0.45], target_in_world=look_at)
+        meshcat.SetCameraPose(camera_in_world=look_at + CAMERA_OFFSET, target_in_world=look_at)
         _arrow(meshcat, "/forces/f_e", FORCE_RGBA)
         meshcat.SetProperty("/forces/f_e", "visible", False)
         if self.f_d is not None:
@@ -126,6 +126,7 @@ class SceneDrawing:
             meshcat.SetObject("/forces/x_d", Sphere(MARKER_RADIUS), DESIRED_RGBA)
             meshcat.SetTransform("/forces/x_d", RigidTransform(self.target + MARKER_RADIUS * plane.normal))
         self._clock = _add_clock(meshcat, plane, t0, t1, center=self.target)
+        add_legend(meshcat, look_at, meters_per_newton, with_target=self.f_d is not None)
 
     def draw(self, t: float, x, f_e, *, animation=None, frame=None) -> None:
         """One frame: into `animation` at `frame`, or into the scene itself."""
@@ -149,6 +150,84 @@ class SceneDrawing:
                 target.SetProperty(*args, f"{path}/shaft", "scale", [1.0, 1.0, shaft])
                 target.SetTransform(*args, f"{path}/head", X_head)
         self._clock(target, frame, t)
+
+
+LEGEND_PATH = "/legend"
+LEGEND_SIZE_M = (0.72, 0.28)  # the card's width and height in the scene
+CAMERA_OFFSET = np.array([1.0, -0.8, 0.45])  # the camera, from what it looks at
+
+
+def legend_lines(meters_per_newton: float, with_target: bool = True) -> list[tuple[str, tuple]]:
+    """What the scene's marks mean, with their colours: the card's text (and the docs')."""
+    newton_cm = 10 * meters_per_newton * 100
+    lines = [(f"magenta arrow: the robot's force on the surface (10 N = {newton_cm:.3g} cm)", _rgb(FORCE_RGBA))]
+    if with_target:
+        lines += [("amber arrow: the desired force f_d", _rgb(DESIRED_RGBA)),
+                  ("amber ball: the target on the surface, above x_d", _rgb(DESIRED_RGBA))]
+    lines.append(("dark bar: simulated time, a tick every second", _rgb(CLOCK_RGBA)))
+    return lines
+
+
+def _rgb(rgba: Rgba) -> tuple:
+    return (rgba.r(), rgba.g(), rgba.b())
+
+
+def legend_png(meters_per_newton: float, with_target: bool = True) -> bytes:
+    """The legend card as a PNG (matplotlib, Agg)."""
+    import io
+
+    from bounded_force.signals import use_agg
+
+    use_agg()
+    import matplotlib.pyplot as plt
+
+    lines = legend_lines(meters_per_newton, with_target)
+    width, height = LEGEND_SIZE_M
+    fig = plt.figure(figsize=(8.0, 8.0 * height / width), dpi=160)
+    fig.patch.set_facecolor("white")
+    step = 0.8 / len(lines)
+    texts = []
+    for k, (text, colour) in enumerate(lines):
+        y = 0.9 - (k + 0.5) * step
+        fig.patches.append(plt.Rectangle((0.025, y - 0.05), 0.04, 0.10, color=colour, transform=fig.transFigure))
+        texts.append(fig.text(0.085, y, text, fontsize=16, va="center", color="black", weight="bold"))
+    renderer = fig.canvas.get_renderer()  # the longest line fits the card, with a margin
+    widest = max(t.get_window_extent(renderer).x1 for t in texts) / fig.bbox.width
+    if widest > 0.96:
+        for t in texts:
+            t.set_fontsize(16 * (0.96 - 0.085) / (widest - 0.085))
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", facecolor="white")
+    plt.close(fig)
+    return buffer.getvalue()
+
+
+def add_legend(meshcat: Meshcat, look_at, meters_per_newton: float, *, with_target: bool = True) -> None:
+    """A card in the scene that says what the arrows, the ball and the bar mean: a textured
+    quad (an OBJ with its material and PNG, which Meshcat carries inside its message, so that
+    the live view and the recording's page both show it), above the scene, facing the camera."""
+    import tempfile
+    from pathlib import Path
+
+    from pydrake.geometry import Mesh
+
+    width, height = LEGEND_SIZE_M
+    with tempfile.TemporaryDirectory(prefix="bounded-force-legend-") as folder:
+        folder = Path(folder)
+        (folder / "legend.png").write_bytes(legend_png(meters_per_newton, with_target))
+        (folder / "legend.mtl").write_text("newmtl legend\nKa 1 1 1\nKd 1 1 1\nmap_Kd legend.png\n")
+        (folder / "legend.obj").write_text(
+            "mtllib legend.mtl\n"
+            f"v {-width / 2} {-height / 2} 0\nv {width / 2} {-height / 2} 0\nv {width / 2} {height / 2} 0\n"
+            f"v {-width / 2} {height / 2} 0\nvt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\nvn 0 0 1\nusemtl legend\n"
+            "f 1/1/1 2/2/1 3/3/1\nf 1/1/1 3/3/1 4/4/1\n")
+        meshcat.SetObject(LEGEND_PATH, Mesh(str(folder / "legend.obj")), Rgba(1, 1, 1, 1))
+    toward_camera = CAMERA_OFFSET / np.linalg.norm(CAMERA_OFFSET)
+    right = np.cross(-toward_camera, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, -toward_camera)
+    R = RotationMatrix(np.column_stack([right, up, toward_camera]))
+    meshcat.SetTransform(LEGEND_PATH, RigidTransform(R, np.asarray(look_at, float) + 0.36 * up + 0.42 * right))
 
 
 def collect_garbage_here() -> None:

@@ -11,6 +11,7 @@ from pydrake.geometry import Meshcat
 from bounded_force.diagrams.closed_loop import simulate as run
 from bounded_force.diagrams.scenario import load_scenario
 from bounded_force.diagrams.visualization import FORCE_RGBA, METERS_PER_NEWTON, _arrow_poses, replay
+from conftest import cli_in_process
 
 
 def test_arrow_geometry_ends_at_the_surface_and_scales_with_the_force():
@@ -178,10 +179,72 @@ from bounded_force.diagrams.scenario import load_scenario
 from bounded_force.diagrams.visualization import make_meshcat
 meshcat = make_meshcat()
 simulate(scenario=load_scenario(overrides=["t_final=0.5"]), live_meshcat=meshcat)
-for path in ("/forces/f_e", "/forces/f_d", "/forces/x_d", "/clock/bar", "/drake/visualizer"):
+for path in ("/forces/f_e", "/forces/f_d", "/forces/x_d", "/clock/bar", "/drake/visualizer", "/legend"):
     assert meshcat.HasPath(path), path
 assert not meshcat.HasPath("/drake/contact_forces")  # no ContactVisualizer arrow in the plane
 print("ok")
 """
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr[-2000:]
+
+
+def _messages(page: str) -> list[bytes]:
+    """The Meshcat commands a recording's page replays (base64 msgpack in fetch() calls)."""
+    import base64
+    import re
+
+    return [base64.b64decode(m) for m in re.findall(r'fetch\("data:application/octet-binary;base64,([^"]+)"\)', page)]
+
+
+def test_the_recording_carries_a_legend_of_its_marks(tmp_path):
+    """The scene had no legend: a card now says what the magenta arrow, the amber arrow and
+    ball and the dark bar mean (its texture travels inside Meshcat's message, so the page and
+    the live view both show it)."""
+    from bounded_force.diagrams.visualization import LEGEND_PATH, legend_lines, legend_png
+
+    page = (tmp_path / "demo.html")
+    r = cli_in_process("demo", "--duration", "0.3", "--html", page)
+    assert r.returncode == 0, r.stderr
+    legend = [m for m in _messages(page.read_text()) if LEGEND_PATH.encode() in m and b"set_object" in m]
+    assert legend and b"map_Kd legend.png" in legend[0] and b"data:image/png;base64," in legend[0]
+    words = " ".join(text for text, _ in legend_lines(0.025))
+    for mark in ("magenta arrow", "amber arrow", "amber ball", "dark bar", "10 N = 25 cm"):
+        assert mark in words
+    assert legend_png(0.025)[:4] == b"\x89PNG"
+
+
+def test_run_waits_for_a_browser_when_asked(tmp_path):
+    """A 0.3 s run with --meshcat ended before a browser could connect: --wait-for-browser
+    holds the run until one does (here a websocket client on loopback)."""
+    import re
+    import time
+
+    proc = subprocess.Popen([sys.executable, "-m", "bounded_force.app.cli", "run", "--meshcat", "--wait-for-browser",
+                             "--t-final", "0.3", "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        url = None
+        deadline = time.monotonic() + 120
+        while url is None and time.monotonic() < deadline:
+            line = proc.stdout.readline()
+            found = re.search(r"Meshcat: (http://localhost:\d+)", line)
+            url = found.group(1) if found else None
+        assert url, proc.stderr.read()
+        assert "waiting for a browser" in proc.stdout.readline()
+        time.sleep(3.0)
+        assert proc.poll() is None  # still waiting: nothing simulated yet
+        code = f"""
+import asyncio, tornado.websocket
+async def main():
+    ws = await tornado.websocket.websocket_connect("{url.replace('http', 'ws')}/")
+    await asyncio.sleep(3.0)
+    ws.close()
+asyncio.run(main())
+"""
+        browser = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+        assert browser.returncode == 0, browser.stderr
+        out, err = proc.communicate(timeout=120)
+        assert proc.returncode == 0, err
+        assert "run gsf: 0.30 s simulated" in out
+    finally:
+        if proc.poll() is None:
+            proc.kill()

@@ -130,6 +130,8 @@ def _run(args) -> int:
         raise UsageError("--realtime-rate: only with --meshcat (a run without it is as fast as possible)")
     if args.keep_open and not args.meshcat:
         raise UsageError("--keep-open: only with --meshcat")
+    if args.wait_for_browser and not args.meshcat:
+        raise UsageError("--wait-for-browser: only with --meshcat")
     json_path = check_output_file(args.json, field="--json", kind=JSON) if args.json is not None else None
     html_path = check_output_file(args.html, field="--html", kind=HTML) if args.html is not None else None
     series_path = None
@@ -155,6 +157,8 @@ def _run(args) -> int:
     if args.meshcat:
         live = make_meshcat()
         print(f"Meshcat: {live.web_url()} (open it to watch the run)", flush=True)
+        if args.wait_for_browser:
+            _wait_for_browser(live)
     with _progress_bar(args, scenario.t_final, "s simulated") as bar:
         def progress(t, t_final):
             bar.update(t - bar.n)
@@ -196,6 +200,14 @@ def _run(args) -> int:
     if args.keep_open:
         _serve_until_interrupted(live)
     return 0
+
+
+def _wait_for_browser(meshcat) -> None:
+    """--wait-for-browser: the run starts once a browser has the scene open (Ctrl-C quits)."""
+    print("Meshcat: waiting for a browser to open it; the run starts then (Ctrl-C to quit)", flush=True)
+    while meshcat.GetNumActiveConnections() == 0:
+        time.sleep(0.1)
+    time.sleep(0.5)  # the page's first scene arrives before the first frame
 
 
 def _serve_until_interrupted(meshcat) -> None:
@@ -557,6 +569,9 @@ def build_parser() -> argparse.ArgumentParser:
                           f"the default) or in [{MIN_REALTIME_RATE:g}, {MAX_REALTIME_RATE:g}]")
     run.add_argument("--keep-open", action="store_true",
                      help="with --meshcat: keep serving the scene after the run, until Ctrl-C")
+    run.add_argument("--wait-for-browser", action="store_true",
+                     help="with --meshcat: start simulating only once a browser has opened the URL (default: at "
+                          "once, so a short run may end before a browser connects)")
     run.add_argument("--timeseries", help="write t, q, qdot, x, f_e, f_measured, u, tau, theta_hat to this "
                                           ".csv, .parquet or .npz file (one column per component)")
     run.add_argument("--plot", help="write the run's figures into this folder (new, or one it wrote)")
