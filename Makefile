@@ -6,7 +6,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 OUT ?= results
 
-.PHONY: test reproduce studies bench install clean chromium notebook warm
+.PHONY: test reproduce studies bench install clean chromium notebook notebook-run diagram warm
 
 install: $(STAMP)
 
@@ -37,6 +37,16 @@ chromium:
 notebook: $(STAMP)
 	$(PY) -m pip install --quiet --disable-pip-version-check jupyterlab
 	$(VENV)/bin/jupyter lab notebooks/paper_experiment.ipynb
+
+# The notebook executed headless (no browser, no JupyterLab): a copy with its outputs in
+# build/notebook/; the committed notebook stays without outputs.
+notebook-run: $(STAMP) warm
+	$(VENV)/bin/jupyter nbconvert --to notebook --execute notebooks/paper_experiment.ipynb \
+	  --output-dir build/notebook --ExecutePreprocessor.timeout=600
+
+# The notebook's closed-loop drawing for machines without graphviz (needs graphviz's dot).
+diagram: $(STAMP)
+	$(PY) -m bounded_force.app.diagram_svg notebooks/closed_loop_diagram.svg
 
 reproduce: $(STAMP) warm
 	$(VENV)/bin/bounded-force reproduce --out $(OUT)

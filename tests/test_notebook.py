@@ -16,6 +16,11 @@ def test_notebook_is_committed_with_cleared_outputs():
 
 
 def test_notebook_executes(monkeypatch):
+    """Top to bottom, where graphviz is missing too (PATH holds only the venv's programs):
+    the diagram is the shipped drawing, said so."""
+    import sys
+
+    monkeypatch.setenv("PATH", str(Path(sys.executable).parent))
     monkeypatch.setenv("BOUNDED_FORCE_T_FINAL", "0.6")
     monkeypatch.setenv("BOUNDED_FORCE_WORKERS", "1")  # the test machine's other core runs other tests
     monkeypatch.setenv("MPLBACKEND", "Agg")
@@ -33,5 +38,28 @@ def test_notebook_executes(monkeypatch):
                                                                     if o.get("name") == "stderr"]
     assert all("Warning" not in o.get("text", "") for o in outputs)
     assert "VectorLogSink@" not in text and "log_state" in text  # systems print by their names
+    assert "graphviz's dot is not installed: the shipped drawing of the paper's loop" in text
+    assert [o for o in outputs if "image/svg+xml" in o.get("data", {})]  # it printed "(install graphviz ...)"
     html = [o for c in nb.cells for o in c.get("outputs", []) if "text/html" in o.get("data", {})]
     assert html and "iframe" in html[-1]["data"]["text/html"]
+
+
+def test_the_shipped_drawing_is_the_loop_built_today():
+    """The drawing shown without graphviz names every system and port of today's paper loop
+    (regenerate it with `make diagram`)."""
+    from bounded_force.app.diagram_svg import SHIPPED, labels
+    from bounded_force.diagrams.closed_loop import build_closed_loop
+    from bounded_force.diagrams.scenario import load_scenario
+
+    svg = SHIPPED.read_text()
+    wanted = labels(build_closed_loop(load_scenario()).diagram.GetGraphvizString(max_depth=1))
+    assert {"station", "controller", "torque_commanded", "force_measured", "state_measured"} <= wanted
+    assert not [name for name in wanted if name not in svg]
+
+
+def test_the_notebook_runs_headless_with_what_make_installs():
+    import importlib.util
+
+    assert importlib.util.find_spec("nbconvert") is not None  # jupyter nbconvert --execute (make notebook-run)
+    makefile = (Path(__file__).resolve().parents[1] / "Makefile").read_text()
+    assert "nbconvert --to notebook --execute notebooks/paper_experiment.ipynb" in makefile
