@@ -775,19 +775,26 @@ def _on_interrupt(err: BaseException, command: str) -> int:
 
 
 def _end_program(code: int, command: str) -> None:
-    """Blocks the handled signals, says a pending one (128 + it), flushes and ends the
-    process (no atexit hooks of half-started libraries, Dask's, to race a signal)."""
-    signal.pthread_sigmask(signal.SIG_BLOCK, set(HANDLED_SIGNALS))
-    pending = [s for s in HANDLED_SIGNALS if s in signal.sigpending()]
-    if pending and code < 128:
-        print(_interrupted_line(command, pending[0]), file=sys.stderr)
-        code = 128 + pending[0]
+    """Ends the process (no atexit hooks of half-started libraries, Dask's, to race a
+    signal). From here a handled signal only is noted (handlers run in the main thread, at
+    the next bytecode), then said: 128 + it, and its line."""
+    caught = []
+    for s in HANDLED_SIGNALS:
+        signal.signal(s, lambda signum, frame: caught.append(signum))
+    _flush_streams()
+    if caught and code < 128:
+        print(_interrupted_line(command, caught[0]), file=sys.stderr)
+        code = 128 + caught[0]
+        _flush_streams()
+    os._exit(code)
+
+
+def _flush_streams() -> None:
     for stream in (sys.stdout, sys.stderr):
         try:
             stream.flush()
         except (OSError, ValueError):
             pass
-    os._exit(code)
 
 
 def _main(argv, box: dict) -> int:
