@@ -66,7 +66,10 @@ def test_each_format_recognises_only_its_own_mark(in_tmp):
 
 def test_a_name_longer_than_255_bytes_is_one_line(in_tmp, capsys):
     code = main(["run", "--json", "a" * 300 + ".json"])
-    assert "longer than 255 bytes" in _one_error_line(capsys, code)
+    assert "longer than 223 bytes (at most 255, the last one 223)" in _one_error_line(capsys, code)
+    # a last name with no room for the temporary name beside it failed while writing, after the run
+    code = main(["run", "--json", "a" * 240 + ".json"])
+    assert "longer than 223 bytes" in _one_error_line(capsys, code)
 
 
 # -- the time series: plain data, metadata where the format keeps it ---------------------

@@ -92,8 +92,8 @@ def test_ref17_bad_gains(field, value):
     (["run", "--noise", "pink"], "invalid choice: 'pink' (choose from 'none', 'white')"),
     (["run", "--controller", "pid"], "controller must be one of gsf, ref17, osc, qp, qp_dir, package.module:factory or "
                                      "path/to/file.py:factory; got 'pid'"),
-    (["run", "--controller", "nosuchmodule:make"], "controller 'nosuchmodule:make': cannot import nosuchmodule: "
-                                                   "ModuleNotFoundError"),
+    (["run", "--controller", "nosuchmodule:make"], "controller 'nosuchmodule:make': no module named "
+                                                   "'nosuchmodule' here: a module must be importable"),
     (["run", "--controller", "json:nosuch"], "controller 'json:nosuch': json has no function 'nosuch'"),
     (["run", "--controller", "/nonexistent/c.py:make"], "no such file: /nonexistent/c.py"),
     (["run", "--controller", "json:dumps"], "controller 'json:dumps': its factory raised TypeError"),

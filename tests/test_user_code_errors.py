@@ -143,3 +143,19 @@ def test_a_sweep_makes_failed_rows_of_a_nan_a_raise_and_a_blocked_calc(tmp_path,
     assert rows[nan]["status"] == "failed" and "non-finite torque" in rows[nan]["error"]
     assert rows[boom]["status"] == "failed" and f"RuntimeError at {tmp_path / 'boom.py'}:" in rows[boom]["error"]
     assert rows[busy]["status"] == "failed" and "budget.max_wall_s" in rows[busy]["error"]
+
+
+def test_an_integrator_that_stalls_is_said_as_such():
+    """Error control below its minimum step (seen with gains of 1e30, now out of range): the
+    simulator's own refusal becomes the project's stop, naming the accuracy."""
+    from bounded_force.diagrams.closed_loop import _stopped_by
+    from bounded_force.diagrams.scenario import load_scenario
+    from bounded_force.errors import SimulationStopped
+    from bounded_force.wall_budget import Deadline
+
+    refusal = RuntimeError("IntegratorBase::StepOnceErrorControlledAtMost() : Error control wants to select step "
+                           "smaller than minimum allowed (1e-14)")
+    stop = _stopped_by(refusal, load_scenario(), Deadline(), 600.0)
+    assert isinstance(stop, SimulationStopped) and "the integrator stalled" in str(stop)
+    bug = RuntimeError("something else")  # a built-in's own exception stays itself: a bug
+    assert _stopped_by(bug, load_scenario(), Deadline(), 600.0) is bug

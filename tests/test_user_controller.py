@@ -91,8 +91,12 @@ def test_analyze_says_in_one_line_that_the_example_has_no_autodiff(example):
     from bounded_force.app.analyze import closed_loop_matrix
 
     scenario = load_scenario(overrides=[f"controller={example / 'my_controllers.py'}:make", "t_final=0.1"])
-    with pytest.raises(ValueError, match="analyze needs every system of the loop in AutoDiffXd"):
+    with pytest.raises(ValueError) as caught:
         closed_loop_matrix(scenario, np.zeros(6))
+    text = str(caught.value)  # it stopped mid-sentence: "... (because System ::...::controller of type"
+    assert "\n" not in text and text.endswith("with its calc in operations both support.")
+    assert "its system ::closed_loop_my_controllers_py_make::controller has no AutoDiffXd form" in text
+    assert "TemplateSystem" in text and "(because" not in text
 
 
 def test_a_controller_with_wrong_ports_is_refused_naming_the_port(tmp_path):

@@ -191,10 +191,10 @@ def write_file_atomic(path, data: str | bytes, *, field: str = "output") -> Path
     return p
 
 
-def write_error(what: str, err: OSError) -> Exception:
+def write_error(what: str, err: OSError, verb: str = "cannot write it") -> Exception:
     """A write that failed: MachineRefused (exit 1) for a full disk and its kin, else bad
     output path (exit 2)."""
-    text = f"{what}: cannot write it: {err.strerror or err}"
+    text = f"{what}: {verb}: {err.strerror or err}"
     return MachineRefused(text) if err.errno in MACHINE_ERRNOS else OutputPathError(text)
 
 
@@ -350,7 +350,7 @@ class _GuardedFolder:
             prepare()
         except OSError as err:
             self._unlock()
-            raise write_error(f"{self.field} {self.out}", err) from None
+            raise write_error(f"{self.field} {self.out}", err, "cannot write here") from None
         except BaseException:
             self._unlock()
             raise
