@@ -159,3 +159,12 @@ def test_an_integrator_that_stalls_is_said_as_such():
     assert isinstance(stop, SimulationStopped) and "the integrator stalled" in str(stop)
     bug = RuntimeError("something else")  # a built-in's own exception stays itself: a bug
     assert _stopped_by(bug, load_scenario(), Deadline(), 600.0) is bug
+
+
+def test_errors_name_the_flag_the_user_typed(tmp_path):
+    """--controller myctl.py (no factory) said "with --set 'controller=myctl.py ...'"."""
+    _write(tmp_path, "myctl.py", EXAMPLE)
+    r = cli_in_process("run", "--controller", "myctl.py", "--t-final", "0.3", cwd=tmp_path)
+    line = _one_line(r)
+    assert r.returncode == 2 and "with --controller myctl.py --t-final 0.3:" in line and "--set" not in line
+    assert "(a file names its factory too: myctl.py:make)" in line
