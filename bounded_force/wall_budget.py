@@ -50,11 +50,14 @@ def wall_budget(seconds: float):
             signal.setitimer(signal.ITIMER_REAL, 0.0)
             signal.signal(signal.SIGALRM, previous)
         return
-    ident, done = threading.get_ident(), threading.Event()
+    ident, done, lock = threading.get_ident(), threading.Event(), threading.Lock()
 
     def expire():
-        deadline.expired = True
-        ctypes.pythonapi.PyThreadState_SetAsyncExc(ctypes.c_ulong(ident), ctypes.py_object(WallBudgetExceeded))
+        with lock:  # never set on a thread whose block has ended
+            if done.is_set():
+                return
+            deadline.expired = True
+            ctypes.pythonapi.PyThreadState_SetAsyncExc(ctypes.c_ulong(ident), ctypes.py_object(WallBudgetExceeded))
         if not done.wait(GRACE_S):  # blocked in C: only the process's end stops it
             sys.stderr.write(f"bounded-force: a run blocked {seconds:g} s past budget.max_wall_s; "
                              f"ending this worker process\n")
@@ -67,7 +70,8 @@ def wall_budget(seconds: float):
     try:
         yield deadline
     finally:
-        done.set()
-        timer.cancel()
-        if deadline.expired:  # an exception set but not yet raised must not escape later
-            ctypes.pythonapi.PyThreadState_SetAsyncExc(ctypes.c_ulong(ident), None)
+        with lock:
+            done.set()
+            timer.cancel()
+            if deadline.expired:  # an exception set but not yet raised must not escape later
+                ctypes.pythonapi.PyThreadState_SetAsyncExc(ctypes.c_ulong(ident), None)
