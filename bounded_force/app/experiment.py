@@ -105,30 +105,48 @@ def run_extras(result) -> dict:
     return extras
 
 
+PAPER_CONTROLLERS = ("gsf", "ref17")  # the controllers the paper ran
+
+
+def scenario_differences(scenario: Scenario, controllers=PAPER_CONTROLLERS) -> list[str]:
+    """The scenario paths where `scenario` differs from the paper's (docs/model.md §4): the
+    controller's name, the noise kind and seed aside (the paper ran both kinds, one seed
+    each), and the sections of controllers not in `controllers`."""
+    import yaml
+
+    from bounded_force.diagrams.scenario import CONTROLLER_SECTIONS, dump_scenario, load_scenario
+
+    def flat(tree, path=""):
+        if isinstance(tree, dict):
+            return {k: v for key, value in tree.items() for k, v in flat(value, f"{path}{key}.").items()}
+        return {path[:-1]: tree}
+    paper = load_scenario()
+    ours, theirs = flat(yaml.safe_load(dump_scenario(scenario))), flat(yaml.safe_load(dump_scenario(paper)))
+    ignore = {"controller", "noise.kind", "noise.seed"}
+    others = {s for s in CONTROLLER_SECTIONS if s not in controllers} | {"controller_config"}
+    same_arm = scenario.urdf_path.resolve() == paper.urdf_path.resolve()
+    return sorted(k for k in set(ours) | set(theirs)
+                  if k not in ignore and k.split(".")[0] not in others and not (k == "robot_urdf" and same_arm)
+                  and ours.get(k) != theirs.get(k))
+
+
 def not_the_papers_experiment(scenario: Scenario) -> str:
-    """"" where the scenario is the paper's experiment (its arm, plane, start, target, force,
-    horizon, the controller's gains, limits and noise model; any noise seed) for a controller
-    the paper ran, else what differs first, for the reader of a table beside Table 2."""
+    """"" where the scenario is the paper's experiment for a controller the paper ran (any
+    noise seed), else what differs, for the reader of a table beside Table 2."""
+    if scenario.controller not in PAPER_CONTROLLERS:
+        return f"the paper ran gsf and ref17, not {scenario.controller}"
+    differences = scenario_differences(scenario, (scenario.controller,))
+    if not differences:
+        return ""
+    if "robot_urdf" in differences or "tool_frame" in differences:
+        return f"another arm ({scenario.robot_urdf})"
+    if "t_final" in differences:
+        return f"t_final is {scenario.t_final:g} s, the paper's {load_paper().t_final:g} s"
+    shown = ", ".join(differences[:3]) + (f" and {len(differences) - 3} more" if len(differences) > 3 else "")
+    return f"{shown} differ{'s' if len(differences) == 1 else ''} from the paper's"
+
+
+def load_paper() -> Scenario:
     from bounded_force.diagrams.scenario import load_scenario
 
-    if scenario.controller not in ("gsf", "ref17"):
-        return f"the paper ran gsf and ref17, not {scenario.controller}"
-    paper = load_scenario()
-    if scenario.urdf_path.resolve() != paper.urdf_path.resolve() or scenario.tool_frame != paper.tool_frame:
-        return f"another arm ({scenario.robot_urdf})"
-    checks = [("plane", scenario.plane, paper.plane), ("q0_deg", scenario.q0_deg, paper.q0_deg),
-              ("qdot0", scenario.qdot0, paper.qdot0), ("x_d", scenario.x_d, paper.x_d),
-              ("f_d", scenario.f_d, paper.f_d), ("t_final", scenario.t_final, paper.t_final),
-              (scenario.controller, getattr(scenario, scenario.controller), getattr(paper, scenario.controller)),
-              ("actuators", scenario.actuators, paper.actuators), ("torque_limits", list(scenario.T), list(paper.T)),
-              ("target", scenario.target, paper.target), ("control", scenario.control, paper.control),
-              ("plant_model", scenario.plant_model, paper.plant_model),
-              ("actuator_rate_limit", scenario.actuator_rate_limit, paper.actuator_rate_limit),
-              ("noise", dataclasses.replace(scenario.noise, seed=0, kind="none"),
-               dataclasses.replace(paper.noise, seed=0, kind="none"))]
-    for name, ours, theirs in checks:
-        if ours != theirs:
-            if name == "t_final":
-                return f"t_final is {ours:g} s, the paper's {theirs:g} s"
-            return f"its {name} differs from the paper's"
-    return ""
+    return load_scenario()

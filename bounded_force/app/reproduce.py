@@ -10,16 +10,15 @@ import time
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from bounded_force.app import engine
 from bounded_force.signals import import_held
-from bounded_force.app.experiment import FINAL_WINDOW_S
+from bounded_force.app.experiment import FINAL_WINDOW_S, scenario_differences
 from bounded_force.app.sweep import map_rows
 from bounded_force.errors import SimulationStopped
 from bounded_force.metrics import INDEX_LABELS, PAPER_TABLE2
 from bounded_force.app.output_paths import OutputFolder, marked_html, marked_parquet
-from bounded_force.diagrams.scenario import Scenario, dump_scenario, load_scenario
+from bounded_force.diagrams.scenario import Scenario, dump_scenario
 from bounded_force.app.tuning import eq38_sides
 
 RUNS = ("gsf", "gsf_noise", "ref17", "ref17_noise")
@@ -232,19 +231,6 @@ def _spread(stat, i, digits) -> str:
     pick = (lambda k: stat[k][i]) if i is not None else (lambda k: stat[k])
     return (f"{pick('mean'):.{digits}f} ± {pick('std'):.{digits}f} "
             f"(worst {pick('max'):.{digits}f}, seed {pick('worst_seed')})")
-
-
-def scenario_differences(scenario: Scenario) -> list[str]:
-    """The scenario paths (noise kind, controller and seed aside) where `scenario` differs
-    from the paper's (docs/model.md §4)."""
-    def flat(tree, path=""):
-        if isinstance(tree, dict):
-            return {k: v for key, value in tree.items() for k, v in flat(value, f"{path}{key}.").items()}
-        return {path[:-1]: tree}
-    ours = flat(yaml.safe_load(dump_scenario(scenario)))
-    paper = flat(yaml.safe_load(dump_scenario(load_scenario())))
-    ignore = {"controller", "noise.kind", "noise.seed"}
-    return sorted(k for k in set(ours) | set(paper) if k not in ignore and ours.get(k) != paper.get(k))
 
 
 def table2_markdown(indices: dict, verdicts: list[dict], seeds: dict | None = None,

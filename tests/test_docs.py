@@ -1,0 +1,52 @@
+"""The README is a door and docs/ holds the rest: every relative link and anchor in them
+resolves, the layout page lists every module, and the README stays short."""
+
+import re
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+LINK = re.compile(r"\[[^\]]*\]\(([^)\s]+)\)")
+
+
+def _anchors(page: Path) -> set[str]:
+    """GitHub's anchors of a page's headings (lower case, punctuation dropped, spaces to -)."""
+    out = set()
+    for line in page.read_text().splitlines():
+        found = re.match(r"^#{1,6} (.*)", line)
+        if found:
+            out.add(re.sub(r"[^\w\- ]", "", found.group(1).strip().lower()).replace(" ", "-"))
+    return out
+
+
+def test_every_relative_link_and_anchor_resolves():
+    broken = []
+    for page in PAGES:
+        text = re.sub(r"```.*?```", "", page.read_text(), flags=re.S)  # code is not prose
+        for target in LINK.findall(text):
+            if re.match(r"^[a-z]+:", target):
+                continue
+            path, _, anchor = target.partition("#")
+            goal = (page.parent / path).resolve() if path else page
+            if not goal.exists():
+                broken.append(f"{page.name}: {target} (no such file)")
+            elif anchor and goal.suffix == ".md" and anchor not in _anchors(goal):
+                broken.append(f"{page.name}: {target} (no such anchor)")
+    assert not broken, broken
+
+
+def test_the_layout_page_lists_every_module():
+    layout = (ROOT / "docs" / "layout.md").read_text()
+    modules = [p.relative_to(ROOT).as_posix() for folder in ("bounded_force", "systems", "diagrams", "urdf",
+                                                             "benchmarks") for p in (ROOT / folder).rglob("*.py")
+               if "__pycache__" not in p.parts]
+    assert len(modules) > 50
+    assert not [m for m in modules if f"`{m}`" not in layout]
+
+
+def test_the_readme_is_a_door():
+    readme = (ROOT / "README.md").read_text()
+    assert len(readme.splitlines()) <= 250
+    for page in ("commands", "files", "scenario", "controllers", "tune", "conditions", "sweeps", "speed",
+                 "layout", "decisions", "model"):
+        assert f"(docs/{page}.md)" in readme, page
