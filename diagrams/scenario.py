@@ -485,7 +485,7 @@ def paper_scenario_file() -> Path:
     return Path(str(files("bounded_force.scenarios") / "paper.yaml"))
 
 
-def _field_types(schema) -> dict:
+def field_types(schema) -> dict:
     if dataclasses.is_dataclass(schema):
         return {f.name: f.type for f in dataclasses.fields(schema)}
     return {f.name: f.type for f in getattr(schema, "__fields__", ())}
@@ -513,7 +513,7 @@ def check_keys(tree, schema=None, path: str = "") -> None:
     schema = schema or Scenario
     if not isinstance(tree, dict):
         return
-    fields = _field_types(schema)
+    fields = field_types(schema)
     for key, value in tree.items():
         where = f"{path}.{key}" if path else str(key)
         if key not in fields:
@@ -531,9 +531,9 @@ def check_keys(tree, schema=None, path: str = "") -> None:
             (item,) = typing.get_args(kind)
             for i, v in enumerate(value):
                 _check_scalar(f"{where}[{i}]", item, v)
-        elif _field_types(kind):
+        elif field_types(kind):
             if not isinstance(value, dict):
-                raise ValueError(f"{where}: must be a mapping of {', '.join(_field_types(kind))}")
+                raise ValueError(f"{where}: must be a mapping of {', '.join(field_types(kind))}")
             check_keys(value, kind, where)
         else:
             _check_scalar(where, kind, value)
@@ -576,7 +576,7 @@ _UniqueKeyLoader.add_implicit_resolver(
     list("-+0123456789"))
 
 
-def _parse_yaml(text: str):
+def parse_yaml(text: str):
     try:
         return yaml.load(text, Loader=_UniqueKeyLoader)
     except RecursionError:
@@ -585,9 +585,9 @@ def _parse_yaml(text: str):
 
 @functools.lru_cache(maxsize=32)
 def _parse_yaml_cached(text: str):
-    """_parse_yaml, remembered per text. The tree is shared: callers never mutate it
+    """parse_yaml, remembered per text. The tree is shared: callers never mutate it
     (_merge copies what it changes)."""
-    return _parse_yaml(text)
+    return parse_yaml(text)
 
 
 # LibYAML's emitter where PyYAML has it (the same representers: the same values back).
@@ -629,7 +629,7 @@ def parse_override(text: str):
     if not sep or not path.strip():
         raise ValueError(f"override {short(text)} must look like key.subkey=value")
     try:
-        tree = _parse_yaml(value)
+        tree = parse_yaml(value)
     except yaml.YAMLError:
         raise ValueError(f"override {short(text)}: the value is not valid YAML") from None
     except ValueError as err:

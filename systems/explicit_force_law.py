@@ -8,7 +8,7 @@ import numpy as np
 from numba import njit
 
 from bounded_force.chain_model import packed_terms
-from bounded_force.systems.gsf_generic_law import _inverse3
+from bounded_force.systems.gsf_generic_law import inverse3
 
 
 @njit(cache=True)
@@ -20,10 +20,10 @@ def explicit_force_terms(q, qdot, f_m, z, M, chain_floats, chain_ints, theta_g, 
     x_d, f_d, n, K_p, K_d = law[0], law[1], law[2], law[3], law[4]
     K_Pf, K_If, v_max, T = law[5, 0], law[5, 1], law[5, 2], law[6]
     g_hat = G @ theta_g  # g_hat(q) = G(q) theta_hat_g(0)
-    Minv, _ = _inverse3(M)
+    Minv, _ = inverse3(M)
     JMinv = J @ Minv
-    Lambda, _ = _inverse3(JMinv @ J.T)  # (J M^-1 J^T)^-1
-    _, det = _inverse3(J)
+    Lambda, _ = inverse3(JMinv @ J.T)  # (J M^-1 J^T)^-1
+    _, det = inverse3(J)
     xdot = J @ qdot
     e = x_d - x
     e_t = e - n * (n[0] * e[0] + n[1] * e[1] + n[2] * e[2])  # S (x_d - x), S = I - n n^T

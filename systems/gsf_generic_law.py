@@ -24,7 +24,7 @@ def _sigma_s(s, L, M):
 
 
 @njit(cache=True)
-def _inverse3(J):
+def inverse3(J):
     """J^-1 by cofactors, and det J."""
     a, b, c = J[0, 0], J[0, 1], J[0, 2]
     d, e, f = J[1, 0], J[1, 1], J[1, 2]
@@ -47,7 +47,7 @@ def gsf_law(x, J, G, basis, qdot, f_e, phi, law, adaptation, epsilon):
     K_D, M_D, L_e, M_e, normal, origin = law[8], law[9], law[10], law[11], law[12], law[13]
     L_a, M_a, Gamma = adaptation[0], adaptation[1], adaptation[2]
     r = phi.shape[0] - 3
-    Jinv, det = _inverse3(J)
+    Jinv, det = inverse3(J)
     Gb = np.zeros((3, r))  # G basis
     for i in range(3):
         for k in range(r):

@@ -10,15 +10,15 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from bounded_force.app.cli import main
-from bounded_force.diagrams.scenario import Scenario, _field_types
+from bounded_force.diagrams.scenario import Scenario, field_types
 
 
 def _paths(schema, prefix=""):
     out = []
-    for name, kind in _field_types(schema).items():
+    for name, kind in field_types(schema).items():
         path = f"{prefix}{name}"
         out.append(path)
-        if _field_types(kind) and not typing.get_origin(kind):
+        if field_types(kind) and not typing.get_origin(kind):
             out.extend(_paths(kind, path + "."))
     return out
 

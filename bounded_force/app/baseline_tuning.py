@@ -29,6 +29,7 @@ from bounded_force.app.output_paths import OutputFolder, marked_parquet
 from bounded_force.app.sweep import map_rows
 from bounded_force.diagrams.scenario import MAX_MAGNITUDE, Scenario, dump_scenario
 from bounded_force.errors import SimulationStopped
+from bounded_force.app.rows import number
 
 BASELINES = ("osc", "qp", "qp_dir")
 # The grid of the shared law's gains (K_p and K_d the same on the three task axes).
@@ -57,10 +58,10 @@ def check_grid(grid: dict) -> dict:
 
 def load_grid(path) -> dict:
     """The --grid file (check_grid's rules); anything else: one line naming the file."""
-    from bounded_force.diagrams.scenario import _parse_yaml, read_scenario_text
+    from bounded_force.diagrams.scenario import parse_yaml, read_scenario_text
 
     try:
-        data = _parse_yaml(read_scenario_text(path))
+        data = parse_yaml(read_scenario_text(path))
     except (yaml.YAMLError, ValueError, FileNotFoundError) as err:
         text = " ".join(str(err).replace(f"scenario file {path}", "it").split())
         raise ValueError(f"--grid {path}: {text.replace('scenario file not found', 'no such file')[:200]}") from None
@@ -92,15 +93,10 @@ def plan(scenario: Scenario, grid: dict, baselines=BASELINES) -> list[dict]:
     return jobs
 
 
-def _num(row, key):
-    v = row.get(key)
-    return None if v is None or (isinstance(v, float) and math.isnan(v)) else float(v)
-
-
 def select(rows: list[dict], reference: dict, f_d: float) -> tuple[dict | None, str]:
     """The procedure's steps 3-4 over one baseline's rows: (the chosen row, why)."""
-    ok = [r for r in rows if r["status"] == "ok" and _num(r, "force_settling_time") is not None
-          and _num(r, "time_to_first_contact") is not None
+    ok = [r for r in rows if r["status"] == "ok" and number(r, "force_settling_time") is not None
+          and number(r, "time_to_first_contact") is not None
           and abs(r["final_normal_force"] - f_d) <= FINAL_FORCE_TOL_N]
     if not ok:
         return None, "no grid point settles within 0.1 N of f_d"
@@ -135,13 +131,13 @@ def tune_baselines(*, scenario: Scenario, out, grid: dict = GRID, baselines=BASE
         reference = rows[0]
         if reference["status"] != "ok":
             raise SimulationStopped(f"the GSF reference run failed: {reference['error']}")
-        if _num(reference, "time_to_first_contact") is None:
+        if number(reference, "time_to_first_contact") is None:
             raise SimulationStopped(f"the GSF reference run never touches the plane in t_final = "
                                     f"{scenario.t_final:g} s: the procedure has no first contact to aim at")
         keys = ("time_to_first_contact", "peak_contact_force", "force_settling_time", "final_normal_force",
                 "peak_u_over_T", "position_error_l2_ss")
         report = {"budget_runs_per_baseline": len(grid_points(grid)), "grid": grid,
-                  "reference_gsf": {k: _num(reference, k) for k in keys}, "chosen": {}}
+                  "reference_gsf": {k: number(reference, k) for k in keys}, "chosen": {}}
         overlay = {}
         for name in baselines:
             chosen, why = select([r for r in rows if r["controller"] == name], report["reference_gsf"], f_d)
@@ -151,7 +147,7 @@ def tune_baselines(*, scenario: Scenario, out, grid: dict = GRID, baselines=BASE
             point = {k: chosen[k] for k in GRID}
             gains = dataclasses.asdict(_gains(scenario, name, point))
             overlay[name] = gains
-            report["chosen"][name] = {"gains": gains, "why": why, **{k: _num(chosen, k) for k in keys}}
+            report["chosen"][name] = {"gains": gains, "why": why, **{k: number(chosen, k) for k in keys}}
         import pandas as pd
 
         folder.write("candidates.parquet", marked_parquet(pd.DataFrame(rows), {"study": "tune-baselines"}))

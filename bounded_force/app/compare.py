@@ -13,12 +13,12 @@ import json
 import math
 import re
 import time
-from pathlib import Path
 
 import numpy as np
 
 from bounded_force.app import engine
 from bounded_force.app.output_paths import OutputFolder, marked_parquet
+from bounded_force.app.rows import number, stats
 from bounded_force.app.sweep import map_rows
 from bounded_force.diagrams.controllers import REGISTRY, resolve
 from bounded_force.diagrams.scenario import Scenario, dump_scenario
@@ -87,22 +87,6 @@ def plan(scenario: Scenario, *, seeds: int, stiffness, controllers) -> list[dict
     return jobs
 
 
-def _value(row, key):
-    v = row.get(key)
-    return None if v is None or (isinstance(v, float) and math.isnan(v)) else float(v)
-
-
-def _stats(values) -> dict:
-    """mean, std, min, max over the runs that have the index (n of them); a run that never
-    settles has no settling time, and `unsettled` counts those."""
-    have = np.array([v for v in values if v is not None], dtype=float)
-    out = {"n": int(have.size), "missing": int(len(values) - have.size)}
-    if have.size:
-        out.update(mean=float(have.mean()), std=float(have.std(ddof=1)) if have.size > 1 else 0.0,
-                   min=float(have.min()), max=float(have.max()))
-    return out
-
-
 def gains_used(scenario: Scenario, name: str):
     """The scenario's gains of a built-in controller (what the comparison ran)."""
     part = getattr(scenario, name, None) if name in REGISTRY else None
@@ -155,12 +139,12 @@ def summarize(rows: list[dict], scenario: Scenario, controllers, seeds: int, sti
         mine = [r for r in rows if r["controller"] == name and r["status"] == "ok"]
         clean = next((r for r in mine if r["study"] == "noise_free"), None)
         noisy = [r for r in mine if r["study"] == "white_noise"]
-        out["indices"][name] = {key: {"noise_free": _value(clean, key) if clean else None,
-                                      "over_seeds": _stats([_value(r, key) for r in noisy])} for key in INDICES}
+        out["indices"][name] = {key: {"noise_free": number(clean, key) if clean else None,
+                                      "over_seeds": stats([number(r, key) for r in noisy])} for key in INDICES}
         study = {}
         for r in mine:
             if r["study"] in ("noise_free", "stiffness"):
-                study[f"{r['stiffness']:g}"] = {key: _value(r, key) for key in INDICES}
+                study[f"{r['stiffness']:g}"] = {key: number(r, key) for key in INDICES}
         out["stiffness_study"][name] = dict(sorted(study.items(), key=lambda kv: float(kv[0])))
     return out
 

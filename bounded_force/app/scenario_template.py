@@ -3,11 +3,10 @@ YAML that `--scenario` reads back."""
 
 from __future__ import annotations
 
-import dataclasses
 
 import yaml
 
-from bounded_force.diagrams.scenario import Scenario, _field_types
+from bounded_force.diagrams.scenario import Scenario, field_types
 
 # path -> unit and meaning (fields left out are plain numbers or names)
 UNITS = {
@@ -81,12 +80,12 @@ def _rounded(value):
 
 def _lines(obj, schema, path: str, indent: int) -> list[str]:
     out = []
-    for name, kind in _field_types(schema).items():
+    for name, kind in field_types(schema).items():
         key = f"{path}{name}"
         value = getattr(obj, name)
         pad = "  " * indent
         comment = f"  # {UNITS[key]}" if key in UNITS else ""
-        if _field_types(kind):
+        if field_types(kind):
             out.append(f"{pad}{name}:{comment}")
             out += _lines(value, kind, key + ".", indent + 1)
         else:
@@ -106,9 +105,9 @@ def scenario_template(scenario: Scenario | None = None) -> str:
 
 def _rows(obj, schema, path: str) -> list[tuple]:
     out = []
-    for name, kind in _field_types(schema).items():
+    for name, kind in field_types(schema).items():
         key, value = f"{path}{name}", getattr(obj, name)
-        if _field_types(kind):
+        if field_types(kind):
             out += _rows(value, kind, key + ".")
         else:
             text = yaml.safe_dump(_rounded(value), default_flow_style=True, width=10_000).strip()

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import hashlib
 import itertools
 import json
 import math
@@ -30,9 +29,10 @@ from pydrake.common.yaml import yaml_load_typed
 from bounded_force.app import engine
 from bounded_force.signals import import_held
 from bounded_force.app.experiment import result_logs, run, run_extras
+from bounded_force.app.rows import json_default, read_row, row_text, run_id
 from bounded_force.errors import SimulationStopped
 from bounded_force.app.output_paths import ResumableFolder, marked_parquet, write_file_atomic
-from bounded_force.diagrams.scenario import (MAX_LIST_LENGTH, Scenario, _field_types, _parse_yaml, check_keys,
+from bounded_force.diagrams.scenario import (MAX_LIST_LENGTH, Scenario, field_types, parse_yaml, check_keys,
                                     dump_scenario, load_scenario, override_text, read_scenario_text, short)
 
 MAX_RUNS = 100_000
@@ -169,7 +169,7 @@ def _check_path(path: str, where: str) -> None:
     for part in path.split("."):
         if schema is dict:  # controller_config: free-form below
             return
-        fields = _field_types(schema)
+        fields = field_types(schema)
         if part not in fields:
             raise ValueError(f"{where}: {path!r} is not a scenario path ({part!r} unknown; valid here: "
                              f"{', '.join(fields)})")
@@ -197,7 +197,7 @@ def load_study(filename=None, *, data: str | None = None) -> Study:
     where = filename or "study"
     text = read_scenario_text(filename) if filename is not None else data
     try:
-        raw = _parse_yaml(text) or {}
+        raw = parse_yaml(text) or {}
     except (yaml.YAMLError, ValueError) as err:
         raise ValueError(f"{where}: not a valid study: {short(' '.join(str(err).split()), 200)}") from None
     if not isinstance(raw, dict):
@@ -253,7 +253,7 @@ def parse_vary(text: str) -> Axis:
                 raise ValueError(f"{where}: START:STOP takes whole numbers, got {short(spec)}") from None
             raise
     try:
-        values = _parse_yaml(spec)
+        values = parse_yaml(spec)
     except yaml.YAMLError:
         raise ValueError(f"{where}: not valid YAML: {short(spec)}") from None
     except ValueError as err:
@@ -261,10 +261,6 @@ def parse_vary(text: str) -> Axis:
     if not isinstance(values, list):
         values = [values]
     return Axis(key=key, values=values).validate(where)
-
-
-def _run_id(text: str) -> str:
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 def flatten_indices(indices: dict) -> dict:
@@ -330,7 +326,7 @@ def plan(study: Study, progress=None) -> Plan:
             text, error = dump_scenario(scenario), ""
         except ValueError as err:  # this point is out of range: a failed row
             text, error = None, " ".join(str(err).split())
-        out.run_ids.append(_run_id(text if text is not None else "\n".join(overrides)))
+        out.run_ids.append(run_id(text if text is not None else "\n".join(overrides)))
         out.points.append(point)
         out.scenario_yaml.append(text)
         out.errors.append(error)
@@ -364,21 +360,21 @@ def sweep(study: Study, *, client=None, out: str | Path | None = None, workers: 
         full = {**base_row(i), **row}
         rows[p.run_ids[i]] = full
         if folder is not None:
-            folder.write(os.path.join("rows", f"{p.run_ids[i]}.json"), json.dumps(full, default=_json_default) + "\n")
+            folder.write(os.path.join("rows", f"{p.run_ids[i]}.json"), row_text(full))
 
     # Read-only first: what an earlier sweep finished. The engine is started before the
     # folder is touched, so that a cluster or scheduler that fails leaves no folder.
     todo, invalid = [], []
-    for i, run_id in enumerate(p.run_ids):
-        if run_id in rows:
+    for i, name in enumerate(p.run_ids):
+        if name in rows:
             continue  # the same scenario twice in one study
-        previous = _read_row(folder.out, run_id) if folder is not None else None
+        previous = read_row(folder.out, name) if folder is not None else None
         if previous is not None:
-            rows[run_id] = {**previous, **base_row(i)}
+            rows[name] = {**previous, **base_row(i)}
             skipped += 1
         else:
             (invalid if p.scenario_yaml[i] is None else todo).append(i)
-            rows[run_id] = None  # placeholder: keeps the order, marks it queued
+            rows[name] = None  # placeholder: keeps the order, marks it queued
     with contextlib.ExitStack() as stack:
         c = stack.enter_context(engine.open_client(client=client, workers=workers, tasks=len(todo),
                                                    scheduler=scheduler)) if todo else None
@@ -416,25 +412,6 @@ def sweep(study: Study, *, client=None, out: str | Path | None = None, workers: 
 
 def _worker_died_row(reason: str) -> dict:
     return {"status": "failed", "error": f"the worker running it died: {reason}", "wall_s": math.nan}
-
-
-def _json_default(value):
-    if isinstance(value, (np.integer,)):
-        return int(value)
-    if isinstance(value, (np.floating,)):
-        return float(value)
-    raise TypeError(f"not JSON: {type(value).__name__}")
-
-
-def _read_row(out: Path, run_id: str) -> dict | None:
-    path = out / "rows" / f"{run_id}.json"
-    try:
-        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW)
-        with os.fdopen(fd, "rb") as f:
-            row = json.loads(f.read(1 << 20))
-    except (OSError, ValueError):
-        return None
-    return row if isinstance(row, dict) and row.get("status") in ("ok", "failed") else None
 
 
 # -- summaries and figures -------------------------------------------------------------
@@ -478,7 +455,7 @@ def _group_text(value):
     if isinstance(value, (list, np.ndarray)):
         return json.dumps(np.asarray(value).tolist())
     if isinstance(value, dict):
-        return json.dumps(value, sort_keys=True, default=_json_default)
+        return json.dumps(value, sort_keys=True, default=json_default)
     return value
 
 
@@ -509,7 +486,7 @@ def summary_markdown(summary: dict, study: Study) -> str:
 
 
 def study_text(study: Study) -> str:
-    return json.dumps(dataclasses.asdict(study), default=_json_default)
+    return json.dumps(dataclasses.asdict(study), default=json_default)
 
 
 def write_outputs(frame, study: Study, out: Path) -> list[Path]:
@@ -517,7 +494,7 @@ def write_outputs(frame, study: Study, out: Path) -> list[Path]:
     the paths written."""
     written = [write_file_atomic(out / "runs.parquet", marked_parquet(frame, {"study": study_text(study)}))]
     summary = summarize(frame, study)
-    written.append(write_file_atomic(out / "summary.json", json.dumps(summary, indent=2, default=_json_default) + "\n"))
+    written.append(write_file_atomic(out / "summary.json", json.dumps(summary, indent=2, default=json_default) + "\n"))
     written.append(write_file_atomic(out / "summary.md", summary_markdown(summary, study)))
     import_held("matplotlib.pyplot")  # a signal here must not break its C import
     from bounded_force.app.sweep_figures import write_sweep_figures  # matplotlib: only when writing

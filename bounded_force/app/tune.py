@@ -31,9 +31,9 @@ import numpy as np
 
 from bounded_force.app import engine
 from bounded_force.app.output_paths import ResumableFolder
-from bounded_force.app.sweep import _json_default, _read_row, _run_id, run_scenario_row
-from bounded_force.app.tune_report import (CONSTRAINT_LABELS, FINAL_FORCE_TOL_N, OBJECTIVES, admissible, number,
-                                          write_outputs)
+from bounded_force.app.rows import number, read_row, row_text, run_id
+from bounded_force.app.sweep import run_scenario_row
+from bounded_force.app.tune_report import CONSTRAINT_LABELS, FINAL_FORCE_TOL_N, OBJECTIVES, admissible, write_outputs
 from bounded_force.app.tune_space import Margins, make_space
 from bounded_force.diagrams.scenario import Scenario, dump_scenario, load_scenario
 
@@ -155,7 +155,7 @@ def tune_task(task: dict) -> dict:
 
 
 def _task_id(task: dict) -> str:
-    return _run_id(json.dumps(task, sort_keys=True))
+    return run_id(json.dumps(task, sort_keys=True))
 
 
 def _died(reason: str) -> dict:
@@ -174,7 +174,7 @@ class _Runner:
     def run(self, tasks: list[dict]) -> list[dict]:
         results, todo = [None] * len(tasks), []
         for i, task in enumerate(tasks):
-            results[i] = _read_row(self.folder.out, _task_id(task))  # the sweep's reader of its own rows
+            results[i] = read_row(self.folder.out, _task_id(task))
             if results[i] is None:
                 todo.append(i)
             else:
@@ -185,7 +185,7 @@ class _Runner:
             i = todo[j]
             results[i] = row
             self.folder.write(os.path.join("rows", f"{_task_id(tasks[i])}.json"),
-                              json.dumps(row, default=_json_default) + "\n")
+                              row_text(row))
             self.executed += 1
             if self.on_result:
                 self.on_result()

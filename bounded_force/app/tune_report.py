@@ -5,13 +5,12 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 
 import numpy as np
 import yaml
 
 from bounded_force.app.output_paths import marked_json, marked_parquet
-from bounded_force.app.sweep import _run_id
+from bounded_force.app.rows import number, run_id
 from bounded_force.diagrams.scenario import dump_scenario
 
 FINAL_FORCE_TOL_N = 0.1
@@ -30,12 +29,6 @@ SEED_INDICES = ("force_settling_time", "final_normal_force", "force_error_l2_ss"
 SEED_LABELS = {"force_settling_time": "force settling time, 2 % (s)", "final_normal_force": "final normal force (N)",
                "force_error_l2_ss": "force error L2, SS (N)", "position_error_l2_ts": "position error L2, TS (m)",
                "peak_contact_force": "peak contact force (N)", "peak_u_over_T": "max_i max |u_i| / T_i, commanded"}
-
-
-def number(row, key):
-    """row[key] as a float; None where it is missing or NaN (a run that never settled)."""
-    v = row.get(key) if row else None
-    return None if v is None or (isinstance(v, float) and math.isnan(v)) else float(v)
 
 
 def admissible(row: dict, f_d: float) -> bool:
@@ -76,7 +69,7 @@ def _flat(prefix: str, values: dict) -> dict:
 
 
 def scenario_id(scenario) -> str:
-    return _run_id(dump_scenario(scenario))
+    return run_id(dump_scenario(scenario))
 
 
 def trial_rows(records, chosen, front) -> list[dict]:
