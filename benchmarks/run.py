@@ -24,6 +24,7 @@ t_import = time.perf_counter()
 import numpy as np  # noqa: E402
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig  # noqa: E402
 
+from bounded_force.diagrams.controllers import builtin_names, builtins_where
 from bounded_force.app.experiment import run  # noqa: E402
 from bounded_force.diagrams.closed_loop import build_closed_loop  # noqa: E402
 from bounded_force.app.reproduce import RUNS, run_variant  # noqa: E402
@@ -113,7 +114,7 @@ def per_evaluation_costs(scenario):
     """Median cost of one output calculation of each Python system, in the loop's context
     at a contact configuration; the cache is invalidated before each call."""
     costs = {}
-    for controller_name in ("gsf", GENERIC_GSF, "ref17", "osc", "qp", "qp_dir"):
+    for controller_name in ("gsf", GENERIC_GSF, *builtin_names()[1:]):
         s = dataclasses.replace(scenario, controller=controller_name)
         loop = build_closed_loop(s)
         context = loop.diagram.CreateDefaultContext()
@@ -206,7 +207,7 @@ def main(argv=None):
     # The comparison's baselines (issue 19) on the same paper scenario, every output logged;
     # noise-free (where no limit is reached) and with white noise; qp also with the tests'
     # T = [20, 60, 15] N m, where its QP is solved (2.7 % of the time), with the solver's share.
-    for key in ("osc", "qp", "qp_dir"):
+    for key in builtins_where(baseline=True):
         for suffix, scenario in (("", dataclasses.replace(base, controller=key)),
                                  ("_noise", run_variant(dataclasses.replace(base, controller=key), "gsf_noise"))):
             row = time_run(dataclasses.replace(scenario, controller=key), args.repeat)

@@ -9,14 +9,14 @@ RobotModel (position(q), jacobian(q), gravity(q), ...) and scenario the loaded S
 (a controller's own settings: its typed section, or the free-form scenario.controller_config).
 
 `scenario.controller` names one of:
-    a built-in (REGISTRY below: one line per controller),
+    a built-in (BUILTINS below: one ControllerSpec record each),
     a factory of an installed package's entry-point group `bounded_force.controllers`,
     package.module:factory (importable here and in every Dask worker), or
     path/to/file.py:factory (a file, relative to the working folder).
 
-A factory may carry two attributes: `title` (for tables and figures) and
-`paper_actuators` ("clipped" or "ideal": what `actuators: paper` means for it; a user's
-controller gets "clipped", the torque-limited actuators of Eq. (2)).
+A user's factory may carry attributes: `title` (its name in tables, figures and the run
+header), `paper_actuators` ("clipped" or "ideal": what `actuators: paper` means for it; by
+default "clipped", the torque-limited actuators of Eq. (2)) and `marker` (its figure marker).
 """
 
 from __future__ import annotations
@@ -32,14 +32,6 @@ from importlib.metadata import entry_points
 from pathlib import Path
 
 ENTRY_POINT_GROUP = "bounded_force.controllers"
-# name -> (factory, title, what "actuators: paper" means for it)
-REGISTRY = {
-    "gsf": ("bounded_force.systems.gsf_controller:make_gsf_controller", "GSF adaptive", "clipped"),
-    "ref17": ("bounded_force.systems.ref17_controller:make_ref17", "Ref. [17]", "ideal"),
-    "osc": ("bounded_force.systems.osc_controller:make_osc", "clipped OSC", "clipped"),
-    "qp": ("bounded_force.systems.qp_controller:make_qp", "torque-limited QP", "clipped"),
-    "qp_dir": ("bounded_force.systems.qp_dir_controller:make_qp_dir", "direction-keeping QP", "clipped"),
-}
 PAPER_ACTUATORS = ("clipped", "ideal")
 _MODULE_FACTORY = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*:[A-Za-z_][A-Za-z0-9_]*")
 MAX_NAME = 300
@@ -47,10 +39,44 @@ MAX_NAME = 300
 
 @dataclass(frozen=True)
 class ControllerSpec:
+    """Everything the tool knows of one controller, in one record: the commands, the schema,
+    the figures and the benchmark iterate these."""
+
     name: str
-    make: object  # make(scenario, robot) -> System
-    title: str
-    paper_actuators: str = "clipped"
+    factory: object  # make(scenario, robot) -> System, or "module:function" (imported when first built)
+    title: str  # its name in tables, figures and the run header
+    paper_actuators: str = "clipped"  # what "actuators: paper" means for it (Eq. 2's sat_T, or ideal)
+    section: str | None = None  # the Scenario field holding its gains (a built-in's typed section)
+    sampled: bool = False  # its section has a sample_period of its own
+    autodiff: bool = False  # its system converts to AutoDiffXd on the paper's arm (analyze)
+    tuned: bool = False  # `tune` searches its gains
+    baseline: bool = False  # `tune-baselines` chooses its gains
+    marker: str = "P"  # its marker in figures
+
+    def make(self, scenario, robot):
+        factory = _import(self.factory) if isinstance(self.factory, str) else self.factory
+        return factory(scenario, robot)
+
+
+# The built-ins, one record each.
+BUILTINS = (
+    ControllerSpec("gsf", "bounded_force.systems.gsf_controller:make_gsf_controller", "GSF adaptive",
+                   section="gsf", sampled=True, autodiff=True, tuned=True, marker="o"),
+    ControllerSpec("ref17", "bounded_force.systems.ref17_controller:make_ref17", "Ref. [17]", paper_actuators="ideal",
+                   section="ref17", autodiff=True, marker="s"),
+    ControllerSpec("osc", "bounded_force.systems.osc_controller:make_osc", "clipped OSC", section="osc", sampled=True,
+                   autodiff=True, tuned=True, baseline=True, marker="^"),
+    ControllerSpec("qp", "bounded_force.systems.qp_controller:make_qp", "torque-limited QP", section="qp",
+                   sampled=True, tuned=True, baseline=True, marker="v"),
+    ControllerSpec("qp_dir", "bounded_force.systems.qp_dir_controller:make_qp_dir", "direction-keeping QP",
+                   section="qp_dir", sampled=True, autodiff=True, tuned=True, baseline=True, marker="D"),
+)
+REGISTRY = {spec.name: spec for spec in BUILTINS}
+
+
+def builtins_where(**flags) -> tuple:
+    """The built-ins' names whose spec has every given flag: builtins_where(tuned=True)."""
+    return tuple(s.name for s in BUILTINS if all(getattr(s, k) == v for k, v in flags.items()))
 
 
 def builtin_names() -> tuple:
@@ -119,23 +145,26 @@ def _import(name: str):
     return factory
 
 
-def _spec(name: str, factory, title=None, paper_actuators=None) -> ControllerSpec:
-    title = title or getattr(factory, "title", None) or name
-    actuators = paper_actuators or getattr(factory, "paper_actuators", "clipped")
+def _spec(name: str, factory) -> ControllerSpec:
+    """A user's controller: its factory's attributes say its title, what "actuators: paper"
+    means for it and its figure marker."""
+    title = getattr(factory, "title", None) or name
+    actuators = getattr(factory, "paper_actuators", "clipped")
     if actuators not in PAPER_ACTUATORS:
         raise ValueError(f"controller {name!r}: its paper_actuators must be one of "
                          f"{', '.join(PAPER_ACTUATORS)}, got {actuators!r}")
-    return ControllerSpec(name=name, make=factory, title=str(title), paper_actuators=actuators)
+    return ControllerSpec(name=name, factory=factory, title=str(title), paper_actuators=actuators,
+                          marker=str(getattr(factory, "marker", "P")))
 
 
 @functools.lru_cache(maxsize=64)
 def resolve(name: str) -> ControllerSpec:
-    """The controller `name` names; ValueError (one line) when it names none."""
+    """The controller `name` names (a built-in's module is imported only when it is built);
+    ValueError (one line) when it names none."""
     if not isinstance(name, str) or not name or len(name) > MAX_NAME:
         raise ValueError(f"controller must be one of {_choices()}; got {str(name)[:80]!r}")
     if name in REGISTRY:
-        target, title, actuators = REGISTRY[name]
-        return _spec(name, _import(target), title, actuators)
+        return REGISTRY[name]
     if ":" in name:
         where = name.rpartition(":")[0]
         if where.endswith(".py") or _MODULE_FACTORY.fullmatch(name):
@@ -149,6 +178,15 @@ def resolve(name: str) -> ControllerSpec:
         return _spec(name, factory)
     hint = f" (a file names its factory too: {name}:make)" if name.endswith(".py") else ""
     raise ValueError(f"controller must be one of {_choices()}; got {name[:80]!r}{hint}")
+
+
+def title(name: str) -> str:
+    """A controller's name in tables and figures (its spec's title; the name itself where it
+    names no controller)."""
+    try:
+        return resolve(name).title
+    except (ValueError, RuntimeError):
+        return name
 
 
 def make_controller(scenario, robot):

@@ -21,14 +21,10 @@ from pydrake.systems.analysis import GetIntegrationSchemes, SimulatorConfig
 from bounded_force import arm_model, default_urdf
 from bounded_force.metrics import SS_START
 from bounded_force.robot_model import RobotModel, RobotModelError
-from bounded_force.systems.gsf_controller import SIGMA_MIN_J, GsfParams
-from bounded_force.systems.measurement_noise import NoiseConfig
-from bounded_force.systems.explicit_force import ExplicitForceGains
-from bounded_force.systems.qp_controller import QpGains
-from bounded_force.systems.ref17_controller import Ref17Gains
 
 from bounded_force.choices import ACTUATORS
-from bounded_force.diagrams.controllers import resolve as resolve_controller
+from bounded_force.diagrams.controllers import BUILTINS, builtins_where, resolve as resolve_controller
+from bounded_force.settings import SIGMA_MIN_J, GsfParams, ExplicitForceGains, QpGains, Ref17Gains, NoiseConfig
 MAX_SCENARIO_BYTES = 1 << 20  # a scenario file is read only up to 1 MiB
 MAX_LIST_LENGTH = 64  # no scenario list is longer (the longest has 9 numbers)
 MIN_ACCURACY = 1e-10  # the integrator's relative accuracy: tighter is below round-off here
@@ -214,8 +210,8 @@ def default_simulator_config() -> SimulatorConfig:
                            publish_every_time_step=False)
 
 
-SAMPLED_CONTROLLERS = ("gsf", "osc", "qp", "qp_dir")  # the built-ins with a sample_period
-CONTROLLER_SECTIONS = ("gsf", "ref17", "osc", "qp", "qp_dir")
+SAMPLED_CONTROLLERS = builtins_where(sampled=True)  # the built-ins with a sample_period of their own
+CONTROLLER_SECTIONS = tuple(spec.section for spec in BUILTINS if spec.section)
 # No gain, bound or rate of a controller is larger: beyond it the law's arithmetic overflows.
 MAX_MAGNITUDE = 1e9
 
@@ -245,7 +241,7 @@ class Scenario:
     # f_d is the force of the robot on the surface (docs/model.md §2), 10 N along -n.
     f_d: List[float] = field(default_factory=lambda: [0.0, 5.0, -8.66])
     t_final: float = 5.0
-    # A built-in (gsf, ref17), an installed entry point, package.module:factory or
+    # A built-in (diagrams/controllers.py's BUILTINS), an installed entry point, package.module:factory or
     # path/to/file.py:factory (diagrams/controllers.py).
     controller: str = "gsf"
     # A user controller's own settings, free-form (e.g. --set controller_config.kp=300).
@@ -321,13 +317,9 @@ class Scenario:
         if not push > 0:
             raise ValueError(f"f_d = {self.f_d} N must push into the surface (f_d . (-n) > 0, "
                              f"n = {np.round(plane.normal, 4).tolist()}); it is {push:.4g} N")
-        for section in CONTROLLER_SECTIONS:  # before their own checks: arithmetic on 1e308 overflows
+        for section in CONTROLLER_SECTIONS:  # magnitudes first: arithmetic on 1e308 overflows
             _check_magnitudes(section, getattr(self, section))
-        self.gsf.validate()
-        self.ref17.validate()
-        self.osc.validate("osc")
-        self.qp.validate("qp")
-        self.qp_dir.validate("qp_dir")
+            getattr(self, section).validate(section)
         self.noise.validate()
         self.control.validate()
         self.plant_model.validate()

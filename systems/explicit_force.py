@@ -13,9 +13,6 @@ tau* to the commanded torque and says when the integral stops.
 """
 
 
-from dataclasses import dataclass, field
-from typing import List
-
 import numpy as np
 from pydrake import math as pdmath
 from pydrake.common.value import AbstractValue
@@ -26,35 +23,8 @@ from bounded_force import arm_model
 from bounded_force.chain_model import chain_model
 from bounded_force.errors import SimulationStopped
 from bounded_force.systems.explicit_force_law import explicit_force_terms
-from bounded_force.systems.gsf_controller import SIGMA_MIN_J, adaptation, diverged_message
-
-
-def _vec(*values):
-    return field(default_factory=lambda: list(values))
-
-
-@dataclass
-class ExplicitForceGains:
-    """Gains of the shared law (per task axis where a list). Defaults: what `bounded-force
-    tune-baselines` chose on the paper's scenario (the README's baselines section)."""
-
-    K_p: List[float] = _vec(100.0, 100.0, 100.0)  # 1/s^2, tangential impedance (times Lambda)
-    K_d: List[float] = _vec(30.0, 30.0, 30.0)  # 1/s, damping in every direction (times Lambda)
-    K_Pf: float = 4.0  # 1, force P along n
-    K_If: float = 5.0  # 1/s, force I along n
-    sample_period: float = 0.0  # s; 0 = continuous controller
-
-    def validate(self, name: str) -> "ExplicitForceGains":
-        for key in ("K_p", "K_d"):
-            v = np.asarray(getattr(self, key), dtype=float)
-            if v.shape != (3,) or not np.all(np.isfinite(v)) or np.any(v < 0):
-                raise ValueError(f"{name}.{key} must be 3 finite numbers >= 0, got {getattr(self, key)!r}")
-        for key in ("K_Pf", "K_If", "sample_period"):
-            v = getattr(self, key)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (np.isfinite(v) and v >= 0):
-                unit = " s (0 = continuous)" if key == "sample_period" else ""
-                raise ValueError(f"{name}.{key} must be a finite number >= 0{unit}, got {v!r}")
-        return self
+from bounded_force.systems.gsf_controller import adaptation, diverged_message
+from bounded_force.settings import SIGMA_MIN_J, ExplicitForceGains
 
 
 class _Terms:

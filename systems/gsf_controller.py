@@ -14,9 +14,8 @@ checked against the plant). compute_generic, on the plant's own kinematics, is t
 reference both are tested against.
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from math import cos, sin
-from typing import List
 
 import numpy as np
 import pydrake.math as pdmath
@@ -28,102 +27,15 @@ from bounded_force import arm_model
 from bounded_force.errors import SimulationStopped
 from bounded_force.robot_model import RobotModel, load_robot_model
 from bounded_force.gsf import (
-    check_bounds,
     hard_saturation,
     linear_tanh_saturation,
     linear_tanh_saturation_inverse,
     linear_tanh_saturation_scalar as _sigma_s,
 )
-
-NUM_PARAMS = 7  # the paper's r = p + m = 4 gravity + 3 stiffness parameters
-NUM_STIFFNESS = 3
-GRAVITY_PARAMETER_MODES = ("auto", "paper", "urdf", "given")
-# Table 1's rule for the linear zones: L = 0.9 M (P, F, a), L_e = 0.7 M_e.
-LINEAR_ZONE = {"P": 0.9, "F": 0.9, "a": 0.9, "e": 0.7}
-# The rule for an arm's gravity parameters taken from its URDF (gravity_parameters: urdf):
-# theta_hat(0) = nominal, M = 1.5 |nominal| + 5 % of the largest, L = 0.9 M, Gamma = 10.
-URDF_BOUND_FACTOR, URDF_BOUND_FLOOR, URDF_GAMMA = 1.5, 0.05, 10.0
-SIGMA_MIN_J = 1e-4  # m per rad: below it the generic path treats J as singular
+from bounded_force.settings import (LINEAR_ZONE, NUM_PARAMS, NUM_STIFFNESS, SIGMA_MIN_J, URDF_BOUND_FACTOR,
+                                    URDF_BOUND_FLOOR, URDF_GAMMA, GsfParams)
 
 
-def _vec(*values):
-    return field(default_factory=lambda: list(values))
-
-
-@dataclass
-class GsfParams:
-    """Gains and bounds of Eqs. (7)-(9); defaults are Table 1 as docs/model.md §3 reads it.
-
-    Each list is per task axis (3) or per parameter (7: 4 gravity + 3 stiffness). L_* are
-    the linear-zone bounds of sigma_s (Eq. 43); left empty they follow Table 1's rule
-    (0.9 M for P, F and a; 0.7 M for e), so changing M changes them. A bound M of 0
-    switches that component off; the first stiffness component (F_e11 = 0 in Eq. 49) is
-    always off. gravity_parameters: "paper" (Table 1's four, the paper's arm only),
-    "urdf" (the arm's identifiable gravity parameters, bounds by the documented rule from
-    its URDF), "given" (M_a, L_a, Gamma, theta_hat0 given for the arm's own parameters)
-    or "auto" (paper on the paper's arm, else urdf).
-    """
-
-    K_P: List[float] = _vec(650.0, 700.0, 40.0)  # N/m
-    K_F: List[float] = _vec(3500.0, 800.0, 1560.0)  # 1
-    K_D: List[float] = _vec(1000.0, 150.0, 92.0)  # N s/m
-    M_P: List[float] = _vec(15.0, 10.2, 25.0)  # N
-    L_P: List[float] = _vec()  # [] = 0.9 M_P
-    M_F: List[float] = _vec(5.0, 8.0, 20.0)  # N
-    L_F: List[float] = _vec()  # [] = 0.9 M_F
-    M_D: List[float] = _vec(3.0, 5.0, 30.0)  # N, hard saturation (Eq. 47)
-    M_a: List[float] = _vec(58.0, 1.0, 3.0, 1.0, 0.0, 2400.0, 2400.0)
-    L_a: List[float] = _vec()  # [] = 0.9 M_a
-    M_e: List[float] = _vec(0.0, 0.005, 0.005)  # m
-    L_e: List[float] = _vec()  # [] = 0.7 M_e
-    Gamma: List[float] = _vec(25.0, 3.5, 24.5, 6.0, 1.0, 5.4e7, 5.2e7)
-    epsilon: float = 5.8e-11
-    theta_hat0: List[float] = _vec(51.0, 0.1, 1.2, 0.4, 0.0, 1500.0, 2200.0)
-    u_M: float = 96.6666  # Table 1; used by the tuning check of Eqs. (38)-(39) only
-    # 0: the paper's continuous controller. > 0: discrete, u held and phi integrated
-    # (forward Euler) once per period, as a deployment would run it.
-    sample_period: float = 0.0
-    gravity_parameters: str = "auto"
-
-    def lin(self, name: str) -> np.ndarray:
-        """The linear-zone bound L_name: as given, or Table 1's rule from M_name."""
-        given = getattr(self, f"L_{name}")
-        if len(given):
-            return np.asarray(given, dtype=float)
-        return LINEAR_ZONE[name] * np.asarray(getattr(self, f"M_{name}"), dtype=float)
-
-    def validate(self) -> "GsfParams":
-        """Raises ValueError naming the first field out of range."""
-        if self.gravity_parameters not in GRAVITY_PARAMETER_MODES:
-            raise ValueError(f"gsf.gravity_parameters must be one of {', '.join(GRAVITY_PARAMETER_MODES)}; "
-                             f"got {self.gravity_parameters!r}")
-        n_a = len(self.M_a) if self.gravity_parameters == "given" else NUM_PARAMS
-        for name, n in (("K_P", 3), ("K_F", 3), ("K_D", 3), ("M_P", 3), ("L_P", 3),
-                        ("M_F", 3), ("L_F", 3), ("M_D", 3), ("M_e", 3), ("L_e", 3),
-                        ("M_a", n_a), ("L_a", n_a), ("Gamma", n_a), ("theta_hat0", n_a)):
-            value = np.asarray(getattr(self, name), dtype=float)
-            if name.startswith("L_") and value.size == 0:
-                continue
-            if value.shape != (n,) or (n == n_a and n < NUM_STIFFNESS + 1):
-                raise ValueError(f"gsf.{name} must have {n} components, got {value.size}")
-            if not np.all(np.isfinite(value)):
-                raise ValueError(f"gsf.{name} must be finite, got {value.tolist()}")
-        for name in ("K_P", "K_F", "K_D", "M_P", "M_F", "M_D", "Gamma"):
-            value = np.asarray(getattr(self, name))
-            if np.any(value <= 0):
-                raise ValueError(f"gsf.{name} must be > 0 in every component, got {value.tolist()}")
-        if self.M_e[0] != 0 or self.M_a[-NUM_STIFFNESS] != 0:
-            raise ValueError(f"gsf.M_e[0] and gsf.M_a[{len(self.M_a) - NUM_STIFFNESS}] must be 0: F_e11 = 0 "
-                             f"in Eq. (49), so that component is always off (got {self.M_e[0]}, "
-                             f"{self.M_a[-NUM_STIFFNESS]})")
-        for name in ("P", "F", "a", "e"):
-            check_bounds(self.lin(name), getattr(self, f"M_{name}"), name=f"gsf.L_{name}/M_{name}")
-        if not (np.isfinite(self.epsilon) and self.epsilon > 0):
-            raise ValueError(f"gsf.epsilon must be > 0, got {self.epsilon!r}")
-        if not (np.isfinite(self.sample_period) and self.sample_period >= 0):
-            raise ValueError(f"gsf.sample_period must be >= 0 s (0 = continuous), got {self.sample_period!r}")
-        linear_tanh_saturation_inverse(self.theta_hat0, self.lin("a"), self.M_a, name="gsf.theta_hat0")
-        return self
 
 def true_parameters(plane: arm_model.Plane, theta_g=arm_model.THETA_G) -> np.ndarray:
     """theta = (theta_g, theta_e) of Eq. (32): theta_e = K_e's diagonal (0, 1000, 1732.05)."""

@@ -14,60 +14,10 @@ scenario's seed and the sample instant, so the same seed gives bit-identical log
 Outputs have the names and shapes of the ideal measurements and change only at samples.
 """
 
-from dataclasses import dataclass
-
 import numpy as np
 from pydrake.systems.framework import LeafSystem
 
-from bounded_force.choices import NOISE_KINDS  # noqa: F401 (re-exported)
-FORCE_DISTRIBUTIONS = ("gaussian", "uniform")
-
-
-@dataclass
-class NoiseConfig:
-    """Measurement model; `kind: none` is the ideal, continuous measurement path."""
-
-    kind: str = "none"
-    seed: int = 0
-    sample_period: float = 0.0025  # s
-    encoder_pulse: float = 6.136e-6  # rad
-    angle_error_pulses: int = 1  # white angle error of at most this many pulses
-    derivative_time_constant: float = 0.0025  # s, tau of the dirty derivative (= one sample)
-    force_relative_std: float = 0.015  # 1.5 % of the reading, per axis
-    force_std_floor: float = 0.0  # N, absolute floor of the force noise std
-    # docs/model.md §5 leaves both open. "gaussian": std = force_relative_std |f|; "uniform":
-    # within +-force_relative_std |f| (the same floor applies to the bound).
-    force_distribution: str = "gaussian"
-    force_sample_period: float = 0.0025  # s; the encoders' is sample_period
-    # Hz: a first-order low-pass on the measured force (the station's, after the noise if
-    # any; time constant 1 / (2 pi f_c)); 0 = none
-    force_filter_cutoff: float = 0.0
-
-    def validate(self) -> "NoiseConfig":
-        if self.kind not in NOISE_KINDS:
-            raise ValueError(f"noise.kind must be one of {', '.join(NOISE_KINDS)}; got {self.kind!r}")
-        if self.force_distribution not in FORCE_DISTRIBUTIONS:
-            raise ValueError(f"noise.force_distribution must be one of {', '.join(FORCE_DISTRIBUTIONS)}; "
-                             f"got {self.force_distribution!r}")
-        for name in ("sample_period", "force_sample_period", "encoder_pulse", "derivative_time_constant"):
-            v = getattr(self, name)
-            if not (np.isfinite(v) and v > 0):
-                raise ValueError(f"noise.{name} must be > 0, got {v!r}")
-        for name in ("force_relative_std", "force_std_floor"):
-            v = getattr(self, name)
-            if not (np.isfinite(v) and v >= 0):
-                raise ValueError(f"noise.{name} must be >= 0, got {v!r}")
-        c = self.force_filter_cutoff
-        if isinstance(c, bool) or not isinstance(c, (int, float)) or not (np.isfinite(c) and 0 <= c <= 1e5):
-            raise ValueError(f"noise.force_filter_cutoff must be a number in [0, 1e5] Hz (0 = no filter), got {c!r}")
-        if int(self.angle_error_pulses) != self.angle_error_pulses or self.angle_error_pulses < 0:
-            raise ValueError(f"noise.angle_error_pulses must be a whole number >= 0, got "
-                             f"{self.angle_error_pulses!r}")
-        if int(self.seed) != self.seed or not 0 <= self.seed < 2**63:
-            raise ValueError(f"noise.seed must be a whole number in [0, 2^63), got {self.seed!r}")
-        return self
-
-
+from bounded_force.settings import NoiseConfig
 class MeasurementNoise(LeafSystem):
     """Inputs "state" (q, qdot) and "contact_force"; outputs "state_measured" (q, v)
     and "force_measured", held between samples (no direct feedthrough)."""

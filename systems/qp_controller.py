@@ -13,7 +13,6 @@ for the whole controller). Anti-windup: the force integral stops while a bound i
 """
 
 from ctypes import c_int
-from dataclasses import dataclass
 
 import daqp
 import numpy as np
@@ -21,20 +20,8 @@ import numpy as np
 from bounded_force.errors import SimulationStopped
 from pydrake.systems.framework import LeafSystem
 
-from bounded_force.systems.explicit_force import ExplicitForceBase, ExplicitForceGains
-
-
-@dataclass
-class QpGains(ExplicitForceGains):
-    # (m/s^2 per N m)^2: the weight of |u - tau*| beside the task acceleration error
-    rho: float = 1e-3
-
-    def validate(self, name: str) -> "QpGains":
-        super().validate(name)
-        if isinstance(self.rho, bool) or not isinstance(self.rho, (int, float)) or not (
-                np.isfinite(self.rho) and self.rho > 0):
-            raise ValueError(f"{name}.rho must be a finite number > 0, got {self.rho!r}")
-        return self
+from bounded_force.systems.explicit_force import ExplicitForceBase
+from bounded_force.settings import QpGains
 
 
 class TorqueLimitedQpController(ExplicitForceBase, LeafSystem):

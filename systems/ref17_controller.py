@@ -8,9 +8,6 @@
 Gains: docs/model.md §6 (K_Pf, K_If given by the paper; the PID gains chosen by this project).
 """
 
-from dataclasses import dataclass, field
-from typing import List
-
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.controllers import PidController
@@ -21,29 +18,7 @@ from bounded_force import arm_model
 from bounded_force.robot_model import RobotModel, load_robot_model
 from bounded_force.errors import SimulationStopped
 from bounded_force.systems.gsf_controller import diverged_message
-
-
-def _vec(*values):
-    return field(default_factory=lambda: list(values))
-
-
-@dataclass
-class Ref17Gains:
-    K_Pf: List[float] = _vec(1e-3, 1e-3, 1e-3)  # m/N
-    K_If: List[float] = _vec(1e-2, 1e-2, 1.2e-2)  # m/(N s)
-    K_p: List[float] = _vec(300.0, 2000.0, 280.0)  # N m/rad
-    K_i: List[float] = _vec(300.0, 3000.0, 300.0)  # N m/(rad s)
-    K_d: List[float] = _vec(30.0, 150.0, 15.0)  # N m s/rad
-
-    def validate(self) -> "Ref17Gains":
-        for name in ("K_Pf", "K_If", "K_p", "K_i", "K_d"):
-            v = np.asarray(getattr(self, name), dtype=float)
-            if v.shape != (3,) or not np.all(np.isfinite(v)):
-                raise ValueError(f"ref17.{name} must be 3 finite numbers, got {getattr(self, name)!r}")
-            if np.any(v < 0) or (name in ("K_p", "K_d") and np.any(v <= 0)):
-                bound = "> 0" if name in ("K_p", "K_d") else ">= 0"
-                raise ValueError(f"ref17.{name} must be {bound} in every component, got {v.tolist()}")
-        return self
+from bounded_force.settings import Ref17Gains
 
 
 class _Ref17ReferenceBase:

@@ -16,8 +16,9 @@ from bounded_force.diagrams.closed_loop import build_closed_loop
 from bounded_force.diagrams.closed_loop import simulate
 from bounded_force.diagrams.scenario import load_scenario
 from bounded_force.systems.gsf_controller import GsfAdaptiveController
-from bounded_force.systems.ref17_controller import Ref17Gains, Ref17Reference
+from bounded_force.systems.ref17_controller import Ref17Reference
 from bounded_force.robot_model import load_robot_model
+from bounded_force.settings import Ref17Gains
 
 X_D, F_D = [0.307, 0.658, -0.335], [0.0, 5.0, -8.66]
 

@@ -50,3 +50,15 @@ def test_the_readme_is_a_door():
     for page in ("commands", "files", "scenario", "controllers", "tune", "conditions", "sweeps", "speed",
                  "layout", "decisions", "model"):
         assert f"(docs/{page}.md)" in readme, page
+
+
+def test_the_schema_imports_no_system_numba_or_daqp():
+    """Scenario and its sections are plain data: loading one imports no LeafSystem module,
+    no numba and no daqp (it imported five systems modules, numba and daqp)."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from bounded_force.diagrams.scenario import load_scenario; load_scenario(); "
+            "print(sorted(m for m in sys.modules if m.startswith('bounded_force.systems') or m in ('numba', 'daqp')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0 and out.stdout.strip() == "[]", out.stdout + out.stderr

@@ -10,7 +10,8 @@ import pytest
 from bounded_force import arm_model as am
 from bounded_force.chain_model import chain_model
 from bounded_force.robot_model import RobotModel
-from bounded_force.systems.gsf_controller import GsfAdaptiveController, GsfParams
+from bounded_force.systems.gsf_controller import GsfAdaptiveController
+from bounded_force.settings import GsfParams
 
 from conftest import random_regular_configurations
 

@@ -7,7 +7,8 @@ import pytest
 
 from bounded_force import arm_model as am
 from bounded_force.gsf import linear_tanh_saturation
-from bounded_force.systems.gsf_controller import GsfAdaptiveController, GsfParams, true_parameters
+from bounded_force.systems.gsf_controller import GsfAdaptiveController, true_parameters
+from bounded_force.settings import GsfParams
 
 from conftest import random_regular_configurations
 

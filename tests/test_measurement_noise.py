@@ -6,7 +6,8 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import LogVectorOutput
 
-from bounded_force.systems.measurement_noise import MeasurementNoise, NoiseConfig
+from bounded_force.systems.measurement_noise import MeasurementNoise
+from bounded_force.settings import NoiseConfig
 
 PULSE = 6.136e-6
 

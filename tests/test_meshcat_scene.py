@@ -244,7 +244,7 @@ asyncio.run(main())
         assert browser.returncode == 0, browser.stderr
         out, err = proc.communicate(timeout=120)
         assert proc.returncode == 0, err
-        assert "run gsf: 0.30 s simulated" in out
+        assert "run gsf (GSF adaptive): 0.30 s simulated" in out
     finally:
         if proc.poll() is None:
             proc.kill()

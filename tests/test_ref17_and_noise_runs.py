@@ -8,7 +8,8 @@ import pytest
 
 from bounded_force import arm_model as am
 from bounded_force.errors import SimulationStopped
-from bounded_force.systems.ref17_controller import Ref17Gains, make_ref17_controller
+from bounded_force.systems.ref17_controller import make_ref17_controller
+from bounded_force.settings import GsfParams, Ref17Gains
 
 from conftest import paper_run
 
@@ -47,7 +48,6 @@ def test_gsf_with_white_noise_stays_inside_limits(paper_gsf_noise_run):
 def test_gsf_with_white_noise_respects_its_structural_bound(paper_gsf_noise_run):
     # What the GSFs do guarantee for any measurement, Eq. (37):
     # |u_i| <= ||J_i^T(q)|| * sqrt(sum_j (M_Pj + M_Fj + M_Dj + M_a(p+j) M_ej)^2) + B_gi^Ma.
-    from bounded_force.systems.gsf_controller import GsfParams
 
     p = GsfParams()
     lhs = np.sqrt(np.sum((np.add(p.M_P, p.M_F) + p.M_D + np.multiply(p.M_a[4:], p.M_e)) ** 2))

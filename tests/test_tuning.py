@@ -5,6 +5,7 @@ from pathlib import Path
 import pytest
 
 from bounded_force.app.tuning import check_tuning, global_jacobian_bound
+from bounded_force.settings import GsfParams
 
 
 @pytest.fixture(scope="module")
@@ -75,7 +76,6 @@ def test_second_arm_bounds_from_its_model():
 def test_failing_conditions_say_what_to_change_and_the_change_works():
     import dataclasses
 
-    from bounded_force.systems.gsf_controller import GsfParams
 
     report = check_tuning(samples=20)
     joint1 = next(c for c in report.checks if c.name == "Eq. (38) at joint 1")

@@ -168,3 +168,30 @@ def test_errors_name_the_flag_the_user_typed(tmp_path):
     line = _one_line(r)
     assert r.returncode == 2 and "with --controller myctl.py --t-final 0.3:" in line and "--set" not in line
     assert "(a file names its factory too: myctl.py:make)" in line
+
+
+def test_a_users_title_shows_where_a_builtins_does(tmp_path):
+    """A factory's `title` was documented ("its name in tables") and unused: the run header,
+    compare.md and the figures printed `myctl.py:make`."""
+    import matplotlib.pyplot as plt
+
+    from bounded_force.app.compare import INDICES, markdown
+    from bounded_force.app.compare_figures import pareto_figure
+
+    name = _write(tmp_path, "titled.py", EXAMPLE + "\nmake.title = 'my Jacobian PD'\nmake.marker = 'X'\n")
+    r = cli_in_process("run", "--controller", name, "--t-final", "0.2", "--quiet")
+    assert r.returncode == 0 and f"run {name} (my Jacobian PD): " in r.stdout
+    stats = {"n": 1, "missing": 0, "mean": 1.0, "std": 0.0, "min": 1.0, "max": 1.0}
+    summary = {"controllers": ["gsf", name], "seeds": 1, "seed_range": [0, 0], "torque_limits": [50, 150, 15],
+               "f_d": 10.0, "t_final": 0.2, "actuators": "clipped", "stiffness": [2000.0], "failed": [],
+               "indices": {n: {k: {"noise_free": 1.0, "over_seeds": stats} for k in INDICES} for n in ("gsf", name)},
+               "stiffness_study": {"gsf": {}, name: {}}, "gains": {"gsf": {}, name: "its own"}}
+    head = next(line for line in markdown(summary).splitlines() if line.startswith("| index |"))
+    assert "GSF adaptive (`gsf`)" in head and f"my Jacobian PD (`{name}`)" in head
+    rows = [{"controller": name, "status": "ok", "study": "white_noise", "force_settling_time": 0.1,
+             "peak_u_over_T": 0.5}]
+    fig = pareto_figure(rows, {"controllers": [name], "t_final": 0.2})
+    labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    assert labels == ["my Jacobian PD (white noise, per seed)"]
+    assert fig.axes[0].collections[0].get_paths()  # drawn with its own marker
+    plt.close(fig)

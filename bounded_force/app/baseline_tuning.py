@@ -27,11 +27,12 @@ import yaml
 from bounded_force.app import engine
 from bounded_force.app.output_paths import OutputFolder, marked_parquet
 from bounded_force.app.sweep import map_rows
+from bounded_force.diagrams.controllers import builtins_where
 from bounded_force.diagrams.scenario import MAX_MAGNITUDE, Scenario, dump_scenario
 from bounded_force.errors import SimulationStopped
 from bounded_force.app.rows import number
 
-BASELINES = ("osc", "qp", "qp_dir")
+BASELINES = builtins_where(baseline=True)
 # The grid of the shared law's gains (K_p and K_d the same on the three task axes).
 GRID = {"K_p": [100.0], "K_d": [20.0, 30.0, 40.0, 60.0], "K_Pf": [0.5, 1.0, 2.0, 4.0], "K_If": [1.0, 2.0, 5.0, 10.0]}
 FINAL_FORCE_TOL_N = 0.1

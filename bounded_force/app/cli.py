@@ -33,8 +33,12 @@ DRAKE_MODULES = ("bounded_force.diagrams.scenario", "bounded_force.app.experimen
 ENGINE_MODULES = ("distributed", "pandas", "pyarrow.parquet")
 
 
-CONTROLLER_HELP = ("gsf, ref17, an installed controller, package.module:factory or path/to/file.py:factory "
-                   "(overrides the scenario's)")
+def controller_help() -> str:
+    """--controller's help: the built-ins (their records; no Drake), then the other forms."""
+    from bounded_force.diagrams.controllers import builtin_names
+
+    return (f"{', '.join(builtin_names())}, an installed controller, package.module:factory or "
+            f"path/to/file.py:factory (overrides the scenario's)")
 
 
 class UsageError(ValueError):
@@ -167,7 +171,11 @@ def _run(args) -> int:
     for warning in result.warnings:
         print(f"bounded-force run: warning: {warning}", file=sys.stderr)
     key = scenario.run_key
-    print(f"run {key}: {result.sim_s:.2f} s simulated in {result.wall_s:.2f} s wall "
+    from bounded_force.diagrams.controllers import title
+
+    named = title(scenario.controller)
+    print(f"run {key}{f' ({named})' if named != scenario.controller else ''}: {result.sim_s:.2f} s simulated in "
+          f"{result.wall_s:.2f} s wall "
           f"(real-time factor {result.sim_s / result.wall_s:.2f})")
     print(format_against_paper(result.indices, key, not_the_papers_experiment(scenario)))
     if scenario.controller == "gsf":
@@ -540,7 +548,7 @@ def build_parser() -> argparse.ArgumentParser:
     horizon_args = argparse.ArgumentParser(add_help=False)
     horizon_args.add_argument("--t-final", type=float, help="horizon in s (overrides the scenario's)")
     controller_args = argparse.ArgumentParser(add_help=False)
-    controller_args.add_argument("--controller", metavar="NAME", help=CONTROLLER_HELP)
+    controller_args.add_argument("--controller", metavar="NAME", help=controller_help())
     quiet_args = argparse.ArgumentParser(add_help=False)
     quiet_args.add_argument("--quiet", action="store_true", help="no progress output on stderr")
 

@@ -20,11 +20,11 @@ from bounded_force.app import engine
 from bounded_force.app.output_paths import OutputFolder, marked_parquet
 from bounded_force.app.rows import number, stats
 from bounded_force.app.sweep import map_rows
-from bounded_force.diagrams.controllers import REGISTRY, resolve
+from bounded_force.diagrams.controllers import REGISTRY, builtin_names, resolve, title
 from bounded_force.diagrams.scenario import Scenario, dump_scenario
 from bounded_force.errors import SimulationStopped
 
-CONTROLLERS = ("gsf", "ref17", "osc", "qp", "qp_dir")
+CONTROLLERS = builtin_names()
 STIFFNESS = (500.0, 1000.0, 2000.0, 5000.0, 10000.0, 20000.0)  # N/m, the stiffness study
 DEFAULT_SEEDS = 20
 DEFAULT_GAINS = "the scenario's gains"
@@ -170,7 +170,8 @@ def markdown(summary: dict) -> str:
              "Every statistic over seeds says its n (the seeds that have the value) and how many are missing "
              "(a run that never settles in the 2 % band has no settling time; a failed run has no value at all); "
              "'-' is a missing noise-free value.", ""]
-    lines += ["| index | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+    heads = [f"{title(n)} (`{n}`)" if title(n) != n else f"`{n}`" for n in names]
+    lines += ["| index | " + " | ".join(_cell(h) for h in heads) + " |", "|---|" + "---|" * len(names)]
     for key in INDICES:
         cells = []
         for name in names:
@@ -185,7 +186,8 @@ def markdown(summary: dict) -> str:
     lines += ["", "## Stiffness study (noise-free)", ""]
     ks = summary["stiffness"]
     for key in ("final_normal_force", "peak_contact_force", "peak_u_over_T", "force_settling_time"):
-        lines += [f"{_cell(LABELS[key])}:", "", "| k (N/m) | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+        lines += [f"{_cell(LABELS[key])}:", "", "| k (N/m) | " + " | ".join(_cell(h) for h in heads) + " |",
+                  "|---|" + "---|" * len(names)]
         for k in ks:
             lines.append(f"| {k:g} | " + " | ".join(
                 _fmt(summary["stiffness_study"][n].get(f"{k:g}", {}).get(key)) for n in names) + " |")

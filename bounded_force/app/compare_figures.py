@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from bounded_force.diagrams.controllers import resolve, title
 from bounded_force.signals import use_agg
 
 use_agg()
@@ -14,11 +15,10 @@ import numpy as np  # noqa: E402
 
 from bounded_force.app.sweep_figures import _save  # noqa: E402
 
-MARKERS = {"gsf": "o", "ref17": "s", "osc": "^", "qp": "v", "qp_dir": "D"}
 
 
 def _style(name, k):
-    return {"marker": MARKERS.get(name, "P"), "color": f"C{k}"}
+    return {"marker": resolve(name).marker, "color": f"C{k}"}
 
 
 def pareto(rows, summary, out: Path) -> Path:
@@ -38,7 +38,7 @@ def pareto_figure(rows, summary):
         noisy = np.array([r["study"] == "white_noise" for r in mine])
         style = _style(name, k)
         done = noisy & np.isfinite(settle)
-        ax.scatter(settle[done], peak[done], s=28, alpha=0.75, label=f"{name} (white noise, per seed)", **style)
+        ax.scatter(settle[done], peak[done], s=28, alpha=0.75, label=f"{title(name)} (white noise, per seed)", **style)
         never = noisy & ~np.isfinite(settle)
         if never.any():
             ax.scatter(np.full(never.sum(), t_final), peak[never], s=40, facecolors="none",
@@ -69,7 +69,7 @@ def stiffness(summary, out: Path) -> Path:
         ks = np.array([float(s) for s in study], dtype=float)
         for ax, (key, _) in zip(axes, panels):
             v = np.array([np.nan if study[s][key] is None else study[s][key] for s in study], dtype=float)
-            ax.plot(ks, v, label=name, **_style(name, k))
+            ax.plot(ks, v, label=title(name), **_style(name, k))
     for ax, (key, label) in zip(axes, panels):
         ax.set_xscale("log")
         ax.set_ylabel(label)

@@ -10,7 +10,7 @@ use_agg()
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from bounded_force.diagrams.controllers import file_slug  # noqa: E402
+from bounded_force.diagrams.controllers import file_slug, title  # noqa: E402
 from bounded_force.systems.gsf_controller import true_parameters  # noqa: E402
 
 # The paper's figure numbers of each of its controllers (any other gets unnumbered ones).
@@ -99,7 +99,7 @@ def write_figures(runs: dict, out: Path, *, x_d, f_d, torque_limits, plane) -> l
 
     axis = "xyz"
     for controller in dict.fromkeys(k.removesuffix("_noise") for k in runs):
-        figs, name = PAPER_FIGURES.get(controller, (None, f"controller {controller}"))
+        figs, name = PAPER_FIGURES.get(controller, (None, f"controller {title(controller)}"))
         pair = {s: runs[controller + s] for s in ("", "_noise") if controller + s in runs}
         number = (lambda i: f"Fig. {figs[i]}: ") if figs else (lambda i: "")
         prefix = (lambda i: f"fig{figs[i]}_") if figs else (lambda i: "fig_")

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import yaml
 
+from bounded_force.diagrams.controllers import builtins_where
 from bounded_force.diagrams.scenario import Scenario, field_types
 
 # path -> unit and meaning (fields left out are plain numbers or names)
@@ -65,7 +66,7 @@ EXPLICIT_FORCE_UNITS = {  # the baselines' shared law (systems/explicit_force.py
     "K_Pf": "1, force P along n", "K_If": "1/s, force I along n",
     "sample_period": "s; 0 = continuous controller",
 }
-UNITS.update({f"{name}.{key}": unit for name in ("osc", "qp", "qp_dir") for key, unit in EXPLICIT_FORCE_UNITS.items()})
+UNITS.update({f"{name}.{key}": unit for name in builtins_where(baseline=True) for key, unit in EXPLICIT_FORCE_UNITS.items()})
 SIGNIFICANT_DIGITS = 12  # the docs' table: no 0.9999999999999999 for a rounded 1 (the YAML is exact)
 
 

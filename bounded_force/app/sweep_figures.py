@@ -7,6 +7,7 @@ from pathlib import Path
 import io
 from pandas.api.types import is_numeric_dtype
 
+from bounded_force.diagrams.controllers import title
 from bounded_force.signals import use_agg
 
 use_agg()
@@ -72,9 +73,9 @@ def write_sweep_figures(frame, study, out: Path) -> list[Path]:
                 median = stats[index].median().reindex(x).to_numpy()
                 low = stats[index].quantile(0.05).reindex(x).to_numpy()
                 high = stats[index].quantile(0.95).reindex(x).to_numpy()
-                line, = ax.plot(x, median, marker="o", ms=3, label=f"{controller} (median)")
+                line, = ax.plot(x, median, marker="o", ms=3, label=f"{title(controller)} (median)")
                 ax.fill_between(x, low, high, color=line.get_color(), alpha=0.2,
-                                label=f"{controller} (5-95 %)")
+                                label=f"{title(controller)} (5-95 %)")
         for ax, index in zip(axes, indices):
             limit = _limit(index, base.T)
             if limit is not None:

@@ -32,9 +32,11 @@ import numpy as np
 
 from bounded_force.app import tuning
 from bounded_force.diagrams.scenario import Scenario
-from bounded_force.systems.gsf_controller import LINEAR_ZONE, NUM_STIFFNESS, GsfParams, adaptation
+from bounded_force.systems.gsf_controller import adaptation
+from bounded_force.diagrams.controllers import builtins_where
+from bounded_force.settings import NUM_STIFFNESS, LINEAR_ZONE, GsfParams
 
-TUNABLE = ("gsf", "osc", "qp", "qp_dir")
+TUNABLE = builtins_where(tuned=True)
 TOKEN_SHARE = 1e-3  # M_F on an axis without force, of that axis's share
 EPSILON_FRACTION = 0.5  # epsilon = half of Eq. (29)'s bound
 THETA_HAT0_ROOM = 1.05  # M_a at least 1.05 |theta_hat(0)|: the initial estimate inside (-M_a, M_a)

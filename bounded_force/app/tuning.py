@@ -19,7 +19,8 @@ from pydrake.systems.framework import DiagramBuilder
 from bounded_force import arm_model
 from bounded_force.diagrams.arm_plant import add_arm_and_plane
 from bounded_force.robot_model import RobotModel, load_robot_model
-from bounded_force.systems.gsf_controller import Adaptation, GsfParams, adaptation
+from bounded_force.systems.gsf_controller import Adaptation, adaptation
+from bounded_force.settings import GsfParams
 
 PAPER_CONSTANTS = {"B_J": [0.93, 0.9, 0.45], "mu_m": 0.531, "mu_M": 3589.0, "k_c": 39925.0,
                    "f_m": 0.722, "f_M": 3295.0}

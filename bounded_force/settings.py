@@ -1,0 +1,204 @@
+"""The typed sections of a scenario that the systems read: the controllers' gains and the
+noise model. Plain data with their own range checks (numpy and the GSFs' math only), so that
+the schema (diagrams/scenario.py) imports no system, no numba and no daqp."""
+
+from dataclasses import dataclass, field
+from typing import List
+
+import numpy as np
+
+from bounded_force.choices import NOISE_KINDS
+from bounded_force.gsf import check_bounds, linear_tanh_saturation_inverse
+
+NUM_PARAMS = 7  # the paper's r = p + m = 4 gravity + 3 stiffness parameters
+NUM_STIFFNESS = 3
+GRAVITY_PARAMETER_MODES = ("auto", "paper", "urdf", "given")
+# Table 1's rule for the linear zones: L = 0.9 M (P, F, a), L_e = 0.7 M_e.
+LINEAR_ZONE = {"P": 0.9, "F": 0.9, "a": 0.9, "e": 0.7}
+# The rule for an arm's gravity parameters taken from its URDF (gravity_parameters: urdf):
+# theta_hat(0) = nominal, M = 1.5 |nominal| + 5 % of the largest, L = 0.9 M, Gamma = 10.
+URDF_BOUND_FACTOR, URDF_BOUND_FLOOR, URDF_GAMMA = 1.5, 0.05, 10.0
+SIGMA_MIN_J = 1e-4  # m per rad: below it the generic path treats J as singular
+
+
+def _vec(*values):
+    return field(default_factory=lambda: list(values))
+
+
+@dataclass
+class GsfParams:
+    """Gains and bounds of Eqs. (7)-(9); defaults are Table 1 as docs/model.md §3 reads it.
+
+    Each list is per task axis (3) or per parameter (7: 4 gravity + 3 stiffness). L_* are
+    the linear-zone bounds of sigma_s (Eq. 43); left empty they follow Table 1's rule
+    (0.9 M for P, F and a; 0.7 M for e), so changing M changes them. A bound M of 0
+    switches that component off; the first stiffness component (F_e11 = 0 in Eq. 49) is
+    always off. gravity_parameters: "paper" (Table 1's four, the paper's arm only),
+    "urdf" (the arm's identifiable gravity parameters, bounds by the documented rule from
+    its URDF), "given" (M_a, L_a, Gamma, theta_hat0 given for the arm's own parameters)
+    or "auto" (paper on the paper's arm, else urdf).
+    """
+
+    K_P: List[float] = _vec(650.0, 700.0, 40.0)  # N/m
+    K_F: List[float] = _vec(3500.0, 800.0, 1560.0)  # 1
+    K_D: List[float] = _vec(1000.0, 150.0, 92.0)  # N s/m
+    M_P: List[float] = _vec(15.0, 10.2, 25.0)  # N
+    L_P: List[float] = _vec()  # [] = 0.9 M_P
+    M_F: List[float] = _vec(5.0, 8.0, 20.0)  # N
+    L_F: List[float] = _vec()  # [] = 0.9 M_F
+    M_D: List[float] = _vec(3.0, 5.0, 30.0)  # N, hard saturation (Eq. 47)
+    M_a: List[float] = _vec(58.0, 1.0, 3.0, 1.0, 0.0, 2400.0, 2400.0)
+    L_a: List[float] = _vec()  # [] = 0.9 M_a
+    M_e: List[float] = _vec(0.0, 0.005, 0.005)  # m
+    L_e: List[float] = _vec()  # [] = 0.7 M_e
+    Gamma: List[float] = _vec(25.0, 3.5, 24.5, 6.0, 1.0, 5.4e7, 5.2e7)
+    epsilon: float = 5.8e-11
+    theta_hat0: List[float] = _vec(51.0, 0.1, 1.2, 0.4, 0.0, 1500.0, 2200.0)
+    u_M: float = 96.6666  # Table 1; used by the tuning check of Eqs. (38)-(39) only
+    # 0: the paper's continuous controller. > 0: discrete, u held and phi integrated
+    # (forward Euler) once per period, as a deployment would run it.
+    sample_period: float = 0.0
+    gravity_parameters: str = "auto"
+
+    def lin(self, name: str) -> np.ndarray:
+        """The linear-zone bound L_name: as given, or Table 1's rule from M_name."""
+        given = getattr(self, f"L_{name}")
+        if len(given):
+            return np.asarray(given, dtype=float)
+        return LINEAR_ZONE[name] * np.asarray(getattr(self, f"M_{name}"), dtype=float)
+
+    def validate(self, name: str = "gsf") -> "GsfParams":
+        """Raises ValueError naming the first field out of range."""
+        if self.gravity_parameters not in GRAVITY_PARAMETER_MODES:
+            raise ValueError(f"gsf.gravity_parameters must be one of {', '.join(GRAVITY_PARAMETER_MODES)}; "
+                             f"got {self.gravity_parameters!r}")
+        n_a = len(self.M_a) if self.gravity_parameters == "given" else NUM_PARAMS
+        for name, n in (("K_P", 3), ("K_F", 3), ("K_D", 3), ("M_P", 3), ("L_P", 3),
+                        ("M_F", 3), ("L_F", 3), ("M_D", 3), ("M_e", 3), ("L_e", 3),
+                        ("M_a", n_a), ("L_a", n_a), ("Gamma", n_a), ("theta_hat0", n_a)):
+            value = np.asarray(getattr(self, name), dtype=float)
+            if name.startswith("L_") and value.size == 0:
+                continue
+            if value.shape != (n,) or (n == n_a and n < NUM_STIFFNESS + 1):
+                raise ValueError(f"gsf.{name} must have {n} components, got {value.size}")
+            if not np.all(np.isfinite(value)):
+                raise ValueError(f"gsf.{name} must be finite, got {value.tolist()}")
+        for name in ("K_P", "K_F", "K_D", "M_P", "M_F", "M_D", "Gamma"):
+            value = np.asarray(getattr(self, name))
+            if np.any(value <= 0):
+                raise ValueError(f"gsf.{name} must be > 0 in every component, got {value.tolist()}")
+        if self.M_e[0] != 0 or self.M_a[-NUM_STIFFNESS] != 0:
+            raise ValueError(f"gsf.M_e[0] and gsf.M_a[{len(self.M_a) - NUM_STIFFNESS}] must be 0: F_e11 = 0 "
+                             f"in Eq. (49), so that component is always off (got {self.M_e[0]}, "
+                             f"{self.M_a[-NUM_STIFFNESS]})")
+        for name in ("P", "F", "a", "e"):
+            check_bounds(self.lin(name), getattr(self, f"M_{name}"), name=f"gsf.L_{name}/M_{name}")
+        if not (np.isfinite(self.epsilon) and self.epsilon > 0):
+            raise ValueError(f"gsf.epsilon must be > 0, got {self.epsilon!r}")
+        if not (np.isfinite(self.sample_period) and self.sample_period >= 0):
+            raise ValueError(f"gsf.sample_period must be >= 0 s (0 = continuous), got {self.sample_period!r}")
+        linear_tanh_saturation_inverse(self.theta_hat0, self.lin("a"), self.M_a, name="gsf.theta_hat0")
+        return self
+
+@dataclass
+class ExplicitForceGains:
+    """Gains of the shared law (per task axis where a list). Defaults: what `bounded-force
+    tune-baselines` chose on the paper's scenario (the README's baselines section)."""
+
+    K_p: List[float] = _vec(100.0, 100.0, 100.0)  # 1/s^2, tangential impedance (times Lambda)
+    K_d: List[float] = _vec(30.0, 30.0, 30.0)  # 1/s, damping in every direction (times Lambda)
+    K_Pf: float = 4.0  # 1, force P along n
+    K_If: float = 5.0  # 1/s, force I along n
+    sample_period: float = 0.0  # s; 0 = continuous controller
+
+    def validate(self, name: str) -> "ExplicitForceGains":
+        for key in ("K_p", "K_d"):
+            v = np.asarray(getattr(self, key), dtype=float)
+            if v.shape != (3,) or not np.all(np.isfinite(v)) or np.any(v < 0):
+                raise ValueError(f"{name}.{key} must be 3 finite numbers >= 0, got {getattr(self, key)!r}")
+        for key in ("K_Pf", "K_If", "sample_period"):
+            v = getattr(self, key)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (np.isfinite(v) and v >= 0):
+                unit = " s (0 = continuous)" if key == "sample_period" else ""
+                raise ValueError(f"{name}.{key} must be a finite number >= 0{unit}, got {v!r}")
+        return self
+
+
+@dataclass
+class QpGains(ExplicitForceGains):
+    # (m/s^2 per N m)^2: the weight of |u - tau*| beside the task acceleration error
+    rho: float = 1e-3
+
+    def validate(self, name: str) -> "QpGains":
+        super().validate(name)
+        if isinstance(self.rho, bool) or not isinstance(self.rho, (int, float)) or not (
+                np.isfinite(self.rho) and self.rho > 0):
+            raise ValueError(f"{name}.rho must be a finite number > 0, got {self.rho!r}")
+        return self
+
+
+@dataclass
+class Ref17Gains:
+    K_Pf: List[float] = _vec(1e-3, 1e-3, 1e-3)  # m/N
+    K_If: List[float] = _vec(1e-2, 1e-2, 1.2e-2)  # m/(N s)
+    K_p: List[float] = _vec(300.0, 2000.0, 280.0)  # N m/rad
+    K_i: List[float] = _vec(300.0, 3000.0, 300.0)  # N m/(rad s)
+    K_d: List[float] = _vec(30.0, 150.0, 15.0)  # N m s/rad
+
+    def validate(self, name: str = "ref17") -> "Ref17Gains":
+        for name in ("K_Pf", "K_If", "K_p", "K_i", "K_d"):
+            v = np.asarray(getattr(self, name), dtype=float)
+            if v.shape != (3,) or not np.all(np.isfinite(v)):
+                raise ValueError(f"ref17.{name} must be 3 finite numbers, got {getattr(self, name)!r}")
+            if np.any(v < 0) or (name in ("K_p", "K_d") and np.any(v <= 0)):
+                bound = "> 0" if name in ("K_p", "K_d") else ">= 0"
+                raise ValueError(f"ref17.{name} must be {bound} in every component, got {v.tolist()}")
+        return self
+
+
+FORCE_DISTRIBUTIONS = ("gaussian", "uniform")
+
+
+@dataclass
+class NoiseConfig:
+    """Measurement model; `kind: none` is the ideal, continuous measurement path."""
+
+    kind: str = "none"
+    seed: int = 0
+    sample_period: float = 0.0025  # s
+    encoder_pulse: float = 6.136e-6  # rad
+    angle_error_pulses: int = 1  # white angle error of at most this many pulses
+    derivative_time_constant: float = 0.0025  # s, tau of the dirty derivative (= one sample)
+    force_relative_std: float = 0.015  # 1.5 % of the reading, per axis
+    force_std_floor: float = 0.0  # N, absolute floor of the force noise std
+    # docs/model.md §5 leaves both open. "gaussian": std = force_relative_std |f|; "uniform":
+    # within +-force_relative_std |f| (the same floor applies to the bound).
+    force_distribution: str = "gaussian"
+    force_sample_period: float = 0.0025  # s; the encoders' is sample_period
+    # Hz: a first-order low-pass on the measured force (the station's, after the noise if
+    # any; time constant 1 / (2 pi f_c)); 0 = none
+    force_filter_cutoff: float = 0.0
+
+    def validate(self) -> "NoiseConfig":
+        if self.kind not in NOISE_KINDS:
+            raise ValueError(f"noise.kind must be one of {', '.join(NOISE_KINDS)}; got {self.kind!r}")
+        if self.force_distribution not in FORCE_DISTRIBUTIONS:
+            raise ValueError(f"noise.force_distribution must be one of {', '.join(FORCE_DISTRIBUTIONS)}; "
+                             f"got {self.force_distribution!r}")
+        for name in ("sample_period", "force_sample_period", "encoder_pulse", "derivative_time_constant"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"noise.{name} must be > 0, got {v!r}")
+        for name in ("force_relative_std", "force_std_floor"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0):
+                raise ValueError(f"noise.{name} must be >= 0, got {v!r}")
+        c = self.force_filter_cutoff
+        if isinstance(c, bool) or not isinstance(c, (int, float)) or not (np.isfinite(c) and 0 <= c <= 1e5):
+            raise ValueError(f"noise.force_filter_cutoff must be a number in [0, 1e5] Hz (0 = no filter), got {c!r}")
+        if int(self.angle_error_pulses) != self.angle_error_pulses or self.angle_error_pulses < 0:
+            raise ValueError(f"noise.angle_error_pulses must be a whole number >= 0, got "
+                             f"{self.angle_error_pulses!r}")
+        if int(self.seed) != self.seed or not 0 <= self.seed < 2**63:
+            raise ValueError(f"noise.seed must be a whole number in [0, 2^63), got {self.seed!r}")
+        return self
