@@ -20,7 +20,7 @@ test: $(STAMP) chromium warm
 
 # The numba kernels compiled once into their cache before many processes need them.
 warm: $(STAMP)
-	$(PY) -m bounded_force.app.warm
+	$(PY) -m bounded_force.app.batch.warm
 
 # Debian's chromium for the headless-browser check of the Meshcat HTML, and graphviz for
 # the notebook's diagram drawing; each check is skipped (with a message) where it cannot
@@ -46,7 +46,7 @@ notebook-run: $(STAMP) warm
 
 # The notebook's closed-loop drawing for machines without graphviz (needs graphviz's dot).
 diagram: $(STAMP)
-	$(PY) -m bounded_force.app.diagram_svg notebooks/closed_loop_diagram.svg
+	$(PY) -m bounded_force.app.reports.diagram_svg notebooks/closed_loop_diagram.svg
 
 reproduce: $(STAMP) warm
 	$(VENV)/bin/bounded-force reproduce --out $(OUT)

@@ -27,7 +27,7 @@ from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorC
 from bounded_force.diagrams.controllers import builtin_names, builtins_where
 from bounded_force.app.experiment import run  # noqa: E402
 from bounded_force.diagrams.closed_loop import build_closed_loop  # noqa: E402
-from bounded_force.app.reproduce import RUNS, run_variant  # noqa: E402
+from bounded_force.app.commands.reproduce import RUNS, run_variant  # noqa: E402
 from bounded_force.diagrams.scenario import load_scenario  # noqa: E402
 from bounded_force.systems.gsf_controller import GENERIC_GSF  # noqa: E402
 
@@ -160,8 +160,8 @@ def agreement(scenario, reference=TIGHT, against=None):
 def time_sweep(workers: int) -> dict:
     """The 20-seed GSF white-noise sweep in a fresh folder, wall time from before the
     embedded LocalCluster starts to the written summary."""
-    from bounded_force.app.engine import open_client
-    from bounded_force.app.sweep import Axis, Study, sweep
+    from bounded_force.app.batch.engine import open_client
+    from bounded_force.app.commands.sweep import Axis, Study, sweep
 
     study = Study(set={"noise.kind": "white"}, axes=[Axis(key="noise.seed", start=0, stop=20)])
     with tempfile.TemporaryDirectory() as tmp:

@@ -94,7 +94,7 @@ def paper_gsf_noise_run():
 @pytest.fixture(scope="session")
 def client():
     """One embedded Dask cluster per pytest worker, shared by every test that runs on it."""
-    from bounded_force.app.engine import open_client
+    from bounded_force.app.batch.engine import open_client
 
     with open_client(workers=1, tasks=1) as c:  # one per pytest worker: two on CI's two cores
         yield c

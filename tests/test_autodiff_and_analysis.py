@@ -9,7 +9,7 @@ import pytest
 from pydrake.autodiffutils import ExtractGradient, ExtractValue, InitializeAutoDiff
 
 from bounded_force import arm_model as am
-from bounded_force.app.analyze import (analyze, closed_loop_matrix, finite_difference_matrix,
+from bounded_force.app.commands.analyze import (analyze, closed_loop_matrix, finite_difference_matrix,
                                        plant_and_controller, sampled_loop)
 from bounded_force.app.experiment import run
 from bounded_force.diagrams.closed_loop import build_closed_loop
@@ -179,7 +179,7 @@ def test_state_only_logging_equals_logging_every_output():
 def test_a_noisy_sampled_run_is_marked_like_a_noise_free_one(report):
     """The bound is the noise-free loop's (the noise block does not convert to AutoDiffXd):
     white noise changes neither the warning nor the bound it quotes."""
-    from bounded_force.app.analyze import discretization_warning
+    from bounded_force.app.commands.analyze import discretization_warning
 
     T = report["max_stable_sample_period"]
     for period, warned in ((0.9 * T, False), (1.2 * T, True)):

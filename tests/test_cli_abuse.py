@@ -179,7 +179,7 @@ def test_json_written_by_the_tool_is_replaced_and_carries_its_mark(sandbox):
 
 def test_results_folder_with_a_users_file_added_is_refused(sandbox, client, capsys):
     from bounded_force.app.cli import main
-    from bounded_force.app.reproduce import reproduce
+    from bounded_force.app.commands.reproduce import reproduce
     from bounded_force.diagrams.scenario import load_scenario
 
     reproduce(scenario=load_scenario(overrides=["t_final=0.2"]), out=sandbox / "res", html=False, seeds=1,

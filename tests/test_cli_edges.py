@@ -111,7 +111,7 @@ def _fail_in(capsys, args, code_wanted=1):
 
 
 def test_an_unreachable_scheduler_is_one_line_and_leaves_no_folder(work, capsys, monkeypatch):
-    from bounded_force.app import engine
+    from bounded_force.app.batch import engine
 
     monkeypatch.setattr(engine, "CONNECT_TIMEOUT_S", 1.0)
     with socket.socket() as s:
@@ -129,7 +129,7 @@ def test_an_unreachable_scheduler_is_one_line_and_leaves_no_folder(work, capsys,
 
 def test_a_port_that_is_not_a_scheduler_is_one_line_within_the_timeout(work, capsys, monkeypatch):
     """An HTTP-like server that accepts and never answers the Dask handshake."""
-    from bounded_force.app import engine
+    from bounded_force.app.batch import engine
 
     monkeypatch.setattr(engine, "CONNECT_TIMEOUT_S", 1.0)
     server = socket.socket()
@@ -158,7 +158,7 @@ def test_a_cluster_that_cannot_start_is_one_line(work, capsys):
 
 
 def test_a_task_that_kills_its_worker_is_a_failed_result_with_its_reason():
-    from bounded_force.app import engine
+    from bounded_force.app.batch import engine
 
     def task(x):
         return os._exit(3) if x else "fine"
@@ -176,7 +176,7 @@ def test_the_engine_leaves_the_environment_as_it_was_while_it_runs():
     not inherit them (one did: the workers' -W flag made a process filter miss them)."""
     import os
 
-    from bounded_force.app.engine import open_client
+    from bounded_force.app.batch.engine import open_client
 
     before = dict(os.environ)
     with open_client(workers=1, tasks=1) as c:

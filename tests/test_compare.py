@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from bounded_force.app.compare import CONTROLLERS, INDICES, compare
+from bounded_force.app.commands.compare import CONTROLLERS, INDICES, compare
 from bounded_force.diagrams.scenario import load_scenario
 from conftest import cli_in_process
 
@@ -87,7 +87,7 @@ def test_compare_refuses_bad_input_in_one_line_before_any_folder(tmp_path, args,
 def test_the_tuning_procedure_picks_by_its_written_rule(client, tmp_path):
     """A 2-point grid: the admissible point under the GSF's peak force nearest its first
     contact is chosen, the same budget for each baseline, and gains.yaml loads as a scenario."""
-    from bounded_force.app.baseline_tuning import select, tune_baselines
+    from bounded_force.app.commands.tune_baselines import select, tune_baselines
 
     grid = {"K_p": [100.0], "K_d": [30.0], "K_Pf": [2.0], "K_If": [2.0, 5.0]}
     result = tune_baselines(scenario=load_scenario(), out=tmp_path / "tb", grid=grid, baselines=("osc",),
@@ -126,7 +126,7 @@ def test_tune_baselines_refuses_a_bad_grid_in_one_line_before_any_folder(tmp_pat
 def test_the_tuning_report_says_when_the_reference_never_settles_or_never_touches(client, tmp_path):
     """A horizon too short for the GSF reference: at 1 s it touches but does not settle (the
     report says so, no formatting of a missing number); at 0.2 s it never touches (one line)."""
-    from bounded_force.app.baseline_tuning import tune_baselines
+    from bounded_force.app.commands.tune_baselines import tune_baselines
     from bounded_force.errors import SimulationStopped
 
     grid = {"K_p": [100.0], "K_d": [30.0], "K_Pf": [4.0], "K_If": [5.0]}

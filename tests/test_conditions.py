@@ -189,7 +189,7 @@ def test_the_defaults_are_the_paper_run():
 
 @pytest.fixture(scope="module")
 def osc_parts():
-    from bounded_force.app.analyze import noise_free_continuous, plant_and_controller, rest_state
+    from bounded_force.app.commands.analyze import noise_free_continuous, plant_and_controller, rest_state
 
     scenario = noise_free_continuous(load_scenario(overrides=["controller=osc"]))
     x0 = rest_state(scenario)
@@ -199,7 +199,7 @@ def osc_parts():
 def test_the_loop_through_the_digital_link_tends_to_the_continuous_loop(osc_parts):
     """As the period goes to 0 (no delay), log(eig) / T of the held loop are the continuous
     closed loop's eigenvalues; a sample of delay lowers the largest stable period."""
-    from bounded_force.app.analyze import closed_loop_matrix, held_loop, max_stable_control_period
+    from bounded_force.app.commands.analyze import closed_loop_matrix, held_loop, max_stable_control_period
 
     scenario, x0, parts = osc_parts
     continuous = np.linalg.eigvals(closed_loop_matrix(scenario, x0))
@@ -213,7 +213,7 @@ def test_the_loop_through_the_digital_link_tends_to_the_continuous_loop(osc_part
 def test_the_delayed_bound_of_analyze_holds_in_simulation(osc_parts):
     """osc through the digital link with 1 sample of delay: at 0.8 of analyze's largest stable
     period the loop settles at 10 N; at 1.2 of it the force oscillates (and the run is marked)."""
-    from bounded_force.app.analyze import max_stable_control_period
+    from bounded_force.app.commands.analyze import max_stable_control_period
 
     bound = max_stable_control_period(osc_parts[2], 1)
     plane = load_scenario().plane.build()
@@ -282,7 +282,7 @@ def test_the_loop_through_the_link_holds_a_force_filters_states():
     """A filtered force: the filter's 3 states are the station's, the held loop still tends to
     the continuous closed loop (its eigenvalues, filter included), and a run through the link
     is marked or not without an error (it raised an IndexError)."""
-    from bounded_force.app.analyze import closed_loop_matrix, held_loop, plant_and_controller, rest_state
+    from bounded_force.app.commands.analyze import closed_loop_matrix, held_loop, plant_and_controller, rest_state
 
     scenario = load_scenario(overrides=["controller=osc", "noise.force_filter_cutoff=30", "t_final=1"])
     x0 = rest_state(scenario)

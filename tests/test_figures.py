@@ -4,7 +4,7 @@ import numpy as np
 
 
 def test_fig10s_tangential_panel_keeps_a_fixed_scale_and_says_it_is_zero(paper_gsf_run):
-    from bounded_force.app.figures import TANGENTIAL_SCALE_N, _contact_figure
+    from bounded_force.app.reports.figures import TANGENTIAL_SCALE_N, _contact_figure
 
     r = paper_gsf_run
     plane = r.scenario.plane.build()

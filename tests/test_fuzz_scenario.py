@@ -77,7 +77,7 @@ def test_the_readmes_field_table_is_the_declared_units():
     import re
     from pathlib import Path
 
-    from bounded_force.app.scenario_template import UNITS, scenario_fields_markdown
+    from bounded_force.app.commands.scenario_template import UNITS, scenario_fields_markdown
 
     readme = (Path(__file__).resolve().parents[1] / "docs" / "scenario.md").read_text()
     block = re.search(r"<!-- scenario-fields -->\n(.*?)<!-- /scenario-fields -->", readme, re.S).group(1)

@@ -52,7 +52,7 @@ def test_a_plant_urdf_with_other_joints_is_one_line(tmp_path):
 
 def test_tune_linearizes_a_moving_targets_regulation_loop():
     """It raised TypeError (float() of an AutoDiffXd) inside the controller's moving target."""
-    from bounded_force.app.tune import stability_row
+    from bounded_force.app.commands.tune import stability_row
     from bounded_force.diagrams.scenario import dump_scenario, load_scenario
 
     scenario = load_scenario(overrides=["target.kind=line", "target.speed=0.02", "control.sample_period=0.001",

@@ -8,7 +8,7 @@ import pytest
 from pydrake.systems.analysis import SimulatorConfig
 
 from bounded_force.app.experiment import run
-from bounded_force.app.reproduce import run_variant
+from bounded_force.app.commands.reproduce import run_variant
 from bounded_force.diagrams.scenario import load_scenario
 
 TIGHT = SimulatorConfig(integration_scheme="runge_kutta5", accuracy=1e-8, use_error_control=True,

@@ -47,7 +47,7 @@ def test_notebook_executes(monkeypatch):
 def test_the_shipped_drawing_is_the_loop_built_today():
     """The drawing shown without graphviz names every system and port of today's paper loop
     (regenerate it with `make diagram`)."""
-    from bounded_force.app.diagram_svg import SHIPPED, labels
+    from bounded_force.app.reports.diagram_svg import SHIPPED, labels
     from bounded_force.diagrams.closed_loop import build_closed_loop
     from bounded_force.diagrams.scenario import load_scenario
 

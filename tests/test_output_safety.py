@@ -10,7 +10,7 @@ import pandas as pd
 import pytest
 
 from bounded_force.app.cli import main
-from bounded_force.app.output_paths import (CSV, HTML, JSON, MANIFEST, NPZ, PARQUET, OutputFolder, OutputPathError,
+from bounded_force.app.batch.output_paths import (CSV, HTML, JSON, MANIFEST, NPZ, PARQUET, OutputFolder, OutputPathError,
                                             ResumableFolder, check_output_file, marked_html, marked_json)
 
 
@@ -83,7 +83,7 @@ def short_noisy_run():
 
 
 def test_the_csv_starts_with_its_header_and_pandas_reads_it_as_it_is(in_tmp, short_noisy_run):
-    from bounded_force.app.timeseries import write_timeseries
+    from bounded_force.app.reports.timeseries import write_timeseries
 
     path = write_timeseries(short_noisy_run, in_tmp / "ts.csv")
     first = path.read_text().splitlines()[0]
@@ -98,7 +98,7 @@ def test_parquet_and_npz_carry_the_scenario_and_the_seed(in_tmp, short_noisy_run
     import numpy as np
     import pyarrow.parquet as pq
 
-    from bounded_force.app.timeseries import write_timeseries
+    from bounded_force.app.reports.timeseries import write_timeseries
     from bounded_force.diagrams.scenario import dump_scenario, load_scenario
 
     meta = pq.read_schema(write_timeseries(short_noisy_run, in_tmp / "ts.parquet")).metadata
@@ -113,7 +113,7 @@ def test_parquet_and_npz_carry_the_scenario_and_the_seed(in_tmp, short_noisy_run
 def test_the_measured_state_is_logged_beside_the_true_one(short_noisy_run, paper_gsf_run):
     import numpy as np
 
-    from bounded_force.app.timeseries import columns
+    from bounded_force.app.reports.timeseries import columns
 
     noisy = columns(short_noisy_run)
     pulse = 6.136e-6  # model §5: one encoder pulse
@@ -232,7 +232,7 @@ def test_a_lock_file_that_is_a_link_or_a_users_file_is_never_written(in_tmp, cap
 def test_home_unset_is_no_traceback(in_tmp, monkeypatch):
     import pwd
 
-    from bounded_force.app.output_paths import _protected
+    from bounded_force.app.batch.output_paths import _protected
 
     monkeypatch.delenv("HOME", raising=False)
     monkeypatch.setattr(pwd, "getpwuid", lambda uid: (_ for _ in ()).throw(KeyError(uid)))

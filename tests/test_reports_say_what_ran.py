@@ -10,9 +10,9 @@ import time
 import numpy as np
 import pytest
 
-from bounded_force.app.tune import TuneSettings, verdict
-from bounded_force.app.tune_report import pareto_figure, report_markdown, trial_rows
-from bounded_force.app.tune_space import Margins, make_space
+from bounded_force.app.commands.tune import TuneSettings, verdict
+from bounded_force.app.reports.tune_report import pareto_figure, report_markdown, trial_rows
+from bounded_force.app.commands.tune_space import Margins, make_space
 from bounded_force.diagrams.scenario import load_scenario
 from conftest import cli_in_process
 
@@ -117,7 +117,7 @@ def test_the_figures_titles_count_what_is_not_drawn(small_search, monkeypatch):
 
 
 def test_compare_md_says_n_and_missing_in_every_cell_and_a_users_settings():
-    from bounded_force.app.compare import INDICES, gains_used, markdown
+    from bounded_force.app.commands.compare import INDICES, gains_used, markdown
 
     stats = {"n": 0, "missing": 3}
     summary = {"controllers": ["gsf"], "seeds": 3, "seed_range": [0, 2], "torque_limits": [50, 150, 15],
@@ -133,7 +133,7 @@ def test_compare_md_says_n_and_missing_in_every_cell_and_a_users_settings():
 
 
 def test_compares_figure_keeps_its_labels_inside():
-    from bounded_force.app.compare_figures import pareto_figure as compare_pareto
+    from bounded_force.app.reports.compare_figures import pareto_figure as compare_pareto
 
     rows = [{"controller": "gsf", "status": "ok", "study": s, "force_settling_time": 1.3 + 0.01 * k,
              "peak_u_over_T": 0.01 * (k + 1)} for k, s in enumerate(["noise_free", "white_noise", "white_noise"])]

@@ -8,7 +8,7 @@ import sys
 import numpy as np
 import pytest
 
-from bounded_force.app.reproduce import conclusions
+from bounded_force.app.commands.reproduce import conclusions
 
 RUNS = ("gsf", "gsf_noise", "ref17", "ref17_noise")
 FIGURES = ["fig2_position_error_gsf.png", "fig3_force_error_gsf.png", "fig4_gravity_estimates.png",
@@ -154,7 +154,7 @@ def _tree(folder):
 
 
 def test_a_failed_reproduce_leaves_earlier_results_untouched_and_a_rerun_replaces_them(tmp_path, client):
-    from bounded_force.app.reproduce import reproduce
+    from bounded_force.app.commands.reproduce import reproduce
     from bounded_force.diagrams.scenario import load_scenario
     from bounded_force.errors import SimulationStopped
 
@@ -275,7 +275,7 @@ def test_diverging_simulation_stops_with_a_message():
 
 
 def test_table2_shows_the_papers_columns_only_for_the_papers_scenario():
-    from bounded_force.app.reproduce import table2_markdown
+    from bounded_force.app.commands.reproduce import table2_markdown
 
     run = {"position_error_l2_ts": 0.1, "position_error_l2_ss": 0.02, "force_error_l2_ts": 8.0,
            "force_error_l2_ss": 0.1, "commanded_torque_linf": [1.0, 2.0, 3.0],

@@ -75,7 +75,7 @@ def test_sigkill_kills_the_workers_and_the_next_run_removes_the_partial_folder(t
     proc.communicate(timeout=30)
     _wait_dead(workers)
     assert len(_partials(tmp_path)) == 1  # what a SIGKILL leaves
-    from bounded_force.app.reproduce import reproduce
+    from bounded_force.app.commands.reproduce import reproduce
     from bounded_force.diagrams.scenario import load_scenario
 
     reproduce(scenario=load_scenario(overrides=["t_final=0.2"]), out=tmp_path / "res", html=False, seeds=1,

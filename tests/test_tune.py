@@ -13,9 +13,9 @@ import pandas as pd
 import pytest
 import yaml
 
-from bounded_force.app.tune import TuneSettings, choose, tune, verdict
-from bounded_force.app.tune_report import write_outputs
-from bounded_force.app.tune_space import GsfSpace, Margins, make_space
+from bounded_force.app.commands.tune import TuneSettings, choose, tune, verdict
+from bounded_force.app.reports.tune_report import write_outputs
+from bounded_force.app.commands.tune_space import GsfSpace, Margins, make_space
 from bounded_force.diagrams.scenario import load_scenario
 from conftest import cli_in_process
 
@@ -111,7 +111,7 @@ def test_the_verdict_needs_every_seed(space):
 
 
 def test_a_tuned_yaml_is_a_scenario_that_check_tuning_strict_accepts(space, tmp_path):
-    from bounded_force.app.output_paths import ResumableFolder
+    from bounded_force.app.batch.output_paths import ResumableFolder
 
     _, params = random_trial(space, np.random.default_rng(0))
     params["room"] = 0.9
@@ -211,7 +211,7 @@ def test_the_tiny_tune_writes_plain_outputs_and_says_what_it_found(tiny):
 
 
 def test_the_tuners_claims_hold_when_recomputed(tiny):
-    from bounded_force.app import analyze
+    from bounded_force.app.commands import analyze
     from bounded_force.app.experiment import run
 
     out, _, base, settings = tiny
@@ -262,7 +262,7 @@ def test_tune_refuses_bad_input_in_one_line_before_any_folder(tmp_path, args, me
 
 
 def test_compare_takes_tuned_gains_and_says_so(tmp_path):
-    from bounded_force.app.compare import with_gains
+    from bounded_force.app.commands.compare import with_gains
 
     tuned = tmp_path / "tuned.yaml"
     tuned.write_text("controller: osc\nosc:\n  K_p: [200.0, 200.0, 200.0]\n")

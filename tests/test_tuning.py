@@ -4,7 +4,7 @@ from pathlib import Path
 
 import pytest
 
-from bounded_force.app.tuning import check_tuning, global_jacobian_bound
+from bounded_force.app.commands.check_tuning import check_tuning, global_jacobian_bound
 from bounded_force.settings import GsfParams
 
 
@@ -62,7 +62,7 @@ def test_second_arm_bounds_from_its_model():
     from bounded_force.robot_model import RobotModel
     from bounded_force.diagrams.scenario import load_scenario
     from bounded_force.systems.gsf_controller import adaptation
-    from bounded_force.app.tuning import gravity_regressor_bounds, jacobian_bound
+    from bounded_force.app.commands.check_tuning import gravity_regressor_bounds, jacobian_bound
 
     scenario = load_scenario(Path(__file__).resolve().parent.parent / "scenarios" / "unequal_arm.yaml")
     robot = scenario.robot_model()

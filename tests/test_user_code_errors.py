@@ -130,7 +130,7 @@ def test_ctrl_c_ends_a_run_blocked_in_a_users_calc(tmp_path):
 
 
 def test_a_sweep_makes_failed_rows_of_a_nan_a_raise_and_a_blocked_calc(tmp_path, client):
-    from bounded_force.app.sweep import Axis, Study, sweep
+    from bounded_force.app.commands.sweep import Axis, Study, sweep
 
     nan = _variant(tmp_path, "nanctl.py", output="        output.SetFromVector(np.full(self.n, np.nan))")
     boom = _variant(tmp_path, "boom.py", before_calc="        raise RuntimeError('my bug')")
@@ -175,8 +175,8 @@ def test_a_users_title_shows_where_a_builtins_does(tmp_path):
     compare.md and the figures printed `myctl.py:make`."""
     import matplotlib.pyplot as plt
 
-    from bounded_force.app.compare import INDICES, markdown
-    from bounded_force.app.compare_figures import pareto_figure
+    from bounded_force.app.commands.compare import INDICES, markdown
+    from bounded_force.app.reports.compare_figures import pareto_figure
 
     name = _write(tmp_path, "titled.py", EXAMPLE + "\nmake.title = 'my Jacobian PD'\nmake.marker = 'X'\n")
     r = cli_in_process("run", "--controller", name, "--t-final", "0.2", "--quiet")

@@ -68,9 +68,9 @@ def test_by_module_and_by_entry_point(example, monkeypatch, capsys):
 
 
 def test_in_a_sweep_beside_the_built_ins_with_its_figures(example, client, tmp_path, monkeypatch):
-    from bounded_force.app.figures import write_figures
+    from bounded_force.app.reports.figures import write_figures
     from bounded_force.app.experiment import result_logs
-    from bounded_force.app.sweep import Axis, Study, sweep
+    from bounded_force.app.commands.sweep import Axis, Study, sweep
 
     path = f"{example / 'my_controllers.py'}:make"
     study = Study(set={"t_final": 0.3}, axes=[Axis(key="controller", values=["gsf", "ref17", path])])
@@ -88,7 +88,7 @@ def test_in_a_sweep_beside_the_built_ins_with_its_figures(example, client, tmp_p
 
 
 def test_analyze_says_in_one_line_that_the_example_has_no_autodiff(example):
-    from bounded_force.app.analyze import closed_loop_matrix
+    from bounded_force.app.commands.analyze import closed_loop_matrix
 
     scenario = load_scenario(overrides=[f"controller={example / 'my_controllers.py'}:make", "t_final=0.1"])
     with pytest.raises(ValueError) as caught:

@@ -104,7 +104,7 @@ def scenario_from_args(args):
 
 
 def _demo(args) -> int:
-    from bounded_force.app.output_paths import HTML, check_output_file, marked_html, write_file_atomic
+    from bounded_force.app.batch.output_paths import HTML, check_output_file, marked_html, write_file_atomic
 
     html = check_output_file(args.html, field="--html", kind=HTML)
     if args.free_fall:
@@ -126,9 +126,9 @@ def _demo(args) -> int:
 
 
 def _run(args) -> int:
-    from bounded_force.app.output_paths import (CSV, HTML, JSON, NPZ, PARQUET, OutputFolder, check_output_file,
+    from bounded_force.app.batch.output_paths import (CSV, HTML, JSON, NPZ, PARQUET, OutputFolder, check_output_file,
                                                 marked_json, write_file_atomic)
-    from bounded_force.app.timeseries import check_format as check_timeseries_format
+    from bounded_force.app.reports.timeseries import check_format as check_timeseries_format
 
     if args.realtime_rate and not args.meshcat:
         raise UsageError("--realtime-rate: only with --meshcat (a run without it is as fast as possible)")
@@ -192,13 +192,13 @@ def _run(args) -> int:
     if html_path:
         print(f"wrote {args.html}")
     if series_path:
-        from bounded_force.app.timeseries import write_timeseries
+        from bounded_force.app.reports.timeseries import write_timeseries
 
         write_timeseries(result, series_path)
         print(f"wrote {args.timeseries}")
     if plot_folder is not None:
         import_held("matplotlib.pyplot")
-        from bounded_force.app.figures import write_figures  # matplotlib: only when plotting
+        from bounded_force.app.reports.figures import write_figures  # matplotlib: only when plotting
 
         with plot_folder as folder:
             logs = {key: {**result_logs(result), "f_d": np.asarray(scenario.f_d)}}
@@ -231,7 +231,7 @@ def _serve_until_interrupted(meshcat) -> None:
 
 
 def _scenario(args) -> int:
-    from bounded_force.app.scenario_template import scenario_fields_markdown, scenario_template
+    from bounded_force.app.commands.scenario_template import scenario_fields_markdown, scenario_template
 
     scenario = scenario_from_args(args)
     print(scenario_fields_markdown(scenario) if args.markdown else scenario_template(scenario), end="")
@@ -239,11 +239,11 @@ def _scenario(args) -> int:
 
 
 def _analyze(args) -> int:
-    from bounded_force.app.output_paths import JSON, check_output_file, marked_json, write_file_atomic
+    from bounded_force.app.batch.output_paths import JSON, check_output_file, marked_json, write_file_atomic
 
     json_path = check_output_file(args.json, field="--json", kind=JSON) if args.json is not None else None
     scenario = scenario_from_args(args)
-    from bounded_force.app.analyze import analyze, format_report
+    from bounded_force.app.commands.analyze import analyze, format_report
 
     report = analyze(scenario)
     print(format_report(report))
@@ -255,7 +255,7 @@ def _analyze(args) -> int:
 
 def _check_tuning(args) -> int:
     scenario = scenario_from_args(args)
-    from bounded_force.app.tuning import check_tuning
+    from bounded_force.app.commands.check_tuning import check_tuning
 
     report = check_tuning(scenario.gsf, q0=scenario.q0, x_d=scenario.x_d,
                           plane=scenario.plane.build(), torque_limits=scenario.T, robot=scenario.robot_model(),
@@ -267,8 +267,8 @@ def _check_tuning(args) -> int:
 def _batch_scenario(args, command: str):
     """What a command writing one results folder on the engine checks before any run: the
     scheduler address, the folder (new, or one this command wrote), the scenario."""
-    from bounded_force.app import engine
-    from bounded_force.app.output_paths import OutputFolder
+    from bounded_force.app.batch import engine
+    from bounded_force.app.batch.output_paths import OutputFolder
 
     engine.check_scheduler(args.scheduler)
     OutputFolder(args.out, command=command)
@@ -280,7 +280,7 @@ def _batch_scenario(args, command: str):
 
 def _reproduce(args) -> int:
     scenario = _batch_scenario(args, "reproduce")
-    from bounded_force.app.reproduce import reproduce
+    from bounded_force.app.commands.reproduce import reproduce
 
     with _progress_bar(args, 2 + 2 * args.seeds, "runs") as bar:
         def progress(done, total, line):
@@ -305,7 +305,7 @@ def _runs_progress(bar):
 
 
 def _compare(args) -> int:
-    from bounded_force.app.compare import CONTROLLERS, STIFFNESS, check_arguments, compare, with_gains
+    from bounded_force.app.commands.compare import CONTROLLERS, STIFFNESS, check_arguments, compare, with_gains
 
     controllers = CONTROLLERS if args.controllers is None else tuple(c.strip() for c in args.controllers.split(","))
     if any(not c for c in controllers):
@@ -324,11 +324,11 @@ def _compare(args) -> int:
 
 
 def _tune_baselines(args) -> int:
-    from bounded_force.app.baseline_tuning import GRID, load_grid
+    from bounded_force.app.commands.tune_baselines import GRID, load_grid
 
     grid = load_grid(args.grid) if args.grid else GRID
     scenario = _batch_scenario(args, "tune-baselines")
-    from bounded_force.app.baseline_tuning import tune_baselines
+    from bounded_force.app.commands.tune_baselines import tune_baselines
 
     with _progress_bar(args, 0, "runs", stage="starting the engine") as bar:
         result = tune_baselines(scenario=scenario, out=args.out, grid=grid, workers=args.workers,
@@ -342,10 +342,10 @@ def _tune_baselines(args) -> int:
 
 
 def _tune(args) -> int:
-    from bounded_force.app import engine
-    from bounded_force.app.output_paths import ResumableFolder
-    from bounded_force.app.tune import TuneSettings
-    from bounded_force.app.tune_space import Margins
+    from bounded_force.app.batch import engine
+    from bounded_force.app.batch.output_paths import ResumableFolder
+    from bounded_force.app.commands.tune import TuneSettings
+    from bounded_force.app.commands.tune_space import Margins
 
     engine.check_scheduler(args.scheduler)
     ResumableFolder(args.out, command="tune")  # checks the folder before any run
@@ -356,7 +356,7 @@ def _tune(args) -> int:
                             margins=Margins(certificate=args.certificate_margin, period=args.period_margin,
                                             parameter=args.parameter_margin, stiffness=args.stiffness_margin))
     import_held(*ENGINE_MODULES, "optuna")
-    from bounded_force.app.tune import tune
+    from bounded_force.app.commands.tune import tune
 
     _interrupt_note["text"] = f"finished runs kept in {args.out}; rerun to resume"
     with _progress_bar(args, settings.trials, "trials", stage="starting the engine") as bar:
@@ -418,7 +418,7 @@ def _stiffness_list(text: str) -> tuple:
 
 def study_from_args(args):
     """The study file (or an empty study) with the command line's axes and overrides."""
-    from bounded_force.app.sweep import Study, load_study, parse_vary
+    from bounded_force.app.commands.sweep import Study, load_study, parse_vary
     from bounded_force.diagrams.scenario import parse_override
 
     study = load_study(args.study) if args.study else Study()
@@ -447,14 +447,14 @@ def study_from_args(args):
 
 
 def _sweep(args) -> int:
-    from bounded_force.app import engine
-    from bounded_force.app.output_paths import ResumableFolder
+    from bounded_force.app.batch import engine
+    from bounded_force.app.batch.output_paths import ResumableFolder
 
     study = study_from_args(args)
     engine.check_scheduler(args.scheduler)
     ResumableFolder(args.out, command="sweep")  # checks the folder before any run
     import_held(*ENGINE_MODULES)
-    from bounded_force.app.sweep import plan, sweep
+    from bounded_force.app.commands.sweep import plan, sweep
 
     total = study.num_points()
     with _progress_bar(args, total, "points planned") as bar:
@@ -520,7 +520,7 @@ def _realtime_rate(text: str) -> float:
 
 
 def _version() -> str:
-    from bounded_force.app.output_paths import tool_version
+    from bounded_force.app.batch.output_paths import tool_version
 
     return tool_version()
 

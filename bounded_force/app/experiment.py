@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bounded_force.app.output_paths import marked_html, write_file_atomic
+from bounded_force.app.batch.output_paths import marked_html, write_file_atomic
 from bounded_force.diagrams import closed_loop
 from bounded_force.diagrams.closed_loop import RunLogs
 from bounded_force.diagrams.scenario import Scenario
@@ -33,7 +33,7 @@ def run(*, scenario: Scenario, meshcat=None, html: str | Path | None = None, pro
     """Simulates `scenario` (diagrams.closed_loop.simulate) and measures it. With `meshcat`,
     the logged run is replayed into it afterwards (the simulation has no visualizer, so
     the numbers do not depend on it); with `html` too, the recording is written there."""
-    from bounded_force.app.analyze import discretization_warning
+    from bounded_force.app.commands.analyze import discretization_warning
 
     warning = discretization_warning(scenario)
     logs = closed_loop.simulate(scenario=scenario, progress=progress, keep_step_logs=keep_step_logs,

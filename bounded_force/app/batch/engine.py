@@ -2,7 +2,7 @@
 
 By default an embedded LocalCluster on loopback: one single-threaded worker process per
 core (at most one per task), HTTP endpoints on free loopback ports, workers that die with
-this process (bounded_force.app.dask_preload) and that never see the terminal's Ctrl-C
+this process (bounded_force.app.batch.dask_preload) and that never see the terminal's Ctrl-C
 (SIGINT and SIGHUP are blocked while they are started, and stay blocked in them: the
 command itself handles the signal and takes its workers down). With a scheduler
 address, an existing Dask cluster, reached within CONNECT_TIMEOUT_S.
@@ -134,7 +134,7 @@ def open_client(*, workers: int | None = None, tasks: int = 1, scheduler: str | 
         with _signals_blocked():
             cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
                                    dashboard_address="127.0.0.1:0", worker_dashboard_address="127.0.0.1:0",
-                                   preload=["bounded_force.app.dask_preload"], silence_logs=logging.CRITICAL)
+                                   preload=["bounded_force.app.batch.dask_preload"], silence_logs=logging.CRITICAL)
     except Exception as err:  # noqa: BLE001 (Dask raises many kinds; each is one line here)
         text = " ".join(str(err).split())[:200] or type(err).__name__
         raise EngineError(f"cannot start the local Dask cluster ({n} workers): {text}") from None

@@ -2,7 +2,7 @@
 run this first), so that the test and Dask worker processes load the kernels instead of each
 compiling them at the same time on a fresh checkout.
 
-    python -m bounded_force.app.warm
+    python -m bounded_force.app.batch.warm
 """
 
 import time

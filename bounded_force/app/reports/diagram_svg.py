@@ -2,7 +2,7 @@
 installed, else the drawing shipped beside the notebook (notebooks/closed_loop_diagram.svg,
 the paper's closed loop, made by `make diagram`), so that the notebook draws it anywhere.
 
-    python -m bounded_force.app.diagram_svg OUT.svg   # renders the paper's loop (needs dot)
+    python -m bounded_force.app.reports.diagram_svg OUT.svg   # renders the paper's loop (needs dot)
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-SHIPPED = Path(__file__).resolve().parents[2] / "notebooks" / "closed_loop_diagram.svg"
+SHIPPED = Path(__file__).resolve().parents[3] / "notebooks" / "closed_loop_diagram.svg"
 
 
 def labels(dot_text: str) -> set[str]:

@@ -16,10 +16,10 @@ import time
 
 import numpy as np
 
-from bounded_force.app import engine
-from bounded_force.app.output_paths import OutputFolder, marked_parquet
-from bounded_force.app.rows import number, stats
-from bounded_force.app.sweep import map_rows
+from bounded_force.app.batch import engine
+from bounded_force.app.batch.output_paths import OutputFolder, marked_parquet
+from bounded_force.app.batch.rows import number, stats
+from bounded_force.app.commands.sweep import map_rows
 from bounded_force.diagrams.controllers import REGISTRY, builtin_names, resolve, title
 from bounded_force.diagrams.scenario import Scenario, dump_scenario
 from bounded_force.errors import SimulationStopped
@@ -233,7 +233,7 @@ def compare(*, scenario: Scenario, out, seeds: int = DEFAULT_SEEDS, stiffness=ST
         folder.write("compare.json", json.dumps(summary, indent=2) + "\n")
         folder.write("compare.md", markdown(summary))
         folder.write("scenario.yaml", dump_scenario(scenario))
-        from bounded_force.app.compare_figures import write_compare_figures  # matplotlib: only when writing
+        from bounded_force.app.reports.compare_figures import write_compare_figures  # matplotlib: only when writing
 
         figures = write_compare_figures(rows, summary, folder.path)
     wall = time.perf_counter() - start

@@ -11,15 +11,15 @@ from pathlib import Path
 
 import numpy as np
 
-from bounded_force.app import engine
+from bounded_force.app.batch import engine
 from bounded_force.signals import import_held
 from bounded_force.app.experiment import FINAL_WINDOW_S, scenario_differences
-from bounded_force.app.sweep import map_rows
+from bounded_force.app.commands.sweep import map_rows
 from bounded_force.errors import SimulationStopped
 from bounded_force.metrics import INDEX_LABELS, PAPER_TABLE2
-from bounded_force.app.output_paths import OutputFolder, marked_html, marked_parquet
+from bounded_force.app.batch.output_paths import OutputFolder, marked_html, marked_parquet
 from bounded_force.diagrams.scenario import Scenario, dump_scenario
-from bounded_force.app.tuning import eq38_sides
+from bounded_force.app.commands.check_tuning import eq38_sides
 
 RUNS = ("gsf", "gsf_noise", "ref17", "ref17_noise")
 TITLES = {"gsf": "GSF adaptive", "gsf_noise": "GSF adaptive (WN)", "ref17": "Ref. [17]",
@@ -359,7 +359,7 @@ def reproduce(*, scenario: Scenario, out: str | Path = "results", html: bool = T
         folder.write("conclusions.json", json.dumps(verdicts, indent=2) + "\n")
         folder.write("table2.md", table2_markdown(indices, verdicts, spread, scenario_differences(scenario)))
         import_held("matplotlib.pyplot")  # a signal here must not break its C import
-        from bounded_force.app.figures import write_figures  # matplotlib: only when writing
+        from bounded_force.app.reports.figures import write_figures  # matplotlib: only when writing
 
         figures = write_figures(logs, tmp, x_d=scenario.x_d, f_d=scenario.f_d,
                                 torque_limits=scenario.T, plane=scenario.plane.build())

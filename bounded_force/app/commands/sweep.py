@@ -26,12 +26,12 @@ import numpy as np
 import yaml
 from pydrake.common.yaml import yaml_load_typed
 
-from bounded_force.app import engine
+from bounded_force.app.batch import engine
 from bounded_force.signals import import_held
 from bounded_force.app.experiment import result_logs, run, run_extras
-from bounded_force.app.rows import json_default, read_row, row_text, run_id
+from bounded_force.app.batch.rows import json_default, read_row, row_text, run_id
 from bounded_force.errors import SimulationStopped
-from bounded_force.app.output_paths import ResumableFolder, marked_parquet, write_file_atomic
+from bounded_force.app.batch.output_paths import ResumableFolder, marked_parquet, write_file_atomic
 from bounded_force.diagrams.scenario import (MAX_LIST_LENGTH, Scenario, field_types, parse_yaml, check_keys,
                                     dump_scenario, load_scenario, override_text, read_scenario_text, short)
 
@@ -497,6 +497,6 @@ def write_outputs(frame, study: Study, out: Path) -> list[Path]:
     written.append(write_file_atomic(out / "summary.json", json.dumps(summary, indent=2, default=json_default) + "\n"))
     written.append(write_file_atomic(out / "summary.md", summary_markdown(summary, study)))
     import_held("matplotlib.pyplot")  # a signal here must not break its C import
-    from bounded_force.app.sweep_figures import write_sweep_figures  # matplotlib: only when writing
+    from bounded_force.app.reports.sweep_figures import write_sweep_figures  # matplotlib: only when writing
 
     return written + list(write_sweep_figures(frame, study, out))

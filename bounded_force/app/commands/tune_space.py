@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bounded_force.app import tuning
+from bounded_force.app.commands import check_tuning
 from bounded_force.diagrams.scenario import Scenario
 from bounded_force.systems.gsf_controller import adaptation
 from bounded_force.diagrams.controllers import builtins_where
@@ -92,8 +92,8 @@ class GsfSpace(_Space):
         self.ad = adaptation(params, self.robot, self.plane)
         r = self.ad.num_params - NUM_STIFFNESS
         self.contact = np.asarray(self.bounds["M_a"][r:]) * np.asarray(self.bounds["M_e"])  # M_a(p+j) M_ej
-        B_g = tuning.gravity_regressor_bounds(self.robot, self.ad) @ np.asarray(self.bounds["M_a"][:r])  # (11)
-        self.rhs = (self.T - B_g) / np.asarray(tuning.jacobian_bound(self.robot))  # (38)'s right side
+        B_g = check_tuning.gravity_regressor_bounds(self.robot, self.ad) @ np.asarray(self.bounds["M_a"][:r])  # (11)
+        self.rhs = (self.T - B_g) / np.asarray(check_tuning.jacobian_bound(self.robot))  # (38)'s right side
         self.u_M = float(self.rhs.min())
         self.force_axes = np.abs(self.plane.normal) > 1e-9
         # room below what the contact term alone takes builds nothing: start a little above it
@@ -103,12 +103,12 @@ class GsfSpace(_Space):
                           "share_D": (0.05, 0.9), "share_F": (0.05, 0.9)},
                          {**{f"K_{n}_{j}": getattr(self, f"K_{n}") for n in "PFD" for j in (1, 2, 3)},
                           "Gamma_gravity_factor": self.GAMMA_GRAVITY, "Gamma_stiffness_factor": self.GAMMA_STIFFNESS})
-        points, _ = tuning.task_region(self.robot, np.asarray(scenario.q0), np.asarray(scenario.x_d))
-        self.constants = tuning.plant_constants(points, self.robot)
+        points, _ = check_tuning.task_region(self.robot, np.asarray(scenario.q0), np.asarray(scenario.x_d))
+        self.constants = check_tuning.plant_constants(points, self.robot)
 
     def epsilon_bound(self, p: GsfParams) -> float:
         """min(eps1, eps2) of Eqs. (24), (28), with our constants and with the paper's (29)."""
-        return min(min(tuning.epsilon_bounds(p, self.plane, c)) for c in (self.constants, tuning.PAPER_CONSTANTS))
+        return min(min(check_tuning.epsilon_bounds(p, self.plane, c)) for c in (self.constants, check_tuning.PAPER_CONSTANTS))
 
     def bounds_for(self, room: float, w, share_D: float, share_F: float):
         """M_P, M_F, M_D with sqrt(sum_j (M_Pj + M_Fj + M_Dj + c_j)^2) = room u_M (Eq. 38),
@@ -167,8 +167,8 @@ class GsfSpace(_Space):
 
     def certificate(self, scenario: Scenario) -> dict:
         """Eq. (38)'s LHS / u_M and whether every condition of check_tuning holds."""
-        lhs, rhs = tuning.eq38_sides(scenario.gsf, self.T, robot=self.robot, plane=self.plane)
-        report = tuning.check_tuning(scenario.gsf, q0=scenario.q0, x_d=scenario.x_d, plane=self.plane,
+        lhs, rhs = check_tuning.eq38_sides(scenario.gsf, self.T, robot=self.robot, plane=self.plane)
+        report = check_tuning.check_tuning(scenario.gsf, q0=scenario.q0, x_d=scenario.x_d, plane=self.plane,
                                      torque_limits=self.T, robot=self.robot, constants=self.constants)
         return {"lhs_over_u_M": float(lhs / rhs.min()),
                 "others_hold": all(c.holds for c in report.checks if not c.name.startswith("Eq. (38)")),

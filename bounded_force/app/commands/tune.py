@@ -29,12 +29,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from bounded_force.app import engine
-from bounded_force.app.output_paths import ResumableFolder
-from bounded_force.app.rows import number, read_row, row_text, run_id
-from bounded_force.app.sweep import run_scenario_row
-from bounded_force.app.tune_report import CONSTRAINT_LABELS, FINAL_FORCE_TOL_N, OBJECTIVES, admissible, write_outputs
-from bounded_force.app.tune_space import Margins, make_space
+from bounded_force.app.batch import engine
+from bounded_force.app.batch.output_paths import ResumableFolder
+from bounded_force.app.batch.rows import number, read_row, row_text, run_id
+from bounded_force.app.commands.sweep import run_scenario_row
+from bounded_force.app.reports.tune_report import CONSTRAINT_LABELS, FINAL_FORCE_TOL_N, OBJECTIVES, admissible, write_outputs
+from bounded_force.app.commands.tune_space import Margins, make_space
 from bounded_force.diagrams.scenario import Scenario, dump_scenario, load_scenario
 
 BATCH = 4  # trials asked at once (fixed, so that a rerun replays the same search)
@@ -114,7 +114,7 @@ def stability_row(scenario_yaml: str, period_margin: float) -> dict:
     """The loop linearized at its rest (analyze.rest_state) through the link at the scenario's
     control.sample_period S and delay k: |lambda|max at S without the neutral modes (the
     adaptation's equilibrium set, |lambda| = 1 exactly), the largest stable period, its ratio to S."""
-    from bounded_force.app import analyze
+    from bounded_force.app.commands import analyze
     from bounded_force.errors import SimulationStopped
 
     scenario = load_scenario(data=scenario_yaml)

@@ -24,13 +24,13 @@ import time
 
 import yaml
 
-from bounded_force.app import engine
-from bounded_force.app.output_paths import OutputFolder, marked_parquet
-from bounded_force.app.sweep import map_rows
+from bounded_force.app.batch import engine
+from bounded_force.app.batch.output_paths import OutputFolder, marked_parquet
+from bounded_force.app.commands.sweep import map_rows
 from bounded_force.diagrams.controllers import builtins_where
 from bounded_force.diagrams.scenario import MAX_MAGNITUDE, Scenario, dump_scenario
 from bounded_force.errors import SimulationStopped
-from bounded_force.app.rows import number
+from bounded_force.app.batch.rows import number
 
 BASELINES = builtins_where(baseline=True)
 # The grid of the shared law's gains (K_p and K_d the same on the three task axes).

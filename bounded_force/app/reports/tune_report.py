@@ -9,8 +9,8 @@ import json
 import numpy as np
 import yaml
 
-from bounded_force.app.output_paths import marked_json, marked_parquet
-from bounded_force.app.rows import number, run_id
+from bounded_force.app.batch.output_paths import marked_json, marked_parquet
+from bounded_force.app.batch.rows import number, run_id
 from bounded_force.diagrams.scenario import dump_scenario
 
 FINAL_FORCE_TOL_N = 0.1
@@ -160,7 +160,7 @@ def first_failure(record: dict) -> tuple[str, str]:
 def funnel_lines(records: list[dict], settings, wall_s: float) -> list[str]:
     """How far the trials got, each constraint counted over the trials that reached the stage
     testing it, and what the budget was worth."""
-    from bounded_force.app.tune import DEFAULT_TRIALS
+    from bounded_force.app.commands.tune import DEFAULT_TRIALS
 
     n = len(records)
     reached = {stage: sum(STAGE_ORDER[r["stage"]] >= STAGE_ORDER[stage] for r in records) for stage in STAGE_ORDER}

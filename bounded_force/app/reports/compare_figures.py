@@ -13,7 +13,7 @@ use_agg()
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from bounded_force.app.sweep_figures import _save  # noqa: E402
+from bounded_force.app.reports.sweep_figures import _save  # noqa: E402
 
 
 

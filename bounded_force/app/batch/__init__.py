@@ -1,0 +1,1 @@
+"""The batch engine: Dask, the rows, the output folders."""

@@ -1,0 +1,1 @@
+"""What the commands write: figures, tables, reports, time series."""
