@@ -13,7 +13,8 @@ import pandas as pd
 import pytest
 
 from bounded_force.diagrams.scenario import dump_scenario, load_scenario
-from bounded_force.app.commands.sweep import Axis, Study, flatten_indices, load_study, parse_vary, sweep
+from bounded_force.app.batch.driver import flatten_indices
+from bounded_force.app.commands.sweep import Axis, Study, load_study, parse_vary, sweep
 
 
 def _cli(*args, cwd=None):

@@ -17,9 +17,9 @@ import time
 import numpy as np
 
 from bounded_force.app.batch import engine
-from bounded_force.app.batch.output_paths import OutputFolder, marked_parquet
+from bounded_force.app.batch.output_paths import marked_parquet
 from bounded_force.app.batch.rows import number, stats
-from bounded_force.app.commands.sweep import map_rows
+from bounded_force.app.batch.driver import batch
 from bounded_force.diagrams.controllers import REGISTRY, builtin_names, resolve, title
 from bounded_force.diagrams.scenario import Scenario, dump_scenario
 from bounded_force.errors import SimulationStopped
@@ -213,16 +213,10 @@ def compare(*, scenario: Scenario, out, seeds: int = DEFAULT_SEEDS, stiffness=ST
     engine.check_scheduler(scheduler)
     jobs = plan(scenario, seeds=seeds, stiffness=stiffness, controllers=controllers)
     start = time.perf_counter()
-    with OutputFolder(out, command="compare") as folder:
-        rows = [None] * len(jobs)
-        with engine.open_client(client=client, workers=workers, tasks=len(jobs), scheduler=scheduler) as c:
-            if progress:
-                progress(0, len(jobs), stage="runs")
-            for n, (k, row) in enumerate(map_rows(c, [j["yaml"] for j in jobs]), 1):
-                job = jobs[k]
-                rows[k] = {**{key: job[key] for key in ("study", "controller", "seed", "stiffness")}, **row}
-                if progress:
-                    progress(n, len(jobs), stage="writing the folder" if n == len(jobs) else "runs")
+    columns = ("study", "controller", "seed", "stiffness")
+    with batch(jobs, command="compare", out=out, task=lambda job: job["yaml"],
+               merge=lambda job, row: {**{key: job[key] for key in columns}, **row}, client=client,
+               workers=workers, scheduler=scheduler, progress=progress) as (folder, rows):
         if all(r["status"] != "ok" for r in rows):
             raise SimulationStopped(f"every run of the comparison failed; the first: {rows[0]['error']}")
         summary = summarize(rows, scenario, controllers, seeds, stiffness)

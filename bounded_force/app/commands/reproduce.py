@@ -14,10 +14,10 @@ import numpy as np
 from bounded_force.app.batch import engine
 from bounded_force.signals import import_held
 from bounded_force.app.experiment import FINAL_WINDOW_S, scenario_differences
-from bounded_force.app.commands.sweep import map_rows
+from bounded_force.app.batch.driver import batch
 from bounded_force.errors import SimulationStopped
 from bounded_force.metrics import INDEX_LABELS, PAPER_TABLE2
-from bounded_force.app.batch.output_paths import OutputFolder, marked_html, marked_parquet
+from bounded_force.app.batch.output_paths import marked_html, marked_parquet
 from bounded_force.diagrams.scenario import Scenario, dump_scenario
 from bounded_force.app.commands.check_tuning import eq38_sides
 
@@ -38,7 +38,7 @@ def run_variant(base: Scenario, key: str, seed: int | None = None) -> Scenario:
 
 
 def row_entry(row: dict) -> dict:
-    """A run's row (sweep.run_scenario_row) as {"seed", "indices", "extras"}: the indices
+    """A run's row (batch.driver.run_scenario_row) as {"seed", "indices", "extras"}: the indices
     regrouped (name_1 ... name_n back into a list), the extras with u_peak, u_peak_ts as
     vectors and theta_rel_error as {component: error}."""
     flat = {k: v for k, v in row.items() if k not in ROW_BOOKKEEPING}
@@ -321,24 +321,25 @@ def reproduce(*, scenario: Scenario, out: str | Path = "results", html: bool = T
             main = seed in (None, base_seed)
             jobs.append((key, seed, dump_scenario(run_variant(scenario, key, seed)), main))
     start = time.perf_counter()
-    with OutputFolder(out, command="reproduce") as folder:
+    def merge(job, row):
+        key, seed = job[:2]
+        if row["status"] != "ok":
+            raise SimulationStopped(f"{key}{_seed_text(seed)}: {row['error']}")
+        return {**row, "key": key, "run_seed": seed}
+
+    def said(k, rows, done):  # progress(done, total, line): a line for each of the four main runs
+        line = None
+        if "logs" in rows[k]:
+            i, key = rows[k]["indices"], rows[k]["key"]
+            n_main = sum(r is not None and "logs" in r for r in rows)
+            line = (f"[{n_main}/{len(RUNS)}] {key:12s} {i['sim_s']:.2f} s simulated, {i['wall_s']:.2f} s in AdvanceTo "
+                    f"(real-time factor {i['sim_s'] / i['wall_s']:.2f}); final normal force "
+                    f"{i['final_normal_force']:.3f} N")
+        if progress:
+            progress(done, len(jobs), line)
+    with batch(jobs, command="reproduce", out=out, task=lambda job: (job[2], job[3]), merge=merge, client=client,
+               workers=workers, scheduler=scheduler, on_row=said) as (folder, rows):
         tmp = folder.path
-        rows = [None] * len(jobs)
-        with engine.open_client(client=client, workers=workers, tasks=len(jobs), scheduler=scheduler) as c:
-            for n, (k, row) in enumerate(map_rows(c, [(text, keep) for _, _, text, keep in jobs]), 1):
-                key, seed = jobs[k][:2]
-                if row["status"] != "ok":
-                    raise SimulationStopped(f"{key}{_seed_text(seed)}: {row['error']}")
-                rows[k] = {**row, "key": key, "run_seed": seed}
-                line = None
-                if "logs" in row:
-                    i = row["indices"]
-                    n_main = sum(r is not None and "logs" in r for r in rows)
-                    line = (f"[{n_main}/{len(RUNS)}] {key:12s} {i['sim_s']:.2f} s simulated, {i['wall_s']:.2f} s in AdvanceTo "
-                            f"(real-time factor {i['sim_s'] / i['wall_s']:.2f}); final normal force "
-                            f"{i['final_normal_force']:.3f} N")
-                if progress:
-                    progress(n, len(jobs), line)
         main = {r["key"]: r for r in rows if "logs" in r}
         # Everything below is computed from the rows (the logs only draw figures and recordings).
         by_key = {k: sorted((row_entry(r) for r in rows if r["key"] == k), key=lambda e: e["seed"] or 0)

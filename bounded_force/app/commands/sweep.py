@@ -16,7 +16,6 @@ import json
 import math
 import os
 import re
-import time
 from dataclasses import dataclass, field
 import typing
 from typing import List
@@ -28,9 +27,8 @@ from pydrake.common.yaml import yaml_load_typed
 
 from bounded_force.app.batch import engine
 from bounded_force.signals import import_held
-from bounded_force.app.experiment import result_logs, run, run_extras
+from bounded_force.app.batch.driver import map_rows
 from bounded_force.app.batch.rows import json_default, read_row, row_text, run_id
-from bounded_force.errors import SimulationStopped
 from bounded_force.app.batch.output_paths import ResumableFolder, marked_parquet, write_file_atomic
 from bounded_force.diagrams.scenario import (MAX_LIST_LENGTH, Scenario, field_types, parse_yaml, check_keys,
                                     dump_scenario, load_scenario, override_text, read_scenario_text, short)
@@ -263,45 +261,6 @@ def parse_vary(text: str) -> Axis:
     return Axis(key=key, values=values).validate(where)
 
 
-def flatten_indices(indices: dict) -> dict:
-    """A run's indices as columns: vectors split into name_1 ... name_n (1-based)."""
-    row = {}
-    for name, value in indices.items():
-        if isinstance(value, (list, tuple)):
-            for i, v in enumerate(value, 1):
-                row[f"{name}_{i}"] = float(v)
-        else:
-            row[name] = math.nan if value is None else float(value)
-    return row
-
-
-def run_scenario_row(task) -> dict:
-    """Worker task: one run -> its row (status ok, or failed with the one-line message):
-    every index (vectors split), the run's extras (experiment.run_extras) and wall_s.
-    task: the scenario's YAML, or (YAML, keep): with keep, the row also carries "logs"
-    (experiment.result_logs) and "indices" (nested), for the caller, never stored."""
-    scenario_yaml, keep = (task, False) if isinstance(task, str) else task
-    scenario = load_scenario(data=scenario_yaml)
-    start = time.perf_counter()
-    try:
-        result = run(scenario=scenario)
-    except SimulationStopped as err:
-        return {"status": "failed", "error": " ".join(str(err).split()),
-                "wall_s": time.perf_counter() - start}
-    row = {"status": "ok", "error": "", "warning": " ".join(result.warnings), "seed": scenario.noise.seed,
-           **flatten_indices(result.indices), **run_extras(result)}
-    row["wall_s"] = result.wall_s
-    if keep:
-        row["logs"], row["indices"] = result_logs(result), result.indices
-    return row
-
-
-def map_rows(client, tasks: list):
-    """The one batch engine of sweeps and reproduce: yields (index, row) as runs finish
-    (run_scenario_row on the Dask client); a run whose worker died is a failed row."""
-    yield from engine.map_unordered(client, run_scenario_row, tasks, on_worker_death=_worker_died_row)
-
-
 @dataclass
 class Plan:
     """The expanded study: one entry per run."""
@@ -408,10 +367,6 @@ def sweep(study: Study, *, client=None, out: str | Path | None = None, workers: 
             for path in write_outputs(frame, study, folder.path):
                 folder.record(path)
     return frame
-
-
-def _worker_died_row(reason: str) -> dict:
-    return {"status": "failed", "error": f"the worker running it died: {reason}", "wall_s": math.nan}
 
 
 # -- summaries and figures -------------------------------------------------------------

@@ -32,7 +32,7 @@ import numpy as np
 from bounded_force.app.batch import engine
 from bounded_force.app.batch.output_paths import ResumableFolder
 from bounded_force.app.batch.rows import number, read_row, row_text, run_id
-from bounded_force.app.commands.sweep import run_scenario_row
+from bounded_force.app.batch.driver import run_scenario_row
 from bounded_force.app.reports.tune_report import CONSTRAINT_LABELS, FINAL_FORCE_TOL_N, OBJECTIVES, admissible, write_outputs
 from bounded_force.app.commands.tune_space import Margins, make_space
 from bounded_force.diagrams.scenario import Scenario, dump_scenario, load_scenario

@@ -25,8 +25,8 @@ import time
 import yaml
 
 from bounded_force.app.batch import engine
-from bounded_force.app.batch.output_paths import OutputFolder, marked_parquet
-from bounded_force.app.commands.sweep import map_rows
+from bounded_force.app.batch.output_paths import marked_parquet
+from bounded_force.app.batch.driver import batch
 from bounded_force.diagrams.controllers import builtins_where
 from bounded_force.diagrams.scenario import MAX_MAGNITUDE, Scenario, dump_scenario
 from bounded_force.errors import SimulationStopped
@@ -120,15 +120,9 @@ def tune_baselines(*, scenario: Scenario, out, grid: dict = GRID, baselines=BASE
     jobs = plan(scenario, grid, baselines)
     f_d = float(sum(v * v for v in scenario.f_d) ** 0.5)
     start = time.perf_counter()
-    with OutputFolder(out, command="tune-baselines") as folder:
-        rows = [None] * len(jobs)
-        with engine.open_client(client=client, workers=workers, tasks=len(jobs), scheduler=scheduler) as c:
-            if progress:
-                progress(0, len(jobs), stage="runs")
-            for n, (k, row) in enumerate(map_rows(c, [j["yaml"] for j in jobs]), 1):
-                rows[k] = {"controller": jobs[k]["controller"], **(jobs[k]["point"] or {}), **row}
-                if progress:
-                    progress(n, len(jobs), stage="writing the folder" if n == len(jobs) else "runs")
+    with batch(jobs, command="tune-baselines", out=out, task=lambda job: job["yaml"],
+               merge=lambda job, row: {"controller": job["controller"], **(job["point"] or {}), **row}, client=client,
+               workers=workers, scheduler=scheduler, progress=progress) as (folder, rows):
         reference = rows[0]
         if reference["status"] != "ok":
             raise SimulationStopped(f"the GSF reference run failed: {reference['error']}")
