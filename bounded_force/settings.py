@@ -21,8 +21,9 @@ URDF_BOUND_FACTOR, URDF_BOUND_FLOOR, URDF_GAMMA = 1.5, 0.05, 10.0
 SIGMA_MIN_J = 1e-4  # m per rad: below it the generic path treats J as singular
 
 
-def _vec(*values):
-    return field(default_factory=lambda: list(values))
+def _vec(*values, unit: str = ""):
+    """A list field's default, with its unit beside it (field metadata)."""
+    return field(default_factory=lambda: list(values), metadata={"unit": unit} if unit else {})
 
 
 @dataclass
@@ -39,26 +40,28 @@ class GsfParams:
     or "auto" (paper on the paper's arm, else urdf).
     """
 
-    K_P: List[float] = _vec(650.0, 700.0, 40.0)  # N/m
-    K_F: List[float] = _vec(3500.0, 800.0, 1560.0)  # 1
-    K_D: List[float] = _vec(1000.0, 150.0, 92.0)  # N s/m
-    M_P: List[float] = _vec(15.0, 10.2, 25.0)  # N
-    L_P: List[float] = _vec()  # [] = 0.9 M_P
-    M_F: List[float] = _vec(5.0, 8.0, 20.0)  # N
-    L_F: List[float] = _vec()  # [] = 0.9 M_F
-    M_D: List[float] = _vec(3.0, 5.0, 30.0)  # N, hard saturation (Eq. 47)
-    M_a: List[float] = _vec(58.0, 1.0, 3.0, 1.0, 0.0, 2400.0, 2400.0)
-    L_a: List[float] = _vec()  # [] = 0.9 M_a
-    M_e: List[float] = _vec(0.0, 0.005, 0.005)  # m
-    L_e: List[float] = _vec()  # [] = 0.7 M_e
-    Gamma: List[float] = _vec(25.0, 3.5, 24.5, 6.0, 1.0, 5.4e7, 5.2e7)
-    epsilon: float = 5.8e-11
-    theta_hat0: List[float] = _vec(51.0, 0.1, 1.2, 0.4, 0.0, 1500.0, 2200.0)
-    u_M: float = 96.6666  # Table 1; used by the tuning check of Eqs. (38)-(39) only
+    K_P: List[float] = _vec(650.0, 700.0, 40.0, unit="N/m")  # N/m
+    K_F: List[float] = _vec(3500.0, 800.0, 1560.0, unit="1")  # 1
+    K_D: List[float] = _vec(1000.0, 150.0, 92.0, unit="N s/m")  # N s/m
+    M_P: List[float] = _vec(15.0, 10.2, 25.0, unit="N")  # N
+    L_P: List[float] = _vec(unit="N; [] = 0.9 M_P")  # [] = 0.9 M_P
+    M_F: List[float] = _vec(5.0, 8.0, 20.0, unit="N")  # N
+    L_F: List[float] = _vec(unit="N; [] = 0.9 M_F")  # [] = 0.9 M_F
+    M_D: List[float] = _vec(3.0, 5.0, 30.0, unit="N")  # N, hard saturation (Eq. 47)
+    M_a: List[float] = _vec(58.0, 1.0, 3.0, 1.0, 0.0, 2400.0, 2400.0,
+        unit="bounds of theta_hat (N m; N/m for stiffness)")
+    L_a: List[float] = _vec(unit="[] = 0.9 M_a")  # [] = 0.9 M_a
+    M_e: List[float] = _vec(0.0, 0.005, 0.005, unit="m")  # m
+    L_e: List[float] = _vec(unit="m; [] = 0.7 M_e")  # [] = 0.7 M_e
+    Gamma: List[float] = _vec(25.0, 3.5, 24.5, 6.0, 1.0, 5.4e7, 5.2e7, unit="adaptation gains")
+    epsilon: float = field(default=5.8e-11, metadata={"unit": "Eq. (8)"})
+    theta_hat0: List[float] = _vec(51.0, 0.1, 1.2, 0.4, 0.0, 1500.0, 2200.0, unit="theta_hat(0)")
+    # Table 1; used by the tuning check of Eqs. (38)-(39) only
+    u_M: float = field(default=96.6666, metadata={"unit": "N m, the torque bound u_M of Eqs. (38)-(39)"})
     # 0: the paper's continuous controller. > 0: discrete, u held and phi integrated
     # (forward Euler) once per period, as a deployment would run it.
-    sample_period: float = 0.0
-    gravity_parameters: str = "auto"
+    sample_period: float = field(default=0.0, metadata={"unit": "s; 0 = continuous controller"})
+    gravity_parameters: str = field(default="auto", metadata={"unit": "auto | paper | urdf | given"})
 
     def lin(self, name: str) -> np.ndarray:
         """The linear-zone bound L_name: as given, or Table 1's rule from M_name."""
@@ -105,11 +108,14 @@ class ExplicitForceGains:
     """Gains of the shared law (per task axis where a list). Defaults: what `bounded-force
     tune-baselines` chose on the paper's scenario (the README's baselines section)."""
 
-    K_p: List[float] = _vec(100.0, 100.0, 100.0)  # 1/s^2, tangential impedance (times Lambda)
-    K_d: List[float] = _vec(30.0, 30.0, 30.0)  # 1/s, damping in every direction (times Lambda)
-    K_Pf: float = 4.0  # 1, force P along n
-    K_If: float = 5.0  # 1/s, force I along n
-    sample_period: float = 0.0  # s; 0 = continuous controller
+    # 1/s^2, tangential impedance (times Lambda)
+    K_p: List[float] = _vec(100.0, 100.0, 100.0, unit="1/s^2, tangential impedance (times the task inertia)")
+    # 1/s, damping in every direction (times Lambda)
+    K_d: List[float] = _vec(30.0, 30.0, 30.0, unit="1/s, damping in every direction (times the task inertia)")
+    K_Pf: float = field(default=4.0, metadata={"unit": "1, force P along n"})  # 1, force P along n
+    K_If: float = field(default=5.0, metadata={"unit": "1/s, force I along n"})  # 1/s, force I along n
+    # s; 0 = continuous controller
+    sample_period: float = field(default=0.0, metadata={"unit": "s; 0 = continuous controller"})
 
     def validate(self, name: str) -> "ExplicitForceGains":
         for key in ("K_p", "K_d"):
@@ -127,7 +133,7 @@ class ExplicitForceGains:
 @dataclass
 class QpGains(ExplicitForceGains):
     # (m/s^2 per N m)^2: the weight of |u - tau*| beside the task acceleration error
-    rho: float = 1e-3
+    rho: float = field(default=1e-3, metadata={"unit": "(m/s^2 per N m)^2, weight of |u - tau*| in the QP"})
 
     def validate(self, name: str) -> "QpGains":
         super().validate(name)
@@ -139,11 +145,11 @@ class QpGains(ExplicitForceGains):
 
 @dataclass
 class Ref17Gains:
-    K_Pf: List[float] = _vec(1e-3, 1e-3, 1e-3)  # m/N
-    K_If: List[float] = _vec(1e-2, 1e-2, 1.2e-2)  # m/(N s)
-    K_p: List[float] = _vec(300.0, 2000.0, 280.0)  # N m/rad
-    K_i: List[float] = _vec(300.0, 3000.0, 300.0)  # N m/(rad s)
-    K_d: List[float] = _vec(30.0, 150.0, 15.0)  # N m s/rad
+    K_Pf: List[float] = _vec(1e-3, 1e-3, 1e-3, unit="m/N")  # m/N
+    K_If: List[float] = _vec(1e-2, 1e-2, 1.2e-2, unit="m/(N s)")  # m/(N s)
+    K_p: List[float] = _vec(300.0, 2000.0, 280.0, unit="N m/rad")  # N m/rad
+    K_i: List[float] = _vec(300.0, 3000.0, 300.0, unit="N m/(rad s)")  # N m/(rad s)
+    K_d: List[float] = _vec(30.0, 150.0, 15.0, unit="N m s/rad")  # N m s/rad
 
     def validate(self, name: str = "ref17") -> "Ref17Gains":
         for name in ("K_Pf", "K_If", "K_p", "K_i", "K_d"):
@@ -163,21 +169,26 @@ FORCE_DISTRIBUTIONS = ("gaussian", "uniform")
 class NoiseConfig:
     """Measurement model; `kind: none` is the ideal, continuous measurement path."""
 
-    kind: str = "none"
-    seed: int = 0
-    sample_period: float = 0.0025  # s
-    encoder_pulse: float = 6.136e-6  # rad
-    angle_error_pulses: int = 1  # white angle error of at most this many pulses
-    derivative_time_constant: float = 0.0025  # s, tau of the dirty derivative (= one sample)
-    force_relative_std: float = 0.015  # 1.5 % of the reading, per axis
-    force_std_floor: float = 0.0  # N, absolute floor of the force noise std
+    kind: str = field(default="none", metadata={"unit": "none | white"})
+    seed: int = field(default=0, metadata={"unit": "whole number"})
+    sample_period: float = field(default=0.0025, metadata={"unit": "s, encoders"})  # s
+    encoder_pulse: float = field(default=6.136e-6, metadata={"unit": "rad"})  # rad
+    # white angle error of at most this many pulses
+    angle_error_pulses: int = field(default=1, metadata={"unit": "pulses"})
+    # s, tau of the dirty derivative (= one sample)
+    derivative_time_constant: float = field(default=0.0025, metadata={"unit": "s, dirty derivative"})
+    # 1.5 % of the reading, per axis
+    force_relative_std: float = field(default=0.015, metadata={"unit": "fraction of the reading"})
+    force_std_floor: float = field(default=0.0, metadata={"unit": "N"})  # N, absolute floor of the force noise std
     # docs/model.md §5 leaves both open. "gaussian": std = force_relative_std |f|; "uniform":
     # within +-force_relative_std |f| (the same floor applies to the bound).
-    force_distribution: str = "gaussian"
-    force_sample_period: float = 0.0025  # s; the encoders' is sample_period
+    force_distribution: str = field(default="gaussian", metadata={"unit": "gaussian | uniform"})
+    # s; the encoders' is sample_period
+    force_sample_period: float = field(default=0.0025, metadata={"unit": "s, force channel"})
     # Hz: a first-order low-pass on the measured force (the station's, after the noise if
     # any; time constant 1 / (2 pi f_c)); 0 = none
-    force_filter_cutoff: float = 0.0
+    force_filter_cutoff: float = field(default=0.0,
+        metadata={"unit": "Hz, first-order low-pass on the measured force; 0 = none"})
 
     def validate(self) -> "NoiseConfig":
         if self.kind not in NOISE_KINDS:

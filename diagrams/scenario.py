@@ -23,7 +23,7 @@ from bounded_force.metrics import SS_START
 from bounded_force.robot_model import RobotModel, RobotModelError
 
 from bounded_force.choices import ACTUATORS
-from bounded_force.diagrams.controllers import BUILTINS, builtins_where, resolve as resolve_controller
+from bounded_force.diagrams.controllers import BUILTINS, builtin_names, builtins_where, resolve as resolve_controller
 from bounded_force.settings import SIGMA_MIN_J, GsfParams, ExplicitForceGains, QpGains, Ref17Gains, NoiseConfig
 MAX_SCENARIO_BYTES = 1 << 20  # a scenario file is read only up to 1 MiB
 MAX_LIST_LENGTH = 64  # no scenario list is longer (the longest has 9 numbers)
@@ -41,18 +41,22 @@ def short(value, limit: int = 60) -> str:
 class Budget:
     """Bounds on one run's cost, checked before it starts. Raise them to run more."""
 
-    max_log_samples: int = 200_000  # t_final / log_period + 1 (about 200 bytes each)
-    max_discrete_samples: int = 1_000_000  # t_final / each sample period (noise, discrete GSF)
+    # t_final / log_period + 1 (about 200 bytes each)
+    max_log_samples: int = field(default=200_000, metadata={"unit": "t_final / log_period + 1"})
+    # t_final / each sample period (noise, discrete GSF)
+    max_discrete_samples: int = field(default=1_000_000, metadata={"unit": "per sample period"})
     # Integrator steps: t_final / simulator.max_step_size is the least a run can take; the
     # count is also enforced while running (an error-controlled run can take many more).
-    max_steps: int = 2_000_000
+    max_steps: int = field(default=2_000_000, metadata={"unit": "integrator steps"})
     # Integrator steps per simulated second, over every 2000 steps: a run that crawls
     # faster stops with a message (a loop too stiff to simulate, e.g. a huge gsf.epsilon
     # or Gamma). The paper's runs take 120-1000 on average, RK5 at 1e-8 15,000 at its densest.
-    max_steps_per_second: int = 200_000
+    max_steps_per_second: int = field(default=200_000,
+        metadata={"unit": "integrator steps per simulated second (over every 2000 steps)"})
     # s of wall time one run may take (plus t_final / a target real-time rate); a run still
     # going then is stopped, whatever it does (a controller blocked in its calc). 0 = none.
-    max_wall_s: float = 600.0
+    max_wall_s: float = field(default=600.0,
+        metadata={"unit": "s of wall time per run (+ t_final / a real-time rate); 0 = no limit"})
 
     def validate(self) -> "Budget":
         v = self.max_wall_s
@@ -71,16 +75,20 @@ class Budget:
 class PlaneConfig:
     """The user frame of Eq. (41) and the normal stiffness (docs/model.md §2)."""
 
-    origin: List[float] = field(default_factory=lambda: [0.5, 0.35, -0.49])
+    origin: List[float] = field(default_factory=lambda: [0.5, 0.35, -0.49],
+        metadata={"unit": "m, the user frame's origin o_e (Eq. 41)"})
     # R_e, row-major (9 numbers); the default is Eq. (41) with cos 30 deg exact.
-    rotation: List[float] = field(default_factory=lambda: arm_model.Plane().rotation.ravel().tolist())
-    stiffness: float = 2000.0  # N/m
-    friction: float = 0.0  # Coulomb mu (static = dynamic), Drake's regularized point-contact friction
-    dissipation: float = 0.0  # s/m, Hunt-Crossley: f_n = k delta (1 + d delta_dot)
+    rotation: List[float] = field(default_factory=lambda: arm_model.Plane().rotation.ravel().tolist(),
+        metadata={"unit": "R_e row-major (Eq. 41)"})
+    stiffness: float = field(default=2000.0, metadata={"unit": "N/m, normal stiffness"})  # N/m
+    # Coulomb mu (static = dynamic), Drake's regularized point-contact friction
+    friction: float = field(default=0.0, metadata={"unit": "Coulomb mu; 0 = frictionless (the paper)"})
+    # s/m, Hunt-Crossley: f_n = k delta (1 + d delta_dot)
+    dissipation: float = field(default=0.0, metadata={"unit": "s/m, Hunt-Crossley; 0 = undamped (the paper)"})
     # m/s, Drake's stiction tolerance v_s: below ~v_s the regularized friction is a stiff
     # viscous band, from 2 v_s on it is mu f_n. 1 mm/s: full Coulomb friction for the
     # studies' 1-10 cm/s sliding, without Drake's 0.1 mm/s default making the ODE stiffer.
-    stiction_tolerance: float = 1e-3
+    stiction_tolerance: float = field(default=1e-3, metadata={"unit": "m/s, Drake's regularized friction"})
 
     @property
     def ideal(self) -> bool:
@@ -131,9 +139,14 @@ class PlantModelConfig:
     """What the simulated arm has that the controller's model (robot_urdf) does not; the
     controllers never see it. The defaults: none (the paper)."""
 
-    payload_mass: float = 0.0  # kg, a point mass welded at the tool point
-    link_mass_scale: List[float] = field(default_factory=list)  # per moving link, mass and inertia; [] = 1
-    urdf: str = ""  # a different URDF for the plant ("" = robot_urdf)
+    # kg, a point mass welded at the tool point
+    payload_mass: float = field(default=0.0, metadata={"unit": "kg, point mass at the tool point (the plant only)"})
+    # per moving link, mass and inertia; [] = 1
+    link_mass_scale: List[float] = field(default_factory=list,
+        metadata={"unit": "per moving link, mass and inertia (the plant only); [] = 1"})
+    # a different URDF for the plant ("" = robot_urdf)
+    urdf: str = field(default="",
+        metadata={"unit": 'the plant\'s URDF ("" = robot_urdf; the controller keeps robot_urdf)'})
 
     def validate(self) -> "PlantModelConfig":
         m = self.payload_mass
@@ -158,10 +171,11 @@ class TargetConfig:
     """The desired tool point's motion (bounded_force/target.py): fixed (the paper), or from
     x_d along a line or around a circle, parallel to the plane, at `speed`."""
 
-    kind: str = "fixed"  # fixed | line | circle
-    speed: float = 0.0  # m/s
-    direction: List[float] = field(default_factory=lambda: [1.0, 0.0, 0.0])  # projected on the plane
-    radius: float = 0.05  # m, circle
+    kind: str = field(default="fixed", metadata={"unit": "fixed | line | circle"})  # fixed | line | circle
+    speed: float = field(default=0.0, metadata={"unit": "m/s, along the plane"})  # m/s
+    # projected on the plane
+    direction: List[float] = field(default_factory=lambda: [1.0, 0.0, 0.0], metadata={"unit": "projected on the plane"})
+    radius: float = field(default=0.05, metadata={"unit": "m, circle"})  # m, circle
 
     def validate(self) -> "TargetConfig":
         from bounded_force.target import KINDS
@@ -185,8 +199,11 @@ class ControlConfig:
     the commanded torque sampled every sample_period, delayed by delay_samples whole
     samples and held. 0 = continuous (the paper)."""
 
-    sample_period: float = 0.0  # s; 0 = continuous
-    delay_samples: int = 0  # whole samples, measurement to torque (1 on most real arms)
+    # s; 0 = continuous
+    sample_period: float = field(default=0.0,
+        metadata={"unit": "s; the torque sampled and held (any controller); 0 = continuous"})
+    # whole samples, measurement to torque (1 on most real arms)
+    delay_samples: int = field(default=0, metadata={"unit": "whole samples, measurement to torque"})
 
     def validate(self) -> "ControlConfig":
         if isinstance(self.sample_period, bool) or not isinstance(self.sample_period, (int, float)) or not (
@@ -233,20 +250,24 @@ class Scenario:
 
     # "" is the packaged urdf/anthropomorphic_3dof.urdf; a relative path that does not
     # exist from the working folder is looked up in the packaged urdf/ folder.
-    robot_urdf: str = ""
+    robot_urdf: str = field(default="", metadata={"unit": 'the arm\'s URDF ("" = urdf/anthropomorphic_3dof.urdf)'})
     plane: PlaneConfig = field(default_factory=PlaneConfig)
-    q0_deg: List[float] = field(default_factory=lambda: [-10.0, 110.0, -75.0])
-    qdot0: List[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # rad/s
-    x_d: List[float] = field(default_factory=lambda: [0.307, 0.658, -0.335])
+    q0_deg: List[float] = field(default_factory=lambda: [-10.0, 110.0, -75.0], metadata={"unit": "deg, q(0)"})
+    qdot0: List[float] = field(default_factory=lambda: [0.0, 0.0, 0.0], metadata={"unit": "rad/s"})  # rad/s
+    x_d: List[float] = field(default_factory=lambda: [0.307, 0.658, -0.335], metadata={"unit": "m, desired tool point"})
     # f_d is the force of the robot on the surface (docs/model.md §2), 10 N along -n.
-    f_d: List[float] = field(default_factory=lambda: [0.0, 5.0, -8.66])
-    t_final: float = 5.0
+    f_d: List[float] = field(default_factory=lambda: [0.0, 5.0, -8.66],
+        metadata={"unit": "N, desired force of the robot on the surface"})
+    t_final: float = field(default=5.0, metadata={"unit": "s"})
     # A built-in (diagrams/controllers.py's BUILTINS), an installed entry point, package.module:factory or
     # path/to/file.py:factory (diagrams/controllers.py).
-    controller: str = "gsf"
+    controller: str = field(default="gsf",
+        metadata={"unit": " | ".join([*builtin_names(), "an installed controller", "package.module:factory",
+                                      "file.py:factory"])})
     # A user controller's own settings, free-form (e.g. --set controller_config.kp=300).
     # (Loaded and dumped beside yaml_load_typed, which has no schema for free-form values.)
-    controller_config: dict = field(default_factory=dict)
+    controller_config: dict = field(default_factory=dict,
+        metadata={"unit": "a user controller's own settings (free-form mapping)"})
     gsf: GsfParams = field(default_factory=GsfParams)
     ref17: Ref17Gains = field(default_factory=Ref17Gains)
     osc: ExplicitForceGains = field(default_factory=ExplicitForceGains)  # the clipped OSC baseline
@@ -257,18 +278,20 @@ class Scenario:
     # since Table 2's 518 N m at joint 2 shows it applied them unclipped; a user's
     # controller: clipped). Eq. (2) is the station's Saturation block; the plant's own
     # effort limits are lifted.
-    actuators: str = "paper"
-    torque_limits: List[float] = field(default_factory=list)  # N m; [] = the URDF's effort limits
+    actuators: str = field(default="paper", metadata={"unit": "paper | clipped | ideal"})
+    # N m; [] = the URDF's effort limits
+    torque_limits: List[float] = field(default_factory=list, metadata={"unit": "N m; [] = the URDF's effort limits"})
     target: TargetConfig = field(default_factory=TargetConfig)
     control: ControlConfig = field(default_factory=ControlConfig)
     plant_model: PlantModelConfig = field(default_factory=PlantModelConfig)
     # N m/s per joint (libfranka's limitRate, per control sample); [] = none, 0 = that joint unlimited
-    actuator_rate_limit: List[float] = field(default_factory=list)
+    actuator_rate_limit: List[float] = field(default_factory=list,
+        metadata={"unit": "N m/s per joint, per control sample; [] = none, 0 = unlimited"})
     # The tool point: the origin of this URDF frame (or link).
-    tool_frame: str = "tool"
-    log_period: float = 0.001
+    tool_frame: str = field(default="tool", metadata={"unit": "the URDF frame whose origin is the tool point"})
+    log_period: float = field(default=0.001, metadata={"unit": "s"})
     # Stop with an error when |qdot| exceeds this (rad/s): a diverging run.
-    max_joint_speed: float = 50.0
+    max_joint_speed: float = field(default=50.0, metadata={"unit": "rad/s; above it a run stops as diverged"})
     simulator: SimulatorConfig = field(default_factory=default_simulator_config)
     budget: Budget = field(default_factory=Budget)
 

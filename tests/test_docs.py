@@ -62,3 +62,20 @@ def test_the_schema_imports_no_system_numba_or_daqp():
             "print(sorted(m for m in sys.modules if m.startswith('bounded_force.systems') or m in ('numba', 'daqp')))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0 and out.stdout.strip() == "[]", out.stdout + out.stderr
+
+
+def test_each_fields_unit_sits_beside_it():
+    """The units lived in a table away from the fields (scenario_template.UNITS): now each
+    field carries its own (field metadata), and `bounded-force scenario` and the docs' table read
+    them; only Drake's SimulatorConfig, which cannot carry metadata, keeps a table."""
+    import dataclasses
+
+    from bounded_force.app.commands.scenario_template import SIMULATOR_UNITS, UNITS
+    from bounded_force.diagrams.scenario import PlaneConfig
+    from bounded_force.settings import ExplicitForceGains, GsfParams
+
+    units = {f.name: f.metadata.get("unit") for f in dataclasses.fields(PlaneConfig)}
+    assert units["stiffness"] == "N/m, normal stiffness" == UNITS["plane.stiffness"]
+    assert {f.name: f.metadata.get("unit") for f in dataclasses.fields(GsfParams)}["K_P"] == "N/m"
+    assert UNITS["qp_dir.K_If"] == dataclasses.fields(ExplicitForceGains)[3].metadata["unit"] == "1/s, force I along n"
+    assert set(SIMULATOR_UNITS) == {k for k in UNITS if k.startswith("simulator.")}
