@@ -57,15 +57,13 @@ def describe(err: BaseException, prefer=None) -> str:
     return f"{type(err).__name__}{f' at {at}' if at else ''}{f': {text}' if text else ''}"
 
 
-def is_users_interrupt(err: BaseException) -> bool:
-    """Whether a KeyboardInterrupt or SystemExit came from the user's code rather than from a
-    signal: with the command's own handler installed (it raises signals.Interrupted), a
-    KeyboardInterrupt is raised by code, never by Ctrl-C; a SystemExit always is."""
+def raised_by_code(err: BaseException) -> bool:
+    """Whether err came from code rather than from a signal: everything but a KeyboardInterrupt
+    is; so is a KeyboardInterrupt while the command's own handler is installed (it raises
+    signals.Interrupted on Ctrl-C, never KeyboardInterrupt)."""
     from bounded_force.signals import raise_interrupted
 
-    if isinstance(err, SystemExit):
-        return True
-    return isinstance(err, KeyboardInterrupt) and signal.getsignal(signal.SIGINT) is raise_interrupted
+    return not isinstance(err, KeyboardInterrupt) or signal.getsignal(signal.SIGINT) is raise_interrupted
 
 
 def print_traceback_if_wanted(err: BaseException) -> None:

@@ -115,7 +115,7 @@ def _import(name: str):
     (UserCodeError, naming the user's file and line, when the module itself raises)."""
     from bounded_force.errors import UserCodeError
     from bounded_force.signals import Interrupted
-    from bounded_force.user_code import describe, is_users_interrupt
+    from bounded_force.user_code import describe, raised_by_code
 
     where, _, attr = name.rpartition(":")
     path = None
@@ -136,7 +136,7 @@ def _import(name: str):
                 from None
         raise UserCodeError(f"controller {name!r}: cannot import {where}: {describe(err, path)}", err) from None
     except BaseException as err:  # noqa: BLE001 (a user's module may raise anything on import, sys.exit too)
-        if isinstance(err, KeyboardInterrupt) and not is_users_interrupt(err):
+        if not raised_by_code(err):
             raise
         raise UserCodeError(f"controller {name!r}: cannot import {where}: {describe(err, path)}", err) from None
     factory = getattr(module, attr, None)
@@ -194,23 +194,16 @@ def make_controller(scenario, robot):
     that raises is one line naming its file and line, and its settings."""
     from bounded_force.errors import UserCodeError
     from bounded_force.signals import Interrupted
-    from bounded_force.user_code import describe, is_users_interrupt
+    from bounded_force.user_code import describe, raised_by_code
 
     spec = resolve(scenario.controller)
     try:
         system = spec.make(scenario, robot)
     except Interrupted:
         raise
-    except ValueError:
-        if spec.name in REGISTRY:  # the built-ins' own one-line checks
-            raise
-        system = None
-        err = sys.exc_info()[1]
-    except BaseException as caught:  # noqa: BLE001 (a user's factory may raise anything: one line)
-        if isinstance(caught, KeyboardInterrupt) and not is_users_interrupt(caught):
-            raise
-        system, err = None, caught
-    if system is None:
+    except BaseException as err:  # noqa: BLE001 (a user's factory may raise anything: one line)
+        if (isinstance(err, ValueError) and is_builtin(spec.name)) or not raised_by_code(err):
+            raise  # the built-ins' own one-line checks, and a real Ctrl-C
         config = f" (controller_config = {scenario.controller_config})" if scenario.controller_config else ""
         raise UserCodeError(f"controller {spec.name!r}: its factory raised {describe(err, user_file(spec.name))}"
                             f"{config}", err) from None

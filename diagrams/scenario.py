@@ -654,6 +654,15 @@ def parse_override(text: str):
     return tree
 
 
+def override_value(text: str) -> tuple[str, object]:
+    """'gsf.K_P=[600, 700, 40]' -> ('gsf.K_P', [600, 700, 40]): the path and its value."""
+    path, tree = text.partition("=")[0].strip(), parse_override(text)
+    value = tree
+    for key in path.split("."):
+        value = value[key]
+    return path, value
+
+
 def _merge(base: dict, extra: dict) -> dict:
     out = dict(base)
     for key, value in extra.items():

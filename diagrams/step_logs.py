@@ -48,8 +48,9 @@ class StepLogFolder:
             self.kept.setdefault(name, [])
             if times.size == 0:
                 continue
-            if name == COMMAND and not np.all(np.isfinite(data)):
-                bad = times[np.flatnonzero(~np.all(np.isfinite(data), axis=1))[0]]
+            finite = np.all(np.isfinite(data), axis=1) if name == COMMAND else None
+            if finite is not None and not finite.all():
+                bad = times[np.argmin(finite)]  # the first non-finite step
                 stop = SimulationStopped("the controller commanded a non-finite torque (inf or NaN), which "
                                          "Eq. (2) would have clipped to T silently")
                 stop.t = float(bad)

@@ -60,6 +60,7 @@ def test_each_constraint_is_counted_over_the_trials_that_reached_its_stage(small
     # settling and the final force: over the 5 that ran a seed, not over all 8 (the QA's "7 of 8", "8 of 8")
     assert "- 5 of 5 do not settle in a seed run" in md and "- 5 of 5 end more than 0.1 N off f_d" in md
     assert "Impossible" not in md and "a small budget (tune's default is 32)" in md
+    assert "The smallest LHS / u_M over all trials: 0.9000." in md  # as before this round
     assert re.search(r"--trials 32 would take about \d+ min", md)
 
 

@@ -220,8 +220,6 @@ def _wait_for_browser(meshcat) -> None:
 
 def _serve_until_interrupted(meshcat) -> None:
     """--keep-open: the live scene stays served (its last frame) until a signal."""
-    import time
-
     try:
         print(f"Meshcat: still serving {meshcat.web_url()}; Ctrl-C to quit", flush=True)
         while True:
@@ -380,14 +378,12 @@ def tune_conditions(args, scenario) -> tuple[dict, dict]:
     """The link and noise tune runs at, and where each comes from: its flag; else a --set of
     the same field; else the scenario file's link (control.sample_period > 0); else tune's
     default. A flag and a --set that disagree are one line (neither silently wins)."""
-    from bounded_force.diagrams.scenario import parse_override
+    from bounded_force.diagrams.scenario import override_value
 
     given = {}  # path -> (the --set text, its value)
     for text in getattr(args, "set", None) or ():
-        key, tree = text.partition("=")[0].strip(), parse_override(text)
-        for part in key.split("."):
-            tree = tree[part]
-        given[key] = (text, tree)
+        path, value = override_value(text)
+        given[path] = (text, value)
     values, origin = {}, {}
     for name, (flag, path, default) in TUNE_CONDITIONS.items():
         section, field_name = path.split(".")
@@ -419,17 +415,14 @@ def _stiffness_list(text: str) -> tuple:
 def study_from_args(args):
     """The study file (or an empty study) with the command line's axes and overrides."""
     from bounded_force.app.commands.sweep import Study, load_study, parse_vary
-    from bounded_force.diagrams.scenario import parse_override
+    from bounded_force.diagrams.scenario import override_value
 
     study = load_study(args.study) if args.study else Study()
     if args.scenario:
         study.scenario = args.scenario
     for text in args.set or ():
-        path, _, _ = text.partition("=")
-        tree = parse_override(text)
-        for key in path.strip().split("."):
-            tree = tree[key]
-        study.set[path.strip()] = tree
+        path, value = override_value(text)
+        study.set[path] = value
     axes = {a.key: a for a in study.axes}
     given = set()
     for text in args.vary or ():
@@ -746,9 +739,9 @@ def _collect_garbage() -> None:
 
 
 def main(argv=None) -> int:
-    """The command. As the program (argv None) it ends the process itself (os._exit), with
-    the handled signals blocked at the very end: a signal that arrives once the work is done
-    still ends it with 128 + the signal and its line, never by the signal's default action."""
+    """The command. As the program (argv None) it ends the process itself (os._exit, see
+    _end_program): a signal that arrives once the work is done still ends it with 128 + the
+    signal and its line, never by the signal's default action."""
     previous = {s: signal.signal(s, raise_interrupted) for s in HANDLED_SIGNALS}
     traceback_setting = os.environ.get(TRACEBACK_VARIABLE)
     box = {"command": ""}
@@ -758,7 +751,8 @@ def main(argv=None) -> int:
         try:
             code = _main(argv, box)
             _interrupt_note["text"] = "the command had finished: what it wrote is complete"
-            _collect_garbage()
+            if argv is None:  # inside the handlers: a signal meanwhile is said like any other
+                _collect_garbage()
         except (KeyboardInterrupt, Interrupted) as err:
             code = _on_interrupt(err, box["command"])
         if argv is None:
@@ -772,6 +766,7 @@ def main(argv=None) -> int:
             os.environ[TRACEBACK_VARIABLE] = traceback_setting
         for s, handler in previous.items():
             signal.signal(s, handler)
+        _collect_garbage()  # called as a library (the program has ended by now), on every way out
 
 
 def _on_interrupt(err: BaseException, command: str) -> int:

@@ -133,20 +133,16 @@ def scenario_differences(scenario: Scenario, controllers=PAPER_CONTROLLERS) -> l
 def not_the_papers_experiment(scenario: Scenario) -> str:
     """"" where the scenario is the paper's experiment for a controller the paper ran (any
     noise seed), else what differs, for the reader of a table beside Table 2."""
+    from bounded_force.diagrams.scenario import load_scenario
+
     if scenario.controller not in PAPER_CONTROLLERS:
-        return f"the paper ran gsf and ref17, not {scenario.controller}"
+        return f"the paper ran {' and '.join(PAPER_CONTROLLERS)}, not {scenario.controller}"
     differences = scenario_differences(scenario, (scenario.controller,))
     if not differences:
         return ""
     if "robot_urdf" in differences or "tool_frame" in differences:
         return f"another arm ({scenario.robot_urdf})"
     if "t_final" in differences:
-        return f"t_final is {scenario.t_final:g} s, the paper's {load_paper().t_final:g} s"
+        return f"t_final is {scenario.t_final:g} s, the paper's {load_scenario().t_final:g} s"
     shown = ", ".join(differences[:3]) + (f" and {len(differences) - 3} more" if len(differences) > 3 else "")
     return f"{shown} differ{'s' if len(differences) == 1 else ''} from the paper's"
-
-
-def load_paper() -> Scenario:
-    from bounded_force.diagrams.scenario import load_scenario
-
-    return load_scenario()

@@ -105,9 +105,10 @@ def with_gains(scenario: Scenario, files, controllers) -> tuple[Scenario, dict]:
     for path in files:
         other = load_scenario(path)
         name = other.controller
-        named = re.search(r"^controller:", read_scenario_text(path), re.M) is not None
+        text = read_scenario_text(path)
+        named = re.search(r"^controller:", text, re.M) is not None
         if not named or name not in controllers or not dataclasses.is_dataclass(getattr(other, name, None)):
-            baselines = "tune-baselines" in read_scenario_text(path)[:200]
+            baselines = "tune-baselines" in text[:200]
             raise ValueError(
                 f"--gains {path}: --gains takes a scenario file whose controller: names one built-in controller of "
                 f"the comparison ({', '.join(c for c in controllers if c in REGISTRY)}), and uses that controller's "

@@ -33,7 +33,8 @@ from bounded_force.app.batch import engine
 from bounded_force.app.batch.output_paths import ResumableFolder
 from bounded_force.app.batch.rows import number, read_row, row_text, run_id
 from bounded_force.app.batch.driver import run_scenario_row
-from bounded_force.app.reports.tune_report import CONSTRAINT_LABELS, FINAL_FORCE_TOL_N, OBJECTIVES, admissible, write_outputs
+from bounded_force.app.reports.tune_report import (CONSTRAINT_LABELS, FINAL_FORCE_TOL_N, OBJECTIVES, TESTED_AT,
+                                                   admissible, write_outputs)
 from bounded_force.app.commands.tune_space import Margins, make_space
 from bounded_force.diagrams.scenario import Scenario, dump_scenario, load_scenario
 
@@ -230,12 +231,6 @@ def verdict(certificate: dict, stability: dict | None, rows: list[dict], *, seed
             **measured(certificate, stability, rows, f_d=f_d, margins=margins, seeds=seeds)}
 
 
-# The stages of a trial, in order; a constraint is tested by the stage named beside it.
-STAGES = ("not built", "certificate", "linearization", "raced seeds", "all seeds")
-TESTED_AT = {"certificate": "certificate", "stability": "linearization", "torque": "raced seeds",
-             "settling": "raced seeds", "final_force": "raced seeds"}
-
-
 def measured(certificate: dict, stability: dict | None, rows: list[dict], *, f_d: float, margins: Margins,
              seeds: int) -> dict:
     """What a trial's report shows: each constraint's violation (<= 0 holds) only where the
@@ -275,8 +270,7 @@ def measured(certificate: dict, stability: dict | None, rows: list[dict], *, f_d
         stage = "linearization"
     else:
         stage = "all seeds" if len(rows) >= seeds else "raced seeds"
-    return {"measured": shown, "tested": tested, "stage": stage, "seeds_run": len(rows),
-            "unsettled": sum(number(r, "force_settling_time") is None for r in rows)}
+    return {"measured": shown, "tested": tested, "stage": stage, "seeds_run": len(rows)}
 
 
 # --- the search -------------------------------------------------------------------------------
@@ -325,6 +319,13 @@ def _evaluate(runner, space, settings: TuneSettings, candidates: list, f_d: floa
     return records
 
 
+def _report(progress, records, settings, runner, stage: str) -> None:
+    """progress(trials done, trials, feasible, stage=, runs=), where progress is given."""
+    if progress:
+        progress(len(records), settings.trials, sum(r["feasible"] for r in records), stage=stage,
+                 runs=runner.executed + runner.reused)
+
+
 def search(space, settings: TuneSettings, runner, *, progress=None) -> list[dict]:
     """The seeded optimizer's trials (batches of BATCH), until `trials` or the time limit."""
     import optuna
@@ -336,10 +337,8 @@ def search(space, settings: TuneSettings, runner, *, progress=None) -> list[dict
     start, records, batches = time.perf_counter(), [], 0
 
     def report(stage=None):
-        if progress:
-            progress(len(records), settings.trials, sum(r["feasible"] for r in records),
-                     stage=stage or f"trials {len(records) + 1}-{min(len(records) + BATCH, settings.trials)}: "
-                                    f"{runner.stage}", runs=runner.executed + runner.reused)
+        _report(progress, records, settings, runner,
+                stage or f"trials {len(records) + 1}-{min(len(records) + BATCH, settings.trials)}: {runner.stage}")
     runner.on_result = report
     report("certificates")
     while len(records) < settings.trials:
@@ -401,9 +400,8 @@ def tune(*, scenario: Scenario, out, settings: TuneSettings | None = None, worke
         runner = _Runner(c, folder)
         records = search(space, settings, runner, progress=progress)
         if progress:
-            runner.on_result = lambda: progress(len(records), settings.trials, sum(r["feasible"] for r in records),
-                                                stage="the scenario's gains, for the report",
-                                                runs=runner.executed + runner.reused)
+            runner.on_result = lambda: _report(progress, records, settings, runner,
+                                               "the scenario's gains, for the report")
         chosen, front, why = choose(records)
         uncertified, _, why_uncertified = choose([r for r in records if not r["feasible"]], "regulates")
         reference = reference_runs(runner, space, tuned_conditions, settings, chosen or uncertified)

@@ -129,7 +129,13 @@ def _stability_text(s: dict | None, S: float, k: int) -> str:
             + ("none (unstable at rest)" if ratio is None else f"{s['bound'] * 1e3:.4g} ms = {ratio:.3g} x the sample period"))
 
 
-# The constraints in the order the stages test them, with how a violation reads.
+# The stages a trial goes through, in order, and the stage that tests each constraint (in
+# the order they are tested).
+STAGES = ("not built", "certificate", "linearization", "raced seeds", "all seeds")
+STAGE_ORDER = {stage: i for i, stage in enumerate(STAGES)}
+TESTED_AT = {"certificate": "certificate", "stability": "linearization", "torque": "raced seeds",
+             "settling": "raced seeds", "final_force": "raced seeds"}
+# How a violation reads.
 FAILURE_TEXT = {
     "certificate": lambda v: f"Eq. (38) LHS / u_M {v:+.3g} over the allowed",
     "torque": lambda v: f"max |u_i| / T_i {1 + v:.3g}",
@@ -143,7 +149,7 @@ def first_failure(record: dict) -> tuple[str, str]:
     if record["stage"] == "not built":
         return "certificate", record["info"].get("why", "no room in Eq. (38)") or "no room in Eq. (38)"
     tested = record["tested"]
-    for key in ("certificate", "stability", "torque", "settling", "final_force"):
+    for key in TESTED_AT:
         v = tested.get(key)
         if v is not None and v > 0:
             if key == "stability":
@@ -160,30 +166,36 @@ def first_failure(record: dict) -> tuple[str, str]:
 def funnel_lines(records: list[dict], settings, wall_s: float) -> list[str]:
     """How far the trials got, each constraint counted over the trials that reached the stage
     testing it, and what the budget was worth."""
-    from bounded_force.app.commands.tune import DEFAULT_TRIALS
-
+    default_trials = next(f.default for f in dataclasses.fields(settings) if f.name == "trials")
     n = len(records)
     reached = {stage: sum(STAGE_ORDER[r["stage"]] >= STAGE_ORDER[stage] for r in records) for stage in STAGE_ORDER}
     lines = [f"Stages reached by the {n} trials: {reached['certificate']} built (the other "
              f"{n - reached['certificate']} left no room in Eq. (38)); {reached['linearization']} linearized through "
              f"the link; {reached['raced seeds']} ran the raced seeds; {reached['all seeds']} ran every seed.", "",
              "Each constraint counted over the trials that reached the stage testing it:", ""]
-    for key, stage in (("certificate", "certificate"), ("stability", "linearization"), ("torque", "raced seeds"),
-                       ("settling", "raced seeds"), ("final_force", "raced seeds")):
+    for key, stage in TESTED_AT.items():
         pool = [r for r in records if STAGE_ORDER[r["stage"]] >= STAGE_ORDER[stage]]
         tested = [r for r in pool if r["tested"].get(key) is not None]
         failed = sum(r["tested"][key] > 0 for r in tested)
         untested = len(pool) - len(tested)
         lines.append(f"- {failed} of {len(tested)} {CONSTRAINT_LABELS[key]}"
                      + (f" ({untested} of the {len(pool)} could not be tested)" if untested else ""))
+    regulating = [r for r in records if r["regulates"] and r["certificate"].get("lhs_over_u_M") is not None]
+    if regulating:
+        best = min(r["certificate"]["lhs_over_u_M"] for r in regulating)
+        lines.append(f"The smallest LHS / u_M of Eq. (38) among the {len(regulating)} trials that regulate f_d in "
+                     f"every seed: {best:.4f} (certified needs <= {1 - settings.margins.certificate:g}).")
+    reached_lhs = [r["certificate"]["lhs_over_u_M"] for r in records if r["certificate"].get("lhs_over_u_M")]
+    if reached_lhs:
+        lines.append(f"The smallest LHS / u_M over all trials: {min(reached_lhs):.4f}.")
     per_trial = wall_s / n if n else 0.0
-    small = n < DEFAULT_TRIALS
-    lines += ["", (f"This verdict comes from {n} trial(s): a small budget (tune's default is {DEFAULT_TRIALS}), "
+    small = n < default_trials
+    lines += ["", (f"This verdict comes from {n} trial(s): a small budget (tune's default is {default_trials}), "
                    "so it says that this search found no tuning, not that none exists. " if small else
                    f"This verdict comes from {n} trials: it says that this search found no tuning, not that none "
                    "exists. ")
-              + f"At this search's pace ({per_trial:.0f} s per trial on this machine), --trials {max(2 * n, DEFAULT_TRIALS)} "
-              f"would take about {max(2 * n, DEFAULT_TRIALS) * per_trial / 60:.0f} min.", ""]
+              + f"At this search's pace ({per_trial:.0f} s per trial on this machine), --trials {max(2 * n, default_trials)} "
+              f"would take about {max(2 * n, default_trials) * per_trial / 60:.0f} min.", ""]
     return lines
 
 
@@ -203,7 +215,6 @@ def trials_table(records: list[dict]) -> list[str]:
     return lines + [""]
 
 
-STAGE_ORDER = {"not built": 0, "certificate": 1, "linearization": 2, "raced seeds": 3, "all seeds": 4}
 CONSTRAINT_NAMES = {"certificate": "certificate", "stability": "stability through the link", "torque": "|u_i| < T_i",
                     "settling": "settles (2 %)", "final_force": "final force within 0.1 N",
                     "seeds": "every seed admissible"}
@@ -317,21 +328,19 @@ def pareto_figure(records, front, chosen, reference, controller: str = "") -> by
                dict(s=46, c="tab:orange", edgecolors="k", linewidths=0.5)),
               ("feasible", lambda r: r["feasible"] and id(r) not in on_front, dict(s=22, c="tab:blue")),
               ("fails a constraint", lambda r: not r["feasible"], dict(s=14, c="0.6")))
-    notes = []
     for ax, (x, y) in zip(axes, pairs):
-        def drawable(r):
-            vx, vy = r["measured"][x], r["measured"][y]
+        def drawable(values):  # a trial's or the reference's measured objectives, on log axes
+            vx, vy = values.get(x), values.get(y)
             return vx is not None and vy is not None and vx > 0 and vy > 0
         for label, member, style in groups:
-            pool = [r for r in records if member(r) and drawable(r)]
+            pool = [r for r in records if member(r) and drawable(r["measured"])]
             if pool:
                 ax.scatter([r["measured"][x] for r in pool], [r["measured"][y] for r in pool], label=label, **style)
-        if chosen is not None and drawable(chosen):
+        if chosen is not None and drawable(chosen["measured"]):
             ax.scatter([chosen["measured"][x]], [chosen["measured"][y]], marker="*", s=240, c="tab:red", label="chosen")
-        if ref.get(x) and ref.get(y) and ref[x] > 0 and ref[y] > 0:
+        if drawable(ref):
             ax.scatter([ref[x]], [ref[y]], marker="X", s=90, c="k", label="the scenario's gains")
-        reference_missing = not (ref.get(x) and ref.get(y) and ref[x] > 0 and ref[y] > 0)
-        missing = [r for r in records if not drawable(r)]
+        missing = [r for r in records if not drawable(r["measured"])]
         why = {}
         for r in missing:
             if r["seeds_run"] == 0:
@@ -343,9 +352,8 @@ def pareto_figure(records, front, chosen, reference, controller: str = "") -> by
                     else "not measured"
             why[reason] = why.get(reason, 0) + 1
         text = "; ".join(f"{n} trial(s) {reason}" for reason, n in why.items())
-        if reference_missing:
+        if not drawable(ref):
             text += ("; " if text else "") + "the scenario's gains (a seed never settled, or no value)"
-        notes.append(text)
         drawn = len(records) - len(missing)
         ax.set_title(f"{drawn} of {len(records)} trials drawn" + (f"; not drawn: {text}" if text else ""),
                      fontsize=8, wrap=True)
