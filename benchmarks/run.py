@@ -4,11 +4,14 @@
                                        [--skip-tight] [--skip-reproduce]
 
 Reports, per run: wall seconds inside Simulator.AdvanceTo (best of --repeat), simulated
-seconds, real-time factor, derivative evaluations and steps; the diagram build time; the
-controllers' and the sensor's cost per evaluation (median microseconds of one output
-calculation on a fixed context, cache invalidated each time); the agreement of every
-Table 2 index with a tight-accuracy run (RK5, accuracy 1e-8); and the wall time of the
-whole `bounded-force reproduce` (four runs, figures, HTML) in a fresh process.
+seconds, real-time factor, derivative evaluations and steps; the diagram build time; Drake's
+floor, the arm station alone driven through torque_commanded by the torque the closed loop
+applied (replayed by a C++ TrajectorySource, first-order hold), and the ratios measured in
+this one run (closed loop to station per evaluation, noisy to noise-free per evaluation, the
+second arm to the paper's); the controllers' and the sensor's cost per evaluation (median
+microseconds of one output calculation on a fixed context, cache invalidated each time); the
+agreement of every Table 2 index with a tight-accuracy run (RK5, accuracy 1e-8); and the wall
+time of the whole `bounded-force reproduce` (four runs, figures, HTML) in a fresh process.
 """
 
 import argparse
@@ -29,7 +32,6 @@ from bounded_force.app.experiment import run  # noqa: E402
 from bounded_force.diagrams.closed_loop import build_closed_loop  # noqa: E402
 from bounded_force.app.commands.reproduce import RUNS, run_variant  # noqa: E402
 from bounded_force.diagrams.scenario import load_scenario  # noqa: E402
-from bounded_force.systems.gsf_controller import GENERIC_GSF  # noqa: E402
 
 DRAKE_IMPORT_S = time.perf_counter() - t_import
 SCALAR_INDICES = ("position_error_l2_ts", "position_error_l2_ss", "force_error_l2_ts", "force_error_l2_ss")
@@ -62,6 +64,46 @@ def time_run(scenario, repeat, state_only_logging=None):
             best = row
     best["median_wall_s"] = float(np.median(walls))
     best["median_real_time_factor"] = scenario.t_final / best["median_wall_s"]
+    return best
+
+
+def station_alone(scenario, repeat):
+    """Drake's floor: the scenario's station alone, its torque_commanded driven by the torque
+    the closed loop applied at every integrator step (a C++ TrajectorySource, first-order
+    hold), on the same integrator: wall, evaluations and us per evaluation (best of repeat)."""
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import TrajectorySource
+    from pydrake.trajectories import PiecewisePolynomial
+
+    from bounded_force.diagrams.arm_station import make_arm_station
+
+    logs = run(scenario=scenario, keep_step_logs=True)
+    t, tau = logs.raw["torque_applied"]
+    keep = np.concatenate([[True], np.diff(t) > 1e-12])
+    torque = PiecewisePolynomial.FirstOrderHold(t[keep], tau[keep].T)
+    best = None
+    for _ in range(repeat):
+        builder = DiagramBuilder()
+        station = builder.AddNamedSystem("station", make_arm_station(scenario))
+        source = builder.AddSystem(TrajectorySource(torque))
+        builder.Connect(source.get_output_port(), station.GetInputPort("torque_commanded"))
+        diagram = builder.Build()
+        simulator = Simulator(diagram)
+        ApplySimulatorConfig(scenario.simulator, simulator)
+        context = simulator.get_mutable_context()
+        plant = station.GetSubsystemByName("plant")
+        plant.SetPositions(plant.GetMyMutableContextFromRoot(context), scenario.q0)
+        simulator.Initialize()
+        start = time.perf_counter()
+        simulator.AdvanceTo(scenario.t_final)
+        wall = time.perf_counter() - start
+        evaluations = simulator.get_integrator().get_num_derivative_evaluations()
+        row = {"wall_s": wall, "sim_s": scenario.t_final, "real_time_factor": scenario.t_final / wall,
+               "derivative_evaluations": evaluations, "steps": simulator.get_integrator().get_num_steps_taken(),
+               "build_s": 0.0, "us_per_evaluation": 1e6 * wall / evaluations}
+        if best is None or wall < best["wall_s"]:
+            best = row
+    best["median_wall_s"], best["median_real_time_factor"] = best["wall_s"], best["real_time_factor"]
     return best
 
 
@@ -114,7 +156,7 @@ def per_evaluation_costs(scenario):
     """Median cost of one output calculation of each Python system, in the loop's context
     at a contact configuration; the cache is invalidated before each call."""
     costs = {}
-    for controller_name in ("gsf", GENERIC_GSF, *builtin_names()[1:]):
+    for controller_name in builtin_names():
         s = dataclasses.replace(scenario, controller=controller_name)
         loop = build_closed_loop(s)
         context = loop.diagram.CreateDefaultContext()
@@ -129,8 +171,7 @@ def per_evaluation_costs(scenario):
         port.Eval(c_context)  # upstream (plant, sensor) computed once, then cached
         invalidate = lambda: c_context.SetContinuousState(xc)  # noqa: E731
         base = median_us(lambda: None, invalidate)
-        name = "gsf_generic" if controller_name == GENERIC_GSF else controller_name
-        costs[f"{name}_controller_output_us"] = median_us(lambda: port.Eval(c_context), invalidate) - base
+        costs[f"{controller_name}_controller_output_us"] = median_us(lambda: port.Eval(c_context), invalidate) - base
         if controller_name == "gsf":
             sensor = loop.station.GetSubsystemByName("contact_force_sensor")
             s_context = sensor.GetMyContextFromRoot(context)
@@ -193,17 +234,26 @@ def main(argv=None):
         row = time_run(run_variant(base, key), args.repeat)
         report["runs"][key] = row
         print_row(key, row)
-    # The generic path (any arm: the law compiled on its closed form), against the fast path
-    # on the same run: the paper's arm, every output logged in both (the fast path's own
-    # state-only logging aside), then the shipped second arm.
-    same = {"gsf_fast_all_logged": (base, False),
-            "gsf_generic_paper_arm": (dataclasses.replace(base, controller=GENERIC_GSF), False),
-            "gsf_unequal_arm": (load_scenario(Path(__file__).resolve().parent.parent / "scenarios" /
-                                              "unequal_arm.yaml"), None)}
-    for key, (scenario, state_only) in same.items():
-        row = time_run(scenario, args.repeat, state_only_logging=state_only)
-        report["runs"][key] = row
-        print_row(key, row)
+    # Drake's floor, and the ratios of this one run (issue 28's goals: closed loop <= 2x the
+    # station per evaluation, noisy <= 1.2x noise-free per evaluation).
+    for key in ("gsf", "gsf_noise"):
+        row = station_alone(run_variant(base, key), args.repeat)
+        report["runs"][f"station_alone_{key}"] = row
+        print_row(f"station {key}"[:12], row)
+    unequal = load_scenario(Path(__file__).resolve().parent.parent / "scenarios" / "unequal_arm.yaml")
+    report["runs"]["gsf_unequal_arm"] = row = time_run(unequal, args.repeat)
+    print_row("gsf_unequal", row)
+    runs = report["runs"]
+    per_eval = {k: runs[k]["us_per_evaluation"] for k in runs}
+    ratios = {
+        "closed_loop_over_station_per_evaluation": per_eval["gsf"] / per_eval["station_alone_gsf"],
+        "noisy_closed_loop_over_station_per_evaluation": per_eval["gsf_noise"] / per_eval["station_alone_gsf_noise"],
+        "noisy_over_noise_free_per_evaluation": per_eval["gsf_noise"] / per_eval["gsf"],
+        "second_arm_over_paper_arm_wall": runs["gsf_unequal_arm"]["wall_s"] / runs["gsf"]["wall_s"],
+    }
+    report["ratios"] = ratios
+    for key, value in ratios.items():
+        print(f"  {key.replace('_', ' ')}: {value:.2f}x")
     # The comparison's baselines (issue 19) on the same paper scenario, every output logged;
     # noise-free (where no limit is reached) and with white noise; qp also with the tests'
     # T = [20, 60, 15] N m, where its QP is solved (2.7 % of the time), with the solver's share.
@@ -218,15 +268,10 @@ def main(argv=None):
     print_row("qp_tight", row)
     print(f"  qp with T = [20, 60, 15] N m: {row['solves']} QP solves, {row['us_per_solve']:.1f} us each, "
           f"{100 * row['solver_share']:.1f} % of the wall time in daqp")
-    ratio = report["runs"]["gsf_generic_paper_arm"]["median_wall_s"] / report["runs"]["gsf_fast_all_logged"]["median_wall_s"]
-    report["generic_over_fast_run"] = ratio
-    print(f"generic path / fast path, the same paper run: {ratio:.2f}x (median wall)")
     costs = per_evaluation_costs(base)
     report["per_evaluation"] = costs
     print("median cost of one output calculation: " +
           ", ".join(f"{k.replace('_us', '')} {v:.1f} us" for k, v in costs.items()))
-    report["generic_over_fast_output"] = costs["gsf_generic_controller_output_us"] / costs["gsf_controller_output_us"]
-    print(f"generic / fast controller output: {report['generic_over_fast_output']:.2f}x")
     if not args.skip_tight:
         print("agreement with a tight run (RK5, accuracy 1e-8), max relative difference:")
         report["agreement_with_tight"] = {}

@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+NUM_JOINTS = 3  # the paper's arm
 A = 0.45  # m, length of links 2 and 3
 D = 0.25  # m, shoulder offset
 GRAVITY = 9.81  # m/s^2
@@ -46,8 +47,8 @@ def check_regular(q) -> None:
 
 def kinematics(q1, q2, q3, sin=math.sin, cos=math.cos):
     """x(q) and J(q) of docs/model.md §1 (the paper's Eq. 49 model), the one closed form of
-    the arm: with math's sin/cos on floats (the controllers' scalar kernels), pydrake.math's
-    on AutoDiffXd, numpy's on arrays (one sample per element, for batches).
+    the arm: with math's sin/cos on floats, pydrake.math's on AutoDiffXd (the force sensor's
+    AutoDiffXd form), numpy's on arrays (one sample per element, for batches).
 
     Returns (x, J, S, s23, s3), x = (x1, x2, x3), J = ((j11, j12, j13), (j21, j22, j23),
     (0, j32, j33)) with J31 = 0, S = sin q2 + sin(q2 + q3), s23 = sin(q2 + q3), s3 = sin q3."""
@@ -76,13 +77,6 @@ def forward_kinematics_batch(q) -> np.ndarray:
 def jacobian(q) -> np.ndarray:
     """Analytic Jacobian J = dx/dq (Eq. 1)."""
     return np.array(kinematics(*(float(v) for v in q))[1])
-
-
-def jacobian_batch(q) -> np.ndarray:
-    """jacobian of every row of q (N x 3 x 3), vectorized."""
-    q = np.asarray(q, dtype=float)
-    J = kinematics(q[:, 0], q[:, 1], q[:, 2], np.sin, np.cos)[1]
-    return np.stack([np.column_stack(row) for row in J], axis=1)
 
 
 def _positive(d):
@@ -157,22 +151,6 @@ def inverse_kinematics(x) -> np.ndarray:
     q = np.array([q1, q2, q3])
     check_regular(q)
     return q
-
-
-def inverse_kinematics_autodiff(x) -> np.ndarray:
-    """inverse_kinematics on AutoDiffXd values (pydrake.math), for linearization: the same
-    closed form and branch; the workspace is checked on the values."""
-    import pydrake.math as pm  # this module is otherwise Drake-free
-
-    inverse_kinematics([v.value() for v in x])  # raises outside the workspace
-    px, py, pz = x
-    rho2 = px * px + py * py - D * D
-    rho = pm.sqrt(rho2)
-    cos_q3 = (rho2 + pz * pz - 2 * A * A) / (2 * A * A)
-    q3 = -pm.acos(cos_q3)
-    q1 = pm.atan2(py, px) - pm.atan2(rho, 0.0 * px + D)
-    q2 = pm.atan2(rho, -pz) - pm.atan2(A * pm.sin(q3), A + A * pm.cos(q3))
-    return np.array([q1, q2, q3], dtype=object)
 
 
 def nearest_rotation(R, *, field_name: str = "rotation", tol: float = 1e-3) -> np.ndarray:

@@ -1,5 +1,5 @@
-"""Any 3-revolute-joint arm in closed form: x(q), J(q) and the gravity regressor G(q), by
-the product of exponentials, compiled with numba (the generic path's hot loop).
+"""Any arm of n revolute joints in closed form: x(q), J(q) and the gravity regressor G(q), by
+the product of exponentials, compiled with numba (every controller's hot loop).
 
 Read once from the RobotModel's plant at q = 0: each joint's axis w_j and a point o_j on
 it (world), each moving body's pose and the tool point. At q, a point p fixed in body b
@@ -11,6 +11,13 @@ is g_a1(g_a2(... g_b(p))) over the joints from the root to b, g_j(p) = o_j + Rot
 
 the columns of robot_model's regressor (u = g / |g|), of which G keeps the base ones.
 RobotModel checks this model against the plant at sampled q (to 1e-10) before any use.
+
+The constants travel as one flat float array and one int array (a numba call costs per
+argument); `packed_terms` reads them. Layout, n joints and nb moving bodies:
+    ints:   n, nb, r, the joints' order (n, root first), the base columns (r)
+    floats: axes (3n), points (3n), joint ancestors (n x n: [j, i] = 1 when joint i moves
+            joint j), the tool's joints (n), the tool point (3), then per body its joints
+            (n), origin (3) and rotation (3 x 3, row-major)
 """
 
 from __future__ import annotations
@@ -22,29 +29,32 @@ from numba import njit
 
 from bounded_force.robot_model import DOWN, RobotModel
 
-NUM_JOINTS = 3
-
 
 @dataclass(frozen=True)
 class ChainModel:
     """The constants of the closed form (arrays indexed by the joint's position index)."""
 
-    axes: np.ndarray  # (3, 3): w_j at q = 0, world
-    points: np.ndarray  # (3, 3): o_j at q = 0, world
-    order: np.ndarray  # (3,): joint indices, root first
-    joint_ancestors: np.ndarray  # (3, 3): [j, i] = 1 when joint i moves joint j (i before j)
-    body_joints: np.ndarray  # (nb, 3): [b, j] = 1 when joint j moves body b
+    axes: np.ndarray  # (n, 3): w_j at q = 0, world
+    points: np.ndarray  # (n, 3): o_j at q = 0, world
+    order: np.ndarray  # (n,): joint indices, root first
+    joint_ancestors: np.ndarray  # (n, n): [j, i] = 1 when joint i moves joint j (i before j)
+    body_joints: np.ndarray  # (nb, n): [b, j] = 1 when joint j moves body b
     body_origins: np.ndarray  # (nb, 3): p_b at q = 0
     body_rotations: np.ndarray  # (nb, 3, 3): R_b at q = 0
-    tool_joints: np.ndarray  # (3,): the joints that move the tool point
+    tool_joints: np.ndarray  # (n,): the joints that move the tool point
     tool_point: np.ndarray  # (3,): at q = 0
     columns: np.ndarray  # (r,): the base columns of the full regressor (4 per body)
+
+    @property
+    def num_joints(self) -> int:
+        return len(self.order)
 
     @classmethod
     def from_robot(cls, robot: RobotModel) -> "ChainModel":
         plant, context = robot.plant, plant_context_at_zero(robot)
         world = plant.world_body().index()
         joints = robot.joints
+        n = len(joints)
         index = {j.index(): j.position_start() for j in joints}
         inboard = {j.child_body().index(): j for j in joints}
         all_joints = [plant.get_joint(i) for i in plant.GetJointIndices()]
@@ -59,9 +69,9 @@ class ChainModel:
                 b = parent_of[b]
             return out
 
-        axes, points = np.zeros((3, 3)), np.zeros((3, 3))
-        depth = np.zeros(3, dtype=np.int64)
-        joint_ancestors = np.zeros((3, 3))
+        axes, points = np.zeros((n, 3)), np.zeros((n, 3))
+        depth = np.zeros(n, dtype=np.int64)
+        joint_ancestors = np.zeros((n, n))
         for j in joints:
             k = index[j.index()]
             X_WF = j.frame_on_parent().CalcPoseInWorld(context)
@@ -72,14 +82,14 @@ class ChainModel:
             for i in before:
                 joint_ancestors[k, i] = 1.0
         bodies = robot.bodies
-        body_joints = np.zeros((len(bodies), 3))
+        body_joints = np.zeros((len(bodies), n))
         origins, rotations = np.zeros((len(bodies), 3)), np.zeros((len(bodies), 3, 3))
         for b, body in enumerate(bodies):
             for i in moving_joints(body.index()):
                 body_joints[b, i] = 1.0
             X = body.body_frame().CalcPoseInWorld(context)
             origins[b], rotations[b] = X.translation(), X.rotation().matrix()
-        tool_joints = np.zeros(3)
+        tool_joints = np.zeros(n)
         for i in moving_joints(robot.tool_frame.body().index()):
             tool_joints[i] = 1.0
         tool_point = robot.tool_frame.CalcPoseInWorld(context).translation()
@@ -89,24 +99,28 @@ class ChainModel:
                    columns=np.asarray(robot.gravity_basis.columns, dtype=np.int64))
 
     def terms(self, q):
-        """x (3), J (3 x 3) and G (3 x r) at q (packed_terms)."""
+        """x (3), J (3 x n) and G (n x r) at q (packed_terms)."""
         floats, ints = self.packed()
         return packed_terms(np.asarray(q, dtype=float), floats, ints)
 
     def positions(self, q) -> np.ndarray:
         """The tool point at every row of q (N x 3)."""
         floats, ints = self.packed()
-        q = np.ascontiguousarray(q, dtype=float)
-        return np.array([packed_terms(row, floats, ints)[0] for row in q]).reshape(len(q), 3)
+        return tool_positions(np.ascontiguousarray(q, dtype=float), floats, ints)
 
     def packed(self):
-        """The constants as one float array (rows of 3) and one int array, for compiled
-        callers (a numba call costs per argument)."""
-        rows = [self.axes, self.points, self.joint_ancestors, self.tool_joints[None], self.tool_point[None]]
-        for b in range(len(self.body_origins)):
-            rows += [self.body_joints[b][None], self.body_origins[b][None], self.body_rotations[b]]
-        return (np.ascontiguousarray(np.vstack(rows)),
-                np.ascontiguousarray(np.concatenate([self.order, self.columns]), dtype=np.int64))
+        """The constants as one flat float array and one int array (module docstring)."""
+        packed = getattr(self, "_packed", None)
+        if packed is None:
+            parts = [self.axes.ravel(), self.points.ravel(), self.joint_ancestors.ravel(), self.tool_joints,
+                     self.tool_point]
+            for b in range(len(self.body_origins)):
+                parts += [self.body_joints[b], self.body_origins[b], self.body_rotations[b].ravel()]
+            ints = [self.num_joints, len(self.body_origins), len(self.columns), *self.order, *self.columns]
+            packed = (np.ascontiguousarray(np.concatenate(parts), dtype=float),
+                      np.ascontiguousarray(ints, dtype=np.int64))
+            object.__setattr__(self, "_packed", packed)
+        return packed
 
 
 def plant_context_at_zero(robot: RobotModel):
@@ -119,8 +133,8 @@ def plant_context_at_zero(robot: RobotModel):
 def _move(p0, p1, p2, mask, axes, points, order, c, s, rotate_only):
     """(p0, p1, p2) carried by the joints in mask, the deepest first: g_j(p) = o_j + Rot(w_j,
     q_j) (p - o_j), by Rodrigues (rotate_only: Rot(w_j, q_j) p, for a direction)."""
-    for n in range(order.shape[0] - 1, -1, -1):
-        i = order[n]
+    for k in range(order.shape[0] - 1, -1, -1):
+        i = order[k]
         if mask[i] != 0.0:
             w0, w1, w2 = axes[i, 0], axes[i, 1], axes[i, 2]
             if not rotate_only:
@@ -139,47 +153,58 @@ def _move(p0, p1, p2, mask, axes, points, order, c, s, rotate_only):
 
 @njit(cache=True)
 def packed_terms(q, floats, ints):
-    """x (3), J (3 x 3) and G (3 x r) at q, from ChainModel.packed()'s arrays: rows 0-2 the
-    axes, 3-5 the points, 6-8 the joint ancestors, 9 the tool's joints, 10 the tool point,
-    then per body its joints, origin and rotation (5 rows); ints: the order, then the columns."""
+    """x (3), J (3 x n) and G (n x r) at q, from ChainModel.packed()'s arrays."""
+    n, nb, r = ints[0], ints[1], ints[2]
+    order, columns = ints[3:3 + n], ints[3 + n:3 + n + r]
+    axes = floats[0:3 * n].reshape((n, 3))
+    points = floats[3 * n:6 * n].reshape((n, 3))
+    ancestors = floats[6 * n:6 * n + n * n].reshape((n, n))
+    k = 6 * n + n * n
+    tool, tool_point = floats[k:k + n], floats[k + n:k + n + 3]
+    bodies = k + n + 3  # per body: joints (n), origin (3), rotation (9)
     c, s = np.cos(q), np.sin(q)
-    axes, points, order = floats[0:3], floats[3:6], ints[:3]
-    w = np.empty((3, 3))
-    o = np.empty((3, 3))
-    for j in range(3):  # each joint's axis and point, moved by the joints before it
-        w[j, 0], w[j, 1], w[j, 2] = _move(axes[j, 0], axes[j, 1], axes[j, 2], floats[6 + j], axes, points,
+    w = np.empty((n, 3))
+    o = np.empty((n, 3))
+    for j in range(n):  # each joint's axis and point, moved by the joints before it
+        w[j, 0], w[j, 1], w[j, 2] = _move(axes[j, 0], axes[j, 1], axes[j, 2], ancestors[j], axes, points,
                                           order, c, s, True)
-        o[j, 0], o[j, 1], o[j, 2] = _move(points[j, 0], points[j, 1], points[j, 2], floats[6 + j], axes,
+        o[j, 0], o[j, 1], o[j, 2] = _move(points[j, 0], points[j, 1], points[j, 2], ancestors[j], axes,
                                           points, order, c, s, False)
-    tool = floats[9]
-    x0, x1, x2 = _move(floats[10, 0], floats[10, 1], floats[10, 2], tool, axes, points, order, c, s, False)
+    x0, x1, x2 = _move(tool_point[0], tool_point[1], tool_point[2], tool, axes, points, order, c, s, False)
     x = np.array([x0, x1, x2])
-    J = np.zeros((3, 3))
-    for j in range(3):  # J[:, j] = w_j x (x - o_j)
+    J = np.zeros((3, n))
+    for j in range(n):  # J[:, j] = w_j x (x - o_j)
         if tool[j] != 0.0:
             l0, l1, l2 = x0 - o[j, 0], x1 - o[j, 1], x2 - o[j, 2]
             J[0, j] = w[j, 1] * l2 - w[j, 2] * l1
             J[1, j] = w[j, 2] * l0 - w[j, 0] * l2
             J[2, j] = w[j, 0] * l1 - w[j, 1] * l0
-    columns = ints[3:]
-    G = np.zeros((3, columns.shape[0]))
-    for n in range(columns.shape[0]):
-        b, kind = columns[n] // 4, columns[n] % 4
-        k = 11 + 5 * b
-        mask = floats[k]
+    G = np.zeros((n, r))
+    for m in range(r):
+        b, kind = columns[m] // 4, columns[m] % 4
+        base = bodies + b * (n + 12)
+        mask, origin = floats[base:base + n], floats[base + n:base + n + 3]
+        R = floats[base + n + 3:base + n + 12].reshape((3, 3))
         if kind == 0:  # the body's origin
-            r0, r1, r2 = _move(floats[k + 1, 0], floats[k + 1, 1], floats[k + 1, 2], mask, axes, points, order,
-                               c, s, False)
+            r0, r1, r2 = _move(origin[0], origin[1], origin[2], mask, axes, points, order, c, s, False)
         else:  # its axis e_kind
-            R = floats[k + 2:k + 5]
             r0, r1, r2 = _move(R[0, kind - 1], R[1, kind - 1], R[2, kind - 1], mask, axes, points, order, c, s,
                                True)
-        for j in range(3):
+        for j in range(n):
             if mask[j] != 0.0:
                 l0, l1, l2 = (r0 - o[j, 0], r1 - o[j, 1], r2 - o[j, 2]) if kind == 0 else (r0, r1, r2)
                 # -u . (w_j x lever), u = (0, 0, -1): the z component of w_j x lever
-                G[j, n] = w[j, 0] * l1 - w[j, 1] * l0
+                G[j, m] = w[j, 0] * l1 - w[j, 1] * l0
     return x, J, G
+
+
+@njit(cache=True)
+def tool_positions(Q, floats, ints):
+    """The tool point at every row of Q (N x 3)."""
+    out = np.empty((Q.shape[0], 3))
+    for i in range(Q.shape[0]):
+        out[i] = packed_terms(Q[i], floats, ints)[0]
+    return out
 
 
 assert np.allclose(DOWN, [0.0, 0.0, -1.0])  # packed_terms' u
@@ -201,7 +226,7 @@ CHECK_TOLERANCE = 1e-10
 def check_against_plant(model: ChainModel, robot: RobotModel, samples: int = 12) -> None:
     """Raises ValueError unless x, J and G equal the plant's at sampled q (to 1e-10)."""
     rng = np.random.default_rng(3)
-    for q in rng.uniform(-np.pi, np.pi, (samples, NUM_JOINTS)):
+    for q in rng.uniform(-np.pi, np.pi, (samples, model.num_joints)):
         x, J, G = model.terms(q)
         scale = max(1.0, float(np.abs(robot.gravity_regressor(q)).max()))
         if not (np.allclose(x, robot.position(q), rtol=0, atol=CHECK_TOLERANCE)

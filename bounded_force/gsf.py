@@ -60,19 +60,6 @@ def linear_tanh_saturation(s, L, M):
     return np.where(M > 0, out, 0.0)
 
 
-def linear_tanh_saturation_scalar(s, L: float, M: float, W: float, tanh=math.tanh):
-    """sigma_s (Eqs. 43-44) of one scalar, W = M - L precomputed: the controllers' hot
-    path, where a numpy call costs more than the arithmetic. Same cases as above. With
-    tanh=pydrake.math.tanh it takes an AutoDiffXd (0.0 * s keeps a constant's type)."""
-    if M == 0.0:
-        return 0.0 * s
-    if s > L:
-        return L + W * tanh((s - L) / W) if W > 0.0 else 0.0 * s + L
-    if s < -L:
-        return -L + W * tanh((s + L) / W) if W > 0.0 else 0.0 * s - L
-    return s
-
-
 def linear_tanh_saturation_inverse(y, L, M, *, name: str = "value"):
     """The inverse of sigma_s on (-M, M); raises ValueError outside it."""
     y = np.asarray(y, dtype=float)

@@ -1,4 +1,4 @@
-"""A 3-DOF arm taken from its URDF: the model the controllers, metrics and tuning use.
+"""An arm of n revolute joints taken from its URDF: the model the controllers, metrics and tuning use.
 
 RobotModel owns a finalized MultibodyPlant and its context, built from the same file as
 the simulated plant (as the manipulation course's force exercises do). It gives the tool
@@ -34,7 +34,7 @@ from bounded_force import arm_model, default_urdf
 
 GRAVITY_VECTOR = np.array([0.0, 0.0, -arm_model.GRAVITY])
 DOWN = GRAVITY_VECTOR / np.linalg.norm(GRAVITY_VECTOR)
-NUM_JOINTS = 3
+MIN_JOINTS = 3  # a 3-D tool point needs at least 3 joints to reach a neighbourhood
 IDENTIFICATION_SAMPLES = 40
 RANK_TOLERANCE = 1e-9
 AXIS_TOLERANCE = 1e-6  # m: a tool point closer than this to a joint axis is on it
@@ -188,12 +188,13 @@ class RobotModel:
         self.plant, self.model_instance = plant, model
         self.context = plant.CreateDefaultContext()
         joints = [plant.get_joint(i) for i in plant.GetJointIndices(model) if plant.get_joint(i).num_velocities()]
-        if plant.num_velocities() != NUM_JOINTS or len(joints) != NUM_JOINTS or \
+        if plant.num_velocities() != len(joints) or len(joints) < MIN_JOINTS or \
                 any(j.type_name() != "revolute" for j in joints):
-            raise RobotModelError(f"{where}: needs exactly 3 revolute joints, found "
+            raise RobotModelError(f"{where}: needs {MIN_JOINTS} or more joints, all revolute, found "
                                   f"{[f'{j.name()} ({j.type_name()})' for j in joints]}")
-        if plant.num_actuators() != NUM_JOINTS:
-            raise RobotModelError(f"{where}: needs an actuator on each of its 3 joints (URDF "
+        self.num_joints = n = len(joints)
+        if plant.num_actuators() != n:
+            raise RobotModelError(f"{where}: needs an actuator on each of its {n} joints (URDF "
                                   f"transmissions), found {plant.num_actuators()}")
         self.joints = joints
         actuators = [plant.get_joint_actuator(i) for i in plant.GetJointActuatorIndices()]
@@ -245,7 +246,7 @@ class RobotModel:
                                               self.plant.world_frame()).ravel()
 
     def jacobian(self, q) -> np.ndarray:
-        """dx/dq of the tool point (3 x 3)."""
+        """dx/dq of the tool point (3 x n)."""
         self._set(q)
         return self.plant.CalcJacobianTranslationalVelocity(
             self.context, JacobianWrtVariable.kV, self.tool_frame, np.zeros(3),
@@ -262,7 +263,7 @@ class RobotModel:
         return -self.plant.CalcGravityGeneralizedForces(self.context)
 
     def full_gravity_regressor(self, q) -> np.ndarray:
-        """Y(q) with g(q) = Y(q) pi, pi = (m_b, h_b) of every moving body (3 x 4n)."""
+        """Y(q) with g(q) = Y(q) pi, pi = (m_b, h_b) of every moving body (n x 4 nb)."""
         self._set(q)
         world = self.plant.world_frame()
         points = np.column_stack([np.zeros(3), np.eye(3)])  # origin, e_x, e_y, e_z
@@ -285,12 +286,12 @@ class RobotModel:
         return np.linalg.norm(GRAVITY_VECTOR) * np.array(pi)
 
     def gravity_regressor(self, q) -> np.ndarray:
-        """G(q) with g(q) = G(q) theta_g in the base parameters (3 x r)."""
+        """G(q) with g(q) = G(q) theta_g in the base parameters (n x r)."""
         return self.full_gravity_regressor(q)[:, self.gravity_basis.columns]
 
     def _identify_gravity_basis(self) -> GravityBasis:
         rng = np.random.default_rng(0)
-        samples = rng.uniform(-np.pi, np.pi, (IDENTIFICATION_SAMPLES, NUM_JOINTS))
+        samples = rng.uniform(-np.pi, np.pi, (IDENTIFICATION_SAMPLES, self.num_joints))
         Y = np.vstack([self.full_gravity_regressor(q) for q in samples])
         scale = max(1.0, float(np.abs(Y).max()))
         selected = []
@@ -323,7 +324,7 @@ class RobotModel:
         world = self.plant.world_frame()
         for joint in self.joints:
             distances = []
-            for q in rng.uniform(-np.pi, np.pi, (5, NUM_JOINTS)):
+            for q in rng.uniform(-np.pi, np.pi, (5, self.num_joints)):
                 self._set(q)
                 X = joint.frame_on_child().CalcPoseInWorld(self.context)
                 axis = X.rotation().matrix() @ np.asarray(joint.revolute_axis())
@@ -336,8 +337,10 @@ class RobotModel:
 
     def _matches_paper_arm(self, tol: float = 1e-9) -> bool:
         """True where kinematics and gravity are the paper's (docs/model.md §1) at sampled q."""
+        if self.num_joints != arm_model.NUM_JOINTS:
+            return False
         rng = np.random.default_rng(2)
-        for q in rng.uniform(-np.pi, np.pi, (12, NUM_JOINTS)):
+        for q in rng.uniform(-np.pi, np.pi, (12, self.num_joints)):
             if not (np.allclose(self.position(q), arm_model.forward_kinematics(q), rtol=0, atol=tol)
                     and np.allclose(self.jacobian(q), arm_model.jacobian(q), rtol=0, atol=tol)
                     and np.allclose(self.gravity(q), arm_model.gravity_torque(q), rtol=0,

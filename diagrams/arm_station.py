@@ -80,7 +80,7 @@ def make_arm_station(scenario, meshcat=None, *, contact: str = "plant") -> Diagr
     else:
         if contact == "spring":
             raise ValueError("the spring contact (linearization) is noise-free only")
-        noise = builder.AddNamedSystem("measurement_noise", MeasurementNoise(scenario.noise))
+        noise = builder.AddNamedSystem("measurement_noise", MeasurementNoise(scenario.noise, robot.num_joints))
         builder.Connect(plant.get_state_output_port(), noise.GetInputPort("state"))
         builder.Connect(sensor.get_output_port(), noise.GetInputPort("contact_force"))
         state_measured, force_measured = noise.GetOutputPort("state_measured"), noise.GetOutputPort("force_measured")

@@ -65,11 +65,11 @@ def build_closed_loop(scenario: Scenario, *, meshcat=None, contact: str = "plant
         logger.set_name(f"log_{name}")
         return logger
 
-    can_recompute = (contact == "plant" and scenario.measures_ideal_force and scenario.control.sample_period == 0
-                     and scenario.actuator_mode in ("clipped", "ideal")
+    can_recompute = (contact == "plant" and scenario.measures_ideal_force and scenario.tool_frame_is_contact_point
+                     and scenario.control.sample_period == 0 and scenario.actuator_mode in ("clipped", "ideal")
                      and getattr(controller, "batchable", False))
     if state_only_logging and not can_recompute:
-        raise ValueError("state-only logging needs a noise-free, continuous GSF run on the paper's arm")
+        raise ValueError("state-only logging needs a noise-free, continuous GSF run at a fixed target")
     if state_only_logging is None:
         state_only_logging = can_recompute
     plant = station_plant(station)
@@ -77,7 +77,8 @@ def build_closed_loop(scenario: Scenario, *, meshcat=None, contact: str = "plant
         loggers = {"state": log(station.GetOutputPort("state"), "state"),
                    "phi": log(controller.GetOutputPort("phi"), "phi")}
         plane = scenario.plane.build()
-        derive = _recompute_outputs(controller, plane, scenario.T if scenario.actuator_mode == "clipped" else None)
+        derive = _recompute_outputs(controller, robot, plane,
+                                    scenario.T if scenario.actuator_mode == "clipped" else None)
     else:
         derive = None
         loggers = {
@@ -97,13 +98,17 @@ def build_closed_loop(scenario: Scenario, *, meshcat=None, contact: str = "plant
     return ClosedLoop(diagram, station, plant, controller, loggers, robot, derive)
 
 
-def _recompute_outputs(controller, plane, torque_limits):
+def _recompute_outputs(controller, robot, plane, torque_limits):
     """What the loggers of f_e (the sensor), u, tau (Eq. 2, or u when ideal) and theta_hat
     would have recorded, from the plant's state and phi at the same steps."""
+    n = robot.num_joints
+
     def derive(chunk):
         state, phi = chunk["state"][1], chunk["phi"][1]
-        q, qdot = state[:, :3], state[:, 3:]
-        f_e = arm_model.contact_force_batch(q, plane.origin, plane.normal, plane.stiffness)  # docs/model.md §2
+        q, qdot = state[:, :n], state[:, n:]
+        x = tool_positions(robot, q)
+        depth = np.maximum(-(x - plane.origin) @ plane.normal, 0.0)
+        f_e = -plane.stiffness * depth[:, None] * plane.normal  # docs/model.md §2
         u, theta_hat = controller.compute_batch(q, qdot, f_e, phi)
         tau = u if torque_limits is None else np.clip(u, -torque_limits, torque_limits)  # (2)
         return {"contact_force": f_e, "torque_commanded": u, "torque_applied": tau,
@@ -250,19 +255,14 @@ def _simulate(scenario, progress, keep_step_logs, state_only_logging, live_meshc
 
     logs = folder.out
     t = grid
-    q, qdot = logs["state"][:, :3], logs["state"][:, 3:]
     robot = loop.controller_robot
-    if robot.is_paper_arm:
-        x = arm_model.forward_kinematics_batch(q)
-    else:
-        from bounded_force.chain_model import chain_model  # numba: only for other arms
-
-        x = chain_model(robot).positions(q)
+    n = robot.num_joints
+    q, qdot = logs["state"][:, :n], logs["state"][:, n:]
+    x = tool_positions(robot, q)
     f_e = logs["contact_force"]
     u, tau = logs["torque_commanded"], logs["torque_applied"]
     theta_hat = logs.get("theta_hat")
     f_measured = logs["force_measured"]
-    n = q.shape[1]
     measured = logs.get("state_measured")
     q_measured, qdot_measured = (q, qdot) if measured is None else (measured[:, :n], measured[:, n:])
     return RunLogs(scenario=scenario, t=t, q=q, qdot=qdot, x=x, f_e=f_e, u=u, tau=tau,
@@ -273,6 +273,15 @@ def _simulate(scenario, progress, keep_step_logs, state_only_logging, live_meshc
                    wall_s=wall, num_steps=integrator.get_num_steps_taken(),
                    num_derivative_evaluations=integrator.get_num_derivative_evaluations(),
                    final_state=context.get_continuous_state_vector().CopyToVector())
+
+
+def tool_positions(robot, q) -> np.ndarray:
+    """The tool point at every row of q (N x 3): the paper's closed form, or the arm's chain."""
+    if robot.is_paper_arm:
+        return arm_model.forward_kinematics_batch(q)
+    from bounded_force.chain_model import chain_model  # numba: only where needed
+
+    return chain_model(robot).positions(q)
 
 
 def _original(err) -> tuple:

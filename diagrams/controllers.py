@@ -48,7 +48,6 @@ class ControllerSpec:
     paper_actuators: str = "clipped"  # what "actuators: paper" means for it (Eq. 2's sat_T, or ideal)
     section: str | None = None  # the Scenario field holding its gains (a built-in's typed section)
     sampled: bool = False  # its section has a sample_period of its own
-    autodiff: bool = False  # its system converts to AutoDiffXd on the paper's arm (analyze)
     tuned: bool = False  # `tune` searches its gains
     baseline: bool = False  # `tune-baselines` chooses its gains
     marker: str = "P"  # its marker in figures
@@ -61,15 +60,15 @@ class ControllerSpec:
 # The built-ins, one record each.
 BUILTINS = (
     ControllerSpec("gsf", "bounded_force.systems.gsf_controller:make_gsf_controller", "GSF adaptive",
-                   section="gsf", sampled=True, autodiff=True, tuned=True, marker="o"),
+                   section="gsf", sampled=True, tuned=True, marker="o"),
     ControllerSpec("ref17", "bounded_force.systems.ref17_controller:make_ref17", "Ref. [17]", paper_actuators="ideal",
-                   section="ref17", autodiff=True, marker="s"),
+                   section="ref17", marker="s"),
     ControllerSpec("osc", "bounded_force.systems.osc_controller:make_osc", "clipped OSC", section="osc", sampled=True,
-                   autodiff=True, tuned=True, baseline=True, marker="^"),
+                   tuned=True, baseline=True, marker="^"),
     ControllerSpec("qp", "bounded_force.systems.qp_controller:make_qp", "torque-limited QP", section="qp",
                    sampled=True, tuned=True, baseline=True, marker="v"),
     ControllerSpec("qp_dir", "bounded_force.systems.qp_dir_controller:make_qp_dir", "direction-keeping QP",
-                   section="qp_dir", sampled=True, autodiff=True, tuned=True, baseline=True, marker="D"),
+                   section="qp_dir", sampled=True, tuned=True, baseline=True, marker="D"),
 )
 REGISTRY = {spec.name: spec for spec in BUILTINS}
 

@@ -12,10 +12,10 @@ from pydrake.systems.primitives import Saturation
 
 
 def make_actuator_limit(limits):
-    """Eq. (2) at `limits` (3 numbers > 0, N m)."""
+    """Eq. (2) at `limits` (one number > 0 per joint, N m)."""
     limits = np.asarray(limits, dtype=float)
-    if limits.shape != (3,) or np.any(~np.isfinite(limits)) or np.any(limits <= 0):
-        raise ValueError(f"torque limits must be 3 numbers > 0 N m, got {limits.tolist()}")
+    if limits.ndim != 1 or not limits.size or np.any(~np.isfinite(limits)) or np.any(limits <= 0):
+        raise ValueError(f"torque limits must be numbers > 0 N m, one per joint, got {limits.tolist()}")
     system = Saturation(-limits, limits)  # Eq. (2)
     system.set_name("actuator_limit")
     return system

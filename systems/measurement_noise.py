@@ -18,83 +18,97 @@ import numpy as np
 from pydrake.systems.framework import LeafSystem
 
 from bounded_force.settings import NoiseConfig
+
+BLOCK = 256  # samples whose noise is drawn at once (the table grows block by block)
+
+
 class MeasurementNoise(LeafSystem):
     """Inputs "state" (q, qdot) and "contact_force"; outputs "state_measured" (q, v)
-    and "force_measured", held between samples (no direct feedthrough)."""
+    and "force_measured", held between samples (no direct feedthrough): state output ports,
+    so reading them costs no Python call."""
 
-    def __init__(self, config: NoiseConfig):
+    def __init__(self, config: NoiseConfig, num_joints: int = 3):
         super().__init__()
         self.config = c = config.validate()
+        self._n = n = int(num_joints)
         self._T = c.sample_period
         self._pulse = c.encoder_pulse
         tau = c.derivative_time_constant
         self._a, self._b = tau / (tau + self._T), 1.0 / (tau + self._T)
-        self._state_in = self.DeclareVectorInputPort("state", 6)
+        self._state_in = self.DeclareVectorInputPort("state", 2 * n)
         self._force_in = self.DeclareVectorInputPort("contact_force", 3)
-        # [q sampled (3), v dirty derivative (3), f sampled (3)]
-        self._xd = self.DeclareDiscreteState(9)
+        self._measured = self.DeclareDiscreteState(2 * n)  # [q sampled, v dirty derivative]
+        self._force = self.DeclareDiscreteState(3)
         self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
         self._T_f = c.force_sample_period
         self._together = self._T_f == self._T
         self.DeclarePeriodicDiscreteUpdateEvent(self._T, 0.0, self._sample)
         if not self._together:
             self.DeclarePeriodicDiscreteUpdateEvent(self._T_f, 0.0, self._sample_force)
-        self.DeclareVectorOutputPort("state_measured", 6, self._output_state, {self.xd_ticket()})
-        self.DeclareVectorOutputPort("force_measured", 3, self._output_force, {self.xd_ticket()})
+        self.DeclareStateOutputPort("state_measured", self._measured)
+        self.DeclareStateOutputPort("force_measured", self._force)
+        # sample k's draws (module docstring), filled a block at a time: pulses (n) and force (3)
+        self._pulses, self._force_draws, self._own_force_draws = {}, {}, {}
 
-    def _measure_angles(self, context, rng):
-        c = self.config
-        q = self._state_in.Eval(context)[:3]
-        pulses = np.round(q / self._pulse)
-        if c.angle_error_pulses:
-            pulses += rng.integers(-c.angle_error_pulses, c.angle_error_pulses + 1, 3)
-        return pulses * self._pulse
+    def _draws(self, k: int):
+        """Sample k's angle pulses and force draws (from the generator seeded by (seed, k))."""
+        block = k // BLOCK
+        if block not in self._pulses:
+            c, n = self.config, self._n
+            pulses, forces = np.zeros((BLOCK, n)), np.zeros((BLOCK, 3))
+            for i in range(BLOCK):
+                rng = np.random.default_rng([c.seed, block * BLOCK + i])
+                if c.angle_error_pulses:
+                    pulses[i] = rng.integers(-c.angle_error_pulses, c.angle_error_pulses + 1, n)
+                if self._together:
+                    forces[i] = self._force_draw(rng)
+            self._pulses[block], self._force_draws[block] = pulses, forces
+        return self._pulses[block][k % BLOCK], self._force_draws[block][k % BLOCK]
 
-    def _measure_force(self, context, rng):
+    def _own_force_draw(self, k: int):
+        """The force's draw at its own sample k (the generator seeded by (seed, k, 1))."""
+        block = k // BLOCK
+        if block not in self._own_force_draws:
+            self._own_force_draws[block] = np.array([
+                self._force_draw(np.random.default_rng([self.config.seed, block * BLOCK + i, 1]))
+                for i in range(BLOCK)])
+        return self._own_force_draws[block][k % BLOCK]
+
+    def _force_draw(self, rng):
+        if self.config.force_distribution == "uniform":
+            return rng.uniform(-1.0, 1.0, 3)
+        return rng.standard_normal(3)
+
+    def _angles(self, context, pulses):
+        q = self._state_in.Eval(context)[:self._n]
+        return (np.round(q / self._pulse) + pulses) * self._pulse
+
+    def _noisy_force(self, context, draw):
         c = self.config
         f = self._force_in.Eval(context)
-        scale = np.maximum(c.force_relative_std * np.abs(f), c.force_std_floor)
-        if c.force_distribution == "uniform":
-            return f + scale * rng.uniform(-1.0, 1.0, 3)
-        return f + scale * rng.standard_normal(3)
+        return f + np.maximum(c.force_relative_std * np.abs(f), c.force_std_floor) * draw
 
-    def _measure(self, context):
-        """Sampled angles and force at this instant, with sample k's noise (one stream
-        per instant; the force has its own, (seed, k, 1), when sampled at its own rate)."""
-        seed = self.config.seed
-        k = int(round(context.get_time() / self._T))
-        rng = np.random.default_rng([seed, k])
-        q = self._measure_angles(context, rng)
+    def _force_at(self, context, force_draw):
         if self._together:
-            return q, self._measure_force(context, rng)
-        k_f = int(round(context.get_time() / self._T_f))
-        return q, self._measure_force(context, np.random.default_rng([seed, k_f, 1]))
+            return self._noisy_force(context, force_draw)
+        return self._noisy_force(context, self._own_force_draw(int(round(context.get_time() / self._T_f))))
 
     def _initialize(self, context, discrete_state):
-        q, f = self._measure(context)
-        discrete_state.get_mutable_vector(self._xd).SetFromVector(np.concatenate([q, np.zeros(3), f]))
+        pulses, force_draw = self._draws(int(round(context.get_time() / self._T)))
+        q = self._angles(context, pulses)
+        discrete_state.get_mutable_vector(self._measured).SetFromVector(np.concatenate([q, np.zeros(self._n)]))
+        discrete_state.get_mutable_vector(self._force).SetFromVector(self._force_at(context, force_draw))
 
     def _sample(self, context, discrete_state):
-        previous = context.get_discrete_state(self._xd).value()
-        k = int(round(context.get_time() / self._T))
-        rng = np.random.default_rng([self.config.seed, k])
-        q = self._measure_angles(context, rng)
-        v = self._a * previous[3:6] + self._b * (q - previous[0:3])  # dirty derivative
-        state = discrete_state.get_mutable_vector(self._xd)
-        state.SetAtIndex(0, q[0]), state.SetAtIndex(1, q[1]), state.SetAtIndex(2, q[2])
-        state.SetAtIndex(3, v[0]), state.SetAtIndex(4, v[1]), state.SetAtIndex(5, v[2])
+        n = self._n
+        previous = context.get_discrete_state(self._measured).value()
+        pulses, force_draw = self._draws(int(round(context.get_time() / self._T)))
+        q = self._angles(context, pulses)
+        v = self._a * previous[n:] + self._b * (q - previous[:n])  # dirty derivative
+        discrete_state.get_mutable_vector(self._measured).SetFromVector(np.concatenate([q, v]))
         if self._together:
-            f = self._measure_force(context, rng)
-            state.SetAtIndex(6, f[0]), state.SetAtIndex(7, f[1]), state.SetAtIndex(8, f[2])
+            discrete_state.get_mutable_vector(self._force).SetFromVector(self._noisy_force(context, force_draw))
 
     def _sample_force(self, context, discrete_state):
         k = int(round(context.get_time() / self._T_f))
-        f = self._measure_force(context, np.random.default_rng([self.config.seed, k, 1]))
-        state = discrete_state.get_mutable_vector(self._xd)
-        state.SetAtIndex(6, f[0]), state.SetAtIndex(7, f[1]), state.SetAtIndex(8, f[2])
-
-    def _output_state(self, context, output):
-        output.SetFromVector(context.get_discrete_state(self._xd).value()[:6])
-
-    def _output_force(self, context, output):
-        output.SetFromVector(context.get_discrete_state(self._xd).value()[6:])
+        discrete_state.get_mutable_vector(self._force).SetFromVector(self._noisy_force(context, self._own_force_draw(k)))

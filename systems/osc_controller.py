@@ -10,16 +10,12 @@ stops while any joint of tau* is beyond its limit.
 
 from __future__ import annotations
 
-from bounded_force.systems.explicit_force import explicit_force_template
+from bounded_force.systems.explicit_force import ExplicitForceController
 
 
-class _Clip:
+class ClippedOscController(ExplicitForceController):
     def command(self, tau_star, g_hat, JMinv, inside):
         return tau_star, inside
-
-
-ClippedOscController_ = explicit_force_template("ClippedOscController_", _Clip)
-ClippedOscController = ClippedOscController_[None]  # double
 
 
 def make_osc(scenario, robot):

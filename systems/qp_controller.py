@@ -18,26 +18,24 @@ import daqp
 import numpy as np
 
 from bounded_force.errors import SimulationStopped
-from pydrake.systems.framework import LeafSystem
 
-from bounded_force.systems.explicit_force import ExplicitForceBase
+from bounded_force.systems.explicit_force import ExplicitForceController
 from bounded_force.settings import QpGains
 
 
-class TorqueLimitedQpController(ExplicitForceBase, LeafSystem):
-    double_only = "its QP is solved by daqp, in double only"
-
+class TorqueLimitedQpController(ExplicitForceController):
     def __init__(self, gains: QpGains, *, scenario, robot, name: str):
-        LeafSystem.__init__(self)
-        self._setup(float, gains, scenario=scenario, robot=robot, name=name)
+        super().__init__(gains, scenario=scenario, robot=robot, name=name)
         self._rho = float(gains.rho)
+        n = self._n
+        self._eye = np.eye(n)
         self._qp = daqp.Model()
-        self._qp.setup(np.eye(3), np.zeros(3), np.zeros((0, 3)), self.T.copy(), -self.T.copy(),
-                       np.zeros(3, dtype=c_int))
+        self._qp.setup(np.eye(n), np.zeros(n), np.zeros((0, n)), self.T.copy(), -self.T.copy(),
+                       np.zeros(n, dtype=c_int))
 
     def solve(self, tau_star, JMinv) -> np.ndarray:
         """The QP's u (module docstring); JMinv = J M^-1."""
-        H = JMinv.T @ JMinv + self._rho * np.eye(3)
+        H = JMinv.T @ JMinv + self._rho * self._eye
         self._qp.update(H=H, f=-H @ tau_star)
         u, _, flag, _ = self._qp.solve()
         if flag < 1:

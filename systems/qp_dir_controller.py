@@ -14,41 +14,29 @@ from __future__ import annotations
 
 import numpy as np
 
-from bounded_force.systems.explicit_force import explicit_force_template
+from bounded_force.systems.explicit_force import ExplicitForceController
 
 
 def direction_scale(a, g, T):
-    """The largest s in [0, 1] with |s a_i + g_i| <= T_i for every joint (0 if none), on
-    floats or AutoDiffXd (analyze)."""
+    """The largest s in [0, 1] with |s a_i + g_i| <= T_i for every joint (0 if none)."""
     s = 1.0
     for a_i, g_i, T_i in zip(a, g, T):
         if abs(g_i) > T_i:
-            return 0.0 * a_i
+            return 0.0
         if a_i > 0.0:
-            s = min(s, (T_i - g_i) / a_i, key=_value)
+            s = min(s, (T_i - g_i) / a_i)
         elif a_i < 0.0:
-            s = min(s, (-T_i - g_i) / a_i, key=_value)
-    return max(s, 0.0, key=_value)
+            s = min(s, (-T_i - g_i) / a_i)
+    return max(s, 0.0)
 
 
-def _value(v):
-    return v.value() if hasattr(v, "value") else v
-
-
-class _ScaleDirection:
+class DirectionQpController(ExplicitForceController):
     def command(self, tau_star, g_hat, JMinv, inside):
         if inside:
             return tau_star, True
         a = tau_star - g_hat  # J^T F
         s = direction_scale(a, g_hat, self.T)
-        u = s * a + g_hat
-        if self._scalar is float:
-            u = np.clip(u, -self.T, self.T)  # round-off: never a hair beyond T
-        return u, _value(s) >= 1.0
-
-
-DirectionQpController_ = explicit_force_template("DirectionQpController_", _ScaleDirection)
-DirectionQpController = DirectionQpController_[None]  # double
+        return np.clip(s * a + g_hat, -self.T, self.T), s >= 1.0  # the clip: round-off, never a hair beyond T
 
 
 def make_qp_dir(scenario, robot):

@@ -114,3 +114,31 @@ def cli_in_process(*args, cwd=None):
     finally:
         os.chdir(here)
     return SimpleNamespace(returncode=code, stdout=out.getvalue(), stderr=err.getvalue())
+
+
+def chain_urdf(num_joints: int, seed: int = 0) -> str:
+    """A serial arm of num_joints revolute joints (axes alternating z, x, y, tilted), seeded
+    random link offsets, masses and centres of mass, each joint actuated with an effort limit,
+    and a "tool" frame with the 1 cm contact sphere: any n for the n-joint tests."""
+    rng = np.random.default_rng(seed)
+    axes = ["0 0 1", "1 0 0", "0 1 0", "0.6 0.8 0", "0 0.6 0.8"]
+    links, joints = ['<link name="base"/>'], []
+    for j in range(1, num_joints + 1):
+        m = rng.uniform(0.5, 5.0)
+        c = rng.uniform(-0.05, 0.05, 3) + [0, 0, -0.1]
+        links.append(f'<link name="link{j}"><inertial><origin xyz="{c[0]:.4f} {c[1]:.4f} {c[2]:.4f}"/>'
+                     f'<mass value="{m:.3f}"/><inertia ixx="0.02" ixy="0" ixz="0" iyy="0.02" iyz="0" izz="0.01"/>'
+                     f'</inertial></link>')
+        offset = rng.uniform(-0.05, 0.05, 3) + ([0, 0, 0] if j == 1 else [0.05, 0, -0.25])
+        parent = "base" if j == 1 else f"link{j - 1}"
+        joints.append(f'<joint name="joint{j}" type="revolute"><parent link="{parent}"/><child link="link{j}"/>'
+                      f'<origin xyz="{offset[0]:.4f} {offset[1]:.4f} {offset[2]:.4f}" rpy="0 0 0"/>'
+                      f'<axis xyz="{axes[(j - 1) % len(axes)]}"/>'
+                      f'<limit lower="-3.14" upper="3.14" effort="100" velocity="10"/></joint>'
+                      f'<transmission name="t{j}"><type>transmission_interface/SimpleTransmission</type>'
+                      f'<joint name="joint{j}"><hardwareInterface>EffortJointInterface</hardwareInterface></joint>'
+                      f'<actuator name="m{j}"/></transmission>')
+    links.append('<link name="tool"><collision><geometry><sphere radius="0.01"/></geometry></collision></link>')
+    joints.append(f'<joint name="tool_joint" type="fixed"><parent link="link{num_joints}"/><child link="tool"/>'
+                  f'<origin xyz="0.02 0.01 -0.3"/></joint>')
+    return '<?xml version="1.0"?>\n<robot name="chain">' + "".join(links + joints) + "</robot>\n"

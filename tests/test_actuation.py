@@ -93,15 +93,16 @@ def test_clipped_run_applies_T_sat_u_over_T_wherever_u_exceeds_T():
 
 
 def test_gsf_white_noise_command_above_T3_is_applied_as_exactly_T3():
-    # Under noise some seeds command |u3| > T3 (Eq. 38 fails at joint 3); seed 2 is one
-    # (max |u3| = 15.14 N m; seeds 0 and 1 stay below, 14.85 and 14.74).
-    r = paper_run(noise=dict(kind="white", seed=2))
+    # Under noise the GSF's |u3| peaks near 14-15 N m over seeds (Eq. 38 fails at joint 3 by
+    # a hair); with T3 = 10 N m every seed commands beyond it, by margins of N m, not of luck.
+    limits = np.array([50.0, 150.0, 10.0])
+    r = paper_run(noise=dict(kind="white", seed=2), torque_limits=limits.tolist())
     _, u = r.raw["torque_commanded"]
-    assert np.abs(u[:, 2]).max() > T[2], "seed 2 no longer commands |u3| > 15 N m: pick another"
+    assert np.abs(u[:, 2]).max() > limits[2] + 1.0
     _, tau = r.raw["torque_applied"]
-    assert np.abs(tau[:, 2]).max() == T[2]
-    over = np.abs(u[:, 2]) > T[2]
-    np.testing.assert_array_equal(tau[over, 2], np.sign(u[over, 2]) * T[2])
+    assert np.abs(tau[:, 2]).max() == limits[2]
+    over = np.abs(u[:, 2]) > limits[2]
+    np.testing.assert_array_equal(tau[over, 2], np.sign(u[over, 2]) * limits[2])
 
 
 def test_noise_free_gsf_clipping_never_acts(paper_gsf_run):

@@ -1,4 +1,4 @@
-"""AutoDiffXd through the project's systems and the linearized closed loop (analyze)."""
+"""The linearized closed loop (analyze): central differences against AutoDiffXd, and what it reports."""
 
 import json
 import subprocess
@@ -6,73 +6,31 @@ import sys
 
 import numpy as np
 import pytest
-from pydrake.autodiffutils import ExtractGradient, ExtractValue, InitializeAutoDiff
+from pathlib import Path
 
-from bounded_force import arm_model as am
-from bounded_force.app.commands.analyze import (analyze, closed_loop_matrix, finite_difference_matrix,
-                                       plant_and_controller, sampled_loop)
+from bounded_force.app.commands.analyze import analyze, closed_loop_matrix, plant_and_controller, sampled_loop
 from bounded_force.app.experiment import run
 from bounded_force.diagrams.closed_loop import build_closed_loop
 from bounded_force.diagrams.closed_loop import simulate
 from bounded_force.diagrams.scenario import load_scenario
-from bounded_force.systems.gsf_controller import GsfAdaptiveController
-from bounded_force.systems.ref17_controller import Ref17Reference
-from bounded_force.robot_model import load_robot_model
-from bounded_force.settings import Ref17Gains
-
-X_D, F_D = [0.307, 0.658, -0.335], [0.0, 5.0, -8.66]
 
 
-def _random_inputs(rng):
-    q = am.inverse_kinematics(np.array(X_D) + rng.uniform(-0.05, 0.05, 3))
-    return np.concatenate([q, rng.uniform(-1, 1, 3), rng.uniform(-20, 20, 3)])
+PINNED = json.loads((Path(__file__).parent / "data" / "autodiff_linearization.json").read_text())
 
 
-@pytest.mark.parametrize("seed", range(3))
-def test_gsf_controller_autodiff_equals_double_and_its_gradient_is_the_derivative(seed):
-    rng = np.random.default_rng(seed)
-    c = GsfAdaptiveController(x_d=X_D, f_d=F_D)
-    ad = c.ToAutoDiffXd()
-    y = _random_inputs(rng)
-    phi = c.adaptation.phi0() + rng.normal(0, 0.1, 7) * np.array([1, 0.1, 0.1, 0.1, 0, 100, 100])
+@pytest.mark.parametrize("controller", sorted(PINNED["loops"]))
+def test_central_differences_equal_the_autodiff_jacobian_on_the_paper_arm(controller):
+    """analyze's A by central differences equals A by AutoDiffXd through the whole diagram, as
+    the controllers' former AutoDiffXd forms gave it (tests/data, pinned at the same states)."""
+    import dataclasses
 
-    def double(y, phi):
-        ctx = c.CreateDefaultContext()
-        ctx.SetContinuousState(phi)
-        c.GetInputPort("state_measured").FixValue(ctx, y[:6])
-        c.GetInputPort("force_measured").FixValue(ctx, y[6:])
-        return np.concatenate([c.GetOutputPort("torque_commanded").Eval(ctx),
-                               c.EvalTimeDerivatives(ctx).CopyToVector()])
-    z = InitializeAutoDiff(np.concatenate([y, phi])).ravel()
-    ctx = ad.CreateDefaultContext()
-    ctx.SetContinuousState(z[9:])
-    ad.GetInputPort("state_measured").FixValue(ctx, z[:6])
-    ad.GetInputPort("force_measured").FixValue(ctx, z[6:9])
-    out = np.concatenate([ad.GetOutputPort("torque_commanded").Eval(ctx), ad.EvalTimeDerivatives(ctx).CopyToVector()])
-    np.testing.assert_allclose(ExtractValue(out).ravel(), double(y, phi), rtol=1e-12, atol=1e-9)
-    h = 1e-6
-    w = np.concatenate([y, phi])
-    fd = np.column_stack([(double(*np.split(w + h * e, [9])) - double(*np.split(w - h * e, [9]))) / (2 * h)
-                          for e in np.eye(len(w))])
-    grad = ExtractGradient(out)
-    np.testing.assert_allclose(grad, fd, rtol=1e-5, atol=1e-5 * np.abs(fd).max())
+    from bounded_force.app.commands.analyze import noise_free_continuous
 
-
-def test_ref17_reference_autodiff_equals_double():
-    robot = load_robot_model()
-    ref = Ref17Reference(Ref17Gains(), x_d=X_D, f_d=F_D, robot=robot, q_branch=am.Q0)
-    ad = ref.ToAutoDiffXd()
-    y = _random_inputs(np.random.default_rng(7))
-    ctx = ref.CreateDefaultContext()
-    ctx.SetContinuousState([0.01, -0.02, 0.03])
-    ref.GetInputPort("state_measured").FixValue(ctx, y[:6])
-    ref.GetInputPort("force_measured").FixValue(ctx, y[6:])
-    actx = ad.CreateDefaultContext()
-    actx.SetContinuousState(InitializeAutoDiff(np.array([0.01, -0.02, 0.03])).ravel())
-    ad.GetInputPort("state_measured").FixValue(actx, InitializeAutoDiff(y[:6]).ravel())
-    ad.GetInputPort("force_measured").FixValue(actx, InitializeAutoDiff(y[6:]).ravel())
-    np.testing.assert_allclose(ExtractValue(ad.GetOutputPort("desired_state").Eval(actx)).ravel(),
-                               ref.GetOutputPort("desired_state").Eval(ctx), atol=1e-12)
+    pinned = PINNED["loops"][controller]
+    scenario = noise_free_continuous(dataclasses.replace(load_scenario(), controller=controller)).validate()
+    A, A_ad = closed_loop_matrix(scenario, pinned["x0"]), np.array(pinned["A"])
+    assert A.shape == A_ad.shape
+    assert np.abs(A - A_ad).max() < 1e-8 * np.abs(A_ad).max()
 
 
 @pytest.fixture(scope="module")
@@ -91,9 +49,7 @@ def test_spring_loop_is_the_real_loop_and_autodiff_a_is_its_jacobian(gsf_final):
         b.SetContinuousState(x)
         np.testing.assert_allclose(spring.diagram.EvalTimeDerivatives(b).CopyToVector(),
                                    real.diagram.EvalTimeDerivatives(a).CopyToVector(), rtol=1e-9, atol=1e-6)
-    A, A_fd = closed_loop_matrix(scenario, x0), finite_difference_matrix(scenario, x0)
-    assert A.shape == (13, 13)
-    assert np.abs(A - A_fd).max() < 1e-6 * np.abs(A).max()
+    assert closed_loop_matrix(scenario, x0).shape == (13, 13)
 
 
 def test_the_plant_controller_split_rebuilds_the_closed_loop(gsf_final):

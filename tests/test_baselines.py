@@ -1,6 +1,8 @@
 """The baselines of the comparison (issue 19) behind the controller interface: so far the
 clipped operational-space controller `osc` on the shared explicit-force law."""
 
+import json
+
 import numpy as np
 import pytest
 
@@ -42,7 +44,7 @@ def test_the_shared_law_at_rest_is_gravity_plus_f_d_with_the_nominal_parameters(
     scenario = load_scenario(overrides=["controller=osc"])
     controller = make_controller(scenario, scenario.robot_model())
     q = am.inverse_kinematics(scenario.x_d)
-    F, tau_star, g_hat_law, *_ = controller.task_force(q, np.zeros(3), np.asarray(scenario.f_d), 0.0)
+    F, tau_star, g_hat_law, *_ = controller.task_force(np.concatenate([q, np.zeros(3)]), np.asarray(scenario.f_d), 0.0)
     np.testing.assert_allclose(F, scenario.f_d, atol=1e-9)
     g_hat = am.gravity_torque(q, [51.0, 0.1, 1.2, 0.4])
     np.testing.assert_allclose(tau_star, am.jacobian(q).T @ scenario.f_d + g_hat, atol=1e-9)
@@ -103,7 +105,7 @@ def test_qp_dir_keeps_the_direction_of_the_task_torque():
     for _ in range(50):
         q = am.inverse_kinematics(np.asarray(scenario.x_d) + rng.uniform(-0.05, 0.05, 3))
         qdot, f_m = rng.uniform(-2, 2, 3), rng.uniform(0, 20, 3)
-        _, tau_star, g_hat, _, JMinv, _, inside = controller.task_force(q, qdot, f_m, 0.0)
+        _, tau_star, g_hat, JMinv, _, inside = controller.task_force(np.concatenate([q, qdot]), f_m, 0.0)
         u, integrate = controller.command(tau_star, g_hat, JMinv, inside)
         a, b = u - g_hat, tau_star - g_hat
         assert np.all(np.abs(u) <= controller.T + 1e-12)
@@ -152,39 +154,15 @@ def test_a_sampled_baseline_holds_its_torque_between_samples_and_still_presses_1
     assert r.f_e[-1] @ -load_scenario().plane.build().normal == pytest.approx(10.0, abs=0.1)
 
 
-def test_analyze_refuses_the_double_only_qp_in_one_line():
+def test_analyze_linearizes_the_qp_too(tmp_path):
+    """By central differences analyze needs no AutoDiffXd form: the daqp-solved qp is
+    linearized like the others (at rest its QP is inactive: the same loop as osc's)."""
     from conftest import cli_in_process
 
-    r = cli_in_process("analyze", "--controller", "qp")
-    assert r.returncode == 2 and r.stdout == ""
-    assert r.stderr.count("\n") == 1 and "daqp, in double only" in r.stderr and "'qp'" in r.stderr
-
-
-@pytest.mark.parametrize("controller", ["osc", "qp_dir"])
-def test_the_autodiff_law_equals_the_compiled_one(controller):
-    """osc and qp_dir convert to AutoDiffXd (analyze): their output and z-derivative equal
-    the numba law's at random states, tight limits making qp_dir scale (to 1e-9)."""
-    from pydrake.autodiffutils import ExtractValue, InitializeAutoDiff
-
-    scenario = load_scenario(overrides=[f"controller={controller}", "torque_limits=[20, 60, 4]"])
-    double = make_controller(scenario, scenario.robot_model())
-    autodiff = double.ToAutoDiffXd()
-    rng = np.random.default_rng(5)
-    for _ in range(20):
-        q = am.inverse_kinematics(np.asarray(scenario.x_d) + rng.uniform(-0.05, 0.05, 3))
-        state, f, z = np.concatenate([q, rng.uniform(-1, 1, 3)]), rng.uniform(0, 20, 3), rng.uniform(-1, 1)
-        c = double.CreateDefaultContext()
-        c.SetContinuousState([z])
-        double.GetInputPort("state_measured").FixValue(c, state)
-        double.GetInputPort("force_measured").FixValue(c, f)
-        a = autodiff.CreateDefaultContext()
-        a.SetContinuousState(InitializeAutoDiff(np.array([z])).ravel())
-        autodiff.GetInputPort("state_measured").FixValue(a, InitializeAutoDiff(state).ravel())
-        autodiff.GetInputPort("force_measured").FixValue(a, f)
-        np.testing.assert_allclose(ExtractValue(autodiff.GetOutputPort("torque_commanded").Eval(a)).ravel(),
-                                   double.GetOutputPort("torque_commanded").Eval(c), rtol=0, atol=1e-9)
-        np.testing.assert_allclose(ExtractValue(autodiff.EvalTimeDerivatives(a).CopyToVector()).ravel(),
-                                   double.EvalTimeDerivatives(c).CopyToVector(), rtol=0, atol=1e-9)
+    r = cli_in_process("analyze", "--controller", "qp", "--json", str(tmp_path / "qp.json"))
+    assert r.returncode == 0, r.stderr
+    report = json.loads((tmp_path / "qp.json").read_text())
+    assert report["controller"] == "qp" and all(m["re"] < 0 for m in report["modes"])
 
 
 def test_the_osc_sample_period_bound_of_analyze_holds_in_simulation():

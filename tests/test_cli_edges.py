@@ -49,7 +49,7 @@ ROWS = [
     (["run", "--t-final", "0.3", "--set", "gsf.epsilon=1e9"], "the integrator crawls"),
     (["run", "--scenario", "deep.yaml"], "nested deeper than 16 levels"),
     (["sweep", "--out", "s", "--study", "study_deep.yaml"], "nested deeper than 16 levels"),
-    (["run", "--set", "robot_urdf={acrobot}"], "needs exactly 3 revolute joints"),
+    (["run", "--set", "robot_urdf={acrobot}"], "needs 3 or more joints, all revolute"),
     (["sweep", "--out", "s", "--vary", "noise.seed=0:3:1"], "a range is START:STOP"),
     (["sweep", "--out", "s", "--vary", f"noise.seed={BOMB}"], "YAML aliases (*name) are not accepted"),
     (["sweep", "--out", "s", "--study", "study_bomb.yaml"], "YAML aliases (*name) are not accepted"),

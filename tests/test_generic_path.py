@@ -1,5 +1,5 @@
-"""The generic path (any arm: the GSF law compiled on the arm's product-of-exponentials
-closed form) against the plant's own kinematics and against the paper arm's kernel."""
+"""The compiled law on any arm (the GSF law on the arm's product-of-exponentials closed form,
+n joints) against the plant's own kinematics and the paper's equations written out."""
 
 import re
 from pathlib import Path
@@ -13,7 +13,8 @@ from bounded_force.robot_model import RobotModel
 from bounded_force.systems.gsf_controller import GsfAdaptiveController
 from bounded_force.settings import GsfParams
 
-from conftest import random_regular_configurations
+from conftest import chain_urdf, random_regular_configurations
+from gsf_oracle import plant_law
 
 URDF_DIR = Path(__file__).resolve().parents[1] / "urdf"
 # The generic path's compiled law: on one pytest worker, so that numba compiles it once there
@@ -67,26 +68,53 @@ def _states(controller, rng, n=100):
 @pytest.mark.parametrize("which", ["second", "skewed"])
 def test_the_compiled_law_equals_the_law_on_the_plants_model(which, skewed):
     robot = RobotModel(SECOND) if which == "second" else skewed
-    controller = GsfAdaptiveController(GsfParams(), x_d=robot.position(am.Q0), f_d=[0.0, 5.0, -8.66],
-                                       robot=robot)
-    assert not controller.fast_path
-    _assert_equal_laws(controller, controller.compute, controller.compute_generic, seed=6)
+    _assert_the_papers_law(robot, seed=6)
 
 
-def _assert_equal_laws(controller, ours, reference, seed):
-    """u and phidot of two computations of the law agree to 1e-10 over random states."""
+def _assert_the_papers_law(robot, seed):
+    """u and phidot of the compiled law equal the paper's equations on the plant's model
+    (tests/gsf_oracle.py) to 1e-10 over random states."""
+    x_d, f_d = robot.position(am.Q0), np.array([0.0, 5.0, -8.66])
+    controller = GsfAdaptiveController(GsfParams(), x_d=x_d, f_d=f_d, robot=robot)
     for q, qdot, f_e, phi in _states(controller, np.random.default_rng(seed)):
-        a, b = ours(q, qdot, f_e, phi), reference(q, qdot, f_e, phi)
-        np.testing.assert_allclose(a.u, b.u, rtol=1e-10, atol=1e-9)
-        np.testing.assert_allclose(a.phidot, b.phidot, rtol=1e-10, atol=1e-6)
+        u, phidot = controller.compute(q, qdot, f_e, phi)
+        ref_u, ref_phidot = plant_law(controller, q, qdot, f_e, phi, x_d, f_d, am.Plane())
+        np.testing.assert_allclose(u, ref_u, rtol=1e-10, atol=1e-9)
+        np.testing.assert_allclose(phidot, ref_phidot, rtol=1e-10, atol=1e-6)
 
 
-def test_on_the_paper_arm_the_generic_path_equals_the_kernel():
-    x_d, f_d = [0.307, 0.658, -0.335], [0.0, 5.0, -8.66]
-    fast = GsfAdaptiveController(x_d=x_d, f_d=f_d)
-    generic = GsfAdaptiveController(x_d=x_d, f_d=f_d, generic=True)
-    assert fast.fast_path and not generic.fast_path
-    _assert_equal_laws(fast, generic.compute, fast.compute, seed=7)
+def test_on_the_paper_arm_the_compiled_law_is_the_papers_on_the_plant():
+    _assert_the_papers_law(RobotModel(URDF_DIR / "anthropomorphic_3dof.urdf"), seed=7)
+
+
+@pytest.mark.parametrize("n", [4, 7])
+def test_an_arm_of_n_joints_its_closed_form_and_law(n, tmp_path):
+    """chain_model and the GSF law for n joints: x, J (3 x n) and G (n x r) equal the plant's;
+    with theta_hat the URDF's, at x = x_d, f = f_d, at rest and off the plane, u = g(q) (Drake's
+    gravity); and the adaptation's gravity rows are -Gamma G^T J^+ w (J^+ the least-norm inverse)."""
+    path = tmp_path / f"chain{n}.urdf"
+    path.write_text(chain_urdf(n, seed=n))
+    robot = RobotModel(path)
+    assert robot.num_joints == n and not robot.is_paper_arm
+    model = chain_model(robot)
+    rng = np.random.default_rng(n)
+    plane = am.Plane(origin=[0.0, 0.0, -10.0])  # far below: no contact
+    for q in rng.uniform(-np.pi, np.pi, (30, n)):
+        x, J, G = model.terms(q)
+        np.testing.assert_allclose(x, robot.position(q), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(J, robot.jacobian(q), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(G @ robot.gravity_basis.theta, robot.gravity(q), rtol=0, atol=1e-10)
+        controller = GsfAdaptiveController(GsfParams(), x_d=x, f_d=np.zeros(3), robot=robot, plane=plane)
+        phi0 = controller.adaptation.phi0()
+        u, _ = controller.compute(q, np.zeros(n), np.zeros(3), phi0)
+        np.testing.assert_allclose(u, robot.gravity(q), rtol=1e-9, atol=1e-9)
+        qdot = rng.uniform(-1, 1, n)
+        u, phidot = controller.compute(q, qdot, np.zeros(3), phi0)
+        s_D = np.clip(np.asarray(GsfParams().K_D) * (J @ qdot), -np.asarray(GsfParams().M_D), GsfParams().M_D)
+        np.testing.assert_allclose(u, robot.gravity(q) - J.T @ s_D, rtol=1e-9, atol=1e-9)
+        r = len(robot.gravity_basis.theta)
+        z = np.linalg.pinv(J) @ (J @ qdot)  # eps (s_P + s_F) = 0 here
+        np.testing.assert_allclose(phidot[:r], -controller.adaptation.Gamma[:r] * (G.T @ z), rtol=1e-8, atol=1e-9)
 
 
 def test_the_generic_fused_force_is_the_ideal_sensors():
@@ -110,6 +138,6 @@ def test_the_generic_fused_force_is_the_ideal_sensors():
         f_e = plane.force_on_surface(robot.position(q))
         inside += np.linalg.norm(f_e) > 0
         a, b = fused.compute(q, qdot, None, phi), fed.compute(q, qdot, f_e, phi)
-        np.testing.assert_allclose(a.u, b.u, rtol=1e-12, atol=1e-9)
-        np.testing.assert_allclose(a.phidot, b.phidot, rtol=1e-12, atol=1e-6)
+        np.testing.assert_allclose(a[0], b[0], rtol=1e-12, atol=1e-9)
+        np.testing.assert_allclose(a[1], b[1], rtol=1e-12, atol=1e-6)
     assert inside > 20

@@ -11,8 +11,8 @@ from bounded_force.gsf import (
     linear_tanh_saturation as sigma_s,
     linear_tanh_saturation_derivative as dsigma_s,
     linear_tanh_saturation_inverse as sigma_s_inv,
-    linear_tanh_saturation_scalar,
 )
+from bounded_force.compiled import sigma_s as compiled_sigma_s
 
 finite = dict(allow_nan=False, allow_infinity=False)
 
@@ -137,9 +137,9 @@ def test_inverse_outside_range_raises():
 
 @settings(max_examples=300, deadline=None)
 @given(bounds(), st.floats(-20, 20, **finite))
-def test_scalar_version_equals_vectorized(lm, fraction):
+def test_the_compiled_version_equals_the_vectorized_one(lm, fraction):
     L, M = lm
     s = fraction * M
-    assert linear_tanh_saturation_scalar(s, L, M, M - L) == pytest.approx(float(sigma_s(s, L, M)), rel=1e-14, abs=1e-300)
-    assert linear_tanh_saturation_scalar(s, 0.0, 0.0, 0.0) == 0.0
-    assert linear_tanh_saturation_scalar(s, L, L, 0.0) == float(np.clip(s, -L, L))
+    assert compiled_sigma_s(s, L, M) == pytest.approx(float(sigma_s(s, L, M)), rel=1e-14, abs=1e-300)
+    assert compiled_sigma_s(s, 0.0, 0.0) == 0.0
+    assert compiled_sigma_s(s, L, L) == float(np.clip(s, -L, L))

@@ -11,6 +11,7 @@ from bounded_force.systems.gsf_controller import GsfAdaptiveController, true_par
 from bounded_force.settings import GsfParams
 
 from conftest import random_regular_configurations
+from gsf_oracle import paper_arm_law
 
 X_D = np.array([0.307, 0.658, -0.335])
 F_D = np.array([0.0, 5.0, -8.66])
@@ -37,29 +38,31 @@ def test_u_pfd_and_gravity_term_never_exceed_their_bounds(seed):
         f_e = rng.uniform(-1000, 1000, 3)
         phi = rng.normal(0, 1, 7) * np.array([100, 5, 10, 5, 1, 5000, 5000]) * 10 ** rng.uniform(-2, 2)
         phi[4] = rng.normal()  # the switched-off component: any phi, theta_hat5 stays 0
-        terms = controller.compute(q, qdot, f_e, phi)
+        u, _ = controller.compute(q, qdot, f_e, phi)
         J = am.jacobian(q)
         theta_hat = linear_tanh_saturation(phi, p.lin("a"), p.M_a)
-        u_x = np.linalg.solve(J.T, terms.u)
+        u_x = np.linalg.solve(J.T, u)
         u_pfd = u_x - am.task_gravity_regressor(q) @ theta_hat[:4]  # Eq. (34)
         assert np.linalg.norm(u_pfd) <= _lhs_38(p) + 1e-9  # Eq. (38)'s left side
         gravity_term = am.gravity_regressor(q) @ theta_hat[:4]
         assert np.all(np.abs(gravity_term) <= B_g + 1e-9)  # Eq. (36)
         # Eq. (37): |u_i| <= ||J_i^T|| ||u_PFD|| + B_gi
-        assert np.all(np.abs(terms.u) <= np.linalg.norm(J, axis=0) * np.linalg.norm(u_pfd) + B_g + 1e-9)
+        assert np.all(np.abs(u) <= np.linalg.norm(J, axis=0) * np.linalg.norm(u_pfd) + B_g + 1e-9)
 
 
 def test_regressor_reproduces_gravity_and_contact_with_true_parameters():
-    # Eq. (5)/(33): Y_x theta = g_x + f_e for a tool inside the linear zone of s_e.
+    # Eq. (5)/(33): with theta_hat = theta and every other term zero (x = x_d, f_e = f_d, at
+    # rest), u = J^T Y_x theta = g(q) + J^T f_e for a tool inside the linear zone of s_e.
     plane = am.Plane()
-    controller = GsfAdaptiveController(x_d=X_D, f_d=F_D, plane=plane)
     theta = true_parameters(plane)
     x_on = plane.origin + plane.rotation @ np.array([0.05, -0.1, -0.002])  # 2 mm inside
     q = am.inverse_kinematics(x_on)
-    controller.compute_generic(q, np.zeros(3), np.zeros(3), np.zeros(7))
-    Y = controller._Y  # the regressor of the last generic evaluation
-    g_x = np.linalg.solve(am.jacobian(q).T, am.gravity_torque(q))
-    np.testing.assert_allclose(Y @ theta, g_x + plane.force_on_surface(am.forward_kinematics(q)), atol=1e-9)
+    f_e = plane.force_on_surface(am.forward_kinematics(q))
+    p = dataclasses.replace(GsfParams(), M_a=list(1.5 * np.abs(theta)), L_a=list(1.5 * np.abs(theta)),
+                            theta_hat0=list(theta))
+    controller = GsfAdaptiveController(p, x_d=am.forward_kinematics(q), f_d=f_e, plane=plane)
+    u, _ = controller.compute(q, np.zeros(3), f_e, theta)  # phi = theta inside the linear zone L_a = M_a
+    np.testing.assert_allclose(u, am.gravity_torque(q) + am.jacobian(q).T @ f_e, atol=1e-9)
 
 
 def test_commanded_torque_inside_limits_in_paper_run(paper_gsf_run):
@@ -151,7 +154,7 @@ def test_discrete_controller_matches_continuous():
 
 
 @pytest.mark.parametrize("seed", range(3))
-def test_scalar_kernel_equals_the_generic_path_on_the_robot_model(seed):
+def test_the_compiled_law_equals_the_papers_equations_on_the_closed_form_arm(seed):
     rng = np.random.default_rng(100 + seed)
     controller = GsfAdaptiveController(x_d=X_D, f_d=F_D)
     plane = am.Plane()
@@ -164,11 +167,12 @@ def test_scalar_kernel_equals_the_generic_path_on_the_robot_model(seed):
                 pass
         qdot, f_e = rng.uniform(-10, 10, 3), rng.uniform(-50, 50, 3)
         phi = rng.normal(0, 1, 7) * np.array([60, 1, 3, 1, 0, 2400, 2400])
-        fast = controller.compute(q, qdot, f_e, phi)
-        u, phidot = np.array(fast.u), np.array(fast.phidot)
-        ref = controller.compute_generic(q, qdot, f_e, phi)
-        np.testing.assert_allclose(u, ref.u, rtol=1e-10, atol=1e-9)
-        np.testing.assert_allclose(phidot, ref.phidot, rtol=1e-10, atol=1e-6)
+        u, phidot = controller.compute(q, qdot, f_e, phi)
+        ref_u, ref_phidot = paper_arm_law(controller, q, qdot, f_e, phi, X_D, F_D, plane)
+        np.testing.assert_allclose(u, ref_u, rtol=1e-10, atol=1e-9)
+        np.testing.assert_allclose(phidot, ref_phidot, rtol=1e-10, atol=1e-6)
+        u_b, _ = controller.compute_batch(q, qdot, f_e, phi)  # the logs' recompute: the same law
+        np.testing.assert_array_equal(u_b[0], u)
 
 
 def test_linear_zones_follow_table1s_rule_unless_given():
@@ -232,6 +236,6 @@ def test_the_fused_ideal_sensor_equals_feeding_the_sensors_force():
         inside += np.linalg.norm(f_e) > 0
         qdot, phi = rng.uniform(-2, 2, 3), fed.adaptation.phi0()
         a, b = fused.compute(q, qdot, None, phi), fed.compute(q, qdot, f_e, phi)
-        np.testing.assert_allclose(a.u, b.u, rtol=1e-12, atol=1e-9)
-        np.testing.assert_allclose(a.phidot, b.phidot, rtol=1e-12, atol=1e-6)
+        np.testing.assert_allclose(a[0], b[0], rtol=1e-12, atol=1e-9)
+        np.testing.assert_allclose(a[1], b[1], rtol=1e-12, atol=1e-6)
     assert inside > 20

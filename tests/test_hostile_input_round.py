@@ -47,7 +47,7 @@ def test_a_plant_urdf_with_other_joints_is_one_line(tmp_path):
                                        f'{_joint("j1", "world", "a", "0 0 1")}{_joint("j2", "a", "b")}</robot>')
     r = cli_in_process("run", "--set", f"plant_model.urdf={tmp_path / 'two.urdf'}", "--t-final", "0.1")
     line = _one_line(r)
-    assert r.returncode == 2 and "plant_model.urdf" in line and "3 revolute joints" in line
+    assert r.returncode == 2 and "plant_model.urdf" in line and "3 or more joints, all revolute" in line
 
 
 def test_tune_linearizes_a_moving_targets_regulation_loop():

@@ -109,9 +109,9 @@ def _variant(tmp_path, name, *replacements):
 @pytest.mark.parametrize("name, replacements, message", [
     ("prismatic", [('<joint name="joint3" type="continuous">', '<joint name="joint3" type="prismatic">'),
                    ('<limit effort="15" velocity="100"/>', '<limit effort="15" velocity="100" lower="-1" upper="1"/>')],
-     "needs exactly 3 revolute joints"),
+     "needs 3 or more joints, all revolute"),
     ("two_joints", [('<joint name="joint3" type="continuous">', '<joint name="joint3" type="fixed">')],
-     "needs exactly 3 revolute joints"),
+     "needs 3 or more joints, all revolute"),
     ("no_tool", [('<link name="tool">', '<link name="flange">'), ('<child link="tool"/>', '<child link="flange"/>')],
      "no frame or link named 'tool'"),
     ("no_limit", [('<limit effort="15" velocity="100"/>', '')], "finite effort limit > 0"),
@@ -140,7 +140,7 @@ def test_gsf_presses_10_N_with_the_second_arm_inside_its_own_limits():
 
     scenario = with_overrides(load_scenario(URDF_DIR.parent / "scenarios" / "unequal_arm.yaml"), t_final=2.0)
     loop = build_closed_loop(scenario)
-    assert not loop.controller.fast_path and loop.controller.adaptation.mode == "urdf"
+    assert loop.controller.adaptation.mode == "urdf"
     np.testing.assert_array_equal(scenario.T, [40.0, 120.0, 20.0])  # from its URDF
     r = run(scenario=scenario)
     n = scenario.plane.build().normal
@@ -162,7 +162,7 @@ def test_a_tool_frame_of_another_name(tmp_path):
     scenario = load_scenario(overrides=[f"robot_urdf={path}", "tool_frame=flange"])
     loop = build_closed_loop(scenario)
     assert loop.plant.HasFrameNamed("flange") and not loop.plant.HasFrameNamed("tool")
-    assert loop.controller.fast_path and loop.controller_robot.tool_frame.name() == "flange"
+    assert loop.controller_robot.is_paper_arm and loop.controller_robot.tool_frame.name() == "flange"
 
 
 def test_an_arm_whose_tool_and_joints_have_other_names_runs_replays_and_is_checked(tmp_path, monkeypatch, capsys):

@@ -87,16 +87,16 @@ def test_in_a_sweep_beside_the_built_ins_with_its_figures(example, client, tmp_p
                                                "fig_torque_my_controllers_py_make.png"]
 
 
-def test_analyze_says_in_one_line_that_the_example_has_no_autodiff(example):
+def test_analyze_linearizes_the_example_that_has_no_autodiff_form(example):
+    """Central differences need only the double system: a user's plain LeafSystem is linearized."""
     from bounded_force.app.commands.analyze import closed_loop_matrix
+    from bounded_force.diagrams.closed_loop import simulate
 
     scenario = load_scenario(overrides=[f"controller={example / 'my_controllers.py'}:make", "t_final=0.1"])
-    with pytest.raises(ValueError) as caught:
-        closed_loop_matrix(scenario, np.zeros(6))
-    text = str(caught.value)  # it stopped mid-sentence: "... (because System ::...::controller of type"
-    assert "\n" not in text and text.endswith("with its calc in operations both support.")
-    assert "its system ::closed_loop_my_controllers_py_make::controller has no AutoDiffXd form" in text
-    assert "TemplateSystem" in text and "(because" not in text
+    x0 = simulate(scenario=scenario).final_state
+    A = closed_loop_matrix(scenario, x0)
+    assert A.shape == (len(x0), len(x0)) and np.all(np.isfinite(A))
+    np.testing.assert_allclose(A[:3, 3:6], np.eye(3), atol=1e-6)  # d q / dt = qdot
 
 
 def test_a_controller_with_wrong_ports_is_refused_naming_the_port(tmp_path):

@@ -654,7 +654,7 @@ def build_parser() -> argparse.ArgumentParser:
     sc.add_argument("--markdown", action="store_true", help="a markdown table instead (the README's)")
     sc.set_defaults(func=_scenario)
 
-    an = sub.add_parser("analyze", parents=[scenario_args, horizon_args, controller_args], description='Runs the scenario noise-free and linearizes the closed loop at its final state with AutoDiffXd: eigenvalues, the fastest, least damped and slowest modes, the loop each mode belongs to, and the largest sample period at which the GSF controller keeps the sampled loop stable.', help="linearize the noise-free closed loop at its final state: modes, "
+    an = sub.add_parser("analyze", parents=[scenario_args, horizon_args, controller_args], description='Runs the scenario noise-free and linearizes the closed loop at its final state by central differences: eigenvalues, the fastest, least damped and slowest modes, the loop each mode belongs to, and the largest sample period at which the GSF controller keeps the sampled loop stable.', help="linearize the noise-free closed loop at its final state: modes, "
                                         "loops, the largest stable controller sample period")
     an.add_argument("--json", help="write the report to this JSON file")
     an.set_defaults(func=_analyze)

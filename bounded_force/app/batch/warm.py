@@ -15,17 +15,15 @@ def warm() -> float:
     start = time.perf_counter()
     from bounded_force.diagrams.controllers import make_controller
     from bounded_force.diagrams.scenario import load_scenario
-    from bounded_force.systems.gsf_controller import make_gsf_generic
 
     scenario = load_scenario(overrides=["controller=osc"])
     robot = scenario.robot_model()
     q = np.asarray(scenario.q0, dtype=float)
-    make_controller(scenario, robot).task_force(q, np.zeros(3), np.zeros(3), 0.0)  # chain model, the law
-    gsf = make_gsf_generic(scenario, robot)
-    context = gsf.CreateDefaultContext()
-    gsf.GetInputPort("state_measured").FixValue(context, np.concatenate([q, np.zeros(3)]))
-    gsf.GetInputPort("force_measured").FixValue(context, np.zeros(3))
-    gsf.GetOutputPort("torque_commanded").Eval(context)  # the generic GSF law
+    state = np.concatenate([q, np.zeros(len(q))])
+    make_controller(scenario, robot).task_force(state, np.zeros(3), 0.0)  # chain model, the shared law
+    gsf = make_controller(load_scenario(), robot)
+    gsf.compute(q, np.zeros(len(q)), np.zeros(3), gsf.adaptation.phi0())  # the GSF law
+    gsf.compute_batch(q, np.zeros(len(q)), np.zeros(3), gsf.adaptation.phi0())  # and its batch
     return time.perf_counter() - start
 
 

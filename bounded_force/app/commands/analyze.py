@@ -1,9 +1,10 @@
 """`bounded-force analyze`: the closed loop linearized at the end of a noise-free run.
 
-The linearization uses AutoDiffXd through the whole diagram, with the plane's push applied
-by ContactSpring (the plant's own point contact cannot convert, drake#22312; the two give
-the same derivatives, and the report shows by how much A differs from central differences
-of the real loop). It reports the eigenvalues, the fastest, least damped and slowest
+The linearization is by central differences of the real closed loop's derivatives (any
+controller, any arm: a controller needs no AutoDiffXd form). The report checks it against
+the loop assembled from its parts: the station by AutoDiffXd, with the plane's push applied
+by ContactSpring (the plant's own point contact cannot convert, drake#22312), and the
+controller by central differences. It reports the eigenvalues, the fastest, least damped and slowest
 modes, the stiffness ratio, which loop each mode belongs to (the gain whose 5 % change
 moves it most), and the largest sample period of the controller (gsf, osc, qp_dir) at which
 the sampled loop (u held, the plant discretized exactly, the controller's state by forward
@@ -21,7 +22,7 @@ import numpy as np
 from pydrake.autodiffutils import ExtractGradient, InitializeAutoDiff
 from bounded_force.diagrams import closed_loop
 from bounded_force.diagrams.arm_station import make_arm_station
-from bounded_force.diagrams.controllers import is_builtin, make_controller
+from bounded_force.diagrams.controllers import make_controller
 from bounded_force.diagrams.scenario import SAMPLED_CONTROLLERS, Scenario
 
 NEUTRAL = 1e-7  # |lambda| below this fraction of the fastest: a neutral (zero) mode
@@ -45,44 +46,37 @@ def _scaled(scenario: Scenario, group: str, name: str, factor: float) -> Scenari
     return dataclasses.replace(scenario, **{group: dataclasses.replace(part, **{name: value})})
 
 
-def _short_reason(text: str) -> str:
-    """Drake's scalar-conversion message, whole sentences only: the system that lacks it."""
-    found = re.search(r"System (\S+) of type (\S+) does not support scalar conversion", text)
-    if found and "closed_loop" not in found.group(1).split("::")[-1]:
-        return f"its system {found.group(1)} of type {found.group(2)} has no AutoDiffXd form"
-    found = re.search(r"because System (\S+) of type (\S+)", text)
-    if found:
-        return f"its system {found.group(1).rstrip(',')} has no AutoDiffXd form"
-    return text.rstrip(" (") if len(text) < 150 else "it has no AutoDiffXd form"
+RELATIVE_STEP = 1e-6  # central differences: h_i = 1e-6 max(1, |x_i|)
+
+
+def central_differences(f, x0) -> np.ndarray:
+    """d f / d x at x0 by central differences, h_i = RELATIVE_STEP max(1, |x_i|) (truncation
+    O(h^2), round-off O(eps / h): about 1e-10 of the entries here)."""
+    x0 = np.asarray(x0, float)
+    columns = []
+    for i in range(len(x0)):
+        h = RELATIVE_STEP * max(1.0, abs(x0[i]))
+        e = np.zeros_like(x0)
+        e[i] = h
+        columns.append((np.asarray(f(x0 + e)) - np.asarray(f(x0 - e))) / (2 * h))
+    return np.column_stack(columns)
 
 
 def closed_loop_matrix(scenario: Scenario, x0) -> np.ndarray:
-    """A = d xdot / d x of the closed loop at x0, by AutoDiffXd (ContactSpring contact)."""
-    loop = closed_loop.build_closed_loop(scenario, contact="spring")
-    try:
-        ad = loop.diagram.ToAutoDiffXd()
-    except RuntimeError as err:  # a controller without AutoDiffXd (Drake names the system)
-        why = getattr(loop.controller, "double_only", None) or ' '.join(str(err).split())
-        advice = "" if is_builtin(scenario.controller) else (
-            "; to make a controller linearizable, write it as a TemplateSystem (pydrake.systems.scalar_conversion) "
-            "instantiated for float and AutoDiffXd, with its calc in operations both support")
-        raise ValueError(f"analyze linearizes the loop with AutoDiffXd, and controller {scenario.controller!r} "
-                         f"does not convert to it ({_short_reason(why)}){advice}.") from None
-    context = ad.CreateDefaultContext()
-    context.SetContinuousState(InitializeAutoDiff(np.asarray(x0, float)).ravel())
-    return _gradient(ad.EvalTimeDerivatives(context).CopyToVector(), len(x0))
-
-
-def finite_difference_matrix(scenario: Scenario, x0, h: float = 1e-7) -> np.ndarray:
-    """The same A by central differences of the real loop (the plant's own contact)."""
+    """A = d xdot / d x of the closed loop at x0, by central differences (the plant's own contact)."""
     loop = closed_loop.build_closed_loop(scenario)
     context = loop.diagram.CreateDefaultContext()
 
     def f(x):
         context.SetContinuousState(x)
         return loop.diagram.EvalTimeDerivatives(context).CopyToVector()
-    x0 = np.asarray(x0, float)
-    return np.column_stack([(f(x0 + h * e) - f(x0 - h * e)) / (2 * h) for e in np.eye(len(x0))])
+    return central_differences(f, x0)
+
+
+def assembled_matrix(parts) -> np.ndarray:
+    """The continuous closed loop's A from its parts (plant_and_controller)."""
+    A_p, B_p, C_y, A_c, B_c, C_c, D_c = parts
+    return np.block([[A_p + B_p @ D_c @ C_y, B_p @ C_c], [B_c @ C_y, A_c]])
 
 
 def _gradient(values, n: int) -> np.ndarray:
@@ -119,23 +113,28 @@ def plant_and_controller(scenario: Scenario, x0):
     n_p = plant_diagram.CreateDefaultContext().num_continuous_states()
     x_p0, phi0 = np.asarray(x0[:n_p], float), np.asarray(x0[n_p:], float)
     measured = ("state_measured", "force_measured")  # y, what the controller reads
-    c_ad = make_controller(scenario, scenario.robot_model()).ToAutoDiffXd()
-    cc = c_ad.CreateDefaultContext()
+    robot = scenario.robot_model()
+    n = robot.num_joints
+    controller = make_controller(scenario, robot)
+    cc = controller.CreateDefaultContext()
     n_c = len(phi0)
-    # controller: variables (phi, y)
+    # controller: variables (phi, y), by central differences
     f_double = plant_diagram.CreateDefaultContext()
     f_double.SetContinuousState(x_p0)
-    plant_diagram.GetInputPort("torque_commanded").FixValue(f_double, np.zeros(3))
+    plant_diagram.GetInputPort("torque_commanded").FixValue(f_double, np.zeros(n))
     y0 = np.concatenate([plant_diagram.GetOutputPort(name).Eval(f_double) for name in measured])
-    z = InitializeAutoDiff(np.concatenate([phi0, y0])).ravel()
-    cc.SetContinuousState(z[:n_c])
-    c_ad.GetInputPort("state_measured").FixValue(cc, z[n_c:n_c + 6])
-    c_ad.GetInputPort("force_measured").FixValue(cc, z[n_c + 6:])
-    phidot = _gradient(c_ad.EvalTimeDerivatives(cc).CopyToVector(), len(z))
-    u_grad = _gradient(c_ad.GetOutputPort("torque_commanded").Eval(cc), len(z))
-    A_c, B_c = phidot[:, :n_c], phidot[:, n_c:]
-    C_c, D_c = u_grad[:, :n_c], u_grad[:, n_c:]
-    u0 = np.array([v.value() for v in c_ad.GetOutputPort("torque_commanded").Eval(cc)])
+
+    def controller_terms(z):
+        cc.SetContinuousState(z[:n_c])
+        controller.GetInputPort("state_measured").FixValue(cc, z[n_c:n_c + 2 * n])
+        controller.GetInputPort("force_measured").FixValue(cc, z[n_c + 2 * n:])
+        return np.concatenate([controller.EvalTimeDerivatives(cc).CopyToVector(),
+                               controller.GetOutputPort("torque_commanded").Eval(cc)])
+    z0 = np.concatenate([phi0, y0])
+    terms = central_differences(controller_terms, z0)
+    A_c, B_c = terms[:n_c, :n_c], terms[:n_c, n_c:]
+    C_c, D_c = terms[n_c:, :n_c], terms[n_c:, n_c:]
+    u0 = controller_terms(z0)[n_c:]
     # station: variables (x_p, u)
     p_ad = plant_diagram.ToAutoDiffXd()
     pc = p_ad.CreateDefaultContext()
@@ -250,7 +249,8 @@ def analyze(scenario: Scenario) -> dict:
     logs = closed_loop.simulate(scenario=scenario)
     x0 = logs.final_state
     A = closed_loop_matrix(scenario, x0)
-    A_fd = finite_difference_matrix(scenario, x0)
+    parts = plant_and_controller(scenario, x0)
+    A_parts = assembled_matrix(parts)
     lam = np.linalg.eigvals(A)
     scale = float(np.max(np.abs(lam)))
     neutral = np.abs(lam) < NEUTRAL * scale
@@ -274,11 +274,11 @@ def analyze(scenario: Scenario) -> dict:
         modes.append(mode)
     modes.sort(key=lambda m: m["re"])
     oscillatory = [m for m in modes if abs(m["im"]) > 0]
-    q_names = 3
+    n = scenario.robot_model().num_joints
     report = {
         "scenario": scenario.run_key, "t": float(logs.sim_s),
-        "state": {"q": x0[:q_names].tolist(), "qdot": x0[q_names:6].tolist(),
-                  ("phi" if scenario.controller == "gsf" else "controller"): x0[6:].tolist()},
+        "state": {"q": x0[:n].tolist(), "qdot": x0[n:2 * n].tolist(),
+                  ("phi" if scenario.controller == "gsf" else "controller"): x0[2 * n:].tolist()},
         "eigenvalues": [[float(v.real), float(v.imag)] for v in lam],
         "neutral_modes": int(neutral.sum()),
         "fastest_mode": max(modes, key=lambda m: abs(complex(m["re"], m["im"]))) if modes else None,
@@ -286,11 +286,10 @@ def analyze(scenario: Scenario) -> dict:
         "slowest_mode": min(modes, key=lambda m: abs(m["re"])) if modes else None,
         "stiffness_ratio": (max(abs(m["re"]) for m in modes) / min(abs(m["re"]) for m in modes)) if modes else None,
         "modes": modes,
-        "linearization_check": {"max_abs_difference": float(np.abs(A - A_fd).max()),
+        "linearization_check": {"max_abs_difference": float(np.abs(A - A_parts).max()),
                                 "max_abs_entry": float(np.abs(A).max())},
         "max_stable_sample_period": None, "controller": scenario.controller,
     }
-    parts = plant_and_controller(scenario, x0)
     if scenario.controller in SAMPLED_CONTROLLERS:
         report["max_stable_sample_period"] = max_stable_sample_period(parts)
     report["control_delay_samples"] = delay
@@ -306,7 +305,8 @@ def analyze(scenario: Scenario) -> dict:
 def format_report(r: dict) -> str:
     lines = [f"closed loop {r['scenario']} linearized at t = {r['t']:.3f} s (noise-free)",
              f"  q = {np.round(r['state']['q'], 5).tolist()} rad, qdot = {np.round(r['state']['qdot'], 6).tolist()} rad/s",
-             f"  A by AutoDiffXd vs central differences of the real loop: max |difference| "
+             f"  A by central differences of the real loop vs A from its parts (the station by AutoDiffXd): "
+             f"max |difference| "
              f"{r['linearization_check']['max_abs_difference']:.3g} of max |A| {r['linearization_check']['max_abs_entry']:.3g}",
              f"  {len(r['eigenvalues'])} eigenvalues, {r['neutral_modes']} neutral (zero)"]
 
@@ -369,7 +369,7 @@ def discretization_warning(scenario: Scenario) -> str | None:
     controller's sample period, is beyond the stability bound of the loop linearized where
     `analyze` linearizes it (rest_state: one extra noise-free continuous run, cached);
     None when within it, or when it cannot tell (a continuous, error-controlled run; an
-    implicit scheme; a model without AutoDiffXd)."""
+    implicit scheme)."""
     sim = scenario.simulator
     fixed = not sim.use_error_control and sim.integration_scheme in _EXPLICIT
     sampled = scenario.sample_period > 0
@@ -379,11 +379,11 @@ def discretization_warning(scenario: Scenario) -> str | None:
         return None
     if (fixed or sampled) and not held and scenario.controller not in SAMPLED_CONTROLLERS:
         return None
-    continuous = noise_free_continuous(scenario)  # the noise block has no AutoDiffXd
+    continuous = noise_free_continuous(scenario)  # analyze's loop: noise-free, continuous
     x0 = rest_state(scenario)
     try:
         lam = np.linalg.eigvals(closed_loop_matrix(continuous, x0))
-    except ValueError:  # a controller without AutoDiffXd (qp): it cannot tell
+    except ValueError:  # a loop that cannot be linearized: it cannot tell
         return None
     # Where the continuous loop itself grows (a point off its rest), only what the
     # discretization adds counts.

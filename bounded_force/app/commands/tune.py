@@ -126,7 +126,7 @@ def stability_row(scenario_yaml: str, period_margin: float) -> dict:
         A = analyze.closed_loop_matrix(continuous, x0)
     except SimulationStopped as err:
         return {"status": "ok", "supported": True, "stable": False, "error": " ".join(str(err).split())}
-    except ValueError as err:  # a controller without AutoDiffXd
+    except ValueError as err:  # a loop that cannot be linearized here
         return {"status": "ok", "supported": False, "stable": True, "error": " ".join(str(err).split())}
     lam = np.linalg.eigvals(A)
     scale = float(np.max(np.abs(lam)))

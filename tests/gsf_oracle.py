@@ -1,0 +1,41 @@
+"""The tests' oracle of the GSF law: Eqs. (7)-(9) and (49) written out in numpy from the
+paper, on kinematics given by the caller (the paper arm's closed form, arm_model, or a
+plant's), independent of the compiled law under test (systems/gsf_law.py)."""
+
+import numpy as np
+
+from bounded_force.gsf import hard_saturation, linear_tanh_saturation as sigma
+
+
+def gsf_law(p, ad, *, x, J, G, qdot, f_e, phi, x_d, f_d, plane):
+    """(u, phi_dot) of the paper's law; G: the gravity regressor in the adaptation's basis."""
+    Gx = np.linalg.solve(J.T, G)  # J^-T G (33)
+    x_pe3 = plane.normal @ (x - plane.origin)  # (40)
+    s_e = sigma(np.full(3, x_pe3), p.lin("e"), np.asarray(p.M_e)) if x_pe3 < 0 else np.zeros(3)
+    Y = np.hstack([Gx, np.diag([0.0, -s_e[1], s_e[2]])])  # (49)
+    theta = sigma(phi, ad.L_a, ad.M_a)  # (9)
+    xdot = J @ qdot
+    s_P = sigma(np.asarray(p.K_P) * (x - x_d), p.lin("P"), np.asarray(p.M_P))  # (45)
+    s_F = sigma(np.asarray(p.K_F) * (f_e - f_d), p.lin("F"), np.asarray(p.M_F))  # (46)
+    s_D = hard_saturation(np.asarray(p.K_D) * xdot, p.M_D)  # (47)
+    u = J.T @ (-s_P - s_F - s_D + Y @ theta)  # (7), u = J^T u_x
+    phidot = -ad.Gamma * (Y.T @ (xdot + p.epsilon * (s_P + s_F)))  # (8)
+    return u, phidot
+
+
+def paper_arm_law(controller, q, qdot, f_e, phi, x_d, f_d, plane):
+    """gsf_law on the paper arm's closed form (arm_model), the paper's parameter basis."""
+    from bounded_force import arm_model as am
+
+    return gsf_law(controller.params, controller.adaptation, x=am.forward_kinematics(q), J=am.jacobian(q),
+                   G=am.gravity_regressor(q), qdot=qdot, f_e=f_e, phi=phi, x_d=x_d, f_d=f_d, plane=plane)
+
+
+def plant_law(controller, q, qdot, f_e, phi, x_d, f_d, plane):
+    """gsf_law on the robot model's plant (Drake's kinematics and regressor)."""
+    robot, ad = controller.robot, controller.adaptation
+    G = robot.gravity_regressor(q)
+    if ad.basis_map is not None:
+        G = G @ ad.basis_map
+    return gsf_law(controller.params, ad, x=robot.position(q), J=robot.jacobian(q), G=G, qdot=qdot, f_e=f_e,
+                   phi=phi, x_d=x_d, f_d=f_d, plane=plane)
