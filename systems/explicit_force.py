@@ -18,9 +18,9 @@ import numpy as np
 from bounded_force.chain_model import chain_model
 from bounded_force.errors import SimulationStopped
 from bounded_force.systems.explicit_force_law import explicit_force_terms
-from bounded_force.systems.gsf_controller import adaptation, diverged_message
+from bounded_force.systems.gsf_controller import adaptation, diverged_message, stop_if_jacobian_singular
 from bounded_force.systems.law_system import LawDiagram, LawSystem
-from bounded_force.settings import SIGMA_MIN_J, ExplicitForceGains
+from bounded_force.settings import ExplicitForceGains
 
 
 class ExplicitForceController(LawDiagram):
@@ -71,9 +71,8 @@ class ExplicitForceController(LawDiagram):
             self._theta_g, self._law, self.T)
         if not slow:
             raise SimulationStopped(diverged_message(self._v_max, state[self._n:].tolist()))
-        if near_singular and np.linalg.svd(self.robot.jacobian(q), compute_uv=False)[-1] < SIGMA_MIN_J:
-            raise SimulationStopped(f"singular configuration q = {np.round(q, 6).tolist()} rad: "
-                                    f"the smallest singular value of J is below {SIGMA_MIN_J} m")
+        if near_singular:
+            stop_if_jacobian_singular(self.robot, q)
         return F, tau_star, g_hat, JMinv, force_error, inside
 
     def command(self, tau_star, g_hat, JMinv, inside):

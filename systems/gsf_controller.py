@@ -173,9 +173,7 @@ class GsfLaw:
         if self.robot.is_paper_arm:
             stop_if_singular(q)
             return
-        if np.linalg.svd(self.robot.jacobian(q), compute_uv=False)[-1] < SIGMA_MIN_J:
-            raise SimulationStopped(f"singular configuration q = {np.round(np.asarray(q), 6).tolist()} rad: "
-                                    f"the smallest singular value of J is below {SIGMA_MIN_J} m")
+        stop_if_jacobian_singular(self.robot, q)
 
     def compute(self, q, qdot, f_e, phi):
         """(u, phi_dot) at one sample (f_e None: the ideal sensor's, where the law computes it)."""
@@ -239,6 +237,14 @@ def stop_if_singular(q) -> None:
         arm_model.check_regular(q)
     except arm_model.SingularConfigurationError as err:
         raise SimulationStopped(str(err)) from None
+
+
+def stop_if_jacobian_singular(robot: RobotModel, q) -> None:
+    """Raises SimulationStopped where sigma_min(J(q)) < SIGMA_MIN_J (the exact check behind
+    the compiled laws' near-singular flag)."""
+    if np.linalg.svd(robot.jacobian(q), compute_uv=False)[-1] < SIGMA_MIN_J:
+        raise SimulationStopped(f"singular configuration q = {np.round(np.asarray(q), 6).tolist()} rad: "
+                                f"the smallest singular value of J is below {SIGMA_MIN_J} m")
 
 
 def diverged_message(v_max, qdot) -> str:
