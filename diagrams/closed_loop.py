@@ -44,10 +44,13 @@ def build_closed_loop(scenario: Scenario, *, meshcat=None, contact: str = "plant
                       state_only_logging: bool | None = None) -> ClosedLoop:
     """The scenario's arm station and controller, connected by port name, with loggers;
     with `meshcat`, visualized live. contact: see make_arm_station.
-    state_only_logging: log only what C++ computes at every step (the plant's state and
-    the controller's own state) and recompute f_e, u, tau and theta_hat afterwards,
-    vectorized (run's derive): where the controller offers it (the continuous GSF law on
-    the paper's arm, noise-free); default: where it can."""
+    state_only_logging: log only what C++ holds at every step (the plant's state and applied
+    torque, the controller's state, the measured signals where they are state) and recompute
+    f_e, u and theta_hat afterwards, vectorized (run's derive): where the controller offers
+    it (the continuous GSF law at a fixed target) on the ideal contact, with or without the
+    noise block, the force filter and the digital link; default: where it can. (A baseline
+    gains nothing: its output logged at a step's end is cached for the next step's first
+    stage, and its recompute would be a Python call per sample.)"""
     scenario.validate()
     builder = DiagramBuilder()
     station = builder.AddNamedSystem("station", make_arm_station(scenario, meshcat, contact=contact))
@@ -65,20 +68,27 @@ def build_closed_loop(scenario: Scenario, *, meshcat=None, contact: str = "plant
         logger.set_name(f"log_{name}")
         return logger
 
-    can_recompute = (contact == "plant" and scenario.measures_ideal_force and scenario.tool_frame_is_contact_point
-                     and scenario.control.sample_period == 0 and scenario.actuator_mode in ("clipped", "ideal")
-                     and getattr(controller, "batchable", False))
+    # The truth (f_e from the state) and the controller's output are recomputable after the
+    # run where the plant's contact is the ideal spring on the controller's own x(q) and the
+    # controller is the continuous law (whatever the link after it); the measured signals and
+    # the applied torque are logged from C++ (state ports, the plant's net actuation).
+    can_recompute = (contact == "plant" and scenario.plane.ideal and not scenario.plant_model.urdf
+                     and scenario.tool_frame_is_contact_point and getattr(controller, "batchable", False))
     if state_only_logging and not can_recompute:
-        raise ValueError("state-only logging needs a noise-free, continuous GSF run at a fixed target")
+        raise ValueError("state-only logging needs a continuous GSF run at a fixed target on the ideal contact")
     if state_only_logging is None:
         state_only_logging = can_recompute
     plant = station_plant(station)
+    measured_logged = {"force_measured": not scenario.measures_ideal_force,
+                       "state_measured": scenario.noise.kind != "none"}  # noise-free, it is the state
     if state_only_logging:
         loggers = {"state": log(station.GetOutputPort("state"), "state"),
-                   "phi": log(controller.GetOutputPort("phi"), "phi")}
-        plane = scenario.plane.build()
-        derive = _recompute_outputs(controller, robot, plane,
-                                    scenario.T if scenario.actuator_mode == "clipped" else None)
+                   "phi": log(controller.GetOutputPort("phi"), "phi"),
+                   # What the plant applied, in its own account (its net actuation).
+                   "torque_applied": log(station.GetOutputPort("torque_applied"), "torque_applied")}
+        for name in (k for k, logged in measured_logged.items() if logged):
+            loggers[name] = log(station.GetOutputPort(name), name)
+        derive = _recompute_outputs(controller, robot, scenario.plane.build())
     else:
         derive = None
         loggers = {
@@ -89,7 +99,7 @@ def build_closed_loop(scenario: Scenario, *, meshcat=None, contact: str = "plant
             "torque_applied": log(station.GetOutputPort("torque_applied"), "torque_applied"),
             "force_measured": log(station.GetOutputPort("force_measured"), "force_measured"),
         }
-        if scenario.noise.kind != "none":  # noise-free, the measured state is the state
+        if measured_logged["state_measured"]:
             loggers["state_measured"] = log(station.GetOutputPort("state_measured"), "state_measured")
         if controller.HasOutputPort(ESTIMATES_PORT):
             loggers["theta_hat"] = log(controller.GetOutputPort(ESTIMATES_PORT), "theta_hat")
@@ -98,21 +108,24 @@ def build_closed_loop(scenario: Scenario, *, meshcat=None, contact: str = "plant
     return ClosedLoop(diagram, station, plant, controller, loggers, robot, derive)
 
 
-def _recompute_outputs(controller, robot, plane, torque_limits):
-    """What the loggers of f_e (the sensor), u, tau (Eq. 2, or u when ideal) and theta_hat
-    would have recorded, from the plant's state and phi at the same steps."""
+def _recompute_outputs(controller, robot, plane):
+    """What the loggers of f_e (the sensor), u and theta_hat would have recorded, from the
+    plant's state, phi and (where logged) the measured signals at the same steps."""
     n = robot.num_joints
 
     def derive(chunk):
         state, phi = chunk["state"][1], chunk["phi"][1]
-        q, qdot = state[:, :n], state[:, n:]
+        q = state[:, :n]
         x = tool_positions(robot, q)
         depth = np.maximum(-(x - plane.origin) @ plane.normal, 0.0)
         f_e = -plane.stiffness * depth[:, None] * plane.normal  # docs/model.md §2
-        u, theta_hat = controller.compute_batch(q, qdot, f_e, phi)
-        tau = u if torque_limits is None else np.clip(u, -torque_limits, torque_limits)  # (2)
-        return {"contact_force": f_e, "torque_commanded": u, "torque_applied": tau,
-                "force_measured": f_e, "theta_hat": theta_hat}
+        measured = chunk["state_measured"][1] if "state_measured" in chunk else state
+        f_m = chunk["force_measured"][1] if "force_measured" in chunk else f_e
+        u, theta_hat = controller.compute_batch(measured[:, :n], measured[:, n:], f_m, phi)
+        derived = {"contact_force": f_e, "torque_commanded": u, "theta_hat": theta_hat}
+        if "force_measured" not in chunk:
+            derived["force_measured"] = f_e
+        return derived
     return derive
 
 
@@ -237,6 +250,8 @@ def _simulate(scenario, progress, keep_step_logs, state_only_logging, live_meshc
                     simulator.AdvanceTo(t)
                     wall += time.perf_counter() - start
                     folder.fold(context, final=t >= scenario.t_final)
+                    if scenario.budget.stop_at_torque_limit:
+                        _stop_at_torque_limit(folder, np.asarray(scenario.T, dtype=float), t)
                     if integrator.get_num_steps_taken() > max_steps:
                         raise SimulationStopped(
                             f"the integrator took {integrator.get_num_steps_taken()} steps, over "
@@ -249,9 +264,11 @@ def _simulate(scenario, progress, keep_step_logs, state_only_logging, live_meshc
                 raise _stopped_by(err, scenario, deadline, wall_limit) from None
         except SimulationStopped as err:
             at = getattr(err, "t", None)
-            raise type(err)(f"simulation of {scenario.run_key} stopped "
-                            + (f"at t = {at:.4f} s" if at is not None else f"near t = {context.get_time():.4f} s")
-                            + f": {err}", *_original(err)) from None
+            said = type(err)(f"simulation of {scenario.run_key} stopped "
+                             + (f"at t = {at:.4f} s" if at is not None else f"near t = {context.get_time():.4f} s")
+                             + f": {err}", *_original(err))
+            said.__dict__.update(err.__dict__)  # what the stop measured (t, peak_u_over_T)
+            raise said from None
 
     logs = folder.out
     t = grid
@@ -273,6 +290,21 @@ def _simulate(scenario, progress, keep_step_logs, state_only_logging, live_meshc
                    wall_s=wall, num_steps=integrator.get_num_steps_taken(),
                    num_derivative_evaluations=integrator.get_num_derivative_evaluations(),
                    final_state=context.get_continuous_state_vector().CopyToVector())
+
+
+def _stop_at_torque_limit(folder, T: np.ndarray, t: float) -> None:
+    """budget.stop_at_torque_limit: SimulationStopped (with t and peak_u_over_T) once the
+    commanded max |u_i| / T_i over every step so far has reached 1."""
+    peak = folder.peaks.get("torque_commanded", {}).get("run")
+    if peak is None:
+        return
+    ratio = np.asarray(peak, dtype=float) / T
+    j = int(np.argmax(ratio))
+    if ratio[j] >= 1.0:
+        stop = SimulationStopped(f"the commanded |u_{j + 1}| reached {ratio[j]:.3f} T_{j + 1} "
+                                 f"(budget.stop_at_torque_limit: the run cannot be admissible)")
+        stop.t, stop.peak_u_over_T = float(t), float(ratio.max())
+        raise stop
 
 
 def tool_positions(robot, q) -> np.ndarray:

@@ -57,13 +57,18 @@ class Budget:
     # going then is stopped, whatever it does (a controller blocked in its calc). 0 = none.
     max_wall_s: float = field(default=600.0,
         metadata={"unit": "s of wall time per run (+ t_final / a real-time rate); 0 = no limit"})
+    # Stop the run (a failed row) once a commanded |u_i| has reached T_i, checked every 0.1 s
+    # of simulated time: tune's trials, for which such a run is inadmissible whatever follows.
+    stop_at_torque_limit: bool = field(default=False, metadata={"unit": "true / false"})
 
     def validate(self) -> "Budget":
+        if not isinstance(self.stop_at_torque_limit, bool):
+            raise ValueError(f"budget.stop_at_torque_limit must be true or false, got {short(self.stop_at_torque_limit)}")
         v = self.max_wall_s
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not (np.isfinite(v) and 0 <= v <= 1e7):
             raise ValueError(f"budget.max_wall_s must be a number in [0, 1e7] s (0 = no limit), got {short(v)}")
         for f in dataclasses.fields(self):
-            if f.name == "max_wall_s":
+            if f.name in ("max_wall_s", "stop_at_torque_limit"):
                 continue
             v = getattr(self, f.name)
             if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= 10**12:

@@ -9,8 +9,10 @@ the sampled angle, v(s) = s / (tau s + 1) q(s), discretized by backward Euler,
 
 which follows a ramp exactly once its transient (time constant tau) has died out; the
 force gets zero-mean Gaussian noise of standard deviation max(rel |f_i|, floor) per axis.
-Sample k's noise is drawn from a generator seeded by (seed, k): it depends only on the
-scenario's seed and the sample instant, so the same seed gives bit-identical logs.
+Sample k's noise is row k % 256 of a table drawn at once from a generator seeded by
+(seed, k // 256): it depends only on the scenario's seed and the sample instant, so the same
+seed gives bit-identical logs, and one generator serves 256 samples (a sample costs a few
+microseconds of Python, docs/speed.md).
 Outputs have the names and shapes of the ideal measurements and change only at samples.
 """
 
@@ -19,7 +21,7 @@ from pydrake.systems.framework import LeafSystem
 
 from bounded_force.settings import NoiseConfig
 
-BLOCK = 256  # samples whose noise is drawn at once (the table grows block by block)
+BLOCK = 256  # samples whose noise is drawn at once, from one generator (module docstring)
 
 
 class MeasurementNoise(LeafSystem):
@@ -51,37 +53,33 @@ class MeasurementNoise(LeafSystem):
         self._pulses, self._force_draws, self._own_force_draws = {}, {}, {}
 
     def _draws(self, k: int):
-        """Sample k's angle pulses and force draws (from the generator seeded by (seed, k))."""
-        block = k // BLOCK
+        """Sample k's angle pulses and force draws: row k % BLOCK of its block's table, drawn at
+        once from the generator seeded by (seed, k // BLOCK)."""
+        block, row = divmod(k, BLOCK)
         if block not in self._pulses:
             c, n = self.config, self._n
-            pulses, forces = np.zeros((BLOCK, n)), np.zeros((BLOCK, 3))
-            for i in range(BLOCK):
-                rng = np.random.default_rng([c.seed, block * BLOCK + i])
-                if c.angle_error_pulses:
-                    pulses[i] = rng.integers(-c.angle_error_pulses, c.angle_error_pulses + 1, n)
-                if self._together:
-                    forces[i] = self._force_draw(rng)
+            rng = np.random.default_rng([c.seed, block])
+            pulses = (rng.integers(-c.angle_error_pulses, c.angle_error_pulses + 1, (BLOCK, n)).astype(float)
+                      if c.angle_error_pulses else np.zeros((BLOCK, n)))
+            forces = self._force_draw(rng, BLOCK) if self._together else np.zeros((BLOCK, 3))
             self._pulses[block], self._force_draws[block] = pulses, forces
-        return self._pulses[block][k % BLOCK], self._force_draws[block][k % BLOCK]
+        return self._pulses[block][row], self._force_draws[block][row]
 
     def _own_force_draw(self, k: int):
-        """The force's draw at its own sample k (the generator seeded by (seed, k, 1))."""
-        block = k // BLOCK
+        """The force's draw at its own sample k (its block's generator seeded by (seed, k // BLOCK, 1))."""
+        block, row = divmod(k, BLOCK)
         if block not in self._own_force_draws:
-            self._own_force_draws[block] = np.array([
-                self._force_draw(np.random.default_rng([self.config.seed, block * BLOCK + i, 1]))
-                for i in range(BLOCK)])
-        return self._own_force_draws[block][k % BLOCK]
+            self._own_force_draws[block] = self._force_draw(np.random.default_rng([self.config.seed, block, 1]), BLOCK)
+        return self._own_force_draws[block][row]
 
-    def _force_draw(self, rng):
+    def _force_draw(self, rng, rows: int):
         if self.config.force_distribution == "uniform":
-            return rng.uniform(-1.0, 1.0, 3)
-        return rng.standard_normal(3)
+            return rng.uniform(-1.0, 1.0, (rows, 3))
+        return rng.standard_normal((rows, 3))
 
     def _angles(self, context, pulses):
         q = self._state_in.Eval(context)[:self._n]
-        return (np.round(q / self._pulse) + pulses) * self._pulse
+        return (np.rint(q / self._pulse) + pulses) * self._pulse
 
     def _noisy_force(self, context, draw):
         c = self.config
@@ -101,14 +99,14 @@ class MeasurementNoise(LeafSystem):
 
     def _sample(self, context, discrete_state):
         n = self._n
-        previous = context.get_discrete_state(self._measured).value()
         pulses, force_draw = self._draws(int(round(context.get_time() / self._T)))
+        measured = discrete_state.get_mutable_value(self._measured)  # holds sample k-1 (Drake copies it in)
         q = self._angles(context, pulses)
-        v = self._a * previous[n:] + self._b * (q - previous[:n])  # dirty derivative
-        discrete_state.get_mutable_vector(self._measured).SetFromVector(np.concatenate([q, v]))
+        measured[n:] = self._a * measured[n:] + self._b * (q - measured[:n])  # dirty derivative
+        measured[:n] = q
         if self._together:
-            discrete_state.get_mutable_vector(self._force).SetFromVector(self._noisy_force(context, force_draw))
+            discrete_state.get_mutable_value(self._force)[:] = self._noisy_force(context, force_draw)
 
     def _sample_force(self, context, discrete_state):
         k = int(round(context.get_time() / self._T_f))
-        discrete_state.get_mutable_vector(self._force).SetFromVector(self._noisy_force(context, self._own_force_draw(k)))
+        discrete_state.get_mutable_value(self._force)[:] = self._noisy_force(context, self._own_force_draw(k))

@@ -7,7 +7,7 @@ hold after a pure delay), as a real arm's control loop applies it:
     between:       tau_cmd(t) = h_j  for t in [t_j, t_{j+1})
 
 The first sample fills the delay line and the held torque (the arm starts as if that command
-had been held before t = 0). State: [started, the k delayed samples, h]; no feedthrough.
+had been held before t = 0). State: [started, the k delayed samples] and h; no feedthrough.
 """
 
 from __future__ import annotations
@@ -26,22 +26,25 @@ class TorqueSampler(LeafSystem):
         self._step = limit * self._T  # the largest change per sample, N m
         self._limited = bool(np.any(np.isfinite(limit)))
         self._in = self.DeclareVectorInputPort("torque_in", size)
-        self._state = self.DeclareDiscreteState(BasicVector(np.zeros(1 + (self._k + 1) * size)))
+        # [started, the k delayed samples] and the held torque h, a group of its own: the
+        # output is a state output port (no Python call to read it)
+        self._line = self.DeclareDiscreteState(BasicVector(np.zeros(1 + self._k * size)))
+        self._held = self.DeclareDiscreteState(BasicVector(np.zeros(size)))
         self.DeclarePeriodicDiscreteUpdateEvent(self._T, 0.0, self._update)
-        self.DeclareVectorOutputPort("torque_out", size, self._output, {self.xd_ticket()})
+        self.DeclareStateOutputPort("torque_out", self._held)
 
     def _update(self, context, discrete_state):
-        x = context.get_discrete_state(self._state).value()
         n, k = self._n, self._k
         u = self._in.Eval(context)
-        if x[0] == 0.0:  # the first sample: the delay line and the hold start full
-            line, held = np.tile(u, k), u
-        else:
-            line, held = x[1:1 + k * n], x[1 + k * n:]
-            target = line[:n] if k else u
-            line = np.concatenate([line[n:], u]) if k else line
-            held = held + np.clip(target - held, -self._step, self._step) if self._limited else target
-        discrete_state.get_mutable_vector(self._state).SetFromVector(np.concatenate([[1.0], line, held]))
-
-    def _output(self, context, output):
-        output.SetFromVector(context.get_discrete_state(self._state).value()[1 + self._k * self._n:])
+        line = discrete_state.get_mutable_value(self._line)  # Drake copies the current values in
+        held = discrete_state.get_mutable_value(self._held)
+        if line[0] == 0.0:  # the first sample: the delay line and the hold start full
+            line[0] = 1.0
+            line[1:] = np.tile(u, k)
+            held[:] = u
+            return
+        target = line[1:1 + n].copy() if k else u
+        if k:
+            line[1:1 + (k - 1) * n] = line[1 + n:]
+            line[1 + (k - 1) * n:] = u
+        held[:] = held + np.clip(target - held, -self._step, self._step) if self._limited else target

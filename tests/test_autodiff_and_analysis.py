@@ -115,21 +115,29 @@ def test_cli_analyze_json(tmp_path):
     assert all(m["re"] < 0 for m in data["modes"])
 
 
-def test_state_only_logging_equals_logging_every_output():
-    """The default for noise-free GSF runs logs the plant state and phi only and recomputes
-    f_e, u, tau and theta_hat afterwards; they equal what per-step loggers record."""
-    scenario = load_scenario(overrides=["t_final=1.5"])
+@pytest.mark.parametrize("overrides", [[], ["noise.kind=white", "noise.seed=3"], ["noise.force_filter_cutoff=40"],
+                                       ["noise.kind=white", "control.sample_period=0.001", "control.delay_samples=1"]],
+                         ids=["noise-free", "white-noise", "force-filter", "digital-link"])
+def test_state_only_logging_equals_logging_every_output(overrides):
+    """The default for continuous GSF runs logs what C++ holds (the plant's state and applied
+    torque, phi, the noise block's and the filter's outputs) and recomputes f_e, u and
+    theta_hat afterwards; they equal what per-step loggers record, through the link too."""
+    scenario = load_scenario(overrides=["t_final=1.0", *overrides])
     a = simulate(scenario=scenario, state_only_logging=False, keep_step_logs=True)
     b = simulate(scenario=scenario, state_only_logging=True, keep_step_logs=True)
     np.testing.assert_array_equal(a.q, b.q)  # the same steps: loggers do not change the run
-    for name in ("u", "tau", "f_e", "theta_hat", "f_measured"):
+    assert a.num_derivative_evaluations == b.num_derivative_evaluations
+    for name in ("u", "tau", "f_e", "theta_hat", "f_measured", "q_measured", "qdot_measured"):
         np.testing.assert_allclose(getattr(b, name), getattr(a, name), rtol=0, atol=1e-8, err_msg=name)
     for name in ("torque_commanded", "torque_applied"):
         for window in ("run", "ts"):
             np.testing.assert_allclose(b.step_peaks[name][window], a.step_peaks[name][window], atol=1e-8)
     assert set(b.raw) >= {"state", "torque_commanded", "torque_applied", "contact_force"}
+
+
+def test_state_only_logging_is_refused_where_the_outputs_cannot_be_recomputed():
     with pytest.raises(ValueError, match="state-only logging needs"):
-        build_closed_loop(load_scenario(overrides=["noise.kind=white"]), state_only_logging=True)
+        build_closed_loop(load_scenario(overrides=["plane.friction=0.3"]), state_only_logging=True)
 
 
 def test_a_noisy_sampled_run_is_marked_like_a_noise_free_one(report):

@@ -2,7 +2,9 @@
 5ad5348: the scalar kernel on the paper's arm, the controllers' own continuous states). The one
 compiled law must keep them within the integration tolerance: the benchmark's agreement of each
 index with a tight run (RK5, accuracy 1e-8; docs/speed.md), here doubled. The noisy GSF run's
-steady force error is the most sensitive: two tight runs differ from each other by 7.5 %."""
+steady force error is the most sensitive: two tight runs differ from each other by 7.5 %.
+gsf_noise is pinned after the noise block's draws became one generator per 256 samples (the
+same distribution, another realization: its seed-0 indices moved like another seed's)."""
 
 import dataclasses
 
@@ -31,19 +33,19 @@ PINNED = {
         ]
     },
     "gsf_noise": {
-        "position_error_l2_ts": 0.06656701670946862,
-        "position_error_l2_ss": 0.018672989232233542,
-        "force_error_l2_ts": 8.101408749663584,
-        "force_error_l2_ss": 0.5892904372206639,
+        "position_error_l2_ts": 0.06655449207977193,
+        "position_error_l2_ss": 0.018546950811274367,
+        "force_error_l2_ts": 8.011451621049613,
+        "force_error_l2_ss": 0.7218033650024638,
         "commanded_torque_linf": [
-            17.524778542456104,
-            79.6112069027782,
-            14.853891162506304
+            17.703343586493347,
+            80.0808732467869,
+            14.858113896544195
         ],
         "applied_torque_linf": [
-            17.524778542456104,
-            79.6112069027782,
-            14.853891162506304
+            17.703343586493347,
+            80.0808732467869,
+            14.858113896544195
         ]
     },
     "ref17": {

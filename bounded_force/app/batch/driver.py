@@ -1,17 +1,20 @@
 """The one batch driver: a run as a row (the worker task every batch command sends), and
 the driver of the commands that write one folder whole (reproduce, compare, tune-baselines):
 the folder, the engine, every job's run as a row merged with the job's own columns, then the
-command writes its files into the folder inside the block. sweep and tune resume from their
-folders' rows on the same task (map_rows)."""
+command writes its files into the folder inside the block; and the resumable rows of the
+commands that go on where they stopped (sweep, tune: ResumableRows)."""
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import math
+import os
 import time
 
 from bounded_force.app.batch import engine
 from bounded_force.app.batch.output_paths import OutputFolder
+from bounded_force.app.batch.rows import read_row, row_text
 from bounded_force.app.experiment import result_logs, run, run_extras
 from bounded_force.diagrams.scenario import load_scenario
 from bounded_force.errors import SimulationStopped
@@ -40,8 +43,10 @@ def run_scenario_row(task) -> dict:
     try:
         result = run(scenario=scenario)
     except SimulationStopped as err:
-        return {"status": "failed", "error": " ".join(str(err).split()),
-                "wall_s": time.perf_counter() - start}
+        row = {"status": "failed", "error": " ".join(str(err).split()), "wall_s": time.perf_counter() - start}
+        if hasattr(err, "peak_u_over_T"):  # budget.stop_at_torque_limit: what it measured
+            row.update(peak_u_over_T=err.peak_u_over_T, stopped_at_s=err.t)
+        return row
     row = {"status": "ok", "error": "", "warning": " ".join(result.warnings), "seed": scenario.noise.seed,
            **flatten_indices(result.indices), **run_extras(result)}
     row["wall_s"] = result.wall_s
@@ -53,10 +58,10 @@ def run_scenario_row(task) -> dict:
 def map_rows(client, tasks: list):
     """The one batch engine of sweeps and reproduce: yields (index, row) as runs finish
     (run_scenario_row on the Dask client); a run whose worker died is a failed row."""
-    yield from engine.map_unordered(client, run_scenario_row, tasks, on_worker_death=_worker_died_row)
+    yield from engine.map_unordered(client, run_scenario_row, tasks, on_worker_death=worker_died_row)
 
 
-def _worker_died_row(reason: str) -> dict:
+def worker_died_row(reason: str) -> dict:
     return {"status": "failed", "error": f"the worker running it died: {reason}", "wall_s": math.nan}
 
 
@@ -78,3 +83,44 @@ def batch(jobs: list, *, command: str, out, task, merge, client=None, workers: i
                 if progress:
                     progress(done, len(jobs), stage="writing the folder" if done == len(jobs) else "runs")
         yield folder, rows
+
+
+class ResumableRows:
+    """Tasks whose rows persist, so that a rerun goes on where the last one stopped: a task
+    named `name` whose row DIR/rows/<name>.json is there is reused, not run; the others run
+    on the engine (a TaskQueue: more may be submitted while earlier ones finish, so the
+    workers never wait on a batch) and their rows are written as they finish, as
+    stored(tag, row) (default: the row itself). folder None: nothing is read or written."""
+
+    def __init__(self, client, folder, worker, *, on_worker_death, stored=None):
+        self.folder, self.stored = folder, stored or (lambda tag, row: row)
+        self.queue = engine.TaskQueue(client, worker, on_worker_death=on_worker_death) if client is not None else None
+        self._reused, self._names = collections.deque(), {}
+        self.executed = self.reused = 0
+
+    def submit(self, name: str, task, tag, priority: int = 0) -> None:
+        row = read_row(self.folder.out, name) if self.folder is not None else None
+        if row is not None:
+            self._reused.append((tag, row))
+            return
+        self._names[tag] = name
+        self.queue.submit(task, tag, priority)
+
+    def next_done(self):
+        """(tag, row, executed) of the next finished task (the reused first), None when none is left."""
+        if self._reused:
+            self.reused += 1
+            return (*self._reused.popleft(), False)
+        done = self.queue.next_done() if self.queue is not None else None
+        if done is None:
+            return None
+        tag, row = done
+        row = self.stored(tag, row)
+        if self.folder is not None:
+            self.folder.write(os.path.join("rows", f"{self._names.pop(tag)}.json"), row_text(row))
+        self.executed += 1
+        return tag, row, True
+
+    def close(self) -> None:
+        if self.queue is not None:
+            self.queue.close()

@@ -160,31 +160,66 @@ def _restore(environment: dict) -> None:
             os.environ[key] = value
 
 
-def map_unordered(client, function, items: list, *, on_worker_death=None):
-    """Yields (index, result) as each task finishes; on any exception (Ctrl-C, SIGTERM)
-    the remaining tasks are cancelled. A task whose worker died (KilledWorker) yields
-    on_worker_death(reason), or raises EngineError without it; a scheduler that goes away
-    raises EngineError."""
-    from distributed import as_completed
-    from distributed.client import FutureCancelledError
-    from distributed.comm.core import CommClosedError
-    from distributed.scheduler import KilledWorker
+WORKER_DIED = ("every Dask worker that ran it died (out of memory, a crash, a kill, or a run blocked "
+               "past budget.max_wall_s); Dask's distributed.scheduler.allowed-failures = 1")
 
-    futures = client.map(function, items, pure=False)
-    index = {future.key: i for i, future in enumerate(futures)}
-    try:
-        for future in as_completed(futures):
-            try:
-                yield index[future.key], future.result()
-            except KilledWorker:
-                reason = ("every Dask worker that ran it died (out of memory, a crash, a kill, or a run blocked "
-                          "past budget.max_wall_s); Dask's distributed.scheduler.allowed-failures = 1")
-                if on_worker_death is None:
-                    raise EngineError(f"a Dask worker died while running a task: {reason}") from None
-                yield index[future.key], on_worker_death(reason)
-            except (FutureCancelledError, CommClosedError, OSError) as err:
-                text = " ".join(str(err).split())[:160] or type(err).__name__
-                raise EngineError(f"the Dask scheduler went away ({text})") from None
-    finally:
+
+class TaskQueue:
+    """function(item) on the Dask client for every submitted item, more submitted while
+    earlier ones finish: next_done() gives (tag, result) as each finishes, None when none is
+    left; on any exception (Ctrl-C, SIGTERM) the queue cancels what is left (close). A task
+    whose worker died (KilledWorker) gives on_worker_death(reason), or raises EngineError
+    without it; a scheduler that goes away raises EngineError."""
+
+    def __init__(self, client, function, *, on_worker_death=None):
+        from distributed import as_completed
+
+        self.client, self.function, self.on_worker_death = client, function, on_worker_death
+        self._done = as_completed([])
+        self._tags, self._futures = {}, []
+
+    def submit(self, item, tag, priority: int = 0) -> None:
+        """priority: Dask's (higher first; equal: in the order submitted)."""
+        future = self.client.submit(self.function, item, pure=False, priority=priority)
+        self._tags[future.key] = tag
+        self._futures.append(future)
+        self._done.add(future)
+
+    @property
+    def pending(self) -> int:
+        return len(self._tags)
+
+    def next_done(self):
+        from distributed.client import FutureCancelledError
+        from distributed.comm.core import CommClosedError
+        from distributed.scheduler import KilledWorker
+
+        if not self._tags:
+            return None
+        future = next(self._done)
+        tag = self._tags.pop(future.key)
+        try:
+            return tag, future.result()
+        except KilledWorker:
+            if self.on_worker_death is None:
+                raise EngineError(f"a Dask worker died while running a task: {WORKER_DIED}") from None
+            return tag, self.on_worker_death(WORKER_DIED)
+        except (FutureCancelledError, CommClosedError, OSError) as err:
+            text = " ".join(str(err).split())[:160] or type(err).__name__
+            raise EngineError(f"the Dask scheduler went away ({text})") from None
+
+    def close(self) -> None:
         with contextlib.suppress(Exception):
-            client.cancel([f for f in futures if not f.done()])
+            self.client.cancel([f for f in self._futures if not f.done()])
+
+
+def map_unordered(client, function, items: list, *, on_worker_death=None):
+    """Yields (index, result) as each task finishes (a TaskQueue of the items)."""
+    queue = TaskQueue(client, function, on_worker_death=on_worker_death)
+    try:
+        for i, item in enumerate(items):
+            queue.submit(item, i)
+        while (done := queue.next_done()) is not None:
+            yield done
+    finally:
+        queue.close()

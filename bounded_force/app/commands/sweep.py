@@ -27,7 +27,7 @@ from pydrake.common.yaml import yaml_load_typed
 
 from bounded_force.app.batch import engine
 from bounded_force.signals import import_held
-from bounded_force.app.batch.driver import map_rows
+from bounded_force.app.batch.driver import ResumableRows, run_scenario_row, worker_died_row
 from bounded_force.app.batch.rows import json_default, read_row, row_text, run_id
 from bounded_force.app.batch.output_paths import ResumableFolder, marked_parquet, write_file_atomic
 from bounded_force.diagrams.scenario import (MAX_LIST_LENGTH, Scenario, field_types, parse_yaml, check_keys,
@@ -351,8 +351,14 @@ def sweep(study: Study, *, client=None, out: str | Path | None = None, workers: 
         if progress:
             progress(done, total, failed)
         if todo:
-            for k, row in map_rows(c, [p.scenario_yaml[i] for i in todo]):
-                finish(todo[k], row)
+            runs = stack.enter_context(contextlib.closing(ResumableRows(
+                c, folder, run_scenario_row, on_worker_death=worker_died_row,
+                stored=lambda i, row: {**base_row(i), **row})))
+            for i in todo:
+                runs.submit(p.run_ids[i], p.scenario_yaml[i], i)
+            while (finished := runs.next_done()) is not None:
+                i, row, _ = finished
+                rows[p.run_ids[i]] = row
                 executed += 1
                 done += 1
                 failed += row["status"] == "failed"

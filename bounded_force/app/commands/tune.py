@@ -7,8 +7,9 @@ evaluated on the sweep engine:
 1. the certificate, Eqs. (10), (11), (29), (38), (39) (GSF law): by construction, recomputed;
 2. the loop linearized at its rest and discretized through the link (analyze.held_loop):
    stable at the sample period and delay, and still stable at `margins.period` times it;
-3. RACE_SEEDS noisy runs; only a trial admissible on all of them (|u_i| < T_i, settles in the
-   2 % band, ends within 0.1 N of f_d) gets the other seeds.
+3. RACE_SEEDS noisy runs, one at a time, each only after an admissible one (|u_i| < T_i,
+   settles in the 2 % band, ends within 0.1 N of f_d); a trial admissible on all of them gets
+   the other seeds at once. A trial's run stops once a commanded torque reaches its limit.
 Objectives over the seeds: the worst force settling time, the mean steady force error (L2,
 SS), the mean transient position error (L2, TS) and the largest contact force. The choice
 among the feasible Pareto front: the fastest settling among the points whose steady force
@@ -20,6 +21,7 @@ the seeded search from them and goes on where it stopped.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
@@ -31,8 +33,8 @@ import numpy as np
 
 from bounded_force.app.batch import engine
 from bounded_force.app.batch.output_paths import ResumableFolder
-from bounded_force.app.batch.rows import number, read_row, row_text, run_id
-from bounded_force.app.batch.driver import run_scenario_row
+from bounded_force.app.batch.rows import number, run_id
+from bounded_force.app.batch.driver import ResumableRows, run_scenario_row
 from bounded_force.app.reports.tune_report import (CONSTRAINT_LABELS, FINAL_FORCE_TOL_N, OBJECTIVES, TESTED_AT,
                                                    admissible, write_outputs)
 from bounded_force.app.commands.tune_space import Margins, make_space
@@ -164,33 +166,61 @@ def _died(reason: str) -> dict:
 
 
 class _Runner:
-    """Runs tasks on the engine, each once: DIR/rows/<id>.json is its result."""
+    """The tune's tasks on the driver's ResumableRows (DIR/rows/<id>.json is each one's
+    result, named by its content), each submitted as soon as the stage before admits it.
+    Background tasks (the report's reference runs: they depend on no trial) run at a lower
+    priority from the start, so that a worker the search leaves idle takes one."""
+
+    BACKGROUND = -1  # Dask priority
 
     def __init__(self, client, folder):
-        self.client, self.folder = client, folder
-        self.executed = self.reused = 0
+        self.rows = ResumableRows(client, folder, tune_task, on_worker_death=_died)
         self.stage = "starting"
         self.on_result = None  # called after every run or linearization, executed or reused
+        self._background = {}  # tag -> row, or None while it runs
+        self._foreground = 0
 
-    def run(self, tasks: list[dict]) -> list[dict]:
-        results, todo = [None] * len(tasks), []
-        for i, task in enumerate(tasks):
-            results[i] = read_row(self.folder.out, _task_id(task))
-            if results[i] is None:
-                todo.append(i)
-            else:
-                self.reused += 1
-                if self.on_result:
-                    self.on_result()
-        for j, row in engine.map_unordered(self.client, tune_task, [tasks[i] for i in todo], on_worker_death=_died):
-            i = todo[j]
-            results[i] = row
-            self.folder.write(os.path.join("rows", f"{_task_id(tasks[i])}.json"),
-                              row_text(row))
-            self.executed += 1
+    @property
+    def executed(self) -> int:
+        return self.rows.executed
+
+    @property
+    def reused(self) -> int:
+        return self.rows.reused
+
+    def submit(self, task: dict, tag) -> None:
+        self._foreground += 1
+        self.rows.submit(_task_id(task), task, tag)
+
+    def submit_background(self, task: dict, tag) -> None:
+        self._background[tag] = None
+        self.rows.submit(_task_id(task), task, tag, priority=self.BACKGROUND)
+
+    def next_done(self):
+        """(tag, row) of the next finished task submitted by submit(), None when none is left
+        (background tasks that finish meanwhile are kept for collect())."""
+        while self._foreground:
+            tag, row, _ = self.rows.next_done()
             if self.on_result:
                 self.on_result()
-        return results
+            if tag in self._background:
+                self._background[tag] = row
+                continue
+            self._foreground -= 1
+            return tag, row
+        return None
+
+    def collect(self) -> dict:
+        """Every background task's row, waiting for those still running."""
+        while any(row is None for row in self._background.values()):
+            tag, row, _ = self.rows.next_done()
+            if self.on_result:
+                self.on_result()
+            self._background[tag] = row
+        return dict(self._background)
+
+    def close(self) -> None:
+        self.rows.close()
 
 
 # --- one trial's verdict ------------------------------------------------------------------------
@@ -211,8 +241,8 @@ def verdict(certificate: dict, stability: dict | None, rows: list[dict], *, seed
         r = stability.get("ratio")
         c["stability"] = margins.period if not stability.get("stable") or r is None else margins.period - r
     # over the seeds run; "seeds": the fraction raced out (every value says how far off it is)
-    peaks = [r["peak_u_over_T"] for r in ok if number(r, "peak_u_over_T") is not None]
-    c["torque"] = (max(peaks) - 1.0 + 1e-9) if peaks and len(ok) == len(rows) else 1.0
+    torque = torque_violation(rows)
+    c["torque"] = 1.0 if torque is None else torque
     settled = [r for r in ok if number(r, "force_settling_time") is not None]
     c["settling"] = (len(rows) - len(settled)) / len(rows) if rows else 1.0
     finals = [abs(r["final_normal_force"] - f_d) for r in ok if number(r, "final_normal_force") is not None]
@@ -231,6 +261,17 @@ def verdict(certificate: dict, stability: dict | None, rows: list[dict], *, seed
             **measured(certificate, stability, rows, f_d=f_d, margins=margins, seeds=seeds)}
 
 
+def torque_violation(rows: list[dict]) -> float | None:
+    """max_i max |u_i| / T_i - 1 over the seeds run (<= 0 holds): known where every run gave
+    its peak, or where a run stopped at the limit (budget.stop_at_torque_limit: violated by at
+    least its peak); None otherwise (a run failed before any limit)."""
+    peaks = [number(r, "peak_u_over_T") for r in rows]
+    known = [p for p in peaks if p is not None]
+    if known and (len(known) == len(rows) or max(known) >= 1.0):
+        return max(known) - 1.0 + 1e-9
+    return None
+
+
 def measured(certificate: dict, stability: dict | None, rows: list[dict], *, f_d: float, margins: Margins,
              seeds: int) -> dict:
     """What a trial's report shows: each constraint's violation (<= 0 holds) only where the
@@ -247,9 +288,7 @@ def measured(certificate: dict, stability: dict | None, rows: list[dict], *, f_d
         r = stability.get("ratio") if stability.get("stable") else None
         tested["stability"] = margins.period - (r or 0.0)  # unstable at S: short of the whole margin
     if rows:
-        peaks = [number(r, "peak_u_over_T") for r in ok]
-        if ok and all(p is not None for p in peaks):
-            tested["torque"] = max(peaks) - 1.0 + 1e-9
+        tested["torque"] = torque_violation(rows)
         tested["settling"] = sum(number(r, "force_settling_time") is None for r in rows) / len(rows)
         finals = [number(r, "final_normal_force") for r in ok]
         if ok and all(v is not None for v in finals):
@@ -288,9 +327,16 @@ def _sampler(seed: int):
         return optuna.samplers.TPESampler(seed=seed, multivariate=True, n_startup_trials=8)
 
 
+def trial_run(scenario: Scenario) -> Scenario:
+    """A trial's run: stopped once a commanded torque reaches its limit (it cannot be admissible)."""
+    return dataclasses.replace(scenario, budget=dataclasses.replace(scenario.budget, stop_at_torque_limit=True))
+
+
 def _evaluate(runner, space, settings: TuneSettings, candidates: list, f_d: float, t_final: float) -> list[dict]:
     """Stages 1-3 for a batch of (scenario or None, info), each stage only for the trials the
-    one before admits: the linearization, RACE_SEEDS seeds, the other seeds."""
+    one before admits, each trial's next task submitted as soon as the one before it ends (the
+    workers never wait on the batch): the linearization, the raced seeds one by one, the
+    other seeds."""
     records = []
     for scenario, info in candidates:
         rec = {"info": info, "scenario": scenario, "certificate": {}, "stability": None, "rows": [], "runs": []}
@@ -299,19 +345,41 @@ def _evaluate(runner, space, settings: TuneSettings, candidates: list, f_d: floa
             rec["runs"] = seed_runs(scenario, settings)
         records.append(rec)
     built = [r for r in records if r["scenario"] is not None]
-    tasks = [{"kind": "stability", "yaml": dump_scenario(r["scenario"]), "period_margin": settings.margins.period}
-             for r in built]
-    runner.stage = "linearization"
-    for rec, row in zip(built, runner.run(tasks)):
-        rec["stability"] = row
-    stable = [r for r in built if r["stability"].get("stable", False)]
-    for chosen_runs, admitted in ((slice(0, RACE_SEEDS), stable), (slice(RACE_SEEDS, None), None)):
-        runner.stage = "raced seeds" if admitted is not None else "the other seeds"
-        if admitted is None:  # the other seeds: only where every raced seed is admissible
-            admitted = [r for r in stable if all(admissible(x, f_d) for x in r["rows"])]
-        jobs = [(r, {"kind": "run", "yaml": dump_scenario(x)}) for r in admitted for x in r["runs"][chosen_runs]]
-        for (rec, _), row in zip(jobs, runner.run([t for _, t in jobs])):
-            rec["rows"].append(row)
+    seed_rows = [{} for _ in built]
+
+    going = {"linearization": 0, "raced seeds": 0, "other seeds": 0}  # tasks submitted, not done
+
+    def submit(task: dict, tag: tuple, stage: str) -> None:
+        runner.submit(task, (*tag, stage))
+        going[stage] += 1
+
+    def submit_seeds(i: int, seeds: range) -> None:
+        for j in seeds:
+            submit({"kind": "run", "yaml": dump_scenario(trial_run(built[i]["runs"][j]))}, ("run", i, j),
+                   "raced seeds" if j < RACE_SEEDS else "other seeds")
+
+    for i, rec in enumerate(built):
+        submit({"kind": "stability", "yaml": dump_scenario(rec["scenario"]),
+                "period_margin": settings.margins.period}, ("stability", i, 0), "linearization")
+    while True:
+        runner.stage = ", ".join(f"{stage} {count}" for stage, count in going.items() if count) or "done"
+        if (done := runner.next_done()) is None:
+            break
+        (kind, i, j, stage), row = done
+        going[stage] -= 1
+        runs = built[i]["runs"]
+        raced = min(RACE_SEEDS, len(runs))
+        if kind == "stability":
+            built[i]["stability"] = row
+            if row.get("stable", False):
+                submit_seeds(i, range(1))
+            continue
+        seed_rows[i][j] = row
+        # the raced seeds one at a time, the next only after an admissible one; then the rest at once
+        if j < raced and admissible(row, f_d):
+            submit_seeds(i, range(j + 1, j + 2) if j + 1 < raced else range(raced, len(runs)))
+    for rec, rows in zip(built, seed_rows):
+        rec["rows"] = [rows[j] for j in sorted(rows)]
     seeds = seed_count(settings)
     for rec in records:
         rec.update(verdict(rec["certificate"], rec["stability"], rec["rows"], seeds=seeds, f_d=f_d,
@@ -396,8 +464,8 @@ def tune(*, scenario: Scenario, out, settings: TuneSettings | None = None, worke
     start = time.perf_counter()
     # the engine first: a cluster or scheduler that fails leaves no folder
     with engine.open_client(client=client, workers=workers, tasks=4 * BATCH, scheduler=scheduler) as c, \
-            ResumableFolder(out, command="tune") as folder:
-        runner = _Runner(c, folder)
+            ResumableFolder(out, command="tune") as folder, contextlib.closing(_Runner(c, folder)) as runner:
+        submit_reference(runner, tuned_conditions, settings)
         records = search(space, settings, runner, progress=progress)
         if progress:
             runner.on_result = lambda: _report(progress, records, settings, runner,
@@ -417,23 +485,35 @@ def tune(*, scenario: Scenario, out, settings: TuneSettings | None = None, worke
     return {"summary": summary, "out": folder.out, "exit_code": 0 if found else 1, "line": line}
 
 
-def reference_runs(runner, space, tuned_conditions: Scenario, settings: TuneSettings, chosen: dict | None) -> dict:
-    """The scenario's own gains (Table 1's for the GSF) on the same runs as the chosen point,
-    and both noise-free in continuous time (the paper's setting)."""
-    f_d = float(np.linalg.norm(tuned_conditions.f_d))
-    runs = seed_runs(tuned_conditions, settings)
-    scenarios = {"reference": runs, "reference_continuous": [noise_free_continuous(tuned_conditions)]}
-    if chosen is not None:
-        scenarios["chosen_continuous"] = [noise_free_continuous(chosen["scenario"])]
-    tasks = [(name, {"kind": "run", "yaml": dump_scenario(s)}) for name, group in scenarios.items() for s in group]
+def reference_tasks(tuned_conditions: Scenario, settings: TuneSettings) -> list[tuple[str, dict]]:
+    """The report's reference: the scenario's own gains (Table 1's for the GSF) on the same
+    runs as every trial, noise-free in continuous time (the paper's setting), and its
+    linearization; (name, task) each, run in full (no stop at the torque limit)."""
+    tasks = [("reference", {"kind": "run", "yaml": dump_scenario(s)}) for s in seed_runs(tuned_conditions, settings)]
+    tasks.append(("reference_continuous", {"kind": "run", "yaml": dump_scenario(noise_free_continuous(tuned_conditions))}))
     tasks.append(("reference_stability", {"kind": "stability", "yaml": dump_scenario(tuned_conditions),
                                           "period_margin": settings.margins.period}))
-    out = {name: [] for name in scenarios}
-    for (name, _), row in zip(tasks, runner.run([t for _, t in tasks])):
-        out.setdefault(name, []).append(row)
+    return tasks
+
+
+def submit_reference(runner, tuned_conditions: Scenario, settings: TuneSettings) -> None:
+    """The reference's tasks in the background from the start (they depend on no trial)."""
+    for k, (name, task) in enumerate(reference_tasks(tuned_conditions, settings)):
+        runner.submit_background(task, ("reference", k, name))
+
+
+def reference_runs(runner, space, tuned_conditions: Scenario, settings: TuneSettings, chosen: dict | None) -> dict:
+    """The reference's rows (submit_reference), and the chosen point noise-free in continuous time."""
+    f_d = float(np.linalg.norm(tuned_conditions.f_d))
+    done = runner.collect()
+    out = {"reference": [], "reference_continuous": [], "reference_stability": []}
+    for k, (name, _) in enumerate(reference_tasks(tuned_conditions, settings)):
+        out[name].append(done[("reference", k, name)])
+    if chosen is not None:
+        out["chosen_continuous"] = runner.run([{"kind": "run", "yaml": dump_scenario(noise_free_continuous(chosen["scenario"]))}])
     out["reference_stability"] = out["reference_stability"][0]
     out["reference_certificate"] = space.certificate(tuned_conditions)
     out["reference_verdict"] = verdict(out["reference_certificate"], out["reference_stability"], out["reference"],
-                                       seeds=len(runs), f_d=f_d, t_final=tuned_conditions.t_final,
+                                       seeds=len(out["reference"]), f_d=f_d, t_final=tuned_conditions.t_final,
                                        margins=settings.margins)
     return out
