@@ -33,6 +33,9 @@ from bounded_force.diagrams.closed_loop import build_closed_loop  # noqa: E402
 from bounded_force.app.commands.reproduce import RUNS, run_variant  # noqa: E402
 from bounded_force.diagrams.scenario import load_scenario  # noqa: E402
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import compiled_loop  # noqa: E402
+
 DRAKE_IMPORT_S = time.perf_counter() - t_import
 SCALAR_INDICES = ("position_error_l2_ts", "position_error_l2_ss", "force_error_l2_ts", "force_error_l2_ss")
 TIGHT = SimulatorConfig(integration_scheme="runge_kutta5", accuracy=1e-8, use_error_control=True,
@@ -67,7 +70,7 @@ def time_run(scenario, repeat, state_only_logging=None):
     return best
 
 
-def station_alone(scenario, repeat):
+def station_alone(scenario, repeat, extra=None):
     """Drake's floor: the scenario's station alone, its torque_commanded driven by the torque
     the closed loop applied at every integrator step (a C++ TrajectorySource, first-order
     hold), on the same integrator: wall, evaluations and us per evaluation (best of repeat)."""
@@ -87,6 +90,8 @@ def station_alone(scenario, repeat):
         station = builder.AddNamedSystem("station", make_arm_station(scenario))
         source = builder.AddSystem(TrajectorySource(torque))
         builder.Connect(source.get_output_port(), station.GetInputPort("torque_commanded"))
+        if extra is not None:
+            extra(builder, station)
         diagram = builder.Build()
         simulator = Simulator(diagram)
         ApplySimulatorConfig(scenario.simulator, simulator)
@@ -105,6 +110,34 @@ def station_alone(scenario, repeat):
             best = row
     best["median_wall_s"], best["median_real_time_factor"] = best["wall_s"], best["real_time_factor"]
     return best
+
+
+def python_floor(scenario, repeat):
+    """The least a Python controller can cost: station_alone plus a LeafSystem that reads the
+    station's measured state once per evaluation (not the force: noise-free, the GSF law
+    computes the ideal sensor's itself) and writes a vector (zeros) into a C++ Integrator (so
+    that every derivative evaluation calls it): one Python call per evaluation, as the
+    built-ins make. Returns station_alone's row for this diagram."""
+    from pydrake.systems.framework import LeafSystem
+    from pydrake.systems.primitives import Integrator
+
+    class Probe(LeafSystem):
+        def __init__(self, n):
+            super().__init__()
+            self._x = self.DeclareVectorInputPort("state_measured", 2 * n)
+            self.DeclareVectorOutputPort("y", n + 7, self._calc, {self._x.ticket()})
+
+        def _calc(self, context, output):
+            self._x.Eval(context)
+            output.get_mutable_value()[:] = 0.0
+
+    def add_probe(builder, station):
+        n = scenario.robot_model().num_joints
+        probe = builder.AddSystem(Probe(n))
+        sink = builder.AddSystem(Integrator(n + 7))
+        builder.Connect(station.GetOutputPort("state_measured"), probe.GetInputPort("state_measured"))
+        builder.Connect(probe.get_output_port(), sink.get_input_port())
+    return station_alone(scenario, repeat, extra=add_probe)
 
 
 def print_row(key: str, row: dict) -> None:
@@ -240,6 +273,22 @@ def main(argv=None):
         row = station_alone(run_variant(base, key), args.repeat)
         report["runs"][f"station_alone_{key}"] = row
         print_row(f"station {key}"[:12], row)
+        row = python_floor(run_variant(base, key), args.repeat)
+        report["runs"][f"python_floor_{key}"] = row
+        print_row(f"floor {key}"[:12], row)
+    # The same run as compiled code (benchmarks/compiled_loop.py): the same model and law,
+    # Dormand-Prince 5(4); its final state against Drake's, its dynamics against Drake's.
+    compiled = compiled_loop.compiled_run(run_variant(base, "gsf"), args.repeat)
+    drake = run(scenario=run_variant(base, "gsf"))
+    arm = np.concatenate([drake.q[-1], drake.qdot[-1]])  # q and qdot at t_final
+    compiled["final_state_max_difference"] = float(np.max(np.abs(np.asarray(compiled.pop("final_state"))[:arm.size]
+                                                                  - arm)))
+    compiled["dynamics_max_relative_difference"] = compiled_loop.check_dynamics(base)
+    report["compiled_loop"] = compiled
+    print(f"compiled loop (same model and law, {compiled['integrator']}): {compiled['wall_s']:.4f} s, "
+          f"{compiled['derivative_evaluations']} evaluations, {compiled['us_per_evaluation']:.2f} us each; "
+          f"q, qdot at t_final within {compiled['final_state_max_difference']:.1e} of Drake's; M and h within "
+          f"{compiled['dynamics_max_relative_difference']:.1e} (relative) of Drake's")
     unequal = load_scenario(Path(__file__).resolve().parent.parent / "scenarios" / "unequal_arm.yaml")
     report["runs"]["gsf_unequal_arm"] = row = time_run(unequal, args.repeat)
     print_row("gsf_unequal", row)
@@ -249,7 +298,11 @@ def main(argv=None):
         "closed_loop_over_station_per_evaluation": per_eval["gsf"] / per_eval["station_alone_gsf"],
         "noisy_closed_loop_over_station_per_evaluation": per_eval["gsf_noise"] / per_eval["station_alone_gsf_noise"],
         "noisy_over_noise_free_per_evaluation": per_eval["gsf_noise"] / per_eval["gsf"],
+        # the least one Python call per evaluation adds (a controller that reads its inputs, writes zeros)
+        "python_floor_over_station_per_evaluation": per_eval["python_floor_gsf"] / per_eval["station_alone_gsf"],
+        "closed_loop_over_python_floor_per_evaluation": per_eval["gsf"] / per_eval["python_floor_gsf"],
         "second_arm_over_paper_arm_wall": runs["gsf_unequal_arm"]["wall_s"] / runs["gsf"]["wall_s"],
+        "paper_gsf_run_over_compiled_loop_wall": runs["gsf"]["wall_s"] / report["compiled_loop"]["wall_s"],
     }
     report["ratios"] = ratios
     for key, value in ratios.items():

@@ -1,5 +1,6 @@
-"""Any arm of n revolute joints in closed form: x(q), J(q) and the gravity regressor G(q), by
-the product of exponentials, compiled with numba (every controller's hot loop).
+"""Any arm of n revolute joints in closed form: x(q), J(q), the gravity regressor G(q) and the
+mass matrix M(q), by the product of exponentials, compiled with numba (every controller's hot
+loop).
 
 Read once from the RobotModel's plant at q = 0: each joint's axis w_j and a point o_j on
 it (world), each moving body's pose and the tool point. At q, a point p fixed in body b
@@ -9,8 +10,9 @@ is g_a1(g_a2(... g_b(p))) over the joints from the root to b, g_j(p) = o_j + Rot
     J[:, j]  = w_j(q) x (x - o_j(q))                       (j a joint the tool hangs on)
     Y[j, m_b] = -u . (w_j(q) x (p_b(q) - o_j(q))),   Y[j, h_bk] = -u . (w_j(q) x R_b(q) e_k)
 
-the columns of robot_model's regressor (u = g / |g|), of which G keeps the base ones.
-RobotModel checks this model against the plant at sampled q (to 1e-10) before any use.
+the columns of robot_model's regressor (u = g / |g|), of which G keeps the base ones, and
+M(q) = sum_b m_b J_cb^T J_cb + J_wb^T I_b J_wb over the bodies' centres of mass.
+chain_model checks x, J, G and M against the plant at sampled q (to 1e-10) before any use.
 
 The constants travel as one flat float array and one int array (a numba call costs per
 argument); `packed_terms` reads them. Layout, n joints and nb moving bodies:
@@ -44,6 +46,7 @@ class ChainModel:
     tool_joints: np.ndarray  # (n,): the joints that move the tool point
     tool_point: np.ndarray  # (3,): at q = 0
     columns: np.ndarray  # (r,): the base columns of the full regressor (4 per body)
+    body_inertials: np.ndarray  # (nb, 13): mass, centre of mass (3), inertia about it (9), q = 0, world
 
     @property
     def num_joints(self) -> int:
@@ -84,11 +87,18 @@ class ChainModel:
         bodies = robot.bodies
         body_joints = np.zeros((len(bodies), n))
         origins, rotations = np.zeros((len(bodies), 3)), np.zeros((len(bodies), 3, 3))
+        inertials = np.zeros((len(bodies), 13))
         for b, body in enumerate(bodies):
             for i in moving_joints(body.index()):
                 body_joints[b, i] = 1.0
             X = body.body_frame().CalcPoseInWorld(context)
             origins[b], rotations[b] = X.translation(), X.rotation().matrix()
+            M_B = body.CalcSpatialInertiaInBodyFrame(context)
+            m, com = M_B.get_mass(), np.asarray(M_B.get_com())
+            I_Bo = M_B.CalcRotationalInertia().CopyToFullMatrix3()
+            I_cm = I_Bo - m * (com @ com * np.eye(3) - np.outer(com, com))  # parallel axes
+            R = rotations[b]
+            inertials[b] = np.concatenate([[m], origins[b] + R @ com, (R @ I_cm @ R.T).ravel()])
         tool_joints = np.zeros(n)
         for i in moving_joints(robot.tool_frame.body().index()):
             tool_joints[i] = 1.0
@@ -96,7 +106,8 @@ class ChainModel:
         return cls(axes=axes, points=points, order=np.argsort(depth, kind="stable").astype(np.int64),
                    joint_ancestors=joint_ancestors, body_joints=body_joints, body_origins=origins,
                    body_rotations=rotations, tool_joints=tool_joints, tool_point=np.array(tool_point),
-                   columns=np.asarray(robot.gravity_basis.columns, dtype=np.int64))
+                   columns=np.asarray(robot.gravity_basis.columns, dtype=np.int64),
+                   body_inertials=np.ascontiguousarray(inertials))
 
     def terms(self, q):
         """x (3), J (3 x n) and G (n x r) at q (packed_terms)."""
@@ -107,6 +118,15 @@ class ChainModel:
         """The tool point at every row of q (N x 3)."""
         floats, ints = self.packed()
         return tool_positions(np.ascontiguousarray(q, dtype=float), floats, ints)
+
+    def inertials(self) -> np.ndarray:
+        """Per moving body (robot.bodies' order): mass, centre of mass (3) and rotational
+        inertia about it (3 x 3, row-major), at q = 0, world (packed_mass_matrix's)."""
+        return self.body_inertials
+
+    def mass_matrix(self, q) -> np.ndarray:
+        floats, ints = self.packed()
+        return packed_mass_matrix(np.asarray(q, dtype=float), floats, ints, self.body_inertials)
 
     def packed(self):
         """The constants as one flat float array and one int array (module docstring)."""
@@ -152,6 +172,59 @@ def _move(p0, p1, p2, mask, axes, points, order, c, s, rotate_only):
 
 
 @njit(cache=True)
+def _joint_frames(q, n, order, axes, points, ancestors):
+    """cos q, sin q, and each joint's axis w_j(q) and point o_j(q), moved by the joints before it."""
+    c, s = np.cos(q), np.sin(q)
+    w = np.empty((n, 3))
+    o = np.empty((n, 3))
+    for j in range(n):
+        w[j, 0], w[j, 1], w[j, 2] = _move(axes[j, 0], axes[j, 1], axes[j, 2], ancestors[j], axes, points,
+                                          order, c, s, True)
+        o[j, 0], o[j, 1], o[j, 2] = _move(points[j, 0], points[j, 1], points[j, 2], ancestors[j], axes,
+                                          points, order, c, s, False)
+    return c, s, w, o
+
+
+@njit(cache=True)
+def packed_mass_matrix(q, floats, ints, inertials):
+    """M(q) = sum over bodies of m J_c^T J_c + J_w^T I J_w (J_c: the centre of mass's
+    Jacobian, J_w: the angular one, I about the centre of mass, world), from packed() and
+    ChainModel.inertials(): per body its mass, centre of mass (3) and inertia about it
+    (3 x 3), at q = 0, world."""
+    n, nb = ints[0], ints[1]
+    order = ints[3:3 + n]
+    axes = floats[0:3 * n].reshape((n, 3))
+    points = floats[3 * n:6 * n].reshape((n, 3))
+    ancestors = floats[6 * n:6 * n + n * n].reshape((n, n))
+    bodies = 6 * n + n * n + n + 3
+    c, s, w, o = _joint_frames(q, n, order, axes, points, ancestors)
+    M = np.zeros((n, n))
+    Jc, Jw, R, I = np.zeros((3, n)), np.zeros((3, n)), np.zeros((3, 3)), np.zeros((3, 3))
+    for b in range(nb):
+        mask = floats[bodies + b * (n + 12):bodies + b * (n + 12) + n]
+        m = inertials[b, 0]
+        if m == 0.0:
+            continue
+        p0, p1, p2 = _move(inertials[b, 1], inertials[b, 2], inertials[b, 3], mask, axes, points, order, c, s, False)
+        for k in range(3):  # R_b(q): the columns e_k carried by the body's joints
+            R[0, k], R[1, k], R[2, k] = _move(1.0 if k == 0 else 0.0, 1.0 if k == 1 else 0.0,
+                                              1.0 if k == 2 else 0.0, mask, axes, points, order, c, s, True)
+        I0 = inertials[b, 4:13].reshape((3, 3))
+        I[:] = R @ I0 @ R.T
+        Jc[:] = 0.0
+        Jw[:] = 0.0
+        for j in range(n):
+            if mask[j] != 0.0:
+                l0, l1, l2 = p0 - o[j, 0], p1 - o[j, 1], p2 - o[j, 2]
+                Jc[0, j] = w[j, 1] * l2 - w[j, 2] * l1
+                Jc[1, j] = w[j, 2] * l0 - w[j, 0] * l2
+                Jc[2, j] = w[j, 0] * l1 - w[j, 1] * l0
+                Jw[0, j], Jw[1, j], Jw[2, j] = w[j, 0], w[j, 1], w[j, 2]
+        M += m * (Jc.T @ Jc) + Jw.T @ I @ Jw
+    return M
+
+
+@njit(cache=True)
 def packed_terms(q, floats, ints):
     """x (3), J (3 x n) and G (n x r) at q, from ChainModel.packed()'s arrays."""
     n, nb, r = ints[0], ints[1], ints[2]
@@ -162,14 +235,7 @@ def packed_terms(q, floats, ints):
     k = 6 * n + n * n
     tool, tool_point = floats[k:k + n], floats[k + n:k + n + 3]
     bodies = k + n + 3  # per body: joints (n), origin (3), rotation (9)
-    c, s = np.cos(q), np.sin(q)
-    w = np.empty((n, 3))
-    o = np.empty((n, 3))
-    for j in range(n):  # each joint's axis and point, moved by the joints before it
-        w[j, 0], w[j, 1], w[j, 2] = _move(axes[j, 0], axes[j, 1], axes[j, 2], ancestors[j], axes, points,
-                                          order, c, s, True)
-        o[j, 0], o[j, 1], o[j, 2] = _move(points[j, 0], points[j, 1], points[j, 2], ancestors[j], axes,
-                                          points, order, c, s, False)
+    c, s, w, o = _joint_frames(q, n, order, axes, points, ancestors)
     x0, x1, x2 = _move(tool_point[0], tool_point[1], tool_point[2], tool, axes, points, order, c, s, False)
     x = np.array([x0, x1, x2])
     J = np.zeros((3, n))
@@ -229,8 +295,11 @@ def check_against_plant(model: ChainModel, robot: RobotModel, samples: int = 12)
     for q in rng.uniform(-np.pi, np.pi, (samples, model.num_joints)):
         x, J, G = model.terms(q)
         scale = max(1.0, float(np.abs(robot.gravity_regressor(q)).max()))
+        M_plant = robot.mass_matrix(q)
         if not (np.allclose(x, robot.position(q), rtol=0, atol=CHECK_TOLERANCE)
                 and np.allclose(J, robot.jacobian(q), rtol=0, atol=CHECK_TOLERANCE)
-                and np.allclose(G, robot.gravity_regressor(q), rtol=0, atol=CHECK_TOLERANCE * scale)):
+                and np.allclose(G, robot.gravity_regressor(q), rtol=0, atol=CHECK_TOLERANCE * scale)
+                and np.allclose(model.mass_matrix(q), M_plant, rtol=0,
+                                atol=CHECK_TOLERANCE * max(1.0, float(np.abs(M_plant).max())))):
             raise ValueError(f"{robot.urdf_path.name}: the closed form of its kinematics does not match the "
                              f"plant at q = {np.round(q, 4).tolist()} (a joint type or tree this model lacks)")

@@ -1,7 +1,14 @@
 """The typed sections of a scenario that the systems read: the controllers' gains and the
 noise model. Plain data with their own range checks (numpy and the GSFs' math only), so that
-the schema (diagrams/scenario.py) imports no system, no numba and no daqp."""
+the schema (diagrams/scenario.py) imports no system, no numba and no daqp.
 
+A scalar field's unit and allowed range sit beside it (`number`: field metadata "unit" and
+"range"); check_ranges checks every such field of a section from that one table, and
+`bounded-force scenario` and the docs' field table print both."""
+
+import dataclasses
+import math
+import numbers
 from dataclasses import dataclass, field
 from typing import List
 
@@ -19,6 +26,63 @@ LINEAR_ZONE = {"P": 0.9, "F": 0.9, "a": 0.9, "e": 0.7}
 # theta_hat(0) = nominal, M = 1.5 |nominal| + 5 % of the largest, L = 0.9 M, Gamma = 10.
 URDF_BOUND_FACTOR, URDF_BOUND_FLOOR, URDF_GAMMA = 1.5, 0.05, 10.0
 SIGMA_MIN_J = 1e-4  # m per rad: below it the generic path treats J as singular
+
+
+def short(value, limit: int = 60) -> str:
+    """repr(value), cut to `limit` characters for one-line messages."""
+    text = repr(value)
+    return text if len(text) <= limit else text[:limit] + " ..."
+
+
+@dataclass(frozen=True)
+class Range:
+    """The values a scalar field allows: finite, in [low, high] (an open end: `low_open`,
+    `high_open`; high = inf: no upper bound), whole numbers only where `whole`; `unit`
+    is the unit the message quotes (e.g. "N/m")."""
+
+    low: float
+    high: float = math.inf
+    whole: bool = False
+    low_open: bool = False
+    high_open: bool = False
+    unit: str = ""
+
+    def holds(self, v) -> bool:
+        if isinstance(v, bool) or not isinstance(v, numbers.Integral if self.whole else numbers.Real):
+            return False
+        if not math.isfinite(v):
+            return False
+        above = v > self.low if self.low_open else v >= self.low
+        below = v < self.high if self.high_open else v <= self.high
+        return above and below
+
+    def interval(self) -> str:
+        """e.g. "[0, 10]", "> 0", "(0, 1]"."""
+        if math.isinf(self.high):
+            return f"{'>' if self.low_open else '>='} {self.low:g}"
+        return f"{'(' if self.low_open else '['}{self.low:g}, {self.high:g}{')' if self.high_open else ']'}"
+
+    def describe(self) -> str:
+        if math.isinf(self.high):
+            text = f"{'a whole number' if self.whole else 'a finite number'} {self.interval()}"
+        else:
+            text = f"{'a whole number' if self.whole else 'a number'} in {self.interval()}"
+        return f"{text} {self.unit}".rstrip()
+
+
+def number(default, unit: str, allowed: Range):
+    """A scalar field with its unit and range beside it (metadata), checked by check_ranges."""
+    return field(default=default, metadata={"unit": unit, "range": allowed})
+
+
+def check_ranges(section, where: str) -> None:
+    """ValueError naming the first field of `section` (keys under `where`, "" at the top)
+    outside its declared Range."""
+    for f in dataclasses.fields(section):
+        allowed = f.metadata.get("range")
+        value = getattr(section, f.name)
+        if allowed is not None and not allowed.holds(value):
+            raise ValueError(f"{where}{'.' if where else ''}{f.name} must be {allowed.describe()}, got {short(value)}")
 
 
 def _vec(*values, unit: str = ""):
@@ -171,24 +235,24 @@ class NoiseConfig:
 
     kind: str = field(default="none", metadata={"unit": "none | white"})
     seed: int = field(default=0, metadata={"unit": "whole number"})
-    sample_period: float = field(default=0.0025, metadata={"unit": "s, encoders"})  # s
-    encoder_pulse: float = field(default=6.136e-6, metadata={"unit": "rad"})  # rad
+    sample_period: float = number(0.0025, "s, encoders", Range(0, low_open=True, unit="s"))
+    encoder_pulse: float = number(6.136e-6, "rad", Range(0, low_open=True, unit="rad"))
     # white angle error of at most this many pulses
-    angle_error_pulses: int = field(default=1, metadata={"unit": "pulses"})
+    angle_error_pulses: int = number(1, "pulses", Range(0, 10**6, whole=True))
     # s, tau of the dirty derivative (= one sample)
-    derivative_time_constant: float = field(default=0.0025, metadata={"unit": "s, dirty derivative"})
+    derivative_time_constant: float = number(0.0025, "s, dirty derivative", Range(0, low_open=True, unit="s"))
     # 1.5 % of the reading, per axis
-    force_relative_std: float = field(default=0.015, metadata={"unit": "fraction of the reading"})
-    force_std_floor: float = field(default=0.0, metadata={"unit": "N"})  # N, absolute floor of the force noise std
+    force_relative_std: float = number(0.015, "fraction of the reading", Range(0))
+    force_std_floor: float = number(0.0, "N", Range(0, unit="N"))  # N, absolute floor of the force noise std
     # docs/model.md §5 leaves both open. "gaussian": std = force_relative_std |f|; "uniform":
     # within +-force_relative_std |f| (the same floor applies to the bound).
     force_distribution: str = field(default="gaussian", metadata={"unit": "gaussian | uniform"})
     # s; the encoders' is sample_period
-    force_sample_period: float = field(default=0.0025, metadata={"unit": "s, force channel"})
+    force_sample_period: float = number(0.0025, "s, force channel", Range(0, low_open=True, unit="s"))
     # Hz: a first-order low-pass on the measured force (the station's, after the noise if
     # any; time constant 1 / (2 pi f_c)); 0 = none
-    force_filter_cutoff: float = field(default=0.0,
-        metadata={"unit": "Hz, first-order low-pass on the measured force; 0 = none"})
+    force_filter_cutoff: float = number(0.0, "Hz, first-order low-pass on the measured force; 0 = none",
+                                        Range(0, 1e5, unit="Hz"))
 
     def validate(self) -> "NoiseConfig":
         if self.kind not in NOISE_KINDS:
@@ -196,20 +260,7 @@ class NoiseConfig:
         if self.force_distribution not in FORCE_DISTRIBUTIONS:
             raise ValueError(f"noise.force_distribution must be one of {', '.join(FORCE_DISTRIBUTIONS)}; "
                              f"got {self.force_distribution!r}")
-        for name in ("sample_period", "force_sample_period", "encoder_pulse", "derivative_time_constant"):
-            v = getattr(self, name)
-            if not (np.isfinite(v) and v > 0):
-                raise ValueError(f"noise.{name} must be > 0, got {v!r}")
-        for name in ("force_relative_std", "force_std_floor"):
-            v = getattr(self, name)
-            if not (np.isfinite(v) and v >= 0):
-                raise ValueError(f"noise.{name} must be >= 0, got {v!r}")
-        c = self.force_filter_cutoff
-        if isinstance(c, bool) or not isinstance(c, (int, float)) or not (np.isfinite(c) and 0 <= c <= 1e5):
-            raise ValueError(f"noise.force_filter_cutoff must be a number in [0, 1e5] Hz (0 = no filter), got {c!r}")
-        if int(self.angle_error_pulses) != self.angle_error_pulses or self.angle_error_pulses < 0:
-            raise ValueError(f"noise.angle_error_pulses must be a whole number >= 0, got "
-                             f"{self.angle_error_pulses!r}")
+        check_ranges(self, "noise")
         if int(self.seed) != self.seed or not 0 <= self.seed < 2**63:
             raise ValueError(f"noise.seed must be a whole number in [0, 2^63), got {self.seed!r}")
         return self

@@ -83,12 +83,16 @@ def build_closed_loop(scenario: Scenario, *, meshcat=None, contact: str = "plant
                        "state_measured": scenario.noise.kind != "none"}  # noise-free, it is the state
     if state_only_logging:
         loggers = {"state": log(station.GetOutputPort("state"), "state"),
-                   "phi": log(controller.GetOutputPort("phi"), "phi"),
-                   # What the plant applied, in its own account (its net actuation).
-                   "torque_applied": log(station.GetOutputPort("torque_applied"), "torque_applied")}
+                   "phi": log(controller.GetOutputPort("phi"), "phi")}
+        # What the plant applied: Eq. (2) of u where nothing lies between (recomputed: the net
+        # actuation port costs about 10 % of a noise-free run), else its own account.
+        direct = scenario.control.sample_period == 0 and scenario.actuator_mode in ("clipped", "ideal")
+        if not direct:
+            loggers["torque_applied"] = log(station.GetOutputPort("torque_applied"), "torque_applied")
         for name in (k for k, logged in measured_logged.items() if logged):
             loggers[name] = log(station.GetOutputPort(name), name)
-        derive = _recompute_outputs(controller, robot, scenario.plane.build())
+        limits = (scenario.T if scenario.actuator_mode == "clipped" else None) if direct else False
+        derive = _recompute_outputs(controller, robot, scenario.plane.build(), limits)
     else:
         derive = None
         loggers = {
@@ -108,9 +112,10 @@ def build_closed_loop(scenario: Scenario, *, meshcat=None, contact: str = "plant
     return ClosedLoop(diagram, station, plant, controller, loggers, robot, derive)
 
 
-def _recompute_outputs(controller, robot, plane):
-    """What the loggers of f_e (the sensor), u and theta_hat would have recorded, from the
-    plant's state, phi and (where logged) the measured signals at the same steps."""
+def _recompute_outputs(controller, robot, plane, torque_limits):
+    """What the loggers of f_e (the sensor), u, theta_hat and, unless torque_limits is False
+    (then it is logged), tau (Eq. 2 with torque_limits, or u where None) would have recorded,
+    from the plant's state, phi and (where logged) the measured signals at the same steps."""
     n = robot.num_joints
 
     def derive(chunk):
@@ -123,6 +128,8 @@ def _recompute_outputs(controller, robot, plane):
         f_m = chunk["force_measured"][1] if "force_measured" in chunk else f_e
         u, theta_hat = controller.compute_batch(measured[:, :n], measured[:, n:], f_m, phi)
         derived = {"contact_force": f_e, "torque_commanded": u, "theta_hat": theta_hat}
+        if torque_limits is not False:
+            derived["torque_applied"] = u if torque_limits is None else np.clip(u, -torque_limits, torque_limits)  # (2)
         if "force_measured" not in chunk:
             derived["force_measured"] = f_e
         return derived

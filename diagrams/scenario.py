@@ -24,17 +24,15 @@ from bounded_force.robot_model import RobotModel, RobotModelError
 
 from bounded_force.choices import ACTUATORS
 from bounded_force.diagrams.controllers import BUILTINS, builtin_names, builtins_where, resolve as resolve_controller
-from bounded_force.settings import SIGMA_MIN_J, GsfParams, ExplicitForceGains, QpGains, Ref17Gains, NoiseConfig
+from bounded_force.settings import (SIGMA_MIN_J, ExplicitForceGains, GsfParams, NoiseConfig, QpGains, Range,
+                                    Ref17Gains, check_ranges, number, short)
 MAX_SCENARIO_BYTES = 1 << 20  # a scenario file is read only up to 1 MiB
 MAX_LIST_LENGTH = 64  # no scenario list is longer (the longest has 9 numbers)
 MIN_ACCURACY = 1e-10  # the integrator's relative accuracy: tighter is below round-off here
 MIN_STIFFNESS, MAX_STIFFNESS = 1.0, 1e7  # N/m: a plane softer than a sponge to one stiffer than steel
 
 
-def short(value, limit: int = 60) -> str:
-    """repr(value), cut to `limit` characters for one-line messages."""
-    text = repr(value)
-    return text if len(text) <= limit else text[:limit] + " ..."
+WHOLE_BUDGET = Range(1, 1e12, whole=True)
 
 
 @dataclass
@@ -42,21 +40,21 @@ class Budget:
     """Bounds on one run's cost, checked before it starts. Raise them to run more."""
 
     # t_final / log_period + 1 (about 200 bytes each)
-    max_log_samples: int = field(default=200_000, metadata={"unit": "t_final / log_period + 1"})
+    max_log_samples: int = number(200_000, "t_final / log_period + 1", WHOLE_BUDGET)
     # t_final / each sample period (noise, discrete GSF)
-    max_discrete_samples: int = field(default=1_000_000, metadata={"unit": "per sample period"})
+    max_discrete_samples: int = number(1_000_000, "per sample period", WHOLE_BUDGET)
     # Integrator steps: t_final / simulator.max_step_size is the least a run can take; the
     # count is also enforced while running (an error-controlled run can take many more).
-    max_steps: int = field(default=2_000_000, metadata={"unit": "integrator steps"})
+    max_steps: int = number(2_000_000, "integrator steps", WHOLE_BUDGET)
     # Integrator steps per simulated second, over every 2000 steps: a run that crawls
     # faster stops with a message (a loop too stiff to simulate, e.g. a huge gsf.epsilon
     # or Gamma). The paper's runs take 120-1000 on average, RK5 at 1e-8 15,000 at its densest.
-    max_steps_per_second: int = field(default=200_000,
-        metadata={"unit": "integrator steps per simulated second (over every 2000 steps)"})
+    max_steps_per_second: int = number(200_000, "integrator steps per simulated second (over every 2000 steps)",
+                                       WHOLE_BUDGET)
     # s of wall time one run may take (plus t_final / a target real-time rate); a run still
     # going then is stopped, whatever it does (a controller blocked in its calc). 0 = none.
-    max_wall_s: float = field(default=600.0,
-        metadata={"unit": "s of wall time per run (+ t_final / a real-time rate); 0 = no limit"})
+    max_wall_s: float = number(600.0, "s of wall time per run (+ t_final / a real-time rate); 0 = no limit",
+                               Range(0, 1e7, unit="s"))
     # Stop the run (a failed row) once a commanded |u_i| has reached T_i, checked every 0.1 s
     # of simulated time: tune's trials, for which such a run is inadmissible whatever follows.
     stop_at_torque_limit: bool = field(default=False, metadata={"unit": "true / false"})
@@ -64,15 +62,7 @@ class Budget:
     def validate(self) -> "Budget":
         if not isinstance(self.stop_at_torque_limit, bool):
             raise ValueError(f"budget.stop_at_torque_limit must be true or false, got {short(self.stop_at_torque_limit)}")
-        v = self.max_wall_s
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (np.isfinite(v) and 0 <= v <= 1e7):
-            raise ValueError(f"budget.max_wall_s must be a number in [0, 1e7] s (0 = no limit), got {short(v)}")
-        for f in dataclasses.fields(self):
-            if f.name in ("max_wall_s", "stop_at_torque_limit"):
-                continue
-            v = getattr(self, f.name)
-            if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= 10**12:
-                raise ValueError(f"budget.{f.name} must be a whole number in [1, 1e12], got {short(v)}")
+        check_ranges(self, "budget")
         return self
 
 
@@ -85,15 +75,15 @@ class PlaneConfig:
     # R_e, row-major (9 numbers); the default is Eq. (41) with cos 30 deg exact.
     rotation: List[float] = field(default_factory=lambda: arm_model.Plane().rotation.ravel().tolist(),
         metadata={"unit": "R_e row-major (Eq. 41)"})
-    stiffness: float = field(default=2000.0, metadata={"unit": "N/m, normal stiffness"})  # N/m
+    stiffness: float = number(2000.0, "N/m, normal stiffness", Range(MIN_STIFFNESS, MAX_STIFFNESS, unit="N/m"))
     # Coulomb mu (static = dynamic), Drake's regularized point-contact friction
-    friction: float = field(default=0.0, metadata={"unit": "Coulomb mu; 0 = frictionless (the paper)"})
+    friction: float = number(0.0, "Coulomb mu; 0 = frictionless (the paper)", Range(0, 10))
     # s/m, Hunt-Crossley: f_n = k delta (1 + d delta_dot)
-    dissipation: float = field(default=0.0, metadata={"unit": "s/m, Hunt-Crossley; 0 = undamped (the paper)"})
+    dissipation: float = number(0.0, "s/m, Hunt-Crossley; 0 = undamped (the paper)", Range(0, 1e4, unit="s/m"))
     # m/s, Drake's stiction tolerance v_s: below ~v_s the regularized friction is a stiff
     # viscous band, from 2 v_s on it is mu f_n. 1 mm/s: full Coulomb friction for the
     # studies' 1-10 cm/s sliding, without Drake's 0.1 mm/s default making the ODE stiffer.
-    stiction_tolerance: float = field(default=1e-3, metadata={"unit": "m/s, Drake's regularized friction"})
+    stiction_tolerance: float = number(1e-3, "m/s, Drake's regularized friction", Range(1e-6, 1, unit="m/s"))
 
     @property
     def ideal(self) -> bool:
@@ -101,23 +91,13 @@ class PlaneConfig:
         return self.friction == 0 and self.dissipation == 0
 
     def validate(self) -> "PlaneConfig":
-        if not (isinstance(self.stiffness, (int, float)) and np.isfinite(self.stiffness)
-                and MIN_STIFFNESS <= self.stiffness <= MAX_STIFFNESS):
-            raise ValueError(f"plane.stiffness must be a number in [{MIN_STIFFNESS:g}, {MAX_STIFFNESS:g}] N/m, "
-                             f"got {short(self.stiffness)}")
+        check_ranges(self, "plane")
         for name in ("origin", "rotation"):
             v = np.asarray(getattr(self, name), dtype=float)
             if not np.all(np.isfinite(v)) or np.any(np.abs(v) > 1e3):
                 raise ValueError(f"plane.{name} must hold finite numbers of magnitude <= 1000, got {short(getattr(self, name))}")
         if len(self.origin) != 3:
             raise ValueError(f"plane.origin must be 3 numbers, got {short(self.origin)}")
-        for name, high, unit in (("friction", 10.0, ""), ("dissipation", 1e4, " s/m")):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (np.isfinite(v) and 0 <= v <= high):
-                raise ValueError(f"plane.{name} must be a number in [0, {high:g}]{unit}, got {short(v)}")
-        v = self.stiction_tolerance
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (np.isfinite(v) and 1e-6 <= v <= 1.0):
-            raise ValueError(f"plane.stiction_tolerance must be a number in [1e-6, 1] m/s, got {short(v)}")
         return self
 
     def build(self) -> arm_model.Plane:
@@ -145,7 +125,7 @@ class PlantModelConfig:
     controllers never see it. The defaults: none (the paper)."""
 
     # kg, a point mass welded at the tool point
-    payload_mass: float = field(default=0.0, metadata={"unit": "kg, point mass at the tool point (the plant only)"})
+    payload_mass: float = number(0.0, "kg, point mass at the tool point (the plant only)", Range(0, 1000, unit="kg"))
     # per moving link, mass and inertia; [] = 1
     link_mass_scale: List[float] = field(default_factory=list,
         metadata={"unit": "per moving link, mass and inertia (the plant only); [] = 1"})
@@ -154,9 +134,7 @@ class PlantModelConfig:
         metadata={"unit": 'the plant\'s URDF ("" = robot_urdf; the controller keeps robot_urdf)'})
 
     def validate(self) -> "PlantModelConfig":
-        m = self.payload_mass
-        if isinstance(m, bool) or not isinstance(m, (int, float)) or not (np.isfinite(m) and 0 <= m <= 1000):
-            raise ValueError(f"plant_model.payload_mass must be a number in [0, 1000] kg, got {short(m)}")
+        check_ranges(self, "plant_model")
         s = np.asarray(self.link_mass_scale, dtype=float)
         if s.size and (s.shape != (3,) or not np.all(np.isfinite(s)) or np.any(s <= 0) or np.any(s > 100)):
             raise ValueError(f"plant_model.link_mass_scale must be [] or 3 numbers in (0, 100], "
@@ -177,25 +155,25 @@ class TargetConfig:
     x_d along a line or around a circle, parallel to the plane, at `speed`."""
 
     kind: str = field(default="fixed", metadata={"unit": "fixed | line | circle"})  # fixed | line | circle
-    speed: float = field(default=0.0, metadata={"unit": "m/s, along the plane"})  # m/s
+    speed: float = number(0.0, "m/s, along the plane", Range(0, 10, unit="m/s"))
     # projected on the plane
     direction: List[float] = field(default_factory=lambda: [1.0, 0.0, 0.0], metadata={"unit": "projected on the plane"})
-    radius: float = field(default=0.05, metadata={"unit": "m, circle"})  # m, circle
+    radius: float = number(0.05, "m, circle", Range(1e-4, 10, unit="m"))
 
     def validate(self) -> "TargetConfig":
         from bounded_force.target import KINDS
 
         if self.kind not in KINDS:
             raise ValueError(f"target.kind must be one of {', '.join(KINDS)}; got {short(self.kind)}")
-        for name, low, high, unit in (("speed", 0.0, 10.0, "m/s"), ("radius", 1e-4, 10.0, "m")):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (np.isfinite(v) and low <= v <= high):
-                raise ValueError(f"target.{name} must be a number in [{low:g}, {high:g}] {unit}, got {short(v)}")
+        check_ranges(self, "target")
         d = np.asarray(self.direction, dtype=float)
         if d.shape != (3,) or not np.all(np.isfinite(d)) or np.any(np.abs(d) > 1e6) or not np.any(np.abs(d) > 1e-6):
             raise ValueError(f"target.direction must be 3 finite numbers of magnitude at most 1e6, not all below "
                              f"1e-6 (a direction), got {short(self.direction)}")
         return self
+
+
+MAX_DELAY_SAMPLES = 1000
 
 
 @dataclass
@@ -205,25 +183,18 @@ class ControlConfig:
     samples and held. 0 = continuous (the paper)."""
 
     # s; 0 = continuous
-    sample_period: float = field(default=0.0,
-        metadata={"unit": "s; the torque sampled and held (any controller); 0 = continuous"})
+    sample_period: float = number(0.0, "s; the torque sampled and held (any controller); 0 = continuous",
+                                  Range(0, 1, unit="s"))
     # whole samples, measurement to torque (1 on most real arms)
-    delay_samples: int = field(default=0, metadata={"unit": "whole samples, measurement to torque"})
+    delay_samples: int = number(0, "whole samples, measurement to torque", Range(0, MAX_DELAY_SAMPLES, whole=True))
 
     def validate(self) -> "ControlConfig":
-        if isinstance(self.sample_period, bool) or not isinstance(self.sample_period, (int, float)) or not (
-                np.isfinite(self.sample_period) and 0 <= self.sample_period <= 1.0):
-            raise ValueError(f"control.sample_period must be a number in [0, 1] s (0 = continuous), "
-                             f"got {short(self.sample_period)}")
+        check_ranges(self, "control")
         k = self.delay_samples
-        if isinstance(k, bool) or not isinstance(k, int) or not 0 <= k <= MAX_DELAY_SAMPLES:
-            raise ValueError(f"control.delay_samples must be a whole number in [0, {MAX_DELAY_SAMPLES}], got {short(k)}")
         if k and self.sample_period == 0:
             raise ValueError(f"control.delay_samples = {k} needs control.sample_period > 0 (whole samples of it)")
         return self
 
-
-MAX_DELAY_SAMPLES = 1000
 
 
 def default_simulator_config() -> SimulatorConfig:
@@ -249,6 +220,9 @@ def _check_magnitudes(name: str, section) -> None:
                              f"got {short(value)}")
 
 
+POSITIVE = Range(0, low_open=True)
+
+
 @dataclass
 class Scenario:
     """Everything one run needs. Angles in degrees, lengths in m, forces in N, time in s."""
@@ -263,7 +237,7 @@ class Scenario:
     # f_d is the force of the robot on the surface (docs/model.md §2), 10 N along -n.
     f_d: List[float] = field(default_factory=lambda: [0.0, 5.0, -8.66],
         metadata={"unit": "N, desired force of the robot on the surface"})
-    t_final: float = field(default=5.0, metadata={"unit": "s"})
+    t_final: float = number(5.0, "s", POSITIVE)
     # A built-in (diagrams/controllers.py's BUILTINS), an installed entry point, package.module:factory or
     # path/to/file.py:factory (diagrams/controllers.py).
     controller: str = field(default="gsf",
@@ -294,9 +268,9 @@ class Scenario:
         metadata={"unit": "N m/s per joint, per control sample; [] = none, 0 = unlimited"})
     # The tool point: the origin of this URDF frame (or link).
     tool_frame: str = field(default="tool", metadata={"unit": "the URDF frame whose origin is the tool point"})
-    log_period: float = field(default=0.001, metadata={"unit": "s"})
+    log_period: float = number(0.001, "s", POSITIVE)
     # Stop with an error when |qdot| exceeds this (rad/s): a diverging run.
-    max_joint_speed: float = field(default=50.0, metadata={"unit": "rad/s; above it a run stops as diverged"})
+    max_joint_speed: float = number(50.0, "rad/s; above it a run stops as diverged", POSITIVE)
     simulator: SimulatorConfig = field(default_factory=default_simulator_config)
     budget: Budget = field(default_factory=Budget)
 
@@ -315,10 +289,7 @@ class Scenario:
                 raise ValueError(f"{name} must be 3 finite numbers, got {short(getattr(self, name))}")
         if np.any(np.asarray(self.torque_limits) <= 0):
             raise ValueError(f"torque_limits must be > 0 N m, got {self.torque_limits}")
-        for name in ("t_final", "log_period", "max_joint_speed"):
-            v = getattr(self, name)
-            if not (np.isfinite(v) and v > 0):
-                raise ValueError(f"{name} must be a finite number > 0, got {short(v)}")
+        check_ranges(self, "")
         if self.log_period > self.t_final:
             raise ValueError(f"log_period ({self.log_period} s) must not exceed t_final ({self.t_final} s)")
         if SS_START < self.t_final < SS_START + self.log_period:
@@ -527,6 +498,11 @@ def _check_scalar(where: str, kind, value) -> None:
         raise _type_error(where, "a string", value)
 
 
+def unknown_key(where: str, valid) -> ValueError:
+    """The one message for a key a schema lacks: `where` names it (its full path)."""
+    return ValueError(f"{where}: unknown key; valid keys here: {', '.join(valid)}")
+
+
 def check_keys(tree, schema=None, path: str = "") -> None:
     """Raises ValueError naming the full path of the first key the schema lacks, or of
     the first value of the wrong type (before yaml_load_typed, whose errors name no field)."""
@@ -537,7 +513,7 @@ def check_keys(tree, schema=None, path: str = "") -> None:
     for key, value in tree.items():
         where = f"{path}.{key}" if path else str(key)
         if key not in fields:
-            raise ValueError(f"{where}: unknown key; valid keys here: {', '.join(fields)}")
+            raise unknown_key(where, fields)
         kind = fields[key]
         if kind is dict:  # free-form: any YAML mapping with string keys
             if not isinstance(value, dict) or not all(isinstance(k, str) for k in value):

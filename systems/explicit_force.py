@@ -36,7 +36,8 @@ class ExplicitForceController(LawDiagram):
         self.T = np.asarray(scenario.T, dtype=float)
         self._v_max = float(scenario.max_joint_speed)
         self._n = robot.num_joints
-        self._chain = chain_model(robot).packed()
+        chain = chain_model(robot)
+        self._chain = (*chain.packed(), chain.inertials())
         # g_hat(q) = G(q) theta_hat_g(0): the GSF's nominal gravity parameters, mapped to the
         # model's regressor basis where the GSF uses the paper's (G_paper = G_model B)
         ad = adaptation(scenario.gsf, robot, plane)
@@ -50,8 +51,7 @@ class ExplicitForceController(LawDiagram):
         path = scenario.target_path()
         self._target = path if path.moving else None
         # The compiled law loaded now (numba's cache), not inside the first simulation step.
-        explicit_force_terms(np.zeros(2 * self._n), np.zeros(3), 0.0, robot.mass_matrix(np.zeros(self._n)),
-                             *self._chain, self._theta_g, self._law, self.T)
+        explicit_force_terms(np.zeros(2 * self._n), np.zeros(3), 0.0, *self._chain, self._theta_g, self._law, self.T)
         law = LawSystem(calc=self._calc, num_joints=self._n, output_size=self._n, xc0=[0.0],
                         period=float(g.sample_period), time_varying=self._target is not None)
         super().__init__(law, name=f"{name}_controller", output_name="torque_commanded", state_name="z")
@@ -67,8 +67,7 @@ class ExplicitForceController(LawDiagram):
         state = np.ascontiguousarray(state, dtype=float)
         q = state[:self._n]
         F, tau_star, g_hat, JMinv, force_error, near_singular, inside, slow = explicit_force_terms(
-            state, np.ascontiguousarray(f_m, dtype=float), float(z), self.robot.mass_matrix(q), *self._chain,
-            self._theta_g, self._law, self.T)
+            state, np.ascontiguousarray(f_m, dtype=float), float(z), *self._chain, self._theta_g, self._law, self.T)
         if not slow:
             raise SimulationStopped(diverged_message(self._v_max, state[self._n:].tolist()))
         if near_singular:

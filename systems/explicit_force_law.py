@@ -1,13 +1,13 @@
 """The baselines' shared explicit-force law (systems/explicit_force.py's docstring) compiled
-with numba on the arm's closed form (chain_model), for any n: F, tau* = J^T F + g_hat, and
-J M^-1 for the QP, in one compiled call per evaluation besides the plant's mass matrix."""
+with numba on the arm's closed form (chain_model, its mass matrix included), for any n: F,
+tau* = J^T F + g_hat, and J M^-1 for the QP, in one compiled call per evaluation."""
 
 from __future__ import annotations
 
 import numpy as np
 from numba import njit
 
-from bounded_force.chain_model import packed_terms
+from bounded_force.chain_model import packed_mass_matrix, packed_terms
 from bounded_force.compiled import cholesky, cholesky_solve
 from bounded_force.systems.gsf_law import DET_JJT_MIN
 
@@ -16,12 +16,13 @@ LAW_ROWS = ("x_d", "f_d", "normal", "K_p", "K_d", "K_Pf, K_If, v_max")
 
 
 @njit(cache=True)
-def explicit_force_terms(state, f_m, z, M, chain_floats, chain_ints, theta_g, law, T):
+def explicit_force_terms(state, f_m, z, chain_floats, chain_ints, inertials, theta_g, law, T):
     """F (3), tau* (n), g_hat (n), J M^-1 (3 x n), n . (f_d - f_m), whether J is near singular
     (det J J^T < DET_JJT_MIN), whether |tau*| <= T at every joint and whether |qdot| < v_max."""
     n = chain_ints[0]
     q, qdot = state[:n], state[n:2 * n]
     x, J, G = packed_terms(q, chain_floats, chain_ints)
+    M = packed_mass_matrix(q, chain_floats, chain_ints, inertials)
     x_d, f_d, normal, K_p, K_d = law[0], law[1], law[2], law[3], law[4]
     K_Pf, K_If, v_max = law[5, 0], law[5, 1], law[5, 2]
     g_hat = G @ theta_g  # g_hat(q) = G(q) theta_hat_g(0)

@@ -114,6 +114,11 @@ def test_mass_matrix_spd_and_matches_spec_inertias(arm, q):
     np.testing.assert_allclose(M, M.T, atol=1e-14)
     assert np.linalg.eigvalsh(M).min() > 0
     np.testing.assert_allclose(M, _independent_mass_matrix(q), rtol=1e-7, atol=1e-8)
+    from bounded_force.chain_model import chain_model  # the controllers' compiled M(q)
+    from bounded_force.diagrams.scenario import load_scenario
+
+    np.testing.assert_allclose(chain_model(load_scenario().robot_model()).mass_matrix(q), _independent_mass_matrix(q),
+                               rtol=1e-7, atol=1e-8)
 
 
 def test_joint_friction_and_effort_limits_are_spec(arm):

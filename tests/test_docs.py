@@ -75,7 +75,10 @@ def test_each_fields_unit_sits_beside_it():
     from bounded_force.settings import ExplicitForceGains, GsfParams
 
     units = {f.name: f.metadata.get("unit") for f in dataclasses.fields(PlaneConfig)}
-    assert units["stiffness"] == "N/m, normal stiffness" == UNITS["plane.stiffness"]
+    allowed = {f.name: f.metadata.get("range") for f in dataclasses.fields(PlaneConfig)}
+    assert units["stiffness"] == "N/m, normal stiffness"
+    assert UNITS["plane.stiffness"] == f"N/m, normal stiffness; allowed {allowed['stiffness'].interval()}"
+    assert allowed["stiffness"].interval() == "[1, 1e+07]"
     assert {f.name: f.metadata.get("unit") for f in dataclasses.fields(GsfParams)}["K_P"] == "N/m"
     assert UNITS["qp_dir.K_If"] == dataclasses.fields(ExplicitForceGains)[3].metadata["unit"] == "1/s, force I along n"
     assert set(SIMULATOR_UNITS) == {k for k in UNITS if k.startswith("simulator.")}

@@ -84,3 +84,40 @@ def test_the_readmes_field_table_is_the_declared_units():
     assert block == scenario_fields_markdown()  # regenerate: bounded-force scenario --markdown
     for key in UNITS:
         assert f"| `{key}` |" in block, key  # every declared unit names a real field
+
+
+def _ranged_fields(schema=Scenario, prefix=""):
+    """(path, Range) of every field that declares its range (the one table check_ranges reads)."""
+    out = []
+    for f in dataclasses.fields(schema):
+        if "range" in f.metadata:
+            out.append((f"{prefix}{f.name}", f.metadata["range"]))
+        if dataclasses.is_dataclass(f.type):
+            out += _ranged_fields(f.type, f"{prefix}{f.name}.")
+    return out
+
+
+def test_every_declared_range_is_what_loading_enforces():
+    """Each field's range sits beside it (metadata): the loader refuses a value beyond each
+    end, in one line naming the field and the declared interval."""
+    import math
+
+    import pytest
+
+    from bounded_force.diagrams.scenario import load_scenario
+
+    ranged = _ranged_fields()
+    assert {"plane.stiffness", "noise.force_filter_cutoff", "control.delay_samples", "t_final",
+            "budget.max_steps"} <= {path for path, _ in ranged}
+    for path, allowed in ranged:
+        if allowed.whole:
+            outside = [int(allowed.low) - 1] + ([] if math.isinf(allowed.high) else [int(allowed.high) + 1])
+        else:
+            outside = [allowed.low if allowed.low_open else allowed.low - max(abs(allowed.low), 1.0) * 1e-3]
+            if not math.isinf(allowed.high):
+                outside.append(allowed.high * 1.001 + 1e-3)
+        for value in outside:
+            with pytest.raises(ValueError) as refused:
+                load_scenario(overrides=[f"{path}={value!r}"])
+            text = str(refused.value)
+            assert path in text and allowed.interval() in text, (path, text)

@@ -53,6 +53,8 @@ def test_the_closed_form_is_the_plants_kinematics_and_gravity(which, skewed):
         np.testing.assert_allclose(J, robot.jacobian(q), rtol=0, atol=1e-12)
         np.testing.assert_allclose(G, robot.gravity_regressor(q), rtol=0, atol=1e-11)
         np.testing.assert_allclose(G @ robot.gravity_basis.theta, robot.gravity(q), rtol=0, atol=1e-10)
+        M = robot.mass_matrix(q)  # Drake's CalcMassMatrix
+        np.testing.assert_allclose(model.mass_matrix(q), M, rtol=0, atol=1e-12 * np.abs(M).max())
 
 
 def _states(controller, rng, n=100):
@@ -89,7 +91,7 @@ def test_on_the_paper_arm_the_compiled_law_is_the_papers_on_the_plant():
 
 @pytest.mark.parametrize("n", [4, 7])
 def test_an_arm_of_n_joints_its_closed_form_and_law(n, tmp_path):
-    """chain_model and the GSF law for n joints: x, J (3 x n) and G (n x r) equal the plant's;
+    """chain_model and the GSF law for n joints: x, J (3 x n), G (n x r) and M (n x n) equal the plant's;
     with theta_hat the URDF's, at x = x_d, f = f_d, at rest and off the plane, u = g(q) (Drake's
     gravity); and the adaptation's gravity rows are -Gamma G^T J^+ w (J^+ the least-norm inverse)."""
     path = tmp_path / f"chain{n}.urdf"
@@ -104,6 +106,8 @@ def test_an_arm_of_n_joints_its_closed_form_and_law(n, tmp_path):
         np.testing.assert_allclose(x, robot.position(q), rtol=0, atol=1e-12)
         np.testing.assert_allclose(J, robot.jacobian(q), rtol=0, atol=1e-12)
         np.testing.assert_allclose(G @ robot.gravity_basis.theta, robot.gravity(q), rtol=0, atol=1e-10)
+        M = robot.mass_matrix(q)  # Drake's CalcMassMatrix, n x n
+        np.testing.assert_allclose(model.mass_matrix(q), M, rtol=0, atol=1e-12 * np.abs(M).max())
         controller = GsfAdaptiveController(GsfParams(), x_d=x, f_d=np.zeros(3), robot=robot, plane=plane)
         phi0 = controller.adaptation.phi0()
         u, _ = controller.compute(q, np.zeros(n), np.zeros(3), phi0)

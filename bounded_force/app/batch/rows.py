@@ -62,3 +62,14 @@ def stats(values) -> dict:
         out.update(mean=float(have.mean()), std=float(have.std(ddof=1)) if have.size > 1 else 0.0,
                    min=float(have.min()), max=float(have.max()))
     return out
+
+
+def fmt(value, digits: int = 3, *, fixed: bool = True, missing: str = "-") -> str:
+    """A number for a report: `missing` for None; fixed-point with `digits` decimals (a value
+    that would print as 0 to them, in `digits` significant digits), or `digits` significant
+    digits (fixed False)."""
+    if value is None:
+        return missing
+    if not fixed or (value != 0 and abs(value) < 0.5 * 10.0 ** -digits):
+        return f"{value:.{digits}g}"
+    return f"{value:.{digits}f}"

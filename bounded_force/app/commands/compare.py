@@ -18,7 +18,7 @@ import numpy as np
 
 from bounded_force.app.batch import engine
 from bounded_force.app.batch.output_paths import marked_parquet
-from bounded_force.app.batch.rows import number, stats
+from bounded_force.app.batch.rows import fmt, number, stats
 from bounded_force.app.batch.driver import batch
 from bounded_force.diagrams.controllers import REGISTRY, builtin_names, resolve, title
 from bounded_force.diagrams.scenario import Scenario, dump_scenario
@@ -150,12 +150,6 @@ def summarize(rows: list[dict], scenario: Scenario, controllers, seeds: int, sti
     return out
 
 
-def _fmt(v, digits=3):
-    if v is None:
-        return "-"
-    return f"{v:.{digits}g}" if abs(v) < 1e-3 and v != 0 else f"{v:.{digits}f}"
-
-
 def _cell(text: str) -> str:
     return text.replace("|", "\\|")  # a bar inside a markdown table cell
 
@@ -177,10 +171,10 @@ def markdown(summary: dict) -> str:
         cells = []
         for name in names:
             entry = summary["indices"][name][key]
-            cell = _fmt(entry["noise_free"])
+            cell = fmt(entry["noise_free"])
             s = entry["over_seeds"]
             if seeds:
-                cell += (f"; {_fmt(s['mean'])} ± {_fmt(s['std'])} [{_fmt(s['min'])}, {_fmt(s['max'])}]" if s["n"]
+                cell += (f"; {fmt(s['mean'])} ± {fmt(s['std'])} [{fmt(s['min'])}, {fmt(s['max'])}]" if s["n"]
                          else "; none") + f" (n = {s['n']}, missing {s['missing']})"
             cells.append(cell)
         lines.append(f"| {_cell(LABELS[key])} | " + " | ".join(cells) + " |")
@@ -191,7 +185,7 @@ def markdown(summary: dict) -> str:
                   "|---|" + "---|" * len(names)]
         for k in ks:
             lines.append(f"| {k:g} | " + " | ".join(
-                _fmt(summary["stiffness_study"][n].get(f"{k:g}", {}).get(key)) for n in names) + " |")
+                fmt(summary["stiffness_study"][n].get(f"{k:g}", {}).get(key)) for n in names) + " |")
         lines.append("")
     if summary["failed"]:
         lines += ["## Failed runs", ""] + [f"- {f['controller']} {f['study']} seed {f['seed']} k {f['stiffness']:g}: "

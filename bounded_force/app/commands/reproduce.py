@@ -15,6 +15,7 @@ from bounded_force.app.batch import engine
 from bounded_force.signals import import_held
 from bounded_force.app.experiment import FINAL_WINDOW_S, scenario_differences
 from bounded_force.app.batch.driver import batch
+from bounded_force.app.batch.rows import fmt
 from bounded_force.errors import SimulationStopped
 from bounded_force.metrics import INDEX_LABELS, PAPER_TABLE2
 from bounded_force.app.batch.output_paths import marked_html, marked_parquet
@@ -223,10 +224,6 @@ def over_seeds(entries: list) -> dict:
     return {"n": len(entries), "seeds": seeds.tolist(), "indices": stats}
 
 
-def _fmt(v, digits):
-    return "n/p" if v is None else f"{v:.{digits}f}"
-
-
 def _spread(stat, i, digits) -> str:
     pick = (lambda k: stat[k][i]) if i is not None else (lambda k: stat[k])
     return (f"{pick('mean'):.{digits}f} ± {pick('std'):.{digits}f} "
@@ -267,7 +264,7 @@ def table2_markdown(indices: dict, verdicts: list[dict], seeds: dict | None = No
             v = indices[k].get(key)
             v = v[i] if (v is not None and i is not None) else v
             never = "never" if key == "force_settling_time" else "-"
-            cells += ([_fmt(p, 3 if i is None else 2)] if with_paper else []) + \
+            cells += ([fmt(p, 3 if i is None else 2, missing="n/p")] if with_paper else []) + \
                 [never if v is None else f"{v:.{digits}f}"]
             if k in seeds:
                 stat = seeds[k]["indices"].get(key)

@@ -22,11 +22,13 @@ SIMULATOR_UNITS = {
 
 
 def field_units(schema=Scenario, path: str = "") -> dict:
-    """path -> unit and meaning, from the fields' metadata, nested sections included."""
+    """path -> unit and meaning, with the allowed range where the field declares one (the
+    fields' metadata, nested sections included)."""
     out = {}
     for f in dataclasses.fields(schema):
         if "unit" in f.metadata:
-            out[f"{path}{f.name}"] = f.metadata["unit"]
+            allowed = f.metadata.get("range")
+            out[f"{path}{f.name}"] = f.metadata["unit"] + (f"; allowed {allowed.interval()}" if allowed else "")
         if dataclasses.is_dataclass(f.type):
             out.update(field_units(f.type, f"{path}{f.name}."))
     return out

@@ -29,9 +29,11 @@ from bounded_force.app.batch import engine
 from bounded_force.signals import import_held
 from bounded_force.app.batch.driver import ResumableRows, run_scenario_row, worker_died_row
 from bounded_force.app.batch.rows import json_default, read_row, row_text, run_id
+from bounded_force.app.batch.rows import stats as row_stats
 from bounded_force.app.batch.output_paths import ResumableFolder, marked_parquet, write_file_atomic
 from bounded_force.diagrams.scenario import (MAX_LIST_LENGTH, Scenario, field_types, parse_yaml, check_keys,
-                                    dump_scenario, load_scenario, override_text, read_scenario_text, short)
+                                    dump_scenario, load_scenario, override_text, read_scenario_text, short,
+                                    unknown_key)
 
 MAX_RUNS = 100_000
 SCALES = ("uniform", "log")
@@ -180,7 +182,7 @@ def _axis_from(raw, where: str) -> Axis:
     names = {f.name for f in dataclasses.fields(Axis)}
     for key in raw:
         if key not in names:
-            raise ValueError(f"{where}.{key}: unknown key; valid keys here: {', '.join(sorted(names))}")
+            raise unknown_key(f"{where}.{key}", sorted(names))
     return Axis(**raw)
 
 
@@ -203,7 +205,7 @@ def load_study(filename=None, *, data: str | None = None) -> Study:
     names = {f.name for f in dataclasses.fields(Study)}
     for key in raw:
         if key not in names:
-            raise ValueError(f"{where}: {key}: unknown key; valid keys here: {', '.join(sorted(names))}")
+            raise unknown_key(f"{where}: {key}", sorted(names))
     try:
         axes = raw.get("axes", [])
         if not isinstance(axes, list):
@@ -404,9 +406,9 @@ def summarize(frame, study: Study) -> dict:
             if v.size == 0:
                 continue
             q05, q50, q95 = np.quantile(v, [0.05, 0.5, 0.95])
-            stats[column] = {"mean": float(v.mean()), "std": float(v.std(ddof=1)) if v.size > 1 else 0.0,
-                             "min": float(v.min()), "max": float(v.max()),
-                             "q05": float(q05), "q50": float(q50), "q95": float(q95)}
+            spread = row_stats(v.tolist())
+            stats[column] = {k: spread[k] for k in ("mean", "std", "min", "max")}
+            stats[column].update(q05=float(q05), q50=float(q50), q95=float(q95))
         groups.append({"axes": {k: _plain(v) for k, v in zip(keys, values)}, "count": int(len(group)),
                        "indices": stats})
     return {**counts, "group_by": keys, "groups": groups}

@@ -13,7 +13,7 @@ use_agg()
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from bounded_force.app.reports.sweep_figures import _save  # noqa: E402
+from bounded_force.app.reports.sweep_figures import save_png  # noqa: E402
 
 
 
@@ -22,7 +22,7 @@ def _style(name, k):
 
 
 def pareto(rows, summary, out: Path) -> Path:
-    return _save(pareto_figure(rows, summary), out / "pareto.png")
+    return save_png(pareto_figure(rows, summary), out / "pareto.png")
 
 
 def pareto_figure(rows, summary):
@@ -80,7 +80,7 @@ def stiffness(summary, out: Path) -> Path:
     axes[-1].set_xlabel("plane stiffness k (N/m), noise-free")
     axes[0].set_title("Stiffness study")
     fig.tight_layout()
-    return _save(fig, out / "stiffness.png")
+    return save_png(fig, out / "stiffness.png")
 
 
 def write_compare_figures(rows, summary, out: Path) -> list[Path]:

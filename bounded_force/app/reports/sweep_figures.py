@@ -34,7 +34,8 @@ def _limit(index: str, torque_limits):
     return None
 
 
-def _save(fig, path: Path) -> Path:
+def save_png(fig, path: Path) -> Path:
+    """The figure as a PNG at `path`, written atomically; the figure closed."""
     buffer = io.BytesIO()
     fig.savefig(buffer, dpi=100, format="png")
     plt.close(fig)
@@ -88,7 +89,7 @@ def write_sweep_figures(frame, study, out: Path) -> list[Path]:
         axes[-1].set_xlabel(axis)
         fig.suptitle(f"indices against {axis}")
         fig.tight_layout()
-        written.append(_save(fig, out / f"vs_{axis.replace('.', '_')}.png"))
+        written.append(save_png(fig, out / f"vs_{axis.replace('.', '_')}.png"))
     # a field or a section varied by value (kinds, mappings): the index per value, a marker per
     # controller (median) with its min-max range
     for axis in [a.key for a in study.axes if not a.is_seed and a.key != "controller" and a.key not in numeric]:
@@ -115,7 +116,7 @@ def write_sweep_figures(frame, study, out: Path) -> list[Path]:
         axes[-1].set_xlabel(axis)
         fig.suptitle(f"indices by {axis} (median, min-max)")
         fig.tight_layout()
-        written.append(_save(fig, out / f"by_{axis.replace('.', '_')}.png"))
+        written.append(save_png(fig, out / f"by_{axis.replace('.', '_')}.png"))
     if any(a.is_seed for a in study.axes):
         groups = _groups(ok, base.controller)
         fig, axes = plt.subplots(len(indices), len(groups), squeeze=False,
@@ -141,5 +142,5 @@ def write_sweep_figures(frame, study, out: Path) -> list[Path]:
             axes[0, col].set_title(controller)
         fig.suptitle("distribution over seeds")
         fig.tight_layout()
-        written.append(_save(fig, out / "over_seeds.png"))
+        written.append(save_png(fig, out / "over_seeds.png"))
     return written

@@ -10,7 +10,7 @@ import numpy as np
 import yaml
 
 from bounded_force.app.batch.output_paths import marked_json, marked_parquet
-from bounded_force.app.batch.rows import number, run_id
+from bounded_force.app.batch.rows import fmt, number, run_id
 from bounded_force.diagrams.scenario import dump_scenario
 
 FINAL_FORCE_TOL_N = 0.1
@@ -36,12 +36,6 @@ def admissible(row: dict, f_d: float) -> bool:
     return (row.get("status") == "ok" and number(row, "peak_u_over_T") is not None and row["peak_u_over_T"] < 1.0
             and number(row, "force_settling_time") is not None
             and abs(row["final_normal_force"] - f_d) <= FINAL_FORCE_TOL_N)
-
-
-def _fmt(v, digits=4):
-    if v is None:
-        return "-"
-    return f"{v:.{digits}g}"
 
 
 def _spread(rows, key) -> str:
@@ -110,10 +104,10 @@ def _certificate_lines(chosen_cert: dict, reference_cert: dict, label: str, marg
     for c in chosen_cert["checks"]:
         r = ref.get(c["name"], {})
         lines.append(f"| {c['name']} | {c['lhs']:.6g} | {c['rhs']:.6g} | {c['margin']:+.4g} | "
-                     f"{'yes' if c['holds'] else 'NO'} | {_fmt(r.get('margin'))} | "
+                     f"{'yes' if c['holds'] else 'NO'} | {fmt(r.get('margin'), 4, fixed=False)} | "
                      f"{'yes' if r.get('holds') else 'NO' if r else '-'} |")
     return lines + ["", f"LHS / u_M of Eq. (38): {label} {chosen_cert['lhs_over_u_M']:.4f}, the scenario's gains "
-                        f"{_fmt(reference_cert.get('lhs_over_u_M'))} (the tuner certifies at most {1 - margin:g})", ""]
+                        f"{fmt(reference_cert.get('lhs_over_u_M'), 4, fixed=False)} (the tuner certifies at most {1 - margin:g})", ""]
 
 
 def _stability_text(s: dict | None, S: float, k: int) -> str:
@@ -210,8 +204,8 @@ def trials_table(records: list[dict]) -> list[str]:
         key, how = first_failure(r)
         lines.append(f"| {r['number']}{' (feasible)' if r['feasible'] else ''} | {r['stage']} | "
                      f"{_cell(CONSTRAINT_NAMES.get(key, key) or 'none')} | {_cell(how or '-')} | {r['seeds_run']} | "
-                     + " | ".join(_fmt(r["measured"][k]) for k in OBJECTIVES)
-                     + f" | {_fmt(r['certificate'].get('lhs_over_u_M'))} |")
+                     + " | ".join(fmt(r["measured"][k], 4, fixed=False) for k in OBJECTIVES)
+                     + f" | {fmt(r['certificate'].get('lhs_over_u_M'), 4, fixed=False)} |")
     return lines + [""]
 
 
@@ -285,10 +279,10 @@ def report_markdown(space, settings, records, chosen, front, why, uncertified, w
     ref = reference["reference_continuous"][0]
     label = "chosen" if chosen is not None else "uncertified" if uncertified is not None else None
     lines += ["## Noise-free, continuous time (the paper's setting)", "",
-              (f"Force settling time: {label} {_fmt(number(mine, 'force_settling_time'))} s (final normal force "
-               f"{_fmt(number(mine, 'final_normal_force'))} N), " if label else "Force settling time: ")
-              + f"the scenario's gains {_fmt(number(ref, 'force_settling_time'))} s (final normal force "
-              f"{_fmt(number(ref, 'final_normal_force'))} N; the paper's Table 1 gains: 1.28 s). '-': never settles "
+              (f"Force settling time: {label} {fmt(number(mine, 'force_settling_time'), 4, fixed=False)} s (final normal force "
+               f"{fmt(number(mine, 'final_normal_force'), 4, fixed=False)} N), " if label else "Force settling time: ")
+              + f"the scenario's gains {fmt(number(ref, 'force_settling_time'), 4, fixed=False)} s (final normal force "
+              f"{fmt(number(ref, 'final_normal_force'), 4, fixed=False)} N; the paper's Table 1 gains: 1.28 s). '-': never settles "
               "in t_final.", ""]
     lines += ["## Pareto front (feasible trials)", "",
               "| trial | " + " | ".join(_short(k) for k in OBJECTIVES) + " | LHS / u_M | period ratio |",
@@ -296,8 +290,8 @@ def report_markdown(space, settings, records, chosen, front, why, uncertified, w
     for r in sorted(front, key=lambda r: r["objectives"]["force_settling_time"]):
         s = r["stability"] or {}
         mark = " (chosen)" if r is chosen else ""
-        lines.append(f"| {r['number']}{mark} | " + " | ".join(_fmt(r["objectives"][k]) for k in OBJECTIVES)
-                     + f" | {_fmt(r['certificate'].get('lhs_over_u_M'))} | {_fmt(s.get('ratio'))} |")
+        lines.append(f"| {r['number']}{mark} | " + " | ".join(fmt(r["objectives"][k], 4, fixed=False) for k in OBJECTIVES)
+                     + f" | {fmt(r['certificate'].get('lhs_over_u_M'), 4, fixed=False)} | {fmt(s.get('ratio'), 4, fixed=False)} |")
     if not front:
         lines.append("| - | none |" + " |" * (len(OBJECTIVES) + 1))
     lines += ["", "Objectives: " + "; ".join(f"{_short(k)} = {v}" for k, v in OBJECTIVE_LABELS.items()) + ".", ""]
