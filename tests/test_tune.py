@@ -289,3 +289,51 @@ def test_the_baselines_search_their_shared_laws_gains_from_their_defaults():
     assert scenario.osc.K_Pf == pytest.approx(4.0) and scenario.osc.K_If == pytest.approx(5.0)
     with pytest.raises(ValueError, match="tune knows the gains of"):
         make_space(load_scenario(overrides=["controller=ref17"]))
+
+
+def test_a_run_stops_at_its_first_torque_limit_and_its_row_says_by_how_much():
+    """budget.stop_at_torque_limit: with T_3 below what the GSF law commands (its peak |u_3|
+    is 6.0 N m noise-free), the run stops within 0.1 s of simulated time after |u_3| first
+    reaches T_3, as a failed row carrying the peak so far (>= 1) and the time it stopped; the
+    verdict counts the torque constraint as violated by that much, not as a missing value."""
+    from bounded_force.app.batch.driver import run_scenario_row
+    from bounded_force.app.commands.tune import torque_violation
+    from bounded_force.app.experiment import run
+    from bounded_force.diagrams.scenario import dump_scenario
+
+    limits = [50.0, 150.0, 4.0]
+    full = run(scenario=load_scenario(overrides=["t_final=1.5", f"torque_limits={limits}"]), keep_step_logs=True)
+    t, u = full.raw["torque_commanded"]
+    first = t[np.argmax(np.abs(u[:, 2]) >= limits[2])]  # the first step at the limit
+    stopped = load_scenario(overrides=["t_final=1.5", f"torque_limits={limits}", "budget.stop_at_torque_limit=true"])
+    row = run_scenario_row(dump_scenario(stopped))
+    assert row["status"] == "failed" and "reached" in row["error"] and "u_3" in row["error"]
+    assert first <= row["stopped_at_s"] <= first + 0.1 + 1e-9 and row["stopped_at_s"] < 1.5
+    assert row["peak_u_over_T"] >= 1.0
+    assert torque_violation([row]) == pytest.approx(row["peak_u_over_T"] - 1.0, abs=1e-8)
+    ok = {"status": "ok", "peak_u_over_T": 0.5}
+    assert torque_violation([ok, {"status": "failed"}]) is None  # a failure before any limit: unknown
+    assert torque_violation([ok, row]) == pytest.approx(row["peak_u_over_T"] - 1.0, abs=1e-8)
+
+
+def test_the_raced_seeds_run_one_by_one(tiny):
+    """A trial's second seed runs only after an admissible first one: a trial that ran one
+    seed found it inadmissible, one that ran both found the first admissible."""
+    out, *_ = tiny
+    table = pd.read_parquet(out / "trials.parquet")
+    ran = table[table["seeds_run"] > 0]
+    assert len(ran) >= 1
+    for _, row in ran.iterrows():
+        if row["seeds_run"] == 1:
+            assert row["seeds_admissible"] == 0, row["trial"]
+        else:
+            assert row["seeds_admissible"] >= 1, row["trial"]
+
+
+def test_a_trials_runs_stop_at_the_torque_limit_and_the_reference_does_not(tiny):
+    from bounded_force.app.commands.tune import reference_tasks, trial_run
+
+    _, _, scenario, settings = tiny
+    assert trial_run(scenario).budget.stop_at_torque_limit and not scenario.budget.stop_at_torque_limit
+    for _, task in reference_tasks(scenario, settings):
+        assert "stop_at_torque_limit: true" not in task["yaml"]
