@@ -21,6 +21,7 @@ the seeded search from them and goes on where it stopped.
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import dataclasses
 import json
@@ -332,59 +333,62 @@ def trial_run(scenario: Scenario) -> Scenario:
     return dataclasses.replace(scenario, budget=dataclasses.replace(scenario.budget, stop_at_torque_limit=True))
 
 
-def _evaluate(runner, space, settings: TuneSettings, candidates: list, f_d: float, t_final: float) -> list[dict]:
-    """Stages 1-3 for a batch of (scenario or None, info), each stage only for the trials the
-    one before admits, each trial's next task submitted as soon as the one before it ends (the
-    workers never wait on the batch): the linearization, the raced seeds one by one, the
-    other seeds."""
-    records = []
-    for scenario, info in candidates:
-        rec = {"info": info, "scenario": scenario, "certificate": {}, "stability": None, "rows": [], "runs": []}
-        if scenario is not None:
-            rec["certificate"] = space.certificate(scenario)
-            rec["runs"] = seed_runs(scenario, settings)
-        records.append(rec)
-    built = [r for r in records if r["scenario"] is not None]
-    seed_rows = [{} for _ in built]
+class _Batch:
+    """One batch of (scenario or None, info) in flight: stages 1-3, each stage only for the
+    trials the one before admits, each trial's next task submitted as soon as the one before
+    it ends: the linearization, the raced seeds one by one, the other seeds. Tags are
+    (key, kind, trial, seed, stage); `going` counts the tasks in flight per stage (shared)."""
 
-    going = {"linearization": 0, "raced seeds": 0, "other seeds": 0}  # tasks submitted, not done
+    def __init__(self, key: int, runner, space, settings: TuneSettings, candidates: list, f_d: float,
+                 going: dict):
+        self.key, self.runner, self.settings, self.f_d, self.going = key, runner, settings, f_d, going
+        self.records = []
+        for scenario, info in candidates:
+            rec = {"info": info, "scenario": scenario, "certificate": {}, "stability": None, "rows": [], "runs": []}
+            if scenario is not None:
+                rec["certificate"] = space.certificate(scenario)
+                rec["runs"] = seed_runs(scenario, settings)
+            self.records.append(rec)
+        self.built = [r for r in self.records if r["scenario"] is not None]
+        self.seed_rows = [{} for _ in self.built]
+        self.pending = 0
+        for i, rec in enumerate(self.built):
+            self._submit({"kind": "stability", "yaml": dump_scenario(rec["scenario"]),
+                          "period_margin": settings.margins.period}, "stability", i, 0, "linearization")
 
-    def submit(task: dict, tag: tuple, stage: str) -> None:
-        runner.submit(task, (*tag, stage))
-        going[stage] += 1
+    def _submit(self, task: dict, kind: str, i: int, j: int, stage: str) -> None:
+        self.runner.submit(task, (self.key, kind, i, j, stage))
+        self.going[stage] += 1
+        self.pending += 1
 
-    def submit_seeds(i: int, seeds: range) -> None:
+    def _seeds(self, i: int, seeds: range) -> None:
         for j in seeds:
-            submit({"kind": "run", "yaml": dump_scenario(trial_run(built[i]["runs"][j]))}, ("run", i, j),
-                   "raced seeds" if j < RACE_SEEDS else "other seeds")
+            self._submit({"kind": "run", "yaml": dump_scenario(trial_run(self.built[i]["runs"][j]))}, "run", i, j,
+                         "raced seeds" if j < RACE_SEEDS else "other seeds")
 
-    for i, rec in enumerate(built):
-        submit({"kind": "stability", "yaml": dump_scenario(rec["scenario"]),
-                "period_margin": settings.margins.period}, ("stability", i, 0), "linearization")
-    while True:
-        runner.stage = ", ".join(f"{stage} {count}" for stage, count in going.items() if count) or "done"
-        if (done := runner.next_done()) is None:
-            break
-        (kind, i, j, stage), row = done
-        going[stage] -= 1
-        runs = built[i]["runs"]
+    def on_done(self, kind: str, i: int, j: int, stage: str, row: dict) -> None:
+        self.going[stage] -= 1
+        self.pending -= 1
+        runs = self.built[i]["runs"]
         raced = min(RACE_SEEDS, len(runs))
         if kind == "stability":
-            built[i]["stability"] = row
+            self.built[i]["stability"] = row
             if row.get("stable", False):
-                submit_seeds(i, range(1))
-            continue
-        seed_rows[i][j] = row
+                self._seeds(i, range(1))
+            return
+        self.seed_rows[i][j] = row
         # the raced seeds one at a time, the next only after an admissible one; then the rest at once
-        if j < raced and admissible(row, f_d):
-            submit_seeds(i, range(j + 1, j + 2) if j + 1 < raced else range(raced, len(runs)))
-    for rec, rows in zip(built, seed_rows):
-        rec["rows"] = [rows[j] for j in sorted(rows)]
-    seeds = seed_count(settings)
-    for rec in records:
-        rec.update(verdict(rec["certificate"], rec["stability"], rec["rows"], seeds=seeds, f_d=f_d,
-                           t_final=t_final, margins=settings.margins))
-    return records
+        if j < raced and admissible(row, self.f_d):
+            self._seeds(i, range(j + 1, j + 2) if j + 1 < raced else range(raced, len(runs)))
+
+    def finish(self, t_final: float) -> list[dict]:
+        for rec, rows in zip(self.built, self.seed_rows):
+            rec["rows"] = [rows[j] for j in sorted(rows)]
+        seeds = seed_count(self.settings)
+        for rec in self.records:
+            rec.update(verdict(rec["certificate"], rec["stability"], rec["rows"], seeds=seeds, f_d=self.f_d,
+                               t_final=t_final, margins=self.settings.margins))
+        return self.records
 
 
 def _report(progress, records, settings, runner, stage: str) -> None:
@@ -394,35 +398,63 @@ def _report(progress, records, settings, runner, stage: str) -> None:
                  runs=runner.executed + runner.reused)
 
 
+IN_FLIGHT = 2  # batches asked ahead: the next one's tasks fill the workers while one finishes
+
+
 def search(space, settings: TuneSettings, runner, *, progress=None) -> list[dict]:
-    """The seeded optimizer's trials (batches of BATCH), until `trials` or the time limit."""
+    """The seeded optimizer's trials in batches of BATCH, until `trials` or the time limit.
+    IN_FLIGHT batches run at once: batch b + IN_FLIGHT is asked right after batch b is told,
+    so the asks and tells come in a fixed order (the search does not depend on timing) and
+    the workers never wait for a batch's last task."""
     import optuna
 
     study = optuna.create_study(directions=["minimize"] * len(OBJECTIVES), sampler=_sampler(settings.seed))
     for params in space.initial():
         study.enqueue_trial(params)
     f_d = float(np.linalg.norm(space.scenario.f_d))
-    start, records, batches = time.perf_counter(), [], 0
+    t_final = space.scenario.t_final
+    start, records, asked, told = time.perf_counter(), [], 0, 0
+    going = {"linearization": 0, "raced seeds": 0, "other seeds": 0}  # tasks in flight
+    in_flight = collections.deque()  # (trials, batch), oldest first
 
     def report(stage=None):
+        runner.stage = ", ".join(f"{name} {count}" for name, count in going.items() if count) or "done"
         _report(progress, records, settings, runner,
-                stage or f"trials {len(records) + 1}-{min(len(records) + BATCH, settings.trials)}: {runner.stage}")
-    runner.on_result = report
-    report("certificates")
-    while len(records) < settings.trials:
+                stage or f"trials {len(records) + 1}-{min(asked, settings.trials)}: {runner.stage}")
+
+    def launch() -> None:
+        nonlocal asked
+        trials = [study.ask() for _ in range(min(BATCH, settings.trials - asked))]
+        asked += len(trials)
+        in_flight.append((trials, _Batch(asked, runner, space, settings, [space.suggest(t) for t in trials], f_d,
+                                         going)))
+
+    def may_launch() -> bool:
         elapsed = time.perf_counter() - start
         # no batch that would end past the limit (at the mean batch's pace so far)
-        if batches and elapsed + elapsed / batches > settings.time_limit_s:
-            break
-        batches += 1
-        trials = [study.ask() for _ in range(min(BATCH, settings.trials - len(records)))]
-        batch = _evaluate(runner, space, settings, [space.suggest(t) for t in trials], f_d, space.scenario.t_final)
-        for trial, rec in zip(trials, batch):
+        return asked < settings.trials and not (told and elapsed + elapsed / told > settings.time_limit_s)
+
+    runner.on_result = report
+    report("certificates")
+    while len(in_flight) < IN_FLIGHT and may_launch():
+        launch()
+    by_key = {batch.key: batch for _, batch in in_flight}
+    while in_flight:
+        trials, oldest = in_flight[0]
+        while oldest.pending:
+            (key, *where), row = runner.next_done()
+            by_key[key].on_done(*where, row)
+        in_flight.popleft()
+        for trial, rec in zip(trials, oldest.finish(t_final)):
             rec["number"], rec["params"] = trial.number, dict(trial.params)
             for key in CONSTRAINTS:
                 trial.set_constraint(key, float(rec["constraints"][key]))
             study.tell(trial, [rec["objectives"][k] for k in OBJECTIVES])
             records.append(rec)
+        told += 1
+        if may_launch():
+            launch()
+            by_key[in_flight[-1][1].key] = in_flight[-1][1]
         report("the next batch")
     runner.on_result = None
     return records
