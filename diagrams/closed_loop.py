@@ -309,7 +309,7 @@ def _stop_at_torque_limit(folder, T: np.ndarray, t: float) -> None:
     j = int(np.argmax(ratio))
     if ratio[j] >= 1.0:
         stop = SimulationStopped(f"the commanded |u_{j + 1}| reached {ratio[j]:.3f} T_{j + 1} "
-                                 f"(budget.stop_at_torque_limit: the run cannot be admissible)")
+                                 f"(budget.stop_at_torque_limit)")
         stop.t, stop.peak_u_over_T = float(t), float(ratio.max())
         raise stop
 
