@@ -49,28 +49,30 @@ class MeasurementNoise(LeafSystem):
             self.DeclarePeriodicDiscreteUpdateEvent(self._T_f, 0.0, self._sample_force)
         self.DeclareStateOutputPort("state_measured", self._measured)
         self.DeclareStateOutputPort("force_measured", self._force)
-        # sample k's draws (module docstring), filled a block at a time: pulses (n) and force (3)
-        self._pulses, self._force_draws, self._own_force_draws = {}, {}, {}
+        # sample k's draws (module docstring): the table of the block last used, per channel
+        self._block = self._own_block = None
+        self._pulses = self._force_draws = self._own_force_draws = None
 
     def _draws(self, k: int):
         """Sample k's angle pulses and force draws: row k % BLOCK of its block's table, drawn at
         once from the generator seeded by (seed, k // BLOCK)."""
         block, row = divmod(k, BLOCK)
-        if block not in self._pulses:
+        if self._block != block:  # one block kept: samples come in order (memory stays constant)
             c, n = self.config, self._n
             rng = np.random.default_rng([c.seed, block])
-            pulses = (rng.integers(-c.angle_error_pulses, c.angle_error_pulses + 1, (BLOCK, n)).astype(float)
-                      if c.angle_error_pulses else np.zeros((BLOCK, n)))
-            forces = self._force_draw(rng, BLOCK) if self._together else np.zeros((BLOCK, 3))
-            self._pulses[block], self._force_draws[block] = pulses, forces
-        return self._pulses[block][row], self._force_draws[block][row]
+            self._pulses = (rng.integers(-c.angle_error_pulses, c.angle_error_pulses + 1, (BLOCK, n)).astype(float)
+                            if c.angle_error_pulses else np.zeros((BLOCK, n)))
+            self._force_draws = self._force_draw(rng, BLOCK) if self._together else np.zeros((BLOCK, 3))
+            self._block = block
+        return self._pulses[row], self._force_draws[row]
 
     def _own_force_draw(self, k: int):
         """The force's draw at its own sample k (its block's generator seeded by (seed, k // BLOCK, 1))."""
         block, row = divmod(k, BLOCK)
-        if block not in self._own_force_draws:
-            self._own_force_draws[block] = self._force_draw(np.random.default_rng([self.config.seed, block, 1]), BLOCK)
-        return self._own_force_draws[block][row]
+        if self._own_block != block:
+            self._own_force_draws = self._force_draw(np.random.default_rng([self.config.seed, block, 1]), BLOCK)
+            self._own_block = block
+        return self._own_force_draws[row]
 
     def _force_draw(self, rng, rows: int):
         if self.config.force_distribution == "uniform":
