@@ -46,7 +46,8 @@ class ChainModel:
     tool_joints: np.ndarray  # (n,): the joints that move the tool point
     tool_point: np.ndarray  # (3,): at q = 0
     columns: np.ndarray  # (r,): the base columns of the full regressor (4 per body)
-    body_inertials: np.ndarray  # (nb, 13): mass, centre of mass (3), inertia about it (9), q = 0, world
+    # (nb, 13), robot.bodies' order: mass, centre of mass (3), inertia about it (9, row-major); q = 0, world
+    body_inertials: np.ndarray
 
     @property
     def num_joints(self) -> int:
@@ -119,11 +120,6 @@ class ChainModel:
         floats, ints = self.packed()
         return tool_positions(np.ascontiguousarray(q, dtype=float), floats, ints)
 
-    def inertials(self) -> np.ndarray:
-        """Per moving body (robot.bodies' order): mass, centre of mass (3) and rotational
-        inertia about it (3 x 3, row-major), at q = 0, world (packed_mass_matrix's)."""
-        return self.body_inertials
-
     def mass_matrix(self, q) -> np.ndarray:
         floats, ints = self.packed()
         return packed_mass_matrix(np.asarray(q, dtype=float), floats, ints, self.body_inertials)
@@ -189,7 +185,7 @@ def _joint_frames(q, n, order, axes, points, ancestors):
 def packed_mass_matrix(q, floats, ints, inertials):
     """M(q) = sum over bodies of m J_c^T J_c + J_w^T I J_w (J_c: the centre of mass's
     Jacobian, J_w: the angular one, I about the centre of mass, world), from packed() and
-    ChainModel.inertials(): per body its mass, centre of mass (3) and inertia about it
+    ChainModel.body_inertials: per body its mass, centre of mass (3) and inertia about it
     (3 x 3), at q = 0, world."""
     n, nb = ints[0], ints[1]
     order = ints[3:3 + n]

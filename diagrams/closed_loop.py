@@ -91,8 +91,8 @@ def build_closed_loop(scenario: Scenario, *, meshcat=None, contact: str = "plant
             loggers["torque_applied"] = log(station.GetOutputPort("torque_applied"), "torque_applied")
         for name in (k for k, logged in measured_logged.items() if logged):
             loggers[name] = log(station.GetOutputPort(name), name)
-        limits = (scenario.T if scenario.actuator_mode == "clipped" else None) if direct else False
-        derive = _recompute_outputs(controller, robot, scenario.plane.build(), limits)
+        derive = _recompute_outputs(controller, robot, scenario.plane.build(),
+                                    scenario.T if scenario.actuator_mode == "clipped" else None)
     else:
         derive = None
         loggers = {
@@ -113,9 +113,9 @@ def build_closed_loop(scenario: Scenario, *, meshcat=None, contact: str = "plant
 
 
 def _recompute_outputs(controller, robot, plane, torque_limits):
-    """What the loggers of f_e (the sensor), u, theta_hat and, unless torque_limits is False
-    (then it is logged), tau (Eq. 2 with torque_limits, or u where None) would have recorded,
-    from the plant's state, phi and (where logged) the measured signals at the same steps."""
+    """What the loggers of f_e (the sensor), u, theta_hat and, where not logged, tau (Eq. 2
+    with torque_limits, or u where None) would have recorded, from the plant's state, phi and
+    (where logged) the measured signals at the same steps."""
     n = robot.num_joints
 
     def derive(chunk):
@@ -128,7 +128,7 @@ def _recompute_outputs(controller, robot, plane, torque_limits):
         f_m = chunk["force_measured"][1] if "force_measured" in chunk else f_e
         u, theta_hat = controller.compute_batch(measured[:, :n], measured[:, n:], f_m, phi)
         derived = {"contact_force": f_e, "torque_commanded": u, "theta_hat": theta_hat}
-        if torque_limits is not False:
+        if "torque_applied" not in chunk:
             derived["torque_applied"] = u if torque_limits is None else np.clip(u, -torque_limits, torque_limits)  # (2)
         if "force_measured" not in chunk:
             derived["force_measured"] = f_e

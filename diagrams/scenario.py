@@ -503,6 +503,26 @@ def unknown_key(where: str, valid) -> ValueError:
     return ValueError(f"{where}: unknown key; valid keys here: {', '.join(valid)}")
 
 
+def refuse_unknown_keys(raw: dict, schema, where_of) -> None:
+    """unknown_key for the first key of `raw` that the dataclass `schema` has no field of
+    (where_of(key) names it)."""
+    names = sorted(f.name for f in dataclasses.fields(schema))
+    for key in raw:
+        if key not in names:
+            raise unknown_key(where_of(key), names)
+
+
+def parse_yaml_value(text: str, *, invalid: str, where: str):
+    """parse_yaml of one value: ValueError(invalid) where it is not YAML, and its own
+    refusal (too deep, duplicate keys) prefixed by `where`."""
+    try:
+        return parse_yaml(text)
+    except yaml.YAMLError:
+        raise ValueError(invalid) from None
+    except ValueError as err:
+        raise ValueError(f"{where}: {err}") from None
+
+
 def check_keys(tree, schema=None, path: str = "") -> None:
     """Raises ValueError naming the full path of the first key the schema lacks, or of
     the first value of the wrong type (before yaml_load_typed, whose errors name no field)."""
@@ -624,12 +644,8 @@ def parse_override(text: str):
     path, sep, value = text.partition("=")
     if not sep or not path.strip():
         raise ValueError(f"override {short(text)} must look like key.subkey=value")
-    try:
-        tree = parse_yaml(value)
-    except yaml.YAMLError:
-        raise ValueError(f"override {short(text)}: the value is not valid YAML") from None
-    except ValueError as err:
-        raise ValueError(f"override {short(text)}: {err}") from None
+    tree = parse_yaml_value(value, invalid=f"override {short(text)}: the value is not valid YAML",
+                            where=f"override {short(text)}")
     for key in reversed(path.strip().split(".")):
         tree = {key: tree}
     return tree

@@ -37,7 +37,7 @@ class ExplicitForceController(LawDiagram):
         self._v_max = float(scenario.max_joint_speed)
         self._n = robot.num_joints
         chain = chain_model(robot)
-        self._chain = (*chain.packed(), chain.inertials())
+        self._chain = (*chain.packed(), chain.body_inertials)
         # g_hat(q) = G(q) theta_hat_g(0): the GSF's nominal gravity parameters, mapped to the
         # model's regressor basis where the GSF uses the paper's (G_paper = G_model B)
         ad = adaptation(scenario.gsf, robot, plane)

@@ -98,8 +98,9 @@ class ResumableRows:
         self._reused, self._names = collections.deque(), {}
         self.executed = self.reused = 0
 
-    def submit(self, name: str, task, tag, priority: int = 0) -> None:
-        row = read_row(self.folder.out, name) if self.folder is not None else None
+    def submit(self, name: str, task, tag, priority: int = 0, *, reuse: bool = True) -> None:
+        """reuse False: the caller has looked for its row already (the task runs)."""
+        row = read_row(self.folder.out, name) if reuse and self.folder is not None else None
         if row is not None:
             self._reused.append((tag, row))
             return

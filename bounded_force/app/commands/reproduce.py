@@ -146,17 +146,22 @@ def conclusions(runs: dict, scenario: Scenario) -> list[dict]:
                     f"{_seed_text(least[0])} vs T = {T.tolist()}")
         out.append(_verdict(f"{TITLES[key]}: exceeds T2 and T3 in the transient", values,
                             lambda u: u[1] > T[1] and u[2] > T[2], exceed_evidence))
-    for key in RUNS:
-        values = [(s, v) for s, v in entries(key, "final_force_error") if v is not None]
-        if not values:
-            continue
+    def largest(keys, name, statement, test, describe):
+        """A verdict per run over its seeds' `name`, the largest value and its seed as evidence:
+        describe(value, seed text)."""
+        for key in keys:
+            values = [(s, v) for s, v in entries(key, name) if v is not None]
+            if not values:
+                continue
 
-        def zero_evidence(values, held):
-            worst = max(values, key=lambda sv: sv[1])
-            return (f"worst |mean f_e - f_d| over the last {FINAL_WINDOW_S} s = {worst[1]:.4f} N"
-                    f"{_seed_text(worst[0])} (< {FORCE_TOLERANCE_N} N)")
-        out.append(_verdict(f"{TITLES[key]}: the force error goes to zero", values,
-                            lambda e: e < FORCE_TOLERANCE_N, zero_evidence))
+            def evidence(values, held):
+                seed, worst = max(values, key=lambda sv: sv[1])
+                return describe(worst, _seed_text(seed))
+            out.append(_verdict(f"{TITLES[key]}: {statement}", values, test, evidence))
+
+    largest(RUNS, "final_force_error", "the force error goes to zero", lambda e: e < FORCE_TOLERANCE_N,
+            lambda worst, seed: f"worst |mean f_e - f_d| over the last {FINAL_WINDOW_S} s = {worst:.4f} N"
+                                f"{seed} (< {FORCE_TOLERANCE_N} N)")
     for suffix, label in (("", " (noise-free)"), ("_noise", " (white noise)")):
         g = {r["seed"]: r["indices"] for r in runs.get("gsf" + suffix, [])}
         r17 = {r["seed"]: r["indices"] for r in runs.get("ref17" + suffix, [])}
@@ -194,18 +199,11 @@ def conclusions(runs: dict, scenario: Scenario) -> list[dict]:
                             f"non-zero component within {100 * THETA_TOLERANCE:g} % at t_f)", values,
                             lambda e: max(e.values()) <= THETA_TOLERANCE, theta_evidence))
     level = sensor_noise_std(scenario)
-    for key in ("gsf_noise", "ref17_noise"):
-        values = [(s, v) for s, v in entries(key, "steady_force_std") if v is not None]
-        if not values:
-            continue
-
-        def oscillation_evidence(values, held):
-            worst = max(values, key=lambda sv: sv[1])
-            return (f"worst std of the normal force over the second half of [1, t_f] = {worst[1]:.3f} N"
-                    f"{_seed_text(worst[0])} vs the sensor noise std {level:.3f} N")
-        out.append(_verdict(f"{TITLES[key]}: noise affects only the transient (the steady-state force "
-                            f"oscillation is no larger than the sensor noise)", values,
-                            lambda v: v <= level, oscillation_evidence))
+    largest(("gsf_noise", "ref17_noise"), "steady_force_std",
+            "noise affects only the transient (the steady-state force oscillation is no larger than the sensor "
+            "noise)", lambda v: v <= level,
+            lambda worst, seed: f"worst std of the normal force over the second half of [1, t_f] = {worst:.3f} N"
+                                f"{seed} vs the sensor noise std {level:.3f} N")
     return out
 
 

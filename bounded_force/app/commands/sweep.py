@@ -32,8 +32,8 @@ from bounded_force.app.batch.rows import json_default, read_row, row_text, run_i
 from bounded_force.app.batch.rows import stats as row_stats
 from bounded_force.app.batch.output_paths import ResumableFolder, marked_parquet, write_file_atomic
 from bounded_force.diagrams.scenario import (MAX_LIST_LENGTH, Scenario, field_types, parse_yaml, check_keys,
-                                    dump_scenario, load_scenario, override_text, read_scenario_text, short,
-                                    unknown_key)
+                                    dump_scenario, load_scenario, override_text, parse_yaml_value,
+                                    read_scenario_text, refuse_unknown_keys, short)
 
 MAX_RUNS = 100_000
 SCALES = ("uniform", "log")
@@ -179,10 +179,7 @@ def _check_path(path: str, where: str) -> None:
 def _axis_from(raw, where: str) -> Axis:
     if not isinstance(raw, dict):
         raise ValueError(f"{where}: an axis is a mapping (key, values | start/stop | low/high)")
-    names = {f.name for f in dataclasses.fields(Axis)}
-    for key in raw:
-        if key not in names:
-            raise unknown_key(f"{where}.{key}", sorted(names))
+    refuse_unknown_keys(raw, Axis, lambda key: f"{where}.{key}")
     return Axis(**raw)
 
 
@@ -202,10 +199,7 @@ def load_study(filename=None, *, data: str | None = None) -> Study:
         raise ValueError(f"{where}: not a valid study: {short(' '.join(str(err).split()), 200)}") from None
     if not isinstance(raw, dict):
         raise ValueError(f"{where}: a study is a mapping of keys")
-    names = {f.name for f in dataclasses.fields(Study)}
-    for key in raw:
-        if key not in names:
-            raise unknown_key(f"{where}: {key}", sorted(names))
+    refuse_unknown_keys(raw, Study, lambda key: f"{where}: {key}")
     try:
         axes = raw.get("axes", [])
         if not isinstance(axes, list):
@@ -252,12 +246,7 @@ def parse_vary(text: str) -> Axis:
             if "invalid literal" in str(err):
                 raise ValueError(f"{where}: START:STOP takes whole numbers, got {short(spec)}") from None
             raise
-    try:
-        values = parse_yaml(spec)
-    except yaml.YAMLError:
-        raise ValueError(f"{where}: not valid YAML: {short(spec)}") from None
-    except ValueError as err:
-        raise ValueError(f"{where}: {err}") from None
+    values = parse_yaml_value(spec, invalid=f"{where}: not valid YAML: {short(spec)}", where=where)
     if not isinstance(values, list):
         values = [values]
     return Axis(key=key, values=values).validate(where)
@@ -357,7 +346,7 @@ def sweep(study: Study, *, client=None, out: str | Path | None = None, workers: 
                 c, folder, run_scenario_row, on_worker_death=worker_died_row,
                 stored=lambda i, row: {**base_row(i), **row})))
             for i in todo:
-                runs.submit(p.run_ids[i], p.scenario_yaml[i], i)
+                runs.submit(p.run_ids[i], p.scenario_yaml[i], i, reuse=False)  # looked for above
             while (finished := runs.next_done()) is not None:
                 i, row, _ = finished
                 rows[p.run_ids[i]] = row

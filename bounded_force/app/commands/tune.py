@@ -176,7 +176,6 @@ class _Runner:
 
     def __init__(self, client, folder):
         self.rows = ResumableRows(client, folder, tune_task, on_worker_death=_died)
-        self.stage = "starting"
         self.on_result = None  # called after every run or linearization, executed or reused
         self._background = {}  # tag -> row, or None while it runs
         self._foreground = 0
@@ -418,9 +417,9 @@ def search(space, settings: TuneSettings, runner, *, progress=None) -> list[dict
     in_flight = collections.deque()  # (trials, batch), oldest first
 
     def report(stage=None):
-        runner.stage = ", ".join(f"{name} {count}" for name, count in going.items() if count) or "done"
+        running = ", ".join(f"{name} {count}" for name, count in going.items() if count) or "done"
         _report(progress, records, settings, runner,
-                stage or f"trials {len(records) + 1}-{min(asked, settings.trials)}: {runner.stage}")
+                stage or f"trials {len(records) + 1}-{min(asked, settings.trials)}: {running}")
 
     def launch() -> None:
         nonlocal asked
