@@ -140,6 +140,97 @@ def python_floor(scenario, repeat):
     return station_alone(scenario, repeat, extra=add_probe)
 
 
+def cpp_sample_hold_floor(scenario, repeat):
+    """Drake's own price of the noise's 2.5 ms samples: station_alone plus a C++
+    ZeroOrderHold of the state at the noise block's sample period into a C++ Integrator (no
+    Python at all). Returns station_alone's row for this diagram."""
+    from pydrake.systems.primitives import Integrator, ZeroOrderHold
+
+    def add_hold(builder, station):
+        n = scenario.robot_model().num_joints
+        hold = builder.AddSystem(ZeroOrderHold(scenario.noise.sample_period, 2 * n))
+        sink = builder.AddSystem(Integrator(2 * n))
+        builder.Connect(station.GetOutputPort("state"), hold.get_input_port())
+        builder.Connect(hold.get_output_port(), sink.get_input_port())
+    return station_alone(scenario, repeat, extra=add_hold)
+
+
+def evaluation_ladder(scenario, rounds=8, n_calls=4000):
+    """One closed-loop derivative evaluation at one fixed context (a contact configuration,
+    the cache invalidated before each; best of `rounds` interleaved rounds), in microseconds,
+    rung by rung: the station driven by a C++ source; a C++ controller of the LawDiagram's
+    shape (a MatrixGain from the measured state to [y, xc_dot], Drake's Demultiplexer and
+    Integrator); the LawDiagram itself with a law that writes zeros (one Python call per
+    evaluation, its inputs read); the closed loop with the GSF law."""
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import Demultiplexer, Integrator, MatrixGain, TrajectorySource
+    from pydrake.trajectories import PiecewisePolynomial
+
+    from bounded_force.diagrams.arm_station import make_arm_station
+    from bounded_force.diagrams.controllers import make_controller
+    from bounded_force.systems.law_system import LawDiagram, LawSystem
+
+    n = scenario.robot_model().num_joints
+    s = n + 4  # the GSF's state size on the paper's arm (its parameters)
+
+    def zeros(t, state, force, xc, out):
+        out[:] = 0.0
+
+    def build(rung):
+        builder = DiagramBuilder()
+        station = builder.AddNamedSystem("station", make_arm_station(scenario))
+        torque = station.GetInputPort("torque_commanded")
+        if rung == "station":
+            source = builder.AddSystem(TrajectorySource(PiecewisePolynomial.FirstOrderHold(
+                [0.0, scenario.t_final], np.ones((n, 2)))))
+            builder.Connect(source.get_output_port(), torque)
+        elif rung == "cpp_controller":
+            gain = builder.AddSystem(MatrixGain(1e-3 * np.ones((n + s, 2 * n))))
+            split = builder.AddSystem(Demultiplexer([n, s]))
+            integrator = builder.AddSystem(Integrator(s))
+            builder.Connect(station.GetOutputPort("state_measured"), gain.get_input_port())
+            builder.Connect(gain.get_output_port(), split.get_input_port())
+            builder.Connect(split.get_output_port(1), integrator.get_input_port())
+            builder.Connect(split.get_output_port(0), torque)
+        else:
+            if rung == "python_zero_law":
+                controller = LawDiagram(LawSystem(calc=zeros, num_joints=n, output_size=n, xc0=np.zeros(s),
+                                                  reads_force=False),
+                                        name="zero_law", output_name="torque_commanded", state_name="xc")
+            else:
+                controller = make_controller(scenario, scenario.robot_model())
+            controller = builder.AddSystem(controller)
+            builder.Connect(station.GetOutputPort("state_measured"), controller.GetInputPort("state_measured"))
+            builder.Connect(station.GetOutputPort("force_measured"), controller.GetInputPort("force_measured"))
+            builder.Connect(controller.GetOutputPort("torque_commanded"), torque)
+        diagram = builder.Build()
+        context = diagram.CreateDefaultContext()
+        plant = station.GetSubsystemByName("plant")
+        plant_context = plant.GetMyMutableContextFromRoot(context)
+        plant.SetPositions(plant_context, scenario.q0)
+        plant.SetVelocities(plant_context, 0.1 * np.ones(n))
+        return diagram, context, diagram.AllocateTimeDerivatives(), context.get_continuous_state_vector().CopyToVector()
+
+    rungs = ("station", "cpp_controller", "python_zero_law", "gsf")
+    built = {rung: build(rung) for rung in rungs}
+    best = dict.fromkeys(rungs + ("invalidate",), float("inf"))
+    for _ in range(rounds):
+        for rung in rungs:
+            diagram, context, derivatives, x0 = built[rung]
+            start = time.perf_counter()
+            for _ in range(n_calls):
+                context.SetContinuousState(x0)
+                diagram.CalcTimeDerivatives(context, derivatives)
+            best[rung] = min(best[rung], (time.perf_counter() - start) / n_calls)
+        _, context, _, x0 = built["station"]
+        start = time.perf_counter()
+        for _ in range(n_calls):
+            context.SetContinuousState(x0)
+        best["invalidate"] = min(best["invalidate"], (time.perf_counter() - start) / n_calls)
+    us = {rung: 1e6 * (best[rung] - best["invalidate"]) for rung in rungs}
+    return {"us": us, "over_station": {rung: us[rung] / us["station"] for rung in rungs}}
+
+
 def print_row(key: str, row: dict) -> None:
     print(f"{key:12s} {row['wall_s']:7.3f} {row['sim_s']:6.2f} {row['real_time_factor']:6.1f} "
           f"{row['derivative_evaluations']:7d} {row['steps']:6d} {row['us_per_evaluation']:8.1f} "
@@ -276,6 +367,13 @@ def main(argv=None):
         row = python_floor(run_variant(base, key), args.repeat)
         report["runs"][f"python_floor_{key}"] = row
         print_row(f"floor {key}"[:12], row)
+    row = cpp_sample_hold_floor(run_variant(base, "gsf"), args.repeat)
+    report["runs"]["station_alone_cpp_sample_hold"] = row
+    print_row("station hold", row)
+    ladder = evaluation_ladder(run_variant(base, "gsf"))
+    report["evaluation_ladder"] = ladder
+    print("one derivative evaluation at a fixed context: " + ", ".join(
+        f"{rung} {ladder['us'][rung]:.1f} us ({ladder['over_station'][rung]:.2f}x)" for rung in ladder["us"]))
     # The same run as compiled code (benchmarks/compiled_loop.py): the same model and law,
     # Dormand-Prince 5(4); its final state against Drake's, its dynamics against Drake's.
     compiled = compiled_loop.compiled_run(run_variant(base, "gsf"), args.repeat)
@@ -301,6 +399,13 @@ def main(argv=None):
         # the least one Python call per evaluation adds (a controller that reads its inputs, writes zeros)
         "python_floor_over_station_per_evaluation": per_eval["python_floor_gsf"] / per_eval["station_alone_gsf"],
         "closed_loop_over_python_floor_per_evaluation": per_eval["gsf"] / per_eval["python_floor_gsf"],
+        # Drake's own price of a 2.5 ms sample-and-hold (C++ only), per evaluation
+        "cpp_sample_hold_over_station_per_evaluation": (per_eval["station_alone_cpp_sample_hold"]
+                                                        / per_eval["station_alone_gsf"]),
+        # at one fixed context: a Python law that writes zeros, and a C++ controller of its shape
+        "zero_python_law_over_station_fixed_context": ladder["over_station"]["python_zero_law"],
+        "cpp_controller_over_station_fixed_context": ladder["over_station"]["cpp_controller"],
+        "closed_loop_over_station_fixed_context": ladder["over_station"]["gsf"],
         "second_arm_over_paper_arm_wall": runs["gsf_unequal_arm"]["wall_s"] / runs["gsf"]["wall_s"],
         "paper_gsf_run_over_compiled_loop_wall": runs["gsf"]["wall_s"] / report["compiled_loop"]["wall_s"],
     }

@@ -206,6 +206,10 @@ class RobotModel:
             raise RobotModelError(f"{where}: every actuated joint needs a finite effort limit > 0 "
                                   f"(<limit effort=...>), got {self.torque_limits.tolist()}")
         self.damping = np.array([j.default_damping() for j in joints])
+        # the URDF's <limit lower upper velocity> (rad, rad/s; +-inf where it gives none)
+        self.position_limits = np.array([[j.position_lower_limits()[0] for j in joints],
+                                         [j.position_upper_limits()[0] for j in joints]])
+        self.velocity_limits = np.array([j.velocity_upper_limits()[0] for j in joints])
         if not plant.HasFrameNamed(tool_frame, model):
             raise RobotModelError(f"{where}: no frame or link named {tool_frame!r} for the tool point")
         self.tool_frame = plant.GetFrameByName(tool_frame, model)
@@ -320,8 +324,13 @@ class RobotModel:
 
     # -- checks -------------------------------------------------------------------------
     def _check_tool_off_the_axes(self, where: str) -> None:
+        """A joint whose axis passes through the tool point at every sampled q cannot move the
+        point: refused on a square arm (n = 3, the paper's case); on a redundant arm it only
+        turns the tool (e.g. the Panda's and the UR5e's last joint, under a stylus along their
+        flange's axis), kept in self.orientation_joints, while the others still span 3-D."""
         rng = np.random.default_rng(1)
         world = self.plant.world_frame()
+        on_axis = []
         for joint in self.joints:
             distances = []
             for q in rng.uniform(-np.pi, np.pi, (5, self.num_joints)):
@@ -332,8 +341,11 @@ class RobotModel:
                 offset = r - X.translation()
                 distances.append(np.linalg.norm(offset - (offset @ axis) * axis))
             if max(distances) < AXIS_TOLERANCE:
-                raise RobotModelError(f"{where}: the tool point lies on the axis of {joint.name()}, "
-                                      f"so that joint cannot move it")
+                on_axis.append(joint)
+        if on_axis and (self.num_joints == MIN_JOINTS or self.num_joints - len(on_axis) < MIN_JOINTS):
+            raise RobotModelError(f"{where}: the tool point lies on the axis of {on_axis[0].name()}, "
+                                  f"so that joint cannot move it")
+        self.orientation_joints = [joint.name() for joint in on_axis]
 
     def _matches_paper_arm(self, tol: float = 1e-9) -> bool:
         """True where kinematics and gravity are the paper's (docs/model.md §1) at sampled q."""

@@ -816,7 +816,9 @@ def _main(argv, box: dict) -> int:
         _flush_stdout()
         return code
     except SystemExit as exit_:  # argparse: --help, --version and its one-line errors
-        return exit_.code if isinstance(exit_.code, int) else (0 if exit_.code is None else 2)
+        if isinstance(exit_.code, str):  # pydrake's DRAKE_DEMAND failure: a bug, never a silent exit
+            raise RuntimeError(exit_.code) from None
+        return exit_.code if isinstance(exit_.code, int) else 0
     except (KeyboardInterrupt, Interrupted):
         raise
     except BaseException as err:

@@ -1,0 +1,136 @@
+"""The Franka Emika Panda and the UR5e (urdf/panda.urdf, urdf/ur5e.urdf; docs/arms.md),
+checked against Pinocchio, an independent rigid-body library reading the same URDF, and
+against their published limits and masses (issue 29, item 5)."""
+
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from bounded_force.chain_model import chain_model
+from bounded_force.robot_model import RobotModelError, load_robot_model
+
+URDF = Path(__file__).resolve().parent.parent / "urdf"
+ARMS = {"panda": URDF / "panda.urdf", "ur5e": URDF / "ur5e.urdf",
+        "paper": URDF / "anthropomorphic_3dof.urdf", "unequal": URDF / "unequal_3dof.urdf"}
+# Published: the Panda's libfranka / franka_description joint_limits.yaml; UR's "Max. joint torques".
+PUBLISHED_TORQUE = {"panda": [87, 87, 87, 87, 12, 12, 12], "ur5e": [150, 150, 150, 28, 28, 28]}
+PUBLISHED_SPEED = {"panda": [2.175] * 4 + [2.61] * 3, "ur5e": [np.pi] * 6}  # rad/s (UR: 180 deg/s)
+# The moving links' masses (kg): Gaz et al. 2019 (links 1-7); UR's DH-parameter article (shoulder to wrist 3).
+PUBLISHED_MASS = {"panda": 4.970684 + 0.646926 + 3.228604 + 3.587895 + 1.225946 + 1.666555 + 0.735522,
+                  "ur5e": 3.761 + 8.058 + 2.846 + 1.37 + 1.3 + 0.365}
+RELATIVE = 1e-9
+
+
+@pytest.fixture(scope="module", params=sorted(ARMS))
+def arm(request):
+    path = ARMS[request.param]
+    model = pin.buildModelFromUrdf(str(path))
+    return request.param, load_robot_model(path), model, model.createData()
+
+
+def _samples(robot, count=20, seed=7):
+    """q uniform inside the joint-limit box (within +-pi where a joint turns freely)."""
+    lower = np.maximum(robot.position_limits[0], -np.pi)
+    upper = np.minimum(robot.position_limits[1], np.pi)
+    return np.random.default_rng(seed).uniform(lower, upper, (count, robot.num_joints))
+
+
+def _pin_q(robot, model, q):
+    """q in Pinocchio's coordinates: by joint name; a continuous joint is (cos q, sin q) there."""
+    by_name = dict(zip((j.name() for j in robot.joints), q))
+    parts = []
+    for i in range(1, model.njoints):
+        angle = by_name[model.names[i]]
+        parts.append([np.cos(angle), np.sin(angle)] if model.joints[i].nq == 2 else [angle])
+    return np.concatenate(parts)
+
+
+def _pin_order(robot, model):
+    """Pinocchio's velocity index of each of the robot's joints."""
+    index = {model.names[i]: model.joints[i].idx_v for i in range(1, model.njoints)}
+    return np.array([index[j.name()] for j in robot.joints])
+
+
+def _relative(a, b):
+    return np.linalg.norm(np.asarray(a) - np.asarray(b)) / max(np.linalg.norm(b), 1e-12)
+
+
+def test_gravity_and_mass_matrix_match_pinocchio(arm):
+    name, robot, model, data = arm
+    assert model.nv == robot.num_joints
+    chain, order = chain_model(robot), _pin_order(robot, model)
+    worst = {"g": 0.0, "G theta": 0.0, "M": 0.0, "chain M": 0.0}
+    for q in _samples(robot):
+        q_pin = _pin_q(robot, model, q)
+        g = pin.computeGeneralizedGravity(model, data, q_pin)[order]
+        M = pin.crba(model, data, q_pin)
+        M = (np.triu(M) + np.triu(M, 1).T)[np.ix_(order, order)]  # crba fills the upper triangle
+        worst["g"] = max(worst["g"], _relative(robot.gravity(q), g))
+        worst["G theta"] = max(worst["G theta"], _relative(robot.gravity_regressor(q) @ robot.gravity_basis.theta, g))
+        worst["M"] = max(worst["M"], _relative(robot.mass_matrix(q), M))
+        worst["chain M"] = max(worst["chain M"], _relative(chain.mass_matrix(q), M))
+    assert max(worst.values()) < RELATIVE, (name, worst)
+
+
+def test_tool_point_and_jacobian_match_pinocchio(arm):
+    name, robot, model, data = arm
+    frame = model.getFrameId("tool")
+    chain, order = chain_model(robot), _pin_order(robot, model)
+    for q in _samples(robot, count=10):
+        q_pin = _pin_q(robot, model, q)
+        pin.framesForwardKinematics(model, data, q_pin)
+        x = data.oMf[frame].translation
+        J = pin.computeFrameJacobian(model, data, q_pin, frame, pin.LOCAL_WORLD_ALIGNED)[:3, order]
+        assert _relative(robot.position(q), x) < RELATIVE, name
+        assert _relative(chain.positions(q[None])[0], x) < RELATIVE, name
+        assert _relative(robot.jacobian(q), J) < RELATIVE, name
+        x_c, J_c, _ = chain.terms(q)
+        assert _relative(J_c, J) < RELATIVE, name
+
+
+@pytest.mark.parametrize("name", sorted(PUBLISHED_TORQUE))
+def test_published_limits_and_masses(name):
+    robot = load_robot_model(ARMS[name])
+    model = pin.buildModelFromUrdf(str(ARMS[name]))
+    np.testing.assert_array_equal(robot.torque_limits, PUBLISHED_TORQUE[name])
+    np.testing.assert_allclose(robot.velocity_limits, PUBLISHED_SPEED[name], rtol=1e-9)
+    np.testing.assert_allclose(robot.position_limits[0], model.lowerPositionLimit, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(robot.position_limits[1], model.upperPositionLimit, rtol=0, atol=1e-12)
+    moving = sum(body.default_mass() for body in robot.bodies)
+    assert moving == pytest.approx(PUBLISHED_MASS[name], rel=1e-12)
+    assert sum(model.inertias[i].mass for i in range(1, model.njoints)) == pytest.approx(PUBLISHED_MASS[name])
+
+
+@pytest.mark.parametrize("name, last", [("panda", "panda_joint7"), ("ur5e", "wrist_3_joint")])
+def test_a_stylus_on_the_last_axis_leaves_that_joint_to_the_orientation(name, last):
+    """On a redundant arm the flange joint under a stylus turns the tool, not its point; the
+    paper's square arm refuses such a joint (test_robot_model)."""
+    robot = load_robot_model(ARMS[name])
+    assert robot.orientation_joints == [last]
+    q = _samples(robot, count=1)[0]
+    assert np.allclose(robot.jacobian(q)[:, -1], 0.0, atol=1e-12)
+    assert np.linalg.svd(robot.jacobian(q), compute_uv=False)[-1] > 1e-3
+
+
+def test_a_square_arm_still_refuses_a_joint_that_cannot_move_the_point(tmp_path):
+    text = (URDF / "anthropomorphic_3dof.urdf").read_text()
+    moved = text.replace('<joint name="tool_joint" type="fixed">\n    <parent link="link3"/>\n    <child link="tool"/>\n'
+                         '    <origin xyz="0 0 -0.45" rpy="0 0 0"/>',
+                         '<joint name="tool_joint" type="fixed">\n    <parent link="link3"/>\n    <child link="tool"/>\n'
+                         '    <origin xyz="0.3 0 0" rpy="0 0 0"/>')
+    assert moved != text
+    path = tmp_path / "on_axis.urdf"
+    path.write_text(moved)
+    with pytest.raises(RobotModelError, match="lies on the axis of joint3"):
+        load_robot_model(path)
+
+
+@pytest.mark.parametrize("urdf, joints", [("panda.urdf", 7), ("ur5e.urdf", 6)])
+def test_a_scenario_refuses_them_in_one_line_until_the_station_takes_n_joints(urdf, joints, capsys):
+    from bounded_force.app.cli import main
+
+    assert main(["run", "--set", f"robot_urdf={urdf}"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"robot_urdf {urdf}: an arm of {joints} joints" in err[0], err
