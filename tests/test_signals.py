@@ -133,7 +133,8 @@ def test_a_signal_while_starting_up_is_one_line(tmp_path, delay):
 
 def test_sighup_and_sigterm_on_run_are_one_line(tmp_path):
     for signum in (signal.SIGHUP, signal.SIGTERM):
-        proc = _cli_proc(tmp_path, "run", "--t-final", "20", "--quiet")
+        # 150 s simulated (about 20 s of wall): still running when the signal comes at 3 s
+        proc = _cli_proc(tmp_path, "run", "--t-final", "150", "--quiet")
         time.sleep(3.0)
         proc.send_signal(signum)
         line, _ = _one_line_exit(proc, 128 + signum)
