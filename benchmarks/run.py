@@ -170,8 +170,9 @@ def evaluation_ladder(scenario, rounds=8, n_calls=4000):
     from bounded_force.diagrams.controllers import make_controller
     from bounded_force.systems.law_system import LawDiagram, LawSystem
 
-    n = scenario.robot_model().num_joints
-    s = n + 4  # the GSF's state size on the paper's arm (its parameters)
+    robot = scenario.robot_model()
+    n = robot.num_joints
+    s = make_controller(scenario, robot).adaptation.num_params  # the GSF's state size
 
     def zeros(t, state, force, xc, out):
         out[:] = 0.0
@@ -198,7 +199,7 @@ def evaluation_ladder(scenario, rounds=8, n_calls=4000):
                                                   reads_force=False),
                                         name="zero_law", output_name="torque_commanded", state_name="xc")
             else:
-                controller = make_controller(scenario, scenario.robot_model())
+                controller = make_controller(scenario, robot)
             controller = builder.AddSystem(controller)
             builder.Connect(station.GetOutputPort("state_measured"), controller.GetInputPort("state_measured"))
             builder.Connect(station.GetOutputPort("force_measured"), controller.GetInputPort("force_measured"))

@@ -342,7 +342,7 @@ class RobotModel:
                 distances.append(np.linalg.norm(offset - (offset @ axis) * axis))
             if max(distances) < AXIS_TOLERANCE:
                 on_axis.append(joint)
-        if on_axis and (self.num_joints == MIN_JOINTS or self.num_joints - len(on_axis) < MIN_JOINTS):
+        if self.num_joints - len(on_axis) < MIN_JOINTS:  # n >= MIN_JOINTS: a square arm refuses any
             raise RobotModelError(f"{where}: the tool point lies on the axis of {on_axis[0].name()}, "
                                   f"so that joint cannot move it")
         self.orientation_joints = [joint.name() for joint in on_axis]

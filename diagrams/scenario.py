@@ -29,7 +29,7 @@ from bounded_force.settings import (SIGMA_MIN_J, ExplicitForceGains, GsfParams, 
 MAX_SCENARIO_BYTES = 1 << 20  # a scenario file is read only up to 1 MiB
 MAX_LIST_LENGTH = 64  # no scenario list is longer (the longest has 9 numbers)
 MIN_ACCURACY = 1e-10  # the integrator's relative accuracy: tighter is below round-off here
-SCENARIO_JOINTS = arm_model.NUM_JOINTS  # the scenario's fields hold one number per joint of the paper's arm (docs/arms.md)
+SCENARIO_JOINTS = arm_model.NUM_JOINTS  # one number per joint of the paper's arm in every per-joint field (docs/arms.md)
 MIN_STIFFNESS, MAX_STIFFNESS = 1.0, 1e7  # N/m: a plane softer than a sponge to one stiffer than steel
 
 
@@ -284,9 +284,9 @@ class Scenario:
             raise ValueError(f"controller_config must be a mapping, got {short(self.controller_config)}")
         if self.robot_urdf and not self.urdf_path.is_file():
             raise ValueError(f"robot_urdf: no such file: {self.robot_urdf} (nor in {default_urdf().parent})")
-        joints = self.robot_model().num_joints
-        if joints != SCENARIO_JOINTS:
-            raise ValueError(f"robot_urdf {self.robot_urdf}: an arm of {joints} joints; a scenario takes "
+        robot = self.robot_model()
+        if robot.num_joints != SCENARIO_JOINTS:
+            raise ValueError(f"robot_urdf {self.robot_urdf}: an arm of {robot.num_joints} joints; a scenario takes "
                              f"{SCENARIO_JOINTS} joints until the n-joint station lands (docs/arms.md)")
         for name in ("q0_deg", "qdot0", "x_d", "f_d", "torque_limits"):
             v = np.asarray(getattr(self, name), dtype=float)
@@ -303,7 +303,6 @@ class Scenario:
             raise ValueError(f"t_final = {self.t_final} s leaves the steady window [{SS_START}, t_final] "
                              f"shorter than one log_period ({self.log_period} s): use t_final <= {SS_START} "
                              f"or >= {SS_START + self.log_period}")
-        robot = self.robot_model()
         plane = self.plane.validate().build()
         try:
             if robot.is_paper_arm:

@@ -9,7 +9,7 @@ import pinocchio as pin
 import pytest
 
 from bounded_force.chain_model import chain_model
-from bounded_force.robot_model import RobotModelError, load_robot_model
+from bounded_force.robot_model import load_robot_model
 
 URDF = Path(__file__).resolve().parent.parent / "urdf"
 ARMS = {"panda": URDF / "panda.urdf", "ur5e": URDF / "ur5e.urdf",
@@ -86,7 +86,7 @@ def test_tool_point_and_jacobian_match_pinocchio(arm):
         assert _relative(robot.position(q), x) < RELATIVE, name
         assert _relative(chain.positions(q[None])[0], x) < RELATIVE, name
         assert _relative(robot.jacobian(q), J) < RELATIVE, name
-        x_c, J_c, _ = chain.terms(q)
+        _, J_c, _ = chain.terms(q)
         assert _relative(J_c, J) < RELATIVE, name
 
 
@@ -106,25 +106,12 @@ def test_published_limits_and_masses(name):
 @pytest.mark.parametrize("name, last", [("panda", "panda_joint7"), ("ur5e", "wrist_3_joint")])
 def test_a_stylus_on_the_last_axis_leaves_that_joint_to_the_orientation(name, last):
     """On a redundant arm the flange joint under a stylus turns the tool, not its point; the
-    paper's square arm refuses such a joint (test_robot_model)."""
+    paper's square arm refuses such a joint (test_robot_model's tool_on_axis)."""
     robot = load_robot_model(ARMS[name])
     assert robot.orientation_joints == [last]
     q = _samples(robot, count=1)[0]
     assert np.allclose(robot.jacobian(q)[:, -1], 0.0, atol=1e-12)
     assert np.linalg.svd(robot.jacobian(q), compute_uv=False)[-1] > 1e-3
-
-
-def test_a_square_arm_still_refuses_a_joint_that_cannot_move_the_point(tmp_path):
-    text = (URDF / "anthropomorphic_3dof.urdf").read_text()
-    moved = text.replace('<joint name="tool_joint" type="fixed">\n    <parent link="link3"/>\n    <child link="tool"/>\n'
-                         '    <origin xyz="0 0 -0.45" rpy="0 0 0"/>',
-                         '<joint name="tool_joint" type="fixed">\n    <parent link="link3"/>\n    <child link="tool"/>\n'
-                         '    <origin xyz="0.3 0 0" rpy="0 0 0"/>')
-    assert moved != text
-    path = tmp_path / "on_axis.urdf"
-    path.write_text(moved)
-    with pytest.raises(RobotModelError, match="lies on the axis of joint3"):
-        load_robot_model(path)
 
 
 @pytest.mark.parametrize("urdf, joints", [("panda.urdf", 7), ("ur5e.urdf", 6)])
