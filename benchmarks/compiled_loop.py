@@ -235,7 +235,7 @@ def _solve_spd(A, b, L, x):
 
 @njit(cache=True)
 def _derivatives(y, dy, n, z0, o0, com0, inertia0, mass, gravity, damping, T, normal, origin, k, law_args, w):
-    chain_floats, chain_ints, table, adaptation, basis, scalars = law_args
+    chain_floats, chain_ints, table, pose, null, adaptation, basis, scalars = law_args
     w.state[:] = y[:2 * n]
     w.phi[:] = y[2 * n:]
     q, v = w.state[:n], w.state[n:]
@@ -246,7 +246,8 @@ def _derivatives(y, dy, n, z0, o0, com0, inertia0, mass, gravity, damping, T, no
         depth -= normal[i] * (x[i] - origin[i])
     for i in range(3):
         w.f_e[i] = -k * max(depth, 0.0) * normal[i]
-    gsf_terms(w.state, w.f_e, w.phi, chain_floats, chain_ints, table, adaptation, basis, scalars, w.law_out)
+    gsf_terms(w.state, w.f_e, w.phi, chain_floats, chain_ints, table, pose, null, adaptation, basis, scalars,
+              w.law_out)
     _mass_and_bias(q, v, z0, o0, com0, inertia0, mass, gravity, w)
     for i in range(n):
         tau = min(max(w.law_out[i], -T[i]), T[i])  # (2)
@@ -324,7 +325,7 @@ def compiled_run(scenario, repeat: int = 3) -> dict:
     law = loop.controller.gsf
     plane = scenario.plane.build()
     n = law.num_joints
-    y0 = np.concatenate([scenario.q0, np.asarray(scenario.qdot0, float), law.adaptation.phi0()])
+    y0 = np.concatenate([scenario.q0, scenario.qdot_initial, law.adaptation.phi0()])
     args = (n, z0, o0, com0, inertia0, mass, gravity, damping, np.asarray(scenario.T, float),
             np.asarray(plane.normal, float), np.asarray(plane.origin, float), float(plane.stiffness), law._args,
             RTOL, ATOL, MAX_STEP)

@@ -19,7 +19,10 @@ argument); `packed_terms` reads them. Layout, n joints and nb moving bodies:
     ints:   n, nb, r, the joints' order (n, root first), the base columns (r)
     floats: axes (3n), points (3n), joint ancestors (n x n: [j, i] = 1 when joint i moves
             joint j), the tool's joints (n), the tool point (3), then per body its joints
-            (n), origin (3) and rotation (3 x 3, row-major)
+            (n), origin (3) and rotation (3 x 3, row-major), then the tool frame's rotation (3 x 3)
+
+The tool frame's pose for a 6-D task (packed_pose_terms): R(q) = Rot(w_a1, q_a1) ... R(0)
+over the tool's joints, and the angular rows of the geometric Jacobian J_w[:, j] = w_j(q).
 """
 
 from __future__ import annotations
@@ -45,6 +48,7 @@ class ChainModel:
     body_rotations: np.ndarray  # (nb, 3, 3): R_b at q = 0
     tool_joints: np.ndarray  # (n,): the joints that move the tool point
     tool_point: np.ndarray  # (3,): at q = 0
+    tool_rotation: np.ndarray  # (3, 3): the tool frame's rotation at q = 0, world
     columns: np.ndarray  # (r,): the base columns of the full regressor (4 per body)
     # (nb, 13), robot.bodies' order: mass, centre of mass (3), inertia about it (9, row-major); q = 0, world
     body_inertials: np.ndarray
@@ -103,8 +107,9 @@ class ChainModel:
         tool_joints = np.zeros(n)
         for i in moving_joints(robot.tool_frame.body().index()):
             tool_joints[i] = 1.0
-        tool_point = robot.tool_frame.CalcPoseInWorld(context).translation()
-        return cls(axes=axes, points=points, order=np.argsort(depth, kind="stable").astype(np.int64),
+        X_tool = robot.tool_frame.CalcPoseInWorld(context)
+        tool_point = X_tool.translation()
+        return cls(tool_rotation=np.array(X_tool.rotation().matrix()), axes=axes, points=points, order=np.argsort(depth, kind="stable").astype(np.int64),
                    joint_ancestors=joint_ancestors, body_joints=body_joints, body_origins=origins,
                    body_rotations=rotations, tool_joints=tool_joints, tool_point=np.array(tool_point),
                    columns=np.asarray(robot.gravity_basis.columns, dtype=np.int64),
@@ -115,10 +120,20 @@ class ChainModel:
         floats, ints = self.packed()
         return packed_terms(np.asarray(q, dtype=float), floats, ints)
 
+    def pose_terms(self, q):
+        """x (3), R (3 x 3), J (6 x n: translational rows, then angular) and G at q."""
+        floats, ints = self.packed()
+        return packed_pose_terms(np.asarray(q, dtype=float), floats, ints)
+
     def positions(self, q) -> np.ndarray:
         """The tool point at every row of q (N x 3)."""
         floats, ints = self.packed()
         return tool_positions(np.ascontiguousarray(q, dtype=float), floats, ints)
+
+    def rotations(self, q) -> np.ndarray:
+        """The tool frame's rotation at every row of q (N x 3 x 3)."""
+        floats, ints = self.packed()
+        return tool_rotations(np.ascontiguousarray(q, dtype=float), floats, ints)
 
     def mass_matrix(self, q) -> np.ndarray:
         floats, ints = self.packed()
@@ -132,6 +147,7 @@ class ChainModel:
                      self.tool_point]
             for b in range(len(self.body_origins)):
                 parts += [self.body_joints[b], self.body_origins[b], self.body_rotations[b].ravel()]
+            parts.append(self.tool_rotation.ravel())
             ints = [self.num_joints, len(self.body_origins), len(self.columns), *self.order, *self.columns]
             packed = (np.ascontiguousarray(np.concatenate(parts), dtype=float),
                       np.ascontiguousarray(ints, dtype=np.int64))
@@ -261,6 +277,42 @@ def packed_terms(q, floats, ints):
 
 
 @njit(cache=True)
+def packed_pose_terms(q, floats, ints):
+    """x (3), the tool frame's rotation R (3 x 3), the geometric Jacobian (6 x n, world:
+    d x/dt and the angular velocity) and G (n x r) at q."""
+    n, nb = ints[0], ints[1]
+    order = ints[3:3 + n]
+    axes = floats[0:3 * n].reshape((n, 3))
+    points = floats[3 * n:6 * n].reshape((n, 3))
+    ancestors = floats[6 * n:6 * n + n * n].reshape((n, n))
+    k = 6 * n + n * n
+    tool = floats[k:k + n]
+    R0 = floats[k + n + 3 + nb * (n + 12):k + n + 3 + nb * (n + 12) + 9].reshape((3, 3))
+    x, J3, G = packed_terms(q, floats, ints)
+    c, s = np.cos(q), np.sin(q)
+    R = np.empty((3, 3))
+    for col in range(3):
+        R[0, col], R[1, col], R[2, col] = _move(R0[0, col], R0[1, col], R0[2, col], tool, axes, points, order,
+                                                c, s, True)
+    J = np.zeros((6, n))
+    J[:3] = J3
+    for j in range(n):
+        if tool[j] != 0.0:  # w_j(q): the axis moved by the joints before it
+            J[3, j], J[4, j], J[5, j] = _move(axes[j, 0], axes[j, 1], axes[j, 2], ancestors[j], axes, points,
+                                              order, c, s, True)
+    return x, R, J, G
+
+
+@njit(cache=True)
+def tool_rotations(Q, floats, ints):
+    """The tool frame's rotation at every row of Q (N x 3 x 3)."""
+    out = np.empty((Q.shape[0], 3, 3))
+    for i in range(Q.shape[0]):
+        out[i] = packed_pose_terms(Q[i], floats, ints)[1]
+    return out
+
+
+@njit(cache=True)
 def tool_positions(Q, floats, ints):
     """The tool point at every row of Q (N x 3)."""
     out = np.empty((Q.shape[0], 3))
@@ -286,13 +338,16 @@ CHECK_TOLERANCE = 1e-10
 
 
 def check_against_plant(model: ChainModel, robot: RobotModel, samples: int = 12) -> None:
-    """Raises ValueError unless x, J and G equal the plant's at sampled q (to 1e-10)."""
+    """Raises ValueError unless x, R, J (3 x n and 6 x n), G and M equal the plant's at sampled q (to 1e-10)."""
     rng = np.random.default_rng(3)
     for q in rng.uniform(-np.pi, np.pi, (samples, model.num_joints)):
         x, J, G = model.terms(q)
         scale = max(1.0, float(np.abs(robot.gravity_regressor(q)).max()))
         M_plant = robot.mass_matrix(q)
+        _, R, J6, _ = model.pose_terms(q)
         if not (np.allclose(x, robot.position(q), rtol=0, atol=CHECK_TOLERANCE)
+                and np.allclose(R, robot.rotation(q), rtol=0, atol=CHECK_TOLERANCE)
+                and np.allclose(J6, robot.geometric_jacobian(q), rtol=0, atol=CHECK_TOLERANCE)
                 and np.allclose(J, robot.jacobian(q), rtol=0, atol=CHECK_TOLERANCE)
                 and np.allclose(G, robot.gravity_regressor(q), rtol=0, atol=CHECK_TOLERANCE * scale)
                 and np.allclose(model.mass_matrix(q), M_plant, rtol=0,

@@ -95,6 +95,25 @@ def table2_indices(t, x, x_d, f_e, f_d, normal, t_final: float, *, u_linf, tau_l
     }
 
 
+ORIENTATION_BAND_DEG = 1.0  # the pose task's settling band
+
+
+def orientation_error_deg(R, R_d) -> np.ndarray:
+    """The angle of R R_d^T (deg) at every sample of R (N x 3 x 3)."""
+    cos = (np.einsum("nij,ij->n", np.asarray(R), np.asarray(R_d)) - 1.0) / 2.0  # (tr(R R_d^T) - 1) / 2
+    return np.rad2deg(np.arccos(np.clip(cos, -1.0, 1.0)))
+
+
+def orientation_indices(t, angle_deg, t_final: float) -> dict:
+    """The pose task's indices: the final and the steady-window largest orientation error
+    (deg), and when it settles inside ORIENTATION_BAND_DEG (None: never)."""
+    t, angle = np.asarray(t), np.asarray(angle_deg)
+    steady = t >= SS_START - 1e-12
+    return {"orientation_error_final_deg": float(angle[-1]),
+            "orientation_error_ss_max_deg": float(angle[steady].max()) if t_final > SS_START else None,
+            "orientation_settling_time": settling_time(t, angle, 0.0, ORIENTATION_BAND_DEG)}
+
+
 def run_indices(logs, *, x_d, f_d, normal, t_final: float) -> dict:
     """Table 2's indices of one run's logs (closed_loop.RunLogs), torque peaks over every
     integrator step, the final estimates, simulated and wall seconds."""
@@ -122,10 +141,11 @@ def format_against_paper(indices: dict, run_key: str, not_the_paper: str = "") -
     for key, label in INDEX_LABELS.items():
         ours = "-" if indices[key] is None else f"{indices[key]:.4f}"
         rows.append(f"{label:34s} {ours:>10s} {theirs(key)}")
-    for i in range(3):
+    n = len(indices["commanded_torque_linf"])
+    for i in range(n):
         rows.append(f"{f'commanded torque {i + 1} Linf (N m)':34s} "
                     f"{indices['commanded_torque_linf'][i]:10.2f} {theirs('commanded_torque_linf', i, 2)}")
-    for i in range(3):
+    for i in range(n):
         rows.append(f"{f'applied torque {i + 1} Linf (N m)':34s} {indices['applied_torque_linf'][i]:10.2f} {'-':>10s}")
     rows.append(f"{'peak contact force (N)':34s} {indices['peak_contact_force']:10.3f} {'-':>10s}")
     rows.append(f"{'final normal force (N)':34s} {indices['final_normal_force']:10.4f} {'-':>10s}")

@@ -256,6 +256,21 @@ class RobotModel:
             self.context, JacobianWrtVariable.kV, self.tool_frame, np.zeros(3),
             self.plant.world_frame(), self.plant.world_frame())
 
+    def rotation(self, q) -> np.ndarray:
+        """The tool frame's orientation R (3 x 3) in the world frame."""
+        self._set(q)
+        return self.tool_frame.CalcPoseInWorld(self.context).rotation().matrix()
+
+    def geometric_jacobian(self, q) -> np.ndarray:
+        """The tool frame's geometric Jacobian (6 x n, world frame): rows 0-2 the tool point's
+        velocity (jacobian), rows 3-5 the angular velocity (Drake's spatial Jacobian, its two
+        halves swapped)."""
+        self._set(q)
+        J = self.plant.CalcJacobianSpatialVelocity(
+            self.context, JacobianWrtVariable.kV, self.tool_frame, np.zeros(3),
+            self.plant.world_frame(), self.plant.world_frame())
+        return np.vstack([J[3:], J[:3]])
+
     def mass_matrix(self, q) -> np.ndarray:
         """M(q) (n x n) of the model."""
         self._set(q)

@@ -21,7 +21,7 @@ NUM_PARAMS = 7  # the paper's r = p + m = 4 gravity + 3 stiffness parameters
 NUM_STIFFNESS = 3
 GRAVITY_PARAMETER_MODES = ("auto", "paper", "urdf", "given")
 # Table 1's rule for the linear zones: L = 0.9 M (P, F, a), L_e = 0.7 M_e.
-LINEAR_ZONE = {"P": 0.9, "F": 0.9, "a": 0.9, "e": 0.7}
+LINEAR_ZONE = {"P": 0.9, "F": 0.9, "a": 0.9, "e": 0.7, "R": 0.9, "N": 0.9}
 # The rule for an arm's gravity parameters taken from its URDF (gravity_parameters: urdf):
 # theta_hat(0) = nominal, M = 1.5 |nominal| + 5 % of the largest, L = 0.9 M, Gamma = 10.
 URDF_BOUND_FACTOR, URDF_BOUND_FLOOR, URDF_GAMMA = 1.5, 0.05, 10.0
@@ -120,6 +120,18 @@ class GsfParams:
     Gamma: List[float] = _vec(25.0, 3.5, 24.5, 6.0, 1.0, 5.4e7, 5.2e7, unit="adaptation gains")
     epsilon: float = field(default=5.8e-11, metadata={"unit": "Eq. (8)"})
     theta_hat0: List[float] = _vec(51.0, 0.1, 1.2, 0.4, 0.0, 1500.0, 2200.0, unit="theta_hat(0)")
+    # The pose task (target.rpy_deg given; docs/model.md §3b): per rotation axis, world frame
+    K_R: List[float] = _vec(20.0, 20.0, 20.0, unit="N m/rad, orientation stiffness (pose task)")
+    M_R: List[float] = _vec(2.0, 2.0, 2.0, unit="N m, bound of s_R (pose task)")
+    L_R: List[float] = _vec(unit="N m; [] = 0.9 M_R")
+    K_W: List[float] = _vec(2.0, 2.0, 2.0, unit="N m s/rad, angular damping (pose task)")
+    M_W: List[float] = _vec(1.0, 1.0, 1.0, unit="N m, bound of s_W, hard (pose task)")
+    # The null-space posture of a redundant arm (n > task axes), the same on every joint
+    K_N: float = number(10.0, "N m/rad, posture stiffness in J's null space (n > task axes)", Range(0))
+    M_N: float = number(2.0, "N m, bound of s_N per joint; 0 = no posture term", Range(0, unit="N m"))
+    K_Nd: float = number(1.0, "N m s/rad, self-motion damping in J's null space", Range(0))
+    M_Nd: float = number(1.0, "N m, bound of s_Nd per joint (hard); 0 = no damping term", Range(0, unit="N m"))
+    posture_deg: List[float] = _vec(unit="deg, the null space's posture q_n, one per joint; [] = q0")
     # Table 1; used by the tuning check of Eqs. (38)-(39) only
     u_M: float = field(default=96.6666, metadata={"unit": "N m, the torque bound u_M of Eqs. (38)-(39)"})
     # 0: the paper's continuous controller. > 0: discrete, u held and phi integrated
@@ -158,7 +170,14 @@ class GsfParams:
             raise ValueError(f"gsf.M_e[0] and gsf.M_a[{len(self.M_a) - NUM_STIFFNESS}] must be 0: F_e11 = 0 "
                              f"in Eq. (49), so that component is always off (got {self.M_e[0]}, "
                              f"{self.M_a[-NUM_STIFFNESS]})")
-        for name in ("P", "F", "a", "e"):
+        for name in ("K_R", "M_R", "K_W", "M_W", "L_R"):
+            value = np.asarray(getattr(self, name), dtype=float)
+            if name == "L_R" and value.size == 0:
+                continue
+            if value.shape != (3,) or not np.all(np.isfinite(value)) or np.any(value < 0):
+                raise ValueError(f"gsf.{name} must be 3 finite numbers >= 0, got {short(getattr(self, name))}")
+        check_ranges(self, "gsf")
+        for name in ("P", "F", "a", "e", "R"):
             check_bounds(self.lin(name), getattr(self, f"M_{name}"), name=f"gsf.L_{name}/M_{name}")
         if not (np.isfinite(self.epsilon) and self.epsilon > 0):
             raise ValueError(f"gsf.epsilon must be > 0, got {self.epsilon!r}")

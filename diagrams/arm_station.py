@@ -100,8 +100,9 @@ def make_arm_station(scenario, meshcat=None, *, contact: str = "plant") -> Diagr
     if control.sample_period > 0:
         rates = np.asarray(scenario.actuator_rate_limit, dtype=float) if scenario.actuator_rate_limit else None
         sampler = builder.AddNamedSystem("torque_sampler", TorqueSampler(
-            period=control.sample_period, delay_samples=control.delay_samples,
-            rate_limit=None if rates is None else np.where(rates > 0, rates, np.inf)))
+            period=control.sample_period, delay_samples=control.delay_samples, size=robot.num_joints,
+            rate_limit=None if rates is None else np.where(rates > 0, rates, np.inf),
+            reflex_rate=scenario.reflex_torque_rate))
         builder.Connect(sampler.get_output_port(), actuation)
         actuation = sampler.get_input_port()
     builder.ExportInput(actuation, "torque_commanded")

@@ -149,6 +149,8 @@ class RunLogs:
     u: np.ndarray
     tau: np.ndarray
     theta_hat: np.ndarray | None
+    # the digital link's account of the torque rates (TorqueSampler.rates; None: no link)
+    link_rates: dict | None = None
     theta_true: np.ndarray | None = None  # the arm's and plane's true parameters (GSF runs)
     f_measured: np.ndarray | None = None
     q_measured: np.ndarray | None = None  # as the controller measured them
@@ -228,7 +230,7 @@ def _simulate(scenario, progress, keep_step_logs, state_only_logging, live_meshc
     plant = loop.plant
     plant_context = plant.GetMyMutableContextFromRoot(context)
     plant.SetPositions(plant_context, scenario.q0)
-    plant.SetVelocities(plant_context, np.asarray(scenario.qdot0, dtype=float))
+    plant.SetVelocities(plant_context, scenario.qdot_initial)
     integrator = simulator.get_integrator()
     simulator.set_monitor(_step_rate_monitor(integrator, scenario.budget.max_steps_per_second))
 
@@ -290,7 +292,7 @@ def _simulate(scenario, progress, keep_step_logs, state_only_logging, live_meshc
     measured = logs.get("state_measured")
     q_measured, qdot_measured = (q, qdot) if measured is None else (measured[:, :n], measured[:, n:])
     return RunLogs(scenario=scenario, t=t, q=q, qdot=qdot, x=x, f_e=f_e, u=u, tau=tau,
-                   theta_hat=theta_hat, f_measured=f_measured, q_measured=q_measured,
+                   theta_hat=theta_hat, link_rates=_link_rates(loop.station, context), f_measured=f_measured, q_measured=q_measured,
                    qdot_measured=qdot_measured,
                    theta_true=_true_parameters(loop.controller) if theta_hat is not None else None,
                    raw=folder.step_logs(), step_peaks=folder.peaks, sim_s=float(context.get_time()),
@@ -312,6 +314,14 @@ def _stop_at_torque_limit(folder, T: np.ndarray, t: float) -> None:
                                  f"(budget.stop_at_torque_limit)")
         stop.t, stop.peak_u_over_T = float(t), float(ratio.max())
         raise stop
+
+
+def _link_rates(station, root_context) -> dict | None:
+    """The torque sampler's rates and reflex at the end of the run (None: no digital link)."""
+    if not station.HasSubsystemNamed("torque_sampler"):
+        return None
+    sampler = station.GetSubsystemByName("torque_sampler")
+    return sampler.rates(sampler.GetMyContextFromRoot(root_context))
 
 
 def tool_positions(robot, q) -> np.ndarray:

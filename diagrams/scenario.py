@@ -29,7 +29,6 @@ from bounded_force.settings import (SIGMA_MIN_J, ExplicitForceGains, GsfParams, 
 MAX_SCENARIO_BYTES = 1 << 20  # a scenario file is read only up to 1 MiB
 MAX_LIST_LENGTH = 64  # no scenario list is longer (the longest has 9 numbers)
 MIN_ACCURACY = 1e-10  # the integrator's relative accuracy: tighter is below round-off here
-SCENARIO_JOINTS = arm_model.NUM_JOINTS  # one number per joint of the paper's arm in every per-joint field (docs/arms.md)
 MIN_STIFFNESS, MAX_STIFFNESS = 1.0, 1e7  # N/m: a plane softer than a sponge to one stiffer than steel
 
 
@@ -137,8 +136,8 @@ class PlantModelConfig:
     def validate(self) -> "PlantModelConfig":
         check_ranges(self, "plant_model")
         s = np.asarray(self.link_mass_scale, dtype=float)
-        if s.size and (s.shape != (3,) or not np.all(np.isfinite(s)) or np.any(s <= 0) or np.any(s > 100)):
-            raise ValueError(f"plant_model.link_mass_scale must be [] or 3 numbers in (0, 100], "
+        if s.size and (s.ndim != 1 or not np.all(np.isfinite(s)) or np.any(s <= 0) or np.any(s > 100)):
+            raise ValueError(f"plant_model.link_mass_scale must be [] or one number in (0, 100] per joint, "
                              f"got {short(self.link_mass_scale)}")
         if self.urdf and not _resolve_urdf(self.urdf).is_file():
             raise ValueError(f"plant_model.urdf: no such file: {self.urdf} (nor in {default_urdf().parent})")
@@ -160,6 +159,14 @@ class TargetConfig:
     # projected on the plane
     direction: List[float] = field(default_factory=lambda: [1.0, 0.0, 0.0], metadata={"unit": "projected on the plane"})
     radius: float = number(0.05, "m, circle", Range(1e-4, 10, unit="m"))
+    # s: x_d holds until then (a press, then a slide)
+    start: float = number(0.0, "s, the motion starts then (x_d held before)", Range(0, 1e6, unit="s"))
+    # m: a line stops after this distance; 0 = it goes on
+    length: float = number(0.0, "m, a line stops after it; 0 = no end", Range(0, 1e3, unit="m"))
+    # The tool frame's desired orientation in the world (Drake's RollPitchYaw: R = Rz(y) Ry(p)
+    # Rx(r)): the 6-D pose task; [] = the position task (the paper's)
+    rpy_deg: List[float] = field(default_factory=list,
+        metadata={"unit": "deg, the tool frame's roll, pitch, yaw in the world: the pose task; [] = position only"})
 
     def validate(self) -> "TargetConfig":
         from bounded_force.target import KINDS
@@ -171,7 +178,19 @@ class TargetConfig:
         if d.shape != (3,) or not np.all(np.isfinite(d)) or np.any(np.abs(d) > 1e6) or not np.any(np.abs(d) > 1e-6):
             raise ValueError(f"target.direction must be 3 finite numbers of magnitude at most 1e6, not all below "
                              f"1e-6 (a direction), got {short(self.direction)}")
+        r = np.asarray(self.rpy_deg, dtype=float)
+        if r.size and (r.shape != (3,) or not np.all(np.isfinite(r)) or np.any(np.abs(r) > 360)):
+            raise ValueError(f"target.rpy_deg must be [] or 3 numbers in [-360, 360] deg, got {short(self.rpy_deg)}")
         return self
+
+    @property
+    def orientation(self):
+        """R_d (3 x 3) of rpy_deg, or None: the position task."""
+        if not len(self.rpy_deg):
+            return None
+        from pydrake.math import RollPitchYaw
+
+        return RollPitchYaw(np.deg2rad(self.rpy_deg)).ToRotationMatrix().matrix()
 
 
 MAX_DELAY_SAMPLES = 1000
@@ -232,8 +251,9 @@ class Scenario:
     # exist from the working folder is looked up in the packaged urdf/ folder.
     robot_urdf: str = field(default="", metadata={"unit": 'the arm\'s URDF ("" = urdf/anthropomorphic_3dof.urdf)'})
     plane: PlaneConfig = field(default_factory=PlaneConfig)
-    q0_deg: List[float] = field(default_factory=lambda: [-10.0, 110.0, -75.0], metadata={"unit": "deg, q(0)"})
-    qdot0: List[float] = field(default_factory=lambda: [0.0, 0.0, 0.0], metadata={"unit": "rad/s"})  # rad/s
+    q0_deg: List[float] = field(default_factory=lambda: [-10.0, 110.0, -75.0],
+        metadata={"unit": "deg, q(0), one per joint"})
+    qdot0: List[float] = field(default_factory=list, metadata={"unit": "rad/s, one per joint; [] = at rest"})
     x_d: List[float] = field(default_factory=lambda: [0.307, 0.658, -0.335], metadata={"unit": "m, desired tool point"})
     # f_d is the force of the robot on the surface (docs/model.md §2), 10 N along -n.
     f_d: List[float] = field(default_factory=lambda: [0.0, 5.0, -8.66],
@@ -267,6 +287,10 @@ class Scenario:
     # N m/s per joint (libfranka's limitRate, per control sample); [] = none, 0 = that joint unlimited
     actuator_rate_limit: List[float] = field(default_factory=list,
         metadata={"unit": "N m/s per joint, per control sample; [] = none, 0 = unlimited"})
+    # N m/s: the torque-rate reflex checked on what the digital link sends, over one sample
+    # (libfranka's kMaxTorqueRate; a Panda stops with controller_torque_discontinuity)
+    reflex_torque_rate: float = number(1000.0, "N m/s per joint, the reflex on the sent torque's rate "
+                                       "(libfranka's kMaxTorqueRate); 0 = not checked", Range(0, 1e9, unit="N m/s"))
     # The tool point: the origin of this URDF frame (or link).
     tool_frame: str = field(default="tool", metadata={"unit": "the URDF frame whose origin is the tool point"})
     log_period: float = number(0.001, "s", POSITIVE)
@@ -285,15 +309,20 @@ class Scenario:
         if self.robot_urdf and not self.urdf_path.is_file():
             raise ValueError(f"robot_urdf: no such file: {self.robot_urdf} (nor in {default_urdf().parent})")
         robot = self.robot_model()
-        if robot.num_joints != SCENARIO_JOINTS:
-            raise ValueError(f"robot_urdf {self.robot_urdf}: an arm of {robot.num_joints} joints; a scenario takes "
-                             f"{SCENARIO_JOINTS} joints until the n-joint station lands (docs/arms.md)")
-        for name in ("q0_deg", "qdot0", "x_d", "f_d", "torque_limits"):
-            v = np.asarray(getattr(self, name), dtype=float)
-            if name == "torque_limits" and v.size == 0:
-                continue
-            if v.shape != (3,) or not np.all(np.isfinite(v)):
-                raise ValueError(f"{name} must be 3 finite numbers, got {short(getattr(self, name))}")
+        n, arm = robot.num_joints, robot.urdf_path.name
+        for name, size in (("q0_deg", n), ("qdot0", n), ("x_d", 3), ("f_d", 3), ("torque_limits", n),
+                           ("actuator_rate_limit", n), ("plant_model.link_mass_scale", n)):
+            value = self.plant_model.link_mass_scale if name.startswith("plant_model") else getattr(self, name)
+            v = np.asarray(value, dtype=float)
+            if v.size == 0 and name not in ("q0_deg", "x_d", "f_d"):
+                continue  # [] = the default (at rest, the URDF's limits, none, 1)
+            per = f" (one per joint of {arm})" if size == n else ""
+            if v.shape != (size,) or not np.all(np.isfinite(v)):
+                raise ValueError(f"{name} must be {size} finite numbers{per}, got {short(value)}")
+        posture = np.asarray(self.gsf.posture_deg, dtype=float)
+        if posture.size and (posture.shape != (n,) or not np.all(np.isfinite(posture))):
+            raise ValueError(f"gsf.posture_deg must be [] or {n} finite numbers (one per joint of {arm}), "
+                             f"got {short(self.gsf.posture_deg)}")
         if np.any(np.asarray(self.torque_limits) <= 0):
             raise ValueError(f"torque_limits must be > 0 N m, got {self.torque_limits}")
         check_ranges(self, "")
@@ -337,9 +366,8 @@ class Scenario:
         self.target.validate()
         self.target_path()  # a direction along the plane
         if self.actuator_rate_limit:
-            r = np.asarray(self.actuator_rate_limit, dtype=float)
-            if r.shape != (3,) or not np.all(np.isfinite(r)) or np.any(r < 0):
-                raise ValueError(f"actuator_rate_limit must be [] or 3 numbers >= 0 N m/s (0 = unlimited), "
+            if np.any(np.asarray(self.actuator_rate_limit, dtype=float) < 0):
+                raise ValueError(f"actuator_rate_limit must be [] or {n} numbers >= 0 N m/s (0 = unlimited), "
                                  f"got {short(self.actuator_rate_limit)}")
             if self.control.sample_period == 0:
                 raise ValueError("actuator_rate_limit needs control.sample_period > 0 (it limits the change "
@@ -399,6 +427,16 @@ class Scenario:
     def q0(self) -> np.ndarray:
         return np.deg2rad(self.q0_deg)
 
+    @property
+    def posture(self) -> np.ndarray:
+        """q_n of the null-space term (rad): gsf.posture_deg, or q0 where it is []."""
+        return np.deg2rad(self.gsf.posture_deg) if len(self.gsf.posture_deg) else self.q0
+
+    @property
+    def qdot_initial(self) -> np.ndarray:
+        """qdot(0): qdot0, or at rest where it is []."""
+        return np.asarray(self.qdot0, dtype=float) if len(self.qdot0) else np.zeros(len(self.q0_deg))
+
     def robot_model(self) -> RobotModel:
         """The arm, from robot_urdf ("" = the paper's) and tool_frame (built once per file)."""
         try:
@@ -417,7 +455,7 @@ class Scenario:
         t = self.target
         try:
             return TargetPath(t.kind, self.x_d, self.plane.build().normal, speed=t.speed, direction=t.direction,
-                              radius=t.radius)
+                              radius=t.radius, start=t.start, length=t.length)
         except ValueError as err:
             raise ValueError(str(err)) from None
 

@@ -12,7 +12,6 @@ LawDiagram: one Python call per evaluation, phi integrated by Drake's Integrator
 """
 
 from dataclasses import dataclass
-from math import cos, sin
 
 import numpy as np
 
@@ -115,12 +114,14 @@ class GsfLaw:
 
     def __init__(self, params: GsfParams | None = None, *, x_d, f_d, robot: RobotModel | None = None,
                  plane: arm_model.Plane | None = None, max_joint_speed: float = float("inf"),
-                 ideal_force_stiffness: float | None = None, target=None):
+                 ideal_force_stiffness: float | None = None, target=None, orientation=None, posture=None):
         """target: a moving x_d(t) (bounded_force.target.TargetPath), read at the context's
         time (None or fixed: x_d). max_joint_speed (rad/s): a measured |qdot| above it stops
         the simulation with an error (a diverging run). ideal_force_stiffness (N/m): compute
         the ideal sensor's f_e = k delta (-n) from the law's own x(q) instead of reading the
-        force input (it equals the sensor's output; docs/model.md §2)."""
+        force input (it equals the sensor's output; docs/model.md §2). orientation: R_d (3 x 3),
+        the pose task (None: the position task). posture: q_n (n, rad) of the null-space term
+        (None: no posture, the term off)."""
         self.params = p = (params or GsfParams()).validate()
         self.robot = robot or load_robot_model()
         self.x_d, self.f_d = _three(x_d, "x_d"), _three(f_d, "f_d")
@@ -136,14 +137,28 @@ class GsfLaw:
                      M_F=p.M_F, K_D=p.K_D, M_D=p.M_D, L_e=p.lin("e"), M_e=p.M_e, normal=self.plane.normal,
                      origin=self.plane.origin)
         self.table = np.ascontiguousarray([np.asarray(table[row], float) for row in LAW_ROWS])  # row 0 follows a target
+        n = self.num_joints
+        self.orientation = None if orientation is None else np.asarray(orientation, dtype=float)
+        self.task_axes = 3 if self.orientation is None else 6
+        pose = np.zeros((8, 3))
+        if self.orientation is not None:  # gsf_law.POSE_ROWS
+            pose[0:3] = self.orientation
+            pose[3:8] = [p.K_R, p.lin("R"), p.M_R, p.K_W, p.M_W]
+        self.pose = np.ascontiguousarray(pose)
+        null = np.zeros((6, n))  # gsf_law.NULL_ROWS; off where n = task axes or no posture
+        if posture is not None and n > self.task_axes:
+            null[0] = posture
+            null[1:] = np.array([p.K_N, LINEAR_ZONE["N"] * p.M_N, p.M_N, p.K_Nd, p.M_Nd])[:, None]
+        self.null = np.ascontiguousarray(null)
         r = ad.num_params - NUM_STIFFNESS
         basis = ad.basis_map if ad.basis_map is not None else np.eye(r)
         check_below = PAPER_ARM_CHECK_BELOW if self.robot.is_paper_arm else DET_JJT_MIN
         self._check_below = check_below
-        self._args = (*chain_model(self.robot).packed(), self.table,
+        self._args = (*chain_model(self.robot).packed(), self.table, self.pose, self.null,
                       np.ascontiguousarray(np.vstack([ad.L_a, ad.M_a, ad.Gamma])),
                       np.ascontiguousarray(basis, dtype=float),
-                      np.array([float(p.epsilon), self.max_joint_speed, self.ideal_force_stiffness or 0.0]))
+                      np.array([float(p.epsilon), self.max_joint_speed, self.ideal_force_stiffness or 0.0,
+                                float(self.task_axes)]))
         self._theta = np.zeros(ad.num_params)
         # The compiled law loaded now (numba's cache), not inside the first simulation step.
         gsf_terms(np.zeros(2 * self.num_joints), np.zeros(3), ad.phi0(), *self._args,
@@ -267,4 +282,5 @@ def make_gsf_controller(scenario, robot: RobotModel):
     return GsfAdaptiveController(scenario.gsf, x_d=scenario.x_d, f_d=scenario.f_d, robot=robot,
                                  plane=scenario.plane.build(), max_joint_speed=scenario.max_joint_speed,
                                  ideal_force_stiffness=scenario.plane.stiffness if fused else None,
-                                 target=scenario.target_path())
+                                 target=scenario.target_path(), orientation=scenario.target.orientation,
+                                 posture=scenario.posture)

@@ -1,17 +1,22 @@
-"""The GSF law, Eqs. (7)-(9) and (49), for any arm of n revolute joints and the 3-D position
-task, compiled with numba on the arm's closed form (chain_model): the one law the
-simulation, the logs' recompute and the tests use.
+"""The GSF law, Eqs. (7)-(9) and (49), for any arm of n revolute joints, on the 3-D position
+task (the paper's) or the 6-D pose task, compiled with numba on the arm's closed form
+(chain_model): the one law the simulation, the logs' recompute and the tests use.
 
-With x(q), J(q) (3 x n) and G(q) (n x r) of the arm, and w = xdot + eps (s_P + s_F):
+With the task Jacobian J (m x n: the tool point's 3 rows, then on the pose task the 3
+angular rows), G(q) (n x r) and w = [xdot + eps (s_P + s_F); omega + eps s_R]:
 
     u_x      = -s_P(K_P xbar) - s_F(K_F fbar) - s_D(K_D xdot) + F_e theta_e         (7), (49)
-    u        = J^T u_x + G theta_g                       (J^T Y_x theta, Y_x = [J^-T G, F_e])
-    phi_dot  = -Gamma [G^T J^+ w ; F_e^T w]                                           (8)
-    theta    = s_a(phi)                                                               (9)
+    u_o      = -s_R(K_R e_o) - s_W(K_W omega)                                          (7o)
+    u_n      = -s_N(K_N (q - q_n)) - s_Nd(K_Nd qdot)                                   (7n)
+    u        = J^T [u_x; u_o] + G theta_g + (I - J^T (J J^T)^-1 J) u_n                 (7u)
+    phi_dot  = -Gamma [G^T J^+ w ; F_e^T w_x]                                          (8)
+    theta    = s_a(phi)                                                                (9)
 
-J^+ = J^T (J J^T)^-1 is J^-1 on a square J (the paper's case, n = 3): then this is the
-paper's law term for term. For n > 3 (a redundant arm) the gravity stays in joint space and
-J^+ is the least-norm inverse: what the paper does not prove (docs/model.md §3).
+e_o = 2 sgn(eta) eps_v of the quaternion (eta, eps_v) of R R_d^T (world frame; |e_o| =
+2 sin(angle / 2), the angle for small errors). J^+ = J^T (J J^T)^-1 is J^-1 on a square J:
+with m = n = 3 and no pose or null term this is the paper's law term for term. The pose task,
+the null-space term (n > m) and the least-norm J^+ are not what the paper proves
+(docs/model.md §3b).
 """
 
 from __future__ import annotations
@@ -19,71 +24,118 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from bounded_force.chain_model import packed_terms
+from bounded_force.chain_model import packed_pose_terms, packed_terms
 from bounded_force.compiled import cholesky, cholesky_solve, sigma_s
 
 # Codes the law returns: the caller raises (too fast) or checks sigma_min(J) exactly (near singular).
 OK, NEAR_SINGULAR, TOO_FAST = 0, 1, 2
 DET_JJT_MIN = 1e-12  # det(J J^T) below it: check sigma_min(J) exactly (det J = 1e-6 on a square J)
+NORMAL_MIN = 1e-9  # |n_i| below it: the plane's normal has no component on axis i (F_e_ii = 0)
 
 # Rows of the law's table (3 columns each: one per task axis).
 LAW_ROWS = ("x_d", "f_d", "K_P", "L_P", "M_P", "K_F", "L_F", "M_F", "K_D", "M_D", "L_e", "M_e", "normal", "origin")
-# Its scalars.
-SCALARS = ("epsilon", "max_joint_speed", "ideal_force_stiffness")
+# The pose table (3 columns: one per rotation axis, world): R_d's rows, then the gains.
+POSE_ROWS = ("R_d_x", "R_d_y", "R_d_z", "K_R", "L_R", "M_R", "K_W", "M_W")
+# The null-space table (n columns: one per joint).
+NULL_ROWS = ("q_n", "K_N", "L_N", "M_N", "K_Nd", "M_Nd")
+# Its scalars: task 3 (position) or 6 (pose).
+SCALARS = ("epsilon", "max_joint_speed", "ideal_force_stiffness", "task")
 
 
 @njit(cache=True)
-def gsf_terms(state, f_e, phi, chain_floats, chain_ints, law, adaptation, basis, scalars, out):
+def gsf_terms(state, f_e, phi, chain_floats, chain_ints, law, pose, null, adaptation, basis, scalars, out):
     """out = [u (n), phi_dot (p)] at (q, qdot) = state, and a code (OK, NEAR_SINGULAR,
-    TOO_FAST). law: LAW_ROWS; adaptation: rows L_a, M_a, Gamma; basis: G's columns to the
-    parameters' (identity, or the paper's map); scalars: SCALARS (an ideal force stiffness
-    > 0: f_e is the ideal sensor's, k delta (-n) at x, and the input f_e is unread)."""
+    TOO_FAST). law: LAW_ROWS; pose: POSE_ROWS; null: NULL_ROWS; adaptation: rows L_a, M_a,
+    Gamma; basis: G's columns to the parameters' (identity, or the paper's map); scalars:
+    SCALARS (an ideal force stiffness > 0: f_e is the ideal sensor's, k delta (-n) at x, and
+    the input f_e is unread)."""
     n = chain_ints[0]
     v_max = scalars[1]
     for j in range(n):
         if not abs(state[n + j]) < v_max:
             return TOO_FAST
-    x, J, G = packed_terms(state[:n], chain_floats, chain_ints)
-    return law_at(x, J, G, state[n:2 * n], f_e, phi, law, adaptation, basis, scalars, out)
+    if scalars[3] == 6.0:
+        x, R, J, G = packed_pose_terms(state[:n], chain_floats, chain_ints)
+    else:
+        x, J, G = packed_terms(state[:n], chain_floats, chain_ints)
+        R = np.eye(3)
+    return law_at(x, R, J, G, state[:n], state[n:2 * n], f_e, phi, law, pose, null, adaptation, basis, scalars,
+                  out)
 
 
 @njit(cache=True)
-def law_at(x, J, G, qdot, f_e, phi, law, adaptation, basis, scalars, out):
-    """gsf_terms given x, J and G."""
+def orientation_error(R, R_d):
+    """e_o = 2 sgn(eta) eps_v, the quaternion (eta, eps_v) of R R_d^T (Shepperd's method)."""
+    E = R @ R_d.T
+    tr = E[0, 0] + E[1, 1] + E[2, 2]
+    if tr > 0.0:
+        k = 2.0 * np.sqrt(1.0 + tr)  # 4 eta
+        eta, v = 0.25 * k, np.array([E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1]]) / k
+    else:
+        i = 0
+        if E[1, 1] > E[i, i]:
+            i = 1
+        if E[2, 2] > E[i, i]:
+            i = 2
+        j, l = (i + 1) % 3, (i + 2) % 3
+        k = 2.0 * np.sqrt(max(1.0 + E[i, i] - E[j, j] - E[l, l], 0.0))  # 4 |eps_i|
+        v = np.empty(3)
+        v[i] = 0.25 * k
+        v[j] = (E[j, i] + E[i, j]) / k
+        v[l] = (E[l, i] + E[i, l]) / k
+        eta = (E[l, j] - E[j, l]) / k
+    return 2.0 * v if eta >= 0.0 else -2.0 * v
+
+
+@njit(cache=True)
+def law_at(x, R, J, G, q, qdot, f_e, phi, law, pose, null, adaptation, basis, scalars, out):
+    """gsf_terms given x, R (the pose task), J (m x n) and G."""
     m, n = J.shape
     p = phi.shape[0]
-    r = p - m
+    r = p - 3
     epsilon, ideal_k = scalars[0], scalars[2]
     normal, origin = law[12], law[13]
     x_pe3 = 0.0  # (40)
-    for i in range(m):
+    for i in range(3):
         x_pe3 += normal[i] * (x[i] - origin[i])
-    f = np.empty(m)
-    for i in range(m):
+    f = np.empty(3)
+    for i in range(3):
         f[i] = -ideal_k * max(-x_pe3, 0.0) * normal[i] if ideal_k > 0.0 else f_e[i]
-    fe = np.zeros(m)  # F_e of (49): diag(0, -sigma_e2(x_pe3), sigma_e3(x_pe3)) inside
-    if x_pe3 < 0:
-        fe[1] = -sigma_s(x_pe3, law[10, 1], law[11, 1])
-        fe[2] = sigma_s(x_pe3, law[10, 2], law[11, 2])
+    fe = np.zeros(3)  # F_e of (49): diag(sign(n_i) sigma_ei(x_pe3)) inside; the paper's
+    if x_pe3 < 0:      # plane, n = (0, -1/2, sqrt(3)/2): diag(0, -sigma_e2, sigma_e3)
+        for i in range(3):
+            if abs(normal[i]) > NORMAL_MIN:
+                fe[i] = np.sign(normal[i]) * sigma_s(x_pe3, law[10, i], law[11, i])
     theta = np.empty(p)
     for k in range(p):
         theta[k] = sigma_s(phi[k], adaptation[0, k], adaptation[1, k])  # (9), (48)
-    u_x = np.empty(m)
+    u_task = np.empty(m)
     w = np.empty((m, 1))
     for i in range(m):
-        xdot = 0.0
+        v = 0.0  # xdot, then omega
         for j in range(n):
-            xdot += J[i, j] * qdot[j]
-        s_P = sigma_s(law[2, i] * (x[i] - law[0, i]), law[3, i], law[4, i])  # (45)
-        s_F = sigma_s(law[5, i] * (f[i] - law[1, i]), law[6, i], law[7, i])  # (46)
-        s_D = min(max(law[8, i] * xdot, -law[9, i]), law[9, i])  # (47), (42)
-        u_x[i] = -s_P - s_F - s_D + fe[i] * theta[r + i]  # (7)
-        w[i, 0] = xdot + epsilon * (s_P + s_F)
+            v += J[i, j] * qdot[j]
+        if i < 3:
+            s_P = sigma_s(law[2, i] * (x[i] - law[0, i]), law[3, i], law[4, i])  # (45)
+            s_F = sigma_s(law[5, i] * (f[i] - law[1, i]), law[6, i], law[7, i])  # (46)
+            s_D = min(max(law[8, i] * v, -law[9, i]), law[9, i])  # (47), (42)
+            u_task[i] = -s_P - s_F - s_D + fe[i] * theta[r + i]  # (7)
+            w[i, 0] = v + epsilon * (s_P + s_F)
+    if m == 6:
+        e_o = orientation_error(R, pose[0:3])
+        for a in range(3):
+            s_R = sigma_s(pose[3, a] * e_o[a], pose[4, a], pose[5, a])
+            omega = 0.0
+            for j in range(n):
+                omega += J[3 + a, j] * qdot[j]
+            s_W = min(max(pose[6, a] * omega, -pose[7, a]), pose[7, a])
+            u_task[3 + a] = -s_R - s_W  # (7o)
+            w[3 + a, 0] = omega + epsilon * s_R
     Gb = G @ basis  # n x r, in the parameters' basis
-    for j in range(n):  # u = J^T u_x + G theta_g
+    for j in range(n):  # (7u): u = J^T u_task + G theta_g
         acc = 0.0
         for i in range(m):
-            acc += J[i, j] * u_x[i]
+            acc += J[i, j] * u_task[i]
         for k in range(r):
             acc += Gb[j, k] * theta[k]
         out[j] = acc
@@ -95,20 +147,32 @@ def law_at(x, J, G, qdot, f_e, phi, law, adaptation, basis, scalars, out):
             for j in range(n):
                 acc += Gb[j, k] * z[j, 0]
             out[n + k] = -adaptation[2, k] * acc
-    for i in range(m):  # (8): -Gamma F_e^T w
+        if n > m:  # (7n): the posture in J's null space, (I - J^+ J) u_n
+            u_n = np.empty((n, 1))
+            active = False
+            for j in range(n):
+                s_N = sigma_s(null[1, j] * (q[j] - null[0, j]), null[2, j], null[3, j])
+                s_Nd = min(max(null[4, j] * qdot[j], -null[5, j]), null[5, j])
+                u_n[j, 0] = -s_N - s_Nd
+                active = active or u_n[j, 0] != 0.0
+            if active:
+                projected = u_n - J.T @ cholesky_solve(L, J @ u_n)
+                for j in range(n):
+                    out[j] += projected[j, 0]
+    for i in range(3):  # (8): -Gamma F_e^T w
         out[n + r + i] = -adaptation[2, r + i] * fe[i] * w[i, 0]
     return NEAR_SINGULAR if det < DET_JJT_MIN else OK
 
 
 @njit(cache=True)
-def gsf_batch(states, forces, phis, chain_floats, chain_ints, law, adaptation, basis, scalars, u, theta):
+def gsf_batch(states, forces, phis, chain_floats, chain_ints, law, pose, null, adaptation, basis, scalars, u, theta):
     """u (N x n) and theta_hat (N x p) of gsf_terms at N samples (the logs' recompute)."""
     n = chain_ints[0]
     p = phis.shape[1]
     out = np.empty(n + p)
     for i in range(states.shape[0]):
-        x, J, G = packed_terms(states[i, :n], chain_floats, chain_ints)
-        law_at(x, J, G, states[i, n:2 * n], forces[i], phis[i], law, adaptation, basis, scalars, out)
+        gsf_terms(states[i], forces[i], phis[i], chain_floats, chain_ints, law, pose, null, adaptation, basis,
+                  scalars, out)
         u[i] = out[:n]
         for k in range(p):
             theta[i, k] = sigma_s(phis[i, k], adaptation[0, k], adaptation[1, k])

@@ -8,6 +8,11 @@ hold after a pure delay), as a real arm's control loop applies it:
 
 The first sample fills the delay line and the held torque (the arm starts as if that command
 had been held before t = 0). State: [started, the k delayed samples] and h; no feedthrough.
+
+It also keeps the reflexes' account (rates()): per joint the largest rate of the command,
+|u_j - u_{j-1}| / T, and of what it sends, |h_j - h_{j-1}| / T, and the first t_j at which a
+sent rate exceeded reflex_rate (libfranka's kMaxTorqueRate, 1000 N m/s over its 1 ms: the
+condition whose breach a Panda reports as controller_torque_discontinuity; docs/arms.md).
 """
 
 from __future__ import annotations
@@ -16,8 +21,12 @@ import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 
+REFLEX_RTOL = 1e-9  # a rate limited to exactly the reflex's rate is not above it (round-off)
+
+
 class TorqueSampler(LeafSystem):
-    def __init__(self, *, period: float, delay_samples: int, rate_limit=None, size: int = 3):
+    def __init__(self, *, period: float, delay_samples: int, rate_limit=None, size: int = 3,
+                 reflex_rate: float = 0.0):
         super().__init__()
         if not period > 0:
             raise ValueError(f"the torque sampler's period must be > 0 s, got {period!r}")
@@ -30,6 +39,9 @@ class TorqueSampler(LeafSystem):
         # output is a state output port (no Python call to read it)
         self._line = self.DeclareDiscreteState(BasicVector(np.zeros(1 + self._k * size)))
         self._held = self.DeclareDiscreteState(BasicVector(np.zeros(size)))
+        # [u_{j-1} (n), max command rate (n), max sent rate (n), the reflex's t (-1: none)]
+        self._reflex_rate = float(reflex_rate)
+        self._account = self.DeclareDiscreteState(BasicVector(np.concatenate([np.zeros(3 * size), [-1.0]])))
         self.DeclarePeriodicDiscreteUpdateEvent(self._T, 0.0, self._update)
         self.DeclareStateOutputPort("torque_out", self._held)
 
@@ -38,13 +50,29 @@ class TorqueSampler(LeafSystem):
         u = self._in.Eval(context)
         line = discrete_state.get_mutable_value(self._line)  # Drake copies the current values in
         held = discrete_state.get_mutable_value(self._held)
+        account = discrete_state.get_mutable_value(self._account)
         if line[0] == 0.0:  # the first sample: the delay line and the hold start full
             line[0] = 1.0
             line[1:] = np.tile(u, k)
             held[:] = u
+            account[:n] = u
             return
         target = line[1:1 + n].copy() if k else u
         if k:
             line[1:1 + (k - 1) * n] = line[1 + n:]
             line[1 + (k - 1) * n:] = u
-        held[:] = held + np.clip(target - held, -self._step, self._step) if self._limited else target
+        sent = held + np.clip(target - held, -self._step, self._step) if self._limited else target
+        rate = np.abs(sent - held) / self._T
+        np.maximum(account[n:2 * n], np.abs(u - account[:n]) / self._T, out=account[n:2 * n])
+        np.maximum(account[2 * n:3 * n], rate, out=account[2 * n:3 * n])
+        account[:n] = u
+        if self._reflex_rate > 0 and account[-1] < 0 and np.any(rate > self._reflex_rate * (1 + REFLEX_RTOL)):
+            account[-1] = context.get_time()
+        held[:] = sent
+
+    def rates(self, context) -> dict:
+        """The reflexes' account so far: command_rate and sent_rate (per joint, N m/s, the
+        largest over one sample) and reflex_time (s; None: no sent rate above reflex_rate)."""
+        n, account = self._n, context.get_discrete_state(self._account).value()
+        return {"command_rate": account[n:2 * n].copy(), "sent_rate": account[2 * n:3 * n].copy(),
+                "reflex_time": None if account[-1] < 0 else float(account[-1]), "reflex_rate": self._reflex_rate}

@@ -142,3 +142,16 @@ def chain_urdf(num_joints: int, seed: int = 0) -> str:
     joints.append(f'<joint name="tool_joint" type="fixed"><parent link="link{num_joints}"/><child link="tool"/>'
                   f'<origin xyz="0.02 0.01 -0.3"/></joint>')
     return '<?xml version="1.0"?>\n<robot name="chain">' + "".join(links + joints) + "</robot>\n"
+
+
+@pytest.fixture(scope="session")
+def readme_controller(tmp_path_factory):
+    """The README's user-controller example, written as my_controllers.py in a fresh folder."""
+    import re
+
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    code = re.search(r"<!-- user-controller-example -->\n```python\n(.*?)```", text, re.S).group(1)
+    assert len(code.strip().splitlines()) <= 26
+    path = tmp_path_factory.mktemp("user") / "my_controllers.py"
+    path.write_text(code)
+    return path

@@ -39,3 +39,34 @@ def plant_law(controller, q, qdot, f_e, phi, x_d, f_d, plane):
         G = G @ ad.basis_map
     return gsf_law(controller.params, ad, x=robot.position(q), J=robot.jacobian(q), G=G, qdot=qdot, f_e=f_e,
                    phi=phi, x_d=x_d, f_d=f_d, plane=plane)
+
+
+def pose_law(p, ad, *, x, R, J, G, q, qdot, f_e, phi, x_d, f_d, R_d, q_n, plane):
+    """(u, phi_dot) of the pose task (docs/model.md §3b), Eqs. (7o), (7n), (7u) and (8) written
+    out in numpy: J the 6 x n geometric Jacobian (linear rows first), the orientation error
+    from scipy's quaternion of R R_d^T, the posture projected by numpy's pseudo-inverse."""
+    from scipy.spatial.transform import Rotation
+
+    x_pe3 = plane.normal @ (x - plane.origin)  # (40)
+    s_e = sigma(np.full(3, x_pe3), p.lin("e"), np.asarray(p.M_e)) if x_pe3 < 0 else np.zeros(3)
+    sign = np.where(np.abs(plane.normal) > 1e-9, np.sign(plane.normal), 0.0)
+    F_e = np.diag(sign * s_e)  # (49) on any plane
+    theta = sigma(phi, ad.L_a, ad.M_a)  # (9)
+    r = len(theta) - 3
+    v = J @ qdot
+    xdot, omega = v[:3], v[3:]
+    s_P = sigma(np.asarray(p.K_P) * (x - x_d), p.lin("P"), np.asarray(p.M_P))  # (45)
+    s_F = sigma(np.asarray(p.K_F) * (f_e - f_d), p.lin("F"), np.asarray(p.M_F))  # (46)
+    s_D = hard_saturation(np.asarray(p.K_D) * xdot, p.M_D)  # (47)
+    quat = Rotation.from_matrix(R @ R_d.T).as_quat()  # (x, y, z, w)
+    e_o = 2.0 * np.sign(quat[3] or 1.0) * quat[:3]
+    s_R = sigma(np.asarray(p.K_R) * e_o, p.lin("R"), np.asarray(p.M_R))
+    s_W = hard_saturation(np.asarray(p.K_W) * omega, p.M_W)
+    u_task = np.concatenate([-s_P - s_F - s_D + F_e @ theta[r:], -s_R - s_W])  # (7), (7o)
+    s_N = sigma(p.K_N * (q - q_n), np.full(len(q), 0.9 * p.M_N), np.full(len(q), p.M_N))
+    u_n = -s_N - hard_saturation(p.K_Nd * qdot, np.full(len(q), p.M_Nd))  # (7n)
+    J_pinv = np.linalg.pinv(J)
+    u = J.T @ u_task + G @ theta[:r] + (np.eye(len(q)) - J.T @ J_pinv.T) @ u_n  # (7u)
+    w = np.concatenate([xdot + p.epsilon * (s_P + s_F), omega + p.epsilon * s_R])
+    phidot = -ad.Gamma * np.concatenate([G.T @ (J_pinv @ w), F_e.T @ w[:3]])  # (8)
+    return u, phidot

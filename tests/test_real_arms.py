@@ -114,10 +114,20 @@ def test_a_stylus_on_the_last_axis_leaves_that_joint_to_the_orientation(name, la
     assert np.linalg.svd(robot.jacobian(q), compute_uv=False)[-1] > 1e-3
 
 
-@pytest.mark.parametrize("urdf, joints", [("panda.urdf", 7), ("ur5e.urdf", 6)])
-def test_a_scenario_refuses_them_in_one_line_until_the_station_takes_n_joints(urdf, joints, capsys):
-    from bounded_force.app.cli import main
-
-    assert main(["run", "--set", f"robot_urdf={urdf}"]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and f"robot_urdf {urdf}: an arm of {joints} joints" in err[0], err
+def test_tool_pose_and_geometric_jacobian_match_pinocchio(arm):
+    """The 6-D task's terms: the tool frame's rotation and the 6 x n Jacobian (rows: linear,
+    then angular velocity, world frame), from Drake's plant and from the compiled chain."""
+    name, robot, model, data = arm
+    frame = model.getFrameId("tool")
+    chain, order = chain_model(robot), _pin_order(robot, model)
+    for q in _samples(robot, count=10, seed=8):
+        q_pin = _pin_q(robot, model, q)
+        pin.framesForwardKinematics(model, data, q_pin)
+        R = data.oMf[frame].rotation
+        J = pin.computeFrameJacobian(model, data, q_pin, frame, pin.LOCAL_WORLD_ALIGNED)[:, order]
+        x_c, R_c, J_c, _ = chain.pose_terms(q)
+        for ours in (robot.rotation(q), R_c):
+            assert _relative(ours, R) < RELATIVE, name
+        for ours in (robot.geometric_jacobian(q), J_c):
+            assert _relative(ours, J) < RELATIVE, name
+        assert _relative(x_c, data.oMf[frame].translation) < RELATIVE, name

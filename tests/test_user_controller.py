@@ -1,9 +1,6 @@
 """A user's controller, taken from the README's example, without editing the package:
 by file, by module, by entry point; in run, sweep, the figures and analyze."""
 
-import re
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,19 +8,12 @@ import pytest
 from bounded_force.app.experiment import run
 from bounded_force.diagrams.scenario import load_scenario
 
-README = Path(__file__).resolve().parents[1] / "README.md"
 K_PLANE = 2000.0  # N/m, model §2
 
 
 @pytest.fixture(scope="module")
-def example(tmp_path_factory):
-    """The README's example, written as my_controllers.py in a fresh folder."""
-    text = README.read_text()
-    code = re.search(r"<!-- user-controller-example -->\n```python\n(.*?)```", text, re.S).group(1)
-    assert len(code.strip().splitlines()) <= 26
-    folder = tmp_path_factory.mktemp("user")
-    (folder / "my_controllers.py").write_text(code)
-    return folder
+def example(readme_controller):
+    return readme_controller.parent
 
 
 @pytest.mark.parametrize("kp", [300.0, 500.0])

@@ -15,7 +15,8 @@ from bounded_force.diagrams import closed_loop
 from bounded_force.diagrams.closed_loop import RunLogs
 from bounded_force.diagrams.scenario import Scenario
 from bounded_force.diagrams.visualization import replay
-from bounded_force.metrics import run_indices
+from bounded_force.systems.torque_sampler import REFLEX_RTOL
+from bounded_force.metrics import orientation_error_deg, orientation_indices, run_indices
 
 
 @dataclass
@@ -42,6 +43,10 @@ def run(*, scenario: Scenario, meshcat=None, html: str | Path | None = None, pro
     path = scenario.target_path()  # x_d(t): a moving target's on the log grid
     indices = run_indices(logs, x_d=path.positions(logs.t) if path.moving else scenario.x_d, f_d=scenario.f_d,
                           normal=plane.normal, t_final=scenario.t_final)
+    R_d = scenario.target.orientation
+    if R_d is not None:  # the pose task
+        indices.update(orientation_indices(logs.t, orientation_error_deg(tool_rotations(scenario, logs.q), R_d),
+                                           scenario.t_final))
     if meshcat is not None:
         page = replay(meshcat, logs.t, logs.q, logs.qdot, urdf_path=scenario.urdf_path, plane=plane,
                       x=logs.x, f_e=logs.f_e, x_d=scenario.x_d, f_d=scenario.f_d, tool_frame=scenario.tool_frame)
@@ -49,6 +54,14 @@ def run(*, scenario: Scenario, meshcat=None, html: str | Path | None = None, pro
             write_file_atomic(html, marked_html(page), field="--html")
     return Result(**{f.name: getattr(logs, f.name) for f in dataclasses.fields(RunLogs)}, indices=indices,
                   warnings=[warning] if warning else [])
+
+
+def tool_rotations(scenario: Scenario, q) -> np.ndarray:
+    """The tool frame's rotation at every row of q (the controller's arm: the plant's where the
+    plant is the controller's model)."""
+    from bounded_force.chain_model import chain_model
+
+    return chain_model(scenario.robot_model()).rotations(q)
 
 
 THETA_CONVERGED = 0.05  # the surface-following study's "theta_hat converges"
@@ -87,6 +100,7 @@ def run_extras(result) -> dict:
         extras[f"peak_{name}_over_T"] = float(ratio.max())
     if result.tau is not None:
         extras["limit_time_fraction"] = float(np.mean(np.any(np.abs(result.tau) >= T * (1 - LIMIT_RTOL), axis=1)))
+    extras.update(reflex_extras(result))
     t, f_e, f_d = result.t, result.f_e, np.asarray(s.f_d)
     if t[-1] > 1.0:
         last = t >= t[-1] - FINAL_WINDOW_S
@@ -103,6 +117,29 @@ def run_extras(result) -> dict:
         errors = [v for k, v in extras.items() if k.startswith("theta_rel_error_")]
         extras["theta_converged"] = float(bool(errors) and max(errors) <= THETA_CONVERGED)
     return extras
+
+
+def reflex_extras(result) -> dict:
+    """The reflexes (docs/arms.md): torque_rate_i, the largest commanded rate of joint i over
+    one control sample (N m/s), peak_torque_rate their largest, peak_sent_torque_rate that of
+    what the link sent (after actuator_rate_limit), and reflex_stop (1: a sent rate exceeded
+    reflex_torque_rate, libfranka's torque-discontinuity condition; reflex_time then says when).
+    Without a digital link the command is sent as it is, and its rates are over one log_period."""
+    s, rates = result.scenario, result.link_rates
+    if rates is None:  # continuous: the log grid's differences
+        step = np.abs(np.diff(np.asarray(result.u, dtype=float), axis=0)) / s.log_period
+        command = sent = step.max(axis=0)
+        limit = s.reflex_torque_rate * (1 + REFLEX_RTOL)
+        over = np.flatnonzero(np.any(step > limit, axis=1)) if s.reflex_torque_rate > 0 else []
+        reflex_time = float(result.t[over[0] + 1]) if len(over) else None
+    else:
+        command, sent, reflex_time = rates["command_rate"], rates["sent_rate"], rates["reflex_time"]
+    out = {f"torque_rate_{i}": float(v) for i, v in enumerate(command, 1)}
+    out.update(peak_torque_rate=float(np.max(command)), peak_sent_torque_rate=float(np.max(sent)),
+               reflex_stop=float(reflex_time is not None))
+    if reflex_time is not None:
+        out["reflex_time"] = reflex_time
+    return out
 
 
 PAPER_CONTROLLERS = ("gsf", "ref17")  # the controllers the paper ran

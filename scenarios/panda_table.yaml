@@ -1,0 +1,48 @@
+# The Franka Emika Panda (urdf/panda.urdf: Gaz et al.'s inertials, franka_description's limits)
+# presses 10 N on a horizontal pad on a table, the tool axis along the pad's inward normal
+# (the pose task: roll 180 deg), holds it for 2 s, then slides 10 cm along x at 5 cm/s and
+# holds again. As the real arm runs: a 1 kHz link with one sample of delay, libfranka's
+# 1000 N m/s rate limit, white noise on the force (1.5 % of the reading, 0.05 N floor) and
+# the encoders. docs/arms.md says where each number comes from.
+robot_urdf: panda.urdf
+q0_deg: [0.0, -13.62, 0.0, -135.47, 0.0, 121.85, 45.0]  # the tool 2 cm above the pad, pointing down
+x_d: [0.4635, 0.0, 0.299]  # 1 mm inside the pad: where it presses 10 N
+f_d: [0.0, 0.0, -10.0]
+t_final: 5.0
+controller: gsf
+target:
+  kind: line
+  direction: [1.0, 0.0, 0.0]
+  speed: 0.05
+  start: 2.0
+  length: 0.10
+  rpy_deg: [180.0, 0.0, -45.0]
+plane:  # the pad's surface: z = 0.30 m, normal +z
+  origin: [0.45, 0.0, 0.30]
+  rotation: [1, 0, 0, 0, 1, 0, 0, 0, 1]
+  stiffness: 10000.0
+control:
+  sample_period: 0.001
+  delay_samples: 1
+actuator_rate_limit: [1000, 1000, 1000, 1000, 1000, 1000, 1000]
+noise:
+  kind: white
+  sample_period: 0.001
+  force_sample_period: 0.001
+  derivative_time_constant: 0.002
+  force_std_floor: 0.05
+# Gains chosen by hand for this arm (docs/arms.md): the paper's K_F = 1560 makes s_F a near
+# switch at f_d, 20 N m per ms at the shoulder, 20x libfranka's rate; K_F = 3 and a larger
+# epsilon (the adaptation's integral action on the force and position errors) keep it smooth.
+gsf:
+  epsilon: 0.01
+  K_P: [1000.0, 1000.0, 40.0]
+  M_P: [15.0, 15.0, 25.0]
+  K_F: [1.0, 1.0, 3.0]
+  M_F: [1.0, 1.0, 20.0]
+  K_D: [150.0, 150.0, 300.0]
+  M_D: [5.0, 5.0, 30.0]
+  M_e: [0.0, 0.0, 0.005]
+  M_a: [58.0, 1.0, 3.0, 1.0, 0.0, 0.0, 20000.0]
+  theta_hat0: [51.0, 0.1, 1.2, 0.4, 0.0, 0.0, 8000.0]
+  Gamma: [25.0, 3.5, 24.5, 6.0, 1.0, 1.0, 5.2e7]
