@@ -6,7 +6,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 OUT ?= results
 
-.PHONY: test reproduce studies bench install clean chromium notebook notebook-run diagram warm
+.PHONY: test reproduce studies panda-study bench install clean chromium notebook notebook-run diagram warm
 
 install: $(STAMP)
 
@@ -43,6 +43,8 @@ notebook: $(STAMP)
 notebook-run: $(STAMP) warm
 	$(VENV)/bin/jupyter nbconvert --to notebook --execute notebooks/paper_experiment.ipynb \
 	  --output-dir build/notebook --ExecutePreprocessor.timeout=600
+	$(VENV)/bin/jupyter nbconvert --to notebook --execute notebooks/panda_force.ipynb \
+	  --output-dir build/notebook --ExecutePreprocessor.timeout=600
 
 # The notebook's closed-loop drawing for machines without graphviz (needs graphviz's dot).
 diagram: $(STAMP)
@@ -57,6 +59,11 @@ studies: $(STAMP)
 	@for s in $(STUDIES); do \
 	  $(VENV)/bin/bounded-force sweep --study studies/$$s.yaml --out studies_results/$$s || exit $$?; \
 	done
+
+# The Panda users' question (docs/arms.md): every controller, 20 seeds, pad stiffness 2000-50000 N/m.
+panda-study: $(STAMP) warm
+	$(VENV)/bin/bounded-force compare --scenario scenarios/panda_table.yaml --seeds 20 \
+	  --stiffness 2000,5000,10000,20000,50000 --out studies_results/panda_compare
 
 bench: $(STAMP)
 	$(PY) benchmarks/run.py

@@ -391,6 +391,18 @@ def main(argv=None):
     unequal = load_scenario(Path(__file__).resolve().parent.parent / "scenarios" / "unequal_arm.yaml")
     report["runs"]["gsf_unequal_arm"] = row = time_run(unequal, args.repeat)
     print_row("gsf_unequal", row)
+    # the real arms (issue 29): the Panda as shipped (1 kHz link, delay, rate limit, noise) and
+    # noise-free continuous, against the paper's arm
+    scenarios = Path(__file__).resolve().parent.parent / "scenarios"
+    panda = load_scenario(scenarios / "panda_table.yaml")
+    report["runs"]["gsf_panda"] = row = time_run(panda, args.repeat)
+    print_row("gsf_panda", row)
+    report["runs"]["gsf_panda_noise_free"] = row = time_run(load_scenario(
+        scenarios / "panda_table.yaml", overrides=["noise.kind=none", "control.sample_period=0",
+                                                   "control.delay_samples=0", "actuator_rate_limit=[]"]), args.repeat)
+    print_row("gsf_panda_noise_free", row)
+    report["runs"]["gsf_ur5e"] = row = time_run(load_scenario(scenarios / "ur5e_incline.yaml"), args.repeat)
+    print_row("gsf_ur5e", row)
     runs = report["runs"]
     per_eval = {k: runs[k]["us_per_evaluation"] for k in runs}
     ratios = {
@@ -408,6 +420,10 @@ def main(argv=None):
         "cpp_controller_over_station_fixed_context": ladder["over_station"]["cpp_controller"],
         "closed_loop_over_station_fixed_context": ladder["over_station"]["gsf"],
         "second_arm_over_paper_arm_wall": runs["gsf_unequal_arm"]["wall_s"] / runs["gsf"]["wall_s"],
+        # issue 29's goal: a 5 s Panda run at most 3x the paper arm's
+        "panda_over_paper_arm_wall": runs["gsf_panda"]["wall_s"] / runs["gsf"]["wall_s"],
+        "panda_noise_free_over_paper_arm_wall": runs["gsf_panda_noise_free"]["wall_s"] / runs["gsf"]["wall_s"],
+        "ur5e_over_paper_arm_wall": runs["gsf_ur5e"]["wall_s"] / runs["gsf"]["wall_s"],
         "paper_gsf_run_over_compiled_loop_wall": runs["gsf"]["wall_s"] / report["compiled_loop"]["wall_s"],
     }
     report["ratios"] = ratios

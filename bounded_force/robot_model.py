@@ -376,24 +376,31 @@ class RobotModel:
         return True
 
     # -- inverse kinematics -------------------------------------------------------------
-    def inverse_kinematics(self, x, q_branch, *, tol: float = 1e-10, iterations: int = 100) -> np.ndarray:
-        """The configuration near `q_branch` whose tool point is x: closed form on the
-        paper's arm (elbow q3 < 0), otherwise damped Newton on the plant from q_branch.
-        Raises ValueError naming x when it is out of reach."""
+    def inverse_kinematics(self, x, q_branch, *, rotation=None, tol: float = 1e-10,
+                           iterations: int = 100) -> np.ndarray:
+        """The configuration near `q_branch` whose tool point is x (and, given `rotation`, whose
+        tool frame has that orientation: the pose task): closed form on the paper's arm (elbow
+        q3 < 0), otherwise damped least squares on the plant from q_branch (the 3 x n or 6 x n
+        J, damping 1e-3; the orientation error of systems/gsf_law). Raises ValueError naming x
+        when it is out of reach."""
         x = np.asarray(x, dtype=float)
-        if self.is_paper_arm:
+        if self.is_paper_arm and rotation is None:
             return arm_model.inverse_kinematics(x)
+        from bounded_force.systems.gsf_law import orientation_error
+
         q = np.asarray(q_branch, dtype=float).copy()
         damping = 1e-3
         for _ in range(iterations):
             error = x - self.position(q)
+            if rotation is not None:
+                error = np.concatenate([error, -orientation_error(self.rotation(q), rotation)])
             if np.linalg.norm(error) < tol:
                 return q
-            J = self.jacobian(q)
-            q = q + J.T @ np.linalg.solve(J @ J.T + damping ** 2 * np.eye(3), error)
-        raise ValueError(f"IK target x = {np.round(x, 6).tolist()} m is out of reach of {self.urdf_path.name} "
-                         f"from q = {np.round(q_branch, 4).tolist()} rad (residual "
-                         f"{np.linalg.norm(x - self.position(q)):.3g} m)")
+            J = self.jacobian(q) if rotation is None else self.geometric_jacobian(q)
+            q = q + J.T @ np.linalg.solve(J @ J.T + damping ** 2 * np.eye(len(J)), error)
+        raise ValueError(f"IK target x = {np.round(x, 6).tolist()} m{' at the given orientation' if rotation is not None else ''} "
+                         f"is out of reach of {self.urdf_path.name} from q = {np.round(q_branch, 4).tolist()} rad "
+                         f"(residual {np.linalg.norm(error):.3g})")
 
 
 def load_robot_model(urdf_path=None, *, tool_frame: str = "tool") -> RobotModel:

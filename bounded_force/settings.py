@@ -195,16 +195,23 @@ class ExplicitForceGains:
     K_p: List[float] = _vec(100.0, 100.0, 100.0, unit="1/s^2, tangential impedance (times the task inertia)")
     # 1/s, damping in every direction (times Lambda)
     K_d: List[float] = _vec(30.0, 30.0, 30.0, unit="1/s, damping in every direction (times the task inertia)")
+    # the pose task (target.rpy_deg given): per rotation axis, times the task inertia
+    K_R: List[float] = _vec(100.0, 100.0, 100.0, unit="1/s^2, orientation impedance (pose task; times the task inertia)")
+    K_W: List[float] = _vec(20.0, 20.0, 20.0, unit="1/s, angular damping (pose task; times the task inertia)")
+    # a redundant arm's posture q(0) in the null space (n > task axes), times the mass matrix
+    K_N: float = number(25.0, "1/s^2, null-space posture stiffness (n > task axes; times M)", Range(0))
+    K_Nd: float = number(10.0, "1/s, null-space damping (n > task axes; times M)", Range(0))
     K_Pf: float = field(default=4.0, metadata={"unit": "1, force P along n"})  # 1, force P along n
     K_If: float = field(default=5.0, metadata={"unit": "1/s, force I along n"})  # 1/s, force I along n
     # s; 0 = continuous controller
     sample_period: float = field(default=0.0, metadata={"unit": "s; 0 = continuous controller"})
 
     def validate(self, name: str) -> "ExplicitForceGains":
-        for key in ("K_p", "K_d"):
+        for key in ("K_p", "K_d", "K_R", "K_W"):
             v = np.asarray(getattr(self, key), dtype=float)
             if v.shape != (3,) or not np.all(np.isfinite(v)) or np.any(v < 0):
                 raise ValueError(f"{name}.{key} must be 3 finite numbers >= 0, got {getattr(self, key)!r}")
+        check_ranges(self, name)
         for key in ("K_Pf", "K_If", "sample_period"):
             v = getattr(self, key)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (np.isfinite(v) and v >= 0):
@@ -230,15 +237,18 @@ class QpGains(ExplicitForceGains):
 class Ref17Gains:
     K_Pf: List[float] = _vec(1e-3, 1e-3, 1e-3, unit="m/N")  # m/N
     K_If: List[float] = _vec(1e-2, 1e-2, 1.2e-2, unit="m/(N s)")  # m/(N s)
-    K_p: List[float] = _vec(300.0, 2000.0, 280.0, unit="N m/rad")  # N m/rad
-    K_i: List[float] = _vec(300.0, 3000.0, 300.0, unit="N m/(rad s)")  # N m/(rad s)
-    K_d: List[float] = _vec(30.0, 150.0, 15.0, unit="N m s/rad")  # N m s/rad
+    K_p: List[float] = _vec(300.0, 2000.0, 280.0, unit="N m/rad, one per joint")  # N m/rad
+    K_i: List[float] = _vec(300.0, 3000.0, 300.0, unit="N m/(rad s), one per joint")  # N m/(rad s)
+    K_d: List[float] = _vec(30.0, 150.0, 15.0, unit="N m s/rad, one per joint")  # N m s/rad
 
     def validate(self, name: str = "ref17") -> "Ref17Gains":
+        """K_Pf and K_If per task axis (3); the PID's per joint (their count is the arm's:
+        the scenario checks it)."""
         for name in ("K_Pf", "K_If", "K_p", "K_i", "K_d"):
             v = np.asarray(getattr(self, name), dtype=float)
-            if v.shape != (3,) or not np.all(np.isfinite(v)):
-                raise ValueError(f"ref17.{name} must be 3 finite numbers, got {getattr(self, name)!r}")
+            if v.ndim != 1 or (name in ("K_Pf", "K_If") and v.size != 3) or not np.all(np.isfinite(v)):
+                count = "3" if name in ("K_Pf", "K_If") else "one per joint:"
+                raise ValueError(f"ref17.{name} must be {count} finite numbers, got {getattr(self, name)!r}")
             if np.any(v < 0) or (name in ("K_p", "K_d") and np.any(v <= 0)):
                 bound = "> 0" if name in ("K_p", "K_d") else ">= 0"
                 raise ValueError(f"ref17.{name} must be {bound} in every component, got {v.tolist()}")

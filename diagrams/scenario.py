@@ -311,10 +311,11 @@ class Scenario:
         robot = self.robot_model()
         n, arm = robot.num_joints, robot.urdf_path.name
         for name, size in (("q0_deg", n), ("qdot0", n), ("x_d", 3), ("f_d", 3), ("torque_limits", n),
-                           ("actuator_rate_limit", n), ("plant_model.link_mass_scale", n)):
-            value = self.plant_model.link_mass_scale if name.startswith("plant_model") else getattr(self, name)
+                           ("actuator_rate_limit", n), ("plant_model.link_mass_scale", n),
+                           *((f"ref17.{k}", n) for k in ("K_p", "K_i", "K_d") if self.controller == "ref17")):
+            value = _field(self, name)
             v = np.asarray(value, dtype=float)
-            if v.size == 0 and name not in ("q0_deg", "x_d", "f_d"):
+            if v.size == 0 and name not in ("q0_deg", "x_d", "f_d") and not name.startswith("ref17"):
                 continue  # [] = the default (at rest, the URDF's limits, none, 1)
             per = f" (one per joint of {arm})" if size == n else ""
             if v.shape != (size,) or not np.all(np.isfinite(v)):
@@ -341,8 +342,9 @@ class Scenario:
                                  f"(the smallest singular value of J is below {SIGMA_MIN_J} m)")
         except ValueError as err:
             raise ValueError(f"q0_deg: {err}") from None
+        self.target.validate()
         try:
-            robot.inverse_kinematics(self.x_d, self.q0)
+            robot.inverse_kinematics(self.x_d, self.q0, rotation=self.target.orientation)
         except ValueError as err:
             raise ValueError(f"x_d: {err}") from None
         push = float(np.dot(self.f_d, -plane.normal))
@@ -363,7 +365,6 @@ class Scenario:
             if len(plant_robot.torque_limits) != len(robot.torque_limits):
                 raise ValueError(f"plant_model.urdf {self.plant_model.urdf}: {len(plant_robot.torque_limits)} "
                                  f"actuated joints; robot_urdf has {len(robot.torque_limits)}: they must match")
-        self.target.validate()
         self.target_path()  # a direction along the plane
         if self.actuator_rate_limit:
             if np.any(np.asarray(self.actuator_rate_limit, dtype=float) < 0):
@@ -500,6 +501,13 @@ class Scenario:
         """Whether the station's force_measured is the ideal sensor's f_e, continuous."""
         return (self.noise.kind == "none" and self.noise.force_filter_cutoff == 0 and self.plane.ideal
                 and not self.plant_model.urdf)  # (another plant URDF: another x(q) than the controller's)
+
+
+def _field(section, path: str):
+    """The value at a dotted path ("ref17.K_p") of a scenario."""
+    for key in path.split("."):
+        section = getattr(section, key)
+    return section
 
 
 @functools.lru_cache(maxsize=8)

@@ -42,7 +42,45 @@ gsf:
   M_F: [1.0, 1.0, 20.0]
   K_D: [150.0, 150.0, 300.0]
   M_D: [5.0, 5.0, 30.0]
+  M_R: [1.0, 1.0, 1.0]  # the orientation and posture bounds sized for the 12 N m wrist
+  M_W: [0.5, 0.5, 0.5]
+  M_N: 0.3
+  M_Nd: 0.2
   M_e: [0.0, 0.0, 0.005]
   M_a: [58.0, 1.0, 3.0, 1.0, 0.0, 0.0, 20000.0]
   theta_hat0: [51.0, 0.1, 1.2, 0.4, 0.0, 0.0, 8000.0]
   Gamma: [25.0, 3.5, 24.5, 6.0, 1.0, 1.0, 5.2e7]
+# The baselines share one set of gains (the shared law of systems/explicit_force.py), chosen
+# by hand for the Panda with the GSF's effort (docs/arms.md). ref17's PID: libfranka's joint
+# impedance example's stiffness and damping, with an integral (ref17 has no gravity model).
+osc:
+  K_p: [50.0, 50.0, 50.0]
+  K_d: [15.0, 15.0, 15.0]
+  K_R: [50.0, 50.0, 50.0]
+  K_W: [10.0, 10.0, 10.0]
+  K_N: 10.0
+  K_Nd: 5.0
+  K_Pf: 0.5
+  K_If: 5.0
+qp:
+  K_p: [50.0, 50.0, 50.0]
+  K_d: [15.0, 15.0, 15.0]
+  K_R: [50.0, 50.0, 50.0]
+  K_W: [10.0, 10.0, 10.0]
+  K_N: 10.0
+  K_Nd: 5.0
+  K_Pf: 0.5
+  K_If: 5.0
+qp_dir:
+  K_p: [50.0, 50.0, 50.0]
+  K_d: [15.0, 15.0, 15.0]
+  K_R: [50.0, 50.0, 50.0]
+  K_W: [10.0, 10.0, 10.0]
+  K_N: 10.0
+  K_Nd: 5.0
+  K_Pf: 0.5
+  K_If: 5.0
+ref17:
+  K_p: [600.0, 600.0, 600.0, 600.0, 250.0, 150.0, 50.0]
+  K_i: [600.0, 600.0, 600.0, 600.0, 250.0, 150.0, 50.0]
+  K_d: [50.0, 50.0, 50.0, 50.0, 30.0, 25.0, 15.0]

@@ -33,3 +33,37 @@ gsf:
   M_D: [30.0, 30.0, 30.0]
   K_R: [10.0, 10.0, 10.0]
   K_W: [0.1, 0.1, 0.1]
+# The baselines share the Panda's gains (docs/arms.md). ref17's PID: libfranka's joint
+# impedance example's gains on the three big joints, the wrist's cut to its light links (those
+# gains throw it at 665 rad/s within 1 ms), with an integral (ref17 has no gravity model).
+osc:
+  K_p: [50.0, 50.0, 50.0]
+  K_d: [15.0, 15.0, 15.0]
+  K_R: [50.0, 50.0, 50.0]
+  K_W: [10.0, 10.0, 10.0]
+  K_N: 10.0
+  K_Nd: 5.0
+  K_Pf: 0.5
+  K_If: 5.0
+qp:
+  K_p: [50.0, 50.0, 50.0]
+  K_d: [15.0, 15.0, 15.0]
+  K_R: [50.0, 50.0, 50.0]
+  K_W: [10.0, 10.0, 10.0]
+  K_N: 10.0
+  K_Nd: 5.0
+  K_Pf: 0.5
+  K_If: 5.0
+qp_dir:
+  K_p: [50.0, 50.0, 50.0]
+  K_d: [15.0, 15.0, 15.0]
+  K_R: [50.0, 50.0, 50.0]
+  K_W: [10.0, 10.0, 10.0]
+  K_N: 10.0
+  K_Nd: 5.0
+  K_Pf: 0.5
+  K_If: 5.0
+ref17:
+  K_p: [600.0, 600.0, 600.0, 50.0, 20.0, 5.0]
+  K_i: [600.0, 600.0, 600.0, 50.0, 20.0, 5.0]
+  K_d: [50.0, 50.0, 50.0, 3.0, 1.5, 0.3]

@@ -5,6 +5,11 @@ plane's tangent directions, damping in every direction, a force PI along the nor
     z    = integral of n^T (f_d - f_m) dt                       (stopped while anti-windup holds)
     tau* = J^T(q) F + g_hat(q)
 
+On the pose task (target.rpy_deg) J is 6 x n and Lambda 6 x 6, and F has the rows of an
+orientation impedance, -K_R e_o - K_W omega (e_o the GSF law's quaternion error, docs/model.md
+§3b). On a redundant arm (n > m) tau* adds (I - J^T Lambda J M^-1) M (K_N (q_n - q) - K_Nd qdot):
+the posture q_n (q(0)) in the dynamically consistent null space, as robosuite's OSC does.
+
 with S = I - n n^T (n the plane's unit normal), Lambda = (J M^-1 J^T)^-1 from the
 controller-side model, f_d and f_m forces of the robot on the surface (F the force the
 tool exerts), and g_hat the gravity of the nominal parameters: the GSF's theta_hat(0),
@@ -44,14 +49,18 @@ class ExplicitForceController(LawDiagram):
         theta_g = np.asarray(ad.theta_hat0[:ad.num_params - 3], float)
         self._theta_g = np.ascontiguousarray(theta_g if ad.basis_map is None else ad.basis_map @ theta_g)
         g = self.gains
+        R_d = scenario.target.orientation
         self._law = np.ascontiguousarray(np.vstack([
             self._x_d, self._f_d, plane.normal.copy(), np.asarray(g.K_p, float), np.asarray(g.K_d, float),
-            [g.K_Pf, g.K_If, self._v_max]]))
+            [g.K_Pf, g.K_If, self._v_max], np.eye(3) if R_d is None else R_d, np.asarray(g.K_R, float),
+            np.asarray(g.K_W, float), [3.0 if R_d is None else 6.0, g.K_N, g.K_Nd]]))  # explicit_force_law.LAW_ROWS
+        self._posture = np.ascontiguousarray(scenario.posture, dtype=float)
         # a moving x_d(t) (scenario.target), read at the context's time into the law's row 0
         path = scenario.target_path()
         self._target = path if path.moving else None
         # The compiled law loaded now (numba's cache), not inside the first simulation step.
-        explicit_force_terms(np.zeros(2 * self._n), np.zeros(3), 0.0, *self._chain, self._theta_g, self._law, self.T)
+        explicit_force_terms(np.zeros(2 * self._n), np.zeros(3), 0.0, *self._chain, self._theta_g, self._law,
+                             self._posture, self.T)
         law = LawSystem(calc=self._calc, num_joints=self._n, output_size=self._n, xc0=[0.0],
                         period=float(g.sample_period), time_varying=self._target is not None)
         super().__init__(law, name=f"{name}_controller", output_name="torque_commanded", state_name="z")
@@ -67,7 +76,8 @@ class ExplicitForceController(LawDiagram):
         state = np.ascontiguousarray(state, dtype=float)
         q = state[:self._n]
         F, tau_star, g_hat, JMinv, force_error, near_singular, inside, slow = explicit_force_terms(
-            state, np.ascontiguousarray(f_m, dtype=float), float(z), *self._chain, self._theta_g, self._law, self.T)
+            state, np.ascontiguousarray(f_m, dtype=float), float(z), *self._chain, self._theta_g, self._law,
+            self._posture, self.T)
         if not slow:
             raise SimulationStopped(diverged_message(self._v_max, state[self._n:].tolist()))
         if near_singular:

@@ -1,27 +1,36 @@
 """The baselines' shared explicit-force law (systems/explicit_force.py's docstring) compiled
-with numba on the arm's closed form (chain_model, its mass matrix included), for any n: F,
-tau* = J^T F + g_hat, and J M^-1 for the QP, in one compiled call per evaluation."""
+with numba on the arm's closed form (chain_model, its mass matrix included), for any n and the
+position (m = 3) or pose (m = 6) task: F, tau* = J^T F + g_hat (+ the null-space posture), and
+J M^-1 for the QP, in one compiled call per evaluation."""
 
 from __future__ import annotations
 
 import numpy as np
 from numba import njit
 
-from bounded_force.chain_model import packed_mass_matrix, packed_terms
+from bounded_force.chain_model import packed_mass_matrix, packed_pose_terms, packed_terms
 from bounded_force.compiled import cholesky, cholesky_solve
-from bounded_force.systems.gsf_law import DET_JJT_MIN
+from bounded_force.systems.gsf_law import DET_JJT_MIN, orientation_error
 
-# Rows of the law's table: x_d, f_d, n, K_p, K_d (3 columns each), then (K_Pf, K_If, v_max).
-LAW_ROWS = ("x_d", "f_d", "normal", "K_p", "K_d", "K_Pf, K_If, v_max")
+# Rows of the law's table (3 columns each): x_d, f_d, n, K_p, K_d, (K_Pf, K_If, v_max), then
+# the pose task's R_d (3 rows), K_R, K_W and (task axes m, K_N, K_Nd).
+LAW_ROWS = ("x_d", "f_d", "normal", "K_p", "K_d", "K_Pf, K_If, v_max", "R_d_x", "R_d_y", "R_d_z", "K_R", "K_W",
+            "m, K_N, K_Nd")
 
 
 @njit(cache=True)
-def explicit_force_terms(state, f_m, z, chain_floats, chain_ints, inertials, theta_g, law, T):
-    """F (3), tau* (n), g_hat (n), J M^-1 (3 x n), n . (f_d - f_m), whether J is near singular
-    (det J J^T < DET_JJT_MIN), whether |tau*| <= T at every joint and whether |qdot| < v_max."""
+def explicit_force_terms(state, f_m, z, chain_floats, chain_ints, inertials, theta_g, law, posture, T):
+    """F (m), tau* (n), g_hat (n), J M^-1 (m x n), n . (f_d - f_m), whether J is near singular
+    (det J J^T < DET_JJT_MIN), whether |tau*| <= T at every joint and whether |qdot| < v_max.
+    posture: q_n (n), the null space's posture where n > m."""
     n = chain_ints[0]
     q, qdot = state[:n], state[n:2 * n]
-    x, J, G = packed_terms(q, chain_floats, chain_ints)
+    if law[11, 0] == 6.0:
+        x, R, J, G = packed_pose_terms(q, chain_floats, chain_ints)
+    else:
+        x, J, G = packed_terms(q, chain_floats, chain_ints)
+        R = np.eye(3)
+    m = J.shape[0]
     M = packed_mass_matrix(q, chain_floats, chain_ints, inertials)
     x_d, f_d, normal, K_p, K_d = law[0], law[1], law[2], law[3], law[4]
     K_Pf, K_If, v_max = law[5, 0], law[5, 1], law[5, 2]
@@ -31,15 +40,29 @@ def explicit_force_terms(state, f_m, z, chain_floats, chain_ints, inertials, the
     JMinv = np.ascontiguousarray(MinvJt.T)
     L_L, _ = cholesky(J @ MinvJt)  # Lambda = (J M^-1 J^T)^-1
     _, det = cholesky(J @ J.T)
-    xdot = J @ qdot
+    v_task = J @ qdot  # xdot, then omega
     e = x_d - x
     e_t = e - normal * (normal[0] * e[0] + normal[1] * e[1] + normal[2] * e[2])  # S (x_d - x), S = I - n n^T
     force_error = normal[0] * (f_d[0] - f_m[0]) + normal[1] * (f_d[1] - f_m[1]) + normal[2] * (f_d[2] - f_m[2])
-    v = np.empty((3, 1))
+    v = np.empty((m, 1))
     for i in range(3):
-        v[i, 0] = K_p[i] * e_t[i] - K_d[i] * xdot[i]
-    F = cholesky_solve(L_L, v)[:, 0] + f_d + normal * (K_Pf * force_error + K_If * z)
+        v[i, 0] = K_p[i] * e_t[i] - K_d[i] * v_task[i]
+    if m == 6:  # the orientation impedance: -K_R e_o - K_W omega (e_o: the GSF law's)
+        e_o = orientation_error(R, law[6:9])
+        for a in range(3):
+            v[3 + a, 0] = -law[9, a] * e_o[a] - law[10, a] * v_task[3 + a]
+    F = cholesky_solve(L_L, v)[:, 0]
+    for i in range(3):
+        F[i] += f_d[i] + normal[i] * (K_Pf * force_error + K_If * z)
     tau_star = J.T @ F + g_hat
+    K_N, K_Nd = law[11, 1], law[11, 2]
+    if n > m and (K_N > 0.0 or K_Nd > 0.0):  # the posture in the dynamically consistent null space
+        a_n = np.empty((n, 1))
+        for j in range(n):
+            a_n[j, 0] = K_N * (posture[j] - q[j]) - K_Nd * qdot[j]
+        tau_n = M @ a_n - J.T @ cholesky_solve(L_L, J @ a_n)  # (I - J^T Lambda J M^-1) M a_n
+        for j in range(n):
+            tau_star[j] += tau_n[j, 0]
     inside, slow = True, True
     for i in range(n):
         inside = inside and abs(tau_star[i]) <= T[i]

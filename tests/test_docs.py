@@ -80,5 +80,6 @@ def test_each_fields_unit_sits_beside_it():
     assert UNITS["plane.stiffness"] == f"N/m, normal stiffness; allowed {allowed['stiffness'].interval()}"
     assert allowed["stiffness"].interval() == "[1, 1e+07]"
     assert {f.name: f.metadata.get("unit") for f in dataclasses.fields(GsfParams)}["K_P"] == "N/m"
-    assert UNITS["qp_dir.K_If"] == dataclasses.fields(ExplicitForceGains)[3].metadata["unit"] == "1/s, force I along n"
+    by_name = {f.name: f for f in dataclasses.fields(ExplicitForceGains)}
+    assert UNITS["qp_dir.K_If"] == by_name["K_If"].metadata["unit"] == "1/s, force I along n"
     assert set(SIMULATOR_UNITS) == {k for k in UNITS if k.startswith("simulator.")}

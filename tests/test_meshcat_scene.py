@@ -248,3 +248,20 @@ asyncio.run(main())
     finally:
         if proc.poll() is None:
             proc.kill()
+
+
+def test_the_panda_is_drawn_with_its_force(tmp_path):
+    """The replay of a Panda run (urdf/panda.urdf, its capsule visuals) opens in a headless browser
+    on the arm pressing the pad, the force arrow drawn."""
+    from pathlib import Path
+
+    scenario = load_scenario(Path(__file__).resolve().parents[1] / "scenarios" / "panda_table.yaml",
+                             overrides=["t_final=0.8", "noise.kind=none", "control.sample_period=0",
+                                        "control.delay_samples=0", "actuator_rate_limit=[]"])
+    r = run(scenario=scenario)
+    k = r.t >= 0.6  # pressing
+    page = replay(Meshcat(), r.t[k], r.q[k], r.qdot[k], urdf_path=scenario.urdf_path, plane=scenario.plane.build(),
+                  x=r.x[k], f_e=r.f_e[k], x_d=scenario.x_d, f_d=scenario.f_d, tool_frame=scenario.tool_frame)
+    img = _screenshot(page, tmp_path)
+    rgb = np.array([FORCE_RGBA.r(), FORCE_RGBA.g(), FORCE_RGBA.b()])
+    assert np.all(np.abs(img - rgb) < 0.25, axis=2).sum() > 40

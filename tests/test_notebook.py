@@ -3,13 +3,16 @@
 from pathlib import Path
 
 import nbformat
+import pytest
 from nbclient import NotebookClient
 
 NOTEBOOK = Path(__file__).resolve().parent.parent / "notebooks" / "paper_experiment.ipynb"
+PANDA = NOTEBOOK.parent / "panda_force.ipynb"
 
 
-def test_notebook_is_committed_with_cleared_outputs():
-    nb = nbformat.read(NOTEBOOK, as_version=4)
+@pytest.mark.parametrize("path", [NOTEBOOK, PANDA], ids=lambda p: p.stem)
+def test_notebook_is_committed_with_cleared_outputs(path):
+    nb = nbformat.read(path, as_version=4)
     for cell in nb.cells:
         if cell.cell_type == "code":
             assert cell.outputs == [] and cell.execution_count is None
@@ -57,9 +60,27 @@ def test_the_shipped_drawing_is_the_loop_built_today():
     assert not [name for name in wanted if name not in svg]
 
 
+def test_the_panda_notebook_executes(monkeypatch):
+    """The Panda's notebook top to bottom at a 1 s horizon: the pose task's run, the comparison
+    of every controller (or the one line of the run that stopped), the reflex count."""
+    monkeypatch.setenv("BOUNDED_FORCE_T_FINAL", "1.0")
+    monkeypatch.setenv("MPLBACKEND", "Agg")
+    nb = nbformat.read(PANDA, as_version=4)
+    NotebookClient(nb, timeout=300, kernel_name="python3", resources={"metadata": {"path": str(PANDA.parent)}}).execute()
+    outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs]
+    text = "\n".join(o.get("text", "") for o in outputs)
+    assert "panda.urdf: 7 joints" in text and "orientation error at t_f" in text
+    assert all(f"{name} " in text for name in ("gsf", "osc", "qp", "qp_dir", "ref17"))
+    assert "without the limiter the reflex" in text
+    assert not [o for o in outputs if o.get("name") == "stderr"], [o.get("text") for o in outputs
+                                                                    if o.get("name") == "stderr"]
+    assert not [o for o in outputs if o.get("output_type") == "error"]
+
+
 def test_the_notebook_runs_headless_with_what_make_installs():
     import importlib.util
 
     assert importlib.util.find_spec("nbconvert") is not None  # jupyter nbconvert --execute (make notebook-run)
     makefile = (Path(__file__).resolve().parents[1] / "Makefile").read_text()
     assert "nbconvert --to notebook --execute notebooks/paper_experiment.ipynb" in makefile
+    assert "nbconvert --to notebook --execute notebooks/panda_force.ipynb" in makefile

@@ -55,22 +55,28 @@ def test_cli_strict_exits_nonzero_and_prints_report():
 
 
 def test_second_arm_bounds_from_its_model():
-    """Property 5's B_J on the second arm, sampled, against its link lengths (d = 0.20,
-    upper arm 0.50, forearm 0.38 m): sqrt(d^2 + (a2 + a3)^2), a2 + a3, a3."""
+    """Property 5's B_J on the second arm, over the box, against its link lengths (d = 0.20,
+    upper arm 0.50, forearm 0.38 m): sqrt(d^2 + (a2 + a3)^2), a2 + a3, a3. Eq. (11n)'s B_g is
+    the worst case of sum_l |G_il(q)| M_al: no fresh sample exceeds it, the densest come within
+    1e-3, and it is at most Eq. (11)'s sum of the entries' maxima."""
     import numpy as np
 
     from bounded_force.robot_model import RobotModel
     from bounded_force.diagrams.scenario import load_scenario
     from bounded_force.systems.gsf_controller import adaptation
-    from bounded_force.app.commands.check_tuning import gravity_regressor_bounds, jacobian_bound
+    from bounded_force.app.commands.check_tuning import gravity_bound, jacobian_bound
 
     scenario = load_scenario(Path(__file__).resolve().parent.parent / "scenarios" / "unequal_arm.yaml")
     robot = scenario.robot_model()
     assert isinstance(robot, RobotModel) and not robot.is_paper_arm
-    np.testing.assert_allclose(jacobian_bound(robot), [np.hypot(0.2, 0.88), 0.88, 0.38], rtol=2e-3)
-    B_G = gravity_regressor_bounds(robot, adaptation(scenario.gsf, robot, scenario.plane.build()))
-    # each gravity column is a sine or cosine of q2 or q2 + q3 (unit amplitude) or zero
-    assert set(np.round(B_G.ravel(), 3)) <= {0.0, 1.0}
+    np.testing.assert_allclose(jacobian_bound(robot), [np.hypot(0.2, 0.88), 0.88, 0.38], rtol=1e-6)
+    ad = adaptation(scenario.gsf, robot, scenario.plane.build())
+    M_g = ad.M_a[:ad.num_params - 3]
+    B_g = gravity_bound(robot, ad, ad.M_a)
+    G = np.array([robot.gravity_regressor(q) for q in np.random.default_rng(99).uniform(-np.pi, np.pi, (20000, 3))])
+    sampled = (np.abs(G) @ M_g).max(axis=0)
+    assert np.all(sampled <= B_g * (1 + 1e-9)) and np.allclose(sampled, B_g, rtol=1e-3)
+    assert np.all(B_g <= np.abs(G).max(axis=0) @ M_g * (1 + 1e-3))
 
 
 def test_failing_conditions_say_what_to_change_and_the_change_works():

@@ -257,7 +257,8 @@ def _check_tuning(args) -> int:
 
     report = check_tuning(scenario.gsf, q0=scenario.q0, x_d=scenario.x_d,
                           plane=scenario.plane.build(), torque_limits=scenario.T, robot=scenario.robot_model(),
-                          margin_deg=args.margin_deg, samples=args.samples, seed=args.region_seed)
+                          margin_deg=args.margin_deg, samples=args.samples, seed=args.region_seed,
+                          pose=scenario.target.orientation is not None)
     print(report.format())
     return 1 if (args.strict and not report.all_hold) else 0
 
@@ -350,7 +351,7 @@ def _tune(args) -> int:
     scenario = scenario_from_args(args)  # tune() validates the settings and the controller before any run
     conditions, origin = tune_conditions(args, scenario)
     settings = TuneSettings(**conditions, seeds=args.seeds, trials=args.trials, time_limit_s=args.time_limit,
-                            seed=args.optimizer_seed, origin=origin,
+                            seed=args.optimizer_seed, origin=origin, reflex=args.reflex,
                             margins=Margins(certificate=args.certificate_margin, period=args.period_margin,
                                             parameter=args.parameter_margin, stiffness=args.stiffness_margin))
     import_held(*ENGINE_MODULES, "optuna")
@@ -645,6 +646,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="step 1: M_a = (1 + margin) |theta_g| of the robot model, in [0, 10] (0.2)")
     tu.add_argument("--stiffness-margin", type=_number(0, 10), default=0.2,
                     help="steps 1-2: the plane's stiffness within a factor (1 + margin), in [0, 10] (0.2)")
+    tu.add_argument("--reflex", action="store_true",
+                    help="a constraint more: no seed run fires the torque-rate reflex (reflex_torque_rate; docs/arms.md)")
     _add_engine_arguments(tu)
     tu.set_defaults(func=_tune)
 

@@ -1,9 +1,21 @@
-"""The paper's tuning conditions, Eqs. (10), (11), (23)-(24), (28)-(29), (38)-(39).
+"""The paper's tuning conditions, Eqs. (10), (11), (23)-(24), (28)-(29), (38)-(39), on any arm.
 
 The constants of Properties 5-8 (B_J, mu_m, mu_M, k_c, f_m, f_M) are computed from the
 MultibodyPlant over a region of joint space around the task: the box spanned by q(0)
 and IK(x_d), widened by `margin_deg` on every side (default 10 deg), sampled at random
 (seeded) plus its corners. B_J is also given globally (its closed form holds for all q).
+
+On an arm of n joints (docs/model.md §3b) the task inertia is Lambda = (J M^-1 J^T)^-1, the
+paper's H_x where J is square, and Eq. (38) at joint i becomes
+
+    sqrt(sum_j (M_Pj + M_Fj + M_Dj + M_a(p+j) M_ej)^2) < (T_i - B_gi - B_Wi U_o - B_Ni) / B_Ji    (38n)
+
+with U_o = sqrt(sum_a (M_Ra + M_Wa)^2) the orientation terms' bound (pose task; 0 otherwise),
+B_Wi = 1 the norm of an angular Jacobian column (a unit axis), and B_Ni = sqrt(n) (M_N + M_Nd)
+the null-space term's (0 where it is off). Off the paper's arm, B_J and B_g (Eq. 11n) are maxima over the
+joint-limit box (within +-pi where a joint turns freely): BOX_SAMPLES seeded uniform samples,
+then L-BFGS-B (box-bounded, finite-difference gradients) from the REFINE_STARTS best. A local
+search can miss a larger maximum elsewhere: the bounds are estimates, not proofs.
 """
 
 from __future__ import annotations
@@ -17,6 +29,7 @@ from pydrake.multibody.tree import JacobianWrtVariable
 from pydrake.systems.framework import DiagramBuilder
 
 from bounded_force import arm_model
+from bounded_force.chain_model import chain_model
 from bounded_force.diagrams.arm_plant import add_arm_and_plane
 from bounded_force.robot_model import RobotModel, load_robot_model
 from bounded_force.systems.gsf_controller import Adaptation, adaptation
@@ -78,47 +91,92 @@ class TuningReport:
         return "\n".join(lines)
 
 
+BOX_SAMPLES = 4000
+ON_AXIS = 1e-9  # m: a B_J below it is a joint whose axis holds the tool point
+REFINE_STARTS = 3
+
+
+def joint_box(robot: RobotModel):
+    """The joint-limit box, within +-pi where a joint turns freely (lower, upper)."""
+    return np.maximum(robot.position_limits[0], -np.pi), np.minimum(robot.position_limits[1], np.pi)
+
+
+def box_maxima(robot: RobotModel, values, seed: int) -> np.ndarray:
+    """The largest value of each component of values(q) (nonnegative, any shape) over the
+    joint-limit box: sampled, then refined by L-BFGS-B from the best samples (module text)."""
+    from scipy.optimize import minimize
+
+    lo, hi = joint_box(robot)
+    Q = np.random.default_rng(seed).uniform(lo, hi, (BOX_SAMPLES, robot.num_joints))
+    V = np.array([values(q) for q in Q])
+    best = V.max(axis=0)
+    flat, flat_best = V.reshape(len(Q), -1), best.ravel()
+    for k in np.flatnonzero(flat_best > 0):
+        for start in np.argsort(flat[:, k])[-REFINE_STARTS:]:
+            found = minimize(lambda q: -values(q).ravel()[k], Q[start], method="L-BFGS-B", bounds=list(zip(lo, hi)))
+            flat_best[k] = max(flat_best[k], -float(found.fun))
+    return flat_best.reshape(best.shape)
+
+
 def task_region(robot: RobotModel, q0, x_d, margin_deg: float = 10.0, samples: int = 400, seed: int = 0):
     q_d = robot.inverse_kinematics(x_d, q0)
     lo = np.minimum(q0, q_d) - np.deg2rad(margin_deg)
     hi = np.maximum(q0, q_d) + np.deg2rad(margin_deg)
     rng = np.random.default_rng(seed)
     points = [np.array(c) for c in itertools.product(*zip(lo, hi))]
-    points += list(rng.uniform(lo, hi, size=(samples, 3)))
+    points += list(rng.uniform(lo, hi, size=(samples, len(q0))))
     description = (f"joint box q in [{np.round(np.rad2deg(lo), 1).tolist()}, "
                    f"{np.round(np.rad2deg(hi), 1).tolist()}] deg (q(0) and IK(x_d) +- {margin_deg} deg), "
                    f"{len(points)} samples, seed {seed}")
     return points, description
 
 
-def plant_constants(points, robot: RobotModel) -> dict:
-    """mu_m, mu_M (H_x), k_c (C_x), f_m, f_M (F_x) and sampled B_J, from the plant."""
+def plant_constants(points, robot: RobotModel, *, pose: bool = False) -> dict:
+    """mu_m, mu_M (H_x), k_c (C_x), f_m, f_M (F_x) and sampled B_J, from the plant; on the pose
+    task (6 x n J) and a redundant arm, H_x = Lambda = (J M^-1 J^T)^-1 and F_x = Lambda J M^-1 F
+    M^-1 J^T Lambda (the paper's J^-T M J^-1 and J^-T F J^-1 where J is square)."""
     builder = DiagramBuilder()
     handles = add_arm_and_plane(builder, urdf_path=robot.urdf_path, tool_frame=robot.tool_frame.name())
     plant = handles.plant
     context = plant.CreateDefaultContext()
+    n = robot.num_joints
     F = np.diag([j.default_damping() for j in sorted(robot.joints, key=lambda j: j.velocity_start())])
     tool, world = handles.tool_frame, plant.world_frame()
+    m = 6 if pose else 3
     directions = [d / np.linalg.norm(d) for d in itertools.product((-1.0, 0.0, 1.0), repeat=3) if any(d)]
-    mu, f, k_c, b_j = [], [], 0.0, np.zeros(3)
+    if pose:  # unit task velocities: the linear directions, then the angular ones
+        directions = [np.r_[d, np.zeros(3)] for d in directions] + [np.r_[np.zeros(3), d] for d in directions]
+    mu, f, k_c, b_j = [], [], 0.0, np.zeros(n)
     for q in points:
         plant.SetPositions(context, q)
-        plant.SetVelocities(context, np.zeros(3))
-        J = plant.CalcJacobianTranslationalVelocity(context, JacobianWrtVariable.kV, tool,
-                                                    np.zeros(3), world, world)
-        J_inv = np.linalg.inv(J)
-        H_x = J_inv.T @ plant.CalcMassMatrix(context) @ J_inv  # Eq. (3)
-        F_x = J_inv.T @ F @ J_inv
+        plant.SetVelocities(context, np.zeros(n))
+        if pose:
+            J_s = plant.CalcJacobianSpatialVelocity(context, JacobianWrtVariable.kV, tool, np.zeros(3), world, world)
+            J = np.vstack([J_s[3:], J_s[:3]])
+        else:
+            J = plant.CalcJacobianTranslationalVelocity(context, JacobianWrtVariable.kV, tool,
+                                                        np.zeros(3), world, world)
+        M_inv = np.linalg.inv(plant.CalcMassMatrix(context))
+        H_x = np.linalg.inv(J @ M_inv @ J.T)  # Eq. (3); Lambda off a square J
+        JMH = M_inv @ J.T @ H_x  # J^-1 on a square J (the dynamically consistent inverse)
+        F_x = JMH.T @ F @ JMH
         mu.extend(np.linalg.eigvalsh(H_x)[[0, -1]])
         f.extend(np.linalg.eigvalsh(F_x)[[0, -1]])
-        b_j = np.maximum(b_j, np.linalg.norm(J, axis=0))  # ||J_i^T|| = norm of column i
+        b_j = np.maximum(b_j, np.linalg.norm(J[:3], axis=0))  # ||J_i^T|| = norm of column i
+        J_plus = J.T @ np.linalg.inv(J @ J.T)
         for xdot in directions:
-            plant.SetVelocities(context, J_inv @ xdot)
-            Jdot_qdot = plant.CalcBiasTranslationalAcceleration(
-                context, JacobianWrtVariable.kV, tool, np.zeros(3), world, world).ravel()
+            plant.SetVelocities(context, J_plus @ xdot)
+            if pose:
+                bias = plant.CalcBiasSpatialAcceleration(context, JacobianWrtVariable.kV, tool, np.zeros(3),
+                                                         world, world)
+                Jdot_qdot = np.r_[bias.translational(), bias.rotational()]
+            else:
+                Jdot_qdot = plant.CalcBiasTranslationalAcceleration(
+                    context, JacobianWrtVariable.kV, tool, np.zeros(3), world, world).ravel()
             # C_x xdot = J^-T C(q, qdot) qdot - H_x Jdot qdot (Eq. 3), |xdot| = 1
-            Cx_xdot = J_inv.T @ plant.CalcBiasTerm(context) - H_x @ Jdot_qdot
+            Cx_xdot = JMH.T @ plant.CalcBiasTerm(context) - H_x @ Jdot_qdot
             k_c = max(k_c, float(np.linalg.norm(Cx_xdot)))
+    assert len(J) == m
     return {"mu_m": min(mu), "mu_M": max(mu), "k_c": k_c, "f_m": min(f), "f_M": max(f),
             "B_J_sampled": b_j.tolist()}
 
@@ -129,29 +187,48 @@ def global_jacobian_bound() -> list:
     return [math.sqrt(D * D + 4 * A * A), 2 * A, A]
 
 
-def gravity_regressor_bounds(robot: RobotModel, ad: Adaptation) -> np.ndarray:
-    """B_G of Eq. (11): B_Gil = max over q of |G_il(q)| (the gravity columns). Exact on
-    the paper's basis (sines and cosines: 1 or 0); sampled (4000 seeded q) otherwise."""
+def gravity_bound(robot: RobotModel, ad: Adaptation, M_a) -> np.ndarray:
+    """B_g^Ma per joint, the bound of |(G(q) theta_hat)_i| for any theta_hat inside its bounds.
+    The paper's arm: Eq. (11), sum_l B_Gil M_al with B_Gil = max over q of |G_il(q)| (its sines
+    and cosines: 1 or 0). Any other arm: Eq. (11n), max over the joint-limit box of sum_l
+    |G_il(q)| M_al, the exact worst case, which Eq. (11)'s sum of maxima bounds from above."""
+    M_g = np.asarray(M_a, dtype=float)[:ad.num_params - 3]
     if ad.mode == "paper":
-        return np.array([[0, 0, 0, 0], [1, 1, 1, 1], [0, 0, 1, 1]], dtype=float)
-    rng = np.random.default_rng(5)
-    return np.max([np.abs(robot.gravity_regressor(q)) for q in rng.uniform(-np.pi, np.pi, (4000, 3))], axis=0)
+        return np.array([[0, 0, 0, 0], [1, 1, 1, 1], [0, 0, 1, 1]], dtype=float) @ M_g  # (11)
+    chain = chain_model(robot)
+    return _cached(robot, ("B_g", tuple(M_g)),
+                   lambda: box_maxima(robot, lambda q: np.abs(chain.terms(q)[2]) @ M_g, seed=5))  # (11n)
 
 
 def jacobian_bound(robot: RobotModel) -> list:
-    """B_J: max over q of ||J_i^T|| (Property 5): the closed form on the paper's arm,
-    sampled (4000 seeded q) on any other."""
+    """B_J: max over q of ||J_i^T|| (Property 5, the tool point's 3 x n J): the closed form on
+    the paper's arm, over the joint-limit box on any other."""
     if robot.is_paper_arm:
         return global_jacobian_bound()
-    rng = np.random.default_rng(6)
-    return np.max([np.linalg.norm(robot.jacobian(q), axis=0)
-                   for q in rng.uniform(-np.pi, np.pi, (4000, 3))], axis=0).tolist()
+    return _cached(robot, "B_J", lambda: box_maxima(
+        robot, lambda q: np.linalg.norm(chain_model(robot).terms(q)[1], axis=0), seed=6)).tolist()
+
+
+def _cached(robot: RobotModel, key: str, compute):
+    """A bound of this robot model, computed once (it depends on the URDF only)."""
+    store = robot.__dict__.setdefault("_box_bounds", {})  # (a few per tuning: B_J, B_g at some M_a)
+    if key not in store:
+        store[key] = compute()
+    return store[key]
+
+
+def orientation_and_null_bounds(p: GsfParams, robot: RobotModel, pose: bool) -> tuple[float, float]:
+    """(U_o, B_N) of Eq. (38n): the orientation terms' and the null-space term's bounds."""
+    U_o = float(np.sqrt(np.sum((np.asarray(p.M_R) + np.asarray(p.M_W)) ** 2))) if pose else 0.0
+    null = robot.num_joints > (6 if pose else 3) and (p.M_N + p.M_Nd) > 0
+    return U_o, float(np.sqrt(robot.num_joints) * (p.M_N + p.M_Nd)) if null else 0.0
 
 
 def check_tuning(params: GsfParams | None = None, *, q0=arm_model.Q0, x_d=(0.307, 0.658, -0.335),
                  plane: arm_model.Plane | None = None, torque_limits=None, robot: RobotModel | None = None,
                  margin_deg: float = 10.0, samples: int = 400, seed: int = 0,
-                 constants: dict | None = None) -> TuningReport:
+                 constants: dict | None = None, pose: bool = False) -> TuningReport:
+    """pose: the 6-D pose task (target.rpy_deg given), counted in Eq. (38n) and the constants."""
     p = (params or GsfParams()).validate()
     plane = plane or arm_model.Plane()
     robot = robot or load_robot_model()
@@ -169,9 +246,10 @@ def check_tuning(params: GsfParams | None = None, *, q0=arm_model.Q0, x_d=(0.307
                                    advice=f"raise gsf.M_a[{l}] from {m:.4g} to more than {abs(th):.4g} "
                                           f"(e.g. {1.1 * abs(th):.4g}, with L_a = 0.9 M_a)"))
 
-    # Eq. (11): B_gi^Ma = sum_l B_Gil M_al with B_Gil = max_q |G_il(q)|.
-    B_g = gravity_regressor_bounds(robot, ad) @ M_a[:ad.num_params - 3]
-    for i in range(3):
+    # Eq. (11): B_gi^Ma = sum_l B_Gil M_al with B_Gil = max_q |G_il(q)| (Eq. 11n off the paper's arm).
+    B_g = gravity_bound(robot, ad, M_a)
+    n = robot.num_joints
+    for i in range(n):
         report.checks.append(Check(
             f"Eq. (11) B_g{i + 1}^Ma < T_{i + 1}", B_g[i] < T[i], B_g[i], T[i],
             advice=f"lower the gravity bounds gsf.M_a[:{ad.num_params - 3}] by the factor {T[i] / B_g[i]:.3f} or "
@@ -179,7 +257,7 @@ def check_tuning(params: GsfParams | None = None, *, q0=arm_model.Q0, x_d=(0.307
 
     if constants is None:
         points, description = task_region(robot, np.asarray(q0), np.asarray(x_d), margin_deg, samples, seed)
-        constants = plant_constants(points, robot)
+        constants = plant_constants(points, robot, pose=pose)
         report.region = {"description": description}
     else:
         report.region = {"description": "constants given"}
@@ -187,17 +265,26 @@ def check_tuning(params: GsfParams | None = None, *, q0=arm_model.Q0, x_d=(0.307
     constants = {**constants, "B_J": B_J}
     report.constants = constants
 
-    lhs, per_joint = eq38_sides(p, T, robot=robot, plane=plane)
-    for i in range(3):
+    lhs, per_joint = eq38_sides(p, T, robot=robot, plane=plane, pose=pose)
+    U_o, B_N = orientation_and_null_bounds(p, robot, pose)
+    for i in range(n):
         factor = per_joint[i] / lhs if lhs > 0 else float("inf")
+        terms = (" - U_o" if U_o else "") + (f" - B_N{i + 1}" if B_N else "")
+        if B_J[i] < ON_AXIS:  # the tool point on the joint's axis: no lever for the position terms
+            others = B_g[i] + U_o + B_N
+            report.checks.append(Check(
+                f"Eq. (38) at joint {i + 1}", others < T[i], others, T[i],
+                f"(B_g{i + 1}{' + U_o' if U_o else ''}{f' + B_N{i + 1}' if B_N else ''} < T_{i + 1}: the tool point "
+                f"is on its axis, B_J{i + 1} = 0)", advice=impossible_at(i, T[i], B_g[i], U_o, B_N)))
+            continue
         report.checks.append(Check(
             f"Eq. (38) at joint {i + 1}", lhs < per_joint[i], lhs, per_joint[i],
-            f"((T_{i + 1} - B_g{i + 1}) / B_J{i + 1} = {per_joint[i]:.4g})",
+            f"((T_{i + 1} - B_g{i + 1}{terms}) / B_J{i + 1} = {per_joint[i]:.4g})",
             advice=(f"scale gsf.M_P, M_F and M_D (and M_e) down by the factor {factor:.3f} or less "
                     f"(the left side is proportional to them), or raise torque limit {i + 1} above "
                     f"{T[i] + B_J[i] * lhs - per_joint[i] * B_J[i]:.4g} N m" if factor > 0
-                    else f"lower the gravity bounds: (T_{i + 1} - B_g{i + 1}) is not positive")))
-    u_M = float(per_joint.min())
+                    else impossible_at(i, T[i], B_g[i], U_o, B_N))))
+    u_M = float(per_joint[np.asarray(B_J) >= ON_AXIS].min())
     report.checks.append(Check("Eq. (39) u_M from the limits vs Table 1's u_M", p.u_M <= u_M + 1e-3,
                                p.u_M, u_M, "(Table 1's u_M is the joint-2 value only)",
                                advice=f"set gsf.u_M to at most {u_M:.4g} (the smallest joint's bound)"))
@@ -205,26 +292,45 @@ def check_tuning(params: GsfParams | None = None, *, q0=arm_model.Q0, x_d=(0.307
     # Eqs. (23)-(24), (28)-(29), with ours and with the paper's constants.
     for label, c in (("ours", constants), ("paper's constants", PAPER_CONSTANTS)):
         eps1, eps2 = epsilon_bounds(p, plane, c)
+        bound = min(eps1, eps2)
+        advice = (f"lower gsf.epsilon below {bound:.4g} (e.g. {0.5 * bound:.3g})" if bound > 0 else
+                  f"impossible: f_m = {c['f_m']:.3g}, the arm's model has no viscous friction (Property 8 needs "
+                  f"f_m > 0), so Eq. (28) leaves no epsilon > 0")
         report.checks.append(Check(f"Eq. (29) epsilon < min(eps1, eps2) [{label}]",
-                                   p.epsilon < min(eps1, eps2), p.epsilon, min(eps1, eps2),
-                                   f"(eps1 = {eps1:.4g} (24), eps2 = {eps2:.4g} (28))",
-                                   advice=f"lower gsf.epsilon below {min(eps1, eps2):.4g} "
-                                          f"(e.g. {0.5 * min(eps1, eps2):.3g})"))
+                                   p.epsilon < bound, p.epsilon, bound,
+                                   f"(eps1 = {eps1:.4g} (24), eps2 = {eps2:.4g} (28))", advice=advice))
     return report
 
 
+def impossible_at(i: int, T_i: float, B_g_i: float, U_o: float, B_N: float) -> str:
+    """Why Eq. (38n)'s right side at joint i is not positive, naming its largest term."""
+    terms = {"the gravity bound B_g": B_g_i, "the orientation terms' bound U_o (gsf.M_R + M_W)": U_o,
+             "the null-space term's bound B_N (gsf.M_N + M_Nd)": B_N}
+    name = max(terms, key=terms.get)
+    return (f"impossible at joint {i + 1}: T_{i + 1} = {T_i:.4g} N m leaves nothing after B_g + U_o + B_N = "
+            f"{B_g_i + U_o + B_N:.4g} N m; the largest is {name} ({terms[name]:.4g} N m): lower it")
+
+
 def eq38_sides(p: GsfParams, torque_limits, *, robot: RobotModel | None = None,
-               plane: arm_model.Plane | None = None):
+               plane: arm_model.Plane | None = None, pose: bool = False):
     """Eq. (38): sqrt(sum_j (M_Pj + M_Fj + M_Dj + M_a(p+j) M_ej)^2) < (T_i - B_gi^Ma) / B_Ji,
-    the certificate that |u_i| < T_i for any measurement. Returns (lhs, rhs per joint)."""
+    the certificate that |u_i| < T_i for any measurement; with the pose task and the
+    null-space term, Eq. (38n) (module text). Returns (lhs, rhs per joint)."""
     robot = robot or load_robot_model()
     ad = adaptation(p, robot, plane or arm_model.Plane())
     M_a = ad.M_a
     r = ad.num_params - 3
     per_axis = np.asarray(p.M_P) + np.asarray(p.M_F) + np.asarray(p.M_D) + M_a[r:] * np.asarray(p.M_e)
     lhs = float(np.sqrt(np.sum(per_axis ** 2)))
-    B_g = gravity_regressor_bounds(robot, ad) @ M_a[:r]  # (11)
-    return lhs, (np.asarray(torque_limits, dtype=float) - B_g) / np.asarray(jacobian_bound(robot))
+    return lhs, eq38_rhs(robot, ad, M_a, torque_limits, *orientation_and_null_bounds(p, robot, pose))
+
+
+def eq38_rhs(robot: RobotModel, ad: Adaptation, M_a, torque_limits, U_o: float = 0.0, B_N: float = 0.0):
+    """(T_i - B_gi - B_Wi U_o - B_Ni) / B_Ji per joint (Eqs. 38, 38n; B_Wi = 1)."""
+    B_g = gravity_bound(robot, ad, M_a)  # (11), (11n)
+    room, B_J = np.asarray(torque_limits, dtype=float) - B_g - U_o - B_N, np.asarray(jacobian_bound(robot))
+    with np.errstate(divide="ignore"):  # on the axis (B_J = 0): any position bound, or none
+        return np.where(B_J >= ON_AXIS, room / np.maximum(B_J, ON_AXIS), np.where(room > 0, np.inf, -np.inf))
 
 
 def epsilon_bounds(p: GsfParams, plane: arm_model.Plane, c: dict):

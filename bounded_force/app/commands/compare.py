@@ -28,25 +28,49 @@ CONTROLLERS = builtin_names()
 STIFFNESS = (500.0, 1000.0, 2000.0, 5000.0, 10000.0, 20000.0)  # N/m, the stiffness study
 DEFAULT_SEEDS = 20
 DEFAULT_GAINS = "the scenario's gains"
-# What compare reports per run: Table 2, then the comparison's own indices (run_extras).
-TABLE2 = ("position_error_l2_ts", "position_error_l2_ss", "force_error_l2_ts", "force_error_l2_ss",
-          *(f"commanded_torque_linf_{i}" for i in (1, 2, 3)), *(f"applied_torque_linf_{i}" for i in (1, 2, 3)))
-OWN = ("peak_u_over_T", *(f"u_over_T_{i}" for i in (1, 2, 3)), "peak_tau_over_T",
-       *(f"tau_over_T_{i}" for i in (1, 2, 3)), "limit_time_fraction", "force_settling_time",
-       "time_to_first_contact", "peak_contact_force", "final_normal_force")
-INDICES = TABLE2 + OWN
+# What compare reports per run: Table 2, then the comparison's own indices (run_extras), per
+# joint i = 1..n; the reflexes; on the pose task the orientation's.
+def indices(n: int, pose: bool = False) -> tuple:
+    joints = range(1, n + 1)
+    table2 = ("position_error_l2_ts", "position_error_l2_ss", "force_error_l2_ts", "force_error_l2_ss",
+              *(f"commanded_torque_linf_{i}" for i in joints), *(f"applied_torque_linf_{i}" for i in joints))
+    own = ("peak_u_over_T", *(f"u_over_T_{i}" for i in joints), "peak_tau_over_T",
+           *(f"tau_over_T_{i}" for i in joints), "limit_time_fraction", "force_settling_time",
+           "time_to_first_contact", "peak_contact_force", "final_normal_force", "final_force_error",
+           "peak_torque_rate", *(f"torque_rate_{i}" for i in joints), "peak_sent_torque_rate", "reflex_stop",
+           "reflex_time")
+    orientation = ("orientation_error_final_deg", "orientation_error_ss_max_deg", "orientation_settling_time")
+    return table2 + own + (orientation if pose else ())
+
+
+INDICES = indices(3)  # the paper's arm, position task
 LABELS = {
     "position_error_l2_ts": "position error L2, TS (m)", "position_error_l2_ss": "position error L2, SS (m)",
     "force_error_l2_ts": "force error L2, TS (N)", "force_error_l2_ss": "force error L2, SS (N)",
-    **{f"commanded_torque_linf_{i}": f"max |u_{i}| commanded (N m)" for i in (1, 2, 3)},
-    **{f"applied_torque_linf_{i}": f"max |tau_{i}| applied (N m)" for i in (1, 2, 3)},
-    "peak_u_over_T": "max_i max |u_i| / T_i, commanded", **{f"u_over_T_{i}": f"max |u_{i}| / T_{i}, commanded" for i in (1, 2, 3)},
+    "peak_u_over_T": "max_i max |u_i| / T_i, commanded",
     "peak_tau_over_T": "max_i max |tau_i| / T_i, applied",
-    **{f"tau_over_T_{i}": f"max |tau_{i}| / T_{i}, applied" for i in (1, 2, 3)},
     "limit_time_fraction": "fraction of time a joint is at its limit",
     "force_settling_time": "force settling time, 2 % (s)", "time_to_first_contact": "time to first contact (s)",
     "peak_contact_force": "peak contact force (N)", "final_normal_force": "final normal force (N)",
+    "final_force_error": "|mean f_e - f_d| over the last 0.5 s (N)",
+    "peak_torque_rate": "max_i torque rate commanded, per control sample (N m/s)",
+    "peak_sent_torque_rate": "max_i torque rate sent by the link (N m/s)",
+    "reflex_stop": "torque-rate reflex fired (1) or not (0)", "reflex_time": "when the reflex fired (s)",
+    "orientation_error_final_deg": "orientation error at t_f (deg)",
+    "orientation_error_ss_max_deg": "orientation error, max over SS (deg)",
+    "orientation_settling_time": "orientation settling time, 1 deg (s)",
 }
+_PER_JOINT = {"commanded_torque_linf": "max |u_{i}| commanded (N m)", "applied_torque_linf": "max |tau_{i}| applied (N m)",
+              "u_over_T": "max |u_{i}| / T_{i}, commanded", "tau_over_T": "max |tau_{i}| / T_{i}, applied",
+              "torque_rate": "max torque rate {i} commanded (N m/s)"}
+
+
+def label(key: str) -> str:
+    """An index's row label in compare.md."""
+    if key in LABELS:
+        return LABELS[key]
+    stem, _, i = key.rpartition("_")
+    return _PER_JOINT[stem].format(i=i)
 
 
 def check_arguments(seeds: int, stiffness, controllers) -> None:
@@ -130,9 +154,10 @@ def summarize(rows: list[dict], scenario: Scenario, controllers, seeds: int, sti
            "seed_range": [scenario.noise.seed, scenario.noise.seed + seeds - 1] if seeds else [],
            "stiffness": [float(k) for k in sorted({*stiffness, scenario.plane.stiffness})],
            "torque_limits": [float(t) for t in scenario.T], "f_d": float(np.linalg.norm(scenario.f_d)),
-           "t_final": scenario.t_final, "actuators": "clipped" if scenario.actuators == "paper" else scenario.actuators,
+           "t_final": scenario.t_final, "reflex_torque_rate": scenario.reflex_torque_rate, "actuators": "clipped" if scenario.actuators == "paper" else scenario.actuators,
            "gains": {name: gains_used(scenario, name) for name in controllers},
            "indices": {}, "stiffness_study": {}, "failed": []}
+    keys = indices(len(scenario.T), scenario.target.orientation is not None)
     for row in rows:
         if row["status"] != "ok":
             out["failed"].append({k: row[k] for k in ("study", "controller", "seed", "stiffness", "error")})
@@ -141,11 +166,11 @@ def summarize(rows: list[dict], scenario: Scenario, controllers, seeds: int, sti
         clean = next((r for r in mine if r["study"] == "noise_free"), None)
         noisy = [r for r in mine if r["study"] == "white_noise"]
         out["indices"][name] = {key: {"noise_free": number(clean, key) if clean else None,
-                                      "over_seeds": stats([number(r, key) for r in noisy])} for key in INDICES}
+                                      "over_seeds": stats([number(r, key) for r in noisy])} for key in keys}
         study = {}
         for r in mine:
             if r["study"] in ("noise_free", "stiffness"):
-                study[f"{r['stiffness']:g}"] = {key: number(r, key) for key in INDICES}
+                study[f"{r['stiffness']:g}"] = {key: number(r, key) for key in keys}
         out["stiffness_study"][name] = dict(sorted(study.items(), key=lambda kv: float(kv[0])))
     return out
 
@@ -163,11 +188,12 @@ def markdown(summary: dict) -> str:
              "then mean ± std [min, max] over seeds. Every controller meets the same actuators "
              f"({summary['actuators']}). "
              "Every statistic over seeds says its n (the seeds that have the value) and how many are missing "
-             "(a run that never settles in the 2 % band has no settling time; a failed run has no value at all); "
+             "(a run that never settles in the 2 % band has no settling time, one whose torque-rate reflex never "
+             "fired no reflex time; a failed run has no value at all); "
              "'-' is a missing noise-free value.", ""]
     heads = [f"{title(n)} (`{n}`)" if title(n) != n else f"`{n}`" for n in names]
     lines += ["| index | " + " | ".join(_cell(h) for h in heads) + " |", "|---|" + "---|" * len(names)]
-    for key in INDICES:
+    for key in summary["indices"][names[0]]:
         cells = []
         for name in names:
             entry = summary["indices"][name][key]
@@ -177,11 +203,11 @@ def markdown(summary: dict) -> str:
                 cell += (f"; {fmt(s['mean'])} ± {fmt(s['std'])} [{fmt(s['min'])}, {fmt(s['max'])}]" if s["n"]
                          else "; none") + f" (n = {s['n']}, missing {s['missing']})"
             cells.append(cell)
-        lines.append(f"| {_cell(LABELS[key])} | " + " | ".join(cells) + " |")
+        lines.append(f"| {_cell(label(key))} | " + " | ".join(cells) + " |")
     lines += ["", "## Stiffness study (noise-free)", ""]
     ks = summary["stiffness"]
-    for key in ("final_normal_force", "peak_contact_force", "peak_u_over_T", "force_settling_time"):
-        lines += [f"{_cell(LABELS[key])}:", "", "| k (N/m) | " + " | ".join(_cell(h) for h in heads) + " |",
+    for key in ("final_normal_force", "peak_contact_force", "peak_u_over_T", "force_settling_time", "peak_torque_rate"):
+        lines += [f"{_cell(label(key))}:", "", "| k (N/m) | " + " | ".join(_cell(h) for h in heads) + " |",
                   "|---|" + "---|" * len(names)]
         for k in ks:
             lines.append(f"| {k:g} | " + " | ".join(

@@ -63,6 +63,7 @@ class TuneSettings:
     time_limit_s: float = DEFAULT_TIME_LIMIT_S
     seed: int = 0  # the optimizer's
     margins: Margins = field(default_factory=Margins)
+    reflex: bool = False  # a constraint: no seed run fires the torque-rate reflex
     origin: dict = field(default_factory=dict)  # condition -> where it came from (a flag, --set, the scenario)
 
     def validate(self) -> "TuneSettings":
@@ -107,9 +108,10 @@ def seed_runs(scenario: Scenario, settings: TuneSettings) -> list[Scenario]:
 
 
 def noise_free_continuous(scenario: Scenario) -> Scenario:
-    """The paper's own setting: no noise, no link (the 1.28 s of Table 1's gains)."""
+    """The paper's own setting: no noise, no link, so no rate limit (the 1.28 s of Table 1's gains)."""
     return dataclasses.replace(scenario, noise=dataclasses.replace(scenario.noise, kind="none"),
-                               control=dataclasses.replace(scenario.control, sample_period=0.0, delay_samples=0))
+                               control=dataclasses.replace(scenario.control, sample_period=0.0, delay_samples=0),
+                               actuator_rate_limit=[])
 
 
 # --- worker tasks -----------------------------------------------------------------------------
@@ -226,7 +228,7 @@ class _Runner:
 # --- one trial's verdict ------------------------------------------------------------------------
 
 def verdict(certificate: dict, stability: dict | None, rows: list[dict], *, seeds: int, f_d: float,
-            t_final: float, margins: Margins) -> dict:
+            t_final: float, margins: Margins, reflex: bool = False) -> dict:
     """Objectives (finite; a missing value is a penalty) and constraints (<= 0 holds)."""
     ok = [r for r in rows if r.get("status") == "ok"]
     c = {}
@@ -247,6 +249,7 @@ def verdict(certificate: dict, stability: dict | None, rows: list[dict], *, seed
     c["settling"] = (len(rows) - len(settled)) / len(rows) if rows else 1.0
     finals = [abs(r["final_normal_force"] - f_d) for r in ok if number(r, "final_normal_force") is not None]
     c["final_force"] = (max(finals) - FINAL_FORCE_TOL_N) if finals and len(finals) == len(rows) else f_d
+    c["reflex"] = reflex_violation(rows) if reflex else 0.0
     c["seeds"] = (seeds - len(rows)) / seeds
     obj = {}
     times = [number(r, "force_settling_time") for r in ok]
@@ -258,7 +261,13 @@ def verdict(certificate: dict, stability: dict | None, rows: list[dict], *, seed
         obj[key] = float(reduce(values)) if values and all(v is not None for v in values) else PENALTY[key]
     return {"objectives": obj, "constraints": c, "feasible": all(v <= 0 for v in c.values()),
             "regulates": all(v <= 0 for k, v in c.items() if k != "certificate"),
-            **measured(certificate, stability, rows, f_d=f_d, margins=margins, seeds=seeds)}
+            **measured(certificate, stability, rows, f_d=f_d, margins=margins, seeds=seeds, reflex=reflex)}
+
+
+def reflex_violation(rows: list[dict]) -> float:
+    """The fraction of the seed runs whose torque-rate reflex fired, or that have no account
+    of it (a failed run) (<= 0 holds)."""
+    return sum(number(r, "reflex_stop") != 0.0 for r in rows) / len(rows) if rows else 1.0
 
 
 def torque_violation(rows: list[dict]) -> float | None:
@@ -273,7 +282,7 @@ def torque_violation(rows: list[dict]) -> float | None:
 
 
 def measured(certificate: dict, stability: dict | None, rows: list[dict], *, f_d: float, margins: Margins,
-             seeds: int) -> dict:
+             seeds: int, reflex: bool = False) -> dict:
     """What a trial's report shows: each constraint's violation (<= 0 holds) only where the
     stage that tests it ran (None elsewhere), the objectives over the seeds run (None where
     none ran, or a seed never settled), the stage reached. Never a stand-in value (the
@@ -289,6 +298,8 @@ def measured(certificate: dict, stability: dict | None, rows: list[dict], *, f_d
         tested["stability"] = margins.period - (r or 0.0)  # unstable at S: short of the whole margin
     if rows:
         tested["torque"] = torque_violation(rows)
+        if reflex:
+            tested["reflex"] = reflex_violation(rows)
         tested["settling"] = sum(number(r, "force_settling_time") is None for r in rows) / len(rows)
         finals = [number(r, "final_normal_force") for r in ok]
         if ok and all(v is not None for v in finals):
@@ -386,7 +397,7 @@ class _Batch:
         seeds = seed_count(self.settings)
         for rec in self.records:
             rec.update(verdict(rec["certificate"], rec["stability"], rec["rows"], seeds=seeds, f_d=self.f_d,
-                               t_final=t_final, margins=self.settings.margins))
+                               t_final=t_final, margins=self.settings.margins, reflex=self.settings.reflex))
         return self.records
 
 
@@ -546,5 +557,5 @@ def reference_runs(runner, space, tuned_conditions: Scenario, settings: TuneSett
     out["reference_certificate"] = space.certificate(tuned_conditions)
     out["reference_verdict"] = verdict(out["reference_certificate"], out["reference_stability"], out["reference"],
                                        seeds=len(out["reference"]), f_d=f_d, t_final=tuned_conditions.t_final,
-                                       margins=settings.margins)
+                                       margins=settings.margins, reflex=settings.reflex)
     return out

@@ -92,8 +92,16 @@ class GsfSpace(_Space):
         self.ad = adaptation(params, self.robot, self.plane)
         r = self.ad.num_params - NUM_STIFFNESS
         self.contact = np.asarray(self.bounds["M_a"][r:]) * np.asarray(self.bounds["M_e"])  # M_a(p+j) M_ej
-        B_g = check_tuning.gravity_regressor_bounds(self.robot, self.ad) @ np.asarray(self.bounds["M_a"][:r])  # (11)
-        self.rhs = (self.T - B_g) / np.asarray(check_tuning.jacobian_bound(self.robot))  # (38)'s right side
+        self.pose = scenario.target.orientation is not None  # the pose task: its bounds stay the scenario's
+        self.rhs = check_tuning.eq38_rhs(self.robot, self.ad, self.bounds["M_a"], self.T,  # (38n)'s right side
+                                         *check_tuning.orientation_and_null_bounds(self.base, self.robot, self.pose))
+        if not np.all(self.rhs > 0):  # no bound M_P + M_F + M_D fits at some joints: say which, and why
+            U_o, B_N = check_tuning.orientation_and_null_bounds(self.base, self.robot, self.pose)
+            B_g = check_tuning.gravity_bound(self.robot, self.ad, self.bounds["M_a"])
+            why = "; ".join(check_tuning.impossible_at(i, self.T[i], B_g[i], U_o, B_N)
+                            for i in np.flatnonzero(~(self.rhs > 0)))
+            raise ValueError(f"the certificate (Eq. 38n) on {self.robot.urdf_path.name}, with tune's step-1 gravity "
+                             f"bounds: {why}")
         self.u_M = float(self.rhs.min())
         self.force_axes = np.abs(self.plane.normal) > 1e-9
         # room below what the contact term alone takes builds nothing: start a little above it
@@ -104,7 +112,11 @@ class GsfSpace(_Space):
                          {**{f"K_{n}_{j}": getattr(self, f"K_{n}") for n in "PFD" for j in (1, 2, 3)},
                           "Gamma_gravity_factor": self.GAMMA_GRAVITY, "Gamma_stiffness_factor": self.GAMMA_STIFFNESS})
         points, _ = check_tuning.task_region(self.robot, np.asarray(scenario.q0), np.asarray(scenario.x_d))
-        self.constants = check_tuning.plant_constants(points, self.robot)
+        self.constants = check_tuning.plant_constants(points, self.robot, pose=self.pose)
+        if not self.constants["f_m"] > 0:  # Eq. (28): eps2 = 4 f_m / (...) = 0 whatever the gains
+            raise ValueError(f"the certificate (Eq. 29) is impossible on {self.robot.urdf_path.name}: f_m = "
+                             f"{self.constants['f_m']:.3g}, its model has no viscous friction (Property 8 needs "
+                             f"f_m > 0), so Eq. (28) leaves no epsilon > 0")
 
     def epsilon_bound(self, p: GsfParams) -> float:
         """min(eps1, eps2) of Eqs. (24), (28), with our constants and with the paper's (29)."""
@@ -167,9 +179,10 @@ class GsfSpace(_Space):
 
     def certificate(self, scenario: Scenario) -> dict:
         """Eq. (38)'s LHS / u_M and whether every condition of check_tuning holds."""
-        lhs, rhs = check_tuning.eq38_sides(scenario.gsf, self.T, robot=self.robot, plane=self.plane)
+        lhs, rhs = check_tuning.eq38_sides(scenario.gsf, self.T, robot=self.robot, plane=self.plane, pose=self.pose)
         report = check_tuning.check_tuning(scenario.gsf, q0=scenario.q0, x_d=scenario.x_d, plane=self.plane,
-                                     torque_limits=self.T, robot=self.robot, constants=self.constants)
+                                           torque_limits=self.T, robot=self.robot, constants=self.constants,
+                                           pose=self.pose)
         return {"lhs_over_u_M": float(lhs / rhs.min()),
                 "others_hold": all(c.holds for c in report.checks if not c.name.startswith("Eq. (38)")),
                 "checks": [{"name": c.name, "lhs": c.lhs, "rhs": c.rhs, "margin": c.margin, "holds": c.holds}

@@ -1,6 +1,7 @@
 """The comparison's figures: the Pareto plot of peak |u|/T against force settling time (one
-marker per controller and seed; a run that never settles is drawn hollow at t_final), and the
-stiffness study (final normal force, peak contact force, peak |u|/T against k)."""
+marker per controller and seed; a run that never settles is drawn hollow at t_final), the
+stiffness study (final normal force, peak contact force, peak |u|/T against k) and the torque
+rates (commanded and sent, per run, against the reflex's rate)."""
 
 from __future__ import annotations
 
@@ -83,6 +84,34 @@ def stiffness(summary, out: Path) -> Path:
     return save_png(fig, out / "stiffness.png")
 
 
+def torque_rates(rows, summary, out: Path) -> Path:
+    """The largest commanded and sent torque rate of every run (noise-free and seeds), per
+    controller, beside the reflex's rate (the scenario's reflex_torque_rate)."""
+    fig, ax = plt.subplots(figsize=(7.5, 4.2))
+    names = summary["controllers"]
+    for k, name in enumerate(names):
+        mine = [r for r in rows if r["controller"] == name and r["status"] == "ok"
+                and r["study"] in ("noise_free", "white_noise")]
+        for offset, key, face in ((-0.12, "peak_torque_rate", f"C{k}"), (0.12, "peak_sent_torque_rate", "none")):
+            v = np.array([r.get(key, np.nan) for r in mine], dtype=float)
+            ax.scatter(np.full(len(v), k + offset), v, s=26, marker=resolve(name).marker, facecolors=face,
+                       edgecolors=f"C{k}", alpha=0.8)
+        if not mine:  # every run of it stopped: said on the axis, not left blank
+            ax.text(k, 0.02, "no run ended", ha="center", va="bottom", fontsize=8,
+                    transform=ax.get_xaxis_transform())
+    if summary.get("reflex_torque_rate"):
+        ax.axhline(summary["reflex_torque_rate"], color="r", lw=0.8, ls="--")
+        ax.text(0.01, summary["reflex_torque_rate"], " reflex", va="bottom", color="r", fontsize=8,
+                transform=ax.get_yaxis_transform())
+    ax.set_yscale("log")
+    ax.set_xticks(range(len(names)), [title(n) for n in names], fontsize=8)
+    ax.set_ylabel("max_i torque rate over one sample (N m/s)")
+    ax.set_title("Torque rates per run: filled commanded, hollow sent by the link")
+    ax.grid(alpha=0.3, which="both", axis="y")
+    fig.tight_layout()
+    return save_png(fig, out / "torque_rate.png")
+
+
 def write_compare_figures(rows, summary, out: Path) -> list[Path]:
     out = Path(out)
-    return [pareto(rows, summary, out), stiffness(summary, out)]
+    return [pareto(rows, summary, out), stiffness(summary, out), torque_rates(rows, summary, out)]

@@ -23,6 +23,7 @@ CONSTRAINT_LABELS = {"certificate": "fail the certificate (with its margin)",
                      "stability": "are not stable through the link with the period margin",
                      "torque": "command |u_i| >= T_i in a seed", "settling": "do not settle in a seed run",
                      "final_force": "end more than 0.1 N off f_d in a seed run",
+                     "reflex": "fire the torque-rate reflex in a seed run (tune --reflex)",
                      "seeds": "did not run every seed (not stable, or raced out)"}
 SEED_INDICES = ("force_settling_time", "final_normal_force", "force_error_l2_ss", "position_error_l2_ts",
                 "peak_contact_force", "peak_u_over_T")
@@ -128,11 +129,12 @@ def _stability_text(s: dict | None, S: float, k: int) -> str:
 STAGES = ("not built", "certificate", "linearization", "raced seeds", "all seeds")
 STAGE_ORDER = {stage: i for i, stage in enumerate(STAGES)}
 TESTED_AT = {"certificate": "certificate", "stability": "linearization", "torque": "raced seeds",
-             "settling": "raced seeds", "final_force": "raced seeds"}
+             "reflex": "raced seeds", "settling": "raced seeds", "final_force": "raced seeds"}
 # How a violation reads.
 FAILURE_TEXT = {
     "certificate": lambda v: f"Eq. (38) LHS / u_M {v:+.3g} over the allowed",
     "torque": lambda v: f"max |u_i| / T_i {1 + v:.3g}",
+    "reflex": lambda v: f"{v:.0%} of the seeds run fire the torque-rate reflex",
     "settling": lambda v: f"{v:.0%} of the seeds run never settle",
     "final_force": lambda v: f"|f_n(t_f) - f_d| {v + FINAL_FORCE_TOL_N:.3g} N",
 }
@@ -168,6 +170,8 @@ def funnel_lines(records: list[dict], settings, wall_s: float) -> list[str]:
              f"the link; {reached['raced seeds']} ran the raced seeds; {reached['all seeds']} ran every seed.", "",
              "Each constraint counted over the trials that reached the stage testing it:", ""]
     for key, stage in TESTED_AT.items():
+        if key == "reflex" and not getattr(settings, "reflex", False):
+            continue  # not a constraint of this tune
         pool = [r for r in records if STAGE_ORDER[r["stage"]] >= STAGE_ORDER[stage]]
         tested = [r for r in pool if r["tested"].get(key) is not None]
         failed = sum(r["tested"][key] > 0 for r in tested)
@@ -236,7 +240,8 @@ def report_markdown(space, settings, records, chosen, front, why, uncertified, w
              f"seed {settings.seed}, optuna TPE with constraints; {runs['executed']} runs and linearizations "
              f"executed, {runs['reused']} reused from the folder; {wall_s:.0f} s.",
              f"Margins: Eq. (38) LHS <= {1 - m.certificate:g} u_M; the loop stable up to {m.period:g} x the sample "
-             f"period; |u_i| < T_i, settling (2 % band) and |f_n(t_f) - f_d| <= 0.1 N in every seed.", ""]
+             f"period; |u_i| < T_i, settling (2 % band) and |f_n(t_f) - f_d| <= 0.1 N in every seed"
+             + ("; no torque-rate reflex in any seed (--reflex)." if settings.reflex else "."), ""]
     if getattr(space, "rules", None):
         lines += ["Steps 1-2 of the paper, by rule:", ""] + [f"- {r}" for r in space.rules] + [""]
     lines += [f"{len(feasible)} of {len(records)} trials meet every constraint; the front has {len(front)}.", ""]

@@ -1,0 +1,92 @@
+"""The certificate on n joints (issue 29, item 3), recomputed by hand from Pinocchio's
+Jacobians and gravity: Eq. (38n)'s B_J over the joint-limit box, B_g against the arm's
+gravity torques, each joint's verdict, and "impossible" named where it is."""
+
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from bounded_force.app.commands.check_tuning import check_tuning, gravity_bound, jacobian_bound
+from bounded_force.diagrams.scenario import load_scenario
+from bounded_force.systems.gsf_controller import adaptation
+from test_real_arms import _pin_order, _pin_q, _samples
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIOS = {"panda": ROOT / "scenarios" / "panda_table.yaml", "ur5e": ROOT / "scenarios" / "ur5e_incline.yaml"}
+
+
+@pytest.fixture(scope="module", params=sorted(SCENARIOS))
+def arm(request):
+    scenario = load_scenario(SCENARIOS[request.param])
+    robot = scenario.robot_model()
+    model = pin.buildModelFromUrdf(str(robot.urdf_path))
+    data, order, frame = model.createData(), _pin_order(robot, model), model.getFrameId("tool")
+    Q = _samples(robot, count=2000, seed=21)
+    J = []
+    g = []
+    for q in Q:
+        q_pin = _pin_q(robot, model, q)
+        J.append(pin.computeFrameJacobian(model, data, q_pin, frame, pin.LOCAL_WORLD_ALIGNED)[:, order])
+        g.append(pin.computeGeneralizedGravity(model, data, q_pin)[order])
+    return request.param, scenario, robot, np.array(J), np.array(g)
+
+
+def test_the_jacobian_bound_is_the_largest_lever_over_the_box(arm):
+    """B_Ji >= ||J_i|| (the tool point's rows) at every Pinocchio sample, and above the
+    largest of them within 5 % (refined by a local search, the bound may only be above: 2000 random
+    samples of a 6- or 7-joint box come a few % short of its largest lever); the angular
+    column is a unit axis (B_Wi = 1)."""
+    name, _, robot, J, _ = arm
+    sampled = np.linalg.norm(J[:, :3, :], axis=1).max(axis=0)
+    B_J = np.asarray(jacobian_bound(robot))
+    assert np.all(B_J >= sampled - 1e-12), name
+    assert np.all(B_J <= sampled * 1.05 + 1e-9), (name, B_J, sampled)
+    np.testing.assert_allclose(np.linalg.norm(J[:, 3:, :], axis=1), 1.0, rtol=1e-12)
+
+
+def test_the_gravity_bound_covers_the_arms_own_gravity(arm):
+    """The nominal parameters lie inside the bounds M_a, so |g_i(q)| (Pinocchio) <= B_gi^Ma at
+    every sample: the bound of the GSF's gravity term covers the arm's gravity."""
+    name, scenario, robot, _, g = arm
+    ad = adaptation(scenario.gsf, robot, scenario.plane.build())
+    assert np.all(np.abs(ad.theta_hat0[:ad.num_params - 3]) < ad.M_a[:ad.num_params - 3] + 1e-12)
+    assert np.all(np.abs(g).max(axis=0) <= gravity_bound(robot, ad, ad.M_a) + 1e-9), name
+
+
+def test_each_joints_verdict_recomputed_by_hand(arm):
+    """Eq. (38n) at every joint, from the Pinocchio samples' largest lever: the same verdict as
+    check-tuning, and "impossible" (with the binding term named) exactly where the right side
+    leaves nothing."""
+    name, scenario, robot, J, _ = arm
+    p = scenario.gsf
+    report = check_tuning(p, q0=scenario.q0, x_d=scenario.x_d, plane=scenario.plane.build(),
+                          torque_limits=scenario.T, robot=robot, samples=20, pose=True)
+    ad = adaptation(p, robot, scenario.plane.build())
+    r = ad.num_params - 3
+    lhs = np.sqrt(np.sum((np.asarray(p.M_P) + np.asarray(p.M_F) + np.asarray(p.M_D) + ad.M_a[r:] * np.asarray(p.M_e)) ** 2))
+    U_o = np.sqrt(np.sum((np.asarray(p.M_R) + np.asarray(p.M_W)) ** 2))
+    B_N = np.sqrt(robot.num_joints) * (p.M_N + p.M_Nd) if robot.num_joints > 6 else 0.0
+    lever = np.linalg.norm(J[:, :3, :], axis=1).max(axis=0)
+    room = np.asarray(scenario.T) - gravity_bound(robot, ad, ad.M_a) - U_o - B_N
+    for i in range(robot.num_joints):
+        check = next(c for c in report.checks if c.name == f"Eq. (38) at joint {i + 1}")
+        holds = room[i] > 0 if lever[i] < 1e-9 else lhs < room[i] / lever[i]
+        assert check.holds == holds, (name, i, check)
+        if room[i] <= 0:
+            assert check.advice.startswith(f"impossible at joint {i + 1}"), check.advice
+
+
+def test_an_arm_without_viscous_friction_cannot_meet_eq_29():
+    """The UR5e's URDF gives no joint damping: f_m = 0, so Eq. (28) leaves no epsilon > 0, and
+    check-tuning and tune say so in words."""
+    from bounded_force.app.commands.tune_space import GsfSpace
+
+    scenario = load_scenario(SCENARIOS["ur5e"])
+    report = check_tuning(scenario.gsf, q0=scenario.q0, x_d=scenario.x_d, plane=scenario.plane.build(),
+                          torque_limits=scenario.T, robot=scenario.robot_model(), samples=20, pose=True)
+    ours = next(c for c in report.checks if c.name == "Eq. (29) epsilon < min(eps1, eps2) [ours]")
+    assert not ours.holds and ours.advice.startswith("impossible: f_m = 0")
+    with pytest.raises(ValueError, match=r"impossible on ur5e.urdf: f_m = 0"):
+        GsfSpace(scenario)
