@@ -32,6 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from bounded_force.compiled import orientation_error
 from bounded_force.robot_model import DOWN, RobotModel
 
 
@@ -129,6 +130,13 @@ class ChainModel:
         """The tool point at every row of q (N x 3)."""
         floats, ints = self.packed()
         return tool_positions(np.ascontiguousarray(q, dtype=float), floats, ints)
+
+    def inverse_kinematics(self, x, q0, rotation=None, *, tol: float = 1e-10, iterations: int = 100):
+        """(q, residual) of packed_inverse_kinematics (rotation None: the position only)."""
+        floats, ints = self.packed()
+        return packed_inverse_kinematics(np.asarray(x, dtype=float), np.eye(3) if rotation is None else
+                                         np.ascontiguousarray(rotation, dtype=float), rotation is not None,
+                                         np.asarray(q0, dtype=float), floats, ints, tol, iterations)
 
     def rotations(self, q) -> np.ndarray:
         """The tool frame's rotation at every row of q (N x 3 x 3)."""
@@ -301,6 +309,35 @@ def packed_pose_terms(q, floats, ints):
             J[3, j], J[4, j], J[5, j] = _move(axes[j, 0], axes[j, 1], axes[j, 2], ancestors[j], axes, points,
                                               order, c, s, True)
     return x, R, J, G
+
+
+IK_DAMPING = 1e-3  # the damped least squares' lambda (m, rad)
+
+
+@njit(cache=True)
+def packed_inverse_kinematics(x, R_d, pose, q0, floats, ints, tol, iterations):
+    """q near q0 with the tool point at x (and, where pose, the tool frame at R_d): damped least
+    squares, q += J^T (J J^T + lambda^2 I)^-1 e, e = [x - x(q); -e_o(R(q), R_d)] (3 or 6 rows).
+    Returns (q, |e|): |e| < tol where it converged."""
+    q = q0.copy()
+    m = 6 if pose else 3
+    e = np.empty(m)
+    norm = np.inf
+    for _ in range(iterations):
+        xq, R, J6, _ = packed_pose_terms(q, floats, ints)
+        for i in range(3):
+            e[i] = x[i] - xq[i]
+        if pose:
+            e_o = orientation_error(R, R_d)
+            for a in range(3):
+                e[3 + a] = -e_o[a]
+        norm = np.sqrt(np.sum(e * e))
+        if norm < tol:
+            break
+        J = np.ascontiguousarray(J6[:m])
+        A = J @ J.T + IK_DAMPING ** 2 * np.eye(m)
+        q = q + J.T @ np.linalg.solve(A, e)
+    return q, norm
 
 
 @njit(cache=True)

@@ -1,5 +1,5 @@
-"""The compiled pieces every law shares (numba): the GSF sigma_s of one value and small
-symmetric positive-definite solves (Cholesky), for any n."""
+"""The compiled pieces every law shares (numba): the GSF sigma_s of one value, small
+symmetric positive-definite solves (Cholesky), for any n, and the pose task's orientation error."""
 
 from __future__ import annotations
 
@@ -68,3 +68,27 @@ def cholesky_solve(L, B):
                 acc -= L[k, i] * X[k, c]
             X[i, c] = acc / L[i, i]
     return X
+
+
+@njit(cache=True)
+def orientation_error(R, R_d):
+    """e_o = 2 sgn(eta) eps_v, the quaternion (eta, eps_v) of R R_d^T (Shepperd's method)."""
+    E = R @ R_d.T
+    tr = E[0, 0] + E[1, 1] + E[2, 2]
+    if tr > 0.0:
+        k = 2.0 * np.sqrt(1.0 + tr)  # 4 eta
+        eta, v = 0.25 * k, np.array([E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1]]) / k
+    else:
+        i = 0
+        if E[1, 1] > E[i, i]:
+            i = 1
+        if E[2, 2] > E[i, i]:
+            i = 2
+        j, l = (i + 1) % 3, (i + 2) % 3
+        k = 2.0 * np.sqrt(max(1.0 + E[i, i] - E[j, j] - E[l, l], 0.0))  # 4 |eps_i|
+        v = np.empty(3)
+        v[i] = 0.25 * k
+        v[j] = (E[j, i] + E[i, j]) / k
+        v[l] = (E[l, i] + E[i, l]) / k
+        eta = (E[l, j] - E[j, l]) / k
+    return 2.0 * v if eta >= 0.0 else -2.0 * v

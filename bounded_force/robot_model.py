@@ -380,27 +380,20 @@ class RobotModel:
                            iterations: int = 100) -> np.ndarray:
         """The configuration near `q_branch` whose tool point is x (and, given `rotation`, whose
         tool frame has that orientation: the pose task): closed form on the paper's arm (elbow
-        q3 < 0), otherwise damped least squares on the plant from q_branch (the 3 x n or 6 x n
-        J, damping 1e-3; the orientation error of systems/gsf_law). Raises ValueError naming x
-        when it is out of reach."""
+        q3 < 0), otherwise damped least squares from q_branch on the arm's compiled chain
+        (chain_model.packed_inverse_kinematics). Raises ValueError naming x when it is out of
+        reach."""
         x = np.asarray(x, dtype=float)
         if self.is_paper_arm and rotation is None:
             return arm_model.inverse_kinematics(x)
-        from bounded_force.systems.gsf_law import orientation_error
+        from bounded_force.chain_model import chain_model
 
-        q = np.asarray(q_branch, dtype=float).copy()
-        damping = 1e-3
-        for _ in range(iterations):
-            error = x - self.position(q)
-            if rotation is not None:
-                error = np.concatenate([error, -orientation_error(self.rotation(q), rotation)])
-            if np.linalg.norm(error) < tol:
-                return q
-            J = self.jacobian(q) if rotation is None else self.geometric_jacobian(q)
-            q = q + J.T @ np.linalg.solve(J @ J.T + damping ** 2 * np.eye(len(J)), error)
+        q, residual = chain_model(self).inverse_kinematics(x, q_branch, rotation, tol=tol, iterations=iterations)
+        if residual < tol:
+            return q
         raise ValueError(f"IK target x = {np.round(x, 6).tolist()} m{' at the given orientation' if rotation is not None else ''} "
                          f"is out of reach of {self.urdf_path.name} from q = {np.round(q_branch, 4).tolist()} rad "
-                         f"(residual {np.linalg.norm(error):.3g})")
+                         f"(residual {residual:.3g})")
 
 
 def load_robot_model(urdf_path=None, *, tool_frame: str = "tool") -> RobotModel:

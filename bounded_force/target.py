@@ -39,13 +39,13 @@ class TargetPath:
         self._c = self.x0 + self.radius * self.e2 if kind == "circle" else self.x0
 
     def _moving_time(self, t):
-        """t' of the module: the time spent moving by t."""
+        """t' of the module at every t (an array): the time spent moving by t."""
         return np.clip(np.asarray(t, dtype=float) - self.start, 0.0, self.duration)
 
     def position(self, t: float) -> np.ndarray:
         if not self.moving:
             return self.x0
-        t = float(self._moving_time(t))
+        t = min(max(t - self.start, 0.0), self.duration)  # _moving_time of one t (a controller's per-call cost)
         if self.kind == "line":
             return self.x0 + (self.speed * t) * self.e1
         wt = self._w * t

@@ -9,8 +9,8 @@ import numpy as np
 from numba import njit
 
 from bounded_force.chain_model import packed_mass_matrix, packed_pose_terms, packed_terms
-from bounded_force.compiled import cholesky, cholesky_solve
-from bounded_force.systems.gsf_law import DET_JJT_MIN, orientation_error
+from bounded_force.compiled import cholesky, cholesky_solve, orientation_error
+from bounded_force.systems.gsf_law import DET_JJT_MIN
 
 # Rows of the law's table (3 columns each): x_d, f_d, n, K_p, K_d, (K_Pf, K_If, v_max), then
 # the pose task's R_d (3 rows), K_R, K_W and (task axes m, K_N, K_Nd).
@@ -51,7 +51,7 @@ def explicit_force_terms(state, f_m, z, chain_floats, chain_ints, inertials, the
         e_o = orientation_error(R, law[6:9])
         for a in range(3):
             v[3 + a, 0] = -law[9, a] * e_o[a] - law[10, a] * v_task[3 + a]
-    F = cholesky_solve(L_L, v)[:, 0]
+    F = np.ascontiguousarray(cholesky_solve(L_L, v)[:, 0])
     for i in range(3):
         F[i] += f_d[i] + normal[i] * (K_Pf * force_error + K_If * z)
     tau_star = J.T @ F + g_hat

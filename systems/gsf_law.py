@@ -25,7 +25,7 @@ import numpy as np
 from numba import njit
 
 from bounded_force.chain_model import packed_pose_terms, packed_terms
-from bounded_force.compiled import cholesky, cholesky_solve, sigma_s
+from bounded_force.compiled import cholesky, cholesky_solve, orientation_error, sigma_s
 
 # Codes the law returns: the caller raises (too fast) or checks sigma_min(J) exactly (near singular).
 OK, NEAR_SINGULAR, TOO_FAST = 0, 1, 2
@@ -61,30 +61,6 @@ def gsf_terms(state, f_e, phi, chain_floats, chain_ints, law, pose, null, adapta
         R = np.eye(3)
     return law_at(x, R, J, G, state[:n], state[n:2 * n], f_e, phi, law, pose, null, adaptation, basis, scalars,
                   out)
-
-
-@njit(cache=True)
-def orientation_error(R, R_d):
-    """e_o = 2 sgn(eta) eps_v, the quaternion (eta, eps_v) of R R_d^T (Shepperd's method)."""
-    E = R @ R_d.T
-    tr = E[0, 0] + E[1, 1] + E[2, 2]
-    if tr > 0.0:
-        k = 2.0 * np.sqrt(1.0 + tr)  # 4 eta
-        eta, v = 0.25 * k, np.array([E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1]]) / k
-    else:
-        i = 0
-        if E[1, 1] > E[i, i]:
-            i = 1
-        if E[2, 2] > E[i, i]:
-            i = 2
-        j, l = (i + 1) % 3, (i + 2) % 3
-        k = 2.0 * np.sqrt(max(1.0 + E[i, i] - E[j, j] - E[l, l], 0.0))  # 4 |eps_i|
-        v = np.empty(3)
-        v[i] = 0.25 * k
-        v[j] = (E[j, i] + E[i, j]) / k
-        v[l] = (E[l, i] + E[i, l]) / k
-        eta = (E[l, j] - E[j, l]) / k
-    return 2.0 * v if eta >= 0.0 else -2.0 * v
 
 
 @njit(cache=True)

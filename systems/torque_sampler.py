@@ -18,6 +18,7 @@ condition whose breach a Panda reports as controller_torque_discontinuity; docs/
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 
@@ -46,29 +47,10 @@ class TorqueSampler(LeafSystem):
         self.DeclareStateOutputPort("torque_out", self._held)
 
     def _update(self, context, discrete_state):
-        n, k = self._n, self._k
-        u = self._in.Eval(context)
-        line = discrete_state.get_mutable_value(self._line)  # Drake copies the current values in
-        held = discrete_state.get_mutable_value(self._held)
-        account = discrete_state.get_mutable_value(self._account)
-        if line[0] == 0.0:  # the first sample: the delay line and the hold start full
-            line[0] = 1.0
-            line[1:] = np.tile(u, k)
-            held[:] = u
-            account[:n] = u
-            return
-        target = line[1:1 + n].copy() if k else u
-        if k:
-            line[1:1 + (k - 1) * n] = line[1 + n:]
-            line[1 + (k - 1) * n:] = u
-        sent = held + np.clip(target - held, -self._step, self._step) if self._limited else target
-        rate = np.abs(sent - held) / self._T
-        np.maximum(account[n:2 * n], np.abs(u - account[:n]) / self._T, out=account[n:2 * n])
-        np.maximum(account[2 * n:3 * n], rate, out=account[2 * n:3 * n])
-        account[:n] = u
-        if self._reflex_rate > 0 and account[-1] < 0 and np.any(rate > self._reflex_rate * (1 + REFLEX_RTOL)):
-            account[-1] = context.get_time()
-        held[:] = sent
+        sample(self._in.Eval(context), discrete_state.get_mutable_value(self._line),  # Drake copies the
+               discrete_state.get_mutable_value(self._held),  # current values in
+               discrete_state.get_mutable_value(self._account), self._k, self._step, self._limited, self._T,
+               self._reflex_rate * (1 + REFLEX_RTOL) if self._reflex_rate > 0 else 0.0, context.get_time())
 
     def rates(self, context) -> dict:
         """The reflexes' account so far: command_rate and sent_rate (per joint, N m/s, the
@@ -76,3 +58,32 @@ class TorqueSampler(LeafSystem):
         n, account = self._n, context.get_discrete_state(self._account).value()
         return {"command_rate": account[n:2 * n].copy(), "sent_rate": account[2 * n:3 * n].copy(),
                 "reflex_time": None if account[-1] < 0 else float(account[-1]), "reflex_rate": self._reflex_rate}
+
+
+@njit(cache=True)
+def sample(u, line, held, account, k, step, limited, T, reflex, t):
+    """One sample of the link (the module's equations), in place on its state: the delay line,
+    the held torque and the reflexes' account; reflex > 0: the rate above which it fires."""
+    n = u.shape[0]
+    if line[0] == 0.0:  # the first sample: the delay line and the hold start full
+        line[0] = 1.0
+        for j in range(k):
+            line[1 + j * n:1 + (j + 1) * n] = u
+        held[:] = u
+        account[:n] = u
+        return
+    target = line[1:1 + n].copy() if k else u.copy()
+    if k:
+        line[1:1 + (k - 1) * n] = line[1 + n:].copy()
+        line[1 + (k - 1) * n:] = u
+    fired = False
+    for i in range(n):
+        sent = held[i] + min(max(target[i] - held[i], -step[i]), step[i]) if limited else target[i]
+        rate = abs(sent - held[i]) / T
+        account[n + i] = max(account[n + i], abs(u[i] - account[i]) / T)
+        account[2 * n + i] = max(account[2 * n + i], rate)
+        account[i] = u[i]
+        fired = fired or (reflex > 0.0 and rate > reflex)
+        held[i] = sent
+    if fired and account[-1] < 0.0:
+        account[-1] = t

@@ -174,3 +174,24 @@ def test_the_link_accounts_the_rates_of_a_ramp_and_when_the_reflex_fires():
     np.testing.assert_allclose(account["sent_rate"], [500.0, 1500.0, 2000.0], rtol=1e-9)
     # samples at 0, 1, 2 ms: the line starts full, the first change is sent at 2 ms (one sample late)
     assert account["reflex_time"] == pytest.approx(2e-3)
+
+
+BOUNDED = ("gsf", "qp", "qp_dir")  # |u| <= T by construction (osc commands tau* and the actuators clip it)
+
+
+@pytest.mark.parametrize("controller", ["osc", "qp", "qp_dir", "ref17"])
+@pytest.mark.parametrize("arm", sorted(SCENARIOS))
+def test_every_built_in_controller_holds_10_n_noise_free(arm, controller):
+    """Each baseline and ref17 on each arm, noise-free and continuous at the fixed target: the
+    normal force within 10 +- 0.1 N over the last 0.5 s (of 3 s; of 6 s for ref17, whose joint
+    PID integrates gravity and the force slowly: 9.81 to 9.91 N at 3 s); the bounded ones'
+    commanded |u_i| <= T_i at every integrator step; the pose within 1 degree."""
+    t_final = 6.0 if controller == "ref17" else 3.0
+    scenario = load_scenario(SCENARIOS[arm], overrides=[*NOISE_FREE, f"controller={controller}", "target.kind=fixed",
+                                                        f"t_final={t_final}"])
+    r = run(scenario=scenario)
+    f_n = r.f_e[r.t >= t_final - 0.5] @ -scenario.plane.build().normal
+    assert np.all(np.abs(f_n - 10.0) < 0.1), (arm, controller, f_n.min(), f_n.max())
+    assert r.indices["orientation_error_final_deg"] < 1.0, (arm, controller)
+    if controller in BOUNDED:
+        assert np.all(np.asarray(r.step_peaks["torque_commanded"]["run"]) <= scenario.T), (arm, controller)
