@@ -186,12 +186,13 @@ def _set_effort_limits(plant, model, effort_limits) -> None:
 
 
 def add_contact_force_sensor(builder, handles: ArmPlant, *, from_pose: bool = False,
-                             from_state: bool = False):
+                             from_state: bool = False, chain=None):
     """Adds the ideal force sensor (f_e, robot on surface), wired to the scene's query, or
-    (from_state, the paper's arm only) to the plant's state."""
+    (from_state: the paper's arm in closed form, any other through its `chain`) to the plant's
+    state."""
     sensor = builder.AddSystem(ContactForceSensor(
         plane_geometry=handles.plane_geometry, tool_geometry=handles.tool_geometry, plane=handles.plane,
-        from_pose=from_pose, from_state=from_state,
+        from_pose=from_pose, from_state=from_state, chain=chain,
         stiffness=handles.contact_stiffness))
     sensor.set_name("contact_force_sensor")
     source = handles.plant.get_state_output_port() if from_state else handles.scene_graph.get_query_output_port()

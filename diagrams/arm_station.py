@@ -60,8 +60,14 @@ def make_arm_station(scenario, meshcat=None, *, contact: str = "plant") -> Diagr
     if config.ideal:
         # On the paper's arm (and the plant's own contact) x(q) has a closed form: the sensor
         # reads it from the state (no geometry query per call).
-        sensor = add_contact_force_sensor(builder, handles, from_pose=contact == "spring",
-                                          from_state=contact == "plant" and closed_form_sensor(scenario))
+        from_state = contact == "plant" and state_sensor(scenario)
+        chain = None
+        if from_state and not robot.is_paper_arm:
+            from bounded_force.chain_model import chain_model  # numba: only where needed
+
+            chain = chain_model(robot)
+        sensor = add_contact_force_sensor(builder, handles, from_pose=contact == "spring", from_state=from_state,
+                                          chain=chain)
     else:  # friction or dissipation: what the plant's contact applies
         sensor = builder.AddNamedSystem("contact_force_sensor", ContactResultsSensor(
             tool_body_index=handles.tool_frame.body().index()))
@@ -125,10 +131,11 @@ def force_filter(cutoff_hz: float) -> FirstOrderLowPassFilter:
     return FirstOrderLowPassFilter(1.0 / (2.0 * np.pi * cutoff_hz), 3)
 
 
-def closed_form_sensor(scenario) -> bool:
-    """Whether the sensor (and a controller) may compute f_e from the paper arm's closed-form
-    x(q): the paper's arm, its tool point."""
-    return scenario.robot_model().is_paper_arm and scenario.tool_frame == "tool" and not scenario.plant_model.urdf
+def state_sensor(scenario) -> bool:
+    """Whether the sensor may compute f_e from x(q) of the plant's state (no geometry query):
+    the plant's kinematics are the controller's model (no other plant URDF) and the tool sphere
+    is centred on the tool point (on the paper's arm in closed form, on any other its chain)."""
+    return not scenario.plant_model.urdf and scenario.tool_frame_is_contact_point
 
 
 def station_plant(station: Diagram):

@@ -548,9 +548,22 @@ def _check_scalar(where: str, kind, value) -> None:
         raise _type_error(where, "a string", value)
 
 
+MAX_KEY_LIST = 200  # characters of valid keys an unknown key's message lists; beyond, the nearest
+
+
 def unknown_key(where: str, valid) -> ValueError:
-    """The one message for a key a schema lacks: `where` names it (its full path)."""
-    return ValueError(f"{where}: unknown key; valid keys here: {', '.join(valid)}")
+    """The one message for a key a schema lacks: `where` names it (its full path). Its valid
+    keys, or where they are many, the nearest to it and how many more."""
+    import difflib
+
+    valid = list(valid)
+    listed = ", ".join(valid)
+    if len(listed) > MAX_KEY_LIST:
+        key = where.rpartition(".")[2]
+        near = difflib.get_close_matches(key, valid, n=3, cutoff=0.0)
+        listed = (f"{', '.join(near)} and {len(valid) - len(near)} more (bounded-force scenario lists every "
+                  f"field)")
+    return ValueError(f"{where}: unknown key; valid keys here: {listed}")
 
 
 def refuse_unknown_keys(raw: dict, schema, where_of) -> None:

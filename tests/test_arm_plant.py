@@ -165,11 +165,18 @@ def test_no_force_above_the_plane(arm):
     assert handles.plant.get_contact_results_output_port().Eval(pc).num_point_pair_contacts() == 0
 
 
-@pytest.mark.parametrize("source", ["query", "pose", "state"])
+@pytest.mark.parametrize("source", ["query", "pose", "state", "chain"])
 def test_sensor_equals_plant_contact_force_along_trajectory(source):
+    """Every way the sensor computes f_e (the penetration query, the tool's pose, x(q) in closed
+    form, x(q) of the compiled chain that any other arm uses) equals the plant's own contact force."""
+    from bounded_force.chain_model import chain_model
+    from bounded_force.robot_model import load_robot_model
+
     builder = DiagramBuilder()
     handles = add_arm_and_plane(builder)
-    sensor = add_contact_force_sensor(builder, handles, from_pose=source == "pose", from_state=source == "state")
+    sensor = add_contact_force_sensor(builder, handles, from_pose=source == "pose",
+                                      from_state=source in ("state", "chain"),
+                                      chain=chain_model(load_robot_model()) if source == "chain" else None)
     builder.ExportInput(handles.plant.get_actuation_input_port(), "torque")
     diagram = builder.Build()
     simulator = Simulator(diagram)

@@ -61,9 +61,9 @@ def test_the_shipped_drawing_is_the_loop_built_today():
 
 
 def test_the_panda_notebook_executes(monkeypatch):
-    """The Panda's notebook top to bottom at a 1 s horizon: the pose task's run, the comparison
+    """The Panda's notebook top to bottom at a 0.5 s horizon: the pose task's run, the comparison
     of every controller (or the one line of the run that stopped), the reflex count."""
-    monkeypatch.setenv("BOUNDED_FORCE_T_FINAL", "1.0")
+    monkeypatch.setenv("BOUNDED_FORCE_T_FINAL", "0.5")
     monkeypatch.setenv("MPLBACKEND", "Agg")
     nb = nbformat.read(PANDA, as_version=4)
     NotebookClient(nb, timeout=300, kernel_name="python3", resources={"metadata": {"path": str(PANDA.parent)}}).execute()

@@ -131,3 +131,26 @@ def test_tool_pose_and_geometric_jacobian_match_pinocchio(arm):
         for ours in (robot.geometric_jacobian(q), J_c):
             assert _relative(ours, J) < RELATIVE, name
         assert _relative(x_c, data.oMf[frame].translation) < RELATIVE, name
+
+
+@pytest.mark.parametrize("command, expected", [
+    (["run", "--scenario", "ur5e_incline.yaml", "--t-final", "0.3", "--quiet"], (0, "commanded torque 6 Linf")),
+    (["check-tuning", "--scenario", "panda_table.yaml"], (0, "impossible at joint 2")),
+    (["tune", "--scenario", "ur5e_incline.yaml", "--trials", "1", "--quiet"], (2, "impossible on ur5e.urdf: f_m = 0")),
+])
+def test_the_commands_take_the_arms_scenarios(command, expected, tmp_path, capsys, monkeypatch):
+    """A run on the UR5e prints its six joints; check-tuning names the Panda's impossible joint;
+    tune refuses the UR5e's Eq. (29) in one line (exit 2)."""
+    from bounded_force.app.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    root = Path(__file__).resolve().parents[1] / "scenarios"
+    argv = [str(root / a) if a.endswith(".yaml") else a for a in command]
+    if command[0] == "tune":
+        argv += ["--out", str(tmp_path / "tuned")]
+    code, text = expected
+    assert main(argv) == code
+    out = capsys.readouterr()
+    assert text in (out.out if code == 0 else out.err), (out.out[-500:], out.err[-500:])
+    if code:
+        assert len(out.err.strip().splitlines()) == 1 and not (tmp_path / "tuned").exists()
