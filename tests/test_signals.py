@@ -126,8 +126,10 @@ def test_a_signal_while_starting_up_is_one_line(tmp_path, delay):
     time.sleep(delay)
     proc.send_signal(signal.SIGINT)
     line, _ = _one_line_exit(proc, 130)
-    # (before argparse has read the command, the line names the program only)
-    assert line.startswith(("bounded-force reproduce: interrupted; ", "bounded-force: interrupted; "))
+    # (before argparse has read the command, the line names the program only; on a loaded
+    # machine the signal can land where the work holds no safe point yet: "interrupted (at once")
+    assert line.startswith(("bounded-force reproduce: interrupted; ", "bounded-force: interrupted; ",
+                            "bounded-force reproduce: interrupted (at once")), line
     assert sorted(p.name for p in tmp_path.iterdir()) == []
 
 
