@@ -251,6 +251,31 @@ def _analyze(args) -> int:
     return 0
 
 
+def _robot_link(args) -> int:
+    from pathlib import Path
+
+    out = Path(args.out)
+    partial = out.with_name(out.name + ".partial")
+    for path in (out, partial):
+        if path.exists() or path.is_symlink():
+            raise UsageError(f"--out {args.out}: {path} exists; robot-link writes a new folder (name another, or "
+                             f"remove it)")
+    if not out.parent.is_dir():
+        raise UsageError(f"--out {args.out}: its folder {out.parent} does not exist")
+    if args.lcm_url is not None and not args.lcm_url.startswith(("tcpq://", "udpm://", "memq://")):
+        raise UsageError(f"--lcm-url must be an LCM URL (tcpq://HOST:PORT, udpm://GROUP:PORT?ttl=N), got {args.lcm_url!r}")
+    scenario = scenario_from_args(args)
+    from bounded_force.app.link.robot_link import run_link
+
+    result = run_link(scenario, out=out, t_final=args.t_final, lcm_url=args.lcm_url)
+    t = result["timing"]
+    print(f"robot-link {scenario.controller}: {t['robot_steps']} steps of {t['period_s'] * 1e3:g} ms, "
+          f"{t['node_ticks']} commands, latency p50 {t['latency_status_to_command']['p50_us']:.0f} us, "
+          f"{t['stale_steps']} stale steps; final normal force {result['indices']['final_normal_force']:.3f} N")
+    print(f"wrote {out}/ (indices.json, timing.json, timing.md, scenario.yaml)")
+    return 0
+
+
 def _check_tuning(args) -> int:
     scenario = scenario_from_args(args)
     from bounded_force.app.commands.check_tuning import check_tuning
@@ -650,6 +675,16 @@ def build_parser() -> argparse.ArgumentParser:
                     help="a constraint more: no seed run fires the torque-rate reflex (reflex_torque_rate; docs/arms.md)")
     _add_engine_arguments(tu)
     tu.set_defaults(func=_tune)
+
+    rl = sub.add_parser("robot-link", parents=[scenario_args, horizon_args, controller_args],
+                        description="The scenario's controller as a node in its own process against the simulated "
+                        "robot in this one, over Drake's lcmt_panda_status / lcmt_panda_command on a loopback LCM "
+                        "hub (tcpq://127.0.0.1), for t_final of wall time; writes the run's indices and the loop's "
+                        "measured timing (docs/link.md; in progress: no faults handled yet).",
+                        help="the controller in its own process, over loopback LCM, with its timing measured")
+    rl.add_argument("--out", required=True, help="a new folder for indices.json, timing.json, timing.md")
+    rl.add_argument("--lcm-url", help="an LCM URL of your own network (default: a loopback hub of this run)")
+    rl.set_defaults(func=_robot_link)
 
     sc = sub.add_parser("scenario", parents=[scenario_args], description="Prints every scenario field with its default (or the value "
                         "from --scenario and --set) and its unit, as commented YAML that --scenario reads back.",

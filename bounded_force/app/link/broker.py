@@ -112,12 +112,19 @@ class Broker:
                 pass
 
 
+QUICKACK = getattr(socket, "TCP_QUICKACK", None)  # Linux
+
+
 def _recv(conn: socket.socket, size: int) -> bytes:
+    """size bytes, ACKed at once: LCM's tcpq clients leave Nagle on, and a delayed ACK (40 ms on
+    Linux) would hold each small message that follows another (TCP_QUICKACK, re-armed per read)."""
     data = bytearray()
     while len(data) < size:
         chunk = conn.recv(size - len(data))
         if not chunk:
             raise ConnectionError("closed")
+        if QUICKACK is not None:
+            conn.setsockopt(socket.IPPROTO_TCP, QUICKACK, 1)
         data += chunk
     return bytes(data)
 
