@@ -24,6 +24,17 @@ def warm() -> float:
     gsf = make_controller(load_scenario(), robot)
     gsf.compute(q, np.zeros(len(q)), np.zeros(3), gsf.adaptation.phi0())  # the GSF law
     gsf.compute_batch(q, np.zeros(len(q)), np.zeros(3), gsf.adaptation.phi0())  # and its batch
+    from bounded_force.chain_model import chain_model
+    from bounded_force.systems.torque_sampler import sample
+
+    chain = chain_model(robot)  # the real arms' kernels: the pose, its IK, the link's sample
+    x, R, _, _ = chain.pose_terms(q)
+    chain.inverse_kinematics(x, q, R)
+    chain.rotations(q[None])
+    chain.positions(q[None])
+    n = len(q)
+    sample(np.zeros(n), np.zeros(1 + n), np.zeros(n), np.r_[np.zeros(3 * n), -1.0], 1, np.ones(n), True, 1e-3,
+           1000.0, 0.0)
     return time.perf_counter() - start
 
 
