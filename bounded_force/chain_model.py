@@ -247,6 +247,13 @@ def packed_mass_matrix(q, floats, ints, inertials):
 @njit(cache=True)
 def packed_terms(q, floats, ints):
     """x (3), J (3 x n) and G (n x r) at q, from ChainModel.packed()'s arrays."""
+    x, J, G, _, _, _ = _terms(q, floats, ints)
+    return x, J, G
+
+
+@njit(cache=True)
+def _terms(q, floats, ints):
+    """packed_terms, and the joints' cos q, sin q and axes w_j(q) it computed on the way."""
     n, nb, r = ints[0], ints[1], ints[2]
     order, columns = ints[3:3 + n], ints[3 + n:3 + n + r]
     axes = floats[0:3 * n].reshape((n, 3))
@@ -281,7 +288,7 @@ def packed_terms(q, floats, ints):
                 l0, l1, l2 = (r0 - o[j, 0], r1 - o[j, 1], r2 - o[j, 2]) if kind == 0 else (r0, r1, r2)
                 # -u . (w_j x lever), u = (0, 0, -1): the z component of w_j x lever
                 G[j, m] = w[j, 0] * l1 - w[j, 1] * l0
-    return x, J, G
+    return x, J, G, c, s, w
 
 
 @njit(cache=True)
@@ -292,12 +299,10 @@ def packed_pose_terms(q, floats, ints):
     order = ints[3:3 + n]
     axes = floats[0:3 * n].reshape((n, 3))
     points = floats[3 * n:6 * n].reshape((n, 3))
-    ancestors = floats[6 * n:6 * n + n * n].reshape((n, n))
     k = 6 * n + n * n
     tool = floats[k:k + n]
     R0 = floats[k + n + 3 + nb * (n + 12):k + n + 3 + nb * (n + 12) + 9].reshape((3, 3))
-    x, J3, G = packed_terms(q, floats, ints)
-    c, s = np.cos(q), np.sin(q)
+    x, J3, G, c, s, w = _terms(q, floats, ints)
     R = np.empty((3, 3))
     for col in range(3):
         R[0, col], R[1, col], R[2, col] = _move(R0[0, col], R0[1, col], R0[2, col], tool, axes, points, order,
@@ -306,8 +311,7 @@ def packed_pose_terms(q, floats, ints):
     J[:3] = J3
     for j in range(n):
         if tool[j] != 0.0:  # w_j(q): the axis moved by the joints before it
-            J[3, j], J[4, j], J[5, j] = _move(axes[j, 0], axes[j, 1], axes[j, 2], ancestors[j], axes, points,
-                                              order, c, s, True)
+            J[3, j], J[4, j], J[5, j] = w[j, 0], w[j, 1], w[j, 2]
     return x, R, J, G
 
 

@@ -87,16 +87,15 @@ def law_at(x, R, J, G, q, qdot, f_e, phi, law, pose, null, adaptation, basis, sc
         theta[k] = sigma_s(phi[k], adaptation[0, k], adaptation[1, k])  # (9), (48)
     u_task = np.empty(m)
     w = np.empty((m, 1))
-    for i in range(m):
-        v = 0.0  # xdot, then omega
+    for i in range(3):
+        xdot = 0.0
         for j in range(n):
-            v += J[i, j] * qdot[j]
-        if i < 3:
-            s_P = sigma_s(law[2, i] * (x[i] - law[0, i]), law[3, i], law[4, i])  # (45)
-            s_F = sigma_s(law[5, i] * (f[i] - law[1, i]), law[6, i], law[7, i])  # (46)
-            s_D = min(max(law[8, i] * v, -law[9, i]), law[9, i])  # (47), (42)
-            u_task[i] = -s_P - s_F - s_D + fe[i] * theta[r + i]  # (7)
-            w[i, 0] = v + epsilon * (s_P + s_F)
+            xdot += J[i, j] * qdot[j]
+        s_P = sigma_s(law[2, i] * (x[i] - law[0, i]), law[3, i], law[4, i])  # (45)
+        s_F = sigma_s(law[5, i] * (f[i] - law[1, i]), law[6, i], law[7, i])  # (46)
+        s_D = min(max(law[8, i] * xdot, -law[9, i]), law[9, i])  # (47), (42)
+        u_task[i] = -s_P - s_F - s_D + fe[i] * theta[r + i]  # (7)
+        w[i, 0] = xdot + epsilon * (s_P + s_F)
     if m == 6:
         e_o = orientation_error(R, pose[0:3])
         for a in range(3):

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from bounded_force.app.link import nodes
+from bounded_force.diagrams.closed_loop import tool_positions
 from bounded_force.metrics import table2_indices
 
 NODE_START_S = 60.0  # s: the node builds its controller (numba's cache warm) before the robot starts
@@ -117,9 +118,8 @@ def run_link(scenario, *, out: Path, t_final: float | None = None, lcm_url: str 
             hub.stdin.close()
     node_log = pickle.loads((out / "node.pkl").read_bytes())
     (out / "node.pkl").unlink()
-    n = scenario.robot_model().num_joints
-    state = robot_log["state"]
-    x = np.array([scenario.robot_model().position(q) for q in state[:, :n]])
+    robot_model = scenario.robot_model()
+    x = tool_positions(robot_model, robot_log["state"][:, :robot_model.num_joints])
     indices = table2_indices(robot_log["t"], x, scenario.x_d, robot_log["f_e"], scenario.f_d,
                              scenario.plane.build().normal, t_final,
                              u_linf=np.abs(robot_log["tau"]).max(axis=0), tau_linf=np.abs(robot_log["tau"]).max(axis=0))
