@@ -1,29 +1,186 @@
-"""The robot link (issue 30, in progress; docs/link.md): the paper's GSF controller as a node in
-its own process against the simulated robot, over the loopback hub, for 1.5 s of wall time.
-Timing is reported, never asserted beyond sanity: the machines are shared and noisy."""
+"""The robot link (issue 30, docs/link.md): robot-sim, controller-node and robot-link over the
+loopback hub. Timing is reported, never asserted beyond sanity: the machines are shared and
+noisy. What is asserted is the protocol: the agreement in lockstep, the late-command rule, the
+hold, the node's exit, foreign messages and two links at once."""
 
+import csv
 import json
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+from drake import lcmt_force_torque
 
 from conftest import cli_in_process
 
+CLI = [sys.executable, "-m", "bounded_force.app.cli"]
 
-def test_a_short_link_run_writes_its_indices_and_its_timing(tmp_path):
-    r = cli_in_process("robot-link", "--out", str(tmp_path / "link"), "--t-final", "1.5")
-    code, out, err = r.returncode, r.stdout, r.stderr
-    assert code == 0, err
-    assert "robot-link gsf: 1500 steps of 1 ms" in out
+
+@pytest.fixture
+def hub():
+    from bounded_force.app.link.robot_link import start_hub, stop
+
+    proc, url = start_hub()
+    yield url
+    stop(proc, hub=True)
+
+
+def _rows(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_the_link_in_lockstep_agrees_with_one_process_on_every_table2_index(tmp_path):
+    """Lockstep: the same processes and messages, each step waiting for its answer, so every
+    command is of age 0; against `run` with a 1 ms link and no delay, every index agrees within
+    the stated tolerances (the node's phi holds each status's inputs over its period)."""
+    r = cli_in_process("robot-link", "--out", tmp_path / "link", "--t-final", "1.0", "--lockstep")
+    assert r.returncode == 0, r.stderr
+    assert "every index agrees within its tolerance" in r.stdout
     timing = json.loads((tmp_path / "link" / "timing.json").read_text())
-    assert timing["robot_steps"] == 1500 and 0 < timing["node_ticks"] <= 1500
-    assert timing["commands_received"] > 0 and timing["latency_status_to_command"]["p50_us"] > 0
-    assert timing["malformed"] == {"at_the_robot": 0, "at_the_node": 0}
-    indices = json.loads((tmp_path / "link" / "indices.json").read_text())
-    assert indices["peak_contact_force"] > 0  # it reached the plane through the link
+    assert timing["command_age_steps"] == {"0": 1000} and timing["held_steps"] == 0
+    agreement = json.loads((tmp_path / "link" / "agreement.json").read_text())
+    assert agreement["delay_samples"] == 0 and agreement["agree"]
+    rows = {row["index"]: row for row in agreement["rows"]}
+    assert rows["time_to_first_contact"]["link"] == rows["time_to_first_contact"]["one_process"]  # the same ms
+    assert abs(rows["peak_contact_force"]["difference"][0]) < 0.01 * rows["peak_contact_force"]["one_process"][0]
+    for name in ("timeseries.csv", "steps.csv", "ticks.csv", "indices.json", "timing.md", "agreement.md"):
+        assert (tmp_path / "link" / name).is_file()
+    assert (tmp_path / "link" / "timeseries.csv").read_text().startswith("t,q_1,")
     assert not (tmp_path / "link.partial").exists()
-    assert "| the node's compute per tick |" in (tmp_path / "link" / "timing.md").read_text()
 
 
-def test_an_existing_folder_is_refused_in_one_line(tmp_path):
+def _foreign(url, prefix, stop_event):
+    """Garbage, a force message and a command of another arm on the link's status and command channels."""
+    import lcm
+
+    bus = lcm.LCM(url)
+    wrong = lcmt_force_torque().encode()
+    while not stop_event.is_set():
+        for channel in (prefix + "STATUS", prefix + "COMMAND"):
+            bus.publish(channel, b"\x00garbage")
+            bus.publish(channel, wrong)
+        time.sleep(0.02)
+
+
+def test_two_links_at_once_never_cross_and_foreign_messages_are_ignored_and_counted(tmp_path, hub):
+    """Two real-time robot-links on one hub, on their own channels, one of them sprayed with
+    foreign messages: each robot takes exactly its own node's commands, both runs finish and
+    write their timing and agreement (asserted for sanity only: two links share 2 cores here)."""
+    stop_event = threading.Event()
+    spray = threading.Thread(target=_foreign, args=(hub, "BF_TEST_A_", stop_event), daemon=True)
+    runs = {name: subprocess.Popen(CLI + ["robot-link", "--out", str(tmp_path / name), "--t-final", "0.6",
+                                          "--lcm-url", hub, "--prefix", f"BF_TEST_{name}_"],
+                                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for name in "AB"}
+    spray.start()
+    try:
+        results = {name: proc.communicate(timeout=120) for name, proc in runs.items()}
+    finally:
+        stop_event.set()
+    for name, proc in runs.items():
+        assert proc.returncode == 0, results[name][1]
+    for name in "AB":
+        timing = json.loads((tmp_path / name / "timing.json").read_text())
+        # each command the robot took was its own node's: never more than the node sent (a
+        # crossing would double them); the last few may land after the robot stopped
+        assert timing["node_ticks"] - 5 <= timing["commands_received"] <= timing["node_ticks"]
+        assert timing["robot_steps"] == 600
+        assert sum(timing["command_age_steps"].values()) + timing["held_steps"] == 600
+        assert timing["latency_status_to_command"]["p50_us"] > 0 and timing["compute"]["p50_us"] > 0
+        agreement = json.loads((tmp_path / name / "agreement.json").read_text())
+        assert agreement["delay_samples"] == timing["median_age_steps"]
+        assert len(agreement["rows"]) == 10  # every Table 2 index, agreeing or not (agreement.md says which)
+        assert "command's age at its use" in (tmp_path / name / "timing.md").read_text()
+        assert "robot-link gsf: 600 steps of 1 ms" in results[name][0]
+    a = json.loads((tmp_path / "A" / "timing.json").read_text())["foreign"]
+    b = json.loads((tmp_path / "B" / "timing.json").read_text())["foreign"]
+    assert a["at_the_robot"] > 0 and a["at_the_node"] > 0
+    assert b == {"at_the_robot": 0, "at_the_node": 0}
+
+
+def _wait_for_line(proc, text, timeout=120.0, stream="stdout"):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        line = getattr(proc, stream).readline()
+        if text in line:
+            return line
+        if not line and proc.poll() is not None:
+            break
+    raise AssertionError(f"no {text!r} from {proc.args}")
+
+
+def test_a_hung_then_killed_controller_makes_the_robot_hold_the_arm_and_say_so(tmp_path, hub):
+    """The node stopped (SIGSTOP) for 150 ms, continued, then killed: the robot holds the arm
+    exactly when the newest command is 10 ms old, says so each time, takes commands again after
+    the hang, and the arm comes to rest in its own hold (gravity plus damping), without sagging."""
+    robot = subprocess.Popen(CLI + ["robot-sim", "--lcm-url", hub, "--prefix", "BF_HOLD_", "--t-final", "2.2",
+                                    "--out", str(tmp_path / "robot")],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    node = subprocess.Popen(CLI + ["controller-node", "--lcm-url", hub, "--prefix", "BF_HOLD_"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        _wait_for_line(robot, "the clock starts", stream="stderr")
+        time.sleep(0.5)
+        node.send_signal(signal.SIGSTOP)
+        time.sleep(0.15)
+        node.send_signal(signal.SIGCONT)
+        time.sleep(0.4)
+        node.kill()
+        out, err = robot.communicate(timeout=60)
+    finally:
+        for proc in (robot, node):
+            if proc.poll() is None:
+                proc.kill()
+    assert robot.returncode == 0, err
+    holding = [line for line in err.splitlines() if "holding the arm" in line]  # (after the clock's line)
+    assert len(holding) >= 2 and "fresh commands again" in err  # the hang, then the kill
+    steps = _rows(tmp_path / "robot" / "steps.csv")
+    held = np.array([int(s["held"]) for s in steps])
+    age = np.array([int(s["age_steps"]) for s in steps])
+    assert age[held == 0].max() <= 9  # the rule: a command is used while younger than 10 ms
+    for k in np.flatnonzero(np.diff(held) == 1) + 1:  # each hold starts when the newest is 10 ms old
+        assert age[k - 1] == 9
+    assert held[-300:].all()  # the killed node: held to the end
+    # at rest in the robot's own hold (gravity plus M(q) qdot / 50 ms): still, and not sagging
+    series = _rows(tmp_path / "robot" / "timeseries.csv")[-300:]
+    q = np.array([[float(r[f"q_{i}"]) for i in (1, 2, 3)] for r in series])
+    qdot = np.array([[float(r[f"qdot_{i}"]) for i in (1, 2, 3)] for r in series])
+    assert np.abs(qdot).max() < 1e-3 and np.abs(q - q[-1]).max() < 1e-4
+
+
+def test_a_killed_robot_ends_the_node_in_one_line(hub, readme_controller):
+    """The README's own controller as the node (any controller runs there); the robot killed."""
+    robot = subprocess.Popen(CLI + ["robot-sim", "--lcm-url", hub, "--prefix", "BF_GONE_", "--t-final", "30"],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    node = subprocess.Popen(CLI + ["controller-node", "--lcm-url", hub, "--prefix", "BF_GONE_",
+                                   "--robot-timeout", "0.2", "--controller", f"{readme_controller.name}:make"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=readme_controller.parent)
+    try:
+        _wait_for_line(node, "ready")
+        time.sleep(0.5)
+        robot.kill()
+        _, err = node.communicate(timeout=30)
+    finally:
+        for proc in (robot, node):
+            if proc.poll() is None:
+                proc.kill()
+    assert node.returncode == 0
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "no status for 0.2 s" in lines[0] and "went away" in lines[0], err
+    assert int(re.search(r"\((\d+) commands", lines[0]).group(1)) > 0 and "my_controllers.py:make" in lines[0]
+
+
+def test_bad_link_arguments_are_one_line(tmp_path):
     (tmp_path / "link").mkdir()
-    r = cli_in_process("robot-link", "--out", str(tmp_path / "link"))
-    code, err = r.returncode, r.stderr
-    assert code == 2 and len(err.strip().splitlines()) == 1 and "exists" in err
+    for args, field in ((["robot-link", "--out", tmp_path / "link"], "exists"),
+                        (["robot-link", "--out", tmp_path / "new", "--lcm-url", "http://x"], "--lcm-url"),
+                        (["robot-sim", "--prefix", "a b"], "--prefix"),
+                        (["controller-node", "--prefix", "P_"], "--lcm-url"),
+                        (["controller-node", "--lcm-url", "tcpq://127.0.0.1:1"], "--prefix")):
+        r = cli_in_process(*args)
+        assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and field in r.stderr, (args, r.stderr)

@@ -13,6 +13,7 @@ import contextlib
 import errno
 import math
 import os
+import re
 import signal
 import sys
 import time
@@ -251,28 +252,111 @@ def _analyze(args) -> int:
     return 0
 
 
-def _robot_link(args) -> int:
+def _new_folder(args, command: str):
+    """--out of robot-sim and robot-link: a new folder (written beside it, then renamed)."""
     from pathlib import Path
 
     out = Path(args.out)
-    partial = out.with_name(out.name + ".partial")
-    for path in (out, partial):
+    for path in (out, out.with_name(out.name + ".partial")):
         if path.exists() or path.is_symlink():
-            raise UsageError(f"--out {args.out}: {path} exists; robot-link writes a new folder (name another, or "
+            raise UsageError(f"--out {args.out}: {path} exists; {command} writes a new folder (name another, or "
                              f"remove it)")
     if not out.parent.is_dir():
         raise UsageError(f"--out {args.out}: its folder {out.parent} does not exist")
+    return out
+
+
+def _lcm_arguments(args, *, required: bool = False) -> None:
+    if args.lcm_url is None and required:
+        raise UsageError("--lcm-url: name the robot's LCM bus (robot-sim prints it: tcpq://127.0.0.1:PORT)")
     if args.lcm_url is not None and not args.lcm_url.startswith(("tcpq://", "udpm://", "memq://")):
-        raise UsageError(f"--lcm-url must be an LCM URL (tcpq://HOST:PORT, udpm://GROUP:PORT?ttl=N), got {args.lcm_url!r}")
+        raise UsageError(f"--lcm-url must be an LCM URL (tcpq://HOST:PORT, udpm://GROUP:PORT?ttl=N), got "
+                         f"{args.lcm_url!r}")
+    if args.prefix is not None and not re.fullmatch(r"[A-Za-z0-9_]{1,48}", args.prefix):
+        raise UsageError(f"--prefix must be 1 to 48 letters, digits or _, got {args.prefix!r}")
+
+
+def _robot_sim(args) -> int:
+    out = _new_folder(args, "robot-sim") if args.out is not None else None
+    _lcm_arguments(args)
+    scenario = scenario_from_args(args)
+    from bounded_force.app.link import nodes
+    from bounded_force.app.link.robot_link import new_prefix, start_hub, stop, write_robot_folder
+
+    prefix = args.prefix or new_prefix()
+    hub, url = (None, args.lcm_url) if args.lcm_url else start_hub()
+    try:
+        print(f"robot-sim: {scenario.robot_model().num_joints} joints on {url}, channels {prefix}STATUS, "
+              f"{prefix}COMMAND, {prefix}FORCE; the clock starts at the first command (bounded-force controller-node "
+              f"--lcm-url {url} --prefix {prefix})", flush=True)
+        log = nodes.robot(scenario, url=url, prefix=prefix, t_final=args.t_final or scenario.t_final,
+                          first_command_s=args.wait, lockstep=args.lockstep)
+    finally:
+        stop(hub, hub=True)
+    c = log.counts
+    print(f"robot-sim: {len(log.arrays['t'])} steps of {log.period * 1e3:g} ms in {log.wall_s:.2f} s wall; "
+          f"{c['commands']} commands, {c['stale_steps']} steps held in {len(log.holds)} holds, "
+          f"{c['late_dropped']} late commands dropped, {c['foreign']} foreign messages ignored")
+    if out is not None:
+        partial = out.with_name(out.name + ".partial")
+        partial.mkdir()
+        indices = write_robot_folder(partial, scenario, log)
+        partial.rename(out)
+        print(f"final normal force {indices['final_normal_force']:.3f} N; wrote {out}/ (timeseries.csv, steps.csv, "
+              f"indices.json, robot.json, scenario.yaml)")
+    return 0
+
+
+def _controller_node(args) -> int:
+    from bounded_force.app.batch.output_paths import CSV, check_output_file, write_file_atomic
+
+    _lcm_arguments(args, required=True)
+    if args.prefix is None:
+        raise UsageError("--prefix: name the robot's channel prefix (robot-sim prints it)")
+    ticks_path = check_output_file(args.ticks, field="--ticks", kind=CSV) if args.ticks is not None else None
+    scenario = scenario_from_args(args)
+    from bounded_force.app.link import nodes
+    from bounded_force.app.link.robot_link import ticks_csv
+
+    name = scenario.controller
+
+    def ready():
+        print(f"controller-node {name}: ready on {args.lcm_url}, channels {args.prefix}STATUS -> "
+              f"{args.prefix}COMMAND", flush=True)
+    log = nodes.controller_node(scenario, url=args.lcm_url, prefix=args.prefix, ready=ready,
+                                robot_timeout_s=args.robot_timeout)
+    if ticks_path is not None:
+        write_file_atomic(ticks_path, ticks_csv(log), field="--ticks")
+    counts = (f"{log.utime.size} commands, {int(log.skipped.sum())} statuses skipped, foreign {log.foreign}, "
+              f"unforced {log.unforced}")
+    if log.last_stamp_s is None:
+        print(f"bounded-force controller-node: no status from the robot on {args.prefix}STATUS within "
+              f"{nodes.FIRST_STATUS_S:g} s ({counts})", file=sys.stderr)
+        return 1
+    print(f"controller-node {name}: no status for {args.robot_timeout:g} s after the one stamped "
+          f"{log.last_stamp_s:.3f} s: the robot stopped or went away; stopped ({counts})", file=sys.stderr)
+    return 0
+
+
+def _robot_link(args) -> int:
+    out = _new_folder(args, "robot-link")
+    _lcm_arguments(args)
     scenario = scenario_from_args(args)
     from bounded_force.app.link.robot_link import run_link
 
-    result = run_link(scenario, out=out, t_final=args.t_final, lcm_url=args.lcm_url)
-    t = result["timing"]
+    result = run_link(scenario, out=out, t_final=args.t_final, lcm_url=args.lcm_url, prefix=args.prefix,
+                      say=lambda text: print(text, file=sys.stderr, flush=True), lockstep=args.lockstep)
+    t, agree = result["timing"], result["agreement"]
     print(f"robot-link {scenario.controller}: {t['robot_steps']} steps of {t['period_s'] * 1e3:g} ms, "
           f"{t['node_ticks']} commands, latency p50 {t['latency_status_to_command']['p50_us']:.0f} us, "
-          f"{t['stale_steps']} stale steps; final normal force {result['indices']['final_normal_force']:.3f} N")
-    print(f"wrote {out}/ (indices.json, timing.json, timing.md, scenario.yaml)")
+          f"median command age {t['median_age_steps']} steps, {t['held_steps']} steps held; final normal force "
+          f"{result['indices']['final_normal_force']:.3f} N")
+    disagree = [r["index"] for r in agree["rows"] if not r["agree"]]
+    print(f"against one process (delay_samples = {agree['delay_samples']}): "
+          + ("every index agrees within its tolerance" if not disagree else f"{', '.join(disagree)} disagree "
+             f"(agreement.md says by how much, and timing.md why)"))
+    print(f"wrote {out}/ (timeseries.csv, steps.csv, ticks.csv, indices.json, timing.json, timing.md, "
+          f"agreement.json, agreement.md, robot.json, scenario.yaml)")
     return 0
 
 
@@ -550,6 +634,10 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
+LOCKSTEP_HELP = ("no clock: each step waits for the answer to the status before it (every command of age 0): the "
+                 "link's protocol without its timing, against the one-process run with no delay")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="bounded-force",
@@ -676,14 +764,39 @@ def build_parser() -> argparse.ArgumentParser:
     _add_engine_arguments(tu)
     tu.set_defaults(func=_tune)
 
-    rl = sub.add_parser("robot-link", parents=[scenario_args, horizon_args, controller_args],
-                        description="The scenario's controller as a node in its own process against the simulated "
-                        "robot in this one, over Drake's lcmt_panda_status / lcmt_panda_command on a loopback LCM "
-                        "hub (tcpq://127.0.0.1), for t_final of wall time; writes the run's indices and the loop's "
-                        "measured timing (docs/link.md; in progress: no faults handled yet).",
-                        help="the controller in its own process, over loopback LCM, with its timing measured")
-    rl.add_argument("--out", required=True, help="a new folder for indices.json, timing.json, timing.md")
-    rl.add_argument("--lcm-url", help="an LCM URL of your own network (default: a loopback hub of this run)")
+    link_args = argparse.ArgumentParser(add_help=False)
+    link_args.add_argument("--lcm-url", help="an LCM URL of your own network (robot-sim and robot-link: default a "
+                           "loopback hub of their own, tcpq://127.0.0.1)")
+    link_args.add_argument("--prefix", help="the channels' prefix: PREFIX + STATUS, COMMAND, FORCE (default: "
+                           "one unique to the run; PANDA_ gives drake-franka-driver's PANDA_STATUS and PANDA_COMMAND)")
+    rs = sub.add_parser("robot-sim", parents=[scenario_args, horizon_args, link_args],
+                        description="The scenario's arm station as a simulated robot in real time: lcmt_panda_status "
+                        "and lcmt_force_torque every 1 ms, lcmt_panda_command torques applied through Eq. (2) and the "
+                        "scenario's limits; a command older than 10 ms makes it hold the arm (gravity plus damping) "
+                        "and say so. The clock starts at the first command and runs t_final of wall time "
+                        "(docs/link.md).", help="the arm as a simulated robot behind LCM, in real time")
+    rs.add_argument("--out", help="a new folder for timeseries.csv, steps.csv, indices.json, robot.json")
+    rs.add_argument("--lockstep", action="store_true", help=LOCKSTEP_HELP)
+    rs.add_argument("--wait", type=_number(0.0, 3600.0, open_low=True), default=60.0,
+                    help="s to wait for the first command (default 60)")
+    rs.set_defaults(func=_robot_sim)
+    cn = sub.add_parser("controller-node", parents=[scenario_args, controller_args, link_args],
+                        description="The scenario's controller (built-in or a user's) as a node in this process: "
+                        "each lcmt_panda_status drives one computation and one lcmt_panda_command, stamped with the "
+                        "status's time; it stops, in one line, when the robot goes quiet (docs/link.md).",
+                        help="any controller as a node against robot-sim (or a real driver) over LCM")
+    cn.add_argument("--ticks", help="a CSV of every tick: the status answered, its arrival, compute time, skipped")
+    cn.add_argument("--robot-timeout", type=_number(0.0, 60.0, open_low=True), default=0.5,
+                    help="s without a status after which the node stops (default 0.5)")
+    cn.set_defaults(func=_controller_node)
+    rl = sub.add_parser("robot-link", parents=[scenario_args, horizon_args, controller_args, link_args],
+                        description="robot-sim and controller-node together, each in its own process, on channels "
+                        "unique to the run over a loopback LCM hub (tcpq://127.0.0.1), for t_final of wall time; "
+                        "writes run's logs and indices, the loop's measured timing, and the agreement with the same "
+                        "scenario in one process (docs/link.md).",
+                        help="the controller in its own process against the simulated robot, timed and checked")
+    rl.add_argument("--out", required=True, help="a new folder for the logs, indices, timing and agreement")
+    rl.add_argument("--lockstep", action="store_true", help=LOCKSTEP_HELP)
     rl.set_defaults(func=_robot_link)
 
     sc = sub.add_parser("scenario", parents=[scenario_args], description="Prints every scenario field with its default (or the value "

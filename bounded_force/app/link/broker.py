@@ -17,6 +17,7 @@ others go on. Run it as `python -m bounded_force.app.link.broker`: it prints its
 from __future__ import annotations
 
 import re
+import selectors
 import socket
 import struct
 import sys
@@ -28,17 +29,34 @@ MAX_CHANNEL = 256  # bytes; LCM's own limit is 63
 MAX_MESSAGE = 1 << 20  # bytes: a status of 7 joints is about 600
 
 
+MAX_QUEUED = 4 << 20  # bytes waiting for one subscriber: past this it is not reading, and is dropped
+
+
+class _Client:
+    def __init__(self, conn: socket.socket):
+        self.conn, self.inbox, self.outbox = conn, bytearray(), bytearray()
+        self.greeted, self.patterns = False, []
+
+
 class Broker:
-    """The hub, serving in threads of this process (start(); stop())."""
+    """The hub: one thread, one selector over every connection (no lock, no thread handing the GIL
+    to another per message). Each readable connection is read whole into its buffer and every
+    complete frame in it handled; a subscriber that cannot take a frame at once gets it queued
+    (up to MAX_QUEUED) and sent when its socket is writable. start() serves in a thread of this
+    process; serve() in the calling one."""
 
     def __init__(self, port: int = 0):
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         self._sock.bind(("127.0.0.1", port))
         self._sock.listen(16)
+        self._sock.setblocking(False)
         self.port = self._sock.getsockname()[1]
-        self._subs: dict[socket.socket, list] = {}
-        self._lock = threading.Lock()
+        self._selector = selectors.DefaultSelector()
+        self._selector.register(self._sock, selectors.EVENT_READ, None)
+        self._wake_r, self._wake_w = socket.socketpair()
+        self._selector.register(self._wake_r, selectors.EVENT_READ, "stop")
+        self._clients: dict[socket.socket, _Client] = {}
         self.malformed = 0  # connections closed for a malformed frame
         self.relayed = 0
 
@@ -47,97 +65,167 @@ class Broker:
         return f"tcpq://127.0.0.1:{self.port}"
 
     def start(self) -> "Broker":
-        threading.Thread(target=self._accept, daemon=True).start()
+        threading.Thread(target=self.serve, daemon=True).start()
         return self
 
     def stop(self) -> None:
-        self._sock.close()
-        with self._lock:
-            for conn in list(self._subs):
-                conn.close()
-            self._subs.clear()
+        try:
+            self._wake_w.send(b"x")
+        except OSError:
+            pass
+
+    def serve(self) -> None:
+        try:
+            while True:
+                for key, events in self._selector.select():
+                    if key.data == "stop":
+                        return
+                    if key.fileobj is self._sock:
+                        self._accept()
+                        continue
+                    client = self._clients.get(key.fileobj)
+                    if client is None:
+                        continue
+                    if events & selectors.EVENT_WRITE:
+                        self._flush(client)
+                    if events & selectors.EVENT_READ and client.conn in self._clients:
+                        self._read(client)
+        finally:
+            for client in list(self._clients.values()):
+                self._drop(client)
+            self._selector.close()
+            self._sock.close()
 
     def _accept(self) -> None:
-        while True:
-            try:
-                conn, _ = self._sock.accept()
-            except OSError:
-                return
-            conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-            threading.Thread(target=self._serve, args=(conn,), daemon=True).start()
-
-    def _serve(self, conn: socket.socket) -> None:
         try:
-            magic, _ = struct.unpack(">II", _recv(conn, 8))
-            if magic != MAGIC_CLIENT:
-                raise ValueError("not an LCM tcpq client")
-            conn.sendall(struct.pack(">II", MAGIC_SERVER, VERSION))
-            with self._lock:
-                self._subs[conn] = []
-            while True:
-                kind, size = struct.unpack(">II", _recv(conn, 8))
-                if kind not in (PUBLISH, SUBSCRIBE, UNSUBSCRIBE) or size > MAX_CHANNEL:
-                    raise ValueError(f"frame type {kind}, channel of {size} bytes")
-                channel = _recv(conn, size).decode("utf-8")
-                if kind == PUBLISH:
-                    (length,) = struct.unpack(">I", _recv(conn, 4))
-                    if length > MAX_MESSAGE:
-                        raise ValueError(f"a message of {length} bytes")
-                    self._relay(channel, struct.pack(">II", PUBLISH, size) + channel.encode() +
-                                struct.pack(">I", length) + _recv(conn, length))
-                else:
-                    pattern = re.compile(channel)
-                    with self._lock:
-                        if kind == SUBSCRIBE:
-                            self._subs[conn].append(pattern)
-                        else:
-                            self._subs[conn] = [p for p in self._subs[conn] if p.pattern != channel]
-        except (ConnectionError, OSError):
+            conn, _ = self._sock.accept()
+        except OSError:
+            return
+        conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        conn.setblocking(False)
+        self._clients[conn] = _Client(conn)
+        self._selector.register(conn, selectors.EVENT_READ, None)
+
+    def _drop(self, client: _Client) -> None:
+        self._clients.pop(client.conn, None)
+        try:
+            self._selector.unregister(client.conn)
+        except (KeyError, ValueError):
             pass
+        client.conn.close()
+
+    def _read(self, client: _Client) -> None:
+        try:
+            data = client.conn.recv(1 << 16)
+            if QUICKACK is not None:
+                client.conn.setsockopt(socket.IPPROTO_TCP, QUICKACK, 1)
+        except BlockingIOError:
+            return
+        except OSError:
+            data = b""
+        if not data:
+            self._drop(client)
+            return
+        client.inbox += data
+        try:
+            self._frames(client)
         except (ValueError, UnicodeDecodeError, re.error, struct.error):
             self.malformed += 1
-        finally:
-            with self._lock:
-                self._subs.pop(conn, None)
-            conn.close()
+            self._drop(client)
+
+    def _frames(self, client: _Client) -> None:
+        """Handles every complete frame in the client's buffer (the module's protocol)."""
+        box = client.inbox
+        if not client.greeted:
+            if len(box) < 8:
+                return
+            magic, _ = struct.unpack_from(">II", box)
+            if magic != MAGIC_CLIENT:
+                raise ValueError("not an LCM tcpq client")
+            del box[:8]
+            client.greeted = True
+            self._send(client, struct.pack(">II", MAGIC_SERVER, VERSION))
+        while len(box) >= 8:
+            kind, size = struct.unpack_from(">II", box)
+            if kind not in (PUBLISH, SUBSCRIBE, UNSUBSCRIBE) or size > MAX_CHANNEL:
+                raise ValueError(f"frame type {kind}, channel of {size} bytes")
+            if kind == PUBLISH:
+                if len(box) < 12 + size:
+                    return
+                (length,) = struct.unpack_from(">I", box, 8 + size)
+                if length > MAX_MESSAGE:
+                    raise ValueError(f"a message of {length} bytes")
+                end = 12 + size + length
+                if len(box) < end:
+                    return
+                channel = bytes(box[8:8 + size]).decode("utf-8")
+                self._relay(channel, bytes(box[:end]))
+            else:
+                end = 8 + size
+                if len(box) < end:
+                    return
+                channel = bytes(box[8:end]).decode("utf-8")
+                if kind == SUBSCRIBE:
+                    client.patterns.append(re.compile(channel))
+                else:
+                    client.patterns = [p for p in client.patterns if p.pattern != channel]
+            del box[:end]
 
     def _relay(self, channel: str, frame: bytes) -> None:
-        with self._lock:
-            targets = [c for c, patterns in self._subs.items() if any(p.fullmatch(channel) for p in patterns)]
-        for conn in targets:
-            try:
-                conn.sendall(frame)
+        for client in list(self._clients.values()):
+            if any(p.fullmatch(channel) for p in client.patterns):
+                self._send(client, frame)
                 self.relayed += 1
+
+    def _send(self, client: _Client, frame: bytes) -> None:
+        if client.outbox:  # already waiting: keep the order
+            client.outbox += frame
+        else:
+            try:
+                sent = client.conn.send(frame)
+            except BlockingIOError:
+                sent = 0
             except OSError:
-                pass
+                self._drop(client)
+                return
+            if sent < len(frame):
+                client.outbox += frame[sent:]
+                self._selector.modify(client.conn, selectors.EVENT_READ | selectors.EVENT_WRITE, None)
+        if len(client.outbox) > MAX_QUEUED:
+            self._drop(client)
+
+    def _flush(self, client: _Client) -> None:
+        try:
+            sent = client.conn.send(client.outbox)
+        except BlockingIOError:
+            return
+        except OSError:
+            self._drop(client)
+            return
+        del client.outbox[:sent]
+        if not client.outbox:
+            self._selector.modify(client.conn, selectors.EVENT_READ, None)
 
 
-QUICKACK = getattr(socket, "TCP_QUICKACK", None)  # Linux
-
-
-def _recv(conn: socket.socket, size: int) -> bytes:
-    """size bytes, ACKed at once: LCM's tcpq clients leave Nagle on, and a delayed ACK (40 ms on
-    Linux) would hold each small message that follows another (TCP_QUICKACK, re-armed per read)."""
-    data = bytearray()
-    while len(data) < size:
-        chunk = conn.recv(size - len(data))
-        if not chunk:
-            raise ConnectionError("closed")
-        if QUICKACK is not None:
-            conn.setsockopt(socket.IPPROTO_TCP, QUICKACK, 1)
-        data += chunk
-    return bytes(data)
+QUICKACK = getattr(socket, "TCP_QUICKACK", None)  # Linux: LCM's tcpq clients leave Nagle on, and a
+# delayed ACK (40 ms on Linux) would hold each small message that follows another (re-armed per read)
 
 
 def main() -> int:
     """Serves until stdin closes (the parent's end of a pipe) or a signal: prints the port."""
-    broker = Broker().start()
+    broker = Broker()
     print(broker.port, flush=True)
+
+    def watch():
+        try:
+            sys.stdin.read()
+        finally:
+            broker.stop()
+    threading.Thread(target=watch, daemon=True).start()
     try:
-        sys.stdin.read()
+        broker.serve()
     except KeyboardInterrupt:
         pass
-    broker.stop()
     return 0
 
 

@@ -1,216 +1,334 @@
-"""The robot link's two processes (docs/link.md): the simulated robot and the controller node.
+"""The robot link's two ends (docs/link.md): the simulated robot and the controller node.
 
-    robot:  every 1 ms of wall time, the arm station advanced 1 ms with the torque it holds;
-            then lcmt_panda_status (q, qdot, the applied torque; utime = the station's time in
-            us) and lcmt_force_torque (the measured force) published. A command is used from
-            the step after it arrives; one older than STALE_S is stale, and the robot then holds
-            the arm itself (model gravity plus joint damping) and says so in its log.
+    robot:  until the first command, its status at t = 0 every period (the clock waits). Then
+            every period of wall time, the arm station advanced one period with the torque its
+            rule picks; then lcmt_panda_status (the measured q, qdot; the torque commanded and
+            applied; utime = the station's time in us) and lcmt_force_torque published.
     node:   the newest status received (those it overtook are skipped and counted) fixes the
-            controller's inputs (the latest force with it),
-            advances the controller's own Simulator to the status's time, evaluates
-            torque_commanded once and publishes lcmt_panda_command stamped with the status's
-            utime. A node that hears no status for NODE_TIMEOUT_S exits with one line.
+            controller's inputs (with the latest force), advances the controller's own Simulator
+            to the status's time, evaluates torque_commanded once and publishes lcmt_panda_command
+            stamped with the status's utime. It stops when no status comes for robot_timeout_s. A
+            status with no force reading within stale_s of its time gets no command (the robot
+            then holds the arm): a node must never press on a force it does not have.
 
-Channels: <prefix>STATUS, <prefix>COMMAND, <prefix>FORCE (a prefix unique to each run).
+The robot's rule for commands (the late-command rule). A command's age at step k is
+t_k - its stamp (the status it answers). Each step uses the newest command received whose age
+is at most stale_s; a command with a stamp older than the one in use arrived out of order and is
+dropped (counted late); one stamped with a time the robot never sent is foreign. With none
+fresh the robot holds the arm itself (model gravity minus M(q) qdot / HOLD_TIME_S, like a real
+arm's stop: drake-franka-driver engages gravity compensation and damping) and says so, once
+per hold. Whatever it picks goes through the station's digital link at
+the period with no delay of its own (the scenario's rate limit and reflex account: the link's
+delay is the real one).
+
+Channels: <prefix>STATUS, <prefix>COMMAND, <prefix>FORCE.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import os
+import select
+import sys
 import time
 
 import numpy as np
 
+from bounded_force.app.link.messages import NodeMessages, RobotMessages, force_from, force_message
+
+PERIOD_S = 0.001  # the link's period (a Panda's 1 kHz)
 STALE_S = 0.010  # a command older than this is stale: the robot holds the arm
-NODE_TIMEOUT_S = 1.0  # a node that hears no status for this long exits
-POLL_S = 50e-6  # s between two polls of the node's subscriptions
-HOLD_DAMPING = 5.0  # N m s/rad: the robot's own hold (gravity plus damping)
+HOLD_TIME_S = 0.05  # s: the robot's own hold, u = g(q) - M(q) qdot / HOLD_TIME_S: any arm's
+# joint speeds fall by e every HOLD_TIME_S (the damping scaled by the arm's own inertia)
+ROBOT_TIMEOUT_S = 0.5  # s: a node that hears no status for this long stops
+FIRST_STATUS_S = 60.0  # s: how long a node waits for the robot's first status
+LOCKSTEP_TIMEOUT_S = 5.0  # s: how long a lockstep robot waits for one answer
+FIRST_COMMAND_S = 60.0  # s: how long the robot waits for the first command
 
 
-def _lcm(url: str):
-    """A DrakeLcm on `url`, LCM's 'connecting...' line kept off our stderr."""
-    from pydrake.lcm import DrakeLcm
+def channels(prefix: str) -> dict:
+    return {name: prefix + name for name in ("STATUS", "COMMAND", "FORCE")}
+
+
+def lcm(url: str):
+    """LCM's own client on `url` (the C library DrakeLcm wraps), its 'connecting...' line kept
+    off our stderr. Its fileno() is the socket to wait on: DrakeLcm has none, and its waiting
+    HandleSubscriptions noticed a message about 2 ms late here (docs/link.md)."""
+    import lcm as lcm_library
 
     saved = os.dup(2)
     null = os.open(os.devnull, os.O_WRONLY)
     try:
         os.dup2(null, 2)
-        return DrakeLcm(url)
+        return lcm_library.LCM(url)
     finally:
         os.dup2(saved, 2)
         os.close(null)
         os.close(saved)
 
 
-def robot(scenario, *, url: str, prefix: str, t_final: float, period: float = 0.001) -> dict:
-    """Runs the simulated robot for t_final of wall time; returns its log (arrays) and counts."""
-    from drake import lcmt_force_torque, lcmt_panda_command, lcmt_panda_status
+def _handle(bus, timeout_s: float) -> bool:
+    """Handles every message that arrives within timeout_s (select on the bus's socket: no
+    polling); True if one did."""
+    fd, handled = bus.fileno(), False
+    while True:
+        ready, _, _ = select.select([fd], [], [], max(timeout_s, 0.0))
+        if not ready:
+            return handled
+        bus.handle_timeout(0)
+        handled, timeout_s = True, 0.0
+
+
+def _wait_until(bus, deadline: float) -> None:
+    """Handles arriving messages until `deadline` (perf_counter)."""
+    while True:
+        left = deadline - time.perf_counter()
+        if left <= 0:
+            _handle(bus, 0.0)
+            return
+        _handle(bus, left)
+
+
+def warm(system, inputs: dict, period: float) -> None:
+    """Two steps of `system` on a context of its own, thrown away: the first step in a process
+    loads the compiled (numba) kernels it calls, about 0.5 s here, which must not fall into
+    the clock's first period."""
     from pydrake.systems.analysis import Simulator
 
-    from bounded_force.diagrams.arm_station import make_arm_station, station_plant
+    context = system.CreateDefaultContext()
+    for name, value in inputs.items():
+        system.GetInputPort(name).FixValue(context, value)
+    Simulator(system, context).AdvanceTo(2 * period)
 
-    # the link replaces the in-process digital link; the robot applies Eq. (2) itself (the station's)
-    plain = dataclasses.replace(scenario, control=dataclasses.replace(scenario.control, sample_period=0.0,
-                                                                      delay_samples=0), actuator_rate_limit=[])
-    station = make_arm_station(plain)
+
+def _say(text: str) -> None:
+    print(text, file=sys.stderr, flush=True)
+
+
+@dataclasses.dataclass
+class RobotLog:
+    """Per step k: t (the step's end), state, f_e, f_measured, tau (applied), u (the torque the
+    rule picked), held, age (the command's age in steps at its use; -1 held), latency (s, the
+    command's arrival after its status's publication; nan held); and the counts."""
+    arrays: dict
+    counts: dict
+    rates: dict
+    holds: list  # (t start, t end or None) of each hold
+    wall_s: float
+    period: float
+    published: dict  # a status's stamp (us) -> when it was published (time.perf_counter: the
+    arrived: dict  # host's CLOCK_MONOTONIC, one clock for every process); a command's -> arrival
+
+
+def robot(scenario, *, url: str, prefix: str, t_final: float, period: float = PERIOD_S, stale_s: float = STALE_S,
+          say=_say, first_command_s: float = FIRST_COMMAND_S, lockstep: bool = False) -> RobotLog:
+    """The simulated robot for t_final of wall time from the first command. lockstep: each step
+    waits for the answer to the status before it (no clock: every command is of age 0), the
+    link's protocol without its timing (the agreement's exact check)."""
+    from pydrake.systems.analysis import Simulator
+
+    from bounded_force.diagrams.arm_station import make_arm_station
+
+    # the station's own digital link at the period with no delay: the rate limit and the reflex
+    # account as in `run`; the real link supplies the delay
+    linked = dataclasses.replace(scenario, control=dataclasses.replace(scenario.control, sample_period=period,
+                                                                       delay_samples=0))
+    station = make_arm_station(linked)
+    robot_model = scenario.robot_model()
+    n = robot_model.num_joints
+    warm(station, {"torque_commanded": np.zeros(n)}, period)
     simulator = Simulator(station)
     context = simulator.get_mutable_context()
+    from bounded_force.diagrams.arm_station import station_plant
+
     plant = station_plant(station)
     plant_context = plant.GetMyMutableContextFromRoot(context)
     plant.SetPositions(plant_context, scenario.q0)
     plant.SetVelocities(plant_context, scenario.qdot_initial)
-    robot_model = scenario.robot_model()
-    n = robot_model.num_joints
+    sampler = station.GetSubsystemByName("torque_sampler")
+    ports = {name: station.GetOutputPort(name) for name in
+             ("state", "state_measured", "force_measured", "contact_force", "torque_applied")}
     torque_in = station.GetInputPort("torque_commanded")
-    lcm = _lcm(url)
-    latest = {"u": None, "utime": -1, "wall": 0.0}
-    counts = {"commands": 0, "malformed": 0, "stale_steps": 0}
+    messages = RobotMessages(n)
+    bus = lcm(url)
+    names = channels(prefix)
+    step_us = int(round(period * 1e6))
+    newest = {"stamp": -1, "u": None, "wall": 0.0}
+    counts = {"commands": 0, "foreign": 0, "late_dropped": 0, "stale_steps": 0}
+    sent_wall: dict[int, float] = {}  # a status's stamp -> when it was published (perf_counter)
+    arrived: dict[int, float] = {}  # a command's stamp -> when it arrived
+    clock = {"now_us": 0}
 
-    def on_command(data):
-        try:
-            msg = lcmt_panda_command.decode(data)
-            u = np.asarray(msg.joint_torque, dtype=float)
-            if u.shape != (n,) or not np.all(np.isfinite(u)):
-                raise ValueError
-        except (ValueError, TypeError):
-            counts["malformed"] += 1
+    def on_command(channel, data):
+        got = messages.command(data)
+        if got is None or got[0] not in sent_wall:  # not a command, or not an answer to our status
+            counts["foreign"] += 1
             return
         counts["commands"] += 1
-        latest.update(u=u, utime=msg.utime, wall=time.perf_counter())
-    lcm.Subscribe(prefix + "COMMAND", on_command)
+        stamp, u = got
+        if stamp < newest["stamp"]:
+            counts["late_dropped"] += 1  # overtaken by a newer one: dropped
+            return
+        arrived[stamp] = time.perf_counter()
+        newest.update(stamp=stamp, u=u, wall=arrived[stamp])
+    bus.subscribe(names["COMMAND"], on_command)
+
+    def publish(t_us: int, u, tau):
+        measured = ports["state_measured"].Eval(context)
+        sent_wall[t_us] = time.perf_counter()
+        bus.publish(names["FORCE"], force_message(t_us, ports["force_measured"].Eval(context)))
+        bus.publish(names["STATUS"], messages.status(t_us, measured[:n], measured[n:], u, tau))
+
+    # before the first command the clock waits: the status at t = 0, every period
+    zero = np.zeros(n)
+    give_up = time.perf_counter() + first_command_s
+    while newest["u"] is None:
+        if time.perf_counter() > give_up:
+            raise RuntimeError(f"no controller answered on {names['COMMAND']} within {first_command_s:g} s "
+                               f"(start one with: bounded-force controller-node --lcm-url {url} --prefix {prefix})")
+        publish(0, zero, zero)
+        _wait_until(bus, time.perf_counter() + period)
+    say(f"robot-sim: the first command arrived: the clock starts ({t_final:g} s{', in lockstep' if lockstep else ''})")
     steps = int(round(t_final / period))
-    log = {k: [] for k in ("t", "state", "f_e", "tau", "stale", "latency")}
-    sent_wall = {}
+    log = {k: [] for k in ("t", "state", "f_e", "f_measured", "tau", "u", "held", "age", "latency")}
+    holds: list = []
     start = time.perf_counter()
     for k in range(steps):
-        now = time.perf_counter()
-        stale = latest["u"] is None or now - latest["wall"] > STALE_S
-        state = station.GetOutputPort("state").Eval(context)
-        if stale:  # the robot's own hold: gravity plus damping
-            u = robot_model.gravity(state[:n]) - HOLD_DAMPING * state[n:]
+        t_us = k * step_us
+        age_us = t_us - newest["stamp"]
+        held = age_us >= stale_s * 1e6
+        if held:  # the robot's own hold: gravity plus damping
+            state = ports["state"].Eval(context)
+            q, qdot = state[:n], state[n:]
+            u = robot_model.gravity(q) - robot_model.mass_matrix(q) @ qdot / HOLD_TIME_S
             counts["stale_steps"] += 1
+            if not holds or holds[-1][1] is not None:
+                holds.append([t_us * 1e-6, None])
+                say(f"robot-sim: t = {t_us * 1e-6:.3f} s: the newest command is {age_us * 1e-3:.1f} ms old "
+                    f"(the limit is {stale_s * 1e3:g} ms): holding the arm (gravity plus damping, speeds falling by e "
+                    f"every {HOLD_TIME_S * 1e3:g} ms)")
         else:
-            u = latest["u"]
+            u = newest["u"]
+            if holds and holds[-1][1] is None:
+                holds[-1][1] = t_us * 1e-6
+                say(f"robot-sim: t = {t_us * 1e-6:.3f} s: fresh commands again: the controller's torques applied")
         torque_in.FixValue(context, u)
         simulator.AdvanceTo((k + 1) * period)
-        t_us = int(round((k + 1) * period * 1e6))
-        state = station.GetOutputPort("state").Eval(context)
-        tau = station.GetOutputPort("torque_applied").Eval(context)
-        status = lcmt_panda_status()
-        status.utime = status.robot_utime = t_us
-        status.num_joints = n
-        status.joint_position, status.joint_velocity = state[:n].tolist(), state[n:].tolist()
-        status.joint_torque = status.joint_torque_desired = tau.tolist()
-        for name in ("joint_position_desired", "joint_velocity_desired", "joint_acceleration_desired",
-                     "joint_torque_external"):
-            setattr(status, name, [0.0] * n)
-        force = lcmt_force_torque()
-        force.timestamp = t_us
-        force.fx, force.fy, force.fz = station.GetOutputPort("force_measured").Eval(context).tolist()
-        lcm.Publish(prefix + "FORCE", force.encode(), None)
-        lcm.Publish(prefix + "STATUS", status.encode(), None)
-        sent_wall[t_us] = time.perf_counter()
+        tau = ports["torque_applied"].Eval(context)
+        publish((k + 1) * step_us, u, tau)  # first: the node computes while the robot logs
         log["t"].append((k + 1) * period)
-        log["state"].append(state.copy())
-        log["f_e"].append(station.GetOutputPort("contact_force").Eval(context).copy())
+        log["state"].append(ports["state"].Eval(context).copy())
+        log["f_e"].append(ports["contact_force"].Eval(context).copy())
+        log["f_measured"].append(ports["force_measured"].Eval(context).copy())
         log["tau"].append(tau.copy())
-        log["stale"].append(stale)
-        log["latency"].append(np.nan if stale or latest["utime"] not in sent_wall
-                              else latest["wall"] - sent_wall[latest["utime"]])
-        deadline = start + (k + 1) * period
-        while True:  # the rest of the period: commands arrive (no busy wait: the node needs the core)
-            left = deadline - time.perf_counter()
-            if left <= 0:
-                break
-            if left >= 0.001:
-                lcm.HandleSubscriptions(int(left * 1000))
-            else:
-                time.sleep(left)
-        lcm.HandleSubscriptions(0)
-    out = {k: np.asarray(v) for k, v in log.items()}
-    out.update(counts=counts, wall_s=time.perf_counter() - start, period=period)
-    return out
+        log["u"].append(np.array(u, dtype=float))
+        log["held"].append(held)
+        log["age"].append(-1 if held else age_us // step_us)
+        log["latency"].append(np.nan if held else newest["wall"] - sent_wall[newest["stamp"]])
+        if lockstep:  # the answer to this status before the next step, however long it takes
+            give_up = time.perf_counter() + LOCKSTEP_TIMEOUT_S
+            while newest["stamp"] < (k + 1) * step_us and time.perf_counter() < give_up:
+                _handle(bus, give_up - time.perf_counter())
+        else:
+            _wait_until(bus, start + (k + 1) * period)
+    wall = time.perf_counter() - start
+    arrays = {key: np.asarray(value) for key, value in log.items()}
+    return RobotLog(arrays=arrays, counts=counts, rates=sampler.rates(sampler.GetMyContextFromRoot(context)),
+                    holds=[tuple(h) for h in holds], wall_s=wall, period=period, published=sent_wall,
+                    arrived=arrived)
 
 
-FIRST_STATUS_S = 30.0  # s: how long a node waits for the robot's first status
+@dataclasses.dataclass
+class NodeLog:
+    """Per tick: utime (the status answered), arrival and sent (s, time.perf_counter: the host's
+    CLOCK_MONOTONIC), compute_s, skipped (the statuses it overtook); and the counts."""
+    utime: np.ndarray
+    arrival: np.ndarray
+    sent: np.ndarray
+    compute_s: np.ndarray
+    skipped: np.ndarray
+    foreign: int
+    unforced: int  # statuses not answered: no force reading within stale_s of their time
+    last_stamp_s: float | None
 
 
-def controller_node(scenario, *, url: str, prefix: str, ready=None, period: float = 0.001) -> dict:
-    """Runs the scenario's controller until the robot goes quiet; returns per-tick timing.
+def controller_node(scenario, *, url: str, prefix: str, ready=None, period: float = PERIOD_S,
+                    robot_timeout_s: float = ROBOT_TIMEOUT_S, first_status_s: float = FIRST_STATUS_S,
+                    stale_s: float = STALE_S) -> NodeLog:
+    """The scenario's controller (built-in or a user's) until the robot goes quiet.
     ready(): called once the controller is built and subscribed."""
-    from drake import lcmt_force_torque, lcmt_panda_command, lcmt_panda_status
     from pydrake.systems.analysis import Simulator
 
     from bounded_force.diagrams.controllers import make_controller
 
-    from bounded_force.diagrams.scenario import SAMPLED_CONTROLLERS
-
     robot_model = scenario.robot_model()
     n = robot_model.num_joints
-    name = scenario.controller
-    if name in SAMPLED_CONTROLLERS and getattr(scenario, name).sample_period == 0:
-        # as on a real arm, the node's law runs at the link's rate (its own forward-Euler sample),
-        # not as a continuous system integrated between statuses
-        scenario = dataclasses.replace(scenario, **{name: dataclasses.replace(getattr(scenario, name),
-                                                                              sample_period=period)})
     controller = make_controller(scenario, robot_model)
+    at_rest = {"state_measured": np.concatenate([scenario.q0, scenario.qdot_initial]), "force_measured": np.zeros(3)}
+    warm(controller, at_rest, period)
     simulator = Simulator(controller)
     context = simulator.get_mutable_context()
     state_in, force_in = controller.GetInputPort("state_measured"), controller.GetInputPort("force_measured")
     torque_out = controller.GetOutputPort("torque_commanded")
-    force_in.FixValue(context, np.zeros(3))
-    state_in.FixValue(context, np.concatenate([scenario.q0, scenario.qdot_initial]))
-    lcm = _lcm(url)
-    pending = []
-    force = np.zeros(3)
+    for name, value in at_rest.items():
+        controller.GetInputPort(name).FixValue(context, value)
+    messages = NodeMessages(n)
+    bus = lcm(url)
+    names = channels(prefix)
+    pending: list = []
+    latest = {"force": None, "stamp": 0}
+    foreign = unforced = 0
 
-    def on_force(data):
-        nonlocal force
-        msg = lcmt_force_torque.decode(data)
-        force = np.array([msg.fx, msg.fy, msg.fz])
+    def on_force(channel, data):
+        nonlocal foreign
+        got = force_from(data)
+        if got is None:
+            foreign += 1
+        else:
+            latest["stamp"], latest["force"] = got
 
-    def on_status(data):
+    def on_status(channel, data):
         pending.append((time.perf_counter(), data))
-    lcm.Subscribe(prefix + "FORCE", on_force)
-    lcm.Subscribe(prefix + "STATUS", on_status)
-    ticks = {"compute_s": [], "arrival": [], "utime": []}
-    malformed = skipped = 0
-    torque_out.Eval(context)  # the compiled law loaded before the first status
+    bus.subscribe(names["FORCE"], on_force)
+    bus.subscribe(names["STATUS"], on_status)
+    ticks = {"utime": [], "arrival": [], "sent": [], "compute_s": [], "skipped": []}
     if ready is not None:
         ready()
-    heard = time.perf_counter() + FIRST_STATUS_S - NODE_TIMEOUT_S
-    while time.perf_counter() - heard < NODE_TIMEOUT_S:
-        lcm.HandleSubscriptions(0)  # polled: a waiting call returns only at its timeout on tcpq
+    heard, timeout = time.perf_counter(), first_status_s
+    last = None
+    while time.perf_counter() - heard < timeout:
+        if not pending and not _handle(bus, timeout - (time.perf_counter() - heard)):
+            continue
+        _handle(bus, 0.0)  # the newest of what has come
         if not pending:
-            time.sleep(POLL_S)
-        if pending:  # the newest status only: those it overtook are counted as skipped
-            skipped += len(pending) - 1
-            arrival, data = pending[-1]
-            pending.clear()
-            heard = arrival
+            continue
+        batch = pending[:]
+        pending.clear()
+        begin = status = None
+        while batch and status is None:  # the newest status only; the older ones are skipped unread
+            arrival, data = batch.pop()
             begin = time.perf_counter()
-            try:
-                status = lcmt_panda_status.decode(data)
-                q, v = np.asarray(status.joint_position, float), np.asarray(status.joint_velocity, float)
-                if q.shape != (n,) or v.shape != (n,):
-                    raise ValueError
-            except (ValueError, TypeError):
-                malformed += 1
-                continue
-            state_in.FixValue(context, np.concatenate([q, v]))
-            force_in.FixValue(context, force)
-            t = status.utime * 1e-6
-            if t > context.get_time():
-                simulator.AdvanceTo(t)
-            command = lcmt_panda_command()
-            command.utime = status.utime
-            command.num_joint_position = command.num_joint_velocity = 0
-            command.joint_torque = torque_out.Eval(context).tolist()
-            command.num_joint_torque = n
-            command.control_mode_expected = lcmt_panda_status.CONTROL_MODE_TORQUE
-            lcm.Publish(prefix + "COMMAND", command.encode(), None)
-            ticks["compute_s"].append(time.perf_counter() - begin)
-            ticks["arrival"].append(arrival)
-            ticks["utime"].append(status.utime)
-    return {**{k: np.asarray(v) for k, v in ticks.items()}, "malformed": malformed, "skipped": skipped}
+            status = messages.status(data)
+            foreign += status is None
+        if status is None:
+            continue
+        overtaken = len(batch)
+        utime, q, v = status
+        heard, timeout = arrival, robot_timeout_s
+        if latest["force"] is None or utime - latest["stamp"] > stale_s * 1e6:
+            unforced += 1  # no force reading of this status's time: no command (the robot holds)
+            continue
+        state_in.FixValue(context, np.concatenate([q, v]))
+        force_in.FixValue(context, latest["force"])
+        t = utime * 1e-6
+        if t > context.get_time():  # the controller's own state (e.g. phi) to t on this status's
+            simulator.AdvanceTo(t)  # inputs, held back to the last one (docs/link.md: the closer hold)
+        bus.publish(names["COMMAND"], messages.command(utime, torque_out.Eval(context)))
+        ticks["sent"].append(time.perf_counter())
+        ticks["compute_s"].append(ticks["sent"][-1] - begin)
+        ticks["utime"].append(utime)
+        ticks["arrival"].append(arrival)
+        ticks["skipped"].append(overtaken)
+        last = t
+    return NodeLog(**{k: np.asarray(v) for k, v in ticks.items()}, foreign=foreign, unforced=unforced,
+                   last_stamp_s=last)

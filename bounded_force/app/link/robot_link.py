@@ -1,18 +1,16 @@
-"""`bounded-force robot-link`: the hub, the simulated robot and the controller node, each in its
-own process on channels unique to the run, for t_final of wall time; then the run's indices and
-the loop's timing (docs/link.md).
+"""`bounded-force robot-sim`, `controller-node` and `robot-link` (docs/link.md): the robot's log
+and indices, the node's ticks, the loop's timing and the agreement with the in-process run.
 
-    python -m bounded_force.app.link.robot_link node SCENARIO URL PREFIX OUT   (the node's process)
-
-The robot runs in this process (it owns the clock); the hub and the node are children, stopped
-at the end whatever happens.
+robot-link starts the hub (unless given --lcm-url) and `bounded-force controller-node` as
+processes of their own, runs the simulated robot in its own process (it owns the clock), and
+stops them all at the end whatever happens. Its folder appears whole at the end.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
-import pickle
-import shutil
+import re
 import secrets
 import select
 import subprocess
@@ -22,14 +20,103 @@ from pathlib import Path
 import numpy as np
 
 from bounded_force.app.link import nodes
-from bounded_force.diagrams.closed_loop import tool_positions
-from bounded_force.metrics import table2_indices
 
-NODE_START_S = 60.0  # s: the node builds its controller (numba's cache warm) before the robot starts
+NODE_START_S = 120.0  # s: the node builds its controller (numba's cache warm) before the robot starts
+TICK_COLUMNS = ("utime_us", "arrival_s", "sent_s", "compute_us", "skipped")
+STEP_COLUMNS = ("t", "held", "age_steps", "latency_us")
 
 
-def _percentiles(values_s) -> dict:
-    v = np.asarray(values_s, dtype=float) * 1e6
+def new_prefix() -> str:
+    return f"BF_{secrets.token_hex(4).upper()}_"
+
+
+def start_hub():
+    """The loopback hub in a process of its own (it stops when its stdin closes): (process, url)."""
+    hub = subprocess.Popen([sys.executable, "-m", "bounded_force.app.link.broker"], stdin=subprocess.PIPE,
+                           stdout=subprocess.PIPE, text=True)
+    return hub, f"tcpq://127.0.0.1:{int(hub.stdout.readline())}"
+
+
+def stop(proc, *, hub: bool = False) -> None:
+    if proc is None:
+        return
+    if hub and proc.stdin:
+        proc.stdin.close()
+    try:
+        proc.wait(timeout=2.0 if hub else 0)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+
+
+def _csv(columns, rows) -> str:
+    lines = [",".join(columns)]
+    lines += [",".join("" if (isinstance(v, float) and not np.isfinite(v)) else f"{v:.9g}" if isinstance(v, float)
+                       else str(v) for v in row) for row in rows]
+    return "\n".join(lines) + "\n"
+
+
+def ticks_csv(log: nodes.NodeLog) -> str:
+    """The node's ticks: the status answered; its arrival and the command's publication (s on the
+    host's monotonic clock, time.perf_counter); compute (us); the statuses skipped before it."""
+    return _csv(TICK_COLUMNS, zip(log.utime.tolist(), log.arrival.tolist(), log.sent.tolist(),
+                                  (log.compute_s * 1e6).tolist(), log.skipped.tolist()))
+
+
+def read_ticks(path: Path) -> dict:
+    data = np.genfromtxt(path, delimiter=",", names=True, ndmin=1)
+    return {name: np.atleast_1d(data[name]) if data.size else np.array([]) for name in TICK_COLUMNS}
+
+
+def run_logs(scenario, log: nodes.RobotLog):
+    """The robot's log as `run`'s RunLogs (its timeseries and indices)."""
+    from bounded_force.diagrams.closed_loop import RunLogs, tool_positions
+
+    a, n = log.arrays, scenario.robot_model().num_joints
+    transient = a["t"] <= 1.0 + 1e-9
+
+    def peaks(values):
+        return {"run": np.abs(values).max(axis=0), "ts": np.abs(values[transient]).max(axis=0)}
+    return RunLogs(scenario=scenario, t=a["t"], q=a["state"][:, :n], qdot=a["state"][:, n:],
+                   x=tool_positions(scenario.robot_model(), a["state"][:, :n]), f_e=a["f_e"], u=a["u"],
+                   tau=a["tau"], theta_hat=None, link_rates=log.rates, f_measured=a["f_measured"],
+                   step_peaks={"torque_commanded": peaks(a["u"]), "torque_applied": peaks(a["tau"])},
+                   sim_s=float(a["t"][-1]), wall_s=log.wall_s, num_steps=len(a["t"]))
+
+
+def link_indices(scenario, logs) -> dict:
+    """`run`'s Table 2 indices and reflex rows of a link's RunLogs."""
+    from bounded_force.app.experiment import reflex_extras
+    from bounded_force.metrics import run_indices
+
+    path = scenario.target_path()
+    indices = run_indices(logs, x_d=path.positions(logs.t) if path.moving else scenario.x_d, f_d=scenario.f_d,
+                          normal=scenario.plane.build().normal, t_final=float(logs.t[-1]))
+    return {**indices, **reflex_extras(logs)}
+
+
+def write_robot_folder(folder: Path, scenario, log: nodes.RobotLog) -> dict:
+    """timeseries.csv (run's columns), steps.csv (held, the command's age, its latency),
+    indices.json and robot.json (the counts and the holds) into `folder`; returns the indices."""
+    from bounded_force.app.batch.output_paths import marked_json
+    from bounded_force.app.reports.timeseries import write_timeseries
+    from bounded_force.diagrams.scenario import dump_scenario
+
+    logs = run_logs(scenario, log)
+    indices = link_indices(scenario, logs)
+    write_timeseries(logs, folder / "timeseries.csv")
+    a = log.arrays
+    (folder / "steps.csv").write_text(_csv(STEP_COLUMNS, zip(a["t"].tolist(), a["held"].astype(int).tolist(),
+                                                             a["age"].tolist(), (a["latency"] * 1e6).tolist())))
+    (folder / "indices.json").write_text(marked_json(indices))
+    (folder / "robot.json").write_text(marked_json({"counts": log.counts, "holds": log.holds,
+                                                    "wall_s": log.wall_s, "period_s": log.period}))
+    (folder / "scenario.yaml").write_text(dump_scenario(scenario))
+    return indices
+
+
+def _percentiles(values_us) -> dict:
+    v = np.asarray(values_us, dtype=float)
     v = v[np.isfinite(v)]
     if not v.size:
         return {"n": 0, "p50_us": None, "p99_us": None, "max_us": None}
@@ -37,28 +124,39 @@ def _percentiles(values_s) -> dict:
             "max_us": float(v.max())}
 
 
-def timing(robot_log: dict, node_log: dict) -> dict:
-    """The loop's timing: the node's compute per tick, the robot's step period and its jitter,
-    the latency from a status's publication to its command's arrival at the robot, and the
-    commands that came too late (stale: the robot held the arm) or never."""
-    period = robot_log["period"]
-    arrival = np.asarray(node_log["arrival"])
-    gaps = np.diff(arrival) if arrival.size > 1 else np.array([])
-    steps = len(robot_log["t"])
+def timing(log: nodes.RobotLog, ticks: dict) -> dict:
+    """The loop's timing: the node's compute per tick; its tick period, jitter and missed deadlines
+    (a tick that computed for longer than a period); the latency from a status's publication to
+    its command's arrival at the robot; the command's age at its use (steps: 0 = it answered the
+    status of that step's start); the held (stale) steps, skipped statuses and foreign messages."""
+    a, period = log.arrays, log.period
+    arrival = np.asarray(ticks["arrival_s"], dtype=float)
+    stamps = np.asarray(ticks["utime_us"], dtype=np.int64)
+    # the legs of the round trip, on the host's one monotonic clock
+    out_leg = [t - log.published[s] for s, t in zip(stamps.tolist(), arrival.tolist()) if s in log.published]
+    back_leg = [log.arrived[s] - t for s, t in zip(stamps.tolist(), np.asarray(ticks["sent_s"]).tolist())
+                if s in log.arrived]
+    gaps = np.diff(arrival) * 1e6 if arrival.size > 1 else np.array([])
+    ages = a["age"][~a["held"]]
     return {
         "period_s": period,
-        "robot_steps": steps,
-        "node_ticks": int(len(node_log["compute_s"])),
-        "compute": _percentiles(node_log["compute_s"]),
-        "latency_status_to_command": _percentiles(robot_log["latency"]),
+        "robot_steps": int(len(a["t"])),
+        "node_ticks": int(arrival.size),
+        "compute": _percentiles(ticks["compute_us"]),
         "tick_period": _percentiles(gaps),
-        "jitter_us": float(np.std(gaps) * 1e6) if gaps.size else None,
-        "missed_deadlines": int(np.sum(np.asarray(node_log["compute_s"]) > period)),
-        "stale_steps": int(robot_log["counts"]["stale_steps"]),
-        "statuses_skipped_by_the_node": int(node_log["skipped"]),
-        "malformed": {"at_the_robot": int(robot_log["counts"]["malformed"]),
-                      "at_the_node": int(node_log["malformed"])},
-        "commands_received": int(robot_log["counts"]["commands"]),
+        "jitter_us": float(np.std(gaps)) if gaps.size else None,
+        "missed_deadlines": int(np.sum(np.asarray(ticks["compute_us"]) > period * 1e6)),
+        "latency_status_to_command": _percentiles(a["latency"] * 1e6),
+        "status_to_node": _percentiles(np.asarray(out_leg) * 1e6),
+        "command_to_robot": _percentiles(np.asarray(back_leg) * 1e6),
+        "command_age_steps": {str(int(k)): int(c) for k, c in zip(*np.unique(ages, return_counts=True))},
+        "median_age_steps": int(np.median(ages)) if ages.size else None,
+        "held_steps": int(a["held"].sum()),
+        "holds": [list(h) for h in log.holds],
+        "statuses_skipped_by_the_node": int(np.sum(ticks["skipped"])),
+        "commands_received": int(log.counts["commands"]),
+        "late_commands_dropped": int(log.counts["late_dropped"]),
+        "foreign": {"at_the_robot": int(log.counts["foreign"]), "at_the_node": int(ticks.get("foreign", 0))},
     }
 
 
@@ -66,82 +164,133 @@ def timing_markdown(t: dict) -> str:
     def row(name, p):
         cells = ("-" if p[k] is None else f"{p[k]:.0f}" for k in ("p50_us", "p99_us", "max_us"))
         return f"| {name} | {p['n']} | " + " | ".join(cells) + " |"
-    lines = ["# The loop's timing", "",
-             f"{t['robot_steps']} robot steps of {t['period_s'] * 1e3:g} ms; the node computed {t['node_ticks']} "
-             f"commands and skipped {t['statuses_skipped_by_the_node']} statuses it was late for; "
-             f"{t['stale_steps']} steps held the arm for want of a fresh command (older than "
-             f"{nodes.STALE_S * 1e3:g} ms); {t['missed_deadlines']} ticks computed for longer than a period; "
-             f"malformed messages: {t['malformed']['at_the_robot']} at the robot, {t['malformed']['at_the_node']} at "
-             f"the node.", "",
-             "| what | n | p50 (µs) | p99 (µs) | max (µs) |", "|---|---|---|---|---|",
-             row("the node's compute per tick", t["compute"]),
-             row("status published to its command received", t["latency_status_to_command"]),
-             row("the node's tick period", t["tick_period"]), ""]
+    ages = ", ".join(f"{k}: {v}" for k, v in t["command_age_steps"].items()) or "none"
+    return "\n".join([
+        "# The loop's timing", "",
+        f"* {t['robot_steps']} robot steps of {t['period_s'] * 1e3:g} ms; the node computed {t['node_ticks']} "
+        f"commands and skipped {t['statuses_skipped_by_the_node']} statuses it was late for.",
+        f"* The command's age at its use, in steps (0: it answered the status of that step's start): {ages}; "
+        f"median {t['median_age_steps']}.",
+        f"* {t['held_steps']} steps held the arm for want of a command younger than {nodes.STALE_S * 1e3:g} ms, in "
+        f"{len(t['holds'])} holds.",
+        f"* {t['missed_deadlines']} ticks computed for longer than a period; {t['late_commands_dropped']} commands "
+        f"arrived after a newer one and were dropped.",
+        f"* Foreign or malformed messages ignored: {t['foreign']['at_the_robot']} at the robot, "
+        f"{t['foreign']['at_the_node']} at the node.", "",
+        "| what | n | p50 (µs) | p99 (µs) | max (µs) |", "|---|---|---|---|---|",
+        row("the node's compute per tick", t["compute"]),
+        row("status published to its command received", t["latency_status_to_command"]),
+        row("  of which: status published to the node's receipt", t["status_to_node"]),
+        row("  of which: command published to the robot's receipt", t["command_to_robot"]),
+        row("the node's tick period", t["tick_period"]), ""])
+
+
+# The agreement's tolerances (docs/link.md): |link - one process| <= abs + rel |one process|.
+AGREEMENT = {
+    "position_error_l2_ts": (1e-4, 0.10), "position_error_l2_ss": (1e-4, 0.20),
+    "force_error_l2_ts": (0.02, 0.10), "force_error_l2_ss": (0.02, 0.20),
+    "peak_contact_force": (0.1, 0.05), "final_normal_force": (0.1, 0.03),
+    "time_to_first_contact": (0.005, 0.0), "force_settling_time": (0.05, 0.10),
+    "commanded_torque_linf": (0.05, 0.10), "applied_torque_linf": (0.05, 0.10),
+}
+
+
+def agreement(scenario, link: dict, delay_samples: int, period: float) -> dict:
+    """The same scenario in one process (`run` with control.sample_period = the link's period and
+    delay_samples = the link's median command age), index by index against the link's."""
+    from bounded_force.app.experiment import run
+
+    t_final = round(link["sim_s"], 9)
+    local = dataclasses.replace(scenario, t_final=t_final,
+                                control=dataclasses.replace(scenario.control, sample_period=period,
+                                                            delay_samples=delay_samples))
+    mine = run(scenario=local).indices
+    rows = []
+    for key, (absolute, relative) in AGREEMENT.items():
+        a, b = link.get(key), mine.get(key)
+        if a is None or b is None:
+            rows.append({"index": key, "link": a, "one_process": b, "difference": None, "tolerance": None,
+                         "agree": a is None and b is None})
+            continue
+        a, b = np.atleast_1d(np.asarray(a, dtype=float)), np.atleast_1d(np.asarray(b, dtype=float))
+        tolerance = absolute + relative * np.abs(b)
+        rows.append({"index": key, "link": a.tolist(), "one_process": b.tolist(), "difference": (a - b).tolist(),
+                     "tolerance": tolerance.tolist(), "agree": bool(np.all(np.abs(a - b) <= tolerance))})
+    return {"delay_samples": delay_samples, "period_s": period, "t_final": t_final, "rows": rows,
+            "agree": all(r["agree"] for r in rows)}
+
+
+def agreement_markdown(report: dict, t: dict) -> str:
+    def cell(v):
+        if v is None:
+            return "-"
+        return ", ".join(f"{x:.4g}" for x in v) if isinstance(v, list) else f"{v:.4g}"
+    lines = ["# The link against one process", "",
+             f"The same scenario in one process: `run` with control.sample_period = {report['period_s'] * 1e3:g} ms "
+             f"and delay_samples = {report['delay_samples']} (the link's median command age), "
+             f"t_final = {report['t_final']:g} s. "
+             f"{'Every index agrees within its tolerance.' if report['agree'] else 'Some indices disagree; see the timing below.'}",
+             "", "| index | link | one process | difference | tolerance | agrees |", "|---|---|---|---|---|---|"]
+    lines += [f"| {r['index']} | {cell(r['link'])} | {cell(r['one_process'])} | {cell(r['difference'])} | "
+              f"{cell(r['tolerance'])} | {'yes' if r['agree'] else 'NO'} |" for r in report["rows"]]
+    lines += ["", "What the one-process run does not have: the link's "
+              f"{t['held_steps']} held steps and its spread of command ages "
+              f"({', '.join(f'{k}: {v}' for k, v in t['command_age_steps'].items())}; the one-process run uses "
+              f"{report['delay_samples']} at every step).", ""]
     return "\n".join(lines)
 
 
-def run_link(scenario, *, out: Path, t_final: float | None = None, lcm_url: str | None = None) -> dict:
-    """The link for t_final (the scenario's) seconds of wall time; writes indices.json,
-    timing.json and timing.md into `out` (created: it must not exist)."""
+def run_link(scenario, *, out: Path, t_final: float | None = None, lcm_url: str | None = None,
+             prefix: str | None = None, say=None, lockstep: bool = False) -> dict:
+    """The link for t_final (the scenario's) seconds of wall time; writes the robot's folder, the
+    node's ticks, timing and agreement into `out` (created: it must not exist)."""
+    from bounded_force.diagrams.scenario import dump_scenario
+
     final, out = Path(out), Path(out).with_name(Path(out).name + ".partial")
     out.mkdir()  # the folder appears, whole, only at the end (renamed)
     t_final = float(t_final or scenario.t_final)
-    prefix = f"BF_{secrets.token_hex(4).upper()}_"
-    hub = None
-    if lcm_url is None:
-        hub = subprocess.Popen([sys.executable, "-m", "bounded_force.app.link.broker"], stdin=subprocess.PIPE,
-                               stdout=subprocess.PIPE, text=True)
-        lcm_url = f"tcpq://127.0.0.1:{int(hub.stdout.readline())}"
-    from bounded_force.diagrams.scenario import dump_scenario
-
-    (out / "scenario.yaml").write_text(dump_scenario(scenario))
-    node = subprocess.Popen([sys.executable, "-m", "bounded_force.app.link.robot_link", "node",
-                             str(out / "scenario.yaml"), lcm_url, prefix, str(out / "node.pkl")],
-                            stdout=subprocess.PIPE, text=True)
+    prefix = prefix or new_prefix()
+    hub = node = None
     try:
+        if lcm_url is None:
+            hub, lcm_url = start_hub()
+        (out / "scenario.yaml").write_text(dump_scenario(scenario))
+        node = subprocess.Popen([sys.executable, "-m", "bounded_force.app.cli", "controller-node",
+                                 "--scenario", str(out / "scenario.yaml"), "--lcm-url", lcm_url, "--prefix", prefix,
+                                 "--ticks", str(out / "ticks.csv")],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         # the node says "ready" once its controller is built; one that says nothing is stopped
         heard, _, _ = select.select([node.stdout], [], [], NODE_START_S)
-        ready = node.stdout.readline() if heard else ""
-        if ready.strip() != "ready":
-            raise RuntimeError(f"the controller node did not start within {NODE_START_S:g} s (exit {node.poll()})")
-        robot_log = nodes.robot(scenario, url=lcm_url, prefix=prefix, t_final=t_final)
-        node.wait(timeout=nodes.NODE_TIMEOUT_S + 30)
+        line = node.stdout.readline() if heard else ""
+        if "ready" not in line:
+            node.kill()
+            raise RuntimeError(f"the controller node did not start within {NODE_START_S:g} s: "
+                               f"{(node.stderr.read().strip().splitlines() or ['(no message)'])[-1]}")
+        log = nodes.robot(scenario, url=lcm_url, prefix=prefix, t_final=t_final,
+                          say=say or (lambda text: None), lockstep=lockstep)
+        _, node_err = node.communicate(timeout=nodes.ROBOT_TIMEOUT_S + 30)
+        if node.returncode != 0:
+            raise RuntimeError(f"the controller node ended with exit {node.returncode}: "
+                               f"{(node_err.strip().splitlines() or ['(no message)'])[-1]}")
+        indices = write_robot_folder(out, scenario, log)
+        ticks = read_ticks(out / "ticks.csv")
+        said = re.search(r"foreign (\d+)", node_err)  # the node's last line counts what it ignored
+        ticks["foreign"] = int(said.group(1)) if said else 0
+        report = timing(log, ticks)
+        (out / "timing.json").write_text(json.dumps(report, indent=2) + "\n")
+        (out / "timing.md").write_text(timing_markdown(report))
+        agree = agreement(scenario, indices, report["median_age_steps"] or 0, log.period)
+        (out / "agreement.json").write_text(json.dumps(agree, indent=2) + "\n")
+        (out / "agreement.md").write_text(agreement_markdown(agree, report))
     except BaseException:
+        import shutil
+
         shutil.rmtree(out, ignore_errors=True)  # our own unfinished folder; the user's are never touched
         raise
     finally:
-        for proc in (node, hub):
-            if proc is not None and proc.poll() is None:
-                proc.kill()
-                proc.wait()
-        if hub is not None:
-            hub.stdin.close()
-    node_log = pickle.loads((out / "node.pkl").read_bytes())
-    (out / "node.pkl").unlink()
-    robot_model = scenario.robot_model()
-    x = tool_positions(robot_model, robot_log["state"][:, :robot_model.num_joints])
-    indices = table2_indices(robot_log["t"], x, scenario.x_d, robot_log["f_e"], scenario.f_d,
-                             scenario.plane.build().normal, t_final,
-                             u_linf=np.abs(robot_log["tau"]).max(axis=0), tau_linf=np.abs(robot_log["tau"]).max(axis=0))
-    report = timing(robot_log, node_log)
-    (out / "indices.json").write_text(json.dumps(indices, indent=2) + "\n")
-    (out / "timing.json").write_text(json.dumps(report, indent=2) + "\n")
-    (out / "timing.md").write_text(timing_markdown(report))
+        if node is not None and node.poll() is None:
+            node.kill()
+            node.wait()
+        stop(hub, hub=True)
     out.rename(final)
-    return {"indices": indices, "timing": report, "out": final}
-
-
-def _node_main(argv) -> int:
-    from bounded_force.diagrams.scenario import load_scenario
-
-    scenario_path, url, prefix, out = argv
-    scenario = load_scenario(scenario_path)
-    result = nodes.controller_node(scenario, url=url, prefix=prefix, ready=lambda: print("ready", flush=True))
-    Path(out).write_bytes(pickle.dumps(result))
-    return 0
-
-
-if __name__ == "__main__":
-    if sys.argv[1:2] == ["node"]:
-        sys.exit(_node_main(sys.argv[2:]))
-    sys.exit(2)
+    return {"indices": indices, "timing": report, "agreement": agree, "out": final}
