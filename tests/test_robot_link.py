@@ -39,7 +39,8 @@ def test_the_link_in_lockstep_agrees_with_one_process_on_every_table2_index(tmp_
     """Lockstep: the same processes and messages, each step waiting for its answer, so every
     command is of age 0; against `run` with a 1 ms link and no delay, every index agrees within
     the stated tolerances (the node's phi holds each status's inputs over its period)."""
-    r = cli_in_process("robot-link", "--out", tmp_path / "link", "--t-final", "1.0", "--lockstep")
+    r = cli_in_process("robot-link", "--out", tmp_path / "link", "--t-final", "1.0", "--lockstep",
+                       "--set", "noise.kind=white")
     assert r.returncode == 0, r.stderr
     assert "every index agrees within its tolerance" in r.stdout
     timing = json.loads((tmp_path / "link" / "timing.json").read_text())
@@ -56,15 +57,26 @@ def test_the_link_in_lockstep_agrees_with_one_process_on_every_table2_index(tmp_
 
 
 def _foreign(url, prefix, stop_event):
-    """Garbage, a force message and a command of another arm on the link's status and command channels."""
+    """Garbage and a force message on the link's status and command channels; and once the
+    robot's clock runs, a replayed command: well formed, stamped t = 0 (a status the robot did
+    send), with torques far past the limits."""
     import lcm
 
+    from bounded_force.app.link.messages import NodeMessages
+
     bus = lcm.LCM(url)
+    newest = {"t_us": 0}
+    bus.subscribe(prefix + "STATUS", lambda channel, data: newest.update(t_us=int.from_bytes(data[8:16], "big")))
     wrong = lcmt_force_torque().encode()
+    replay = NodeMessages(3).command(0, [1e3, 1e3, 1e3])
     while not stop_event.is_set():
         for channel in (prefix + "STATUS", prefix + "COMMAND"):
             bus.publish(channel, b"\x00garbage")
             bus.publish(channel, wrong)
+        while bus.handle_timeout(0) > 0:
+            pass
+        if newest["t_us"] > 100_000:  # the clock runs (utime: the status's first field)
+            bus.publish(prefix + "COMMAND", replay)
         time.sleep(0.02)
 
 
@@ -88,7 +100,7 @@ def test_two_links_at_once_never_cross_and_foreign_messages_are_ignored_and_coun
         timing = json.loads((tmp_path / name / "timing.json").read_text())
         # each command the robot took was its own node's: never more than the node sent (a
         # crossing would double them); the last few may land after the robot stopped
-        assert timing["node_ticks"] - 5 <= timing["commands_received"] <= timing["node_ticks"]
+        assert timing["node_ticks"] - 5 <= timing["commands_taken"] <= timing["node_ticks"]
         assert timing["robot_steps"] == 600
         assert sum(timing["command_age_steps"].values()) + timing["held_steps"] == 600
         assert timing["latency_status_to_command"]["p50_us"] > 0 and timing["compute"]["p50_us"] > 0
@@ -101,6 +113,10 @@ def test_two_links_at_once_never_cross_and_foreign_messages_are_ignored_and_coun
     b = json.loads((tmp_path / "B" / "timing.json").read_text())["foreign"]
     assert a["at_the_robot"] > 0 and a["at_the_node"] > 0
     assert b == {"at_the_robot": 0, "at_the_node": 0}
+    # the replayed command: older than the one in use, so dropped (the late-command rule), never applied
+    assert json.loads((tmp_path / "A" / "timing.json").read_text())["late_commands_dropped"] > 0
+    applied = json.loads((tmp_path / "A" / "indices.json").read_text())["applied_torque_linf"]
+    assert max(applied) < 200  # the GSF's own torques, not the replay's 1000 N m
 
 
 def _wait_for_line(proc, text, timeout=120.0, stream="stdout"):
@@ -161,8 +177,8 @@ def test_a_killed_robot_ends_the_node_in_one_line(hub, readme_controller):
                                    "--robot-timeout", "0.2", "--controller", f"{readme_controller.name}:make"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=readme_controller.parent)
     try:
-        _wait_for_line(node, "ready")
-        time.sleep(0.5)
+        _wait_for_line(robot, "the clock starts", stream="stderr")
+        time.sleep(0.3)
         robot.kill()
         _, err = node.communicate(timeout=30)
     finally:

@@ -295,7 +295,7 @@ def _robot_sim(args) -> int:
         stop(hub, hub=True)
     c = log.counts
     print(f"robot-sim: {len(log.arrays['t'])} steps of {log.period * 1e3:g} ms in {log.wall_s:.2f} s wall; "
-          f"{c['commands']} commands, {c['stale_steps']} steps held in {len(log.holds)} holds, "
+          f"{c['commands']} commands taken, {c['stale_steps']} steps held in {len(log.holds)} holds, "
           f"{c['late_dropped']} late commands dropped, {c['foreign']} foreign messages ignored")
     if out is not None:
         partial = out.with_name(out.name + ".partial")

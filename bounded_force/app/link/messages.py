@@ -23,6 +23,12 @@ def _serializer(message_type):
     return _Serializer_[message_type]()
 
 
+def set_fixed(fixed, value) -> None:
+    """A fixed vector input's new value, in place (half a FixValue's cost; its dependents are
+    invalidated as by FixValue)."""
+    fixed.GetMutableData().get_mutable_value().SetFromVector(value)
+
+
 def _stamp_time(t_us: int) -> float:
     """The context time whose stamp is t_us: Drake's senders stamp utime = trunc(t 1e6), and
     t_us 1e-6 can fall just below t_us; half a microsecond more keeps the stamp exact."""
@@ -53,10 +59,11 @@ class RobotMessages:
         self._command_type = lcmt_panda_command
         self._status = PandaStatusSender(n)
         self._status_context = self._status.CreateDefaultContext()
-        for port in range(self._status.num_input_ports()):  # the desired q, qdot, qddot and tau_ext: 0
-            self._status.get_input_port(port).FixValue(self._status_context, np.zeros(n))
-        self._ports = {name: self._status.GetInputPort(name)
-                       for name in ("position_measured", "velocity_measured", "torque_commanded", "torque_measured")}
+        fixed = {self._status.get_input_port(port).get_name():  # the desired q, qdot, qddot and tau_ext: 0
+                 self._status.get_input_port(port).FixValue(self._status_context, np.zeros(n))
+                 for port in range(self._status.num_input_ports())}
+        self._inputs = [fixed[name] for name in
+                        ("position_measured", "velocity_measured", "torque_commanded", "torque_measured")]
         self._status_serializer = _serializer(lcmt_panda_status)
         self._command = PandaCommandReceiver(n, PandaControlMode.kTorque)
         self._command_context = self._command.CreateDefaultContext()
@@ -69,9 +76,8 @@ class RobotMessages:
         """lcmt_panda_status stamped t_us (the robot's time in us), from Drake's PandaStatusSender."""
         c = self._status_context
         c.SetTime(_stamp_time(t_us))
-        for name, value in (("position_measured", q), ("velocity_measured", qdot),
-                            ("torque_commanded", torque_commanded), ("torque_measured", torque_applied)):
-            self._ports[name].FixValue(c, value)
+        for fixed, value in zip(self._inputs, (q, qdot, torque_commanded, torque_applied)):
+            set_fixed(fixed, value)
         return self._status_serializer.Serialize(self._status.get_output_port().EvalAbstract(c))
 
     def command(self, data: bytes):
@@ -102,6 +108,7 @@ class NodeMessages:
         self._v = self._status.GetOutputPort("velocity_measured")
         self._command = PandaCommandSender(n, PandaControlMode.kTorque)
         self._command_context = self._command.CreateDefaultContext()
+        self._torque = self._command.get_input_port().FixValue(self._command_context, np.zeros(n))
         self._command_serializer = _serializer(lcmt_panda_command)
 
     def status(self, data: bytes):
@@ -119,7 +126,7 @@ class NodeMessages:
         """lcmt_panda_command of `torque`, stamped with the status's utime (PandaCommandSender)."""
         c = self._command_context
         c.SetTime(_stamp_time(utime))
-        self._command.get_input_port().FixValue(c, torque)
+        set_fixed(self._torque, torque)
         return self._command_serializer.Serialize(self._command.get_output_port().EvalAbstract(c))
 
 

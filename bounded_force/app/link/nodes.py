@@ -34,7 +34,7 @@ import time
 
 import numpy as np
 
-from bounded_force.app.link.messages import NodeMessages, RobotMessages, force_from, force_message
+from bounded_force.app.link.messages import NodeMessages, RobotMessages, force_from, force_message, set_fixed
 
 PERIOD_S = 0.001  # the link's period (a Panda's 1 kHz)
 STALE_S = 0.010  # a command older than this is stale: the robot holds the arm
@@ -127,7 +127,7 @@ def robot(scenario, *, url: str, prefix: str, t_final: float, period: float = PE
     link's protocol without its timing (the agreement's exact check)."""
     from pydrake.systems.analysis import Simulator
 
-    from bounded_force.diagrams.arm_station import make_arm_station
+    from bounded_force.diagrams.arm_station import make_arm_station, station_plant
 
     # the station's own digital link at the period with no delay: the rate limit and the reflex
     # account as in `run`; the real link supplies the delay
@@ -139,16 +139,15 @@ def robot(scenario, *, url: str, prefix: str, t_final: float, period: float = PE
     warm(station, {"torque_commanded": np.zeros(n)}, period)
     simulator = Simulator(station)
     context = simulator.get_mutable_context()
-    from bounded_force.diagrams.arm_station import station_plant
-
     plant = station_plant(station)
     plant_context = plant.GetMyMutableContextFromRoot(context)
     plant.SetPositions(plant_context, scenario.q0)
     plant.SetVelocities(plant_context, scenario.qdot_initial)
+    torque_in = station.GetInputPort("torque_commanded").FixValue(context, np.zeros(n))
+    simulator.Initialize()  # the sensors' initialization events: the first status is their first sample
     sampler = station.GetSubsystemByName("torque_sampler")
     ports = {name: station.GetOutputPort(name) for name in
              ("state", "state_measured", "force_measured", "contact_force", "torque_applied")}
-    torque_in = station.GetInputPort("torque_commanded")
     messages = RobotMessages(n)
     bus = lcm(url)
     names = channels(prefix)
@@ -164,11 +163,11 @@ def robot(scenario, *, url: str, prefix: str, t_final: float, period: float = PE
         if got is None or got[0] not in sent_wall:  # not a command, or not an answer to our status
             counts["foreign"] += 1
             return
-        counts["commands"] += 1
         stamp, u = got
         if stamp < newest["stamp"]:
             counts["late_dropped"] += 1  # overtaken by a newer one: dropped
             return
+        counts["commands"] += 1
         arrived[stamp] = time.perf_counter()
         newest.update(stamp=stamp, u=u, wall=arrived[stamp])
     bus.subscribe(names["COMMAND"], on_command)
@@ -212,7 +211,7 @@ def robot(scenario, *, url: str, prefix: str, t_final: float, period: float = PE
             if holds and holds[-1][1] is None:
                 holds[-1][1] = t_us * 1e-6
                 say(f"robot-sim: t = {t_us * 1e-6:.3f} s: fresh commands again: the controller's torques applied")
-        torque_in.FixValue(context, u)
+        set_fixed(torque_in, u)
         simulator.AdvanceTo((k + 1) * period)
         tau = ports["torque_applied"].Eval(context)
         publish((k + 1) * step_us, u, tau)  # first: the node computes while the robot logs
@@ -268,10 +267,8 @@ def controller_node(scenario, *, url: str, prefix: str, ready=None, period: floa
     warm(controller, at_rest, period)
     simulator = Simulator(controller)
     context = simulator.get_mutable_context()
-    state_in, force_in = controller.GetInputPort("state_measured"), controller.GetInputPort("force_measured")
+    state_in, force_in = (controller.GetInputPort(name).FixValue(context, value) for name, value in at_rest.items())
     torque_out = controller.GetOutputPort("torque_commanded")
-    for name, value in at_rest.items():
-        controller.GetInputPort(name).FixValue(context, value)
     messages = NodeMessages(n)
     bus = lcm(url)
     names = channels(prefix)
@@ -318,8 +315,8 @@ def controller_node(scenario, *, url: str, prefix: str, ready=None, period: floa
         if latest["force"] is None or utime - latest["stamp"] > stale_s * 1e6:
             unforced += 1  # no force reading of this status's time: no command (the robot holds)
             continue
-        state_in.FixValue(context, np.concatenate([q, v]))
-        force_in.FixValue(context, latest["force"])
+        set_fixed(state_in, np.concatenate([q, v]))
+        set_fixed(force_in, latest["force"])
         t = utime * 1e-6
         if t > context.get_time():  # the controller's own state (e.g. phi) to t on this status's
             simulator.AdvanceTo(t)  # inputs, held back to the last one (docs/link.md: the closer hold)

@@ -154,7 +154,7 @@ def timing(log: nodes.RobotLog, ticks: dict) -> dict:
         "held_steps": int(a["held"].sum()),
         "holds": [list(h) for h in log.holds],
         "statuses_skipped_by_the_node": int(np.sum(ticks["skipped"])),
-        "commands_received": int(log.counts["commands"]),
+        "commands_taken": int(log.counts["commands"]),
         "late_commands_dropped": int(log.counts["late_dropped"]),
         "foreign": {"at_the_robot": int(log.counts["foreign"]), "at_the_node": int(ticks.get("foreign", 0))},
     }
