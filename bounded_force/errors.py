@@ -24,3 +24,8 @@ class UserCodeError(SimulationStopped):
 
 class MachineRefused(RuntimeError):
     """The machine refused the work (a full disk, a read-only file system): one line, exit 1."""
+
+
+class LinkError(RuntimeError):
+    """The robot link could not run: a bus that cannot be reached, a node that did not start
+    or ended early, a robot that no controller answered (one line, exit 1)."""

@@ -37,19 +37,22 @@ def _rows(path):
 
 def test_the_link_in_lockstep_agrees_with_one_process_on_every_table2_index(tmp_path):
     """Lockstep: the same processes and messages, each step waiting for its answer, so every
-    command is of age 0; against `run` with a 1 ms link and no delay, every index agrees within
-    the stated tolerances (the node's phi holds each status's inputs over its period)."""
+    command is of age 0. With the sensors sampled on the link's 1 ms grid (the paper's noise model
+    at 1 kHz), the node's inputs are what the one-process controller holds, so the link equals
+    `run` with a 1 ms link and no delay up to the integrator (1e-5), far inside the tolerances."""
     r = cli_in_process("robot-link", "--out", tmp_path / "link", "--t-final", "1.0", "--lockstep",
-                       "--set", "noise.kind=white")
+                       "--set", "noise.kind=white", "--set", "noise.sample_period=0.001",
+                       "--set", "noise.force_sample_period=0.001")
     assert r.returncode == 0, r.stderr
     assert "every index agrees within its tolerance" in r.stdout
     timing = json.loads((tmp_path / "link" / "timing.json").read_text())
     assert timing["command_age_steps"] == {"0": 1000} and timing["held_steps"] == 0
     agreement = json.loads((tmp_path / "link" / "agreement.json").read_text())
     assert agreement["delay_samples"] == 0 and agreement["agree"]
-    rows = {row["index"]: row for row in agreement["rows"]}
-    assert rows["time_to_first_contact"]["link"] == rows["time_to_first_contact"]["one_process"]  # the same ms
-    assert abs(rows["peak_contact_force"]["difference"][0]) < 0.01 * rows["peak_contact_force"]["one_process"][0]
+    compared = [row for row in agreement["rows"] if row["difference"] is not None]
+    assert len(compared) >= 7  # the transient's indices (t_final = 1 s has no steady window)
+    for row in compared:
+        assert np.all(np.abs(row["difference"]) <= 1e-5 * (1 + np.abs(row["one_process"]))), row
     for name in ("timeseries.csv", "steps.csv", "ticks.csv", "indices.json", "timing.md", "agreement.md"):
         assert (tmp_path / "link" / name).is_file()
     assert (tmp_path / "link" / "timeseries.csv").read_text().startswith("t,q_1,")
@@ -200,3 +203,7 @@ def test_bad_link_arguments_are_one_line(tmp_path):
                         (["controller-node", "--lcm-url", "tcpq://127.0.0.1:1"], "--prefix")):
         r = cli_in_process(*args)
         assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and field in r.stderr, (args, r.stderr)
+    for command in ("controller-node", "robot-sim"):  # nobody on that port: one line, exit 1
+        r = cli_in_process(command, "--lcm-url", "tcpq://127.0.0.1:1", "--prefix", "P_")
+        assert r.returncode == 1 and r.stderr.strip().splitlines()[-1].endswith("driver running?)"), r.stderr
+        assert "Traceback" not in r.stderr

@@ -857,11 +857,11 @@ def _flush_stdout() -> None:
 def _exit_code_for(err: BaseException) -> int | None:
     """2 for bad input (and a run the project stopped), 1 for what the machine or the
     cluster refused; None for anything else: a bug, which surfaces as itself."""
-    from bounded_force.errors import EngineError, MachineRefused, SimulationStopped
+    from bounded_force.errors import EngineError, LinkError, MachineRefused, SimulationStopped
 
     if isinstance(err, (ValueError, FileNotFoundError, SimulationStopped)):
         return 2
-    if isinstance(err, (OSError, EngineError, MachineRefused, MemoryError)):
+    if isinstance(err, (OSError, EngineError, LinkError, MachineRefused, MemoryError)):
         return 1
     return None
 

@@ -26,6 +26,7 @@ Channels: <prefix>STATUS, <prefix>COMMAND, <prefix>FORCE.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
 import select
@@ -34,6 +35,7 @@ import time
 
 import numpy as np
 
+from bounded_force.errors import LinkError
 from bounded_force.app.link.messages import NodeMessages, RobotMessages, force_from, force_message, set_fixed
 
 PERIOD_S = 0.001  # the link's period (a Panda's 1 kHz)
@@ -50,17 +52,51 @@ def channels(prefix: str) -> dict:
     return {name: prefix + name for name in ("STATUS", "COMMAND", "FORCE")}
 
 
-def lcm(url: str):
+class Bus:
     """LCM's own client on `url` (the C library DrakeLcm wraps), its 'connecting...' line kept
-    off our stderr. Its fileno() is the socket to wait on: DrakeLcm has none, and its waiting
-    HandleSubscriptions noticed a message about 2 ms late here (docs/link.md)."""
-    import lcm as lcm_library
+    off our stderr. fileno() is the socket to wait on: DrakeLcm has none, and its waiting
+    HandleSubscriptions noticed a message about 2 ms late here (docs/link.md). close() ends its
+    subscriptions while the hub is there (later, LCM would print a broken pipe)."""
 
+    def __init__(self, url: str):
+        import lcm as lcm_library
+
+        with _quiet_stderr():
+            try:
+                self._lcm = lcm_library.LCM(url)
+            except RuntimeError:
+                raise LinkError(f"cannot reach the LCM bus {url} (is its hub, robot-sim or driver running?)") from None
+        self._subscriptions = []
+
+    def subscribe(self, channel: str, handler) -> None:
+        self._subscriptions.append(self._lcm.subscribe(channel, handler))
+
+    def publish(self, channel: str, data: bytes) -> None:
+        self._lcm.publish(channel, data)
+
+    def handle_timeout(self, timeout_ms: int) -> int:
+        return self._lcm.handle_timeout(timeout_ms)
+
+    def fileno(self) -> int:
+        return self._lcm.fileno()
+
+    def close(self) -> None:
+        with _quiet_stderr():
+            for subscription in self._subscriptions:
+                try:
+                    self._lcm.unsubscribe(subscription)
+                except (OSError, ValueError, RuntimeError):
+                    pass
+        self._subscriptions.clear()
+
+
+@contextlib.contextmanager
+def _quiet_stderr():
     saved = os.dup(2)
     null = os.open(os.devnull, os.O_WRONLY)
     try:
         os.dup2(null, 2)
-        return lcm_library.LCM(url)
+        yield
     finally:
         os.dup2(saved, 2)
         os.close(null)
@@ -107,10 +143,11 @@ def _say(text: str) -> None:
 
 @dataclasses.dataclass
 class RobotLog:
-    """Per step k: t (the step's end), state, f_e, f_measured, tau (applied), u (the torque the
-    rule picked), held, age (the command's age in steps at its use; -1 held), latency (s, the
+    """Per step k: t (the step's end), state, f_e, f_measured, tau (applied over the step), u (the
+    torque the rule picked), held, age (the command's age in steps at its use; -1 held), latency (s, the
     command's arrival after its status's publication; nan held); and the counts."""
     arrays: dict
+    initial: dict  # the signals at t = 0 (state, f_e, f_measured, tau; u: the first command)
     counts: dict
     rates: dict
     holds: list  # (t start, t end or None) of each hold
@@ -125,6 +162,15 @@ def robot(scenario, *, url: str, prefix: str, t_final: float, period: float = PE
     """The simulated robot for t_final of wall time from the first command. lockstep: each step
     waits for the answer to the status before it (no clock: every command is of age 0), the
     link's protocol without its timing (the agreement's exact check)."""
+    bus = Bus(url)  # first: a bus that cannot be reached is said before any work
+    try:
+        return _robot(bus, scenario, prefix=prefix, t_final=t_final, period=period, stale_s=stale_s, say=say,
+                      first_command_s=first_command_s, lockstep=lockstep, url=url)
+    finally:
+        bus.close()
+
+
+def _robot(bus, scenario, *, prefix, t_final, period, stale_s, say, first_command_s, lockstep, url) -> RobotLog:
     from pydrake.systems.analysis import Simulator
 
     from bounded_force.diagrams.arm_station import make_arm_station, station_plant
@@ -149,14 +195,12 @@ def robot(scenario, *, url: str, prefix: str, t_final: float, period: float = PE
     ports = {name: station.GetOutputPort(name) for name in
              ("state", "state_measured", "force_measured", "contact_force", "torque_applied")}
     messages = RobotMessages(n)
-    bus = lcm(url)
     names = channels(prefix)
     step_us = int(round(period * 1e6))
     newest = {"stamp": -1, "u": None, "wall": 0.0}
     counts = {"commands": 0, "foreign": 0, "late_dropped": 0, "stale_steps": 0}
     sent_wall: dict[int, float] = {}  # a status's stamp -> when it was published (perf_counter)
     arrived: dict[int, float] = {}  # a command's stamp -> when it arrived
-    clock = {"now_us": 0}
 
     def on_command(channel, data):
         got = messages.command(data)
@@ -183,12 +227,15 @@ def robot(scenario, *, url: str, prefix: str, t_final: float, period: float = PE
     give_up = time.perf_counter() + first_command_s
     while newest["u"] is None:
         if time.perf_counter() > give_up:
-            raise RuntimeError(f"no controller answered on {names['COMMAND']} within {first_command_s:g} s "
+            raise LinkError(f"no controller answered on {names['COMMAND']} within {first_command_s:g} s "
                                f"(start one with: bounded-force controller-node --lcm-url {url} --prefix {prefix})")
         publish(0, zero, zero)
         _wait_until(bus, time.perf_counter() + period)
     say(f"robot-sim: the first command arrived: the clock starts ({t_final:g} s{', in lockstep' if lockstep else ''})")
     steps = int(round(t_final / period))
+    initial = {"state": ports["state"].Eval(context).copy(), "f_e": ports["contact_force"].Eval(context).copy(),
+               "f_measured": ports["force_measured"].Eval(context).copy(),
+               "tau": ports["torque_applied"].Eval(context).copy(), "u": newest["u"].copy()}
     log = {k: [] for k in ("t", "state", "f_e", "f_measured", "tau", "u", "held", "age", "latency")}
     holds: list = []
     start = time.perf_counter()
@@ -232,9 +279,9 @@ def robot(scenario, *, url: str, prefix: str, t_final: float, period: float = PE
             _wait_until(bus, start + (k + 1) * period)
     wall = time.perf_counter() - start
     arrays = {key: np.asarray(value) for key, value in log.items()}
-    return RobotLog(arrays=arrays, counts=counts, rates=sampler.rates(sampler.GetMyContextFromRoot(context)),
-                    holds=[tuple(h) for h in holds], wall_s=wall, period=period, published=sent_wall,
-                    arrived=arrived)
+    return RobotLog(arrays=arrays, initial=initial, counts=counts,
+                    rates=sampler.rates(sampler.GetMyContextFromRoot(context)), holds=[tuple(h) for h in holds],
+                    wall_s=wall, period=period, published=sent_wall, arrived=arrived)
 
 
 @dataclasses.dataclass
@@ -256,6 +303,15 @@ def controller_node(scenario, *, url: str, prefix: str, ready=None, period: floa
                     stale_s: float = STALE_S) -> NodeLog:
     """The scenario's controller (built-in or a user's) until the robot goes quiet.
     ready(): called once the controller is built and subscribed."""
+    bus = Bus(url)  # first: a bus that cannot be reached is said before any work
+    try:
+        return _node(bus, scenario, prefix=prefix, ready=ready, period=period, robot_timeout_s=robot_timeout_s,
+                     first_status_s=first_status_s, stale_s=stale_s)
+    finally:
+        bus.close()
+
+
+def _node(bus, scenario, *, prefix, ready, period, robot_timeout_s, first_status_s, stale_s) -> NodeLog:
     from pydrake.systems.analysis import Simulator
 
     from bounded_force.diagrams.controllers import make_controller
@@ -270,7 +326,6 @@ def controller_node(scenario, *, url: str, prefix: str, ready=None, period: floa
     state_in, force_in = (controller.GetInputPort(name).FixValue(context, value) for name, value in at_rest.items())
     torque_out = controller.GetOutputPort("torque_commanded")
     messages = NodeMessages(n)
-    bus = lcm(url)
     names = channels(prefix)
     pending: list = []
     latest = {"force": None, "stamp": 0}

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from bounded_force.app.link import nodes
+from bounded_force.errors import LinkError
 
 NODE_START_S = 120.0  # s: the node builds its controller (numba's cache warm) before the robot starts
 TICK_COLUMNS = ("utime_us", "arrival_s", "sent_s", "compute_us", "skipped")
@@ -72,7 +73,9 @@ def run_logs(scenario, log: nodes.RobotLog):
     """The robot's log as `run`'s RunLogs (its timeseries and indices)."""
     from bounded_force.diagrams.closed_loop import RunLogs, tool_positions
 
-    a, n = log.arrays, scenario.robot_model().num_joints
+    n = scenario.robot_model().num_joints
+    a = {"t": np.r_[0.0, log.arrays["t"]],  # the t = 0 sample first, as run's logs
+         **{k: np.vstack([log.initial[k], log.arrays[k]]) for k in ("state", "f_e", "f_measured", "tau", "u")}}
     transient = a["t"] <= 1.0 + 1e-9
 
     def peaks(values):
@@ -264,13 +267,13 @@ def run_link(scenario, *, out: Path, t_final: float | None = None, lcm_url: str 
         line = node.stdout.readline() if heard else ""
         if "ready" not in line:
             node.kill()
-            raise RuntimeError(f"the controller node did not start within {NODE_START_S:g} s: "
+            raise LinkError(f"the controller node did not start within {NODE_START_S:g} s: "
                                f"{(node.stderr.read().strip().splitlines() or ['(no message)'])[-1]}")
         log = nodes.robot(scenario, url=lcm_url, prefix=prefix, t_final=t_final,
                           say=say or (lambda text: None), lockstep=lockstep)
         _, node_err = node.communicate(timeout=nodes.ROBOT_TIMEOUT_S + 30)
         if node.returncode != 0:
-            raise RuntimeError(f"the controller node ended with exit {node.returncode}: "
+            raise LinkError(f"the controller node ended with exit {node.returncode}: "
                                f"{(node_err.strip().splitlines() or ['(no message)'])[-1]}")
         indices = write_robot_folder(out, scenario, log)
         ticks = read_ticks(out / "ticks.csv")
