@@ -1,7 +1,7 @@
 """Speed benchmark of the paper's four runs (a plain script; no test asserts timings).
 
     .venv/bin/python benchmarks/run.py [--json benchmarks/results.json] [--repeat 3]
-                                       [--skip-tight] [--skip-reproduce]
+                                       [--skip-tight] [--skip-reproduce] [--skip-link]
 
 Reports, per run: wall seconds inside Simulator.AdvanceTo (best of --repeat), simulated
 seconds, real-time factor, derivative evaluations and steps; the diagram build time; Drake's
@@ -11,7 +11,8 @@ this one run (closed loop to station per evaluation, noisy to noise-free per eva
 second arm to the paper's); the controllers' and the sensor's cost per evaluation (median
 microseconds of one output calculation on a fixed context, cache invalidated each time); the
 agreement of every Table 2 index with a tight-accuracy run (RK5, accuracy 1e-8); and the wall
-time of the whole `bounded-force reproduce` (four runs, figures, HTML) in a fresh process.
+time of the whole `bounded-force reproduce` (four runs, figures, HTML) in a fresh process; the
+robot link's pieces in one process and one 3 s robot-link in real time (docs/link.md).
 """
 
 import argparse
@@ -340,6 +341,67 @@ def time_sweep(workers: int) -> dict:
     return {"wall_s": wall, "cluster_start_s": started, "runs": len(frame), "runs_per_s": len(frame) / wall}
 
 
+def link_costs(scenario, n_ticks: int = 2000) -> dict:
+    """The robot link's own costs, in this one process (no transport): the node's tick (Drake's
+    status receiver, the controller's input updates and AdvanceTo, the law, Drake's command
+    sender) and the robot's step (its station's AdvanceTo, Drake's status sender), median us."""
+    from bounded_force.app.link.messages import NodeMessages, RobotMessages, force_message, set_fixed
+    from bounded_force.app.link.nodes import PERIOD_S, warm
+    from bounded_force.diagrams.arm_station import make_arm_station
+    from bounded_force.diagrams.controllers import make_controller
+
+    robot_model, n = scenario.robot_model(), scenario.robot_model().num_joints
+    linked = dataclasses.replace(scenario, control=dataclasses.replace(scenario.control, sample_period=PERIOD_S,
+                                                                       delay_samples=0))
+    station = make_arm_station(linked)
+    warm(station, {"torque_commanded": np.zeros(n)}, PERIOD_S)
+    robot_sim = Simulator(station)
+    robot_context = robot_sim.get_mutable_context()
+    plant = station.GetSubsystemByName("plant")
+    plant.SetPositions(plant.GetMyMutableContextFromRoot(robot_context), scenario.q0)
+    plant.SetVelocities(plant.GetMyMutableContextFromRoot(robot_context), scenario.qdot_initial)
+    torque_in = station.GetInputPort("torque_commanded").FixValue(robot_context, robot_model.gravity(scenario.q0))
+    measured_port, force_port = station.GetOutputPort("state_measured"), station.GetOutputPort("force_measured")
+    controller = make_controller(scenario, robot_model)
+    at_rest = {"state_measured": np.concatenate([scenario.q0, scenario.qdot_initial]), "force_measured": np.zeros(3)}
+    warm(controller, at_rest, PERIOD_S)
+    node_sim = Simulator(controller)
+    node_context = node_sim.get_mutable_context()
+    state_in, force_in = (controller.GetInputPort(k).FixValue(node_context, v) for k, v in at_rest.items())
+    torque_out = controller.GetOutputPort("torque_commanded")
+    robot_sim.Initialize()
+    robot_messages, node_messages = RobotMessages(n), NodeMessages(n)
+    parts = {k: [] for k in ("robot_advance", "robot_status", "node_decode", "node_inputs", "node_advance",
+                             "node_law", "node_encode")}
+    for k in range(1, n_ticks + 1):
+        clock = [time.perf_counter()]
+        robot_sim.AdvanceTo(k * PERIOD_S)
+        clock.append(time.perf_counter())
+        measured = measured_port.Eval(robot_context)
+        force_message(k * 1000, force_port.Eval(robot_context))
+        data = robot_messages.status(k * 1000, measured[:n], measured[n:], measured[:n], measured[:n])
+        clock.append(time.perf_counter())
+        stamp, q, v = node_messages.status(data)
+        clock.append(time.perf_counter())
+        set_fixed(state_in, np.concatenate([q, v]))
+        set_fixed(force_in, force_port.Eval(robot_context))
+        clock.append(time.perf_counter())
+        node_sim.AdvanceTo(stamp * 1e-6)
+        clock.append(time.perf_counter())
+        u = torque_out.Eval(node_context)
+        clock.append(time.perf_counter())
+        robot_messages.command(node_messages.command(stamp, u))
+        clock.append(time.perf_counter())
+        set_fixed(torque_in, u)
+        for name, a, b in zip(parts, clock, clock[1:]):
+            parts[name].append(b - a)
+    out = {f"{name}_us": float(np.median(v) * 1e6) for name, v in parts.items()}
+    out["node_tick_us"] = sum(out[f"{k}_us"] for k in ("node_decode", "node_inputs", "node_advance", "node_law",
+                                                      "node_encode"))
+    out["robot_step_us"] = out["robot_advance_us"] + out["robot_status_us"]
+    return out
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", default="benchmarks/results.json")
@@ -347,6 +409,7 @@ def main(argv=None):
     parser.add_argument("--skip-tight", action="store_true")
     parser.add_argument("--skip-reproduce", action="store_true")
     parser.add_argument("--skip-sweep", action="store_true")
+    parser.add_argument("--skip-link", action="store_true")
     args = parser.parse_args(argv)
 
     base = load_scenario()
@@ -443,6 +506,22 @@ def main(argv=None):
     print_row("qp_tight", row)
     print(f"  qp with T = [20, 60, 15] N m: {row['solves']} QP solves, {row['us_per_solve']:.1f} us each, "
           f"{100 * row['solver_share']:.1f} % of the wall time in daqp")
+    if not args.skip_link:
+        # the robot link (issue 30): its pieces in one process, then one real-time 3 s link
+        report["link"] = link = link_costs(base)
+        print("robot link, in one process (median us): " + ", ".join(
+            f"{k.replace('_us', '')} {v:.0f}" for k, v in link.items()))
+        with tempfile.TemporaryDirectory() as tmp:
+            subprocess.run([sys.executable, "-m", "bounded_force.app.cli", "robot-link", "--out", f"{tmp}/link",
+                            "--t-final", "3"], check=True, capture_output=True)
+            timing = json.loads(Path(tmp, "link", "timing.json").read_text())
+        report["link"]["real_time"] = {k: timing[k] for k in (
+            "node_ticks", "robot_steps", "held_steps", "median_age_steps", "command_age_steps", "compute",
+            "latency_status_to_command", "status_to_node", "command_to_robot", "missed_deadlines")}
+        print(f"  robot-link, 3 s in real time: {timing['node_ticks']} of {timing['robot_steps']} statuses answered, "
+              f"median command age {timing['median_age_steps']} steps, {timing['held_steps']} held steps; round trip "
+              f"p50 {timing['latency_status_to_command']['p50_us']:.0f} us, the node's compute p50 "
+              f"{timing['compute']['p50_us']:.0f} us (in one process {link['node_tick_us']:.0f})")
     costs = per_evaluation_costs(base)
     report["per_evaluation"] = costs
     print("median cost of one output calculation: " +

@@ -25,6 +25,12 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 REFLEX_RTOL = 1e-9  # a rate limited to exactly the reflex's rate is not above it (round-off)
 
 
+def reflex_limit(reflex_rate: float) -> float:
+    """The rate above which the reflex fires (N m/s; 0: none): the rule's one home, for the link's
+    sample and for runs without a link (experiment.reflex_extras)."""
+    return reflex_rate * (1 + REFLEX_RTOL) if reflex_rate > 0 else 0.0
+
+
 class TorqueSampler(LeafSystem):
     def __init__(self, *, period: float, delay_samples: int, rate_limit=None, size: int = 3,
                  reflex_rate: float = 0.0):
@@ -50,7 +56,7 @@ class TorqueSampler(LeafSystem):
         sample(self._in.Eval(context), discrete_state.get_mutable_value(self._line),  # Drake copies the
                discrete_state.get_mutable_value(self._held),  # current values in
                discrete_state.get_mutable_value(self._account), self._k, self._step, self._limited, self._T,
-               self._reflex_rate * (1 + REFLEX_RTOL) if self._reflex_rate > 0 else 0.0, context.get_time())
+               reflex_limit(self._reflex_rate), context.get_time())
 
     def rates(self, context) -> dict:
         """The reflexes' account so far: command_rate and sent_rate (per joint, N m/s, the

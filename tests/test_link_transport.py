@@ -25,16 +25,12 @@ def hub():
     proc.wait(timeout=10)
 
 
-def _status(n: int, t_us: int) -> lcmt_panda_status:
-    msg = lcmt_panda_status()
-    msg.utime = t_us
-    msg.num_joints = n
-    msg.joint_position = np.linspace(-1.0, 1.0, n).tolist()
-    msg.joint_velocity = [0.0] * n
-    for name in ("joint_position_desired", "joint_velocity_desired", "joint_acceleration_desired",
-                 "joint_torque", "joint_torque_desired", "joint_torque_external"):
-        setattr(msg, name, [0.0] * n)
-    return msg
+def _status(n: int, t_us: int) -> bytes:
+    """A status as the simulated robot sends it (Drake's PandaStatusSender)."""
+    from bounded_force.app.link.messages import RobotMessages
+
+    zeros = np.zeros(n)
+    return RobotMessages(n).status(t_us, np.linspace(-1.0, 1.0, n), zeros, zeros, zeros)
 
 
 def _receive(lcm, got, count, timeout=5.0):
@@ -49,12 +45,11 @@ def test_a_status_crosses_the_hub_between_drake_lcm_clients(hub):
     got = []
     receiver.Subscribe("BF_A_PANDA_STATUS", got.append)
     time.sleep(0.1)  # the subscription reaches the hub before the first publish
-    sent = _status(7, 1234)
-    sender.Publish("BF_A_PANDA_STATUS", sent.encode(), None)
+    sender.Publish("BF_A_PANDA_STATUS", _status(7, 1234), None)
     _receive(receiver, got, 1)
     assert len(got) == 1
     back = lcmt_panda_status.decode(got[0])
-    assert back.utime == 1234 and list(back.joint_position) == list(sent.joint_position)
+    assert back.utime == 1234 and list(back.joint_position) == np.linspace(-1.0, 1.0, 7).tolist()
 
 
 def test_two_channel_sets_never_cross_and_garbage_breaks_nothing(hub):
@@ -75,8 +70,8 @@ def test_two_channel_sets_never_cross_and_garbage_breaks_nothing(hub):
         assert _closed(rogue)
     time.sleep(0.1)
     for k in range(5):
-        sender.Publish("BF_A_PANDA_STATUS", _status(7, k).encode(), None)
-        sender.Publish("BF_B_PANDA_STATUS", _status(6, 100 + k).encode(), None)
+        sender.Publish("BF_A_PANDA_STATUS", _status(7, k), None)
+        sender.Publish("BF_B_PANDA_STATUS", _status(6, 100 + k), None)
     _receive(a, got_a, 5)
     _receive(b, got_b, 5)
     assert [lcmt_panda_status.decode(m).utime for m in got_a] == [0, 1, 2, 3, 4]
@@ -100,3 +95,29 @@ def test_the_hub_listens_on_loopback_only():
         assert broker._sock.getsockname()[0] == "127.0.0.1" and broker.url.startswith("tcpq://127.0.0.1:")
     finally:
         broker.stop()
+
+
+def test_drakes_panda_systems_carry_any_n_with_exact_stamps_and_refuse_foreign_bytes():
+    """messages.py: PandaStatusSender -> PandaStatusReceiver and PandaCommandSender ->
+    PandaCommandReceiver for the Panda's 7 joints and the paper's 3; stamps exact to the us (Drake
+    truncates t 1e6); another n, another type, garbage or a non-finite torque is None, never a
+    crash of Drake's C++ serializer."""
+    from drake import lcmt_force_torque
+
+    from bounded_force.app.link.messages import NodeMessages, RobotMessages, force_from, force_message
+
+    for n in (3, 7):
+        robot, node = RobotMessages(n), NodeMessages(n)
+        rng = np.random.default_rng(n)
+        for k in range(0, 20000, 7):
+            q, v, tau = rng.normal(size=(3, n))
+            stamp, q_got, v_got = node.status(robot.status(k * 1000, q, v, tau, tau))
+            assert stamp == k * 1000 and np.array_equal(q_got, q) and np.array_equal(v_got, v)
+            back, torque = robot.command(node.command(stamp, tau))
+            assert back == stamp and np.array_equal(torque, tau)
+    status7 = RobotMessages(7).status(1000, *np.zeros((4, 7)))
+    command7 = NodeMessages(7).command(1000, np.ones(7))
+    for data in (status7, command7, b"", b"\x00" * 7, b"garbage" * 20, lcmt_force_torque().encode()):
+        assert NodeMessages(6).status(data) is None and RobotMessages(6).command(data) is None
+    assert RobotMessages(7).command(NodeMessages(7).command(1000, [np.nan] + [0.0] * 6)) is None
+    assert force_from(force_message(2500, [1.0, 2.0, 3.0]))[0] == 2500 and force_from(status7) is None

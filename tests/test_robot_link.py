@@ -97,6 +97,7 @@ def test_two_links_at_once_never_cross_and_foreign_messages_are_ignored_and_coun
         results = {name: proc.communicate(timeout=120) for name, proc in runs.items()}
     finally:
         stop_event.set()
+        spray.join(timeout=10)
     for name, proc in runs.items():
         assert proc.returncode == 0, results[name][1]
     for name in "AB":

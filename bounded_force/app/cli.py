@@ -324,7 +324,7 @@ def _controller_node(args) -> int:
         print(f"controller-node {name}: ready on {args.lcm_url}, channels {args.prefix}STATUS -> "
               f"{args.prefix}COMMAND", flush=True)
     log = nodes.controller_node(scenario, url=args.lcm_url, prefix=args.prefix, ready=ready,
-                                robot_timeout_s=args.robot_timeout)
+                                robot_timeout_s=args.robot_timeout, spin=args.spin)
     if ticks_path is not None:
         write_file_atomic(ticks_path, ticks_csv(log), field="--ticks")
     counts = (f"{log.utime.size} commands, {int(log.skipped.sum())} statuses skipped, foreign {log.foreign}, "
@@ -345,7 +345,8 @@ def _robot_link(args) -> int:
     from bounded_force.app.link.robot_link import run_link
 
     result = run_link(scenario, out=out, t_final=args.t_final, lcm_url=args.lcm_url, prefix=args.prefix,
-                      say=lambda text: print(text, file=sys.stderr, flush=True), lockstep=args.lockstep)
+                      say=lambda text: print(text, file=sys.stderr, flush=True), lockstep=args.lockstep,
+                      spin=args.spin)
     t, agree = result["timing"], result["agreement"]
     print(f"robot-link {scenario.controller}: {t['robot_steps']} steps of {t['period_s'] * 1e3:g} ms, "
           f"{t['node_ticks']} commands, latency p50 {t['latency_status_to_command']['p50_us']:.0f} us, "
@@ -638,6 +639,10 @@ LOCKSTEP_HELP = ("no clock: each step waits for the answer to the status before 
                  "link's protocol without its timing, against the one-process run with no delay")
 
 
+SPIN_HELP = ("the node polls its bus without sleeping: a lower latency, at a whole core's CPU (a control PC's "
+             "node on a core of its own)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="bounded-force",
@@ -788,6 +793,7 @@ def build_parser() -> argparse.ArgumentParser:
     cn.add_argument("--ticks", help="a CSV of every tick: the status answered, its arrival, compute time, skipped")
     cn.add_argument("--robot-timeout", type=_number(0.0, 60.0, open_low=True), default=0.5,
                     help="s without a status after which the node stops (default 0.5)")
+    cn.add_argument("--spin", action="store_true", help=SPIN_HELP)
     cn.set_defaults(func=_controller_node)
     rl = sub.add_parser("robot-link", parents=[scenario_args, horizon_args, controller_args, link_args],
                         description="robot-sim and controller-node together, each in its own process, on channels "
@@ -797,6 +803,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="the controller in its own process against the simulated robot, timed and checked")
     rl.add_argument("--out", required=True, help="a new folder for the logs, indices, timing and agreement")
     rl.add_argument("--lockstep", action="store_true", help=LOCKSTEP_HELP)
+    rl.add_argument("--spin", action="store_true", help=SPIN_HELP)
     rl.set_defaults(func=_robot_link)
 
     sc = sub.add_parser("scenario", parents=[scenario_args], description="Prints every scenario field with its default (or the value "

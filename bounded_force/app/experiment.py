@@ -15,7 +15,7 @@ from bounded_force.diagrams import closed_loop
 from bounded_force.diagrams.closed_loop import RunLogs
 from bounded_force.diagrams.scenario import Scenario
 from bounded_force.diagrams.visualization import replay
-from bounded_force.systems.torque_sampler import REFLEX_RTOL
+from bounded_force.systems.torque_sampler import reflex_limit
 from bounded_force.metrics import orientation_error_deg, orientation_indices, run_indices
 
 
@@ -129,8 +129,8 @@ def reflex_extras(result) -> dict:
     if rates is None:  # continuous: the log grid's differences
         step = np.abs(np.diff(np.asarray(result.u, dtype=float), axis=0)) / s.log_period
         command = sent = step.max(axis=0)
-        limit = s.reflex_torque_rate * (1 + REFLEX_RTOL)
-        over = np.flatnonzero(np.any(step > limit, axis=1)) if s.reflex_torque_rate > 0 else []
+        limit = reflex_limit(s.reflex_torque_rate)
+        over = np.flatnonzero(np.any(step > limit, axis=1)) if limit > 0 else []
         reflex_time = float(result.t[over[0] + 1]) if len(over) else None
     else:
         command, sent, reflex_time = rates["command_rate"], rates["sent_rate"], rates["reflex_time"]

@@ -3,7 +3,8 @@
     robot:  until the first command, its status at t = 0 every period (the clock waits). Then
             every period of wall time, the arm station advanced one period with the torque its
             rule picks; then lcmt_panda_status (the measured q, qdot; the torque commanded and
-            applied; utime = the station's time in us) and lcmt_force_torque published.
+            applied; utime = the station's time in us) published, and lcmt_force_torque at the
+            force sensor's own rate (stamped with its sample's time).
     node:   the newest status received (those it overtook are skipped and counted) fixes the
             controller's inputs (with the latest force), advances the controller's own Simulator
             to the status's time, evaluates torque_commanded once and publishes lcmt_panda_command
@@ -141,6 +142,14 @@ def _say(text: str) -> None:
     print(text, file=sys.stderr, flush=True)
 
 
+def _force_sample_us(scenario) -> int:
+    """The force sensor's sample period in us; 0 where its value changes continuously. The
+    station holds its force between samples of noise.force_sample_period with noise or a
+    non-ideal contact, unless a low-pass follows."""
+    held = (scenario.noise.kind != "none" or not scenario.plane.ideal) and scenario.noise.force_filter_cutoff == 0
+    return max(int(round(scenario.noise.force_sample_period * 1e6)), 1) if held else 0
+
+
 @dataclasses.dataclass
 class RobotLog:
     """Per step k: t (the step's end), state, f_e, f_measured, tau (applied over the step), u (the
@@ -216,10 +225,20 @@ def _robot(bus, scenario, *, prefix, t_final, period, stale_s, say, first_comman
         newest.update(stamp=stamp, u=u, wall=arrived[stamp])
     bus.subscribe(names["COMMAND"], on_command)
 
-    def publish(t_us: int, u, tau):
+    force_us = _force_sample_us(scenario)
+    last_force = {"sample": -1}
+
+    def publish(t_us: int, u, tau, *, waiting: bool = False):
         measured = ports["state_measured"].Eval(context)
+        # the force sensor at its own rate, stamped with its sample's time: a held sensor's value
+        # at t is its last sample before t (the one at t is the next step's event); while the
+        # clock waits, its sample at t = 0 is repeated with the status
+        sample = max(t_us - 1, 0) // force_us if force_us else t_us
+        force_us_now = force_us or 1
+        if sample != last_force["sample"] or waiting:
+            last_force["sample"] = sample
+            bus.publish(names["FORCE"], force_message(sample * force_us_now, ports["force_measured"].Eval(context)))
         sent_wall[t_us] = time.perf_counter()
-        bus.publish(names["FORCE"], force_message(t_us, ports["force_measured"].Eval(context)))
         bus.publish(names["STATUS"], messages.status(t_us, measured[:n], measured[n:], u, tau))
 
     # before the first command the clock waits: the status at t = 0, every period
@@ -229,7 +248,7 @@ def _robot(bus, scenario, *, prefix, t_final, period, stale_s, say, first_comman
         if time.perf_counter() > give_up:
             raise LinkError(f"no controller answered on {names['COMMAND']} within {first_command_s:g} s "
                                f"(start one with: bounded-force controller-node --lcm-url {url} --prefix {prefix})")
-        publish(0, zero, zero)
+        publish(0, zero, zero, waiting=True)
         _wait_until(bus, time.perf_counter() + period)
     say(f"robot-sim: the first command arrived: the clock starts ({t_final:g} s{', in lockstep' if lockstep else ''})")
     steps = int(round(t_final / period))
@@ -300,18 +319,19 @@ class NodeLog:
 
 def controller_node(scenario, *, url: str, prefix: str, ready=None, period: float = PERIOD_S,
                     robot_timeout_s: float = ROBOT_TIMEOUT_S, first_status_s: float = FIRST_STATUS_S,
-                    stale_s: float = STALE_S) -> NodeLog:
+                    stale_s: float = STALE_S, spin: bool = False) -> NodeLog:
     """The scenario's controller (built-in or a user's) until the robot goes quiet.
-    ready(): called once the controller is built and subscribed."""
+    ready(): called once the controller is built and subscribed. spin: poll the bus without
+    sleeping (a core of its own: a lower latency, at a whole core's CPU)."""
     bus = Bus(url)  # first: a bus that cannot be reached is said before any work
     try:
         return _node(bus, scenario, prefix=prefix, ready=ready, period=period, robot_timeout_s=robot_timeout_s,
-                     first_status_s=first_status_s, stale_s=stale_s)
+                     first_status_s=first_status_s, stale_s=stale_s, spin=spin)
     finally:
         bus.close()
 
 
-def _node(bus, scenario, *, prefix, ready, period, robot_timeout_s, first_status_s, stale_s) -> NodeLog:
+def _node(bus, scenario, *, prefix, ready, period, robot_timeout_s, first_status_s, stale_s, spin) -> NodeLog:
     from pydrake.systems.analysis import Simulator
 
     from bounded_force.diagrams.controllers import make_controller
@@ -349,7 +369,8 @@ def _node(bus, scenario, *, prefix, ready, period, robot_timeout_s, first_status
     heard, timeout = time.perf_counter(), first_status_s
     last = None
     while time.perf_counter() - heard < timeout:
-        if not pending and not _handle(bus, timeout - (time.perf_counter() - heard)):
+        wait = 0.0 if spin else timeout - (time.perf_counter() - heard)
+        if not pending and not _handle(bus, wait):
             continue
         _handle(bus, 0.0)  # the newest of what has come
         if not pending:

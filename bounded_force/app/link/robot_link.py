@@ -23,7 +23,7 @@ from bounded_force.app.link import nodes
 from bounded_force.errors import LinkError
 
 NODE_START_S = 120.0  # s: the node builds its controller (numba's cache warm) before the robot starts
-TICK_COLUMNS = ("utime_us", "arrival_s", "sent_s", "compute_us", "skipped")
+TICK_COLUMNS = ("utime_us", "arrival_s", "sent_s", "compute_us", "lateness_us", "skipped")
 STEP_COLUMNS = ("t", "held", "age_steps", "latency_us")
 
 
@@ -57,11 +57,25 @@ def _csv(columns, rows) -> str:
     return "\n".join(lines) + "\n"
 
 
+def lateness(utime_us, arrival_s) -> np.ndarray:
+    """Each status's lateness at the node (us): its arrival after the schedule its stamps set, the
+    earliest arrival (against its stamp) of the clock's run taken as on time; nan before it."""
+    utime, arrival = np.asarray(utime_us, dtype=float), np.asarray(arrival_s, dtype=float)
+    running = utime > 0  # the clock runs (before, the status at t = 0 is repeated)
+    out = np.full(utime.shape, np.nan)
+    if running.any():
+        offset = arrival[running] - utime[running] * 1e-6
+        out[running] = (offset - offset.min()) * 1e6
+    return out
+
+
 def ticks_csv(log: nodes.NodeLog) -> str:
     """The node's ticks: the status answered; its arrival and the command's publication (s on the
-    host's monotonic clock, time.perf_counter); compute (us); the statuses skipped before it."""
+    host's monotonic clock, time.perf_counter); compute (us); its lateness (us); the statuses
+    skipped before it."""
     return _csv(TICK_COLUMNS, zip(log.utime.tolist(), log.arrival.tolist(), log.sent.tolist(),
-                                  (log.compute_s * 1e6).tolist(), log.skipped.tolist()))
+                                  (log.compute_s * 1e6).tolist(), lateness(log.utime, log.arrival).tolist(),
+                                  log.skipped.tolist()))
 
 
 def read_ticks(path: Path) -> dict:
@@ -146,6 +160,7 @@ def timing(log: nodes.RobotLog, ticks: dict) -> dict:
         "robot_steps": int(len(a["t"])),
         "node_ticks": int(arrival.size),
         "compute": _percentiles(ticks["compute_us"]),
+        "lateness_at_the_node": _percentiles(ticks["lateness_us"]),
         "tick_period": _percentiles(gaps),
         "jitter_us": float(np.std(gaps)) if gaps.size else None,
         "missed_deadlines": int(np.sum(np.asarray(ticks["compute_us"]) > period * 1e6)),
@@ -182,6 +197,7 @@ def timing_markdown(t: dict) -> str:
         f"{t['foreign']['at_the_node']} at the node.", "",
         "| what | n | p50 (µs) | p99 (µs) | max (µs) |", "|---|---|---|---|---|",
         row("the node's compute per tick", t["compute"]),
+        row("a status's lateness at the node (after its stamps' schedule)", t["lateness_at_the_node"]),
         row("status published to its command received", t["latency_status_to_command"]),
         row("  of which: status published to the node's receipt", t["status_to_node"]),
         row("  of which: command published to the robot's receipt", t["command_to_robot"]),
@@ -244,7 +260,7 @@ def agreement_markdown(report: dict, t: dict) -> str:
 
 
 def run_link(scenario, *, out: Path, t_final: float | None = None, lcm_url: str | None = None,
-             prefix: str | None = None, say=None, lockstep: bool = False) -> dict:
+             prefix: str | None = None, say=None, lockstep: bool = False, spin: bool = False) -> dict:
     """The link for t_final (the scenario's) seconds of wall time; writes the robot's folder, the
     node's ticks, timing and agreement into `out` (created: it must not exist)."""
     from bounded_force.diagrams.scenario import dump_scenario
@@ -260,7 +276,7 @@ def run_link(scenario, *, out: Path, t_final: float | None = None, lcm_url: str 
         (out / "scenario.yaml").write_text(dump_scenario(scenario))
         node = subprocess.Popen([sys.executable, "-m", "bounded_force.app.cli", "controller-node",
                                  "--scenario", str(out / "scenario.yaml"), "--lcm-url", lcm_url, "--prefix", prefix,
-                                 "--ticks", str(out / "ticks.csv")],
+                                 "--ticks", str(out / "ticks.csv")] + (["--spin"] if spin else []),
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         # the node says "ready" once its controller is built; one that says nothing is stopped
         heard, _, _ = select.select([node.stdout], [], [], NODE_START_S)
