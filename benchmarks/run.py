@@ -346,30 +346,14 @@ def link_costs(scenario, n_ticks: int = 2000) -> dict:
     status receiver, the controller's input updates and AdvanceTo, the law, Drake's command
     sender) and the robot's step (its station's AdvanceTo, Drake's status sender), median us."""
     from bounded_force.app.link.messages import NodeMessages, RobotMessages, force_message, set_fixed
-    from bounded_force.app.link.nodes import PERIOD_S, warm
-    from bounded_force.diagrams.arm_station import make_arm_station
-    from bounded_force.diagrams.controllers import make_controller
+    from bounded_force.app.link.nodes import PERIOD_S, node_controller, robot_station
 
-    robot_model, n = scenario.robot_model(), scenario.robot_model().num_joints
-    linked = dataclasses.replace(scenario, control=dataclasses.replace(scenario.control, sample_period=PERIOD_S,
-                                                                       delay_samples=0))
-    station = make_arm_station(linked)
-    warm(station, {"torque_commanded": np.zeros(n)}, PERIOD_S)
-    robot_sim = Simulator(station)
-    robot_context = robot_sim.get_mutable_context()
-    plant = station.GetSubsystemByName("plant")
-    plant.SetPositions(plant.GetMyMutableContextFromRoot(robot_context), scenario.q0)
-    plant.SetVelocities(plant.GetMyMutableContextFromRoot(robot_context), scenario.qdot_initial)
-    torque_in = station.GetInputPort("torque_commanded").FixValue(robot_context, robot_model.gravity(scenario.q0))
-    measured_port, force_port = station.GetOutputPort("state_measured"), station.GetOutputPort("force_measured")
-    controller = make_controller(scenario, robot_model)
-    at_rest = {"state_measured": np.concatenate([scenario.q0, scenario.qdot_initial]), "force_measured": np.zeros(3)}
-    warm(controller, at_rest, PERIOD_S)
-    node_sim = Simulator(controller)
-    node_context = node_sim.get_mutable_context()
-    state_in, force_in = (controller.GetInputPort(k).FixValue(node_context, v) for k, v in at_rest.items())
-    torque_out = controller.GetOutputPort("torque_commanded")
-    robot_sim.Initialize()
+    n = scenario.robot_model().num_joints
+    rs, nc = robot_station(scenario), node_controller(scenario)
+    robot_sim, robot_context, torque_in = rs.simulator, rs.context, rs.torque_in
+    measured_port, force_port = rs.ports["state_measured"], rs.ports["force_measured"]
+    node_sim, node_context, state_in, force_in, torque_out = (nc.simulator, nc.context, nc.state_in, nc.force_in,
+                                                              nc.torque_out)
     robot_messages, node_messages = RobotMessages(n), NodeMessages(n)
     parts = {k: [] for k in ("robot_advance", "robot_status", "node_decode", "node_inputs", "node_advance",
                              "node_law", "node_encode")}

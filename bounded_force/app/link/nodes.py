@@ -179,18 +179,29 @@ def robot(scenario, *, url: str, prefix: str, t_final: float, period: float = PE
         bus.close()
 
 
-def _robot(bus, scenario, *, prefix, t_final, period, stale_s, say, first_command_s, lockstep, url) -> RobotLog:
+@dataclasses.dataclass
+class RobotStation:
+    """The robot's station, initialized at q0 and ready to step (robot_station)."""
+    station: object
+    simulator: object
+    context: object
+    torque_in: object  # its fixed torque input (messages.set_fixed)
+    ports: dict
+    sampler: object
+
+
+def robot_station(scenario, period: float = PERIOD_S) -> RobotStation:
+    """The scenario's station with its own digital link at `period` and no delay (the rate limit
+    and the reflex account as in `run`; the real link supplies the delay), warmed, at q0, and
+    initialized (the sensors' first samples: the first status is theirs)."""
     from pydrake.systems.analysis import Simulator
 
     from bounded_force.diagrams.arm_station import make_arm_station, station_plant
 
-    # the station's own digital link at the period with no delay: the rate limit and the reflex
-    # account as in `run`; the real link supplies the delay
     linked = dataclasses.replace(scenario, control=dataclasses.replace(scenario.control, sample_period=period,
                                                                        delay_samples=0))
     station = make_arm_station(linked)
-    robot_model = scenario.robot_model()
-    n = robot_model.num_joints
+    n = scenario.robot_model().num_joints
     warm(station, {"torque_commanded": np.zeros(n)}, period)
     simulator = Simulator(station)
     context = simulator.get_mutable_context()
@@ -199,10 +210,45 @@ def _robot(bus, scenario, *, prefix, t_final, period, stale_s, say, first_comman
     plant.SetPositions(plant_context, scenario.q0)
     plant.SetVelocities(plant_context, scenario.qdot_initial)
     torque_in = station.GetInputPort("torque_commanded").FixValue(context, np.zeros(n))
-    simulator.Initialize()  # the sensors' initialization events: the first status is their first sample
-    sampler = station.GetSubsystemByName("torque_sampler")
+    simulator.Initialize()
     ports = {name: station.GetOutputPort(name) for name in
              ("state", "state_measured", "force_measured", "contact_force", "torque_applied")}
+    return RobotStation(station, simulator, context, torque_in, ports, station.GetSubsystemByName("torque_sampler"))
+
+
+@dataclasses.dataclass
+class NodeController:
+    """The node's controller, warmed, its inputs at rest (node_controller)."""
+    controller: object
+    simulator: object
+    context: object
+    state_in: object  # its fixed inputs (messages.set_fixed)
+    force_in: object
+    torque_out: object
+
+
+def node_controller(scenario, period: float = PERIOD_S) -> NodeController:
+    """The scenario's controller (built-in or a user's) as the user built it, in a Simulator of
+    its own, warmed, its inputs fixed at rest."""
+    from pydrake.systems.analysis import Simulator
+
+    from bounded_force.diagrams.controllers import make_controller
+
+    controller = make_controller(scenario, scenario.robot_model())
+    at_rest = {"state_measured": np.concatenate([scenario.q0, scenario.qdot_initial]), "force_measured": np.zeros(3)}
+    warm(controller, at_rest, period)
+    simulator = Simulator(controller)
+    context = simulator.get_mutable_context()
+    state_in, force_in = (controller.GetInputPort(name).FixValue(context, value) for name, value in at_rest.items())
+    return NodeController(controller, simulator, context, state_in, force_in,
+                          controller.GetOutputPort("torque_commanded"))
+
+
+def _robot(bus, scenario, *, prefix, t_final, period, stale_s, say, first_command_s, lockstep, url) -> RobotLog:
+    robot_model = scenario.robot_model()
+    n = robot_model.num_joints
+    rs = robot_station(scenario, period)
+    simulator, context, torque_in, ports, sampler = rs.simulator, rs.context, rs.torque_in, rs.ports, rs.sampler
     messages = RobotMessages(n)
     names = channels(prefix)
     step_us = int(round(period * 1e6))
@@ -332,19 +378,10 @@ def controller_node(scenario, *, url: str, prefix: str, ready=None, period: floa
 
 
 def _node(bus, scenario, *, prefix, ready, period, robot_timeout_s, first_status_s, stale_s, spin) -> NodeLog:
-    from pydrake.systems.analysis import Simulator
-
-    from bounded_force.diagrams.controllers import make_controller
-
-    robot_model = scenario.robot_model()
-    n = robot_model.num_joints
-    controller = make_controller(scenario, robot_model)
-    at_rest = {"state_measured": np.concatenate([scenario.q0, scenario.qdot_initial]), "force_measured": np.zeros(3)}
-    warm(controller, at_rest, period)
-    simulator = Simulator(controller)
-    context = simulator.get_mutable_context()
-    state_in, force_in = (controller.GetInputPort(name).FixValue(context, value) for name, value in at_rest.items())
-    torque_out = controller.GetOutputPort("torque_commanded")
+    n = scenario.robot_model().num_joints
+    nc = node_controller(scenario, period)
+    simulator, context, state_in, force_in, torque_out = (nc.simulator, nc.context, nc.state_in, nc.force_in,
+                                                          nc.torque_out)
     messages = NodeMessages(n)
     names = channels(prefix)
     pending: list = []
