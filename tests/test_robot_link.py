@@ -86,7 +86,8 @@ def _foreign(url, prefix, stop_event):
 def test_two_links_at_once_never_cross_and_foreign_messages_are_ignored_and_counted(tmp_path, hub):
     """Two real-time robot-links on one hub, on their own channels, one of them sprayed with
     foreign messages: each robot takes exactly its own node's commands, both runs finish and
-    write their timing and agreement (asserted for sanity only: two links share 2 cores here)."""
+    write their timing and agreement (the timing asserted for sanity only: two links share 2
+    cores here), and each link equals its own measured timing replayed in one process."""
     stop_event = threading.Event()
     spray = threading.Thread(target=_foreign, args=(hub, "BF_TEST_A_", stop_event), daemon=True)
     runs = {name: subprocess.Popen(CLI + ["robot-link", "--out", str(tmp_path / name), "--t-final", "0.6",
@@ -111,6 +112,10 @@ def test_two_links_at_once_never_cross_and_foreign_messages_are_ignored_and_coun
         agreement = json.loads((tmp_path / name / "agreement.json").read_text())
         assert agreement["delay_samples"] == timing["median_age_steps"]
         assert len(agreement["rows"]) == 10  # every Table 2 index, agreeing or not (agreement.md says which)
+        # the link's own measured timing replayed in one process is the link, up to round-off: what
+        # differs from the one-process run is the timing and only the timing, however this host ran
+        assert all(row["agree"] for row in agreement["replay"]), agreement["replay"]
+        assert "what differs above is the timing" in (tmp_path / name / "agreement.md").read_text()
         assert "command's age at its use" in (tmp_path / name / "timing.md").read_text()
         assert "robot-link gsf: 600 steps of 1 ms" in results[name][0]
     a = json.loads((tmp_path / "A" / "timing.json").read_text())["foreign"]

@@ -27,6 +27,7 @@ Channels: <prefix>STATUS, <prefix>COMMAND, <prefix>FORCE.
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import dataclasses
 import os
@@ -46,6 +47,7 @@ HOLD_TIME_S = 0.05  # s: the robot's own hold, u = g(q) - M(q) qdot / HOLD_TIME_
 ROBOT_TIMEOUT_S = 0.5  # s: a node that hears no status for this long stops
 FIRST_STATUS_S = 60.0  # s: how long a node waits for the robot's first status
 LOCKSTEP_TIMEOUT_S = 5.0  # s: how long a lockstep robot waits for one answer
+FORCE_HISTORY = 64  # force readings a node keeps, to find the one of a status's time
 FIRST_COMMAND_S = 60.0  # s: how long the robot waits for the first command
 
 
@@ -179,6 +181,13 @@ def robot(scenario, *, url: str, prefix: str, t_final: float, period: float = PE
         bus.close()
 
 
+def hold_torque(robot_model, state) -> np.ndarray:
+    """The robot's own hold: u = g(q) - M(q) qdot / HOLD_TIME_S."""
+    n = robot_model.num_joints
+    q, qdot = state[:n], state[n:]
+    return robot_model.gravity(q) - robot_model.mass_matrix(q) @ qdot / HOLD_TIME_S
+
+
 @dataclasses.dataclass
 class RobotStation:
     """The robot's station, initialized at q0 and ready to step (robot_station)."""
@@ -309,9 +318,7 @@ def _robot(bus, scenario, *, prefix, t_final, period, stale_s, say, first_comman
         age_us = t_us - newest["stamp"]
         held = age_us >= stale_s * 1e6
         if held:  # the robot's own hold: gravity plus damping
-            state = ports["state"].Eval(context)
-            q, qdot = state[:n], state[n:]
-            u = robot_model.gravity(q) - robot_model.mass_matrix(q) @ qdot / HOLD_TIME_S
+            u = hold_torque(robot_model, ports["state"].Eval(context))
             counts["stale_steps"] += 1
             if not holds or holds[-1][1] is not None:
                 holds.append([t_us * 1e-6, None])
@@ -385,7 +392,7 @@ def _node(bus, scenario, *, prefix, ready, period, robot_timeout_s, first_status
     messages = NodeMessages(n)
     names = channels(prefix)
     pending: list = []
-    latest = {"force": None, "stamp": 0}
+    forces: collections.deque = collections.deque(maxlen=FORCE_HISTORY)  # (stamp, force), oldest first
     foreign = unforced = 0
 
     def on_force(channel, data):
@@ -394,7 +401,7 @@ def _node(bus, scenario, *, prefix, ready, period, robot_timeout_s, first_status
         if got is None:
             foreign += 1
         else:
-            latest["stamp"], latest["force"] = got
+            forces.append(got)
 
     def on_status(channel, data):
         pending.append((time.perf_counter(), data))
@@ -425,11 +432,14 @@ def _node(bus, scenario, *, prefix, ready, period, robot_timeout_s, first_status
         overtaken = len(batch)
         utime, q, v = status
         heard, timeout = arrival, robot_timeout_s
-        if latest["force"] is None or utime - latest["stamp"] > stale_s * 1e6:
+        # the force of this status's time: the newest reading not after it (a reading of the next
+        # step can arrive before that step's status)
+        reading = next((f for f in reversed(forces) if f[0] <= utime), None)
+        if reading is None or utime - reading[0] > stale_s * 1e6:
             unforced += 1  # no force reading of this status's time: no command (the robot holds)
             continue
         set_fixed(state_in, np.concatenate([q, v]))
-        set_fixed(force_in, latest["force"])
+        set_fixed(force_in, reading[1])
         t = utime * 1e-6
         if t > context.get_time():  # the controller's own state (e.g. phi) to t on this status's
             simulator.AdvanceTo(t)  # inputs, held back to the last one (docs/link.md: the closer hold)

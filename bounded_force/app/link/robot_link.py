@@ -239,6 +239,68 @@ def agreement(scenario, link: dict, delay_samples: int, period: float) -> dict:
             "agree": all(r["agree"] for r in rows)}
 
 
+def replay(scenario, log: nodes.RobotLog, ticks: dict) -> nodes.RobotLog:
+    """The link's run again in one process, with its measured timing and no transport: the node's
+    controller answers exactly the statuses the node answered, in order, and each step applies
+    what the robot applied there (the command of the age it measured, or its own hold). It
+    equals the link up to round-off; what is left against the one-process run is the timing."""
+    from bounded_force.app.link.messages import set_fixed
+
+    period = log.period
+    step_us = int(round(period * 1e6))
+    rs, nc = nodes.robot_station(scenario, period), nodes.node_controller(scenario, period)
+    robot_model = scenario.robot_model()
+    answered = set(np.asarray(ticks["utime_us"], dtype=np.int64).tolist())
+    commands = {}
+
+    def answer(t_us: int) -> None:  # the node's tick for the status at t_us
+        set_fixed(nc.state_in, rs.ports["state_measured"].Eval(rs.context))
+        set_fixed(nc.force_in, rs.ports["force_measured"].Eval(rs.context))
+        if t_us * 1e-6 > nc.context.get_time():
+            nc.simulator.AdvanceTo(t_us * 1e-6)
+        commands[t_us] = nc.torque_out.Eval(nc.context).copy()
+    answer(0)
+    a = log.arrays
+    out = {k: [] for k in ("t", "state", "f_e", "f_measured", "tau", "u")}
+    initial = {"state": rs.ports["state"].Eval(rs.context).copy(),
+               "f_e": rs.ports["contact_force"].Eval(rs.context).copy(),
+               "f_measured": rs.ports["force_measured"].Eval(rs.context).copy(),
+               "tau": rs.ports["torque_applied"].Eval(rs.context).copy(), "u": commands[0].copy()}
+    for k, (held, age) in enumerate(zip(a["held"], a["age"])):
+        u = (nodes.hold_torque(robot_model, rs.ports["state"].Eval(rs.context)) if held
+             else commands[k * step_us - int(age) * step_us])
+        set_fixed(rs.torque_in, u)
+        rs.simulator.AdvanceTo((k + 1) * period)
+        out["t"].append((k + 1) * period)
+        for name, port in (("state", "state"), ("f_e", "contact_force"), ("f_measured", "force_measured"),
+                           ("tau", "torque_applied")):
+            out[name].append(rs.ports[port].Eval(rs.context).copy())
+        out["u"].append(np.array(u, dtype=float))
+        if (k + 1) * step_us in answered:
+            answer((k + 1) * step_us)
+    arrays = {**{k: np.asarray(v) for k, v in out.items()}, "held": a["held"], "age": a["age"],
+              "latency": a["latency"]}
+    return dataclasses.replace(log, arrays=arrays, initial=initial,
+                               rates=rs.sampler.rates(rs.sampler.GetMyContextFromRoot(rs.context)))
+
+
+REPLAY_RTOL = 1e-6  # the replay against the link: round-off (relative to 1 + |link|)
+
+
+def replay_rows(link: dict, replayed: dict) -> list:
+    """Every compared index of the replay against the link's, within REPLAY_RTOL."""
+    rows = []
+    for key in AGREEMENT:
+        a, b = link.get(key), replayed.get(key)
+        if a is None or b is None:
+            rows.append({"index": key, "link": a, "replay": b, "difference": None, "agree": a is None and b is None})
+            continue
+        a, b = np.atleast_1d(np.asarray(a, dtype=float)), np.atleast_1d(np.asarray(b, dtype=float))
+        rows.append({"index": key, "link": a.tolist(), "replay": b.tolist(), "difference": (b - a).tolist(),
+                     "agree": bool(np.all(np.abs(b - a) <= REPLAY_RTOL * (1 + np.abs(a))))})
+    return rows
+
+
 def agreement_markdown(report: dict, t: dict) -> str:
     def cell(v):
         if v is None:
@@ -256,6 +318,22 @@ def agreement_markdown(report: dict, t: dict) -> str:
               f"{t['held_steps']} held steps and its spread of command ages "
               f"({', '.join(f'{k}: {v}' for k, v in t['command_age_steps'].items())}; the one-process run uses "
               f"{report['delay_samples']} at every step).", ""]
+    replayed = report.get("replay")
+    if report.get("replay_missing"):
+        lines += ["## The link's own timing, replayed in one process", "",
+                  f"Not replayed: {report['replay_missing']}.", ""]
+    if replayed is not None:
+        worst = max((abs(d) / (1 + abs(x)) for r in replayed if r["difference"] is not None
+                     for d, x in zip(r["difference"], r["link"])), default=0.0)
+        same = all(r["agree"] for r in replayed)
+        lines += ["## The link's own timing, replayed in one process", "",
+                  "The same run again in one process with no transport: each step applies what the robot applied "
+                  "there (the command of the age it measured, or its own hold), and the controller answers "
+                  "exactly the statuses the node answered. "
+                  + (f"Every index equals the link's within {REPLAY_RTOL:g} (relative; the largest difference "
+                     f"{worst:.1e}): what differs above is the timing, and only the timing."
+                     if same else f"Some indices differ from the link's by more than {REPLAY_RTOL:g} (the largest "
+                     f"{worst:.1e}): the link did something its timing report does not say."), ""]
     return "\n".join(lines)
 
 
@@ -299,6 +377,12 @@ def run_link(scenario, *, out: Path, t_final: float | None = None, lcm_url: str 
         (out / "timing.json").write_text(json.dumps(report, indent=2) + "\n")
         (out / "timing.md").write_text(timing_markdown(report))
         agree = agreement(scenario, indices, report["median_age_steps"] or 0, log.period)
+        try:
+            replayed = replay(scenario, log, ticks)
+            agree["replay"] = replay_rows(indices, link_indices(scenario, run_logs(scenario, replayed)))
+        except KeyError as err:  # the robot took a command the node's ticks do not list
+            agree["replay"] = None
+            agree["replay_missing"] = f"the robot took a command stamped {err.args[0]} us that the node did not send"
         (out / "agreement.json").write_text(json.dumps(agree, indent=2) + "\n")
         (out / "agreement.md").write_text(agreement_markdown(agree, report))
     except BaseException:
