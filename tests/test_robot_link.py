@@ -213,3 +213,38 @@ def test_bad_link_arguments_are_one_line(tmp_path):
         r = cli_in_process(command, "--lcm-url", "tcpq://127.0.0.1:1", "--prefix", "P_")
         assert r.returncode == 1 and r.stderr.strip().splitlines()[-1].endswith("driver running?)"), r.stderr
         assert "Traceback" not in r.stderr
+
+
+RAISING_CONTROLLER = '''
+import numpy as np
+from pydrake.systems.framework import LeafSystem
+
+
+class Breaks(LeafSystem):
+    def __init__(self, scenario, robot):
+        super().__init__()
+        self.robot = robot
+        self.DeclareVectorInputPort("state_measured", 2 * robot.num_joints)
+        self.DeclareVectorInputPort("force_measured", 3)
+        self.DeclareVectorOutputPort("torque_commanded", robot.num_joints, self._calc)
+
+    def _calc(self, context, output):
+        if context.get_time() > 0.1:
+            raise ZeroDivisionError("the law broke")
+        output.SetFromVector(self.robot.gravity(self.get_input_port(0).Eval(context)[:self.robot.num_joints]))
+
+
+def make(scenario, robot):
+    return Breaks(scenario, robot)
+'''
+
+
+def test_a_users_controller_that_raises_in_the_node_is_one_line_with_its_file_and_line(tmp_path):
+    (tmp_path / "breaks.py").write_text(RAISING_CONTROLLER)
+    r = cli_in_process("robot-link", "--out", tmp_path / "link", "--t-final", "0.5", "--controller",
+                       "breaks.py:make", cwd=tmp_path)
+    assert r.returncode == 1 and "Traceback" not in r.stderr
+    last = r.stderr.strip().splitlines()[-1]
+    assert "ZeroDivisionError at" in last and "breaks.py:16" in last and "the law broke" in last, last
+    assert "holding the arm" in r.stderr  # the robot held the arm once the node had stopped
+    assert not (tmp_path / "link").exists() and not (tmp_path / "link.partial").exists()

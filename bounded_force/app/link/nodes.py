@@ -384,6 +384,17 @@ def controller_node(scenario, *, url: str, prefix: str, ready=None, period: floa
         bus.close()
 
 
+def _users_error(err: Exception, name: str, t: float) -> Exception:
+    from bounded_force.diagrams.controllers import is_builtin, user_file
+    from bounded_force.errors import UserCodeError
+    from bounded_force.user_code import describe
+
+    if is_builtin(name):
+        return err  # a built-in's own exception is a bug, and stays itself
+    return UserCodeError(f"controller {name!r} raised {describe(err, user_file(name))} (at the status of "
+                         f"t = {t:.3f} s)", err)
+
+
 def _node(bus, scenario, *, prefix, ready, period, robot_timeout_s, first_status_s, stale_s, spin) -> NodeLog:
     n = scenario.robot_model().num_joints
     nc = node_controller(scenario, period)
@@ -441,9 +452,13 @@ def _node(bus, scenario, *, prefix, ready, period, robot_timeout_s, first_status
         set_fixed(state_in, np.concatenate([q, v]))
         set_fixed(force_in, reading[1])
         t = utime * 1e-6
-        if t > context.get_time():  # the controller's own state (e.g. phi) to t on this status's
-            simulator.AdvanceTo(t)  # inputs, held back to the last one (docs/link.md: the closer hold)
-        bus.publish(names["COMMAND"], messages.command(utime, torque_out.Eval(context)))
+        try:
+            if t > context.get_time():  # the controller's own state (e.g. phi) to t on this status's
+                simulator.AdvanceTo(t)  # inputs, held back to the last one (docs/link.md: the closer hold)
+            torque = torque_out.Eval(context)
+        except Exception as err:  # a user's controller that raised: its file and line, in one line
+            raise _users_error(err, scenario.controller, t) from None
+        bus.publish(names["COMMAND"], messages.command(utime, torque))
         ticks["sent"].append(time.perf_counter())
         ticks["compute_s"].append(ticks["sent"][-1] - begin)
         ticks["utime"].append(utime)
