@@ -206,7 +206,10 @@ def test_bad_link_arguments_are_one_line(tmp_path):
                         (["robot-link", "--out", tmp_path / "new", "--lcm-url", "http://x"], "--lcm-url"),
                         (["robot-sim", "--prefix", "a b"], "--prefix"),
                         (["controller-node", "--prefix", "P_"], "--lcm-url"),
-                        (["controller-node", "--lcm-url", "tcpq://127.0.0.1:1"], "--prefix")):
+                        (["controller-node", "--lcm-url", "tcpq://127.0.0.1:1"], "--prefix"),
+                        (["robot-sim", "--t-final", "250", "--set", "log_period=0.1"], "budget.max_log_samples"),
+                        (["robot-link", "--out", tmp_path / "new", "--t-final", "250", "--set", "log_period=0.1"],
+                         "budget.max_log_samples")):
         r = cli_in_process(*args)
         assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and field in r.stderr, (args, r.stderr)
     for command in ("controller-node", "robot-sim"):  # nobody on that port: one line, exit 1

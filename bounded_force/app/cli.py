@@ -284,6 +284,7 @@ def _robot_sim(args) -> int:
     from bounded_force.app.link.robot_link import new_prefix, start_hub, stop, write_robot_folder
 
     prefix = args.prefix or new_prefix()
+    nodes.check_steps(scenario, args.t_final or scenario.t_final)  # before any work
     hub, url = (None, args.lcm_url) if args.lcm_url else start_hub()
     try:
         print(f"robot-sim: {scenario.robot_model().num_joints} joints on {url}, channels {prefix}STATUS, "
@@ -327,7 +328,8 @@ def _controller_node(args) -> int:
                                 robot_timeout_s=args.robot_timeout, spin=args.spin)
     if ticks_path is not None:
         write_file_atomic(ticks_path, ticks_csv(log), field="--ticks")
-    counts = (f"{log.utime.size} commands, {int(log.skipped.sum())} statuses skipped, foreign {log.foreign}, "
+    kept = "" if log.utime.size == log.answered else f" (the first {log.utime.size} kept in --ticks)"
+    counts = (f"{log.answered} commands{kept}, {int(log.skipped.sum())} statuses skipped, foreign {log.foreign}, "
               f"unforced {log.unforced}")
     if log.last_stamp_s is None:
         print(f"bounded-force controller-node: no status from the robot on {args.prefix}STATUS within "

@@ -173,12 +173,25 @@ def robot(scenario, *, url: str, prefix: str, t_final: float, period: float = PE
     """The simulated robot for t_final of wall time from the first command. lockstep: each step
     waits for the answer to the status before it (no clock: every command is of age 0), the
     link's protocol without its timing (the agreement's exact check)."""
+    check_steps(scenario, t_final, period)
     bus = Bus(url)  # first: a bus that cannot be reached is said before any work
     try:
         return _robot(bus, scenario, prefix=prefix, t_final=t_final, period=period, stale_s=stale_s, say=say,
                       first_command_s=first_command_s, lockstep=lockstep, url=url)
     finally:
         bus.close()
+
+
+def check_steps(scenario, t_final: float, period: float = PERIOD_S) -> int:
+    """The robot's steps in t_final; it logs every one, so they count against
+    budget.max_log_samples (one line, before any work)."""
+    steps = int(round(t_final / period))
+    limit = scenario.budget.max_log_samples
+    if steps + 1 > limit:
+        raise ValueError(f"t_final = {t_final:g} s is {steps} robot steps of {period * 1e3:g} ms, each logged: over "
+                         f"budget.max_log_samples = {limit}; shorten t_final or raise it with "
+                         f"--set budget.max_log_samples=N")
+    return steps
 
 
 def hold_torque(robot_model, state) -> np.ndarray:
@@ -368,6 +381,7 @@ class NodeLog:
     foreign: int
     unforced: int  # statuses not answered: no force reading within stale_s of their time
     last_stamp_s: float | None
+    answered: int  # every command sent (the ticks above are the first budget.max_log_samples)
 
 
 def controller_node(scenario, *, url: str, prefix: str, ready=None, period: float = PERIOD_S,
@@ -419,6 +433,7 @@ def _node(bus, scenario, *, prefix, ready, period, robot_timeout_s, first_status
     bus.subscribe(names["FORCE"], on_force)
     bus.subscribe(names["STATUS"], on_status)
     ticks = {"utime": [], "arrival": [], "sent": [], "compute_s": [], "skipped": []}
+    max_ticks, answered = scenario.budget.max_log_samples, 0  # the first max_ticks ticks are kept
     if ready is not None:
         ready()
     heard, timeout = time.perf_counter(), first_status_s
@@ -459,11 +474,12 @@ def _node(bus, scenario, *, prefix, ready, period, robot_timeout_s, first_status
         except Exception as err:  # a user's controller that raised: its file and line, in one line
             raise _users_error(err, scenario.controller, t) from None
         bus.publish(names["COMMAND"], messages.command(utime, torque))
-        ticks["sent"].append(time.perf_counter())
-        ticks["compute_s"].append(ticks["sent"][-1] - begin)
-        ticks["utime"].append(utime)
-        ticks["arrival"].append(arrival)
-        ticks["skipped"].append(overtaken)
+        sent = time.perf_counter()
+        answered += 1
+        if len(ticks["utime"]) < max_ticks:  # memory stays bounded against a robot that runs for days
+            for key, value in (("sent", sent), ("compute_s", sent - begin), ("utime", utime), ("arrival", arrival),
+                               ("skipped", overtaken)):
+                ticks[key].append(value)
         last = t
     return NodeLog(**{k: np.asarray(v) for k, v in ticks.items()}, foreign=foreign, unforced=unforced,
-                   last_stamp_s=last)
+                   last_stamp_s=last, answered=answered)

@@ -343,9 +343,10 @@ def run_link(scenario, *, out: Path, t_final: float | None = None, lcm_url: str 
     node's ticks, timing and agreement into `out` (created: it must not exist)."""
     from bounded_force.diagrams.scenario import dump_scenario
 
+    t_final = float(t_final or scenario.t_final)
+    nodes.check_steps(scenario, t_final)  # before any work
     final, out = Path(out), Path(out).with_name(Path(out).name + ".partial")
     out.mkdir()  # the folder appears, whole, only at the end (renamed)
-    t_final = float(t_final or scenario.t_final)
     prefix = prefix or new_prefix()
     hub = node = None
     try:
