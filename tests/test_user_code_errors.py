@@ -3,6 +3,7 @@ KeyboardInterrupt in its module, a factory that chokes on its settings, a calc t
 or loops. Each is one line naming the controller (and its file and line, or the time),
 exit 2, a failed row in a sweep; never a traceback, a silent clip or a hang."""
 
+import os
 import re
 import signal
 import subprocess
@@ -110,13 +111,19 @@ def test_a_calc_that_blocks_is_stopped_by_the_wall_budget(tmp_path):
 def test_ctrl_c_ends_a_run_blocked_in_a_users_calc(tmp_path):
     """The signal is held for the simulator's next safe point, which never comes: it ends the
     process within the grace period, and a second signal at once."""
-    name = _variant(tmp_path, "sleepy.py", head="import time\n",
-                    before_calc="        time.sleep(1000) if context.get_time() > 0.02 else None")
+    name = _variant(tmp_path, "sleepy.py", head="import os, pathlib, time\n",
+                    before_calc="        (pathlib.Path(os.environ['BF_BLOCKED']).touch(), time.sleep(1000)) "
+                                "if context.get_time() > 0.02 else None")
     for second in (False, True):
+        blocked = tmp_path / f"blocked-{second}"
         proc = subprocess.Popen([sys.executable, "-m", "bounded_force.app.cli", "run", "--controller", name,
-                                 "--t-final", "0.3"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        time.sleep(6)  # Drake loaded, the run blocked
-        assert proc.poll() is None
+                                 "--t-final", "0.3"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                env={**os.environ, "BF_BLOCKED": str(blocked)})
+        end = time.monotonic() + 60
+        while not blocked.exists() and time.monotonic() < end:  # Drake loaded, the run blocked in the calc
+            time.sleep(0.05)
+        time.sleep(0.2)
+        assert blocked.exists() and proc.poll() is None
         start = time.monotonic()
         proc.send_signal(signal.SIGINT)
         if second:
