@@ -290,8 +290,11 @@ def _robot_sim(args) -> int:
         print(f"robot-sim: {scenario.robot_model().num_joints} joints on {url}, channels {prefix}STATUS, "
               f"{prefix}COMMAND, {prefix}FORCE; the clock starts at the first command (bounded-force controller-node "
               f"--lcm-url {url} --prefix {prefix})", flush=True)
-        log = nodes.robot(scenario, url=url, prefix=prefix, t_final=args.t_final or scenario.t_final,
-                          first_command_s=args.wait, lockstep=args.lockstep)
+        t_final = args.t_final or scenario.t_final
+        with _progress_bar(args, t_final, "s of the clock") as bar:
+            log = nodes.robot(scenario, url=url, prefix=prefix, t_final=t_final, first_command_s=args.wait,
+                              lockstep=args.lockstep, progress=lambda t: bar.update(t - bar.n),
+                              say=lambda text: bar.write(text, file=sys.stderr))
     finally:
         stop(hub, hub=True)
     c = log.counts
@@ -346,9 +349,10 @@ def _robot_link(args) -> int:
     scenario = scenario_from_args(args)
     from bounded_force.app.link.robot_link import run_link
 
-    result = run_link(scenario, out=out, t_final=args.t_final, lcm_url=args.lcm_url, prefix=args.prefix,
-                      say=lambda text: print(text, file=sys.stderr, flush=True), lockstep=args.lockstep,
-                      spin=args.spin)
+    with _progress_bar(args, args.t_final or scenario.t_final, "s of the clock") as bar:
+        result = run_link(scenario, out=out, t_final=args.t_final, lcm_url=args.lcm_url, prefix=args.prefix,
+                          say=lambda text: bar.write(text, file=sys.stderr), lockstep=args.lockstep,
+                          spin=args.spin, progress=lambda t: bar.update(t - bar.n))
     t, agree = result["timing"], result["agreement"]
     print(f"robot-link {scenario.controller}: {t['robot_steps']} steps of {t['period_s'] * 1e3:g} ms, "
           f"{t['node_ticks']} commands, latency p50 {t['latency_status_to_command']['p50_us']:.0f} us, "
@@ -776,7 +780,7 @@ def build_parser() -> argparse.ArgumentParser:
                            "loopback hub of their own, tcpq://127.0.0.1)")
     link_args.add_argument("--prefix", help="the channels' prefix: PREFIX + STATUS, COMMAND, FORCE (default: "
                            "one unique to the run; PANDA_ gives drake-franka-driver's PANDA_STATUS and PANDA_COMMAND)")
-    rs = sub.add_parser("robot-sim", parents=[scenario_args, horizon_args, link_args],
+    rs = sub.add_parser("robot-sim", parents=[scenario_args, horizon_args, link_args, quiet_args],
                         description="The scenario's arm station as a simulated robot in real time: lcmt_panda_status "
                         "and lcmt_force_torque every 1 ms, lcmt_panda_command torques applied through Eq. (2) and the "
                         "scenario's limits; a command older than 10 ms makes it hold the arm (gravity plus damping) "
@@ -797,7 +801,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="s without a status after which the node stops (default 0.5)")
     cn.add_argument("--spin", action="store_true", help=SPIN_HELP)
     cn.set_defaults(func=_controller_node)
-    rl = sub.add_parser("robot-link", parents=[scenario_args, horizon_args, controller_args, link_args],
+    rl = sub.add_parser("robot-link", parents=[scenario_args, horizon_args, controller_args, link_args, quiet_args],
                         description="robot-sim and controller-node together, each in its own process, on channels "
                         "unique to the run over a loopback LCM hub (tcpq://127.0.0.1), for t_final of wall time; "
                         "writes run's logs and indices, the loop's measured timing, and the agreement with the same "

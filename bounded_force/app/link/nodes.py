@@ -47,6 +47,7 @@ HOLD_TIME_S = 0.05  # s: the robot's own hold, u = g(q) - M(q) qdot / HOLD_TIME_
 ROBOT_TIMEOUT_S = 0.5  # s: a node that hears no status for this long stops
 FIRST_STATUS_S = 60.0  # s: how long a node waits for the robot's first status
 LOCKSTEP_TIMEOUT_S = 5.0  # s: how long a lockstep robot waits for one answer
+PROGRESS_STEPS = 100  # steps between two progress reports
 FORCE_HISTORY = 64  # force readings a node keeps, to find the one of a status's time
 FIRST_COMMAND_S = 60.0  # s: how long the robot waits for the first command
 
@@ -169,15 +170,16 @@ class RobotLog:
 
 
 def robot(scenario, *, url: str, prefix: str, t_final: float, period: float = PERIOD_S, stale_s: float = STALE_S,
-          say=_say, first_command_s: float = FIRST_COMMAND_S, lockstep: bool = False) -> RobotLog:
+          say=_say, first_command_s: float = FIRST_COMMAND_S, lockstep: bool = False, progress=None) -> RobotLog:
     """The simulated robot for t_final of wall time from the first command. lockstep: each step
     waits for the answer to the status before it (no clock: every command is of age 0), the
-    link's protocol without its timing (the agreement's exact check)."""
+    link's protocol without its timing (the agreement's exact check). progress(t): the clock's
+    time, every PROGRESS_STEPS steps (in the step's slack, after its status)."""
     check_steps(scenario, t_final, period)
     bus = Bus(url)  # first: a bus that cannot be reached is said before any work
     try:
         return _robot(bus, scenario, prefix=prefix, t_final=t_final, period=period, stale_s=stale_s, say=say,
-                      first_command_s=first_command_s, lockstep=lockstep, url=url)
+                      first_command_s=first_command_s, lockstep=lockstep, url=url, progress=progress)
     finally:
         bus.close()
 
@@ -266,7 +268,8 @@ def node_controller(scenario, period: float = PERIOD_S) -> NodeController:
                           controller.GetOutputPort("torque_commanded"))
 
 
-def _robot(bus, scenario, *, prefix, t_final, period, stale_s, say, first_command_s, lockstep, url) -> RobotLog:
+def _robot(bus, scenario, *, prefix, t_final, period, stale_s, say, first_command_s, lockstep, url,
+           progress) -> RobotLog:
     robot_model = scenario.robot_model()
     n = robot_model.num_joints
     rs = robot_station(scenario, period)
@@ -356,6 +359,8 @@ def _robot(bus, scenario, *, prefix, t_final, period, stale_s, say, first_comman
         log["held"].append(held)
         log["age"].append(-1 if held else age_us // step_us)
         log["latency"].append(np.nan if held else newest["wall"] - sent_wall[newest["stamp"]])
+        if progress is not None and (k + 1) % PROGRESS_STEPS == 0:
+            progress((k + 1) * period)
         if lockstep:  # the answer to this status before the next step, however long it takes
             give_up = time.perf_counter() + LOCKSTEP_TIMEOUT_S
             while newest["stamp"] < (k + 1) * step_us and time.perf_counter() < give_up:

@@ -338,7 +338,8 @@ def agreement_markdown(report: dict, t: dict) -> str:
 
 
 def run_link(scenario, *, out: Path, t_final: float | None = None, lcm_url: str | None = None,
-             prefix: str | None = None, say=None, lockstep: bool = False, spin: bool = False) -> dict:
+             prefix: str | None = None, say=None, lockstep: bool = False, spin: bool = False,
+             progress=None) -> dict:
     """The link for t_final (the scenario's) seconds of wall time; writes the robot's folder, the
     node's ticks, timing and agreement into `out` (created: it must not exist)."""
     from bounded_force.diagrams.scenario import dump_scenario
@@ -365,7 +366,7 @@ def run_link(scenario, *, out: Path, t_final: float | None = None, lcm_url: str 
             raise LinkError(f"the controller node did not start within {NODE_START_S:g} s: "
                                f"{(node.stderr.read().strip().splitlines() or ['(no message)'])[-1]}")
         log = nodes.robot(scenario, url=lcm_url, prefix=prefix, t_final=t_final,
-                          say=say or (lambda text: None), lockstep=lockstep)
+                          say=say or (lambda text: None), lockstep=lockstep, progress=progress)
         _, node_err = node.communicate(timeout=nodes.ROBOT_TIMEOUT_S + 30)
         if node.returncode != 0:
             raise LinkError(f"the controller node ended with exit {node.returncode}: "
