@@ -143,7 +143,7 @@ def test_a_hung_then_killed_controller_makes_the_robot_hold_the_arm_and_say_so(t
     """The node stopped (SIGSTOP) for 150 ms, continued, then killed: the robot holds the arm
     exactly when the newest command is 10 ms old, says so each time, takes commands again after
     the hang, and the arm comes to rest in its own hold (gravity plus damping), without sagging."""
-    robot = subprocess.Popen(CLI + ["robot-sim", "--lcm-url", hub, "--prefix", "BF_HOLD_", "--t-final", "2.2",
+    robot = subprocess.Popen(CLI + ["robot-sim", "--lcm-url", hub, "--prefix", "BF_HOLD_", "--t-final", "3.0",
                                     "--out", str(tmp_path / "robot")],
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     node = subprocess.Popen(CLI + ["controller-node", "--lcm-url", hub, "--prefix", "BF_HOLD_"],
