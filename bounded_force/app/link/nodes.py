@@ -6,21 +6,21 @@
             applied; utime = the station's time in us) published, and lcmt_force_torque at the
             force sensor's own rate (stamped with its sample's time).
     node:   the newest status received (those it overtook are skipped and counted) fixes the
-            controller's inputs (with the latest force), advances the controller's own Simulator
+            controller's inputs (with the newest force reading not after its time), advances the controller's own Simulator
             to the status's time, evaluates torque_commanded once and publishes lcmt_panda_command
             stamped with the status's utime. It stops when no status comes for robot_timeout_s. A
             status with no force reading within stale_s of its time gets no command (the robot
             then holds the arm): a node must never press on a force it does not have.
 
 The robot's rule for commands (the late-command rule). A command's age at step k is
-t_k - its stamp (the status it answers). Each step uses the newest command received whose age
-is at most stale_s; a command with a stamp older than the one in use arrived out of order and is
+t_k - its stamp (the status it answers). Each step uses the newest command received while it
+is younger than stale_s; a command with a stamp older than the one in use arrived out of order and is
 dropped (counted late); one stamped with a time the robot never sent is foreign. With none
 fresh the robot holds the arm itself (model gravity minus M(q) qdot / HOLD_TIME_S, like a real
 arm's stop: drake-franka-driver engages gravity compensation and damping) and says so, once
-per hold. Whatever it picks goes through the station's digital link at
-the period with no delay of its own (the scenario's rate limit and reflex account: the link's
-delay is the real one).
+per hold. Whatever it picks goes through the station's digital link at the period with no
+delay of its own (the scenario's rate limit and reflex account: the link's delay is the real
+one).
 
 Channels: <prefix>STATUS, <prefix>COMMAND, <prefix>FORCE.
 """
@@ -41,7 +41,7 @@ from bounded_force.errors import LinkError
 from bounded_force.app.link.messages import NodeMessages, RobotMessages, force_from, force_message, set_fixed
 
 PERIOD_S = 0.001  # the link's period (a Panda's 1 kHz)
-STALE_S = 0.010  # a command older than this is stale: the robot holds the arm
+STALE_S = 0.010  # s: a command this old is stale, and the robot holds the arm
 HOLD_TIME_S = 0.05  # s: the robot's own hold, u = g(q) - M(q) qdot / HOLD_TIME_S: any arm's
 # joint speeds fall by e every HOLD_TIME_S (the damping scaled by the arm's own inertia)
 ROBOT_TIMEOUT_S = 0.5  # s: a node that hears no status for this long stops
@@ -70,16 +70,25 @@ class Bus:
                 self._lcm = lcm_library.LCM(url)
             except RuntimeError:
                 raise LinkError(f"cannot reach the LCM bus {url} (is its hub, robot-sim or driver running?)") from None
-        self._subscriptions = []
+        self._subscriptions, self._url = [], url
 
     def subscribe(self, channel: str, handler) -> None:
         self._subscriptions.append(self._lcm.subscribe(channel, handler))
 
     def publish(self, channel: str, data: bytes) -> None:
-        self._lcm.publish(channel, data)
+        try:
+            self._lcm.publish(channel, data)
+        except OSError as err:
+            raise self._gone(err) from None
 
     def handle_timeout(self, timeout_ms: int) -> int:
-        return self._lcm.handle_timeout(timeout_ms)
+        try:
+            return self._lcm.handle_timeout(timeout_ms)
+        except OSError as err:
+            raise self._gone(err) from None
+
+    def _gone(self, err: OSError) -> LinkError:
+        return LinkError(f"the LCM bus {self._url} went away ({err.strerror or err}): its hub or driver stopped")
 
     def fileno(self) -> int:
         return self._lcm.fileno()
