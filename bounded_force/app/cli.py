@@ -294,7 +294,8 @@ def _robot_sim(args) -> int:
         with _progress_bar(args, t_final, "s of the clock") as bar:
             log = nodes.robot(scenario, url=url, prefix=prefix, t_final=t_final, first_command_s=args.wait,
                               lockstep=args.lockstep, progress=lambda t: bar.update(t - bar.n),
-                              say=lambda text: bar.write(text, file=sys.stderr))
+                              say=lambda text: bar.write(text, file=sys.stderr), stale_s=args.stale,
+                              hold_time_s=args.hold_time)
     finally:
         stop(hub, hub=True)
     c = log.counts
@@ -328,7 +329,7 @@ def _controller_node(args) -> int:
         print(f"controller-node {name}: ready on {args.lcm_url}, channels {args.prefix}STATUS -> "
               f"{args.prefix}COMMAND", flush=True)
     log = nodes.controller_node(scenario, url=args.lcm_url, prefix=args.prefix, ready=ready,
-                                robot_timeout_s=args.robot_timeout, spin=args.spin)
+                                robot_timeout_s=args.robot_timeout, spin=args.spin, stale_s=args.stale)
     if ticks_path is not None:
         write_file_atomic(ticks_path, ticks_csv(log), field="--ticks")
     kept = "" if log.utime.size == log.answered else f" (the first {log.utime.size} kept in --ticks)"
@@ -352,7 +353,8 @@ def _robot_link(args) -> int:
     with _progress_bar(args, args.t_final or scenario.t_final, "s of the clock") as bar:
         result = run_link(scenario, out=out, t_final=args.t_final, lcm_url=args.lcm_url, prefix=args.prefix,
                           say=lambda text: bar.write(text, file=sys.stderr), lockstep=args.lockstep,
-                          spin=args.spin, progress=lambda t: bar.update(t - bar.n))
+                          spin=args.spin, progress=lambda t: bar.update(t - bar.n), stale_s=args.stale,
+                          hold_time_s=args.hold_time)
     t, agree = result["timing"], result["agreement"]
     print(f"robot-link {scenario.controller}: {t['robot_steps']} steps of {t['period_s'] * 1e3:g} ms, "
           f"{t['node_ticks']} commands, latency p50 {t['latency_status_to_command']['p50_us']:.0f} us, "
@@ -645,6 +647,7 @@ LOCKSTEP_HELP = ("no clock: each step waits for the answer to the status before 
                  "link's protocol without its timing, against the one-process run with no delay")
 
 
+HOLD_HELP = "s: the robot's own hold, u = g(q) - M(q) qdot / S: joint speeds fall by e every S (default 0.05)"
 SPIN_HELP = ("the node polls its bus without sleeping: a lower latency, at a whole core's CPU (a control PC's "
              "node on a core of its own)")
 
@@ -778,6 +781,9 @@ def build_parser() -> argparse.ArgumentParser:
     link_args = argparse.ArgumentParser(add_help=False)
     link_args.add_argument("--lcm-url", help="an LCM URL of your own network (robot-sim and robot-link: default a "
                            "loopback hub of their own, tcpq://127.0.0.1)")
+    link_args.add_argument("--stale", type=_number(0.001, 1.0), default=0.010, metavar="S",
+                           help="s: a command this old is stale, and the robot holds the arm; a node takes no force "
+                                "reading this old (default 0.010)")
     link_args.add_argument("--prefix", help="the channels' prefix: PREFIX + STATUS, COMMAND, FORCE (default: "
                            "one unique to the run; PANDA_ gives drake-franka-driver's PANDA_STATUS and PANDA_COMMAND)")
     rs = sub.add_parser("robot-sim", parents=[scenario_args, horizon_args, link_args, quiet_args],
@@ -788,6 +794,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "(docs/link.md).", help="the arm as a simulated robot behind LCM, in real time")
     rs.add_argument("--out", help="a new folder for timeseries.csv, steps.csv, indices.json, robot.json")
     rs.add_argument("--lockstep", action="store_true", help=LOCKSTEP_HELP)
+    rs.add_argument("--hold-time", type=_number(0.001, 10.0), default=0.05, metavar="S", help=HOLD_HELP)
     rs.add_argument("--wait", type=_number(0.0, 3600.0, open_low=True), default=60.0,
                     help="s to wait for the first command (default 60)")
     rs.set_defaults(func=_robot_sim)
@@ -810,6 +817,7 @@ def build_parser() -> argparse.ArgumentParser:
     rl.add_argument("--out", required=True, help="a new folder for the logs, indices, timing and agreement")
     rl.add_argument("--lockstep", action="store_true", help=LOCKSTEP_HELP)
     rl.add_argument("--spin", action="store_true", help=SPIN_HELP)
+    rl.add_argument("--hold-time", type=_number(0.001, 10.0), default=0.05, metavar="S", help=HOLD_HELP)
     rl.set_defaults(func=_robot_link)
 
     sc = sub.add_parser("scenario", parents=[scenario_args], description="Prints every scenario field with its default (or the value "

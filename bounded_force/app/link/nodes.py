@@ -176,10 +176,13 @@ class RobotLog:
     period: float
     published: dict  # a status's stamp (us) -> when it was published (time.perf_counter: the
     arrived: dict  # host's CLOCK_MONOTONIC, one clock for every process); a command's -> arrival
+    stale_s: float = STALE_S  # the rule's limit and the hold's time constant, as run
+    hold_time_s: float = HOLD_TIME_S
 
 
 def robot(scenario, *, url: str, prefix: str, t_final: float, period: float = PERIOD_S, stale_s: float = STALE_S,
-          say=_say, first_command_s: float = FIRST_COMMAND_S, lockstep: bool = False, progress=None) -> RobotLog:
+          say=_say, first_command_s: float = FIRST_COMMAND_S, lockstep: bool = False, progress=None,
+          hold_time_s: float = HOLD_TIME_S) -> RobotLog:
     """The simulated robot for t_final of wall time from the first command. lockstep: each step
     waits for the answer to the status before it (no clock: every command is of age 0), the
     link's protocol without its timing (the agreement's exact check). progress(t): the clock's
@@ -188,7 +191,8 @@ def robot(scenario, *, url: str, prefix: str, t_final: float, period: float = PE
     bus = Bus(url)  # first: a bus that cannot be reached is said before any work
     try:
         return _robot(bus, scenario, prefix=prefix, t_final=t_final, period=period, stale_s=stale_s, say=say,
-                      first_command_s=first_command_s, lockstep=lockstep, url=url, progress=progress)
+                      first_command_s=first_command_s, lockstep=lockstep, url=url, progress=progress,
+                      hold_time_s=hold_time_s)
     finally:
         bus.close()
 
@@ -205,11 +209,11 @@ def check_steps(scenario, t_final: float, period: float = PERIOD_S) -> int:
     return steps
 
 
-def hold_torque(robot_model, state) -> np.ndarray:
-    """The robot's own hold: u = g(q) - M(q) qdot / HOLD_TIME_S."""
+def hold_torque(robot_model, state, hold_time_s: float = HOLD_TIME_S) -> np.ndarray:
+    """The robot's own hold: u = g(q) - M(q) qdot / hold_time_s."""
     n = robot_model.num_joints
     q, qdot = state[:n], state[n:]
-    return robot_model.gravity(q) - robot_model.mass_matrix(q) @ qdot / HOLD_TIME_S
+    return robot_model.gravity(q) - robot_model.mass_matrix(q) @ qdot / hold_time_s
 
 
 @dataclasses.dataclass
@@ -278,7 +282,7 @@ def node_controller(scenario, period: float = PERIOD_S) -> NodeController:
 
 
 def _robot(bus, scenario, *, prefix, t_final, period, stale_s, say, first_command_s, lockstep, url,
-           progress) -> RobotLog:
+           progress, hold_time_s) -> RobotLog:
     robot_model = scenario.robot_model()
     n = robot_model.num_joints
     rs = robot_station(scenario, period)
@@ -343,13 +347,13 @@ def _robot(bus, scenario, *, prefix, t_final, period, stale_s, say, first_comman
         age_us = t_us - newest["stamp"]
         held = age_us >= stale_s * 1e6
         if held:  # the robot's own hold: gravity plus damping
-            u = hold_torque(robot_model, ports["state"].Eval(context))
+            u = hold_torque(robot_model, ports["state"].Eval(context), hold_time_s)
             counts["stale_steps"] += 1
             if not holds or holds[-1][1] is not None:
                 holds.append([t_us * 1e-6, None])
                 say(f"robot-sim: t = {t_us * 1e-6:.3f} s: the newest command is {age_us * 1e-3:.1f} ms old "
                     f"(the limit is {stale_s * 1e3:g} ms): holding the arm (gravity plus damping, speeds falling by e "
-                    f"every {HOLD_TIME_S * 1e3:g} ms)")
+                    f"every {hold_time_s * 1e3:g} ms)")
         else:
             u = newest["u"]
             if holds and holds[-1][1] is None:
@@ -380,7 +384,8 @@ def _robot(bus, scenario, *, prefix, t_final, period, stale_s, say, first_comman
     arrays = {key: np.asarray(value) for key, value in log.items()}
     return RobotLog(arrays=arrays, initial=initial, counts=counts,
                     rates=sampler.rates(sampler.GetMyContextFromRoot(context)), holds=[tuple(h) for h in holds],
-                    wall_s=wall, period=period, published=sent_wall, arrived=arrived)
+                    wall_s=wall, period=period, published=sent_wall, arrived=arrived, stale_s=stale_s,
+                    hold_time_s=hold_time_s)
 
 
 @dataclasses.dataclass

@@ -157,6 +157,8 @@ def timing(log: nodes.RobotLog, ticks: dict) -> dict:
     ages = a["age"][~a["held"]]
     return {
         "period_s": period,
+        "stale_s": log.stale_s,
+        "hold_time_s": log.hold_time_s,
         "robot_steps": int(len(a["t"])),
         "node_ticks": int(arrival.size),
         "compute": _percentiles(ticks["compute_us"]),
@@ -189,7 +191,7 @@ def timing_markdown(t: dict) -> str:
         f"commands and skipped {t['statuses_skipped_by_the_node']} statuses it was late for.",
         f"* The command's age at its use, in steps (0: it answered the status of that step's start): {ages}; "
         f"median {t['median_age_steps']}.",
-        f"* {t['held_steps']} steps held the arm for want of a command younger than {nodes.STALE_S * 1e3:g} ms, in "
+        f"* {t['held_steps']} steps held the arm for want of a command younger than {t['stale_s'] * 1e3:g} ms, in "
         f"{len(t['holds'])} holds.",
         f"* {t['missed_deadlines']} ticks computed for longer than a period; {t['late_commands_dropped']} commands "
         f"arrived after a newer one and were dropped.",
@@ -267,7 +269,7 @@ def replay(scenario, log: nodes.RobotLog, ticks: dict) -> nodes.RobotLog:
                "f_measured": rs.ports["force_measured"].Eval(rs.context).copy(),
                "tau": rs.ports["torque_applied"].Eval(rs.context).copy(), "u": commands[0].copy()}
     for k, (held, age) in enumerate(zip(a["held"], a["age"])):
-        u = (nodes.hold_torque(robot_model, rs.ports["state"].Eval(rs.context)) if held
+        u = (nodes.hold_torque(robot_model, rs.ports["state"].Eval(rs.context), log.hold_time_s) if held
              else commands[k * step_us - int(age) * step_us])
         set_fixed(rs.torque_in, u)
         rs.simulator.AdvanceTo((k + 1) * period)
@@ -339,7 +341,7 @@ def agreement_markdown(report: dict, t: dict) -> str:
 
 def run_link(scenario, *, out: Path, t_final: float | None = None, lcm_url: str | None = None,
              prefix: str | None = None, say=None, lockstep: bool = False, spin: bool = False,
-             progress=None) -> dict:
+             progress=None, stale_s: float = nodes.STALE_S, hold_time_s: float = nodes.HOLD_TIME_S) -> dict:
     """The link for t_final (the scenario's) seconds of wall time; writes the robot's folder, the
     node's ticks, timing and agreement into `out` (created: it must not exist)."""
     from bounded_force.diagrams.scenario import dump_scenario
@@ -356,7 +358,8 @@ def run_link(scenario, *, out: Path, t_final: float | None = None, lcm_url: str 
         (out / "scenario.yaml").write_text(dump_scenario(scenario))
         node = subprocess.Popen([sys.executable, "-m", "bounded_force.app.cli", "controller-node",
                                  "--scenario", str(out / "scenario.yaml"), "--lcm-url", lcm_url, "--prefix", prefix,
-                                 "--ticks", str(out / "ticks.csv")] + (["--spin"] if spin else []),
+                                 "--ticks", str(out / "ticks.csv"), "--stale", repr(stale_s)]
+                                + (["--spin"] if spin else []),
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         # the node says "ready" once its controller is built; one that says nothing is stopped
         heard, _, _ = select.select([node.stdout], [], [], NODE_START_S)
@@ -366,7 +369,8 @@ def run_link(scenario, *, out: Path, t_final: float | None = None, lcm_url: str 
             raise LinkError(f"the controller node did not start within {NODE_START_S:g} s: "
                                f"{(node.stderr.read().strip().splitlines() or ['(no message)'])[-1]}")
         log = nodes.robot(scenario, url=lcm_url, prefix=prefix, t_final=t_final,
-                          say=say or (lambda text: None), lockstep=lockstep, progress=progress)
+                          say=say or (lambda text: None), lockstep=lockstep, progress=progress, stale_s=stale_s,
+                          hold_time_s=hold_time_s)
         _, node_err = node.communicate(timeout=nodes.ROBOT_TIMEOUT_S + 30)
         if node.returncode != 0:
             raise LinkError(f"the controller node ended with exit {node.returncode}: "
