@@ -13,14 +13,13 @@ from pydrake.systems.framework import DiagramBuilder, EventStatus, TriggerType
 from pydrake.systems.primitives import LogVectorOutput
 
 from bounded_force.errors import SimulationStopped, UserCodeError
-from bounded_force.user_code import describe, raised_by_code
 from bounded_force.wall_budget import wall_budget
 from bounded_force.signals import Interrupted, pending_signal, signals_held
 from bounded_force.diagrams.step_logs import StepLogFolder
 from bounded_force.diagrams.visualization import collect_garbage_here
 from bounded_force import arm_model
 from bounded_force.diagrams.arm_station import make_arm_station, station_plant
-from bounded_force.diagrams.controllers import file_slug, is_builtin, make_controller, user_file
+from bounded_force.diagrams.controllers import controller_raised, file_slug, make_controller
 from bounded_force.diagrams.scenario import Scenario
 
 
@@ -352,9 +351,7 @@ def _stopped_by(err: BaseException, scenario: Scenario, deadline, wall_limit: fl
         return SimulationStopped(f"the integrator stalled: error control asked for a step below its minimum at "
                                  f"simulator.accuracy = {scenario.simulator.accuracy:g} (a loop too stiff to "
                                  f"simulate, e.g. a huge gsf.epsilon or gsf.Gamma)")
-    if not is_builtin(name) and raised_by_code(err):
-        return UserCodeError(f"controller {name!r} raised {describe(err, user_file(name))}", err)
-    return err
+    return controller_raised(err, name) or err
 
 
 def _true_parameters(controller):

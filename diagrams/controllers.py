@@ -220,6 +220,18 @@ def user_file(name: str) -> Path | None:
     return Path(where).resolve() if where.endswith(".py") else None
 
 
+def controller_raised(err: BaseException, name: str, where: str = ""):
+    """The one-line UserCodeError of a user's controller that raised while it ran (its file and
+    line; `where` said after), or None: a built-in's own exception is a bug and stays itself,
+    and a Ctrl-C is no error of the controller's."""
+    from bounded_force.errors import UserCodeError
+    from bounded_force.user_code import describe, raised_by_code
+
+    if is_builtin(name) or not raised_by_code(err):
+        return None
+    return UserCodeError(f"controller {name!r} raised {describe(err, user_file(name))}{where}", err)
+
+
 def check_interface(system, name: str, *, n: int) -> None:
     """ValueError naming what a controller's system lacks (ports and sizes)."""
     if not hasattr(system, "HasInputPort"):

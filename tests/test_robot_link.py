@@ -23,11 +23,11 @@ CLI = [sys.executable, "-m", "bounded_force.app.cli"]
 
 @pytest.fixture
 def hub():
-    from bounded_force.app.link.robot_link import start_hub, stop
+    from bounded_force.app.link.robot_link import start_hub, stop_hub
 
     proc, url = start_hub()
     yield url
-    stop(proc, hub=True)
+    stop_hub(proc)
 
 
 def _rows(path):

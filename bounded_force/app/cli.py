@@ -281,32 +281,30 @@ def _robot_sim(args) -> int:
     _lcm_arguments(args)
     scenario = scenario_from_args(args)
     from bounded_force.app.link import nodes
-    from bounded_force.app.link.robot_link import new_prefix, start_hub, stop, write_robot_folder
+    from bounded_force.app.link.robot_link import new_prefix, start_hub, stop_hub, whole_folder, write_robot_folder
 
     prefix = args.prefix or new_prefix()
-    nodes.check_steps(scenario, args.t_final or scenario.t_final)  # before any work
+    t_final = args.t_final or scenario.t_final
+    nodes.check_steps(scenario, t_final)  # before any work
     hub, url = (None, args.lcm_url) if args.lcm_url else start_hub()
     try:
         print(f"robot-sim: {scenario.robot_model().num_joints} joints on {url}, channels {prefix}STATUS, "
               f"{prefix}COMMAND, {prefix}FORCE; the clock starts at the first command (bounded-force controller-node "
               f"--lcm-url {url} --prefix {prefix})", flush=True)
-        t_final = args.t_final or scenario.t_final
         with _progress_bar(args, t_final, "s of the clock") as bar:
             log = nodes.robot(scenario, url=url, prefix=prefix, t_final=t_final, first_command_s=args.wait,
                               lockstep=args.lockstep, progress=lambda t: bar.update(t - bar.n),
                               say=lambda text: bar.write(text, file=sys.stderr), stale_s=args.stale,
                               hold_time_s=args.hold_time)
     finally:
-        stop(hub, hub=True)
+        stop_hub(hub)
     c = log.counts
     print(f"robot-sim: {len(log.arrays['t'])} steps of {log.period * 1e3:g} ms in {log.wall_s:.2f} s wall; "
           f"{c['commands']} commands taken, {c['stale_steps']} steps held in {len(log.holds)} holds, "
           f"{c['late_dropped']} late commands dropped, {c['foreign']} foreign messages ignored")
     if out is not None:
-        partial = out.with_name(out.name + ".partial")
-        partial.mkdir()
-        indices = write_robot_folder(partial, scenario, log)
-        partial.rename(out)
+        with whole_folder(out) as folder:  # removed, not left half-written, on any error
+            indices = write_robot_folder(folder, scenario, log)
         print(f"final normal force {indices['final_normal_force']:.3f} N; wrote {out}/ (timeseries.csv, steps.csv, "
               f"indices.json, robot.json, scenario.yaml)")
     return 0

@@ -216,6 +216,9 @@ def hold_torque(robot_model, state, hold_time_s: float = HOLD_TIME_S) -> np.ndar
     return robot_model.gravity(q) - robot_model.mass_matrix(q) @ qdot / hold_time_s
 
 
+LOGGED = {"state": "state", "f_e": "contact_force", "f_measured": "force_measured", "tau": "torque_applied"}
+
+
 @dataclasses.dataclass
 class RobotStation:
     """The robot's station, initialized at q0 and ready to step (robot_station)."""
@@ -225,6 +228,18 @@ class RobotStation:
     torque_in: object  # its fixed torque input (messages.set_fixed)
     ports: dict
     sampler: object
+
+    def step(self, u, t_end: float) -> None:
+        """u held to t_end (through the station's link and Eq. 2)."""
+        set_fixed(self.torque_in, u)
+        self.simulator.AdvanceTo(t_end)
+
+    def signals(self) -> dict:
+        """What the robot logs at each step's end: state, f_e, f_measured and tau (copies)."""
+        return {name: self.ports[port].Eval(self.context).copy() for name, port in LOGGED.items()}
+
+    def rates(self) -> dict:
+        return self.sampler.rates(self.sampler.GetMyContextFromRoot(self.context))
 
 
 def robot_station(scenario, period: float = PERIOD_S) -> RobotStation:
@@ -263,6 +278,16 @@ class NodeController:
     force_in: object
     torque_out: object
 
+    def command(self, state_measured, force_measured, t: float) -> np.ndarray:
+        """One tick: the inputs of the status of time t, the controller's own state (e.g. phi)
+        advanced to t on them (held back to the last status: docs/link.md, the closer hold), and
+        torque_commanded evaluated once."""
+        set_fixed(self.state_in, state_measured)
+        set_fixed(self.force_in, force_measured)
+        if t > self.context.get_time():
+            self.simulator.AdvanceTo(t)
+        return self.torque_out.Eval(self.context)
+
 
 def node_controller(scenario, period: float = PERIOD_S) -> NodeController:
     """The scenario's controller (built-in or a user's) as the user built it, in a Simulator of
@@ -286,7 +311,7 @@ def _robot(bus, scenario, *, prefix, t_final, period, stale_s, say, first_comman
     robot_model = scenario.robot_model()
     n = robot_model.num_joints
     rs = robot_station(scenario, period)
-    simulator, context, torque_in, ports, sampler = rs.simulator, rs.context, rs.torque_in, rs.ports, rs.sampler
+    context, ports = rs.context, rs.ports
     messages = RobotMessages(n)
     names = channels(prefix)
     step_us = int(round(period * 1e6))
@@ -336,10 +361,8 @@ def _robot(bus, scenario, *, prefix, t_final, period, stale_s, say, first_comman
         _wait_until(bus, time.perf_counter() + period)
     say(f"robot-sim: the first command arrived: the clock starts ({t_final:g} s{', in lockstep' if lockstep else ''})")
     steps = int(round(t_final / period))
-    initial = {"state": ports["state"].Eval(context).copy(), "f_e": ports["contact_force"].Eval(context).copy(),
-               "f_measured": ports["force_measured"].Eval(context).copy(),
-               "tau": ports["torque_applied"].Eval(context).copy(), "u": newest["u"].copy()}
-    log = {k: [] for k in ("t", "state", "f_e", "f_measured", "tau", "u", "held", "age", "latency")}
+    initial = {**rs.signals(), "u": newest["u"].copy()}
+    log = {k: [] for k in ("t", *LOGGED, "u", "held", "age", "latency")}
     holds: list = []
     start = time.perf_counter()
     for k in range(steps):
@@ -359,15 +382,11 @@ def _robot(bus, scenario, *, prefix, t_final, period, stale_s, say, first_comman
             if holds and holds[-1][1] is None:
                 holds[-1][1] = t_us * 1e-6
                 say(f"robot-sim: t = {t_us * 1e-6:.3f} s: fresh commands again: the controller's torques applied")
-        set_fixed(torque_in, u)
-        simulator.AdvanceTo((k + 1) * period)
-        tau = ports["torque_applied"].Eval(context)
-        publish((k + 1) * step_us, u, tau)  # first: the node computes while the robot logs
-        log["t"].append((k + 1) * period)
-        log["state"].append(ports["state"].Eval(context).copy())
-        log["f_e"].append(ports["contact_force"].Eval(context).copy())
-        log["f_measured"].append(ports["force_measured"].Eval(context).copy())
-        log["tau"].append(tau.copy())
+        rs.step(u, (k + 1) * period)
+        publish((k + 1) * step_us, u, ports["torque_applied"].Eval(context))  # first: the node computes while
+        log["t"].append((k + 1) * period)  # the robot logs
+        for name, value in rs.signals().items():
+            log[name].append(value)
         log["u"].append(np.array(u, dtype=float))
         log["held"].append(held)
         log["age"].append(-1 if held else age_us // step_us)
@@ -382,8 +401,7 @@ def _robot(bus, scenario, *, prefix, t_final, period, stale_s, say, first_comman
             _wait_until(bus, start + (k + 1) * period)
     wall = time.perf_counter() - start
     arrays = {key: np.asarray(value) for key, value in log.items()}
-    return RobotLog(arrays=arrays, initial=initial, counts=counts,
-                    rates=sampler.rates(sampler.GetMyContextFromRoot(context)), holds=[tuple(h) for h in holds],
+    return RobotLog(arrays=arrays, initial=initial, counts=counts, rates=rs.rates(), holds=[tuple(h) for h in holds],
                     wall_s=wall, period=period, published=sent_wall, arrived=arrived, stale_s=stale_s,
                     hold_time_s=hold_time_s)
 
@@ -417,22 +435,11 @@ def controller_node(scenario, *, url: str, prefix: str, ready=None, period: floa
         bus.close()
 
 
-def _users_error(err: Exception, name: str, t: float) -> Exception:
-    from bounded_force.diagrams.controllers import is_builtin, user_file
-    from bounded_force.errors import UserCodeError
-    from bounded_force.user_code import describe
-
-    if is_builtin(name):
-        return err  # a built-in's own exception is a bug, and stays itself
-    return UserCodeError(f"controller {name!r} raised {describe(err, user_file(name))} (at the status of "
-                         f"t = {t:.3f} s)", err)
-
-
 def _node(bus, scenario, *, prefix, ready, period, robot_timeout_s, first_status_s, stale_s, spin) -> NodeLog:
+    from bounded_force.diagrams.controllers import controller_raised
+
     n = scenario.robot_model().num_joints
     nc = node_controller(scenario, period)
-    simulator, context, state_in, force_in, torque_out = (nc.simulator, nc.context, nc.state_in, nc.force_in,
-                                                          nc.torque_out)
     messages = NodeMessages(n)
     names = channels(prefix)
     pending: list = []
@@ -483,15 +490,14 @@ def _node(bus, scenario, *, prefix, ready, period, robot_timeout_s, first_status
         if reading is None or utime - reading[0] > stale_s * 1e6:
             unforced += 1  # no force reading of this status's time: no command (the robot holds)
             continue
-        set_fixed(state_in, np.concatenate([q, v]))
-        set_fixed(force_in, reading[1])
         t = utime * 1e-6
         try:
-            if t > context.get_time():  # the controller's own state (e.g. phi) to t on this status's
-                simulator.AdvanceTo(t)  # inputs, held back to the last one (docs/link.md: the closer hold)
-            torque = torque_out.Eval(context)
+            torque = nc.command(np.concatenate([q, v]), reading[1], t)
         except Exception as err:  # a user's controller that raised: its file and line, in one line
-            raise _users_error(err, scenario.controller, t) from None
+            mine = controller_raised(err, scenario.controller, f" (at the status of t = {t:.3f} s)")
+            if mine is None:
+                raise
+            raise mine from None
         bus.publish(names["COMMAND"], messages.command(utime, torque))
         sent = time.perf_counter()
         answered += 1

@@ -8,11 +8,13 @@ stops them all at the end whatever happens. Its folder appears whole at the end.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import re
 import secrets
 import select
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -38,16 +40,30 @@ def start_hub():
     return hub, f"tcpq://127.0.0.1:{int(hub.stdout.readline())}"
 
 
-def stop(proc, *, hub: bool = False) -> None:
-    if proc is None:
+def stop_hub(hub) -> None:
+    """Closes the hub's stdin (it stops then), and kills it if it has not within 2 s."""
+    if hub is None:
         return
-    if hub and proc.stdin:
-        proc.stdin.close()
+    hub.stdin.close()
     try:
-        proc.wait(timeout=2.0 if hub else 0)
+        hub.wait(timeout=2.0)
     except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
+        hub.kill()
+        hub.wait()
+
+
+@contextlib.contextmanager
+def whole_folder(final: Path):
+    """A new folder written beside `final` (its name + .partial) and renamed to it at the end;
+    on any exception it is removed (it is ours: the caller checked that neither path exists)."""
+    partial = final.with_name(final.name + ".partial")
+    partial.mkdir()
+    try:
+        yield partial
+    except BaseException:
+        shutil.rmtree(partial, ignore_errors=True)
+        raise
+    partial.rename(final)
 
 
 def _csv(columns, rows) -> str:
@@ -226,17 +242,8 @@ def agreement(scenario, link: dict, delay_samples: int, period: float) -> dict:
                                 control=dataclasses.replace(scenario.control, sample_period=period,
                                                             delay_samples=delay_samples))
     mine = run(scenario=local).indices
-    rows = []
-    for key, (absolute, relative) in AGREEMENT.items():
-        a, b = link.get(key), mine.get(key)
-        if a is None or b is None:
-            rows.append({"index": key, "link": a, "one_process": b, "difference": None, "tolerance": None,
-                         "agree": a is None and b is None})
-            continue
-        a, b = np.atleast_1d(np.asarray(a, dtype=float)), np.atleast_1d(np.asarray(b, dtype=float))
-        tolerance = absolute + relative * np.abs(b)
-        rows.append({"index": key, "link": a.tolist(), "one_process": b.tolist(), "difference": (a - b).tolist(),
-                     "tolerance": tolerance.tolist(), "agree": bool(np.all(np.abs(a - b) <= tolerance))})
+    rows = compared(link, mine, "one_process",
+                    lambda key, a, b: AGREEMENT[key][0] + AGREEMENT[key][1] * np.abs(b))  # of the one process
     return {"delay_samples": delay_samples, "period_s": period, "t_final": t_final, "rows": rows,
             "agree": all(r["agree"] for r in rows)}
 
@@ -246,8 +253,6 @@ def replay(scenario, log: nodes.RobotLog, ticks: dict) -> nodes.RobotLog:
     controller answers exactly the statuses the node answered, in order, and each step applies
     what the robot applied there (the command of the age it measured, or its own hold). It
     equals the link up to round-off; what is left against the one-process run is the timing."""
-    from bounded_force.app.link.messages import set_fixed
-
     period = log.period
     step_us = int(round(period * 1e6))
     rs, nc = nodes.robot_station(scenario, period), nodes.node_controller(scenario, period)
@@ -256,34 +261,25 @@ def replay(scenario, log: nodes.RobotLog, ticks: dict) -> nodes.RobotLog:
     commands = {}
 
     def answer(t_us: int) -> None:  # the node's tick for the status at t_us
-        set_fixed(nc.state_in, rs.ports["state_measured"].Eval(rs.context))
-        set_fixed(nc.force_in, rs.ports["force_measured"].Eval(rs.context))
-        if t_us * 1e-6 > nc.context.get_time():
-            nc.simulator.AdvanceTo(t_us * 1e-6)
-        commands[t_us] = nc.torque_out.Eval(nc.context).copy()
+        commands[t_us] = nc.command(rs.ports["state_measured"].Eval(rs.context),
+                                    rs.ports["force_measured"].Eval(rs.context), t_us * 1e-6).copy()
     answer(0)
     a = log.arrays
-    out = {k: [] for k in ("t", "state", "f_e", "f_measured", "tau", "u")}
-    initial = {"state": rs.ports["state"].Eval(rs.context).copy(),
-               "f_e": rs.ports["contact_force"].Eval(rs.context).copy(),
-               "f_measured": rs.ports["force_measured"].Eval(rs.context).copy(),
-               "tau": rs.ports["torque_applied"].Eval(rs.context).copy(), "u": commands[0].copy()}
+    out = {k: [] for k in ("t", *nodes.LOGGED, "u")}
+    initial = {**rs.signals(), "u": commands[0].copy()}
     for k, (held, age) in enumerate(zip(a["held"], a["age"])):
         u = (nodes.hold_torque(robot_model, rs.ports["state"].Eval(rs.context), log.hold_time_s) if held
              else commands[k * step_us - int(age) * step_us])
-        set_fixed(rs.torque_in, u)
-        rs.simulator.AdvanceTo((k + 1) * period)
+        rs.step(u, (k + 1) * period)
         out["t"].append((k + 1) * period)
-        for name, port in (("state", "state"), ("f_e", "contact_force"), ("f_measured", "force_measured"),
-                           ("tau", "torque_applied")):
-            out[name].append(rs.ports[port].Eval(rs.context).copy())
+        for name, value in rs.signals().items():
+            out[name].append(value)
         out["u"].append(np.array(u, dtype=float))
         if (k + 1) * step_us in answered:
             answer((k + 1) * step_us)
     arrays = {**{k: np.asarray(v) for k, v in out.items()}, "held": a["held"], "age": a["age"],
               "latency": a["latency"]}
-    return dataclasses.replace(log, arrays=arrays, initial=initial,
-                               rates=rs.sampler.rates(rs.sampler.GetMyContextFromRoot(rs.context)))
+    return dataclasses.replace(log, arrays=arrays, initial=initial, rates=rs.rates())
 
 
 REPLAY_RTOL = 1e-6  # the replay against the link: round-off (relative to 1 + |link|)
@@ -291,15 +287,23 @@ REPLAY_RTOL = 1e-6  # the replay against the link: round-off (relative to 1 + |l
 
 def replay_rows(link: dict, replayed: dict) -> list:
     """Every compared index of the replay against the link's, within REPLAY_RTOL."""
+    return compared(link, replayed, "replay", lambda key, a, b: REPLAY_RTOL * (1 + np.abs(a)))  # of the link
+
+
+def compared(link: dict, other: dict, name: str, tolerance) -> list:
+    """Each index of AGREEMENT: the link's value, the other run's (under `name`), link - other,
+    tolerance(key, link's, other's) and whether |link - other| is within it (both missing agree)."""
     rows = []
     for key in AGREEMENT:
-        a, b = link.get(key), replayed.get(key)
+        a, b = link.get(key), other.get(key)
         if a is None or b is None:
-            rows.append({"index": key, "link": a, "replay": b, "difference": None, "agree": a is None and b is None})
+            rows.append({"index": key, "link": a, name: b, "difference": None, "tolerance": None,
+                         "agree": a is None and b is None})
             continue
         a, b = np.atleast_1d(np.asarray(a, dtype=float)), np.atleast_1d(np.asarray(b, dtype=float))
-        rows.append({"index": key, "link": a.tolist(), "replay": b.tolist(), "difference": (b - a).tolist(),
-                     "agree": bool(np.all(np.abs(b - a) <= REPLAY_RTOL * (1 + np.abs(a))))})
+        limit = tolerance(key, a, b)
+        rows.append({"index": key, "link": a.tolist(), name: b.tolist(), "difference": (a - b).tolist(),
+                     "tolerance": limit.tolist(), "agree": bool(np.all(np.abs(a - b) <= limit))})
     return rows
 
 
@@ -348,58 +352,53 @@ def run_link(scenario, *, out: Path, t_final: float | None = None, lcm_url: str 
 
     t_final = float(t_final or scenario.t_final)
     nodes.check_steps(scenario, t_final)  # before any work
-    final, out = Path(out), Path(out).with_name(Path(out).name + ".partial")
-    out.mkdir()  # the folder appears, whole, only at the end (renamed)
     prefix = prefix or new_prefix()
     hub = node = None
-    try:
-        if lcm_url is None:
-            hub, lcm_url = start_hub()
-        (out / "scenario.yaml").write_text(dump_scenario(scenario))
-        node = subprocess.Popen([sys.executable, "-m", "bounded_force.app.cli", "controller-node",
-                                 "--scenario", str(out / "scenario.yaml"), "--lcm-url", lcm_url, "--prefix", prefix,
-                                 "--ticks", str(out / "ticks.csv"), "--stale", repr(stale_s)]
-                                + (["--spin"] if spin else []),
-                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        # the node says "ready" once its controller is built; one that says nothing is stopped
-        heard, _, _ = select.select([node.stdout], [], [], NODE_START_S)
-        line = node.stdout.readline() if heard else ""
-        if "ready" not in line:
-            node.kill()
-            raise LinkError(f"the controller node did not start within {NODE_START_S:g} s: "
-                               f"{(node.stderr.read().strip().splitlines() or ['(no message)'])[-1]}")
-        log = nodes.robot(scenario, url=lcm_url, prefix=prefix, t_final=t_final,
-                          say=say or (lambda text: None), lockstep=lockstep, progress=progress, stale_s=stale_s,
-                          hold_time_s=hold_time_s)
-        _, node_err = node.communicate(timeout=nodes.ROBOT_TIMEOUT_S + 30)
-        if node.returncode != 0:
-            raise LinkError(f"the controller node ended with exit {node.returncode}: "
-                               f"{(node_err.strip().splitlines() or ['(no message)'])[-1]}")
-        indices = write_robot_folder(out, scenario, log)
-        ticks = read_ticks(out / "ticks.csv")
-        said = re.search(r"foreign (\d+)", node_err)  # the node's last line counts what it ignored
-        ticks["foreign"] = int(said.group(1)) if said else 0
-        report = timing(log, ticks)
-        (out / "timing.json").write_text(json.dumps(report, indent=2) + "\n")
-        (out / "timing.md").write_text(timing_markdown(report))
-        agree = agreement(scenario, indices, report["median_age_steps"] or 0, log.period)
+    final = Path(out)
+    with whole_folder(final) as folder:
         try:
-            replayed = replay(scenario, log, ticks)
-            agree["replay"] = replay_rows(indices, link_indices(scenario, run_logs(scenario, replayed)))
-        except KeyError as err:  # the robot took a command the node's ticks do not list
-            agree["replay"] = None
-            agree["replay_missing"] = f"the robot took a command stamped {err.args[0]} us that the node did not send"
-        (out / "agreement.json").write_text(json.dumps(agree, indent=2) + "\n")
-        (out / "agreement.md").write_text(agreement_markdown(agree, report))
-    except BaseException:
-        import shutil
-
-        shutil.rmtree(out, ignore_errors=True)  # our own unfinished folder; the user's are never touched
-        raise
-    finally:
-        if node is not None and node.poll() is None:
-            node.kill()
-            node.wait()
-        stop(hub, hub=True)
-    out.rename(final)
+            if lcm_url is None:
+                hub, lcm_url = start_hub()
+            (folder / "scenario.yaml").write_text(dump_scenario(scenario))
+            node = subprocess.Popen([sys.executable, "-m", "bounded_force.app.cli", "controller-node",
+                                     "--scenario", str(folder / "scenario.yaml"), "--lcm-url", lcm_url,
+                                     "--prefix", prefix, "--ticks", str(folder / "ticks.csv"), "--stale", repr(stale_s)]
+                                    + (["--spin"] if spin else []),
+                                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            # the node says "ready" once its controller is built; one that says nothing is stopped
+            heard, _, _ = select.select([node.stdout], [], [], NODE_START_S)
+            line = node.stdout.readline() if heard else ""
+            if "ready" not in line:
+                node.kill()
+                raise LinkError(f"the controller node did not start within {NODE_START_S:g} s: "
+                                f"{(node.stderr.read().strip().splitlines() or ['(no message)'])[-1]}")
+            log = nodes.robot(scenario, url=lcm_url, prefix=prefix, t_final=t_final,
+                              say=say or (lambda text: None), lockstep=lockstep, progress=progress, stale_s=stale_s,
+                              hold_time_s=hold_time_s)
+            _, node_err = node.communicate(timeout=nodes.ROBOT_TIMEOUT_S + 30)
+            if node.returncode != 0:
+                raise LinkError(f"the controller node ended with exit {node.returncode}: "
+                                f"{(node_err.strip().splitlines() or ['(no message)'])[-1]}")
+            indices = write_robot_folder(folder, scenario, log)
+            ticks = read_ticks(folder / "ticks.csv")
+            said = re.search(r"foreign (\d+)", node_err)  # the node's last line counts what it ignored
+            ticks["foreign"] = int(said.group(1)) if said else 0
+            report = timing(log, ticks)
+            (folder / "timing.json").write_text(json.dumps(report, indent=2) + "\n")
+            (folder / "timing.md").write_text(timing_markdown(report))
+            agree = agreement(scenario, indices, report["median_age_steps"] or 0, log.period)
+            try:
+                replayed = replay(scenario, log, ticks)
+                agree["replay"] = replay_rows(indices, link_indices(scenario, run_logs(scenario, replayed)))
+            except KeyError as err:  # the robot took a command the node's ticks do not list
+                agree["replay"] = None
+                agree["replay_missing"] = (f"the robot took a command stamped {err.args[0]} us that the node did "
+                                           f"not send")
+            (folder / "agreement.json").write_text(json.dumps(agree, indent=2) + "\n")
+            (folder / "agreement.md").write_text(agreement_markdown(agree, report))
+        finally:
+            if node is not None and node.poll() is None:
+                node.kill()
+                node.wait()
+            stop_hub(hub)
     return {"indices": indices, "timing": report, "agreement": agree, "out": final}
