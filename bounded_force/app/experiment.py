@@ -40,13 +40,7 @@ def run(*, scenario: Scenario, meshcat=None, html: str | Path | None = None, pro
     logs = closed_loop.simulate(scenario=scenario, progress=progress, keep_step_logs=keep_step_logs,
                            live_meshcat=live_meshcat, realtime_rate=realtime_rate)
     plane = scenario.plane.build()
-    path = scenario.target_path()  # x_d(t): a moving target's on the log grid
-    indices = run_indices(logs, x_d=path.positions(logs.t) if path.moving else scenario.x_d, f_d=scenario.f_d,
-                          normal=plane.normal, t_final=scenario.t_final)
-    R_d = scenario.target.orientation
-    if R_d is not None:  # the pose task
-        indices.update(orientation_indices(logs.t, orientation_error_deg(tool_rotations(scenario, logs.q), R_d),
-                                           scenario.t_final))
+    indices = logs_indices(scenario, logs, scenario.t_final)
     if meshcat is not None:
         page = replay(meshcat, logs.t, logs.q, logs.qdot, urdf_path=scenario.urdf_path, plane=plane,
                       x=logs.x, f_e=logs.f_e, x_d=scenario.x_d, f_d=scenario.f_d, tool_frame=scenario.tool_frame)
@@ -54,6 +48,19 @@ def run(*, scenario: Scenario, meshcat=None, html: str | Path | None = None, pro
             write_file_atomic(html, marked_html(page), field="--html")
     return Result(**{f.name: getattr(logs, f.name) for f in dataclasses.fields(RunLogs)}, indices=indices,
                   warnings=[warning] if warning else [])
+
+
+def logs_indices(scenario: Scenario, logs: RunLogs, t_final: float) -> dict:
+    """Table 2's indices of a run's logs (x_d(t): a moving target's on the log grid), and the
+    pose task's orientation indices where it has one: what `run` reports, and robot-link."""
+    path = scenario.target_path()
+    indices = run_indices(logs, x_d=path.positions(logs.t) if path.moving else scenario.x_d, f_d=scenario.f_d,
+                          normal=scenario.plane.build().normal, t_final=t_final)
+    R_d = scenario.target.orientation
+    if R_d is not None:  # the pose task
+        indices.update(orientation_indices(logs.t, orientation_error_deg(tool_rotations(scenario, logs.q), R_d),
+                                           t_final))
+    return indices
 
 
 def tool_rotations(scenario: Scenario, q) -> np.ndarray:

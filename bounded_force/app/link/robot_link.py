@@ -118,14 +118,10 @@ def run_logs(scenario, log: nodes.RobotLog):
 
 
 def link_indices(scenario, logs) -> dict:
-    """`run`'s Table 2 indices and reflex rows of a link's RunLogs."""
-    from bounded_force.app.experiment import reflex_extras
-    from bounded_force.metrics import run_indices
+    """`run`'s indices (Table 2's, and the pose task's) and the reflex rows of a link's RunLogs."""
+    from bounded_force.app.experiment import logs_indices, reflex_extras
 
-    path = scenario.target_path()
-    indices = run_indices(logs, x_d=path.positions(logs.t) if path.moving else scenario.x_d, f_d=scenario.f_d,
-                          normal=scenario.plane.build().normal, t_final=float(logs.t[-1]))
-    return {**indices, **reflex_extras(logs)}
+    return {**logs_indices(scenario, logs, float(logs.t[-1])), **reflex_extras(logs)}
 
 
 def write_robot_folder(folder: Path, scenario, log: nodes.RobotLog) -> dict:
