@@ -335,18 +335,17 @@ def _robot(bus, scenario, *, prefix, t_final, period, stale_s, say, first_comman
     bus.subscribe(names["COMMAND"], on_command)
 
     force_us = _force_sample_us(scenario)
-    last_force = {"sample": -1}
+    last_force = {"stamp": -1}
 
     def publish(t_us: int, u, tau, *, waiting: bool = False):
         measured = ports["state_measured"].Eval(context)
         # the force sensor at its own rate, stamped with its sample's time: a held sensor's value
         # at t is its last sample before t (the one at t is the next step's event); while the
         # clock waits, its sample at t = 0 is repeated with the status
-        sample = max(t_us - 1, 0) // force_us if force_us else t_us
-        force_us_now = force_us or 1
-        if sample != last_force["sample"] or waiting:
-            last_force["sample"] = sample
-            bus.publish(names["FORCE"], force_message(sample * force_us_now, ports["force_measured"].Eval(context)))
+        stamp = max(t_us - 1, 0) // force_us * force_us if force_us else t_us
+        if stamp != last_force["stamp"] or waiting:
+            last_force["stamp"] = stamp
+            bus.publish(names["FORCE"], force_message(stamp, ports["force_measured"].Eval(context)))
         sent_wall[t_us] = time.perf_counter()
         bus.publish(names["STATUS"], messages.status(t_us, measured[:n], measured[n:], u, tau))
 
