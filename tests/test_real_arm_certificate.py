@@ -91,3 +91,14 @@ def test_an_arm_without_viscous_friction_cannot_meet_eq_29():
     assert not ours.holds and ours.advice.startswith("impossible: f_m = 0")
     with pytest.raises(ValueError, match=r"impossible on ur5e.urdf: f_m = 0"):
         GsfSpace(scenario)
+
+
+def test_eq_29_is_checked_with_the_papers_constants_on_its_arm_only(arm):
+    """The paper's constants (mu_M = 3589, f_m = 0.722, ...) are its 3-DOF arm's: check-tuning
+    checks Eq. (29) with them there, and with the arm's own constants only on another arm."""
+    from bounded_force.app.commands.check_tuning import epsilon_constants
+    from bounded_force.robot_model import load_robot_model
+
+    name, scenario, robot, _, _ = arm
+    assert [label for label, _ in epsilon_constants({}, robot)] == ["ours"], name
+    assert [label for label, _ in epsilon_constants({}, load_robot_model())] == ["ours", "paper's constants"]

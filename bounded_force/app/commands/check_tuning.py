@@ -352,8 +352,8 @@ def check_tuning(params: GsfParams | None = None, *, q0=arm_model.Q0, x_d=(0.307
                                p.u_M, u_M, "(Table 1's u_M is the joint-2 value only)",
                                advice=f"set gsf.u_M to at most {u_M:.4g} (the smallest joint's bound)"))
 
-    # Eqs. (23)-(24), (28)-(29), with ours and with the paper's constants.
-    for label, c in (("ours", constants), ("paper's constants", PAPER_CONSTANTS)):
+    # Eqs. (23)-(24), (28)-(29), with ours and, on the paper's arm, with the paper's constants
+    for label, c in epsilon_constants(constants, robot):
         eps1, eps2 = epsilon_bounds(p, plane, c)
         bound = min(eps1, eps2)
         advice = (f"lower gsf.epsilon below {bound:.4g} (e.g. {0.5 * bound:.3g})" if bound > 0 else
@@ -363,6 +363,13 @@ def check_tuning(params: GsfParams | None = None, *, q0=arm_model.Q0, x_d=(0.307
                                    p.epsilon < bound, p.epsilon, bound,
                                    f"(eps1 = {eps1:.4g} (24), eps2 = {eps2:.4g} (28))", advice=advice))
     return report
+
+
+def epsilon_constants(constants: dict, robot: RobotModel | None) -> list[tuple[str, dict]]:
+    """The constants Eq. (29) is checked with: ours, and on the paper's arm the paper's too (they
+    are its 3-DOF arm's, and say nothing about another)."""
+    paper = robot is None or robot.is_paper_arm
+    return [("ours", constants)] + ([("paper's constants", PAPER_CONSTANTS)] if paper else [])
 
 
 ENVELOPE_TOLERANCE_KG = 0.01

@@ -15,8 +15,8 @@ GSF law (Eqs. 7-9):
   is set to that right side.
 - steps 4-9 are the search: K_P, K_F, K_D per axis and the gravity and stiffness adaptation
   gains as factors of the scenario's Gamma. L_P, L_F stay Table 1's 0.9 M; epsilon (step 8)
-  is half of Eq. (29)'s bound, with our constants and with the paper's (its effect over t_f is
-  nil at that size: Gamma_e eps sigma_e ~ 1e-3 1/s).
+  is half of Eq. (29)'s bound, with our constants and, on the paper's arm, the paper's (its effect
+  over t_f is nil at that size: Gamma_e eps sigma_e ~ 1e-3 1/s).
 - an axis the plane's normal does not reach has no force error: M_F there is a token 0.1 %.
 
 Baselines (osc, qp, qp_dir): the shared law's K_p, K_d (the same on every axis), K_Pf, K_If.
@@ -130,9 +130,9 @@ class GsfSpace(_Space):
                              f"joint_friction (Property 8 needs f_m > 0), so Eq. (28) leaves no epsilon > 0")
 
     def epsilon_bound(self, p: GsfParams) -> float:
-        """min(eps1, eps2) of Eqs. (24), (28), with our constants and with the paper's (29)."""
-        constants = (self.constants, check_tuning.PAPER_CONSTANTS)
-        return min(min(check_tuning.epsilon_bounds(p, self.plane, c)) for c in constants)
+        """min(eps1, eps2) of Eqs. (24), (28), with our constants (and the paper's, on its arm) (29)."""
+        return min(min(check_tuning.epsilon_bounds(p, self.plane, c))
+                   for _, c in check_tuning.epsilon_constants(self.constants, self.robot))
 
     def bounds_for(self, room: float, w, share_D: float, share_F: float):
         """M_P, M_F, M_D with sqrt(sum_j (M_Pj + M_Fj + M_Dj + c_j)^2) = room u_M (Eq. 38),
