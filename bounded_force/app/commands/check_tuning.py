@@ -33,7 +33,8 @@ from bounded_force.chain_model import chain_model
 from bounded_force.diagrams.arm_plant import add_arm_and_plane
 from bounded_force.robot_model import RobotModel, load_robot_model
 from bounded_force.systems.gsf_controller import Adaptation, adaptation
-from bounded_force.settings import GsfParams
+from bounded_force.settings import NUM_STIFFNESS, GsfParams
+from bounded_force.uncertainty import worst_case
 
 PAPER_CONSTANTS = {"B_J": [0.93, 0.9, 0.45], "mu_m": 0.531, "mu_M": 3589.0, "k_c": 39925.0,
                    "f_m": 0.722, "f_M": 3295.0}
@@ -298,14 +299,22 @@ def check_tuning(params: GsfParams | None = None, *, q0=arm_model.Q0, x_d=(0.307
     if envelope and ad.mode == "stated":
         report.envelope = payload_envelope(p, T, robot=robot, plane=plane, pose=pose, uncertainty=uncertainty,
                                            box=box)
-    theta, M_a = ad.theta_true, ad.M_a
+    theta, M_a = np.abs(ad.theta_true), ad.M_a
+    over_set = np.zeros(len(theta), dtype=bool)
+    if uncertainty is not None and uncertainty.kind == "stated" and not robot.is_paper_arm:
+        # Eq. (10) for every member of the stated set (its exact worst case), whatever M_a's source
+        r = ad.num_params - NUM_STIFFNESS
+        worst = worst_case(robot, uncertainty)
+        over_set[:r] = worst > theta[:r]
+        theta = np.r_[np.maximum(theta[:r], worst), theta[r:]]
     for l, (th, m) in enumerate(zip(theta, M_a)):
+        where = " (its worst case over the stated set)" if over_set[l] else ""
         if m == 0:
-            if th != 0:
+            if th > 1e-12:
                 report.checks.append(Check(f"Eq. (10) |theta_{l + 1}| < M_a{l + 1}", False, abs(th), m,
-                                           "(component switched off but the true value is not 0)"))
+                                           f"(component switched off but the true value{where} is not 0)"))
             continue
-        report.checks.append(Check(f"Eq. (10) |theta_{l + 1}| < M_a{l + 1}", abs(th) < m, abs(th), m,
+        report.checks.append(Check(f"Eq. (10) |theta_{l + 1}| < M_a{l + 1}", abs(th) < m, abs(th), m, where.strip(),
                                    advice=f"raise gsf.M_a[{l}] from {m:.4g} to more than {abs(th):.4g} "
                                           f"(e.g. {1.1 * abs(th):.4g}, with L_a = 0.9 M_a)"))
 

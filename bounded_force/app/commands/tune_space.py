@@ -32,9 +32,10 @@ import numpy as np
 
 from bounded_force.app.commands import check_tuning
 from bounded_force.diagrams.scenario import Scenario
-from bounded_force.systems.gsf_controller import adaptation
+from bounded_force.systems.gsf_controller import STATED_BOUND_MARGIN, adaptation
 from bounded_force.diagrams.controllers import builtins_where
 from bounded_force.settings import NUM_STIFFNESS, LINEAR_ZONE, GsfParams
+from bounded_force.uncertainty import worst_case
 from bounded_force.errors import InputError
 
 TUNABLE = builtins_where(tuned=True)
@@ -212,9 +213,11 @@ def paper_steps(scenario: Scenario, margins: Margins) -> tuple[dict, list[str]]:
     theta, theta0 = np.abs(ad.theta_true), np.abs(ad.theta_hat0)
     scale = np.r_[np.full(r, 1 + margins.parameter), np.full(NUM_STIFFNESS, 1 + margins.stiffness)]
     M_a = np.maximum(scale * theta, THETA_HAT0_ROOM * theta0)
-    if ad.mode == "stated":  # the gravity parameters' bounds: the stated set's worst case, not the margin
-        M_a[:r] = ad.M_a[:r]
     M_a[(theta == 0) & (theta0 == 0)] = 0.0  # an identically zero component stays off
+    stated = scenario.uncertainty.kind == "stated" and not robot.is_paper_arm
+    if stated:  # the gravity bounds: the stated set's worst case (given or not), nonzero wherever a
+        # member's parameter is (a payload off the tool axis moves first moments the URDF has at 0)
+        M_a[:r] = (1 + STATED_BOUND_MARGIN) * worst_case(robot, scenario.uncertainty)
     if ad.mode == "paper":
         M_a[r] = 0.0  # F_e11 = 0 in Eq. (49)
     k = plane.stiffness
@@ -229,7 +232,7 @@ def paper_steps(scenario: Scenario, margins: Margins) -> tuple[dict, list[str]]:
         bounds.update(gravity_parameters="given", Gamma=np.asarray(ad.Gamma, float).tolist(),
                       theta_hat0=np.asarray(ad.theta_hat0, float).tolist())
     gravity = ("1.01 x the worst |theta_g| over the stated uncertainty set (bounded_force/uncertainty.py)"
-               if ad.mode == "stated" else f"(1 + {margins.parameter:g}) |theta_g| of the robot model")
+               if stated else f"(1 + {margins.parameter:g}) |theta_g| of the robot model")
     rules = [f"M_a (Eq. 10): {gravity}, (1 + {margins.stiffness:g}) k |n_j| "
              f"for the stiffness; at least {THETA_HAT0_ROOM:g} |theta_hat(0)|; L_a = {LINEAR_ZONE['a']:g} M_a",
              f"M_e: the largest expected deformation |f_d| (1 + {margins.stiffness:g}) / k = {delta_max * 1e3:.3g} mm; "
