@@ -20,7 +20,7 @@ F_D = 10.0  # N, SPEC
 PAPER = load_scenario()
 OK_ROW = {"status": "ok", "peak_u_over_T": 0.5, "force_settling_time": None, "force_settling_time_mean": None,
           "final_normal_force": 9.2, "final_force_error": 0.8, "force_error_l2_ss": 0.9, "position_error_l2_ts": 0.08,
-          "peak_contact_force": 33.0}
+          "peak_contact_force": 33.0, "reflexes_fired": 0.0, "reflex_stop": 0.0}
 
 
 def _record(number, *, built=True, stable=True, rows=(), seeds=4):

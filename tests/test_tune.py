@@ -100,7 +100,8 @@ def test_the_verdict_needs_every_seed(space):
     39, item 8): a last sample 0.5 N off (a noisy one) fails nothing, a mean 0.15 N off does."""
     ok = {"status": "ok", "peak_u_over_T": 0.5, "force_settling_time": None, "force_settling_time_mean": 2.0,
           "final_normal_force": 10.5, "final_force_error": 0.05,
-          "force_error_l2_ss": 0.02, "position_error_l2_ts": 0.08, "peak_contact_force": 20.0}
+          "force_error_l2_ss": 0.02, "position_error_l2_ts": 0.08, "peak_contact_force": 20.0,
+          "reflexes_fired": 0.0, "reflex_stop": 0.0}
     stable = {"supported": True, "stable": True, "ratio": 3.0}
     cert = {"lhs_over_u_M": 0.9, "others_hold": True}
     m = Margins()
@@ -116,6 +117,42 @@ def test_the_verdict_needs_every_seed(space):
     assert not verdict(cert, {**stable, "ratio": 1.2}, [ok, ok], seeds=2, f_d=10.0, t_final=5.0, margins=m)["feasible"]
 
 
+def test_every_reflex_the_scenario_models_is_a_constraint():
+    """Issue 39, item 6: no reflex fires in any seed. A collision reflex (reflexes_fired counts
+    it) fails the trial whatever --reflex says; the torque-rate one (reflex_stop, counted in
+    reflexes_fired too) only with --reflex; a run without the account fails."""
+    ok = {"status": "ok", "peak_u_over_T": 0.5, "force_settling_time_mean": 2.0, "final_force_error": 0.05,
+          "force_error_l2_ss": 0.02, "position_error_l2_ts": 0.08, "peak_contact_force": 9.0,
+          "reflexes_fired": 0.0, "reflex_stop": 0.0}
+    collision = {**ok, "reflexes_fired": 1.0}
+    rate = {**ok, "reflexes_fired": 1.0, "reflex_stop": 1.0}
+    unknown = {k: v for k, v in ok.items() if k != "reflexes_fired"}
+    stable, cert, m = {"supported": True, "stable": True, "ratio": 3.0}, {"lhs_over_u_M": 0.9}, Margins()
+    def feasible(row, reflex=False):
+        return verdict(cert, stable, [ok, row], seeds=2, f_d=10.0, t_final=5.0, margins=m, reflex=reflex)["feasible"]
+    assert feasible(ok) and feasible(ok, reflex=True)
+    assert not feasible(collision) and not feasible(collision, reflex=True)
+    assert feasible(rate) and not feasible(rate, reflex=True)
+    assert not feasible(unknown)
+    v = verdict(cert, stable, [ok, collision], seeds=2, f_d=10.0, t_final=5.0, margins=m)
+    assert v["constraints"]["reflex"] == 0.5 and v["tested"]["reflex"] == 0.5
+
+
+def test_the_pose_tasks_orientation_is_a_constraint():
+    """Issue 39, item 6: the orientation error stays below 1 degree over the steady state; a
+    task without a pose reports none and is not held to it."""
+    ok = {"status": "ok", "peak_u_over_T": 0.5, "force_settling_time_mean": 2.0, "final_force_error": 0.05,
+          "force_error_l2_ss": 0.02, "position_error_l2_ts": 0.08, "peak_contact_force": 9.0,
+          "reflexes_fired": 0.0, "reflex_stop": 0.0}
+    stable, cert, m = {"supported": True, "stable": True, "ratio": 3.0}, {"lhs_over_u_M": 0.9}, Margins()
+    def feasible(*rows):
+        return verdict(cert, stable, list(rows), seeds=len(rows), f_d=10.0, t_final=5.0, margins=m)["feasible"]
+    pose = {**ok, "orientation_error_ss_max_deg": 0.6}
+    assert feasible(ok, ok) and feasible(pose, pose)
+    assert not feasible(pose, {**pose, "orientation_error_ss_max_deg": 1.2})
+    assert not feasible(pose, ok)  # one run of a pose task without its orientation error
+
+
 def test_a_tuned_yaml_is_a_scenario_that_check_tuning_strict_accepts(space, tmp_path):
     from bounded_force.app.output_paths import ResumableFolder
 
@@ -123,7 +160,7 @@ def test_a_tuned_yaml_is_a_scenario_that_check_tuning_strict_accepts(space, tmp_
     params["room"] = 0.9
     scenario, _ = space.suggest(optuna.trial.FixedTrial(params))
     row = {"status": "ok", "peak_u_over_T": 0.5, "force_settling_time": 2.0, "force_settling_time_mean": 2.0,
-           "final_normal_force": 10.0, "final_force_error": 0.0,
+           "final_normal_force": 10.0, "final_force_error": 0.0, "reflexes_fired": 0.0, "reflex_stop": 0.0,
            "force_error_l2_ss": 0.02, "position_error_l2_ts": 0.08, "peak_contact_force": 20.0}
     record = {"number": 0, "params": params, "info": {}, "scenario": scenario,
               "certificate": space.certificate(scenario),
@@ -427,3 +464,19 @@ def test_no_tuning_is_said_in_the_arms_terms():
     assert f"joint {j + 1} binds Eq. (38): of T_{j + 1} = {panda.T[j]:.4g} N m" in line
     assert f"B_g (the stated uncertainty set) takes {B_g[j]:.3g}" in line and "the contact term M_a M_e" in line
     assert physical_cause(panda, [uncertified], 10.0) is None  # no certified trial: no such line
+
+
+def test_the_stiffness_band_runs_the_seeds_at_the_certified_bands_ends():
+    """tune --stiffness-band: seed run i at k, k / (1 + 0.99 rho_k), k (1 + 0.99 rho_k) in turn
+    (the band that steps 1-2 certify, just inside Eq. 10's M_a = (1 + rho_k) k); without it every
+    seed at k; noise-free, one run per stiffness."""
+    from bounded_force.app.commands.tune import seed_runs
+
+    scenario = load_scenario()
+    k = scenario.plane.stiffness
+    band = TuneSettings(seeds=5, stiffness_band=True)
+    ks = [s.plane.stiffness for s in seed_runs(scenario, band)]
+    assert ks == pytest.approx([k, k / 1.198, k * 1.198, k, k / 1.198])
+    assert [s.noise.seed for s in seed_runs(scenario, band)] == [scenario.noise.seed + i for i in range(5)]
+    assert {s.plane.stiffness for s in seed_runs(scenario, TuneSettings(seeds=5))} == {k}
+    assert len(seed_runs(scenario, TuneSettings(noise="none", stiffness_band=True))) == 3

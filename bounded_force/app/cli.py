@@ -161,6 +161,7 @@ def _tune(args) -> int:
     conditions, origin = tune_conditions(args, scenario)
     settings = TuneSettings(**conditions, seeds=args.seeds, trials=args.trials, time_limit_s=args.time_limit,
                             seed=args.optimizer_seed, origin=origin, reflex=args.reflex,
+                            stiffness_band=args.stiffness_band,
                             margins=Margins(certificate=args.certificate_margin, period=args.period_margin,
                                             parameter=args.parameter_margin, stiffness=args.stiffness_margin))
     import_held(*ENGINE_MODULES, "optuna")
@@ -504,8 +505,12 @@ def build_parser() -> argparse.ArgumentParser:
     tu.add_argument("--stiffness-margin", type=_number(0, 10), default=0.2,
                     help="steps 1-2: the plane's stiffness within a factor (1 + margin), in [0, 10] (0.2)")
     tu.add_argument("--reflex", action="store_true",
-                    help="a constraint more: no seed run fires the torque-rate reflex (reflex_torque_rate; "
-                         "docs/arms.md)")
+                    help="the torque-rate reflex (reflex_torque_rate) among the reflexes no seed run may fire; "
+                         "the scenario's `reflexes` always count (docs/arms.md)")
+    tu.add_argument("--stiffness-band", action="store_true",
+                    help="run the seeds in turn at the plane's stiffness k and at the ends of the band the "
+                         "certificate covers, k / (1 + m) and k (1 + m) with m = 0.99 x --stiffness-margin "
+                         "(docs/tune.md)")
     _add_engine_arguments(tu)
     tu.set_defaults(func=_tune)
 

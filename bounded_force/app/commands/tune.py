@@ -36,6 +36,7 @@ from bounded_force.app.output_paths import ResumableFolder
 from bounded_force.app.batch.rows import number, run_id
 from bounded_force.app.batch.driver import ResumableRows, run_scenario_row
 from bounded_force.app.reports.tune_report import (CONSTRAINT_LABELS, FINAL_FORCE_TOL_N, FORCE_BAND_INDEX,
+                                                   ORIENTATION_INDEX, ORIENTATION_TOL_DEG,
                                                    OBJECTIVES, SETTLING_INDEX, TESTED_AT,
                                                    admissible, write_outputs)
 from bounded_force.app.commands import check_tuning
@@ -68,7 +69,8 @@ class TuneSettings:
     time_limit_s: float = DEFAULT_TIME_LIMIT_S
     seed: int = 0  # the optimizer's
     margins: Margins = field(default_factory=Margins)
-    reflex: bool = False  # a constraint: no seed run fires the torque-rate reflex
+    reflex: bool = False  # the torque-rate reflex too (the scenario's other reflexes always count)
+    stiffness_band: bool = False  # the seed runs in turn at k, k / (1 + rho_k'), k (1 + rho_k') (STIFFNESS_BAND)
     origin: dict = field(default_factory=dict)  # condition -> where it came from (a flag, --set, the scenario)
 
     def validate(self) -> TuneSettings:
@@ -104,12 +106,27 @@ def conditions(scenario: Scenario, settings: TuneSettings) -> Scenario:
 
 
 def seed_count(settings: TuneSettings) -> int:
-    return 1 if settings.noise == "none" else settings.seeds
+    return (len(STIFFNESS_BAND) if settings.stiffness_band else 1) if settings.noise == "none" else settings.seeds
+
+
+STIFFNESS_BAND = (0, -1, 1)  # --stiffness-band: the i-th seed run at k (1 + 0.99 rho_k)^BAND[i % 3]
+BAND_INSIDE = 0.99  # the band's ends just inside Eq. (10)'s M_a = (1 + rho_k) k
+
+
+def band_stiffness(scenario: Scenario, settings: TuneSettings, i: int) -> float:
+    """The plane's stiffness of seed run i: the scenario's, or with --stiffness-band its
+    certified band's ends in turn (steps 1-2 bound the stiffness by (1 + rho_k) k)."""
+    k = scenario.plane.stiffness
+    if not settings.stiffness_band:
+        return k
+    return k * (1 + BAND_INSIDE * settings.margins.stiffness) ** STIFFNESS_BAND[i % len(STIFFNESS_BAND)]
 
 
 def seed_runs(scenario: Scenario, settings: TuneSettings) -> list[Scenario]:
-    """The runs every constraint must hold over: one per noise seed (one noise-free run)."""
-    return [dataclasses.replace(scenario, noise=dataclasses.replace(scenario.noise, seed=scenario.noise.seed + i))
+    """The runs every constraint must hold over: one per noise seed (one noise-free run, or with
+    --stiffness-band one per stiffness), each at its band_stiffness."""
+    return [dataclasses.replace(scenario, noise=dataclasses.replace(scenario.noise, seed=scenario.noise.seed + i),
+                                plane=dataclasses.replace(scenario.plane, stiffness=band_stiffness(scenario, settings, i)))
             for i in range(seed_count(settings))]
 
 
@@ -248,7 +265,8 @@ def verdict(certificate: dict, stability: dict | None, rows: list[dict], *, seed
     c["settling"] = (len(rows) - len(settled)) / len(rows) if rows else 1.0
     finals = [r[FORCE_BAND_INDEX] for r in ok if number(r, FORCE_BAND_INDEX) is not None]  # the last 0.5 s' mean
     c["final_force"] = (max(finals) - FINAL_FORCE_TOL_N) if finals and len(finals) == len(rows) else f_d
-    c["reflex"] = reflex_violation(rows) if reflex else 0.0
+    c["reflex"] = reflex_violation(rows, torque_rate=reflex)
+    c["orientation"] = orientation_violation(rows)
     c["seeds"] = (seeds - len(rows)) / seeds
     obj = {}
     times = [number(r, SETTLING_INDEX) for r in ok]
@@ -263,10 +281,29 @@ def verdict(certificate: dict, stability: dict | None, rows: list[dict], *, seed
             **measured(certificate, stability, rows, f_d=f_d, margins=margins, seeds=seeds, reflex=reflex)}
 
 
-def reflex_violation(rows: list[dict]) -> float:
-    """The fraction of the seed runs whose torque-rate reflex fired, or that have no account
-    of it (a failed run) (<= 0 holds)."""
-    return sum(number(r, "reflex_stop") != 0.0 for r in rows) / len(rows) if rows else 1.0
+def reflex_violation(rows: list[dict], *, torque_rate: bool = False) -> float:
+    """The fraction of the seed runs in which a reflex the scenario models fired (its
+    `reflexes`; the torque-rate one too with torque_rate, tune --reflex), or that have no account
+    of them (a failed run) (<= 0 holds)."""
+    def fired(r) -> bool:
+        every, rate = number(r, "reflexes_fired"), number(r, "reflex_stop")
+        if every is None or rate is None:
+            return True
+        return every - rate > 0 or (torque_rate and rate != 0.0)
+    return sum(fired(r) for r in rows) / len(rows) if rows else 1.0
+
+
+def orientation_violation(rows: list[dict]) -> float:
+    """max over the seeds run of the orientation error over the steady state (metrics.SS_START
+    to t_f), less 1 degree (<= 0 holds): 0 where no run reports one (no pose task), the whole
+    tolerance where some runs do and one does not (it failed)."""
+    values = [number(r, ORIENTATION_INDEX) for r in rows]
+    known = [v for v in values if v is not None]
+    if not known:
+        return 0.0
+    if len(known) < len(values):
+        return ORIENTATION_TOL_DEG
+    return max(known) - ORIENTATION_TOL_DEG
 
 
 def torque_violation(rows: list[dict]) -> float | None:
@@ -297,8 +334,8 @@ def measured(certificate: dict, stability: dict | None, rows: list[dict], *, f_d
         tested["stability"] = margins.period - (r or 0.0)  # unstable at S: short of the whole margin
     if rows:
         tested["torque"] = torque_violation(rows)
-        if reflex:
-            tested["reflex"] = reflex_violation(rows)
+        tested["reflex"] = reflex_violation(rows, torque_rate=reflex)
+        tested["orientation"] = orientation_violation(rows)
         tested["settling"] = sum(number(r, SETTLING_INDEX) is None for r in rows) / len(rows)
         finals = [number(r, FORCE_BAND_INDEX) for r in ok]
         if ok and all(v is not None for v in finals):

@@ -14,6 +14,8 @@ from bounded_force.app.batch.rows import fmt, number, run_id
 from bounded_force.diagrams.scenario import dump_scenario
 
 FINAL_FORCE_TOL_N = 0.1
+ORIENTATION_TOL_DEG = 1.0  # the pose task: the orientation error over the steady state stays below it
+ORIENTATION_INDEX = "orientation_error_ss_max_deg"
 # What tune judges a seed run by (issue 39, item 8): the 2 % band on the force's trailing mean
 # (scenario.settling_window), and the force band on the mean over the last 0.5 s, never one sample
 SETTLING_INDEX = "force_settling_time_mean"
@@ -27,7 +29,8 @@ CONSTRAINT_LABELS = {"certificate": "fail the certificate (with its margin)",
                      "stability": "are not stable through the link with the period margin",
                      "torque": "command |u_i| >= T_i in a seed", "settling": "do not settle in a seed run",
                      "final_force": "hold a mean over the last 0.5 s more than 0.1 N off f_d in a seed run",
-                     "reflex": "fire the torque-rate reflex in a seed run (tune --reflex)",
+                     "reflex": "fire a reflex the scenario models in a seed run (the torque-rate one with --reflex)",
+                     "orientation": "leave 1 degree of orientation error over the steady state in a seed run",
                      "seeds": "did not run every seed (not stable, or raced out)"}
 SEED_INDICES = (SETTLING_INDEX, "force_settling_time", FORCE_BAND_INDEX, "final_normal_force", "force_error_l2_ss",
                 "position_error_l2_ts", "peak_contact_force", "peak_u_over_T")
@@ -138,12 +141,14 @@ def _stability_text(s: dict | None, S: float, k: int) -> str:
 STAGES = ("not built", "certificate", "linearization", "raced seeds", "all seeds")
 STAGE_ORDER = {stage: i for i, stage in enumerate(STAGES)}
 TESTED_AT = {"certificate": "certificate", "stability": "linearization", "torque": "raced seeds",
-             "reflex": "raced seeds", "settling": "raced seeds", "final_force": "raced seeds"}
+             "reflex": "raced seeds", "settling": "raced seeds", "final_force": "raced seeds",
+             "orientation": "raced seeds"}
 # How a violation reads.
 FAILURE_TEXT = {
     "certificate": lambda v: f"Eq. (38) LHS / u_M {v:+.3g} over the allowed",
     "torque": lambda v: f"max |u_i| / T_i {1 + v:.3g}",
-    "reflex": lambda v: f"{v:.0%} of the seeds run fire the torque-rate reflex",
+    "reflex": lambda v: f"{v:.0%} of the seeds run fire a reflex",
+    "orientation": lambda v: f"orientation error over the steady state up to {v + ORIENTATION_TOL_DEG:.3g} deg",
     "settling": lambda v: f"{v:.0%} of the seeds run never settle",
     "final_force": lambda v: f"|mean f_e - f_d| over the last 0.5 s {v + FINAL_FORCE_TOL_N:.3g} N",
 }
@@ -178,9 +183,7 @@ def funnel_lines(records: list[dict], settings, wall_s: float) -> list[str]:
              f"{n - reached['certificate']} left no room in Eq. (38)); {reached['linearization']} linearized through "
              f"the link; {reached['raced seeds']} ran the raced seeds; {reached['all seeds']} ran every seed.", "",
              "Each constraint counted over the trials that reached the stage testing it:", ""]
-    for key, stage in TESTED_AT.items():
-        if key == "reflex" and not getattr(settings, "reflex", False):
-            continue  # not a constraint of this tune
+    for key, stage in TESTED_AT.items():  # every one a constraint (the reflex: the scenario's, --reflex's too)
         pool = [r for r in records if STAGE_ORDER[r["stage"]] >= STAGE_ORDER[stage]]
         tested = [r for r in pool if r["tested"].get(key) is not None]
         failed = sum(r["tested"][key] > 0 for r in tested)
@@ -225,6 +228,7 @@ def trials_table(records: list[dict]) -> list[str]:
 
 CONSTRAINT_NAMES = {"certificate": "certificate", "stability": "stability through the link", "torque": "|u_i| < T_i",
                     "settling": "settles (2 %)", "final_force": "final force within 0.1 N",
+                    "reflex": "no reflex", "orientation": "orientation within 1 deg",
                     "seeds": "every seed admissible"}
 
 
@@ -253,7 +257,11 @@ def report_markdown(space, settings, records, chosen, front, why, uncertified, w
              f"Margins: Eq. (38) LHS <= {1 - m.certificate:g} u_M; the loop stable up to {m.period:g} x the sample "
              f"period; |u_i| < T_i, settling (2 % band on the force's trailing mean) and |mean f_e - f_d| over "
              f"the last 0.5 s <= 0.1 N in every seed"
-             + ("; no torque-rate reflex in any seed (--reflex)." if settings.reflex else "."), ""]
+             + "; no reflex the scenario models fires in any seed"
+             + (", the torque-rate one among them (--reflex)" if settings.reflex else "")
+             + (f"; the seeds run in turn at the plane's stiffness and at the ends of its certified band, "
+                f"k / {1 + 0.99 * m.stiffness:.4g} and k x {1 + 0.99 * m.stiffness:.4g} (--stiffness-band)."
+                if getattr(settings, "stiffness_band", False) else "."), ""]
     if getattr(space, "rules", None):
         lines += ["Steps 1-2 of the paper, by rule:", ""] + [f"- {r}" for r in space.rules] + [""]
     lines += [f"{len(feasible)} of {len(records)} trials meet every constraint; the front has {len(front)}.", ""]
