@@ -480,3 +480,16 @@ def test_the_stiffness_band_runs_the_seeds_at_the_certified_bands_ends():
     assert [s.noise.seed for s in seed_runs(scenario, band)] == [scenario.noise.seed + i for i in range(5)]
     assert {s.plane.stiffness for s in seed_runs(scenario, TuneSettings(seeds=5))} == {k}
     assert len(seed_runs(scenario, TuneSettings(noise="none", stiffness_band=True))) == 3
+
+
+def test_a_certified_files_own_gains_start_its_rerun():
+    """A file that tune wrote (the UR5e's) is certified: its rerun starts from its own gains and
+    bounds, rebuilt exactly by the search space; the paper's Table 1 is not, and adds no such
+    start (issue 39, item 6: tune on a shipped file finds at least what it ships)."""
+    ur5e = load_scenario("scenarios/ur5e_incline.yaml")
+    space = GsfSpace(ur5e, Margins())
+    starts = space.initial()
+    assert len(starts) == 3 and len(GsfSpace(load_scenario(), Margins()).initial()) == 2
+    rebuilt, _ = space.suggest(optuna.trial.FixedTrial(starts[2]))
+    for key in ("M_P", "M_F", "M_D", "K_P", "K_F", "K_D", "Gamma"):
+        np.testing.assert_allclose(getattr(rebuilt.gsf, key), getattr(ur5e.gsf, key), rtol=1e-4, err_msg=key)

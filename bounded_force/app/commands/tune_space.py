@@ -174,7 +174,7 @@ class GsfSpace(_Space):
 
     def initial(self) -> list[dict]:
         """Trials to start from: Table 1's gains with its bounds' proportions brought inside
-        the certificate, and a slow, well-damped design."""
+        the certificate, a slow, well-damped design, and the scenario's own where certified."""
         b = self.base
         total = np.asarray(b.M_P) + np.asarray(b.M_F) + np.asarray(b.M_D)
         share_D = float(np.mean(np.asarray(b.M_D) / total))
@@ -189,7 +189,23 @@ class GsfSpace(_Space):
                   "K_D_1": 1.78, "K_D_2": 1.78, "K_D_3": 1.78, "room": 1 - self.margins.certificate - 0.005,
                   "w_1": 0.29, "w_2": 0.81, "w_3": 1.0, "share_D": 0.45, "share_F": 0.7,
                   "Gamma_gravity_factor": 0.0, "Gamma_stiffness_factor": -0.3}
-        return [self._clip(table1), self._clip(damped)]
+        own = self._own_gains()
+        return [self._clip(table1), self._clip(damped)] + ([self._clip(own)] if own is not None else [])
+
+    def _own_gains(self) -> dict | None:
+        """The scenario's own gains and bounds as they are, where they fit the certificate's room
+        (a file tune wrote, say): a rerun then starts from what it found. None otherwise."""
+        b = self.base
+        total = np.asarray(b.M_P) + np.asarray(b.M_F) + np.asarray(b.M_D)
+        room = float(np.linalg.norm(total + self.contact)) / self.u_M
+        if not (room <= 1 - self.margins.certificate and np.all(total > 0)):
+            return None
+        force = self.force_axes if np.any(self.force_axes) else np.ones(len(total), dtype=bool)
+        share_F = np.asarray(b.M_F)[force] / (total - np.asarray(b.M_D))[force]
+        return {**{f"K_{n}_{j}": math.log10(v) for n in ("P", "F", "D") for j, v in enumerate(getattr(b, f"K_{n}"), 1)},
+                "room": room, **{f"w_{j}": float(v / total.max()) for j, v in enumerate(total, 1)},
+                "share_D": float(np.mean(np.asarray(b.M_D) / total)), "share_F": float(np.mean(share_F)),
+                "Gamma_gravity_factor": 0.0, "Gamma_stiffness_factor": 0.0}
 
     def certificate(self, scenario: Scenario) -> dict:
         """Eq. (38)'s LHS / u_M and whether every condition of check_tuning holds."""
