@@ -49,26 +49,43 @@ noise:
   force_sample_period: 0.001
   derivative_time_constant: 0.002
   force_std_floor: 0.05
-# Gains chosen by hand for this arm (docs/arms.md): the paper's K_F = 1560 makes s_F a near
-# switch at f_d, 20 N m per ms at the shoulder, 20x libfranka's rate; K_F = 6 (3 before the joint
-# friction, which slows the force's convergence after the slide) and a larger
-# epsilon (the adaptation's integral action on the force and position errors) keep it smooth.
+# What the certificate covers (docs/arms.md, "The uncertainty set"): any payload up to 0.5 kg
+# whose centre of mass is within 5 cm of the tool point, every link's mass and first moment
+# within 10 % of Gaz et al.'s, and the pad's stiffness within a factor 1.2 of 10,000 N/m.
+uncertainty:
+  kind: stated
+  payload_mass_max: 0.5
+  payload_com_radius: 0.05
+  link_parameter_band: 0.1
+# Certified gains (check-tuning --strict passes), found by `bounded-force tune --scenario
+# scenarios/panda_table.yaml` (its default budget, optimizer seed 0, trial 13; docs/arms.md),
+# rounded to 6 digits (the bounds M_a upward). The gravity estimate starts at the URDF's
+# parameters and the stiffness estimate at the pad's stated 10,000 N/m: Eq. (29) caps epsilon
+# near 1e-9 on this arm, so the adaptation has no integral action to bring a wrong start back.
 gsf:
-  epsilon: 0.01
-  K_P: [1000.0, 1000.0, 40.0]
-  M_P: [15.0, 15.0, 25.0]
-  K_F: [1.0, 1.0, 6.0]
-  M_F: [1.0, 1.0, 20.0]
-  K_D: [150.0, 150.0, 300.0]
-  M_D: [5.0, 5.0, 30.0]
-  M_R: [1.0, 1.0, 1.0]  # the orientation and posture bounds sized for the 12 N m wrist
-  M_W: [0.5, 0.5, 0.5]
-  M_N: 0.3
-  M_Nd: 0.2
-  M_e: [0.0, 0.0, 0.005]
-  M_a: [58.0, 1.0, 3.0, 1.0, 0.0, 0.0, 20000.0]
-  theta_hat0: [51.0, 0.1, 1.2, 0.4, 0.0, 0.0, 8000.0]
-  Gamma: [25.0, 3.5, 24.5, 6.0, 1.0, 1.0, 5.2e7]
+  K_P: [95.5739, 70.2857, 413.999]
+  K_F: [91.1052, 41.2638, 13.7583]
+  K_D: [721.594, 14.803, 50.0263]
+  M_P: [1.93983, 4.57148, 1.62599]
+  M_F: [0.00194177, 0.00457606, 0.720278]
+  M_D: [0.997219, 2.35009, 1.20495]
+  M_a: [0.0221466, 35.8249, 7.86529, 0.502841, 5.75005, 20.7494, 0.15971, 0.739716, 2.23393, 2.0234, 0.332011, 0.28179, 0.0, 0.0, 12000.0]
+  L_a: [0.0199319, 32.2424, 7.07876, 0.452554, 5.17504, 18.6744, 0.143739, 0.665744, 2.01053, 1.82105, 0.29881, 0.253609, 0.0, 0.0, 10800.0]
+  M_e: [0.0, 0.0, 0.0012]
+  L_e: [0.0, 0.0, 0.00084]
+  Gamma: [0.0960544, 0.0960544, 0.0960544, 0.0960544, 0.0960544, 0.0960544, 0.0960544, 0.0960544, 0.0960544, 0.0960544, 0.0960544, 0.0960544, 1.26141, 1.26141, 65593200.0]
+  epsilon: 7.2266e-10
+  theta_hat0: [-0.0199339, -30.4536, 6.71159, 0.276908, -4.80769, 16.8799, -0.143753, 0.665811, 1.61833, -0.675249, 0.0758851, -0.0306802, 0.0, 0.0, 10000.0]
+  K_R: [20.0, 20.0, 20.0]
+  M_R: [0.5, 0.5, 0.5]
+  K_W: [2.0, 2.0, 2.0]
+  M_W: [0.25, 0.25, 0.25]
+  K_N: 10.0
+  M_N: 0.15
+  K_Nd: 1.0
+  M_Nd: 0.1
+  u_M: 29.742
+  gravity_parameters: given
 # The baselines share one set of gains (the shared law of systems/explicit_force.py), chosen
 # by hand for the Panda with the GSF's effort (docs/arms.md). ref17's PID: libfranka's joint
 # impedance example's stiffness and damping, with an integral (ref17 has no gravity model).

@@ -129,12 +129,14 @@ def test_a_panda_runs_output_is_its_table_and_one_line_of_its_parameters(tmp_pat
     assert out.stdout.startswith("run gsf (GSF adaptive), white noise:") and "_noise" not in out.stdout
     assert "theta_hat(0) =" not in out.stdout
     said = [line for line in out.stdout.splitlines() if line.startswith("the GSF's parameters:")]
-    assert len(said) == 1 and "15 (urdf: from the URDF" in said[0] and "--gravity-parameters lists them" in said[0]
+    assert len(said) == 1 and "15 (given: as the scenario gives them)" in said[0] and "--gravity-parameters lists them" in said[0]
     rows = json.loads((tmp_path / "i.json").read_text())["gsf_parameters"]["rows"]
-    assert len(rows) == 15 and rows[-1] == {"name": "k_e3", "theta_hat0": 8000.0, "M_a": 20000.0}
+    assert len(rows) == 15 and rows[-1] == {"name": "k_e3", "theta_hat0": 10000.0, "M_a": 12000.0}
     assert rows[1]["name"].startswith("panda_link2.h_y - 0.316 panda_link3.m - panda_link3.h_z - 0.316")
     listed = _cli("run", "--scenario", scenario, "--t-final", "0.05", "--quiet", "--gravity-parameters", cwd=tmp_path)
     assert listed.stdout.count("theta_hat(0) =") == 15
-    template = _cli("scenario", "--scenario", scenario, cwd=tmp_path).stdout
+    urdf_mode = ["--set", "gsf.gravity_parameters=urdf", "--set", "gsf.M_a=[58,1,3,1,0,0,12000]", "--set", "gsf.L_a=[]",
+                 "--set", "gsf.Gamma=[25,3.5,24.5,6,1,1,5.2e7]", "--set", "gsf.theta_hat0=[51,0.1,1.2,0.4,0,0,10000]"]
+    template = _cli("scenario", "--scenario", scenario, *urdf_mode, cwd=tmp_path).stdout  # the file gives all 15
     line = next(x for x in template.splitlines() if x.strip().startswith("theta_hat0:"))
     assert "only the last 3, the stiffness k_e, are read; its 12 gravity parameters" in line

@@ -80,17 +80,57 @@ def test_each_joints_verdict_recomputed_by_hand(arm):
 
 
 def test_an_arm_without_viscous_friction_cannot_meet_eq_29():
-    """The UR5e's URDF gives no joint damping: f_m = 0, so Eq. (28) leaves no epsilon > 0, and
-    check-tuning and tune say so in words."""
+    """The UR5e's URDF gives no joint damping: without its scenario's joint friction f_m = 0, so
+    Eq. (28) leaves no epsilon > 0, and check-tuning and tune say so in words."""
     from bounded_force.app.commands.tune_space import GsfSpace
 
-    scenario = load_scenario(SCENARIOS["ur5e"])
+    scenario = load_scenario(SCENARIOS["ur5e"], overrides=["joint_friction.kind=none"])
     report = check_tuning(scenario.gsf, q0=scenario.q0, x_d=scenario.x_d, plane=scenario.plane.build(),
                           torque_limits=scenario.T, robot=scenario.robot_model(), samples=20, pose=True)
     ours = next(c for c in report.checks if c.name == "Eq. (29) epsilon < min(eps1, eps2) [ours]")
     assert not ours.holds and ours.advice.startswith("impossible: f_m = 0")
     with pytest.raises(ValueError, match=r"impossible on ur5e.urdf: f_m = 0"):
         GsfSpace(scenario)
+
+
+def test_the_shipped_gains_are_certified_recomputed_from_outside(arm):
+    """Issue 39, item 11: each file's certified gains (check-tuning --strict passes) checked from
+    outside the certificate's code. Members of the file's stated set (perturbed URDFs with a
+    payload, parsed by Pinocchio) at samples of the task region: each one's base parameters, fitted
+    to its own gravity, lie inside the file's bounds M_a (Eq. 10) and its |g_i(q)| under B_g
+    (Eq. 11n); then Eq. (38n) by hand at every joint, from the file's numbers and Pinocchio's
+    largest lever over the joint-limit box (widened by the 5 % the bound may lie above it)."""
+    from test_uncertainty import _member
+
+    from bounded_force.app.commands.check_tuning import region_box, scenario_targets
+
+    name, scenario, robot, J, _ = arm
+    p, n = scenario.gsf, robot.num_joints
+    assert scenario.uncertainty.kind == "stated", name
+    ad = adaptation(p, robot, scenario.plane.build(), scenario.uncertainty)
+    r = ad.num_params - 3
+    box = region_box(robot, scenario.q0, scenario_targets(scenario), scenario.uncertainty)
+    B_g = gravity_bound(robot, ad, ad.M_a, box)
+    rng = np.random.default_rng(39)
+    Q = rng.uniform(box[0], box[1], (40, n))
+    G = np.vstack([robot.gravity_regressor(q) for q in Q])
+    text, worst = robot.urdf_path.read_text(), np.zeros(n)
+    for _ in range(25):
+        model = pin.buildModelFromXML(_member(text, rng, scenario.uncertainty, np.zeros(3)))
+        data, order = model.createData(), _pin_order(robot, model)
+        g = np.concatenate([pin.computeGeneralizedGravity(model, data, _pin_q(robot, model, q))[order] for q in Q])
+        theta, *_ = np.linalg.lstsq(G, g, rcond=None)
+        assert np.all(np.abs(theta) < ad.M_a[:r] + 1e-9), (name, np.abs(theta) - ad.M_a[:r])  # Eq. (10)
+        worst = np.maximum(worst, np.abs(g.reshape(len(Q), n)).max(axis=0))
+    assert np.all(worst <= B_g + 1e-9), (name, worst, B_g)  # Eq. (11n) covers the members' gravity
+    per_axis = np.asarray(p.M_P) + np.asarray(p.M_F) + np.asarray(p.M_D) + ad.M_a[r:] * np.asarray(p.M_e)
+    lhs = np.sqrt(np.sum(per_axis ** 2))
+    U_o = np.sqrt(np.sum((np.asarray(p.M_R) + np.asarray(p.M_W)) ** 2))
+    B_N = np.sqrt(n) * (p.M_N + p.M_Nd) if n > 6 else 0.0
+    lever = 1.05 * np.linalg.norm(J[:, :3, :], axis=1).max(axis=0)
+    room = np.asarray(scenario.T) - B_g - U_o - B_N
+    assert np.all(room > 0) and np.all(lhs * lever < room), (name, lhs * lever, room)  # Eq. (38n)
+    assert p.u_M <= np.min(room[lever > 1e-9] / lever[lever > 1e-9]) * 1.05, name  # Eq. (39)
 
 
 def test_eq_29_is_checked_with_the_papers_constants_on_its_arm_only(arm):

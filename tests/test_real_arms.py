@@ -159,14 +159,23 @@ def test_tool_pose_jacobian_and_coriolis_match_pinocchio(arm):
         assert np.array_equal(robot.coriolis(q, np.zeros(robot.num_joints)), np.zeros(robot.num_joints))
 
 
+# The Panda's file with the URDF rule's gravity bounds instead of its stated set (docs/arms.md)
+RULE = ["--set", "uncertainty.kind=rule", "--set", "gsf.gravity_parameters=urdf", "--set", "gsf.M_a=[58,1,3,1,0,0,12000]",
+        "--set", "gsf.L_a=[]", "--set", "gsf.Gamma=[25,3.5,24.5,6,1,1,5.2e7]",
+        "--set", "gsf.theta_hat0=[51,0.1,1.2,0.4,0,0,10000]"]
+
+
 @pytest.mark.parametrize("command, expected", [
     (["run", "--scenario", "ur5e_incline.yaml", "--t-final", "0.3", "--quiet"], (0, "commanded torque 6 Linf")),
-    (["check-tuning", "--scenario", "panda_table.yaml"], (0, "impossible at joint 2")),
-    (["tune", "--scenario", "ur5e_incline.yaml", "--trials", "1", "--quiet"], (2, "impossible on ur5e.urdf: f_m = 0")),
+    (["check-tuning", "--scenario", "panda_table.yaml", "--strict"], (0, "all conditions hold")),
+    (["check-tuning", "--scenario", "panda_table.yaml", *RULE], (0, "[FAILS ] Eq. (38) at joint 2")),
+    (["tune", "--scenario", "ur5e_incline.yaml", "--set", "joint_friction.kind=none", "--trials", "1", "--quiet"],
+     (2, "impossible on ur5e.urdf: f_m = 0")),
 ])
 def test_the_commands_take_the_arms_scenarios(command, expected, tmp_path, capsys, monkeypatch):
-    """A run on the UR5e prints its six joints; check-tuning names the Panda's impossible joint;
-    tune refuses the UR5e's Eq. (29) in one line (exit 2)."""
+    """A run on the UR5e prints its six joints; the Panda's shipped gains are certified for its
+    stated set, and the bound rule in its place fails Eq. (38) at joint 2; tune refuses the
+    UR5e's Eq. (29) without its joint friction in one line (exit 2)."""
     from bounded_force.app.cli import main
 
     monkeypatch.chdir(tmp_path)

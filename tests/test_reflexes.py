@@ -118,8 +118,9 @@ def test_a_bad_reflex_setting_is_one_line(override, field):
 def test_a_continuous_runs_torque_rate_reflex_is_among_its_events():
     """Without a digital link the torque-rate reflex is judged on the log grid; run's closing line
     and --json's reflex_events carry it with the indices' reflex_time (they had read only the
-    link's account, and missed it)."""
-    r = run(scenario=load_scenario(PANDA, overrides=["noise.kind=none", "control.sample_period=0",
+    link's account, and missed it). ref17's libfranka gains jump at once (the GSF's certified ones
+    stay under the rate)."""
+    r = run(scenario=load_scenario(PANDA, overrides=["controller=ref17", "noise.kind=none", "control.sample_period=0",
                                                      "control.delay_samples=0", "actuator_rate_limit=[]",
                                                      "t_final=0.4"]))
     assert r.indices["reflex_stop"] == 1.0

@@ -17,6 +17,12 @@ from bounded_force.systems.gsf_controller import adaptation
 from test_real_arms import _pin_order, _pin_q
 
 PANDA = "scenarios/panda_table.yaml"
+# The Panda's file in the URDF mode (the gravity bounds from the rule or a set, not given) with its
+# hand-chosen gains of before tune (issue 39): the orientation and posture bounds, the large P, F, D
+URDF_MODE = ["gsf.gravity_parameters=urdf", "gsf.M_a=[58,1,3,1,0,0,12000]", "gsf.L_a=[]",
+             "gsf.Gamma=[25,3.5,24.5,6,1,1,5.2e7]", "gsf.theta_hat0=[51,0.1,1.2,0.4,0,0,10000]", "uncertainty.kind=rule"]
+HAND_GAINS = ["gsf.M_R=[1,1,1]", "gsf.M_W=[0.5,0.5,0.5]", "gsf.M_N=0.3", "gsf.M_Nd=0.2", "gsf.M_P=[15,15,25]",
+              "gsf.M_F=[1,1,20]", "gsf.M_D=[5,5,30]", "gsf.M_e=[0,0,0.005]"]
 STATED = UncertaintyConfig(kind="stated", payload_mass_max=1.0, payload_com_radius=0.05, link_parameter_band=0.1)
 
 
@@ -61,7 +67,7 @@ def test_sampled_members_of_the_set_lie_inside_the_bounds_and_the_worst_case_is_
     robot's regressor G(q) over 30 q) lie inside [low, high]; the bound's members (a box corner,
     the full payload along w_l) reach it; M_a = 1.01 x the worst case; and Pinocchio's |g_i(q)| of
     every member stays under Eq. (11n)'s B_g."""
-    scenario = load_scenario(PANDA)
+    scenario = load_scenario(PANDA, overrides=URDF_MODE)
     robot = scenario.robot_model()
     low, high = uncertainty.base_parameter_intervals(robot, STATED)
     text = robot.urdf_path.read_text()
@@ -124,7 +130,7 @@ def test_the_stated_set_lowers_the_panda_gravity_bound_and_no_joint_is_impossibl
     """On the Panda the fallback rule's B_g (84.9 N m at joint 2, 8.96 at joint 5) left nothing of
     T_2 = 87 and T_5 = 12 N m ("impossible"). The stated set (1 kg within 5 cm, +-10 %) leaves room
     at every joint; the report names where the bounds come from."""
-    scenario = load_scenario(PANDA)
+    scenario = load_scenario(PANDA, overrides=URDF_MODE + HAND_GAINS)
     args = dict(q0=scenario.q0, x_d=scenario.x_d, plane=scenario.plane.build(), torque_limits=scenario.T,
                 robot=scenario.robot_model(), samples=20, pose=True)
     rule = check_tuning(scenario.gsf, **args)
@@ -157,7 +163,7 @@ def test_the_payload_envelope_is_where_the_certificate_stops_holding():
     from bounded_force.app.commands.check_tuning import (ENVELOPE_TOLERANCE_KG, PAPER_CONSTANTS, payload_envelope,
                                                          region_box)
 
-    scenario = load_scenario(PANDA, overrides=[
+    scenario = load_scenario(PANDA, overrides=URDF_MODE + [
         "gsf.M_P=[2,2,2]", "gsf.M_F=[0.5,0.5,3]", "gsf.M_D=[1,1,3]", "gsf.M_e=[0,0,0.0012]",
         "gsf.M_a=[58,1,3,1,0,0,12000]", "gsf.M_N=0.1", "gsf.M_Nd=0.1", "gsf.M_R=[0.3,0.3,0.3]",
         "gsf.M_W=[0.2,0.2,0.2]"])
@@ -176,9 +182,9 @@ def test_the_payload_envelope_is_where_the_certificate_stops_holding():
     assert all(gravity_checks(envelope["mass"]).values())
     beyond = gravity_checks(envelope["mass"] + 2 * ENVELOPE_TOLERANCE_KG)
     assert not beyond[f"Eq. (38) at joint {joint}"] and sum(not v for v in beyond.values()) == 1
-    none = payload_envelope(load_scenario(PANDA).gsf, scenario.T, robot=robot, plane=plane, pose=True,
-                            uncertainty=STATED, box=box)
-    assert none["mass"] is None  # the file's own bounds: not certified even with no payload
+    none = payload_envelope(load_scenario(PANDA, overrides=URDF_MODE + HAND_GAINS).gsf, scenario.T, robot=robot,
+                            plane=plane, pose=True, uncertainty=STATED, box=box)
+    assert none["mass"] is None  # the hand-chosen bounds: not certified even with no payload
 
 
 def test_a_run_that_leaves_the_certified_task_region_says_so():
