@@ -129,7 +129,8 @@ def test_a_panda_runs_output_is_its_table_and_one_line_of_its_parameters(tmp_pat
     assert out.stdout.startswith("run gsf (GSF adaptive), white noise:") and "_noise" not in out.stdout
     assert "theta_hat(0) =" not in out.stdout
     said = [line for line in out.stdout.splitlines() if line.startswith("the GSF's parameters:")]
-    assert len(said) == 1 and "15 (given: as the scenario gives them)" in said[0] and "--gravity-parameters lists them" in said[0]
+    assert len(said) == 1 and "15 (given: as the scenario gives them)" in said[0]
+    assert "--gravity-parameters lists them" in said[0]
     rows = json.loads((tmp_path / "i.json").read_text())["gsf_parameters"]["rows"]
     assert len(rows) == 15 and rows[-1] == {"name": "k_e3", "theta_hat0": 10000.0, "M_a": 12000.0}
     assert rows[1]["name"].startswith("panda_link2.h_y - 0.316 panda_link3.m - panda_link3.h_z - 0.316")

@@ -160,8 +160,8 @@ def test_tool_pose_jacobian_and_coriolis_match_pinocchio(arm):
 
 
 # The Panda's file with the URDF rule's gravity bounds instead of its stated set (docs/arms.md)
-RULE = ["--set", "uncertainty.kind=rule", "--set", "gsf.gravity_parameters=urdf", "--set", "gsf.M_a=[58,1,3,1,0,0,12000]",
-        "--set", "gsf.L_a=[]", "--set", "gsf.Gamma=[25,3.5,24.5,6,1,1,5.2e7]",
+RULE = ["--set", "uncertainty.kind=rule", "--set", "gsf.gravity_parameters=urdf",
+        "--set", "gsf.M_a=[58,1,3,1,0,0,12000]", "--set", "gsf.L_a=[]", "--set", "gsf.Gamma=[25,3.5,24.5,6,1,1,5.2e7]",
         "--set", "gsf.theta_hat0=[51,0.1,1.2,0.4,0,0,10000]"]
 
 

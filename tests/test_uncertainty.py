@@ -20,7 +20,8 @@ PANDA = "scenarios/panda_table.yaml"
 # The Panda's file in the URDF mode (the gravity bounds from the rule or a set, not given) with its
 # hand-chosen gains of before tune (issue 39): the orientation and posture bounds, the large P, F, D
 URDF_MODE = ["gsf.gravity_parameters=urdf", "gsf.M_a=[58,1,3,1,0,0,12000]", "gsf.L_a=[]",
-             "gsf.Gamma=[25,3.5,24.5,6,1,1,5.2e7]", "gsf.theta_hat0=[51,0.1,1.2,0.4,0,0,10000]", "uncertainty.kind=rule"]
+             "gsf.Gamma=[25,3.5,24.5,6,1,1,5.2e7]", "gsf.theta_hat0=[51,0.1,1.2,0.4,0,0,10000]",
+             "uncertainty.kind=rule"]
 HAND_GAINS = ["gsf.M_R=[1,1,1]", "gsf.M_W=[0.5,0.5,0.5]", "gsf.M_N=0.3", "gsf.M_Nd=0.2", "gsf.M_P=[15,15,25]",
               "gsf.M_F=[1,1,20]", "gsf.M_D=[5,5,30]", "gsf.M_e=[0,0,0.005]"]
 STATED = UncertaintyConfig(kind="stated", payload_mass_max=1.0, payload_com_radius=0.05, link_parameter_band=0.1)

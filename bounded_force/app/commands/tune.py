@@ -125,9 +125,11 @@ def band_stiffness(scenario: Scenario, settings: TuneSettings, i: int) -> float:
 def seed_runs(scenario: Scenario, settings: TuneSettings) -> list[Scenario]:
     """The runs every constraint must hold over: one per noise seed (one noise-free run, or with
     --stiffness-band one per stiffness), each at its band_stiffness."""
-    return [dataclasses.replace(scenario, noise=dataclasses.replace(scenario.noise, seed=scenario.noise.seed + i),
-                                plane=dataclasses.replace(scenario.plane, stiffness=band_stiffness(scenario, settings, i)))
-            for i in range(seed_count(settings))]
+    def run(i: int) -> Scenario:
+        return dataclasses.replace(
+            scenario, noise=dataclasses.replace(scenario.noise, seed=scenario.noise.seed + i),
+            plane=dataclasses.replace(scenario.plane, stiffness=band_stiffness(scenario, settings, i)))
+    return [run(i) for i in range(seed_count(settings))]
 
 
 # --- worker tasks -----------------------------------------------------------------------------
