@@ -50,6 +50,14 @@ def worst_case(robot, config) -> np.ndarray:
     return np.maximum(np.abs(low), np.abs(high))
 
 
+STATED_BOUND_MARGIN = 0.01  # M_a = 1.01 x the set's worst |theta_l|: Eq. (10) is strict
+
+
+def gravity_bounds(robot, config) -> np.ndarray:
+    """Eq. (10)'s M_a of the base gravity parameters for the set: just above its worst case."""
+    return (1 + STATED_BOUND_MARGIN) * worst_case(robot, config)
+
+
 def tool_body_position(robot) -> int:
     """The index, in robot.bodies, of the body the tool frame is fixed on."""
     index = robot.tool_frame.body().index()

@@ -21,7 +21,7 @@ from bounded_force.compiled import saturate, table
 from bounded_force.errors import SimulationStopped
 from bounded_force.robot_model import RobotModel, load_robot_model
 from bounded_force.gsf_bounds import linear_tanh_saturation_inverse
-from bounded_force.uncertainty import worst_case
+from bounded_force.uncertainty import gravity_bounds
 from bounded_force.settings import (LINEAR_ZONE, NUM_STIFFNESS, SIGMA_MIN_J, URDF_BOUND_FACTOR, URDF_BOUND_FLOOR,
                                     URDF_GAMMA, GsfParams)
 from bounded_force.systems.gsf_law import (DET_JJT_MIN, NEAR_SINGULAR, TOO_FAST, Adapt, Law, Null, Pose, Scalar,
@@ -56,9 +56,6 @@ class Adaptation:
     def phi0(self) -> np.ndarray:
         """phi(0) = s_a^{-1}(theta_hat(0)) (docs/model.md §3)."""
         return linear_tanh_saturation_inverse(self.theta_hat0, self.L_a, self.M_a, name="gsf.theta_hat0")
-
-
-STATED_BOUND_MARGIN = 0.01  # M_a = 1.01 x the set's worst |theta_l|: Eq. (10) is strict
 
 
 def paper_basis_map(robot: RobotModel) -> np.ndarray:
@@ -104,7 +101,7 @@ def adaptation(params: GsfParams, robot: RobotModel, plane: arm_model.Plane, unc
                           np.asarray(p.M_a, float), p.lin("a"), np.asarray(p.Gamma, float), None)
     nominal = basis.theta
     if mode == "stated":  # Eq. (10): |theta_l| < M_al over the whole set, just above its worst case
-        M_g = (1 + STATED_BOUND_MARGIN) * worst_case(robot, uncertainty)
+        M_g = gravity_bounds(robot, uncertainty)
     else:  # the fallback rule (a scenario that states no uncertainty)
         M_g = URDF_BOUND_FACTOR * np.abs(nominal) + URDF_BOUND_FLOOR * float(np.abs(nominal).max())
     tail = slice(len(p.M_a) - NUM_STIFFNESS, None)

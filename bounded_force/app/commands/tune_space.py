@@ -32,10 +32,10 @@ import numpy as np
 
 from bounded_force.app.commands import check_tuning
 from bounded_force.diagrams.scenario import Scenario
-from bounded_force.systems.gsf_controller import STATED_BOUND_MARGIN, adaptation
+from bounded_force.systems.gsf_controller import adaptation
 from bounded_force.diagrams.controllers import builtins_where
 from bounded_force.settings import NUM_STIFFNESS, LINEAR_ZONE, GsfParams
-from bounded_force.uncertainty import worst_case
+from bounded_force.uncertainty import gravity_bounds
 from bounded_force.errors import InputError
 
 TUNABLE = builtins_where(tuned=True)
@@ -233,7 +233,7 @@ def paper_steps(scenario: Scenario, margins: Margins) -> tuple[dict, list[str]]:
     stated = scenario.uncertainty.kind == "stated" and not robot.is_paper_arm
     if stated:  # the gravity bounds: the stated set's worst case (given or not), nonzero wherever a
         # member's parameter is (a payload off the tool axis moves first moments the URDF has at 0)
-        M_a[:r] = (1 + STATED_BOUND_MARGIN) * worst_case(robot, scenario.uncertainty)
+        M_a[:r] = gravity_bounds(robot, scenario.uncertainty)
     if ad.mode == "paper":
         M_a[r] = 0.0  # F_e11 = 0 in Eq. (49)
     k = plane.stiffness
