@@ -50,6 +50,12 @@ def worst_case(robot, config) -> np.ndarray:
     return np.maximum(np.abs(low), np.abs(high))
 
 
+def covers(robot, config) -> bool:
+    """Whether `config` (an UncertaintyConfig, or None) states a set for `robot`: kind stated, on
+    an arm other than the paper's (which keeps Table 1's bounds)."""
+    return config is not None and config.kind == "stated" and not robot.is_paper_arm
+
+
 STATED_BOUND_MARGIN = 0.01  # M_a = 1.01 x the set's worst |theta_l|: Eq. (10) is strict
 
 

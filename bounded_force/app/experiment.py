@@ -16,6 +16,7 @@ from bounded_force.diagrams.closed_loop import RunLogs
 from bounded_force.diagrams.scenario import Scenario
 from bounded_force.diagrams.visualization import replay
 from bounded_force import reflexes
+from bounded_force.uncertainty import covers
 from bounded_force.systems.torque_sampler import reflex_limit
 from bounded_force.metrics import (mean_settling_time, orientation_error_deg, orientation_indices, run_indices,
                                    slide_indices, torque_rates)
@@ -63,7 +64,7 @@ def region_warning(scenario: Scenario, q) -> str | None:
     from bounded_force.app.commands.check_tuning import region_box, scenario_targets
 
     robot = scenario.robot_model()
-    if robot.is_paper_arm or scenario.uncertainty.kind != "stated":
+    if not covers(robot, scenario.uncertainty):
         return None
     lo, hi = region_box(robot, scenario.q0, scenario_targets(scenario), scenario.uncertainty)
     out = np.flatnonzero(np.any((q < lo - 1e-9) | (q > hi + 1e-9), axis=1))

@@ -34,7 +34,7 @@ from bounded_force.diagrams.arm_plant import add_arm_and_plane
 from bounded_force.robot_model import RobotModel, load_robot_model
 from bounded_force.systems.gsf_controller import Adaptation, adaptation
 from bounded_force.settings import NUM_STIFFNESS, GsfParams
-from bounded_force.uncertainty import worst_case
+from bounded_force.uncertainty import covers, worst_case
 
 PAPER_CONSTANTS = {"B_J": [0.93, 0.9, 0.45], "mu_m": 0.531, "mu_M": 3589.0, "k_c": 39925.0,
                    "f_m": 0.722, "f_M": 3295.0}
@@ -247,7 +247,7 @@ def region_box(robot: RobotModel, scenario_q0, x_d, uncertainty, margin_deg: flo
     """Where Eq. (11n)'s B_g is taken: with a stated uncertainty set, the task region's joint box
     (the certificate then holds while the arm stays in it: the user states the task, as its
     payload); else None, the joint-limit box."""
-    if uncertainty is None or uncertainty.kind != "stated":
+    if not covers(robot, uncertainty):
         return None
     return task_box(robot, np.asarray(scenario_q0, float), np.asarray(x_d, float), margin_deg)
 
@@ -294,15 +294,13 @@ def check_tuning(params: GsfParams | None = None, *, q0=arm_model.Q0, x_d=(0.307
     ad = adaptation(p, robot, plane, uncertainty)
     report = TuningReport()
     # Eq. (11n)'s region: with a stated set the task's (region_box), else the joint-limit box
-    box = None if robot.is_paper_arm else region_box(robot, q0, x_d if targets is None else targets, uncertainty,
-                                                     margin_deg)
+    box = region_box(robot, q0, x_d if targets is None else targets, uncertainty, margin_deg)
     if envelope and ad.mode == "stated":
         report.envelope = payload_envelope(p, T, robot=robot, plane=plane, pose=pose, uncertainty=uncertainty,
                                            box=box)
     theta, M_a = np.abs(ad.theta_true), ad.M_a
     over_set = np.zeros(len(theta), dtype=bool)
-    if uncertainty is not None and uncertainty.kind == "stated" and not robot.is_paper_arm:
-        # Eq. (10) for every member of the stated set (its exact worst case), whatever M_a's source
+    if covers(robot, uncertainty):  # Eq. (10) for every member of the set (its exact worst case), whatever M_a's source
         r = ad.num_params - NUM_STIFFNESS
         worst = worst_case(robot, uncertainty)
         over_set[:r] = worst > theta[:r]

@@ -35,7 +35,7 @@ from bounded_force.diagrams.scenario import Scenario
 from bounded_force.systems.gsf_controller import adaptation
 from bounded_force.diagrams.controllers import builtins_where
 from bounded_force.settings import NUM_STIFFNESS, LINEAR_ZONE, GsfParams
-from bounded_force.uncertainty import gravity_bounds
+from bounded_force.uncertainty import covers, gravity_bounds
 from bounded_force.errors import InputError
 
 TUNABLE = builtins_where(tuned=True)
@@ -99,8 +99,8 @@ class GsfSpace(_Space):
         r = self.ad.num_params - NUM_STIFFNESS
         self.contact = np.asarray(self.bounds["M_a"][r:]) * np.asarray(self.bounds["M_e"])  # M_a(p+j) M_ej
         self.pose = scenario.target.orientation is not None  # the pose task: its bounds stay the scenario's
-        self.box = None if self.robot.is_paper_arm else check_tuning.region_box(
-            self.robot, scenario.q0, check_tuning.scenario_targets(scenario), scenario.uncertainty)  # B_g's region
+        self.box = check_tuning.region_box(self.robot, scenario.q0, check_tuning.scenario_targets(scenario),
+                                           scenario.uncertainty)  # B_g's region
         self.rhs = check_tuning.eq38_rhs(self.robot, self.ad, self.bounds["M_a"], self.T,  # (38n)'s right side
                                          *check_tuning.orientation_and_null_bounds(self.base, self.robot, self.pose),
                                          box=self.box)
@@ -116,7 +116,7 @@ class GsfSpace(_Space):
         # room below what the contact term alone takes builds nothing: start a little above it
         self.room_range = (min(max(self.ROOM[0], float(np.linalg.norm(self.contact)) / self.u_M + 0.05),
                                self.ROOM[1] - 0.1), self.ROOM[1])
-        stated = scenario.uncertainty.kind == "stated" and not self.robot.is_paper_arm
+        stated = covers(self.robot, scenario.uncertainty)
         self._set_ranges({"room": self.room_range, **{f"w_{j}": (0.05, 1.0) for j in (1, 2, 3)},
                           "share_D": (0.05, 0.9), "share_F": (0.05, 0.9)},
                          {**{f"K_{n}_{j}": getattr(self, f"K_{n}") for n in "PFD" for j in (1, 2, 3)},
@@ -230,7 +230,7 @@ def paper_steps(scenario: Scenario, margins: Margins) -> tuple[dict, list[str]]:
     scale = np.r_[np.full(r, 1 + margins.parameter), np.full(NUM_STIFFNESS, 1 + margins.stiffness)]
     M_a = np.maximum(scale * theta, THETA_HAT0_ROOM * theta0)
     M_a[(theta == 0) & (theta0 == 0)] = 0.0  # an identically zero component stays off
-    stated = scenario.uncertainty.kind == "stated" and not robot.is_paper_arm
+    stated = covers(robot, scenario.uncertainty)
     if stated:  # the gravity bounds: the stated set's worst case (given or not), nonzero wherever a
         # member's parameter is (a payload off the tool axis moves first moments the URDF has at 0)
         M_a[:r] = gravity_bounds(robot, scenario.uncertainty)
