@@ -175,15 +175,7 @@ class GsfSpace(_Space):
     def initial(self) -> list[dict]:
         """Trials to start from: Table 1's gains with its bounds' proportions brought inside
         the certificate, a slow, well-damped design, and the scenario's own where certified."""
-        b = self.base
-        total = np.asarray(b.M_P) + np.asarray(b.M_F) + np.asarray(b.M_D)
-        share_D = float(np.mean(np.asarray(b.M_D) / total))
-        share_F = float(np.mean(np.asarray(b.M_F) / (total - np.asarray(b.M_D))))
-        table1 = {**{f"K_{n}_{j}": math.log10(v) for n in ("P", "F", "D")
-                     for j, v in enumerate(getattr(b, f"K_{n}"), 1)},
-                  "room": 1 - self.margins.certificate,
-                  **{f"w_{j}": float(v / total.max()) for j, v in enumerate(total, 1)},
-                  "share_D": share_D, "share_F": share_F, "Gamma_gravity_factor": 0.0, "Gamma_stiffness_factor": 0.0}
+        table1 = self._from_base(1 - self.margins.certificate, np.ones(len(self.force_axes), dtype=bool))
         # a slow approach (small M_P), a damped force loop at K_F = 8, half Table 1's stiffness adaptation
         damped = {"K_P_1": 2.0, "K_P_2": 2.0, "K_P_3": 2.0, "K_F_1": 0.0, "K_F_2": 0.9, "K_F_3": 0.9,
                   "K_D_1": 1.78, "K_D_2": 1.78, "K_D_3": 1.78, "room": 1 - self.margins.certificate - 0.005,
@@ -192,20 +184,29 @@ class GsfSpace(_Space):
         own = self._own_gains()
         return [self._clip(table1), self._clip(damped)] + ([self._clip(own)] if own is not None else [])
 
-    def _own_gains(self) -> dict | None:
-        """The scenario's own gains and bounds as they are, where they fit the certificate's room
-        (a file tune wrote, say): a rerun then starts from what it found. None otherwise."""
+    def _base_totals(self) -> np.ndarray:
         b = self.base
-        total = np.asarray(b.M_P) + np.asarray(b.M_F) + np.asarray(b.M_D)
-        room = float(np.linalg.norm(total + self.contact)) / self.u_M
-        if not (room <= 1 - self.margins.certificate and np.all(total > 0)):
-            return None
-        force = self.force_axes if np.any(self.force_axes) else np.ones(len(total), dtype=bool)
-        share_F = np.asarray(b.M_F)[force] / (total - np.asarray(b.M_D))[force]
+        return np.asarray(b.M_P) + np.asarray(b.M_F) + np.asarray(b.M_D)
+
+    def _from_base(self, room: float, axes) -> dict:
+        """The scenario's gains, its bounds' proportions at `room` (their per-axis totals as w_j,
+        the mean shares; share_F's mean over `axes`), its Gamma (factors 1), as a trial's params."""
+        b, total = self.base, self._base_totals()
+        share_F = np.asarray(b.M_F)[axes] / (total - np.asarray(b.M_D))[axes]
         return {**{f"K_{n}_{j}": math.log10(v) for n in ("P", "F", "D") for j, v in enumerate(getattr(b, f"K_{n}"), 1)},
                 "room": room, **{f"w_{j}": float(v / total.max()) for j, v in enumerate(total, 1)},
                 "share_D": float(np.mean(np.asarray(b.M_D) / total)), "share_F": float(np.mean(share_F)),
                 "Gamma_gravity_factor": 0.0, "Gamma_stiffness_factor": 0.0}
+
+    def _own_gains(self) -> dict | None:
+        """The scenario's own gains and bounds as they are, where they fit the certificate's room
+        (a file tune wrote, say): a rerun then starts from what it found. None otherwise."""
+        total = self._base_totals()
+        room = float(np.linalg.norm(total + self.contact)) / self.u_M
+        if not (room <= 1 - self.margins.certificate and np.all(total > 0)):
+            return None
+        force = self.force_axes if np.any(self.force_axes) else np.ones(len(total), dtype=bool)
+        return self._from_base(room, force)
 
     def certificate(self, scenario: Scenario) -> dict:
         """Eq. (38)'s LHS / u_M and whether every condition of check_tuning holds."""
