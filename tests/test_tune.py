@@ -117,17 +117,22 @@ def test_the_verdict_needs_every_seed(space):
     assert not verdict(cert, {**stable, "ratio": 1.2}, [ok, ok], seeds=2, f_d=10.0, t_final=5.0, margins=m)["feasible"]
 
 
+# A seed run that meets every measured constraint, and a loop stable through the link with margin
+ADMISSIBLE = {"status": "ok", "peak_u_over_T": 0.5, "force_settling_time_mean": 2.0, "final_force_error": 0.05,
+              "force_error_l2_ss": 0.02, "position_error_l2_ts": 0.08, "peak_contact_force": 9.0,
+              "reflexes_fired": 0.0, "reflex_stop": 0.0}
+STABLE = {"supported": True, "stable": True, "ratio": 3.0}
+
+
 def test_every_reflex_the_scenario_models_is_a_constraint():
     """Issue 39, item 6: no reflex fires in any seed. A collision reflex (reflexes_fired counts
     it) fails the trial whatever --reflex says; the torque-rate one (reflex_stop, counted in
     reflexes_fired too) only with --reflex; a run without the account fails."""
-    ok = {"status": "ok", "peak_u_over_T": 0.5, "force_settling_time_mean": 2.0, "final_force_error": 0.05,
-          "force_error_l2_ss": 0.02, "position_error_l2_ts": 0.08, "peak_contact_force": 9.0,
-          "reflexes_fired": 0.0, "reflex_stop": 0.0}
+    ok = ADMISSIBLE
     collision = {**ok, "reflexes_fired": 1.0}
     rate = {**ok, "reflexes_fired": 1.0, "reflex_stop": 1.0}
     unknown = {k: v for k, v in ok.items() if k != "reflexes_fired"}
-    stable, cert, m = {"supported": True, "stable": True, "ratio": 3.0}, {"lhs_over_u_M": 0.9}, Margins()
+    stable, cert, m = STABLE, {"lhs_over_u_M": 0.9}, Margins()
     def feasible(row, reflex=False):
         return verdict(cert, stable, [ok, row], seeds=2, f_d=10.0, t_final=5.0, margins=m, reflex=reflex)["feasible"]
     assert feasible(ok) and feasible(ok, reflex=True)
@@ -141,10 +146,7 @@ def test_every_reflex_the_scenario_models_is_a_constraint():
 def test_the_pose_tasks_orientation_is_a_constraint():
     """Issue 39, item 6: the orientation error stays below 1 degree over the steady state; a
     task without a pose reports none and is not held to it."""
-    ok = {"status": "ok", "peak_u_over_T": 0.5, "force_settling_time_mean": 2.0, "final_force_error": 0.05,
-          "force_error_l2_ss": 0.02, "position_error_l2_ts": 0.08, "peak_contact_force": 9.0,
-          "reflexes_fired": 0.0, "reflex_stop": 0.0}
-    stable, cert, m = {"supported": True, "stable": True, "ratio": 3.0}, {"lhs_over_u_M": 0.9}, Margins()
+    ok, stable, cert, m = ADMISSIBLE, STABLE, {"lhs_over_u_M": 0.9}, Margins()
     def feasible(*rows):
         return verdict(cert, stable, list(rows), seeds=len(rows), f_d=10.0, t_final=5.0, margins=m)["feasible"]
     pose = {**ok, "orientation_error_ss_max_deg": 0.6}
