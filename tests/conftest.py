@@ -100,6 +100,18 @@ def client():
         yield c
 
 
+def refusal(path=None, overrides=()) -> str:
+    """The error of loading scenario `path` (the paper's: None) with `overrides`, asserted to be
+    an InputError of one line: what a bad scenario field must raise."""
+    from bounded_force.diagrams.scenario import load_scenario
+    from bounded_force.errors import InputError
+
+    with pytest.raises(InputError) as err:
+        load_scenario(path, overrides=list(overrides)) if path is not None else load_scenario(overrides=list(overrides))
+    assert "\n" not in str(err.value), str(err.value)
+    return str(err.value)
+
+
 def cli_in_process(*args, cwd=None):
     """`bounded-force ARGS` run by main() in this process (no interpreter and Drake start),
     with its exit code and its standard output and error, like subprocess.run's result."""

@@ -14,6 +14,7 @@ from bounded_force import arm_model as am
 from bounded_force.app.experiment import run
 from bounded_force.diagrams.arm_station import make_arm_station, station_plant
 from bounded_force.diagrams.scenario import load_scenario
+from conftest import refusal
 
 G = 9.81  # m/s^2, model §1
 
@@ -172,9 +173,7 @@ def test_the_station_filters_the_measured_force_only():
     (["noise.force_filter_cutoff=-1"], "noise.force_filter_cutoff must be a number in [0, 100000] Hz"),
 ])
 def test_the_new_fields_refuse_bad_values_in_one_line(overrides, message):
-    with pytest.raises(ValueError, match=None) as err:
-        load_scenario(overrides=overrides)
-    assert message in str(err.value) and "\n" not in str(err.value)
+    assert message in refusal(overrides=overrides)
 
 
 def test_the_defaults_are_the_paper_run():

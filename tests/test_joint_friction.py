@@ -15,6 +15,7 @@ from bounded_force.errors import InputError
 from bounded_force.settings import JointFrictionConfig
 from bounded_force.systems.joint_friction import make_joint_friction
 from test_real_arms import _pin_order, _pin_q, pinocchio_model
+from conftest import refusal
 
 # Gaz et al., RA-L 2019: the authors' franka_model.h (FrankaEmikaPandaDynModel), per joint
 FI_1 = np.array([0.54615, 0.87224, 0.64068, 1.2794, 0.83904, 0.30301, 0.56489])
@@ -124,9 +125,7 @@ def test_a_released_joint_slows_down_as_the_model_predicts(joint):
     ("joint_friction.sigmoid_offset=[]", "sigmoid_amplitude, sigmoid_steepness and sigmoid_offset"),
 ])
 def test_a_bad_friction_is_one_line_naming_the_field(override, field):
-    with pytest.raises(InputError) as err:
-        load_scenario(PANDA, overrides=[override])
-    assert field in str(err.value) and "\n" not in str(err.value)
+    assert field in refusal(PANDA, [override])
 
 
 def test_identified_friction_with_no_term_is_refused():

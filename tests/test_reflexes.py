@@ -13,6 +13,7 @@ from bounded_force.diagrams.scenario import load_scenario
 from bounded_force.errors import SimulationStopped
 from bounded_force.settings import ReflexConfig
 from test_real_arms import _pin_order, _pin_q, pinocchio_model
+from conftest import refusal
 
 PANDA = "scenarios/panda_table.yaml"
 TORQUE = [20.0, 20.0, 18.0, 18.0, 16.0, 14.0, 12.0]  # libfranka's examples, franka_ros's collision_config
@@ -108,11 +109,7 @@ def test_a_baselines_impact_trips_the_cartesian_reflex_and_the_gsfs_does_not():
     ("reflexes.stop=maybe", "reflexes.stop"),
 ])
 def test_a_bad_reflex_setting_is_one_line(override, field):
-    from bounded_force.errors import InputError
-
-    with pytest.raises(InputError) as err:
-        load_scenario(PANDA, overrides=[override])
-    assert field in str(err.value) and "\n" not in str(err.value)
+    assert field in refusal(PANDA, [override])
 
 
 def test_a_continuous_runs_torque_rate_reflex_is_among_its_events():

@@ -15,6 +15,7 @@ from bounded_force.diagrams.scenario import load_scenario
 from bounded_force.settings import UncertaintyConfig
 from bounded_force.systems.gsf_controller import adaptation
 from test_real_arms import _pin_order, _pin_q
+from conftest import refusal
 
 PANDA = "scenarios/panda_table.yaml"
 # The Panda's file in the URDF mode (the gravity bounds from the rule or a set, not given) with its
@@ -144,14 +145,10 @@ def test_the_stated_set_lowers_the_panda_gravity_bound_and_no_joint_is_impossibl
 
 
 def test_a_bad_uncertainty_is_one_line():
-    from bounded_force.errors import InputError
-
     for override, field in (("uncertainty.kind=guessed", "uncertainty.kind"),
                             ("uncertainty.link_parameter_band=2", "uncertainty.link_parameter_band"),
                             ("uncertainty.payload_mass_max=-1", "uncertainty.payload_mass_max")):
-        with pytest.raises(InputError) as err:
-            load_scenario(PANDA, overrides=[override])
-        assert field in str(err.value) and "\n" not in str(err.value)
+        assert field in refusal(PANDA, [override])
     assert re.search("rule", UncertaintyConfig().kind)
 
 
