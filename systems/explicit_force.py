@@ -47,7 +47,7 @@ class ExplicitForceController(LawDiagram):
         # g_hat(q) = G(q) theta_hat_g(0): the GSF's nominal gravity parameters, mapped to the
         # model's regressor basis where the GSF uses the paper's (G_paper = G_model B)
         ad = adaptation(scenario.gsf, robot, plane, scenario.uncertainty)
-        theta_g = np.asarray(ad.theta_hat0[:ad.num_params - 3], float)
+        theta_g = np.asarray(ad.theta_hat0[:ad.num_gravity], float)
         self._theta_g = np.ascontiguousarray(theta_g if ad.basis_map is None else ad.basis_map @ theta_g)
         g = self.gains
         R_d = scenario.target.orientation

@@ -53,6 +53,11 @@ class Adaptation:
     def num_params(self) -> int:
         return len(self.M_a)
 
+    @property
+    def num_gravity(self) -> int:
+        """The gravity parameters' count: every one but the NUM_STIFFNESS stiffness ones, last."""
+        return self.num_params - NUM_STIFFNESS
+
     def phi0(self) -> np.ndarray:
         """phi(0) = s_a^{-1}(theta_hat(0)) (docs/model.md §3)."""
         return linear_tanh_saturation_inverse(self.theta_hat0, self.L_a, self.M_a, name="gsf.theta_hat0")
@@ -156,7 +161,7 @@ class GsfLaw:
         self.null = table(Null, n, q_n=posture if posture_on else 0.0, K_N=p.K_N if posture_on else 0.0,
                           L_N=LINEAR_ZONE["N"] * p.M_N if posture_on else 0.0, M_N=p.M_N if posture_on else 0.0,
                           K_Nd=p.K_Nd if posture_on else 0.0, M_Nd=p.M_Nd if posture_on else 0.0)
-        r = ad.num_params - NUM_STIFFNESS
+        r = ad.num_gravity
         basis = ad.basis_map if ad.basis_map is not None else np.eye(r)
         self._args = (*chain_model(self.robot).packed(), self.table, self.pose, self.null,
                       table(Adapt, ad.num_params, L_a=ad.L_a, M_a=ad.M_a, Gamma=ad.Gamma),

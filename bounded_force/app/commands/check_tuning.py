@@ -33,7 +33,7 @@ from bounded_force.chain_model import chain_model
 from bounded_force.diagrams.arm_plant import add_arm_and_plane
 from bounded_force.robot_model import RobotModel, load_robot_model
 from bounded_force.systems.gsf_controller import Adaptation, adaptation
-from bounded_force.settings import NUM_STIFFNESS, GsfParams
+from bounded_force.settings import GsfParams
 from bounded_force.uncertainty import covers, worst_case
 
 PAPER_CONSTANTS = {"B_J": [0.93, 0.9, 0.45], "mu_m": 0.531, "mu_M": 3589.0, "k_c": 39925.0,
@@ -234,7 +234,7 @@ def gravity_bound(robot: RobotModel, ad: Adaptation, M_a, box=None) -> np.ndarra
     and cosines: 1 or 0). Any other arm: Eq. (11n), max over the joint-limit box (or `box`, the
     task region's: with a stated uncertainty set, region_box) of sum_l |G_il(q)| M_al, the exact
     worst case, which Eq. (11)'s sum of maxima bounds from above."""
-    M_g = np.asarray(M_a, dtype=float)[:ad.num_params - 3]
+    M_g = np.asarray(M_a, dtype=float)[:ad.num_gravity]
     if ad.mode == "paper":
         return np.array([[0, 0, 0, 0], [1, 1, 1, 1], [0, 0, 1, 1]], dtype=float) @ M_g  # (11)
     chain = chain_model(robot)
@@ -301,7 +301,7 @@ def check_tuning(params: GsfParams | None = None, *, q0=arm_model.Q0, x_d=(0.307
     theta, M_a = np.abs(ad.theta_true), ad.M_a
     over_set = np.zeros(len(theta), dtype=bool)
     if covers(robot, uncertainty):  # Eq. (10) for every member of the set (its exact worst case), whatever M_a's source
-        r = ad.num_params - NUM_STIFFNESS
+        r = ad.num_gravity
         worst = worst_case(robot, uncertainty)
         over_set[:r] = worst > theta[:r]
         theta = np.r_[np.maximum(theta[:r], worst), theta[r:]]
@@ -322,7 +322,7 @@ def check_tuning(params: GsfParams | None = None, *, q0=arm_model.Q0, x_d=(0.307
     for i in range(n):
         report.checks.append(Check(
             f"Eq. (11) B_g{i + 1}^Ma < T_{i + 1}", B_g[i] < T[i], B_g[i], T[i],
-            advice=f"lower the gravity bounds gsf.M_a[:{ad.num_params - 3}] by the factor {T[i] / B_g[i]:.3f} or "
+            advice=f"lower the gravity bounds gsf.M_a[:{ad.num_gravity}] by the factor {T[i] / B_g[i]:.3f} or "
                    f"less, or raise torque limit {i + 1} above {B_g[i]:.4g} N m" if B_g[i] > 0 else ""))
 
     if constants is None:
@@ -398,7 +398,7 @@ def payload_envelope(p: GsfParams, torque_limits, *, robot: RobotModel, plane, p
     # then over those points for every mass the search tries (B_g moves little with the payload)
     chain, points = chain_model(robot), []
     stated = adaptation(p, robot, plane, dataclasses.replace(uncertainty, kind="stated"))
-    r = stated.num_params - 3
+    r = stated.num_gravity
     box_maxima(robot, lambda q: np.abs(chain.terms(q)[2]) @ stated.M_a[:r], seed=5, found_at=points, box=box)
     G = np.abs(np.array([chain.terms(q)[2] for q in points]))  # (points, n, r)
 
@@ -452,7 +452,7 @@ def eq38_sides(p: GsfParams, torque_limits, *, robot: RobotModel | None = None,
     null-space term, Eq. (38n) (module text). Returns (lhs, rhs per joint)."""
     robot = robot or load_robot_model()
     ad = adaptation(p, robot, plane or arm_model.Plane(), uncertainty)
-    lhs = eq38_lhs(p, ad.M_a, ad.num_params - 3)
+    lhs = eq38_lhs(p, ad.M_a, ad.num_gravity)
     return lhs, eq38_rhs(robot, ad, ad.M_a, torque_limits, *orientation_and_null_bounds(p, robot, pose), box=box)
 
 

@@ -58,7 +58,7 @@ def adaptation_notes(scenario: Scenario) -> dict:
     ad = adaptation(scenario.gsf, scenario.robot_model(), scenario.plane.build(), scenario.uncertainty)
     if ad.mode not in ("urdf", "stated"):
         return {}
-    r = ad.num_params - 3
+    r = ad.num_gravity
     note = (f"for {scenario.urdf_path.name} (gravity_parameters {scenario.gsf.gravity_parameters} -> {ad.mode}) "
             f"only the last 3, the stiffness k_e, are read; its {r} gravity parameters and their bounds come from the "
             f"URDF{' and the stated uncertainty' if ad.mode == 'stated' else ''} (run --gravity-parameters lists them)")

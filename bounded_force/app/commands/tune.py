@@ -44,7 +44,6 @@ from bounded_force.app.commands.tune_space import Margins, make_space
 from bounded_force.app.commands.analyze import without_noise_or_link
 from bounded_force.diagrams.scenario import Scenario, dump_scenario, load_scenario
 from bounded_force.errors import InputError
-from bounded_force.settings import NUM_STIFFNESS
 from bounded_force.systems.gsf_controller import adaptation
 
 BATCH = 4  # trials asked at once (fixed, so that a rerun replays the same search)
@@ -581,7 +580,7 @@ def physical_cause(space, records: list[dict], f_d: float) -> str | None:
     best = min(certified, key=lambda r: r["tested"]["final_force"])
     p = best["scenario"].gsf
     ad = adaptation(p, space.robot, space.plane, best["scenario"].uncertainty)
-    r = ad.num_params - NUM_STIFFNESS
+    r = ad.num_gravity
     B_g = check_tuning.gravity_bound(space.robot, ad, ad.M_a, space.box)
     lhs, rhs = check_tuning.eq38_sides(p, space.T, robot=space.robot, plane=space.plane, pose=space.pose,
                                        uncertainty=best["scenario"].uncertainty, box=space.box)

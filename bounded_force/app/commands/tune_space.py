@@ -96,7 +96,7 @@ class GsfSpace(_Space):
         self.bounds, self.rules = paper_steps(scenario, margins)
         params = dataclasses.replace(self.base, **self.bounds)
         self.ad = adaptation(params, self.robot, self.plane, scenario.uncertainty)
-        r = self.ad.num_params - NUM_STIFFNESS
+        r = self.ad.num_gravity
         self.contact = np.asarray(self.bounds["M_a"][r:]) * np.asarray(self.bounds["M_e"])  # M_a(p+j) M_ej
         self.pose = scenario.target.orientation is not None  # the pose task: its bounds stay the scenario's
         self.box = check_tuning.region_box(self.robot, scenario.q0, check_tuning.scenario_targets(scenario),
@@ -163,7 +163,7 @@ class GsfSpace(_Space):
         info = {"room": room}
         if bounds is None:
             return None, {**info, "why": "the contact term M_a M_e alone exceeds the room of Eq. (38)"}
-        r = self.ad.num_params - NUM_STIFFNESS
+        r = self.ad.num_gravity
         gamma = np.asarray(self.ad.Gamma, float) * np.r_[np.full(r, gamma_g), np.full(NUM_STIFFNESS, gamma_e)]
         p = dataclasses.replace(self.base, **{
             **self.bounds, **bounds, "K_P": K_P, "K_F": K_F, "K_D": K_D, "Gamma": gamma.tolist(),
@@ -226,7 +226,7 @@ def paper_steps(scenario: Scenario, margins: Margins) -> tuple[dict, list[str]]:
     """Steps 1-2: M_a, L_a, M_e, L_e from the robot model, the plane and f_d (module text)."""
     robot, plane = scenario.robot_model(), scenario.plane.build()
     ad = adaptation(scenario.gsf, robot, plane, scenario.uncertainty)
-    r = ad.num_params - NUM_STIFFNESS
+    r = ad.num_gravity
     theta, theta0 = np.abs(ad.theta_true), np.abs(ad.theta_hat0)
     scale = np.r_[np.full(r, 1 + margins.parameter), np.full(NUM_STIFFNESS, 1 + margins.stiffness)]
     M_a = np.maximum(scale * theta, THETA_HAT0_ROOM * theta0)
