@@ -137,8 +137,8 @@ def result_logs(result) -> dict:
 def run_extras(result) -> dict:
     """What the paper's conclusions need from one run beyond Table 2, as flat numbers:
     u_peak_i / u_peak_ts_i (max |u_i| over every step / over [0, 1] s), the final force
-    error, the steady normal-force std, the torque peaks over T and the time at a limit
-    (limit_time_fraction) and, with estimates, theta_rel_error_k (component k
+    error (and its signed offset along f_d), the steady normal-force std, the torque peaks
+    over T and the time at a limit (limit_time_fraction) and, with estimates, theta_rel_error_k (component k
     of theta_hat at t_f against the true value, where that is not 0)."""
     s = result.scenario
     peaks = result.step_peaks["torque_commanded"]
@@ -157,7 +157,11 @@ def run_extras(result) -> dict:
     t, f_e, f_d = result.t, result.f_e, np.asarray(s.f_d)
     if t[-1] > 1.0:
         last = t >= t[-1] - FINAL_WINDOW_S
-        extras["final_force_error"] = float(np.linalg.norm(f_e[last].mean(axis=0) - f_d))
+        mean = f_e[last].mean(axis=0)
+        extras["final_force_error"] = float(np.linalg.norm(mean - f_d))
+        # signed: the mean's component along f_d less |f_d| (> 0 pushes harder than asked)
+        norm = float(np.linalg.norm(f_d))
+        extras["final_force_offset"] = float(mean @ f_d / norm - norm) if norm > 0 else 0.0
         # steady oscillation: std of the normal force over the second half of [1, t_f]
         f_n = f_e @ -np.asarray(s.plane.build().normal)
         late = t >= (1.0 + t[-1]) / 2
