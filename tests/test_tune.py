@@ -12,7 +12,7 @@ import optuna
 import pandas as pd
 import pytest
 
-from bounded_force.app.commands.tune import TuneSettings, choose, tune, verdict
+from bounded_force.app.commands.tune import REFINE_STAGE, TuneSettings, choose, tune, verdict
 from bounded_force.app.reports.tune_report import write_outputs
 from bounded_force.app.commands.tune_space import GsfSpace, Margins, make_space
 from bounded_force.diagrams.scenario import load_scenario
@@ -234,7 +234,7 @@ def test_the_tunes_progress_moves_at_every_run_and_says_its_stage(tiny):
     calls = result["progress_calls"]
     stages = [kwargs["stage"] for _, _, kwargs in calls]
     runs = [kwargs["runs"] for _, _, kwargs in calls]
-    assert stages[0] == "certificates" and runs[0] == 0
+    assert stages[0] == REFINE_STAGE and runs[0] == 0 and "certificates" in stages
     executed = int(result["line"].split(" runs and linearizations")[0].split()[-1])
     assert len(calls) >= executed and max(runs) >= executed - 4  # (the report's reference runs come after)
     assert any("linearization" in s for s in stages) and any("raced seeds" in s for s in stages)
@@ -495,3 +495,41 @@ def test_a_certified_files_own_gains_start_its_rerun():
     rebuilt, _ = space.suggest(optuna.trial.FixedTrial(starts[2]))
     for key in ("M_P", "M_F", "M_D", "K_P", "K_F", "K_D", "Gamma"):
         np.testing.assert_allclose(getattr(rebuilt.gsf, key), getattr(ur5e.gsf, key), rtol=1e-4, err_msg=key)
+
+
+def test_step_9_sets_a_start_trials_stiffness_adaptation_where_its_force_offset_crosses_zero():
+    """Step 9 (issue 39, item 8): the factor where the first seed run's signed offset changes sign,
+    interpolated on the log grid; without a sign change the smallest |offset|; a failed run is
+    skipped, and a grid with no run that held leaves the start as designed."""
+    space = GsfSpace(load_scenario(), Margins())
+    start = space.initial()[1]
+    grid = space.refinement_grid(start)
+    assert len(grid) == 5 and grid[2] == pytest.approx(start["Gamma_stiffness_factor"])
+    assert grid == sorted(grid) and np.diff(grid) == pytest.approx([0.2] * 4)
+    x = space.refined(start, grid, [0.4, 0.3, 0.1, -0.1, -0.5])["Gamma_stiffness_factor"]
+    assert x == pytest.approx(grid[2] + 0.2 * 0.1 / 0.2)  # halfway between grid[2] and grid[3]
+    assert space.refined(start, grid, [0.4, None, 0.3, None, 0.2])["Gamma_stiffness_factor"] == grid[4]
+    assert space.refined(start, grid, [None] * 5) == start
+    # two crossings: the one nearest the start's own factor
+    x = space.refined(start, grid, [-0.1, 0.1, 0.2, 0.3, -0.3])["Gamma_stiffness_factor"]
+    assert grid[0] < x < grid[1]
+    # the range's end holds the grid inside it
+    lo, hi = space.ranges["Gamma_stiffness_factor"]
+    assert min(space.refinement_grid({**start, "Gamma_stiffness_factor": hi})) >= lo
+    assert max(space.refinement_grid({**start, "Gamma_stiffness_factor": hi})) == hi
+
+
+def test_the_tiny_tune_reports_step_9(tiny):
+    """Each start trial's grid ran as its first seed run; tune.json and report.md say what each
+    measured and the factor taken, and the trial enqueued is the refined one."""
+    out, _, scenario, _ = tiny
+    summary = json.loads((out / "tune.json").read_text())
+    refinement = summary["start_refinement"]
+    assert [a["start"] for a in refinement] == [0, 1]
+    for a in refinement:
+        assert len(a["grid"]) == 5 and len(a["offsets_N"]) == 5
+        assert min(a["grid"]) <= a["refined"] <= max(a["grid"])
+    table = pd.read_parquet(out / "trials.parquet")
+    taken = [10.0 ** v for v in table["param_Gamma_stiffness_factor"][:2]]
+    assert taken == pytest.approx([a["refined"] for a in refinement])
+    assert "Step 9 on the start trials" in (out / "report.md").read_text()

@@ -161,7 +161,7 @@ def _tune(args) -> int:
     conditions, origin = tune_conditions(args, scenario)
     settings = TuneSettings(**conditions, seeds=args.seeds, trials=args.trials, time_limit_s=args.time_limit,
                             seed=args.optimizer_seed, origin=origin, reflex=args.reflex,
-                            stiffness_band=args.stiffness_band,
+                            stiffness_band=args.stiffness_band, start_refinement=not args.no_start_refinement,
                             margins=Margins(certificate=args.certificate_margin, period=args.period_margin,
                                             parameter=args.parameter_margin, stiffness=args.stiffness_margin))
     import_held(*ENGINE_MODULES, "optuna")
@@ -511,6 +511,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="run the seeds in turn at the plane's stiffness k and at the ends of the band the "
                          "certificate covers, k / (1 + m) and k (1 + m) with m = 0.99 x --stiffness-margin "
                          "(docs/tune.md)")
+    tu.add_argument("--no-start-refinement", action="store_true",
+                    help="leave the start trials as designed: no step 9 (their stiffness adaptation set where the "
+                         "first seed run's final force meets f_d, docs/tune.md)")
     _add_engine_arguments(tu)
     tu.set_defaults(func=_tune)
 

@@ -40,7 +40,7 @@ from bounded_force.app.reports.tune_report import (CONSTRAINT_LABELS, FINAL_FORC
                                                    OBJECTIVES, SETTLING_INDEX, TESTED_AT,
                                                    admissible, write_outputs)
 from bounded_force.app.commands import check_tuning
-from bounded_force.app.commands.tune_space import Margins, make_space
+from bounded_force.app.commands.tune_space import GAMMA_E, Margins, make_space
 from bounded_force.app.commands.analyze import without_noise_or_link
 from bounded_force.diagrams.scenario import Scenario, dump_scenario, load_scenario
 from bounded_force.errors import InputError
@@ -70,6 +70,7 @@ class TuneSettings:
     margins: Margins = field(default_factory=Margins)
     reflex: bool = False  # the torque-rate reflex too (the scenario's other reflexes always count)
     stiffness_band: bool = False  # the seed runs in turn at k, k / (1 + rho_k'), k (1 + rho_k') (STIFFNESS_BAND)
+    start_refinement: bool = True  # step 9 on the start trials (refine_starts); --no-start-refinement
     origin: dict = field(default_factory=dict)  # condition -> where it came from (a flag, --set, the scenario)
 
     def validate(self) -> TuneSettings:
@@ -448,7 +449,43 @@ def _report(progress, records, settings, runner, stage: str) -> None:
 IN_FLIGHT = 2  # batches asked ahead: the next one's tasks fill the workers while one finishes
 
 
-def search(space, settings: TuneSettings, runner, *, progress=None) -> list[dict]:
+REFINE_STAGE = "step 9: the start trials' stiffness adaptation"
+
+
+def refine_starts(space, settings: TuneSettings, runner, starts: list[dict], *,
+                  progress=None) -> tuple[list[dict], list[dict]]:
+    """Step 9 on the start trials (tune_space.GsfSpace.refined): each one's grid of stiffness
+    adaptation factors run at once, as its first seed run (the tuning's link and noise; the noise
+    moves the offset: Eq. 8 integrates the noisy velocity against Y_e); the
+    start trials refined, and what each grid measured (for the report). A space without the
+    step (the baselines) or --no-start-refinement leaves them as they are."""
+    import optuna
+
+    grids = [space.refinement_grid(p) if settings.start_refinement else [] for p in starts]
+    offsets = [[None] * len(g) for g in grids]
+    for i, (params, grid) in enumerate(zip(starts, grids)):
+        for j, x in enumerate(grid):
+            scenario, _ = space.suggest(optuna.trial.FixedTrial({**params, GAMMA_E: x}))
+            if scenario is None:
+                continue
+            run = seed_runs(scenario, settings)[0]
+            runner.submit({"kind": "run", "yaml": dump_scenario(trial_run(run))}, ("refine", i, j))
+            offsets[i][j] = "running"
+    if progress and any(grids):
+        runner.on_result = lambda: _report(progress, [], settings, runner, REFINE_STAGE)
+        _report(progress, [], settings, runner, REFINE_STAGE)
+    while any("running" in o for o in offsets):
+        (_, i, j), row = runner.next_done()
+        offsets[i][j] = number(row, "final_force_offset") if row.get("status") == "ok" else None
+    runner.on_result = None
+    refined = [space.refined(p, g, o) if g else p for p, g, o in zip(starts, grids, offsets)]
+    account = [{"start": i, "factor": 10.0 ** p[GAMMA_E], "refined": 10.0 ** r[GAMMA_E],
+                "grid": [10.0 ** x for x in g], "offsets_N": o}
+               for i, (p, r, g, o) in enumerate(zip(starts, refined, grids, offsets)) if g]
+    return refined, account
+
+
+def search(space, settings: TuneSettings, runner, *, starts: list[dict], progress=None) -> list[dict]:
     """The seeded optimizer's trials in batches of BATCH, until `trials` or the time limit.
     IN_FLIGHT batches run at once: batch b + IN_FLIGHT is asked right after batch b is told,
     so the asks and tells come in a fixed order (the search does not depend on timing) and
@@ -456,7 +493,7 @@ def search(space, settings: TuneSettings, runner, *, progress=None) -> list[dict
     import optuna
 
     study = optuna.create_study(directions=["minimize"] * len(OBJECTIVES), sampler=_sampler(settings.seed))
-    for params in space.initial():
+    for params in starts:
         study.enqueue_trial(params)
     f_d = float(np.linalg.norm(space.scenario.f_d))
     t_final = space.scenario.t_final
@@ -545,7 +582,8 @@ def tune(*, scenario: Scenario, out, settings: TuneSettings | None = None, worke
     with engine.open_client(client=client, workers=workers, tasks=4 * BATCH, scheduler=scheduler) as c, \
             ResumableFolder(out, command="tune") as folder, contextlib.closing(_Runner(c, folder)) as runner:
         submit_reference(runner, tuned_conditions, settings)
-        records = search(space, settings, runner, progress=progress)
+        starts, refinement = refine_starts(space, settings, runner, space.initial(), progress=progress)
+        records = search(space, settings, runner, starts=starts, progress=progress)
         if progress:
             runner.on_result = lambda: _report(progress, records, settings, runner,
                                                "the scenario's gains, for the report")
@@ -554,7 +592,7 @@ def tune(*, scenario: Scenario, out, settings: TuneSettings | None = None, worke
         reference = reference_runs(runner, space, tuned_conditions, settings, chosen or uncertified)
         summary = write_outputs(folder, space=space, settings=settings, records=records, chosen=chosen, front=front,
                                 why=why, uncertified=uncertified, why_uncertified=why_uncertified,
-                                reference=reference, wall_s=time.perf_counter() - start,
+                                reference=reference, refinement=refinement, wall_s=time.perf_counter() - start,
                                 runs={"executed": runner.executed, "reused": runner.reused})
     wall = time.perf_counter() - start
     found = chosen is not None

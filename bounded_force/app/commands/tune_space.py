@@ -18,6 +18,8 @@ GSF law (Eqs. 7-9):
   is half of Eq. (29)'s bound, with our constants and, on the paper's arm, the paper's (its effect
   over t_f is nil at that size: Gamma_e eps sigma_e ~ 1e-3 1/s).
 - an axis the plane's normal does not reach has no force error: M_F there is a token 0.1 %.
+- step 9 for the start trials (tune --no-start-refinement leaves them as designed): each one's
+  stiffness adaptation factor where its first seed run's final force meets f_d (GsfSpace.refined).
 
 Baselines (osc, qp, qp_dir): the shared law's K_p, K_d (the same on every axis), K_Pf, K_If.
 """
@@ -42,6 +44,8 @@ TUNABLE = builtins_where(tuned=True)
 TOKEN_SHARE = 1e-3  # M_F on an axis without force, of that axis's share
 EPSILON_FRACTION = 0.5  # epsilon = half of Eq. (29)'s bound
 THETA_HAT0_ROOM = 1.05  # M_a at least 1.05 |theta_hat(0)|: the initial estimate inside (-M_a, M_a)
+GAMMA_E = "Gamma_stiffness_factor"  # log10 of the stiffness adaptation's factor of the scenario's Gamma
+REFINE_STEPS = (-0.4, -0.2, 0.0, 0.2, 0.4)  # step 9's grid, decades around a start trial's factor
 
 
 @dataclass(frozen=True)
@@ -68,6 +72,10 @@ class _Space:
     def _suggest(self, trial, name: str) -> float:
         x = trial.suggest_float(name, *self.ranges[name])
         return 10.0 ** x if name in self.logs else x
+
+    def refinement_grid(self, params: dict) -> list[float]:
+        """Step 9's grid for a start trial: none (the GSF space has one)."""
+        return []
 
     def _clip(self, params: dict) -> dict:
         """A start trial inside the ranges (in the trial's own scale)."""
@@ -183,6 +191,34 @@ class GsfSpace(_Space):
                   "Gamma_gravity_factor": 0.0, "Gamma_stiffness_factor": -0.3}
         own = self._own_gains()
         return [self._clip(table1), self._clip(damped)] + ([self._clip(own)] if own is not None else [])
+
+    def refinement_grid(self, params: dict) -> list[float]:
+        """Step 9's grid for a start trial: its stiffness-adaptation factor (log10) REFINE_STEPS
+        decades around its own, inside the range (see refined)."""
+        lo, hi = self.ranges[GAMMA_E]
+        return sorted({float(min(max(params[GAMMA_E] + d, lo), hi)) for d in REFINE_STEPS})
+
+    @staticmethod
+    def refined(params: dict, grid: list[float], offsets: list[float | None]) -> dict:
+        """The start trial with its stiffness-adaptation factor where the final force offset of
+        its first seed run (signed, over the grid; None: a run that failed) crosses 0, interpolated between the
+        crossing nearest its own factor; without a crossing, the grid's smallest |offset|; the
+        start as it was when no run of the grid held.
+
+        Why: with epsilon at Eq. (29)'s bound, Eq. (8) integrates Y_e^T xdot, so theta_hat_e ends
+        where the path takes it, and the steady force offset is set by Gamma_e: the feasible set is
+        a thin sheet across that factor, which a search over 16 dimensions rarely hits."""
+        pts = [(x, e) for x, e in zip(grid, offsets) if e is not None and math.isfinite(e)]
+        if not pts:
+            return params
+        x0 = params[GAMMA_E]
+        crossings = [(a, b) for a, b in zip(pts, pts[1:]) if a[1] == 0 or a[1] * b[1] < 0]
+        if crossings:
+            (xa, ea), (xb, eb) = min(crossings, key=lambda ab: abs((ab[0][0] + ab[1][0]) / 2 - x0))
+            x = xa if ea == eb else xa + (xb - xa) * ea / (ea - eb)
+        else:
+            x = min(pts, key=lambda p: abs(p[1]))[0]
+        return {**params, GAMMA_E: float(x)}
 
     def _base_totals(self) -> np.ndarray:
         b = self.base

@@ -237,7 +237,7 @@ def _cell(text: str) -> str:
 
 
 def report_markdown(space, settings, records, chosen, front, why, uncertified, why_uncertified, reference,
-                    wall_s, runs) -> str:
+                    wall_s, runs, refinement=()) -> str:
     sc = space.scenario
     name = sc.controller
     S, k = settings.sample_period, settings.delay_samples
@@ -264,6 +264,8 @@ def report_markdown(space, settings, records, chosen, front, why, uncertified, w
                 if getattr(settings, "stiffness_band", False) else "."), ""]
     if getattr(space, "rules", None):
         lines += ["Steps 1-2 of the paper, by rule:", ""] + [f"- {r}" for r in space.rules] + [""]
+    if refinement:
+        lines += refinement_lines(refinement)
     lines += [f"{len(feasible)} of {len(records)} trials meet every constraint; the front has {len(front)}.", ""]
     if chosen is None:
         lines += ["## No trial met every constraint", ""] + funnel_lines(records, settings, wall_s)
@@ -327,6 +329,17 @@ def report_markdown(space, settings, records, chosen, front, why, uncertified, w
     lines += ["", "Objectives: " + "; ".join(f"{_short(k)} = {v}" for k, v in OBJECTIVE_LABELS.items()) + ".", ""]
     lines += trials_table(records)
     return "\n".join(lines)
+
+
+def refinement_lines(refinement) -> list[str]:
+    """Step 9 on the start trials: each grid's noise-free final force offsets and the factor taken."""
+    lines = ["Step 9 on the start trials: the stiffness adaptation's factor of the scenario's Gamma where the "
+             "final force of its first seed run (the last 0.5 s' mean) meets f_d; offsets in N "
+             "('-': the run failed):", ""]
+    for a in refinement:
+        grid = ", ".join(f"{x:.3g}: {fmt(e, 3, fixed=False)}" for x, e in zip(a["grid"], a["offsets_N"]))
+        lines.append(f"- start trial {a['start']}: {a['factor']:.3g} -> {a['refined']:.3g} ({grid})")
+    return lines + [""]
 
 
 def _short(key: str) -> str:
@@ -401,7 +414,7 @@ def pareto_figure(records, front, chosen, reference, controller: str = "") -> by
 
 
 def write_outputs(folder, *, space, settings, records, chosen, front, why, uncertified, why_uncertified, reference,
-                  wall_s, runs) -> dict:
+                  wall_s, runs, refinement=()) -> dict:
     import pandas as pd
 
     name = space.scenario.controller
@@ -414,7 +427,7 @@ def write_outputs(folder, *, space, settings, records, chosen, front, why, uncer
         folder.write("uncertified.yaml", header + "# UNCERTIFIED: regulates f_d in every seed but fails the "
                      "certificate (report.md). Not a tuned result.\n" + dump_scenario(uncertified["scenario"]))
     md = report_markdown(space, settings, records, chosen, front, why, uncertified, why_uncertified, reference,
-                         wall_s, runs)
+                         wall_s, runs, refinement)
     folder.write("report.md", md)
     rows = trial_rows(records, chosen, front)
     for r in records:  # each trial's scenario, named in trials.parquet's scenario_file
@@ -437,6 +450,6 @@ def write_outputs(folder, *, space, settings, records, chosen, front, why, uncer
                              "constraints": reference["reference_verdict"]["tested"],
                              "stage": reference["reference_verdict"]["stage"]},
                "stages": {stage: sum(r["stage"] == stage for r in records) for stage in STAGE_ORDER},
-               "wall_s": wall_s, "runs": runs}
+               "start_refinement": list(refinement), "wall_s": wall_s, "runs": runs}
     folder.write("tune.json", marked_json(summary))
     return summary
