@@ -510,6 +510,9 @@ def test_step_9_sets_a_start_trials_stiffness_adaptation_where_its_force_offset_
     assert x == pytest.approx(grid[2] + 0.2 * 0.1 / 0.2)  # halfway between grid[2] and grid[3]
     assert space.refined(start, grid, [0.4, None, 0.3, None, 0.2])["Gamma_stiffness_factor"] == grid[4]
     assert space.refined(start, grid, [None] * 5) == start
+    # a start whose own offset is already within keep_within stays as it is (a file tune wrote)
+    assert space.refined(start, grid, [0.4, 0.3, 0.04, -0.1, -0.5], keep_within=0.05) == start
+    assert space.refined(start, grid, [0.4, 0.3, 0.06, -0.1, -0.5], keep_within=0.05) != start
     # two crossings: the one nearest the start's own factor
     x = space.refined(start, grid, [-0.1, 0.1, 0.2, 0.3, -0.3])["Gamma_stiffness_factor"]
     assert grid[0] < x < grid[1]

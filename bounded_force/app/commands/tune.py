@@ -450,6 +450,7 @@ IN_FLIGHT = 2  # batches asked ahead: the next one's tasks fill the workers whil
 
 
 REFINE_STAGE = "step 9: the start trials' stiffness adaptation"
+REFINE_KEEP_N = FINAL_FORCE_TOL_N / 2  # a start whose own offset is within half the band stays as it is
 
 
 def refine_starts(space, settings: TuneSettings, runner, starts: list[dict], *,
@@ -478,7 +479,7 @@ def refine_starts(space, settings: TuneSettings, runner, starts: list[dict], *,
         (_, i, j), row = runner.next_done()
         offsets[i][j] = number(row, "final_force_offset") if row.get("status") == "ok" else None
     runner.on_result = None
-    refined = [space.refined(p, g, o) if g else p for p, g, o in zip(starts, grids, offsets)]
+    refined = [space.refined(p, g, o, keep_within=REFINE_KEEP_N) if g else p for p, g, o in zip(starts, grids, offsets)]
     account = [{"start": i, "factor": 10.0 ** p[GAMMA_E], "refined": 10.0 ** r[GAMMA_E],
                 "grid": [10.0 ** x for x in g], "offsets_N": o}
                for i, (p, r, g, o) in enumerate(zip(starts, refined, grids, offsets)) if g]

@@ -199,11 +199,12 @@ class GsfSpace(_Space):
         return sorted({float(min(max(params[GAMMA_E] + d, lo), hi)) for d in REFINE_STEPS})
 
     @staticmethod
-    def refined(params: dict, grid: list[float], offsets: list[float | None]) -> dict:
+    def refined(params: dict, grid: list[float], offsets: list[float | None], keep_within: float = 0.0) -> dict:
         """The start trial with its stiffness-adaptation factor where the final force offset of
-        its first seed run (signed, over the grid; None: a run that failed) crosses 0, interpolated between the
-        crossing nearest its own factor; without a crossing, the grid's smallest |offset|; the
-        start as it was when no run of the grid held.
+        its first seed run (signed, over the grid; None: a run that failed) crosses 0, interpolated
+        between the crossing nearest its own factor; without a crossing, the grid's smallest
+        |offset|. The start as it is when its own offset is within keep_within (N), or when no
+        run of the grid held.
 
         Why: with epsilon at Eq. (29)'s bound, Eq. (8) integrates Y_e^T xdot, so theta_hat_e ends
         where the path takes it, and the steady force offset is set by Gamma_e: the feasible set is
@@ -212,6 +213,9 @@ class GsfSpace(_Space):
         if not pts:
             return params
         x0 = params[GAMMA_E]
+        own = [e for x, e in pts if abs(x - x0) < 1e-12]
+        if own and abs(own[0]) <= keep_within:
+            return params
         crossings = [(a, b) for a, b in zip(pts, pts[1:]) if a[1] == 0 or a[1] * b[1] < 0]
         if crossings:
             (xa, ea), (xb, eb) = min(crossings, key=lambda ab: abs((ab[0][0] + ab[1][0]) / 2 - x0))
