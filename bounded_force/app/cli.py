@@ -21,7 +21,7 @@ from bounded_force.app.cli_support import (ENGINE_MODULES, UsageError, interrupt
 from bounded_force.app.commands.demo import demo_command
 from bounded_force.app.commands.run import run_command
 from bounded_force.app.link.commands import controller_node_command, robot_link_command, robot_sim_command
-from bounded_force.choices import ACTUATORS, NOISE_KINDS
+from bounded_force.choices import ACTUATORS, NOISE_KINDS, TUNE_TIME_LIMIT_S
 from bounded_force.signals import HANDLED_SIGNALS, Interrupted, import_held, raise_interrupted, set_forced_exit
 from bounded_force.user_code import TRACEBACK_VARIABLE, print_traceback_if_wanted, real_exit
 
@@ -493,8 +493,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="noise seeds every constraint must hold over, from the scenario's noise.seed on (20)")
     tu.add_argument("--trials", type=_whole_number(1, 10000), default=32,
                     help="optimizer trials, the same budget for every controller (32)")
-    tu.add_argument("--time-limit", type=_number(0, 1e6, open_low=True), default=480.0,
-                    help="no batch of trials that would end after this many seconds of search (480)")
+    tu.add_argument("--time-limit", type=_number(0, 1e6, open_low=True), default=TUNE_TIME_LIMIT_S,
+                    help="no batch of trials that would end after this many seconds of tune, step 9 included; "
+                         "the runs in flight and the report's reference runs follow it "
+                         f"({TUNE_TIME_LIMIT_S:g})")
     tu.add_argument("--optimizer-seed", type=_whole_number(0, 2**32 - 1), default=0, help="the sampler's seed (0)")
     tu.add_argument("--certificate-margin", type=_number(0, 0.5), default=0.02,
                     help="Eq. (38): LHS <= (1 - margin) u_M, in [0, 0.5] (0.02)")

@@ -43,13 +43,14 @@ from bounded_force.app.commands import check_tuning
 from bounded_force.app.commands.tune_space import GAMMA_E, Margins, make_space
 from bounded_force.app.commands.analyze import without_noise_or_link
 from bounded_force.diagrams.scenario import Scenario, dump_scenario, load_scenario
+from bounded_force.choices import TUNE_TIME_LIMIT_S
 from bounded_force.errors import InputError
 from bounded_force.systems.gsf_controller import adaptation
 
 BATCH = 4  # trials asked at once (fixed, so that a rerun replays the same search)
 RACE_SEEDS = 2
 DEFAULT_TRIALS = 32
-DEFAULT_TIME_LIMIT_S = 480.0
+DEFAULT_TIME_LIMIT_S = TUNE_TIME_LIMIT_S
 STEADY_RATIO = 1.5
 CONSTRAINTS = tuple(CONSTRAINT_LABELS)
 GROWTH_TOL = 0.05  # 1/s: an e-folding time of 20 s, four times the paper's t_f
@@ -486,7 +487,8 @@ def refine_starts(space, settings: TuneSettings, runner, starts: list[dict], *,
     return refined, account
 
 
-def search(space, settings: TuneSettings, runner, *, starts: list[dict], progress=None) -> list[dict]:
+def search(space, settings: TuneSettings, runner, *, starts: list[dict], progress=None,
+           started: float | None = None) -> list[dict]:
     """The seeded optimizer's trials in batches of BATCH, until `trials` or the time limit.
     IN_FLIGHT batches run at once: batch b + IN_FLIGHT is asked right after batch b is told,
     so the asks and tells come in a fixed order (the search does not depend on timing) and
@@ -498,7 +500,7 @@ def search(space, settings: TuneSettings, runner, *, starts: list[dict], progres
         study.enqueue_trial(params)
     f_d = float(np.linalg.norm(space.scenario.f_d))
     t_final = space.scenario.t_final
-    start, records, asked, told = time.perf_counter(), [], 0, 0
+    start, records, asked, told = started or time.perf_counter(), [], 0, 0  # the limit counts from tune's start
     going = {"linearization": 0, "raced seeds": 0, "other seeds": 0}  # tasks in flight
     in_flight = collections.deque()  # (trials, batch), oldest first
 
@@ -584,7 +586,7 @@ def tune(*, scenario: Scenario, out, settings: TuneSettings | None = None, worke
             ResumableFolder(out, command="tune") as folder, contextlib.closing(_Runner(c, folder)) as runner:
         submit_reference(runner, tuned_conditions, settings)
         starts, refinement = refine_starts(space, settings, runner, space.initial(), progress=progress)
-        records = search(space, settings, runner, starts=starts, progress=progress)
+        records = search(space, settings, runner, starts=starts, progress=progress, started=start)
         if progress:
             runner.on_result = lambda: _report(progress, records, settings, runner,
                                                "the scenario's gains, for the report")
