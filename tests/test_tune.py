@@ -523,16 +523,17 @@ def test_step_9_sets_a_start_trials_stiffness_adaptation_where_its_force_offset_
 
 
 def test_the_tiny_tune_reports_step_9(tiny):
-    """Each start trial's grid ran as its first seed run; tune.json and report.md say what each
-    measured and the factor taken, and the trial enqueued is the refined one."""
+    """Step 9 grids only the starts stable through the link (Table 1's is not, at 1 ms with a
+    sample of delay); each grid ran as its start's first seed run; tune.json and report.md say
+    what each measured and the factor taken, and the trial enqueued is the refined one."""
     out, _, scenario, _ = tiny
     summary = json.loads((out / "tune.json").read_text())
-    refinement = summary["start_refinement"]
-    assert [a["start"] for a in refinement] == [0, 1]
-    for a in refinement:
-        assert len(a["grid"]) == 5 and len(a["offsets_N"]) == 5
-        assert min(a["grid"]) <= a["refined"] <= max(a["grid"])
-    table = pd.read_parquet(out / "trials.parquet")
-    taken = [10.0 ** v for v in table["param_Gamma_stiffness_factor"][:2]]
-    assert taken == pytest.approx([a["refined"] for a in refinement])
+    refinement = {a["start"]: a for a in summary["start_refinement"]}
+    table = pd.read_parquet(out / "trials.parquet").set_index("trial")
+    assert 0 not in refinement and not table.loc[0, "stable"]  # Table 1's start: unstable, not gridded
+    assert list(refinement) == [1] and table.loc[1, "stable"]
+    a = refinement[1]
+    assert len(a["grid"]) == 5 and len(a["offsets_N"]) == 5
+    assert min(a["grid"]) <= a["refined"] <= max(a["grid"])
+    assert 10.0 ** table.loc[1, "param_Gamma_stiffness_factor"] == pytest.approx(a["refined"])
     assert "Step 9 on the start trials" in (out / "report.md").read_text()

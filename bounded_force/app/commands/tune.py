@@ -456,26 +456,43 @@ REFINE_KEEP_N = FINAL_FORCE_TOL_N / 2  # a start whose own offset is within half
 
 def refine_starts(space, settings: TuneSettings, runner, starts: list[dict], *,
                   progress=None) -> tuple[list[dict], list[dict]]:
-    """Step 9 on the start trials (tune_space.GsfSpace.refined): each one's grid of stiffness
-    adaptation factors run at once, as its first seed run (the tuning's link and noise; the noise
-    moves the offset: Eq. 8 integrates the noisy velocity against Y_e); the
-    start trials refined, and what each grid measured (for the report). A space without the
-    step (the baselines) or --no-start-refinement leaves them as they are."""
+    """Step 9 on the start trials (tune_space.GsfSpace.refined): first each start as designed
+    linearized through the link (the search reuses the row where the start stays as it is); then,
+    for the stable ones, the grid of stiffness adaptation factors run at once, as the start's first
+    seed run (the tuning's link and noise; the noise moves the offset: Eq. 8 integrates the noisy
+    velocity against Y_e). Returns the start trials refined, and what each grid measured (for
+    the report). A space without the step (the baselines), an unstable start or
+    --no-start-refinement leaves them as they are."""
     import optuna
 
+    def scenario_of(params):
+        return space.suggest(optuna.trial.FixedTrial(params))[0]
+
     grids = [space.refinement_grid(p) if settings.start_refinement else [] for p in starts]
+    if progress and any(grids):
+        runner.on_result = lambda: _report(progress, [], settings, runner, REFINE_STAGE)
+        _report(progress, [], settings, runner, REFINE_STAGE)
+    designed = [scenario_of(p) if g else None for p, g in zip(starts, grids)]
+    pending = 0
+    for i, sc in enumerate(designed):
+        if sc is not None:
+            runner.submit({"kind": "stability", "yaml": dump_scenario(sc), "period_margin": settings.margins.period},
+                          ("refine-stability", i, 0))
+            pending += 1
+    stable = [False] * len(starts)
+    for _ in range(pending):
+        (_, i, _), row = runner.next_done()
+        stable[i] = bool(row.get("stable", False))
+    grids = [g if ok else [] for g, ok in zip(grids, stable)]
     offsets = [[None] * len(g) for g in grids]
     for i, (params, grid) in enumerate(zip(starts, grids)):
         for j, x in enumerate(grid):
-            scenario, _ = space.suggest(optuna.trial.FixedTrial({**params, GAMMA_E: x}))
+            scenario = scenario_of({**params, GAMMA_E: x})
             if scenario is None:
                 continue
             run = seed_runs(scenario, settings)[0]
             runner.submit({"kind": "run", "yaml": dump_scenario(trial_run(run))}, ("refine", i, j))
             offsets[i][j] = "running"
-    if progress and any(grids):
-        runner.on_result = lambda: _report(progress, [], settings, runner, REFINE_STAGE)
-        _report(progress, [], settings, runner, REFINE_STAGE)
     while any("running" in o for o in offsets):
         (_, i, j), row = runner.next_done()
         offsets[i][j] = number(row, "final_force_offset") if row.get("status") == "ok" else None
