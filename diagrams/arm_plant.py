@@ -74,10 +74,13 @@ class ArmPlant:
         return self.plant.GetFrameByName(self.tool_frame_name, self.model_instance)
 
 
-def _contact_properties(stiffness: float, dissipation: float = 0.0, friction: float = 0.0) -> ProximityProperties:
+def _contact_properties(stiffness: float, dissipation: float = 0.0, friction: float = 0.0,
+                        relaxation_time: float = 0.0) -> ProximityProperties:
     props = ProximityProperties()
     AddContactMaterial(dissipation=dissipation, point_stiffness=stiffness,
                        friction=CoulombFriction(friction, friction), properties=props)
+    # SAP's dissipation time scale (its linear Kelvin-Voigt model; Drake's default is 0.1 s a geometry)
+    props.AddProperty("material", "relaxation_time", float(relaxation_time))
     return props
 
 
@@ -85,9 +88,13 @@ def add_arm_and_plane(builder, *, urdf_path: str | Path | None = None,
                       plane: Plane | None = None, effort_limits="urdf",
                       tool_frame: str = TOOL_FRAME, plant_contact: bool = True, patch_center=None,
                       dissipation: float = 0.0, friction: float = 0.0, stiction_tolerance: float | None = None,
-                      payload_mass: float = 0.0, link_mass_scale=None) -> ArmPlant:
-    """Adds a finalized MultibodyPlant with the arm and the plane to `builder`: the
-    paper's continuous model (time_step = 0) with point contact.
+                      payload_mass: float = 0.0, link_mass_scale=None, time_step: float = 0.0,
+                      discrete_contact_approximation: str = "sap", relaxation_time: float = 0.0) -> ArmPlant:
+    """Adds a finalized MultibodyPlant with the arm and the plane to `builder`, with point
+    contact: the paper's continuous model (time_step = 0), or a discrete plant stepped every
+    time_step (s) by Drake's discrete_contact_approximation (sap, similar, lagged, tamsi).
+    relaxation_time (s): SAP's dissipation time scale of the pair (sap only; similar and lagged
+    take the Hunt-Crossley dissipation).
 
     dissipation (Hunt-Crossley, s/m) and friction (Coulomb mu, static = dynamic) of the pair;
     stiction_tolerance (m/s): Drake's regularized friction's (None: Drake's default).
@@ -101,14 +108,13 @@ def add_arm_and_plane(builder, *, urdf_path: str | Path | None = None,
     or discrete): "urdf" (the model's effort limits), "lifted" (none: the plant applies
     whatever it is sent) or 3 numbers in N m.
 
-    (No discrete plant is offered: one was reported to settle this loop at 9.5 N with
-    SAP at 1 ms, and none has been validated against this continuous model.)
     """
     plane = plane or Plane()
     urdf_path = Path(urdf_path) if urdf_path is not None else default_urdf()
     if not urdf_path.is_file():
         raise FileNotFoundError(f"urdf_path: no such file: {urdf_path}")
-    config = MultibodyPlantConfig(time_step=0.0, contact_model="point")
+    config = MultibodyPlantConfig(time_step=float(time_step), contact_model="point",
+                                  discrete_contact_approximation=discrete_contact_approximation)
     # No scene-wide default contact parameters: every one is set on the two geometries
     # below, and Drake's defaults (stored as double) break AutoDiffXd conversion
     # (RobotLocomotion/drake#22312).
@@ -125,11 +131,12 @@ def add_arm_and_plane(builder, *, urdf_path: str | Path | None = None,
     # geometries give the pair exactly d and mu. Every contact parameter is set, so no
     # Drake default (penetration allowance, dissipation, friction) fills in.
     k_each = 2.0 * plane.stiffness
-    d, mu = float(dissipation), float(friction)
+    # SAP's relaxation times add (GetCombinedDissipationTimeConstant): each geometry gets half
+    d, mu, tau = float(dissipation), float(friction), 0.5 * float(relaxation_time)
     R = RotationMatrix(plane.rotation)
     X_WH = RigidTransform(R, plane.origin - TOOL_RADIUS * plane.normal)
     plane_geometry = plant.RegisterCollisionGeometry(
-        plant.world_body(), X_WH, HalfSpace(), "inclined_plane", _contact_properties(k_each, d, mu))
+        plant.world_body(), X_WH, HalfSpace(), "inclined_plane", _contact_properties(k_each, d, mu, tau))
     patch = Box(0.7, 0.7, 0.004)
     center = plane.origin if patch_center is None else np.asarray(patch_center, float)
     plant.RegisterVisualGeometry(
@@ -156,7 +163,7 @@ def add_arm_and_plane(builder, *, urdf_path: str | Path | None = None,
         scene_graph.collision_filter_manager().Apply(CollisionFilterDeclaration().ExcludeBetween(
             GeometrySet(tool_geometry), GeometrySet(plane_geometry)))
     scene_graph.AssignRole(plant.get_source_id(), tool_geometry,
-                           _contact_properties(k_each, d, mu), RoleAssign.kReplace)
+                           _contact_properties(k_each, d, mu, tau), RoleAssign.kReplace)
     if stiction_tolerance is not None:
         plant.set_stiction_tolerance(float(stiction_tolerance))
     plant.Finalize()

@@ -47,6 +47,9 @@ def make_arm_station(scenario, meshcat=None, *, contact: str = "plant") -> Diagr
     plane = scenario.plane.build()
     # Eq. (2) has one owner, the actuator_limit block; the plant's own effort limits are lifted.
     config = scenario.plane
+    discrete = scenario.plant.discrete
+    if contact == "spring" and discrete:
+        raise ValueError("the spring contact (linearization) is on the continuous plant only: plant.time_step = 0")
     if contact == "spring" and not config.ideal:
         raise ValueError("the spring contact (linearization) is frictionless and undamped only: "
                          "plane.friction and plane.dissipation must be 0")
@@ -58,7 +61,10 @@ def make_arm_station(scenario, meshcat=None, *, contact: str = "plant") -> Diagr
                                 plant_contact=contact == "plant", effort_limits="lifted",
                                 patch_center=plane.surface_point(scenario.x_d) if meshcat is not None else None,
                                 dissipation=config.dissipation, friction=config.friction,
-                                stiction_tolerance=None if config.ideal else config.stiction_tolerance)
+                                stiction_tolerance=None if config.ideal else config.stiction_tolerance,
+                                time_step=scenario.plant.time_step,
+                                discrete_contact_approximation=scenario.plant.discrete_contact_approximation,
+                                relaxation_time=config.relaxation_time)
     plant = handles.plant
     robot = scenario.robot_model()
     friction = scenario.joint_friction.law(robot.num_joints)
@@ -66,7 +72,7 @@ def make_arm_station(scenario, meshcat=None, *, contact: str = "plant") -> Diagr
         joints = builder.AddNamedSystem("joint_friction", make_joint_friction(friction, robot.num_joints))
         builder.Connect(plant.get_state_output_port(), joints.get_input_port())
         builder.Connect(joints.get_output_port(), plant.get_applied_generalized_force_input_port())
-    if config.ideal:
+    if config.ideal and not discrete:
         # On the paper's arm (and the plant's own contact) x(q) has a closed form: the sensor
         # reads it from the state (no geometry query per call).
         from_state = contact == "plant" and state_sensor(scenario)
@@ -77,7 +83,7 @@ def make_arm_station(scenario, meshcat=None, *, contact: str = "plant") -> Diagr
             chain = chain_model(robot)
         sensor = add_contact_force_sensor(builder, handles, from_pose=contact == "spring", from_state=from_state,
                                           chain=chain)
-    else:  # friction or dissipation: what the plant's contact applies
+    else:  # friction, dissipation or a discrete plant: what the plant's contact applied
         sensor = builder.AddNamedSystem("contact_force_sensor", ContactResultsSensor(
             tool_body_index=handles.tool_frame.body().index()))
         builder.Connect(plant.get_contact_results_output_port(), sensor.get_input_port())
@@ -86,7 +92,7 @@ def make_arm_station(scenario, meshcat=None, *, contact: str = "plant") -> Diagr
 
     if scenario.noise.kind == "none":  # the ideal, continuous measurement path
         state_measured, force_measured = plant.get_state_output_port(), sensor.get_output_port()
-        if not config.ideal:
+        if not (config.ideal or discrete):
             # The plant's contact results depend (for Drake) on its inputs: fed back, they close
             # an algebraic loop. A real F/T sensor samples: held every noise.force_sample_period.
             hold = builder.AddNamedSystem("force_sample_hold", ZeroOrderHold(scenario.noise.force_sample_period, 3))
@@ -116,7 +122,7 @@ def make_arm_station(scenario, meshcat=None, *, contact: str = "plant") -> Diagr
     if control.sample_period > 0:
         rates = np.asarray(scenario.actuator_rate_limit, dtype=float) if scenario.actuator_rate_limit else None
         sampler = builder.AddNamedSystem("torque_sampler", TorqueSampler(
-            period=control.sample_period, delay_samples=control.delay_samples, size=robot.num_joints,
+            period=control.sample_period, delay_samples=link_delay_line(scenario), size=robot.num_joints,
             rate_limit=None if rates is None else np.where(rates > 0, rates, np.inf),
             reflex_rate=scenario.reflex_torque_rate))
         builder.Connect(sampler.get_output_port(), actuation)
@@ -136,6 +142,18 @@ def make_arm_station(scenario, meshcat=None, *, contact: str = "plant") -> Diagr
     station = builder.Build()
     station.set_name("arm_station")
     return station
+
+
+def link_delay_line(scenario) -> int:
+    """The link's delay line, in samples. A discrete plant stepped at the sample period takes its
+    input at each step before the link's update of the same instant, so it applies the held
+    torque one sample later than a continuous plant: that sample is the last of
+    control.delay_samples, and the line is one shorter. With m > 1 steps a sample the line is
+    whole, and the plant's first step of each sample (h = T / m) still applies the torque held
+    before it (docs/conditions.md, "A discrete plant")."""
+    k = scenario.control.delay_samples
+    plant = scenario.plant
+    return k - 1 if plant.discrete and plant.steps_per_sample(scenario.control) == 1 else k
 
 
 def add_robot_gravity(builder, plant, robot, actuation):

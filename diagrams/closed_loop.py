@@ -74,6 +74,7 @@ def build_closed_loop(scenario: Scenario, *, meshcat=None, contact: str = "plant
     # controller is the continuous law (whatever the link after it); the measured signals and
     # the applied torque are logged from C++ (state ports, the plant's net actuation).
     can_recompute = (contact == "plant" and scenario.plane.ideal and not scenario.plant_model.urdf
+                     and not scenario.plant.discrete
                      and scenario.tool_frame_is_contact_point and getattr(controller, "batchable", False))
     if state_only_logging and not can_recompute:
         raise ValueError("state-only logging needs a continuous GSF run at a fixed target on the ideal contact")

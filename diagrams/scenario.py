@@ -86,6 +86,10 @@ class PlaneConfig:
     # viscous band, from 2 v_s on it is mu f_n. 1 mm/s: full Coulomb friction for the
     # studies' 1-10 cm/s sliding, without Drake's 0.1 mm/s default making the ODE stiffer.
     stiction_tolerance: float = number(1e-3, "m/s, Drake's regularized friction", Range(1e-6, 1, unit="m/s"))
+    # s: SAP's dissipation time scale, its linear Kelvin-Voigt contact (a discrete plant with
+    # plant.discrete_contact_approximation sap; Drake's own default would be 0.2 s for the pair)
+    relaxation_time: float = number(0.0, "s, SAP's dissipation time scale of the contact (a discrete plant, sap); "
+                                    "0 = undamped (the paper)", Range(0, 10, unit="s"))
 
     @property
     def ideal(self) -> bool:
@@ -242,6 +246,49 @@ class ControlConfig:
 
 
 
+DISCRETE_CONTACT_APPROXIMATIONS = ("sap", "similar", "lagged", "tamsi")  # Drake's DiscreteContactApproximation
+
+
+@dataclass
+class PlantConfig:
+    """The MultibodyPlant's time stepping (docs/conditions.md, "A discrete plant"). 0: the paper's
+    continuous plant, integrated by `simulator`; > 0: a discrete plant that Drake steps every
+    time_step with its contact solver, as Drake's hardware_sim and the manipulation station
+    simulate a real arm. Linearization (analyze, tune's stability) uses the continuous physics."""
+
+    time_step: float = number(0.0, "s; 0 = continuous (the paper's); > 0 = a discrete plant, stepped at the "
+                              "control period or a whole divisor of it", Range(0, 0.1, unit="s"))
+    discrete_contact_approximation: str = field(default="sap", metadata={
+        "unit": " | ".join(DISCRETE_CONTACT_APPROXIMATIONS) + " (Drake's; a discrete plant's contact solver)"})
+
+    @property
+    def discrete(self) -> bool:
+        return self.time_step > 0
+
+    def steps_per_sample(self, control: "ControlConfig") -> int:
+        """m = control.sample_period / time_step (1 without a link: the plant samples the controller)."""
+        return int(round(control.sample_period / self.time_step)) if control.sample_period > 0 else 1
+
+    def validate(self, control: "ControlConfig") -> "PlantConfig":
+        check_ranges(self, "plant")
+        if self.discrete_contact_approximation not in DISCRETE_CONTACT_APPROXIMATIONS:
+            raise InputError(f"plant.discrete_contact_approximation must be one of "
+                             f"{', '.join(DISCRETE_CONTACT_APPROXIMATIONS)}; got "
+                             f"{short(self.discrete_contact_approximation)}")
+        h, S = self.time_step, control.sample_period
+        if h > 0 and S > 0:
+            m = S / h
+            if round(m) < 1 or abs(m - round(m)) > 1e-6 * m:
+                raise InputError(f"plant.time_step must be control.sample_period ({S:g} s) or a whole divisor of "
+                                 f"it ({S / 2:g}, {S / 3:g}, ... s), got {h:g} s")
+            if round(m) == 1 and control.delay_samples < 1:
+                raise InputError(f"plant.time_step = control.sample_period ({S:g} s): the discrete plant applies "
+                                 f"a command from its next step, one sample after it is sent, so "
+                                 f"control.delay_samples must be in [1, {MAX_DELAY_SAMPLES}] (the link's last "
+                                 f"sample of delay is the plant's), or plant.time_step a divisor of the period")
+        return self
+
+
 def default_simulator_config() -> SimulatorConfig:
     return SimulatorConfig(integration_scheme="runge_kutta3", accuracy=1e-3, use_error_control=True,
                            max_step_size=0.01, target_realtime_rate=0.0,
@@ -309,6 +356,8 @@ class Scenario:
     target: TargetConfig = field(default_factory=TargetConfig)
     control: ControlConfig = field(default_factory=ControlConfig)
     plant_model: PlantModelConfig = field(default_factory=PlantModelConfig)
+    # The plant's time stepping: continuous (the paper's) or discrete (Drake's SAP, as for real arms)
+    plant: PlantConfig = field(default_factory=PlantConfig)
     # The drive's joint friction, beside the URDF's damping (bounded_force/joint_friction.py)
     joint_friction: JointFrictionConfig = field(default_factory=JointFrictionConfig)
     # N m/s per joint (libfranka's limitRate, per control sample); [] = none, 0 = that joint unlimited
@@ -432,6 +481,12 @@ class Scenario:
             getattr(self, section).validate(section)
         self.noise.validate()
         self.control.validate()
+        self.plant.validate(self.control)
+        if self.plane.relaxation_time > 0 and not (self.plant.discrete
+                                                    and self.plant.discrete_contact_approximation == "sap"):
+            raise InputError(f"plane.relaxation_time = {self.plane.relaxation_time:g} s is SAP's dissipation: it "
+                             f"needs plant.time_step > 0 with plant.discrete_contact_approximation sap (else use "
+                             f"plane.dissipation, Hunt-Crossley)")
         if self.control.robot_gravity and self.controller in GRAVITY_ADDING:
             raise InputError(f"control.robot_gravity: the robot adds its gravity model to every command, and "
                              f"{self.controller} adds its own estimate too (twice the gravity); use it with ref17 "
@@ -604,7 +659,8 @@ class Scenario:
     def measures_ideal_force(self) -> bool:
         """Whether the station's force_measured is the ideal sensor's f_e, continuous."""
         return (self.noise.kind == "none" and self.noise.force_filter_cutoff == 0 and self.plane.ideal
-                and not self.plant_model.urdf)  # (another plant URDF: another x(q) than the controller's)
+                and not self.plant_model.urdf  # (another plant URDF: another x(q) than the controller's)
+                and not self.plant.discrete)  # (a discrete plant's force: what its contact solver applied)
 
 
 def _field(section, path: str):

@@ -228,9 +228,12 @@ MAX_LINEARIZED_DELAY = 50
 
 
 def without_noise_or_link(scenario: Scenario) -> Scenario:
-    """The paper's own setting: no noise, no digital link (so no rate limit)."""
+    """The paper's own setting: no noise, no digital link (so no rate limit), the continuous plant
+    (a discrete plant's physics, without SAP's contact dissipation)."""
     return dataclasses.replace(scenario, noise=dataclasses.replace(scenario.noise, kind="none"),
                                control=dataclasses.replace(scenario.control, sample_period=0.0, delay_samples=0),
+                               plant=dataclasses.replace(scenario.plant, time_step=0.0),
+                               plane=dataclasses.replace(scenario.plane, relaxation_time=0.0),
                                actuator_rate_limit=[])
 
 
@@ -251,6 +254,7 @@ def analyze(scenario: Scenario) -> dict:
     """Runs the scenario noise-free, linearizes at its final state and reports (see module)."""
     delay = scenario.control.delay_samples
     moving = scenario.target.kind if scenario.target_path().moving else ""
+    discrete = scenario.plant.time_step
     scenario = linearized_setting(scenario).validate()
     logs = closed_loop.simulate(scenario=scenario)
     x0 = logs.final_state
@@ -304,7 +308,10 @@ def analyze(scenario: Scenario) -> dict:
     report["notes"] = ([f"the target is fixed at x_d for the linearization (the scenario's {moving} target makes "
                         f"the loop time-varying)"] if moving else []) + \
         ([f"the loop through {delay} samples of delay is not linearized (at most {MAX_LINEARIZED_DELAY})"]
-         if delay > MAX_LINEARIZED_DELAY else [])
+         if delay > MAX_LINEARIZED_DELAY else []) + \
+        ([f"the scenario's discrete plant (plant.time_step {discrete:g} s) is linearized as its continuous physics "
+          f"(undamped point contact), discretized exactly through the link; the plant's own time stepping and "
+          f"SAP's contact dissipation are left out"] if discrete else [])
     return report
 
 
