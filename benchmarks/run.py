@@ -450,6 +450,13 @@ def main(argv=None):
     print_row("gsf_panda_noise_free", row)
     report["runs"]["gsf_ur5e"] = row = time_run(load_scenario(scenarios / "ur5e_incline.yaml"), args.repeat)
     print_row("gsf_ur5e", row)
+    # issue 40: the Panda as shipped on a discrete plant at its 1 ms period (Drake's SAP; TAMSI beside
+    # it), and with the GSF law sampled at that period too (no continuous controller state)
+    for name, extra in (("gsf_panda_sap", []), ("gsf_panda_tamsi", ["plant.discrete_contact_approximation=tamsi"]),
+                        ("gsf_panda_sap_sampled_law", ["gsf.sample_period=0.001"])):
+        report["runs"][name] = row = time_run(load_scenario(
+            scenarios / "panda_table.yaml", overrides=["plant.time_step=0.001", *extra]), args.repeat)
+        print_row(name, row)
     runs = report["runs"]
     per_eval = {k: runs[k]["us_per_evaluation"] for k in runs}
     ratios = {
@@ -471,6 +478,11 @@ def main(argv=None):
         "panda_over_paper_arm_wall": runs["gsf_panda"]["wall_s"] / runs["gsf"]["wall_s"],
         "panda_noise_free_over_paper_arm_wall": runs["gsf_panda_noise_free"]["wall_s"] / runs["gsf"]["wall_s"],
         "ur5e_over_paper_arm_wall": runs["gsf_ur5e"]["wall_s"] / runs["gsf"]["wall_s"],
+        # issue 40's goal: the Panda on the discrete plant at most 0.3x the same on the continuous one
+        "panda_sap_over_panda_wall": runs["gsf_panda_sap"]["wall_s"] / runs["gsf_panda"]["wall_s"],
+        "panda_tamsi_over_panda_wall": runs["gsf_panda_tamsi"]["wall_s"] / runs["gsf_panda"]["wall_s"],
+        "panda_sap_sampled_law_over_panda_wall": (runs["gsf_panda_sap_sampled_law"]["wall_s"]
+                                                  / runs["gsf_panda"]["wall_s"]),
         "paper_gsf_run_over_compiled_loop_wall": runs["gsf"]["wall_s"] / report["compiled_loop"]["wall_s"],
     }
     report["ratios"] = ratios
