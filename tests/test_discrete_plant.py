@@ -92,3 +92,13 @@ def test_analyze_says_how_it_linearizes_a_discrete_plant():
     assert any("discrete plant (plant.time_step 0.001 s) is linearized as its continuous physics" in n
                for n in report["notes"])
     assert report["max_stable_control_period"] > T  # the baseline's 15x margin at 1 kHz
+
+
+def test_the_robot_link_refuses_a_discrete_plant_in_one_line(tmp_path):
+    """Not modelled yet (issue 40, item 4): one line, exit 2, no folder, never an internal error."""
+    from conftest import cli_in_process
+
+    r = cli_in_process("robot-link", "--scenario", "scenarios/panda_table.yaml", "--set", f"plant.time_step={T}",
+                       "--t-final", "0.1", "--lockstep", "--out", tmp_path / "link")
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
+    assert "the robot link simulates the continuous plant only" in r.stderr and not (tmp_path / "link").exists()

@@ -216,10 +216,14 @@ def force_sample_us(scenario) -> int:
 
 
 def check_link(scenario, t_final: float, stale_s: float = STALE_S, period: float = PERIOD_S) -> int:
-    """What the link refuses before any work, in one line (InputError): more robot steps than
+    """What the link refuses before any work, in one line (InputError): a discrete plant; more robot steps than
     budget.max_log_samples (each is logged); a force sensor that samples no faster than the
     node takes a reading (a reading older than stale_s gets no command: every status between
     two samples would be held). Returns the robot's steps."""
+    if scenario.plant.discrete:  # its link has no delay of its own: the transport supplies it
+        raise InputError(f"plant.time_step = {scenario.plant.time_step:g} s: the robot link simulates the continuous "
+                         f"plant only (a discrete plant applies a command one step late, which the link's own "
+                         f"delay accounting does not model yet); use plant.time_step=0")
     steps = int(round(t_final / period))
     limit = scenario.budget.max_log_samples
     if steps + 1 > limit:
