@@ -5,7 +5,8 @@
     outputs: state_measured (2n: q then qdot, as measured), force_measured (3: the force of
              the robot on the surface, world frame, as measured), and the truth: state (2n),
              contact_force (3, robot on surface) and torque_applied (n, the plant's net
-             actuation: what it applied)
+             actuation: what it applied); with ft_sensor.kind flange, wrench_measured (6: the
+             F/T sensor's [f; t] in its frame)
 
 It holds the plant with the arm and the compliant plane, the digital link (sampling, delay,
 rate limit: control.*, actuator_rate_limit), Eq. (2)'s actuators, the ideal force sensor and
@@ -23,7 +24,11 @@ from pydrake.systems.primitives import Adder, FirstOrderLowPassFilter, ZeroOrder
 from bounded_force.diagrams.arm_plant import add_arm_and_plane, add_contact_force_sensor, add_contact_spring
 from bounded_force.diagrams.visualization import add_live_view
 from bounded_force.systems.actuator_limit import make_actuator_limit
+from bounded_force.arm_model import GRAVITY
+from bounded_force.errors import InputError
+from bounded_force.settings import short
 from bounded_force.systems.contact_results_sensor import ContactResultsSensor
+from bounded_force.systems.ft_sensor import FlangeWrenchSensor
 from bounded_force.systems.joint_friction import make_joint_friction
 from bounded_force.systems.measurement_noise import MeasurementNoise
 from bounded_force.systems.torque_sampler import TorqueSampler
@@ -90,6 +95,8 @@ def make_arm_station(scenario, meshcat=None, *, contact: str = "plant") -> Diagr
     if contact == "spring":
         add_contact_spring(builder, handles, sensor)
 
+    ft = add_ft_sensor(builder, handles, scenario) if scenario.ft_sensor.kind == "flange" else None
+
     if scenario.noise.kind == "none":  # the ideal, continuous measurement path
         state_measured, force_measured = plant.get_state_output_port(), sensor.get_output_port()
         if not (config.ideal or discrete):
@@ -105,6 +112,9 @@ def make_arm_station(scenario, meshcat=None, *, contact: str = "plant") -> Diagr
         builder.Connect(plant.get_state_output_port(), noise.GetInputPort("state"))
         builder.Connect(sensor.get_output_port(), noise.GetInputPort("contact_force"))
         state_measured, force_measured = noise.GetOutputPort("state_measured"), noise.GetOutputPort("force_measured")
+
+    if scenario.force_source == "ft_sensor":  # the F/T sensor's reading, its own noise and rate
+        force_measured = ft.GetOutputPort("force_measured")
 
     if scenario.noise.force_filter_cutoff > 0:  # tau = 1 / (2 pi f_c)
         lowpass = builder.AddNamedSystem("force_filter", force_filter(scenario.noise.force_filter_cutoff))
@@ -136,12 +146,43 @@ def make_arm_station(scenario, meshcat=None, *, contact: str = "plant") -> Diagr
     builder.ExportOutput(plant.get_state_output_port(), "state")
     builder.ExportOutput(sensor.get_output_port(), "contact_force")
     builder.ExportOutput(plant.get_net_actuation_output_port(), "torque_applied")
+    if ft is not None:
+        builder.ExportOutput(ft.GetOutputPort("wrench_measured"), "wrench_measured")
     if meshcat is not None:
         add_live_view(builder, handles, meshcat, robot=robot, x_d=scenario.x_d, f_d=scenario.f_d,
                       t_final=scenario.t_final, contact_force_port=sensor.get_output_port())
     station = builder.Build()
     station.set_name("arm_station")
     return station
+
+
+def add_ft_sensor(builder, handles, scenario):
+    """The F/T sensor between the tool's weld and its parent body (the flange), in ft_sensor.frame
+    (a frame on that body; '' = its body frame), seeded by noise.seed."""
+    plant, config = handles.plant, scenario.ft_sensor
+    tool = handles.tool_frame.body()
+    welds = [plant.get_joint(j) for j in plant.GetJointIndices(handles.model_instance)
+             if plant.get_joint(j).num_velocities() == 0 and plant.get_joint(j).child_body().index() == tool.index()]
+    if len(welds) != 1:
+        raise InputError(f"ft_sensor: the tool body {tool.name()!r} must hang from one fixed joint (the flange's), "
+                         f"found {len(welds)}")
+    flange = welds[0].parent_body()
+    frame = flange.body_frame()
+    if config.frame:
+        if not plant.HasFrameNamed(config.frame, handles.model_instance) or \
+                plant.GetFrameByName(config.frame, handles.model_instance).body().index() != flange.index():
+            raise InputError(f"ft_sensor.frame must be a frame on the flange body {flange.name()!r} (or ''), "
+                             f"got {short(config.frame)}")
+        frame = plant.GetFrameByName(config.frame, handles.model_instance)
+    sigma = np.r_[np.full(3, config.force_std), np.full(3, config.torque_std)]
+    # the tool side's weight as the user's model knows it: the tool body's mass in robot_urdf
+    mass = scenario.robot_model().tool_frame.body().default_mass()
+    sensor = builder.AddNamedSystem("ft_sensor", FlangeWrenchSensor(
+        plant, welds[0], frame, period=config.sample_period, bias=config.bias or np.zeros(6), sigma=sigma,
+        seed=scenario.noise.seed, tool_weight=np.array([0.0, 0.0, -GRAVITY * mass])))
+    builder.Connect(plant.get_reaction_forces_output_port(), sensor.GetInputPort("reaction_forces"))
+    builder.Connect(plant.get_body_poses_output_port(), sensor.GetInputPort("body_poses"))
+    return sensor
 
 
 def link_delay_line(scenario) -> int:

@@ -246,6 +246,35 @@ class ControlConfig:
 
 
 
+FT_SENSOR_KINDS = ("none", "flange")
+FORCE_SOURCES = ("contact", "ft_sensor")
+
+
+@dataclass
+class FtSensorConfig:
+    """A 6-axis F/T sensor between the flange and the tool (systems/ft_sensor.py): the station's
+    wrench_measured port, [f; t] in the sensor frame. The controllers' force_measured stays the
+    3-D contact force."""
+
+    kind: str = field(default="none", metadata={"unit": "none | flange (between the tool's weld and its parent)"})
+    # "" = the body frame of the weld's parent (the Panda's panda_link8, its flange)
+    frame: str = field(default="", metadata={"unit": "a frame on the flange body ('' = its body frame)"})
+    sample_period: float = number(0.001, "s, the sensor's sample period", Range(1e-5, 0.1, unit="s"))
+    bias: list[float] = field(default_factory=list, metadata={"unit": "N then N m, 6 numbers; [] = none"})
+    force_std: float = number(0.0, "N, white noise per force axis", Range(0, 1e3, unit="N"))
+    torque_std: float = number(0.0, "N m, white noise per torque axis", Range(0, 1e3, unit="N m"))
+
+    def validate(self) -> "FtSensorConfig":
+        if self.kind not in FT_SENSOR_KINDS:
+            raise InputError(f"ft_sensor.kind must be one of {', '.join(FT_SENSOR_KINDS)}; got {short(self.kind)}")
+        check_ranges(self, "ft_sensor")
+        b = np.asarray(self.bias, dtype=float)
+        if b.size and (b.shape != (6,) or not np.all(np.isfinite(b)) or np.any(np.abs(b) > 1e3)):
+            raise InputError(f"ft_sensor.bias must be [] or 6 finite numbers of magnitude <= 1000 (N, then N m), "
+                             f"got {short(self.bias)}")
+        return self
+
+
 DISCRETE_CONTACT_APPROXIMATIONS = ("sap", "similar", "lagged", "tamsi")  # Drake's DiscreteContactApproximation
 
 
@@ -358,6 +387,11 @@ class Scenario:
     plant_model: PlantModelConfig = field(default_factory=PlantModelConfig)
     # The plant's time stepping: continuous (the paper's) or discrete (Drake's SAP, as for real arms)
     plant: PlantConfig = field(default_factory=PlantConfig)
+    # A 6-axis F/T sensor at the flange: the station's wrench_measured (systems/ft_sensor.py)
+    ft_sensor: FtSensorConfig = field(default_factory=FtSensorConfig)
+    # What the controllers' force_measured is: the contact force plus noise (the paper's), or the
+    # F/T sensor's reading turned into the robot's force on the surface (systems/ft_sensor.py)
+    force_source: str = field(default="contact", metadata={"unit": " | ".join(FORCE_SOURCES)})
     # The drive's joint friction, beside the URDF's damping (bounded_force/joint_friction.py)
     joint_friction: JointFrictionConfig = field(default_factory=JointFrictionConfig)
     # N m/s per joint (libfranka's limitRate, per control sample); [] = none, 0 = that joint unlimited
@@ -482,6 +516,11 @@ class Scenario:
         self.noise.validate()
         self.control.validate()
         self.plant.validate(self.control)
+        self.ft_sensor.validate()
+        if self.force_source not in FORCE_SOURCES:
+            raise InputError(f"force_source must be one of {', '.join(FORCE_SOURCES)}; got {short(self.force_source)}")
+        if self.force_source == "ft_sensor" and self.ft_sensor.kind == "none":
+            raise InputError("force_source = ft_sensor needs an F/T sensor: ft_sensor.kind = flange")
         if self.plane.relaxation_time > 0 and not (self.plant.discrete
                                                     and self.plant.discrete_contact_approximation == "sap"):
             raise InputError(f"plane.relaxation_time = {self.plane.relaxation_time:g} s is SAP's dissipation: it "
@@ -660,7 +699,8 @@ class Scenario:
         """Whether the station's force_measured is the ideal sensor's f_e, continuous."""
         return (self.noise.kind == "none" and self.noise.force_filter_cutoff == 0 and self.plane.ideal
                 and not self.plant_model.urdf  # (another plant URDF: another x(q) than the controller's)
-                and not self.plant.discrete)  # (a discrete plant's force: what its contact solver applied)
+                and not self.plant.discrete  # (a discrete plant's force: what its contact solver applied)
+                and self.force_source == "contact")
 
 
 def _field(section, path: str):
