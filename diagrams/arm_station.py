@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.controllers import InverseDynamics
-from pydrake.systems.primitives import Adder, FirstOrderLowPassFilter, ZeroOrderHold
+from pydrake.systems.primitives import Adder, ConstantVectorSource, FirstOrderLowPassFilter, ZeroOrderHold
 
 from bounded_force.diagrams.arm_plant import add_arm_and_plane, add_contact_force_sensor, add_contact_spring
 from bounded_force.diagrams.visualization import add_live_view
@@ -30,6 +30,7 @@ from bounded_force.settings import short
 from bounded_force.systems.contact_results_sensor import ContactResultsSensor
 from bounded_force.systems.ft_sensor import FlangeWrenchSensor
 from bounded_force.systems.joint_friction import make_joint_friction
+from bounded_force.systems.joint_torque_estimate import JointTorqueForceEstimate
 from bounded_force.systems.measurement_noise import MeasurementNoise
 from bounded_force.systems.torque_sampler import TorqueSampler
 
@@ -115,6 +116,8 @@ def make_arm_station(scenario, meshcat=None, *, contact: str = "plant") -> Diagr
 
     if scenario.force_source == "ft_sensor":  # the F/T sensor's reading, its own noise and rate
         force_measured = ft.GetOutputPort("force_measured")
+    elif scenario.force_source == "joint_torque":  # the estimate from the joint torques
+        force_measured = add_joint_torque_estimate(builder, plant, scenario, robot).GetOutputPort("force_measured")
 
     if scenario.noise.force_filter_cutoff > 0:  # tau = 1 / (2 pi f_c)
         lowpass = builder.AddNamedSystem("force_filter", force_filter(scenario.noise.force_filter_cutoff))
@@ -183,6 +186,28 @@ def add_ft_sensor(builder, handles, scenario):
     builder.Connect(plant.get_reaction_forces_output_port(), sensor.GetInputPort("reaction_forces"))
     builder.Connect(plant.get_body_poses_output_port(), sensor.GetInputPort("body_poses"))
     return sensor
+
+
+def add_joint_torque_estimate(builder, plant, scenario, robot):
+    """The external force from the joint torques (systems/joint_torque_estimate.py), on the
+    controller's model; tau_J from the plant's applied torque, its drives' friction (where the
+    station has it), damping and rotor inertia; seeded by noise.seed."""
+    n = robot.num_joints
+    joints = [plant.get_joint(j) for j in plant.GetJointIndices() if plant.get_joint(j).num_velocities() == 1]
+    damping = np.array([float(np.ravel(j.default_damping())[0]) for j in joints])
+    actuators = [plant.get_joint_actuator(a) for a in plant.GetJointActuatorIndices()]
+    reflected = np.array([a.default_reflected_inertia() for a in actuators])
+    config = scenario.joint_torque_sensor
+    estimate = builder.AddNamedSystem("joint_torque_estimate", JointTorqueForceEstimate(
+        robot, period=config.sample_period, sigma_tau=config.noise_std, seed=scenario.noise.seed,
+        reflected_inertia=reflected, damping=damping))
+    builder.Connect(plant.get_state_output_port(), estimate.GetInputPort("state"))
+    builder.Connect(plant.get_net_actuation_output_port(), estimate.GetInputPort("torque_applied"))
+    builder.Connect(plant.get_generalized_acceleration_output_port(), estimate.GetInputPort("acceleration"))
+    friction = builder.GetMutableSubsystemByName("joint_friction") if builder.HasSubsystemNamed("joint_friction") \
+        else builder.AddNamedSystem("no_joint_friction", ConstantVectorSource(np.zeros(n)))
+    builder.Connect(friction.get_output_port(), estimate.GetInputPort("friction_torque"))
+    return estimate
 
 
 def link_delay_line(scenario) -> int:

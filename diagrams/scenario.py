@@ -247,7 +247,7 @@ class ControlConfig:
 
 
 FT_SENSOR_KINDS = ("none", "flange")
-FORCE_SOURCES = ("contact", "ft_sensor")
+FORCE_SOURCES = ("contact", "ft_sensor", "joint_torque")
 
 
 @dataclass
@@ -272,6 +272,20 @@ class FtSensorConfig:
         if b.size and (b.shape != (6,) or not np.all(np.isfinite(b)) or np.any(np.abs(b) > 1e3)):
             raise InputError(f"ft_sensor.bias must be [] or 6 finite numbers of magnitude <= 1000 (N, then N m), "
                              f"got {short(self.bias)}")
+        return self
+
+
+@dataclass
+class JointTorqueSensorConfig:
+    """The joint-torque sensors a force_source joint_torque estimates the force from
+    (systems/joint_torque_estimate.py)."""
+
+    sample_period: float = number(0.001, "s, the estimate's sample period (the Panda's 1 kHz)", Range(1e-5, 0.1,
+                                                                                                     unit="s"))
+    noise_std: float = number(0.0, "N m, white noise per joint-torque sensor", Range(0, 1e3, unit="N m"))
+
+    def validate(self) -> "JointTorqueSensorConfig":
+        check_ranges(self, "joint_torque_sensor")
         return self
 
 
@@ -389,9 +403,11 @@ class Scenario:
     plant: PlantConfig = field(default_factory=PlantConfig)
     # A 6-axis F/T sensor at the flange: the station's wrench_measured (systems/ft_sensor.py)
     ft_sensor: FtSensorConfig = field(default_factory=FtSensorConfig)
-    # What the controllers' force_measured is: the contact force plus noise (the paper's), or the
-    # F/T sensor's reading turned into the robot's force on the surface (systems/ft_sensor.py)
+    # What the controllers' force_measured is: the contact force plus noise (the paper's), the F/T
+    # sensor's reading turned into the robot's force on the surface (systems/ft_sensor.py), or the
+    # estimate from the joint torques (systems/joint_torque_estimate.py)
     force_source: str = field(default="contact", metadata={"unit": " | ".join(FORCE_SOURCES)})
+    joint_torque_sensor: JointTorqueSensorConfig = field(default_factory=JointTorqueSensorConfig)
     # The drive's joint friction, beside the URDF's damping (bounded_force/joint_friction.py)
     joint_friction: JointFrictionConfig = field(default_factory=JointFrictionConfig)
     # N m/s per joint (libfranka's limitRate, per control sample); [] = none, 0 = that joint unlimited
@@ -519,6 +535,7 @@ class Scenario:
         self.ft_sensor.validate()
         if self.force_source not in FORCE_SOURCES:
             raise InputError(f"force_source must be one of {', '.join(FORCE_SOURCES)}; got {short(self.force_source)}")
+        self.joint_torque_sensor.validate()
         if self.force_source == "ft_sensor" and self.ft_sensor.kind == "none":
             raise InputError("force_source = ft_sensor needs an F/T sensor: ft_sensor.kind = flange")
         if self.plane.relaxation_time > 0 and not (self.plant.discrete

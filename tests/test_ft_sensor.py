@@ -1,5 +1,6 @@
-"""The 6-axis F/T sensor at the flange (issue 40, item 3, its first part): physical facts on the
-Panda held still by its own gravity torque, the numbers from the URDF's text and m g."""
+"""The wrench a user measures (issue 40, item 3): the 6-axis F/T sensor at the flange and the
+estimate from the joint torques, physical facts on the Panda (held still by its own gravity
+torque, or moving under a known drive), the numbers from the URDF's text, m g and a known force."""
 
 from __future__ import annotations
 
@@ -130,3 +131,42 @@ def test_a_sensor_frame_off_the_flange_is_one_line():
                                                                       "ft_sensor.frame=panda_link3"])
     with pytest.raises(InputError, match="ft_sensor.frame must be a frame on the flange body 'panda_link8'"):
         make_arm_station(scenario)
+
+
+@pytest.mark.parametrize("payload", [0.0, PAYLOAD])
+def test_the_joint_torque_estimate_returns_a_known_force(payload):
+    """force_source joint_torque, held still with the surface's push F at the tool point: with
+    the exact model (no payload) the estimate is the robot's force on the surface, -F, to 1e-6;
+    a payload the model does not know stays in it as m g up: the torque holding it up is in
+    tau_J and not in the model's g(q)."""
+    F = np.array([3.0, -2.0, 10.0])
+    _, station, context, _, _ = _held_station(["force_source=joint_torque", f"plant_model.payload_mass={payload}"],
+                                              external=F)
+    Simulator(station, context).AdvanceTo(1e-6)  # the sample of t = 0
+    np.testing.assert_allclose(station.GetOutputPort("force_measured").Eval(context),
+                               -F + np.array([0.0, 0.0, payload * GRAVITY]), atol=1e-6)
+
+
+def test_the_joint_torque_estimate_is_exact_on_a_moving_arm_with_its_drive():
+    """Moving (0.3 rad/s at every joint), driven by an arbitrary torque, with the Gaz friction,
+    the URDF's damping and the rotor inertia in the plant: with the exact model the estimate of
+    the surface's push F is still -F (the link-side torque and M_l qddot cancel the drive), to 1e-6."""
+    F = np.array([-4.0, 1.0, 8.0])
+    scenario = load_scenario("scenarios/panda_table.yaml", overrides=[
+        "force_source=joint_torque", *STILL, "plant_model.payload_mass=0", "joint_friction.kind=identified"])
+    station = make_arm_station(scenario)
+    context = station.CreateDefaultContext()
+    plant = station_plant(station)
+    pc = plant.GetMyMutableContextFromRoot(context)
+    plant.SetPositions(pc, scenario.q0)
+    plant.SetVelocities(pc, np.full(7, 0.3))
+    applied = ExternallyAppliedSpatialForce()
+    applied.body_index, applied.p_BoBq_B = plant.GetBodyByName("tool").index(), np.zeros(3)
+    applied.F_Bq_W = SpatialForce(np.zeros(3), F)
+    plant.get_applied_spatial_force_input_port().FixValue(pc, [applied])
+    station.GetInputPort("torque_commanded").FixValue(context, -plant.CalcGravityGeneralizedForces(pc) + 1.5)
+    assert np.max(np.abs(plant.get_generalized_acceleration_output_port().Eval(pc))) > 1.0  # it accelerates
+    estimate = station.GetSubsystemByName("joint_torque_estimate")
+    Simulator(station, context).AdvanceTo(1e-9)  # the sample of t = 0
+    ec = estimate.GetMyContextFromRoot(context)
+    np.testing.assert_allclose(estimate.GetOutputPort("force_measured").Eval(ec), -F, atol=1e-6)
