@@ -12,7 +12,7 @@ from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from pydrake.systems.framework import DiagramBuilder, EventStatus, TriggerType
 from pydrake.systems.primitives import LogVectorOutput
 
-from bounded_force.errors import SimulationStopped, UserCodeError
+from bounded_force.errors import InputError, SimulationStopped, UserCodeError
 from bounded_force.wall_budget import wall_budget
 from bounded_force.signals import Interrupted, pending_signal, signals_held
 from bounded_force.user_code import exit_guarded
@@ -39,6 +39,8 @@ class ClosedLoop:
 
 # Logged beside the station's truth when a controller has an output of this name.
 ESTIMATES_PORT = "theta_hat"
+# A controller's optional input: the F/T sensor's [f; t] in its frame (systems/ft_sensor.py)
+WRENCH_PORT = "wrench_measured"
 
 
 def build_closed_loop(scenario: Scenario, *, meshcat=None, contact: str = "plant",
@@ -60,6 +62,11 @@ def build_closed_loop(scenario: Scenario, *, meshcat=None, contact: str = "plant
     builder.Connect(station.GetOutputPort("state_measured"), controller.GetInputPort("state_measured"))
     builder.Connect(station.GetOutputPort("force_measured"), controller.GetInputPort("force_measured"))
     builder.Connect(controller.GetOutputPort("torque_commanded"), station.GetInputPort("torque_commanded"))
+    if controller.HasInputPort(WRENCH_PORT):  # a controller that wants the moments too: the F/T sensor's
+        if not station.HasOutputPort(WRENCH_PORT):
+            raise InputError(f"controller {scenario.controller!r} reads {WRENCH_PORT}: the scenario needs its F/T "
+                             f"sensor, ft_sensor.kind = flange")
+        builder.Connect(station.GetOutputPort(WRENCH_PORT), controller.GetInputPort(WRENCH_PORT))
 
     # Loggers record at every integrator step (per-step publish), not on a periodic event:
     # 1 ms events would cut the integrator's steps and cost ~40 % more evaluations.

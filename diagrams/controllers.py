@@ -2,7 +2,8 @@
 
 A controller is a Drake System with
     inputs  state_measured (2n: q then qdot, as measured) and force_measured (3: the force
-            of the robot on the surface, world frame, as measured),
+            of the robot on the surface, world frame, as measured); optionally wrench_measured
+            (6: the F/T sensor's, diagrams.closed_loop.WRENCH_PORT),
     output  torque_commanded (n),
 built by a factory make(scenario, robot) -> System, where robot is the controller-side
 RobotModel (position(q), jacobian(q), gravity(q), ...) and scenario the loaded Scenario

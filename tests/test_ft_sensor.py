@@ -170,3 +170,55 @@ def test_the_joint_torque_estimate_is_exact_on_a_moving_arm_with_its_drive():
     Simulator(station, context).AdvanceTo(1e-9)  # the sample of t = 0
     ec = estimate.GetMyContextFromRoot(context)
     np.testing.assert_allclose(estimate.GetOutputPort("force_measured").Eval(ec), -F, atol=1e-6)
+
+
+WRENCH_CONTROLLER = '''
+import numpy as np
+from pydrake.systems.framework import LeafSystem
+
+
+class HoldReadingWrench(LeafSystem):
+    """Holds the arm (its gravity) and keeps the last wrench it read: a controller that wants moments."""
+
+    def __init__(self, robot):
+        super().__init__()
+        n = robot.num_joints
+        self.robot, self.seen = robot, []
+        self.state = self.DeclareVectorInputPort("state_measured", 2 * n)
+        self.DeclareVectorInputPort("force_measured", 3)
+        self.wrench = self.DeclareVectorInputPort("wrench_measured", 6)
+        self.DeclareVectorOutputPort("torque_commanded", n, self.calc)
+
+    def calc(self, context, output):
+        self.seen.append(self.wrench.Eval(context).copy())
+        output.SetFromVector(self.robot.gravity(self.state.Eval(context)[:self.robot.num_joints]))
+
+
+def make(scenario, robot):
+    return HoldReadingWrench(robot)
+'''
+
+
+def test_a_controller_with_a_wrench_input_reads_the_sensor_and_without_one_is_refused(tmp_path):
+    """A controller's optional input wrench_measured is the F/T sensor's reading (closed_loop
+    connects it by name); without a sensor, or over the robot link, one line says why."""
+    from bounded_force.diagrams.closed_loop import build_closed_loop
+
+    (tmp_path / "wrench_ctrl.py").write_text(WRENCH_CONTROLLER)
+    name = f"{tmp_path / 'wrench_ctrl.py'}:make"
+    scenario = load_scenario("scenarios/panda_table.yaml", overrides=[f"controller={name}", "ft_sensor.kind=flange",
+                                                                      *STILL, "t_final=0.01"])
+    loop = build_closed_loop(scenario)
+    simulator = Simulator(loop.diagram)
+    loop.plant.SetPositions(loop.plant.GetMyMutableContextFromRoot(simulator.get_mutable_context()), scenario.q0)
+    simulator.AdvanceTo(0.005)
+    station_context = loop.station.GetMyContextFromRoot(simulator.get_context())
+    assert loop.controller.seen  # it read the port
+    np.testing.assert_array_equal(loop.controller.seen[-1], loop.station.GetOutputPort("wrench_measured")
+                                  .Eval(station_context))
+    with pytest.raises(InputError, match="reads wrench_measured: the scenario needs its F/T sensor"):
+        build_closed_loop(load_scenario("scenarios/panda_table.yaml", overrides=[f"controller={name}"]))
+    from bounded_force.app.link.nodes import node_controller
+
+    with pytest.raises(InputError, match="the robot link carries the 3-D force only"):
+        node_controller(scenario)

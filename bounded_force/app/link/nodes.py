@@ -326,6 +326,9 @@ def node_controller(scenario, period: float = PERIOD_S) -> NodeController:
     from bounded_force.diagrams.controllers import make_controller
 
     controller = make_controller(scenario, scenario.robot_model())
+    if controller.HasInputPort("wrench_measured"):
+        raise InputError(f"controller {scenario.controller!r} reads wrench_measured: the robot link carries the "
+                         f"3-D force only (lcmt_force_torque's moments are not sent yet); run it with `run`")
     at_rest = {"state_measured": np.concatenate([scenario.q0, scenario.qdot_initial]), "force_measured": np.zeros(3)}
     warm(controller, at_rest, period)
     simulator = Simulator(controller)
