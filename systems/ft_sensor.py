@@ -16,8 +16,8 @@ a payload, stays in the reading):
     f_e = -R_WS f_S - m_tool g_W          (held still: the flange holds the tool side against
                                            its weight and the surface's push -f_e)
 
-The noise of sample k is drawn from a generator seeded by (seed, k // BLOCK, 2): the scenario's
-seed alone sets it (as systems/measurement_noise.py). The state output has no feedthrough, so
+The noise of sample k is measurement_noise.GaussianDraws' (seed, stream 2): the scenario's seed
+alone sets it. The state output has no feedthrough, so
 the reading, which depends on the plant's accelerations, closes no algebraic loop.
 """
 
@@ -29,8 +29,7 @@ from pydrake.math import RigidTransform
 from pydrake.multibody.math import SpatialForce
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-BLOCK = 256  # samples drawn at once
-
+from bounded_force.systems.measurement_noise import GaussianDraws
 
 class FlangeWrenchSensor(LeafSystem):
     def __init__(self, plant, weld, sensor_frame, *, period: float, bias, sigma, seed: int,
@@ -46,9 +45,8 @@ class FlangeWrenchSensor(LeafSystem):
         self._sensor_body = int(sensor_frame.body().index())
         self._X_CJ = weld.frame_on_child().GetFixedPoseInBodyFrame()
         self._X_BS = sensor_frame.GetFixedPoseInBodyFrame()
-        self._period, self._seed = float(period), int(seed)
+        self._period, self._draws = float(period), GaussianDraws(seed, stream=2, size=6)
         self._bias, self._sigma = np.asarray(bias, float), np.asarray(sigma, float)
-        self._draws, self._block = None, -1
         self._reaction = self.DeclareAbstractInputPort("reaction_forces", AbstractValue.Make([SpatialForce()]))
         self._poses = self.DeclareAbstractInputPort("body_poses", AbstractValue.Make([RigidTransform()]))
         self.DeclareVectorOutputPort("wrench", 6, self._ideal)  # the wrench now, noise-free, no bias
@@ -74,11 +72,7 @@ class FlangeWrenchSensor(LeafSystem):
         output.SetFromVector(self.wrench(context))
 
     def _sample(self, context, discrete_state):
-        k = int(round(context.get_time() / self._period))
-        if k // BLOCK != self._block:
-            self._block = k // BLOCK
-            self._draws = np.random.default_rng([self._seed, self._block, 2]).standard_normal((BLOCK, 6))
-        noise = self._sigma * self._draws[k % BLOCK]
+        noise = self._sigma * self._draws.at(int(round(context.get_time() / self._period)))
         reading = self.wrench(context) + self._bias + noise
         discrete_state.get_mutable_vector(self._held).SetFromVector(reading)
         R_WS = self._sensor_pose(context).rotation().matrix()

@@ -16,7 +16,7 @@ observer filters it, and a quasi-static estimate without M qddot was 0.6 N off t
 true force at rest under the GSF law, whose null space still moves at 0.06 rad/s). With an exact
 model the estimate is the true force; what the model does not know (a plant_model payload,
 scaled links, another URDF) shows up in it, with the sensors' noise. The noise of sample k is
-drawn from a generator seeded by (seed, k // BLOCK, 3). The outputs are state: no feedthrough,
+measurement_noise.GaussianDraws' (seed, stream 3). The outputs are state: no feedthrough,
 no algebraic loop through the accelerations.
 """
 
@@ -26,8 +26,7 @@ import numpy as np
 from pydrake.multibody.tree import JacobianWrtVariable
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-BLOCK = 256  # samples drawn at once
-
+from bounded_force.systems.measurement_noise import GaussianDraws
 
 class JointTorqueForceEstimate(LeafSystem):
     def __init__(self, robot, *, period: float, sigma_tau: float, seed: int, reflected_inertia, damping):
@@ -38,9 +37,9 @@ class JointTorqueForceEstimate(LeafSystem):
         if not period > 0:
             raise ValueError(f"the joint-torque estimate's period must be > 0 s, got {period!r}")
         self._robot, n = robot, robot.num_joints
-        self._n, self._period, self._seed, self._sigma = n, float(period), int(seed), float(sigma_tau)
+        self._n, self._period, self._sigma = n, float(period), float(sigma_tau)
+        self._draws = GaussianDraws(seed, stream=3, size=n)
         self._I_r, self._d = np.asarray(reflected_inertia, float), np.asarray(damping, float)
-        self._draws, self._block = None, -1
         self._state = self.DeclareVectorInputPort("state", 2 * n)
         self._applied = self.DeclareVectorInputPort("torque_applied", n)
         self._friction = self.DeclareVectorInputPort("friction_torque", n)  # what the plant applies: -tau_f
@@ -64,13 +63,10 @@ class JointTorqueForceEstimate(LeafSystem):
 
     def _sample(self, context, discrete_state):
         n = self._n
-        k = int(round(context.get_time() / self._period))
-        if k // BLOCK != self._block:
-            self._block = k // BLOCK
-            self._draws = np.random.default_rng([self._seed, self._block, 3]).standard_normal((BLOCK, n))
+        noise = self._sigma * self._draws.at(int(round(context.get_time() / self._period)))
         x, qddot = self._state.Eval(context), self._accel.Eval(context)
         tau_J = (self._applied.Eval(context) + self._friction.Eval(context) - self._d * x[n:]
-                 - self._I_r * qddot + self._sigma * self._draws[k % BLOCK])
+                 - self._I_r * qddot + noise)
         f_e, tau_ext = self.estimate(x[:n], x[n:], qddot, tau_J)
         discrete_state.get_mutable_vector(self._held).SetFromVector(np.concatenate([f_e, tau_ext]))
 

@@ -24,6 +24,23 @@ from bounded_force.settings import NoiseConfig
 BLOCK = 256  # samples whose noise is drawn at once, from one generator (module docstring)
 
 
+class GaussianDraws:
+    """Standard normal draws of `size` per sample k, row k % BLOCK of a table drawn at once from
+    the generator seeded by (seed, k // BLOCK, stream): the seed and the instant alone set them
+    (a sensor's own stream: 2 the F/T sensor's, 3 the joint torques')."""
+
+    def __init__(self, seed: int, stream: int, size: int):
+        self.seed, self.stream, self.size = int(seed), int(stream), int(size)
+        self._block, self._table = -1, None
+
+    def at(self, k: int) -> np.ndarray:
+        block, row = divmod(k, BLOCK)
+        if block != self._block:
+            self._block = block
+            self._table = np.random.default_rng([self.seed, block, self.stream]).standard_normal((BLOCK, self.size))
+        return self._table[row]
+
+
 class MeasurementNoise(LeafSystem):
     """Inputs "state" (q, qdot) and "contact_force"; outputs "state_measured" (q, v)
     and "force_measured", held between samples (no direct feedthrough): state output ports,
