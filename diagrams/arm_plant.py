@@ -8,12 +8,15 @@ from pathlib import Path
 
 import numpy as np
 from pydrake.geometry import (
+    AddCompliantHydroelasticProperties,
     AddContactMaterial,
+    AddRigidHydroelasticProperties,
     Box,
     HalfSpace,
     ProximityProperties,
     CollisionFilterDeclaration,
     GeometrySet,
+    Role,
     RoleAssign,
     SceneGraphConfig,
 )
@@ -65,9 +68,10 @@ class ArmPlant:
     model_instance: object
     plane: Plane
     tool_geometry: object  # GeometryId of the tool sphere
-    plane_geometry: object  # GeometryId of the half-space
-    contact_stiffness: float  # N/m, the series combination Drake applies
+    plane_geometry: object  # GeometryId of the half-space or the table's box
+    contact_stiffness: float  # N/m, the series combination Drake applies (point contact)
     tool_frame_name: str = TOOL_FRAME
+    link_geometries: tuple = ()  # GeometryIds of the arm's other collision geometries that touch the surface
 
     @property
     def tool_frame(self):
@@ -84,17 +88,36 @@ def _contact_properties(stiffness: float, dissipation: float = 0.0, friction: fl
     return props
 
 
+@dataclass(frozen=True)
+class TableContact:
+    """The surface's body and contact beyond the paper's half-space (docs/conditions.md, "A
+    rigid table"): geometry "half_space" or "box" (its top face the plane, centred on the
+    plane's origin, box_size m along the plane's x, y and deep); contact_model "point" or
+    "hydroelastic" (a rigid box under a compliant tip sphere of modulus tip_modulus Pa, meshed
+    at tip_resolution_hint m; Drake's hydroelastic_with_fallback, so links stay point contact);
+    links_collide: the arm's other collision geometries touch the surface too."""
+
+    geometry: str = "half_space"
+    box_size: tuple = (0.6, 0.8, 0.05)
+    contact_model: str = "point"
+    tip_modulus: float = 1e8
+    tip_resolution_hint: float = 0.002
+    links_collide: bool = False
+
+
 def add_arm_and_plane(builder, *, urdf_path: str | Path | None = None,
                       plane: Plane | None = None, effort_limits="urdf",
                       tool_frame: str = TOOL_FRAME, plant_contact: bool = True, patch_center=None,
                       dissipation: float = 0.0, friction: float = 0.0, stiction_tolerance: float | None = None,
                       payload_mass: float = 0.0, link_mass_scale=None, time_step: float = 0.0,
-                      discrete_contact_approximation: str = "sap", relaxation_time: float = 0.0) -> ArmPlant:
+                      discrete_contact_approximation: str = "sap", relaxation_time: float = 0.0,
+                      table: TableContact | None = None) -> ArmPlant:
     """Adds a finalized MultibodyPlant with the arm and the plane to `builder`, with point
     contact: the paper's continuous model (time_step = 0), or a discrete plant stepped every
     time_step (s) by Drake's discrete_contact_approximation (sap, similar, lagged, tamsi).
     relaxation_time (s): SAP's dissipation time scale of the pair (sap only; similar and lagged
-    take the Hunt-Crossley dissipation).
+    take the Hunt-Crossley dissipation). table: the box, hydroelastic contact and the links'
+    collisions (TableContact; default the paper's half-space).
 
     dissipation (Hunt-Crossley, s/m) and friction (Coulomb mu, static = dynamic) of the pair;
     stiction_tolerance (m/s): Drake's regularized friction's (None: Drake's default).
@@ -113,7 +136,10 @@ def add_arm_and_plane(builder, *, urdf_path: str | Path | None = None,
     urdf_path = Path(urdf_path) if urdf_path is not None else default_urdf()
     if not urdf_path.is_file():
         raise FileNotFoundError(f"urdf_path: no such file: {urdf_path}")
-    config = MultibodyPlantConfig(time_step=float(time_step), contact_model="point",
+    table = table or TableContact()
+    hydroelastic = table.contact_model == "hydroelastic"
+    config = MultibodyPlantConfig(time_step=float(time_step),
+                                  contact_model="hydroelastic_with_fallback" if hydroelastic else "point",
                                   discrete_contact_approximation=discrete_contact_approximation)
     # No scene-wide default contact parameters: every one is set on the two geometries
     # below, and Drake's defaults (stored as double) break AutoDiffXd conversion
@@ -133,27 +159,20 @@ def add_arm_and_plane(builder, *, urdf_path: str | Path | None = None,
     k_each = 2.0 * plane.stiffness
     # SAP's relaxation times add (GetCombinedDissipationTimeConstant): each geometry gets half
     d, mu, tau = float(dissipation), float(friction), 0.5 * float(relaxation_time)
-    R = RotationMatrix(plane.rotation)
-    X_WH = RigidTransform(R, plane.origin - TOOL_RADIUS * plane.normal)
-    plane_geometry = plant.RegisterCollisionGeometry(
-        plant.world_body(), X_WH, HalfSpace(), "inclined_plane", _contact_properties(k_each, d, mu, tau))
-    patch = Box(0.7, 0.7, 0.004)
-    center = plane.origin if patch_center is None else np.asarray(patch_center, float)
-    plant.RegisterVisualGeometry(
-        plant.world_body(), RigidTransform(R, center - 0.002 * plane.normal), patch,
-        "inclined_plane_patch", np.array([0.3, 0.7, 0.4, 0.6]))
-
+    plane_geometry = register_surface(plant, plane, table, _contact_properties(k_each, d, mu, tau),
+                                      patch_center=patch_center)
     if not plant.HasFrameNamed(tool_frame, model):
         raise ValueError(f"urdf_path {urdf_path}: no frame or link named {tool_frame!r} for the tool point")
     tool_body = plant.GetFrameByName(tool_frame, model).body()
     tool_geoms = plant.GetCollisionGeometriesForBody(tool_body)
-    all_geoms = [g for b in plant.GetBodyIndices(model)
-                 for g in plant.GetCollisionGeometriesForBody(plant.get_body(b))]
-    if len(tool_geoms) != 1 or len(all_geoms) != 1:
-        raise ValueError(
-            f"urdf_path {urdf_path}: the tool sphere must be the only collision geometry "
-            f"(found {len(tool_geoms)} on {tool_body.name()!r}, {len(all_geoms)} in the model)")
+    if len(tool_geoms) != 1:
+        raise ValueError(f"urdf_path {urdf_path}: the tool body {tool_body.name()!r} must carry exactly one "
+                         f"collision geometry, its sphere (found {len(tool_geoms)})")
     (tool_geometry,) = tool_geoms
+    arm_geoms = [g for b in plant.GetBodyIndices(model)
+                 for g in plant.GetCollisionGeometriesForBody(plant.get_body(b)) if g != tool_geometry]
+    link_geometries = _link_contact(plant, scene_graph, arm_geoms, tool_geometry, table.links_collide,
+                                    _contact_properties(k_each, d, mu, tau))
     _set_effort_limits(plant, model, effort_limits)
     if payload_mass > 0:  # a point mass at the tool point
         payload = plant.AddRigidBody("payload", model, SpatialInertia(
@@ -162,14 +181,63 @@ def add_arm_and_plane(builder, *, urdf_path: str | Path | None = None,
     if not plant_contact:
         scene_graph.collision_filter_manager().Apply(CollisionFilterDeclaration().ExcludeBetween(
             GeometrySet(tool_geometry), GeometrySet(plane_geometry)))
-    scene_graph.AssignRole(plant.get_source_id(), tool_geometry,
-                           _contact_properties(k_each, d, mu, tau), RoleAssign.kReplace)
+    tool_props = tip_properties(table, _contact_properties(k_each, d, mu, tau))
+    scene_graph.AssignRole(plant.get_source_id(), tool_geometry, tool_props, RoleAssign.kReplace)
     if stiction_tolerance is not None:
         plant.set_stiction_tolerance(float(stiction_tolerance))
     plant.Finalize()
     return ArmPlant(plant=plant, scene_graph=scene_graph, model_instance=model,
                     plane=plane, tool_geometry=tool_geometry, plane_geometry=plane_geometry,
-                    contact_stiffness=k_each * k_each / (k_each + k_each), tool_frame_name=tool_frame)
+                    contact_stiffness=k_each * k_each / (k_each + k_each), tool_frame_name=tool_frame,
+                    link_geometries=tuple(link_geometries))
+
+
+def register_surface(plant, plane: Plane, table: TableContact, props: ProximityProperties, *,
+                     patch_center=None):
+    """Registers the surface on the world body: the half-space, or the box whose top face is
+    the plane, each shifted by TOOL_RADIUS along -n (the sphere touches it when the tool point
+    reaches the plane); rigid hydroelastic where table.contact_model says so. Its GeometryId."""
+    R = RotationMatrix(plane.rotation)
+    if table.contact_model == "hydroelastic":  # rigid: the tip's compliance is the contact's
+        AddRigidHydroelasticProperties(properties=props)
+    if table.geometry == "box":
+        size = np.asarray(table.box_size, dtype=float)
+        X_WB = RigidTransform(R, plane.origin - (TOOL_RADIUS + 0.5 * size[2]) * plane.normal)
+        plant.RegisterVisualGeometry(plant.world_body(), X_WB, Box(*size), "table_visual",
+                                     np.array([0.55, 0.5, 0.45, 1.0]))
+        return plant.RegisterCollisionGeometry(plant.world_body(), X_WB, Box(*size), "table", props)
+    patch = Box(0.7, 0.7, 0.004)
+    center = plane.origin if patch_center is None else np.asarray(patch_center, float)
+    plant.RegisterVisualGeometry(plant.world_body(), RigidTransform(R, center - 0.002 * plane.normal), patch,
+                                 "inclined_plane_patch", np.array([0.3, 0.7, 0.4, 0.6]))
+    return plant.RegisterCollisionGeometry(plant.world_body(), RigidTransform(R, plane.origin - TOOL_RADIUS
+                                                                              * plane.normal),
+                                           HalfSpace(), "inclined_plane", props)
+
+
+def tip_properties(table: TableContact, props: ProximityProperties) -> ProximityProperties:
+    """The tool sphere's contact properties: with hydroelastic contact, compliant, of modulus
+    table.tip_modulus: p = E (1 - r / R) inside the sphere, f_n = pi E x^2 on a rigid face."""
+    if table.contact_model == "hydroelastic":
+        AddCompliantHydroelasticProperties(resolution_hint=float(table.tip_resolution_hint),
+                                           hydroelastic_modulus=float(table.tip_modulus), properties=props)
+    return props
+
+
+def _link_contact(plant, scene_graph, geometries, tool_geometry, collide: bool, props) -> list:
+    """The arm's collision geometries other than the tool's sphere: with `collide`, point contact
+    with the surface (the surface's properties; none with each other or the tool); without,
+    no proximity role (they touch nothing, and cost nothing)."""
+    source = plant.get_source_id()
+    if not collide:
+        for g in geometries:
+            scene_graph.RemoveRole(source, g, Role.kProximity)
+        return []
+    for g in geometries:
+        scene_graph.AssignRole(source, g, props, RoleAssign.kReplace)
+    scene_graph.collision_filter_manager().Apply(
+        CollisionFilterDeclaration().ExcludeWithin(GeometrySet(list(geometries) + [tool_geometry])))
+    return list(geometries)
 
 
 def _set_effort_limits(plant, model, effort_limits) -> None:

@@ -21,7 +21,8 @@ from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.controllers import InverseDynamics
 from pydrake.systems.primitives import Adder, ConstantVectorSource, FirstOrderLowPassFilter, ZeroOrderHold
 
-from bounded_force.diagrams.arm_plant import add_arm_and_plane, add_contact_force_sensor, add_contact_spring
+from bounded_force.diagrams.arm_plant import (TableContact, add_arm_and_plane, add_contact_force_sensor,
+                                              add_contact_spring)
 from bounded_force.diagrams.visualization import add_live_view
 from bounded_force.systems.actuator_limit import make_actuator_limit
 from bounded_force.arm_model import GRAVITY
@@ -70,7 +71,11 @@ def make_arm_station(scenario, meshcat=None, *, contact: str = "plant") -> Diagr
                                 stiction_tolerance=None if config.ideal else config.stiction_tolerance,
                                 time_step=scenario.plant.time_step,
                                 discrete_contact_approximation=scenario.plant.discrete_contact_approximation,
-                                relaxation_time=config.relaxation_time)
+                                relaxation_time=config.relaxation_time,
+                                table=TableContact(geometry=config.geometry, box_size=tuple(config.box_size),
+                                                   contact_model=config.contact_model, tip_modulus=config.tip_modulus,
+                                                   tip_resolution_hint=config.tip_resolution_hint,
+                                                   links_collide=config.links_collide))
     plant = handles.plant
     robot = scenario.robot_model()
     friction = scenario.joint_friction.law(robot.num_joints)
@@ -89,9 +94,9 @@ def make_arm_station(scenario, meshcat=None, *, contact: str = "plant") -> Diagr
             chain = chain_model(robot)
         sensor = add_contact_force_sensor(builder, handles, from_pose=contact == "spring", from_state=from_state,
                                           chain=chain)
-    else:  # friction, dissipation or a discrete plant: what the plant's contact applied
+    else:  # friction, dissipation, a table, a discrete plant: what the plant's contact applied
         sensor = builder.AddNamedSystem("contact_force_sensor", ContactResultsSensor(
-            tool_body_index=handles.tool_frame.body().index()))
+            tool_geometry=handles.tool_geometry))
         builder.Connect(plant.get_contact_results_output_port(), sensor.get_input_port())
     if contact == "spring":
         add_contact_spring(builder, handles, sensor)

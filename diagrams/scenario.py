@@ -68,6 +68,10 @@ class Budget:
         return self
 
 
+PLANE_GEOMETRIES = ("half_space", "box")
+PLANE_CONTACT_MODELS = ("point", "hydroelastic")
+
+
 @dataclass
 class PlaneConfig:
     """The user frame of Eq. (41) and the normal stiffness (docs/model.md §2)."""
@@ -90,11 +94,34 @@ class PlaneConfig:
     # plant.discrete_contact_approximation sap; Drake's own default would be 0.2 s for the pair)
     relaxation_time: float = number(0.0, "s, SAP's dissipation time scale of the contact (a discrete plant, sap); "
                                     "0 = undamped (the paper)", Range(0, 10, unit="s"))
+    # The surface's body: an infinite half-space (the paper's) or a box whose top face is the
+    # plane, centred on plane.origin (docs/conditions.md, "A rigid table").
+    geometry: str = field(default="half_space", metadata={"unit": " | ".join(PLANE_GEOMETRIES)})
+    box_size: list[float] = field(default_factory=lambda: [0.6, 0.8, 0.05],
+                                  metadata={"unit": "m: the box along the plane's x, y and its depth"})
+    # point (k delta, the paper's) or hydroelastic: a rigid table under a compliant tip sphere
+    # (Drake's hydroelastic_with_fallback; a discrete plant). plane.stiffness stays the
+    # controllers' nominal k; the tip's is 2 sqrt(pi E f) at the force f (docs/conditions.md).
+    contact_model: str = field(default="point", metadata={"unit": " | ".join(PLANE_CONTACT_MODELS)})
+    # Pa: the tip's hydroelastic modulus E; f_n = pi E x^2 for a sphere on a rigid face (Drake's
+    # "Estimation of Hydroelastic Parameters"). 1e8 Pa: the top of the 1e7-1e8 Pa that guide
+    # gives for stiff objects; 0.18 mm and 1.1e5 N/m under the tip at 10 N.
+    tip_modulus: float = number(1e8, "Pa, the tip sphere's hydroelastic modulus (contact_model hydroelastic)",
+                                Range(1e4, 1e11, unit="Pa"))
+    # m: the tip's tetrahedral mesh (Drake's resolution hint); its facets lie up to ~h^2/(8 R)
+    # inside the sphere, which shifts the contact, not its stiffness at a force.
+    tip_resolution_hint: float = number(0.002, "m, the tip mesh's resolution hint (contact_model hydroelastic)",
+                                        Range(1e-4, 0.02, unit="m"))
+    # The arm's other collision geometries (the URDF's) against the surface: off, the tool's
+    # sphere is the only one that touches it (the paper's).
+    links_collide: bool = field(default=False, metadata={"unit": "true / false"})
 
     @property
     def ideal(self) -> bool:
-        """Frictionless and undamped: the paper's plane (f_e = k delta (-n) exactly)."""
-        return self.friction == 0 and self.dissipation == 0
+        """Frictionless and undamped point contact on the half-space: the paper's plane
+        (f_e = k delta (-n) exactly)."""
+        return (self.friction == 0 and self.dissipation == 0 and self.geometry == "half_space"
+                and self.contact_model == "point" and not self.links_collide)
 
     def validate(self) -> "PlaneConfig":
         check_ranges(self, "plane")
@@ -105,6 +132,16 @@ class PlaneConfig:
                                  f"{short(getattr(self, name))}")
         if len(self.origin) != 3:
             raise InputError(f"plane.origin must be 3 numbers, got {short(self.origin)}")
+        for name, allowed in (("geometry", PLANE_GEOMETRIES), ("contact_model", PLANE_CONTACT_MODELS)):
+            if getattr(self, name) not in allowed:
+                raise InputError(f"plane.{name} must be one of {', '.join(allowed)}; got {short(getattr(self, name))}")
+        size = np.asarray(self.box_size, dtype=float)
+        if size.shape != (3,) or not np.all((size >= 0.01) & (size <= 100)):
+            raise InputError(f"plane.box_size must be 3 numbers in [0.01, 100] m; got {short(self.box_size)}")
+        if not isinstance(self.links_collide, bool):
+            raise InputError(f"plane.links_collide must be true or false, got {short(self.links_collide)}")
+        if self.contact_model == "hydroelastic" and self.geometry != "box":
+            raise InputError("plane.contact_model hydroelastic needs plane.geometry box (the rigid table's mesh)")
         return self
 
     def build(self) -> arm_model.Plane:
@@ -538,6 +575,9 @@ class Scenario:
         self.joint_torque_sensor.validate()
         if self.force_source == "ft_sensor" and self.ft_sensor.kind == "none":
             raise InputError("force_source = ft_sensor needs an F/T sensor: ft_sensor.kind = flange")
+        if self.plane.contact_model == "hydroelastic" and not self.plant.discrete:
+            raise InputError("plane.contact_model hydroelastic needs a discrete plant: plant.time_step > 0 (Drake "
+                             "steps hydroelastic contact with SAP; continuous, its stiff mesh contact crawls)")
         if self.plane.relaxation_time > 0 and not (self.plant.discrete
                                                     and self.plant.discrete_contact_approximation == "sap"):
             raise InputError(f"plane.relaxation_time = {self.plane.relaxation_time:g} s is SAP's dissipation: it "

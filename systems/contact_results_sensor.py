@@ -1,8 +1,9 @@
 """Contact-force sensor from the plant's own contact results: f_e, the force of the robot on
 the surface, with whatever the contact model adds to k delta (Hunt-Crossley dissipation,
-regularized Coulomb friction). Used where the plane has friction or dissipation. Drake
-declares the plant's contact-results port dependent on its inputs, so fed back directly it
-closes an algebraic loop: the station holds it (a sampled F/T sensor) before any controller.
+regularized Coulomb friction, a discrete solver's contact, a hydroelastic tip's pressure).
+Only the tool geometry's contacts count (not a link's on the table). Drake declares the
+plant's contact-results port dependent on its inputs, so fed back directly it closes an
+algebraic loop: the station holds it (a sampled F/T sensor) before any controller.
 """
 
 from __future__ import annotations
@@ -16,9 +17,9 @@ from pydrake.systems.framework import LeafSystem
 class ContactResultsSensor(LeafSystem):
     """Input "contact_results" (the plant's); output "contact_force" (3, N, world)."""
 
-    def __init__(self, *, tool_body_index):
+    def __init__(self, *, tool_geometry):
         super().__init__()
-        self._tool = tool_body_index
+        self._tool = tool_geometry
         self._results = self.DeclareAbstractInputPort("contact_results", AbstractValue.Make(ContactResults()))
         self.DeclareVectorOutputPort("contact_force", 3, self._calc, prerequisites_of_calc={self._results.ticket()})
 
@@ -27,11 +28,19 @@ class ContactResultsSensor(LeafSystem):
         f = np.zeros(3)
         for i in range(results.num_point_pair_contacts()):
             info = results.point_pair_contact_info(i)
-            # contact_force(): the force on body B, world frame; the robot pushes the surface
-            # with the opposite of what the surface applies to the tool
-            on_b = info.contact_force()
-            if info.bodyB_index() == self._tool:
-                f -= on_b
-            elif info.bodyA_index() == self._tool:
-                f += on_b
+            # contact_force(): the force on body B (geometry id_B), world frame; the robot
+            # pushes the surface with the opposite of what the surface applies to the tool
+            pair = info.point_pair()
+            if pair.id_B == self._tool:
+                f -= info.contact_force()
+            elif pair.id_A == self._tool:
+                f += info.contact_force()
+        for i in range(results.num_hydroelastic_contacts()):
+            info = results.hydroelastic_contact_info(i)
+            # F_Ac_W: the force on the body of geometry id_M, at the surface's centroid
+            surface = info.contact_surface()
+            if surface.id_M() == self._tool:
+                f -= info.F_Ac_W().translational()
+            elif surface.id_N() == self._tool:
+                f += info.F_Ac_W().translational()
         output.SetFromVector(f)
