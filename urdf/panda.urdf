@@ -11,8 +11,10 @@
      as Drake's own Panda model carries them (drake manipulation/models/franka_description,
      README "Rotor Inertia and Gear Ratio"; Franka publishes none for the Panda itself).
      Visuals: the coarse self-collision capsules of franka_arm.xacro (not the meshes: see
-     docs/arms.md). The tool: a massless stylus 0.1 m beyond the flange along its z; the tool
-     point is the centre of its sphere, the only collision geometry (as on the paper's arm).
+     docs/arms.md); the same capsules are the links' collision geometry (drake:capsule), which
+     touches the surface only where the scenario says plane.links_collide. The tool: a massless
+     stylus 0.1 m beyond the flange along its z; the tool point is the centre of its sphere,
+     the tool's one collision geometry (as on the paper's arm).
      World z up; the base (link0) at the origin. -->
 <robot name="panda" xmlns:drake="http://drake.mit.edu">
   <material name="white"><color rgba="0.92 0.92 0.92 1"/></material>
@@ -40,6 +42,10 @@
       <geometry><sphere radius="0.06"/></geometry>
       <material name="white"/>
     </visual>
+    <collision>
+      <origin xyz="-0.075 0 0.06" rpy="0 1.5707963267948966 0"/>
+      <geometry><drake:capsule radius="0.06" length="0.03"/></geometry>
+    </collision>
   </link>
   <link name="panda_link1">
     <inertial>
@@ -62,6 +68,10 @@
       <geometry><sphere radius="0.06"/></geometry>
       <material name="white"/>
     </visual>
+    <collision>
+      <origin xyz="0 0 -0.1915" rpy="0 0 0"/>
+      <geometry><drake:capsule radius="0.06" length="0.283"/></geometry>
+    </collision>
   </link>
   <link name="panda_link2">
     <inertial>
@@ -84,6 +94,10 @@
       <geometry><sphere radius="0.06"/></geometry>
       <material name="white"/>
     </visual>
+    <collision>
+      <origin xyz="0 0 0" rpy="0 0 0"/>
+      <geometry><drake:capsule radius="0.06" length="0.12"/></geometry>
+    </collision>
   </link>
   <link name="panda_link3">
     <inertial>
@@ -106,6 +120,10 @@
       <geometry><sphere radius="0.06"/></geometry>
       <material name="white"/>
     </visual>
+    <collision>
+      <origin xyz="0 0 -0.145" rpy="0 0 0"/>
+      <geometry><drake:capsule radius="0.06" length="0.15"/></geometry>
+    </collision>
   </link>
   <link name="panda_link4">
     <inertial>
@@ -128,6 +146,10 @@
       <geometry><sphere radius="0.06"/></geometry>
       <material name="white"/>
     </visual>
+    <collision>
+      <origin xyz="0 0 0" rpy="0 0 0"/>
+      <geometry><drake:capsule radius="0.06" length="0.12"/></geometry>
+    </collision>
   </link>
   <link name="panda_link5">
     <inertial>
@@ -165,6 +187,14 @@
       <geometry><sphere radius="0.025"/></geometry>
       <material name="white"/>
     </visual>
+    <collision>
+      <origin xyz="0 0 -0.26" rpy="0 0 0"/>
+      <geometry><drake:capsule radius="0.06" length="0.1"/></geometry>
+    </collision>
+    <collision>
+      <origin xyz="0 0.08 -0.13" rpy="0 0 0"/>
+      <geometry><drake:capsule radius="0.025" length="0.14"/></geometry>
+    </collision>
   </link>
   <link name="panda_link6">
     <inertial>
@@ -187,6 +217,10 @@
       <geometry><sphere radius="0.05"/></geometry>
       <material name="white"/>
     </visual>
+    <collision>
+      <origin xyz="0 0 -0.03" rpy="0 0 0"/>
+      <geometry><drake:capsule radius="0.05" length="0.08"/></geometry>
+    </collision>
   </link>
   <link name="panda_link7">
     <inertial>
@@ -209,6 +243,10 @@
       <geometry><sphere radius="0.04"/></geometry>
       <material name="dark"/>
     </visual>
+    <collision>
+      <origin xyz="0 0 0.01" rpy="0 0 0"/>
+      <geometry><drake:capsule radius="0.04" length="0.14"/></geometry>
+    </collision>
   </link>
   <link name="panda_link8"/>
   <link name="tool">
