@@ -120,16 +120,40 @@ def table2_indices(t, x, x_d, f_e, f_d, normal, t_final: float, *, u_linf, tau_l
     }
 
 
-def slide_indices(t, f_e, f_d, normal, start: float, end: float) -> dict:
+STICK_SPEED = 1e-3  # m/s: the tip sticks while its speed along the surface is below it (2 % of 5 cm/s)
+SLIDE_KEYS = ("slide_force_error_mean", "slide_force_error_max", "slide_friction_force_mean",
+              "slide_friction_ratio", "slide_stick_fraction", "slide_stick_slip")
+
+
+def slide_indices(t, f_e, f_d, normal, start: float, end: float, x=None) -> dict:
     """The force while a moving target slides along the surface, over [start, end] (s): the
     mean and the largest |f_n - |f_d|| (N), f_n the normal push; None where the run does not
-    reach the slide."""
-    t, f_n = np.asarray(t), np.asarray(f_e) @ -np.asarray(normal)
+    reach the slide. With the tool's positions x: the friction, the mean |f_t| (N, f_t the
+    tangential part of f_e) and its ratio to the mean f_n (mu while it slides); the fraction
+    of the slide's samples at which the tip sticks (its speed along the surface, from x,
+    under STICK_SPEED) and stick-slip, how many times it sticks again after it first slid."""
+    t, f_e, n = np.asarray(t), np.asarray(f_e), np.asarray(normal, dtype=float)
+    f_n = f_e @ -n
     during = (t >= start - 1e-12) & (t <= end + 1e-12)
     if during.sum() < 2:
-        return {"slide_force_error_mean": None, "slide_force_error_max": None}
+        return dict.fromkeys(SLIDE_KEYS if x is not None else SLIDE_KEYS[:2])
     error = np.abs(f_n[during] - float(np.linalg.norm(f_d)))
-    return {"slide_force_error_mean": float(error.mean()), "slide_force_error_max": float(error.max())}
+    out = {"slide_force_error_mean": float(error.mean()), "slide_force_error_max": float(error.max())}
+    if x is None:
+        return out
+    along = np.eye(3) - np.outer(n, n)  # the projection onto the surface
+    f_t = np.linalg.norm(f_e[during] @ along, axis=1)
+    speed = np.linalg.norm(np.gradient(np.asarray(x), t, axis=0)[during] @ along, axis=1)
+    stuck = speed < STICK_SPEED
+    slid = np.flatnonzero(~stuck)
+    # a stick episode's start after the first slipping sample
+    restarts = int(np.count_nonzero(stuck[1:] & ~stuck[:-1] & (np.arange(1, stuck.size) > slid[0]))) \
+        if slid.size else 0
+    mean_fn = float(f_n[during].mean())
+    out.update(slide_friction_force_mean=float(f_t.mean()),
+               slide_friction_ratio=float(f_t.mean() / mean_fn) if mean_fn > 0 else None,
+               slide_stick_fraction=float(stuck.mean()), slide_stick_slip=restarts)
+    return out
 
 
 ORIENTATION_BAND_DEG = 1.0  # the pose task's settling band
@@ -181,6 +205,12 @@ def reflex_rows(indices: dict, n: int) -> list[str]:
     return rows
 
 
+SLIDE_ROWS = {"slide_force_error_mean": "slide: mean |f_n - f_d| (N)",
+              "slide_force_error_max": "slide: max |f_n - f_d| (N)",
+              "slide_friction_force_mean": "slide: mean tangential force (N)",
+              "slide_friction_ratio": "slide: tangential / normal force",
+              "slide_stick_fraction": "slide: time stuck",
+              "slide_stick_slip": "slide: stick-slip (sticks again)"}
 REFLEX_LABELS = {"joint_position": "joint position", "joint_velocity": "joint velocity",
                  "collision_joint": "collision, joint", "collision_cartesian": "collision, Cartesian",
                  "communication": "missed commands"}
@@ -215,6 +245,10 @@ def format_against_paper(indices: dict, run_key: str, not_the_paper: str = "") -
             continue
         v = indices[key]
         rows.append(f"{label:34s} {f'{v:10.3f}' if v is not None else 'never':>10s} {'-':>10s}")
+    for key, label in SLIDE_ROWS.items():  # a moving target's slide
+        if key in indices:
+            v = indices[key]
+            rows.append(f"{label:34s} {'-' if v is None else f'{v:.4g}':>10s} {'-':>10s}")
     rows += reflex_rows(indices, n)
     if not_the_paper:
         rows = [row[:45].rstrip() for row in rows]

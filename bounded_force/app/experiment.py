@@ -101,7 +101,7 @@ def logs_indices(scenario: Scenario, logs: RunLogs, t_final: float) -> dict:
                                                              scenario.settling_window)
     if path.moving:  # the force while the target slides (until t_final for a circle's or an endless line's)
         indices.update(slide_indices(logs.t, logs.f_e, scenario.f_d, normal, path.start,
-                                     min(path.start + path.duration, t_final)))
+                                     min(path.start + path.duration, t_final), x=logs.x))
     R_d = scenario.target.orientation
     if R_d is not None:  # the pose task
         indices.update(orientation_indices(logs.t, orientation_error_deg(tool_rotations(scenario, logs.q), R_d),

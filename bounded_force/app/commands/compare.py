@@ -23,7 +23,7 @@ from bounded_force.app.batch.driver import batch
 from bounded_force.diagrams.controllers import REGISTRY, builtin_names, resolve, title
 from bounded_force.diagrams.scenario import Scenario, dump_scenario
 from bounded_force.errors import InputError, SimulationStopped
-from bounded_force.metrics import REFLEX_LABELS
+from bounded_force.metrics import REFLEX_LABELS, SLIDE_KEYS
 from bounded_force.reflexes import checked as reflex_checks
 from bounded_force.settings import ReflexConfig
 
@@ -45,7 +45,7 @@ def indices(n: int, pose: bool = False, slide: bool = False, reflexes: tuple = (
            "peak_torque_rate", *(f"torque_rate_{i}" for i in joints), "peak_sent_torque_rate", "reflex_stop",
            "reflex_time")
     orientation = ("orientation_error_final_deg", "orientation_error_ss_max_deg", "orientation_settling_time")
-    sliding = ("slide_force_error_mean", "slide_force_error_max")
+    sliding = SLIDE_KEYS
     robot = tuple(key for name in reflexes for key in (f"reflex_{name}", f"reflex_{name}_time"))
     return (table2 + own + robot + (("reflexes_fired", "first_reflex_time") if robot else ())
             + (orientation if pose else ()) + (sliding if slide else ()))
@@ -71,6 +71,10 @@ LABELS = {
     "orientation_settling_time": "orientation settling time, 1 deg (s)",
     "slide_force_error_mean": "mean |f_n - f_d| while the target slides (N)",
     "slide_force_error_max": "max |f_n - f_d| while the target slides (N)",
+    "slide_friction_force_mean": "mean tangential force while the target slides (N)",
+    "slide_friction_ratio": "mean tangential / mean normal force while the target slides",
+    "slide_stick_fraction": "fraction of the slide the tip sticks (under 1 mm/s)",
+    "slide_stick_slip": "stick-slip: times the tip sticks again after it first slid",
     "reflexes_fired": "reflexes fired (how many kinds)", "first_reflex_time": "when the first reflex fired (s)",
     **{f"reflex_{name}": f"{label} reflex fired (1) or not (0)" for name, label in REFLEX_LABELS.items()},
     **{f"reflex_{name}_time": f"when the {label} reflex fired (s)" for name, label in REFLEX_LABELS.items()},
