@@ -20,6 +20,8 @@ import numpy as np
 from pydrake.geometry import (Box, Cylinder, Meshcat, MeshcatCone, MeshcatParams, MeshcatVisualizer,
                               MeshcatVisualizerParams, Rgba, Role, Sphere)
 from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.multibody.meshcat import ContactVisualizer, ContactVisualizerParams
+from pydrake.multibody.plant import ContactModel
 from pydrake.systems.framework import DiagramBuilder
 
 from bounded_force.diagrams.arm_plant import TOOL_FRAME, add_arm_and_plane
@@ -314,6 +316,10 @@ def add_live_view(builder, handles, meshcat: Meshcat, *, robot, x_d, f_d, t_fina
         draw, num_positions=handles.plant.num_positions(), period=period))
     builder.Connect(handles.plant.get_state_output_port(), overlay.get_input_port(0))
     builder.Connect(contact_force_port, overlay.get_input_port(1))
+    if handles.link_geometries or handles.plant.get_contact_model() != ContactModel.kPoint:
+        # a table the links or a hydroelastic tip touch: every contact's force, as Drake draws it
+        ContactVisualizer.AddToBuilder(builder, handles.plant, meshcat,
+                                       ContactVisualizerParams(publish_period=period, force_threshold=0.5))
     return visualizer
 
 
