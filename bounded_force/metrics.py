@@ -61,6 +61,19 @@ def first_contact_time(t, f_normal, threshold: float = 1e-9) -> float | None:
     return float(np.asarray(t)[idx[0]]) if idx.size else None
 
 
+def bounce_indices(t, f_normal, threshold: float = 1e-9) -> dict:
+    """Bounce: after the first contact, how many times the contact is lost (the normal force
+    falls to `threshold` N or below) and for how long in all (s); None where it never touched."""
+    t, on = np.asarray(t), np.asarray(f_normal) > threshold
+    first = np.flatnonzero(on)
+    if not first.size:
+        return {"contact_losses": None, "contact_lost_s": None}
+    after = slice(first[0], None)
+    losses = int(np.count_nonzero(on[after][:-1] & ~on[after][1:]))
+    dt = np.diff(t[after], append=t[-1])
+    return {"contact_losses": losses, "contact_lost_s": float(dt[~on[after]].sum())}
+
+
 SETTLE_DWELL_S = 0.1  # a signal must stay in its band at least this long before t_f
 
 
@@ -239,6 +252,8 @@ def format_against_paper(indices: dict, run_key: str, not_the_paper: str = "") -
     rows.append(f"{'peak contact force (N)':34s} {indices['peak_contact_force']:10.3f} {'-':>10s}")
     rows.append(f"{'final normal force (N)':34s} {indices['final_normal_force']:10.4f} {'-':>10s}")
     for key, label in (("time_to_first_contact", "time to first contact (s)"),
+                       ("contact_losses", "contact lost after first touch"),
+                       ("contact_lost_s", "out of contact after it (s)"),
                        ("force_settling_time", "force settling time, 2 % (s)"),
                        ("force_settling_time_mean", "settling, 2 % of its mean (s)")):
         if key not in indices:

@@ -171,3 +171,14 @@ def test_bad_table_settings_are_refused_in_one_line(overrides, says):
     with pytest.raises(InputError, match=says) as err:
         load_scenario("scenarios/panda_rigid_table.yaml", overrides=overrides)
     assert "\n" not in str(err.value)
+
+
+def test_bounce_counts_each_loss_of_contact_after_the_first_touch():
+    from bounded_force.metrics import bounce_indices
+
+    t = np.arange(0.0, 1.0, 0.01)
+    f_n = np.where((t >= 0.2) & ~((t >= 0.3) & (t < 0.35)) & ~((t >= 0.5) & (t < 0.6)), 10.0, 0.0)
+    out = bounce_indices(t, f_n)
+    assert out["contact_losses"] == 2
+    assert out["contact_lost_s"] == pytest.approx(0.15, abs=1e-9)
+    assert bounce_indices(t, np.zeros_like(t)) == {"contact_losses": None, "contact_lost_s": None}

@@ -19,7 +19,7 @@ from bounded_force import reflexes
 from bounded_force.uncertainty import covers
 from bounded_force.systems.torque_sampler import reflex_limit
 from bounded_force.metrics import (mean_settling_time, orientation_error_deg, orientation_indices, run_indices,
-                                   slide_indices, torque_rates)
+                                   bounce_indices, slide_indices, torque_rates)
 
 
 @dataclass
@@ -99,6 +99,7 @@ def logs_indices(scenario: Scenario, logs: RunLogs, t_final: float) -> dict:
                           normal=normal, t_final=t_final)
     indices["force_settling_time_mean"] = mean_settling_time(logs.t, logs.f_e, scenario.f_d, normal,
                                                              scenario.settling_window)
+    indices.update(bounce_indices(logs.t, logs.f_e @ -normal))
     if path.moving:  # the force while the target slides (until t_final for a circle's or an endless line's)
         indices.update(slide_indices(logs.t, logs.f_e, scenario.f_d, normal, path.start,
                                      min(path.start + path.duration, t_final), x=logs.x))

@@ -40,7 +40,8 @@ def indices(n: int, pose: bool = False, slide: bool = False, reflexes: tuple = (
               *(f"commanded_torque_linf_{i}" for i in joints), *(f"applied_torque_linf_{i}" for i in joints))
     own = ("peak_u_over_T", *(f"u_over_T_{i}" for i in joints), "peak_tau_over_T",
            *(f"tau_over_T_{i}" for i in joints), "limit_time_fraction", "force_settling_time",
-           "force_settling_time_mean", "time_to_first_contact", "peak_contact_force", "final_normal_force",
+           "force_settling_time_mean", "time_to_first_contact", "contact_losses", "contact_lost_s",
+           "peak_contact_force", "final_normal_force",
            "final_force_error",
            "peak_torque_rate", *(f"torque_rate_{i}" for i in joints), "peak_sent_torque_rate", "reflex_stop",
            "reflex_time")
@@ -62,6 +63,8 @@ LABELS = {
     "force_settling_time": "force settling time, 2 % (s)", "time_to_first_contact": "time to first contact (s)",
     "force_settling_time_mean": "force settling time, 2 % of the trailing mean (settling_window) (s)",
     "peak_contact_force": "peak contact force (N)", "final_normal_force": "final normal force (N)",
+    "contact_losses": "bounce: contact lost after first touch (times)",
+    "contact_lost_s": "bounce: time out of contact after first touch (s)",
     "final_force_error": "|mean f_e - f_d| over the last 0.5 s (N)",
     "peak_torque_rate": "max_i torque rate commanded, per control sample (N m/s)",
     "peak_sent_torque_rate": "max_i torque rate sent by the link (N m/s)",
