@@ -154,3 +154,20 @@ def test_the_docs_seven_joint_example_holds_the_pad_through_the_link_and_a_diver
     panda = load_robot_model(panda_urdf)
     assert limit == pytest.approx(min(50.0, 5 * panda.velocity_limits[joint - 1]), rel=1e-3)
     assert float(said.group(3)) > limit and float(said.group(1)) < 0.5
+
+
+def test_the_docs_wrench_example_presses_at_its_tip_and_backs_off_when_the_moment_says_otherwise(tmp_path):
+    """docs/controllers.md's controller that uses the moment: with the F/T sensor at the flange it
+    presses 10 N where the contact is at its tip; told that its tip is 10 cm to the side, the
+    moment of the first touch puts the force's line of action 10 cm off the declared tip, and it
+    backs off to the impedance's own push (200 N/m x the 1 mm the target lies inside the pad)."""
+    example = _docs_example(tmp_path, "wrench-example", "tip_guard.py")
+    scenario_file = Path(__file__).resolve().parents[1] / "scenarios" / "panda_table.yaml"
+    means = []
+    for tip in ("[0.0, 0.0, 0.1]", "[0.1, 0.0, 0.1]"):
+        scenario = load_scenario(scenario_file, overrides=[f"controller={example}:make", "ft_sensor.kind=flange",
+                                                           f"controller_config.tip={tip}", "t_final=2.0"])
+        r = run(scenario=scenario)
+        means.append(float((r.f_e[r.t >= 1.5] @ -scenario.plane.build().normal).mean()))
+    assert abs(means[0] - 10.0) < 0.1, means
+    assert means[1] == pytest.approx(200.0 * 0.001, abs=0.05), means
