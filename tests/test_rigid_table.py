@@ -182,3 +182,19 @@ def test_bounce_counts_each_loss_of_contact_after_the_first_touch():
     assert out["contact_losses"] == 2
     assert out["contact_lost_s"] == pytest.approx(0.15, abs=1e-9)
     assert bounce_indices(t, np.zeros_like(t)) == {"contact_losses": None, "contact_lost_s": None}
+
+
+def test_a_stiffness_on_the_hydroelastic_table_sets_the_tips_modulus_to_match():
+    scenario = load_scenario("scenarios/panda_rigid_table.yaml")
+    for k in (1e4, 1e6):
+        plane = scenario.plane.with_stiffness(k, push=scenario.f_d_normal)
+        assert plane.stiffness == k
+        assert 2.0 * np.sqrt(np.pi * plane.tip_modulus * 10.0) == pytest.approx(k, rel=1e-12)
+
+
+def test_analyze_linearizes_a_frictional_contact_without_its_friction_and_says_so():
+    from conftest import cli_in_process
+
+    r = cli_in_process("analyze", "--set", "plane.friction=0.3", "--set", "t_final=1.5")
+    assert r.returncode == 0, r.stderr
+    assert "note: the contact is linearized without its friction 0.3" in r.stdout

@@ -229,11 +229,14 @@ MAX_LINEARIZED_DELAY = 50
 
 def without_noise_or_link(scenario: Scenario) -> Scenario:
     """The paper's own setting: no noise, no digital link (so no rate limit), the continuous plant
-    (a discrete plant's physics, without SAP's contact dissipation)."""
+    (a discrete plant's physics, without SAP's contact dissipation), and the paper's point contact
+    on the surface's half-space at plane.stiffness (a hydroelastic table's nearest linear model,
+    its tip's slope at |f_d|; the links not colliding)."""
     return dataclasses.replace(scenario, noise=dataclasses.replace(scenario.noise, kind="none"),
                                control=dataclasses.replace(scenario.control, sample_period=0.0, delay_samples=0),
                                plant=dataclasses.replace(scenario.plant, time_step=0.0),
-                               plane=dataclasses.replace(scenario.plane, relaxation_time=0.0),
+                               plane=dataclasses.replace(scenario.plane, relaxation_time=0.0, geometry="half_space",
+                                                         contact_model="point", links_collide=False),
                                actuator_rate_limit=[])
 
 
@@ -241,8 +244,9 @@ def linearized_setting(scenario: Scenario) -> Scenario:
     """The scenario as analyze linearizes it: without noise or link, a continuous controller,
     and a fixed target at x_d (a moving target's loop is time-varying: its regulation loop at
     the path's start is what is linearized)."""
-    scenario = dataclasses.replace(without_noise_or_link(scenario),
-                                   target=dataclasses.replace(scenario.target, kind="fixed"))
+    plain = without_noise_or_link(scenario)  # the spring contact: frictionless and undamped
+    scenario = dataclasses.replace(plain, target=dataclasses.replace(scenario.target, kind="fixed"),
+                                   plane=dataclasses.replace(plain.plane, friction=0.0, dissipation=0.0))
     if scenario.controller in SAMPLED_CONTROLLERS:
         section = getattr(scenario, scenario.controller)
         continuous = dataclasses.replace(section, sample_period=0.0)
@@ -255,6 +259,12 @@ def analyze(scenario: Scenario) -> dict:
     delay = scenario.control.delay_samples
     moving = scenario.target.kind if scenario.target_path().moving else ""
     discrete = scenario.plant.time_step
+    plane = scenario.plane
+    table = " ".join(filter(None, ("hydroelastic" if plane.contact_model == "hydroelastic" else "",
+                                   "box table" if plane.geometry == "box" else "",
+                                   "with colliding links" if plane.links_collide else "")))
+    stiffness = plane.stiffness
+    lossy = [f"{name} {getattr(plane, name):g}" for name in ("friction", "dissipation") if getattr(plane, name)]
     scenario = linearized_setting(scenario).validate()
     logs = closed_loop.simulate(scenario=scenario)
     x0 = logs.final_state
@@ -311,7 +321,11 @@ def analyze(scenario: Scenario) -> dict:
          if delay > MAX_LINEARIZED_DELAY else []) + \
         ([f"the scenario's discrete plant (plant.time_step {discrete:g} s) is linearized as its continuous physics "
           f"(undamped point contact), discretized exactly through the link; the plant's own time stepping and "
-          f"SAP's contact dissipation are left out"] if discrete else [])
+          f"SAP's contact dissipation are left out"] if discrete else []) + \
+        ([f"the scenario's {table} is linearized as the paper's point contact on its top face at plane.stiffness "
+          f"({stiffness:g} N/m)"] if table else []) + \
+        ([f"the contact is linearized without its {' and '.join(lossy)} (the spring contact is frictionless and "
+          f"undamped; a contact that sticks is stiffer along the surface than this)"] if lossy else [])
     return report
 
 
