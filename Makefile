@@ -11,7 +11,7 @@ OUT ?= results
 # the tests, again. The cache lives in __pycache__ folders, which git ignores.
 unexport PYTHONDONTWRITEBYTECODE
 
-.PHONY: test test-long lint reproduce studies panda-study bench install clean chromium notebook notebook-run diagram warm
+.PHONY: test test-long lint reproduce studies panda-study rigid-table-study bench install clean chromium notebook notebook-run diagram warm
 
 install: $(STAMP)
 
@@ -78,6 +78,21 @@ studies: $(STAMP)
 panda-study: $(STAMP) warm
 	$(VENV)/bin/bounded-force compare --scenario scenarios/panda_table.yaml --seeds 20 \
 	  --stiffness 2000,5000,10000,20000,50000 --out studies_results/panda_compare
+
+# The rigid table (docs/arms.md, "The rigid table"): every controller over RIGID_SEEDS seeds and the
+# tip's stiffness 1e4-1e6 N/m, for each friction mu and each force source (the F/T sensor at the
+# flange, the Panda's joint-torque estimate; their noise docs/conditions.md's), then one table.
+RIGID_SEEDS ?= 20
+RIGID_MU ?= 0 0.3 0.5
+RIGID_OUT ?= studies_results/rigid_table
+rigid-table-study: $(STAMP) warm
+	@set -e; folders=""; for mu in $(RIGID_MU); do for source in ft_sensor joint_torque; do \
+	  out=$(RIGID_OUT)/mu$${mu}_$${source}; folders="$$folders $$out"; \
+	  $(VENV)/bin/bounded-force compare --scenario scenarios/panda_rigid_table.yaml --seeds $(RIGID_SEEDS) \
+	    --stiffness 10000,100000,1000000 --set plane.friction=$$mu --set force_source=$$source \
+	    --set ft_sensor.kind=flange --set ft_sensor.force_std=0.05 --set ft_sensor.torque_std=0.0025 \
+	    --set joint_torque_sensor.noise_std=0.05 --out $$out; \
+	done; done; $(PY) -m bounded_force.app.reports.rigid_table_study $$folders
 
 bench: $(STAMP)
 	$(PY) benchmarks/run.py

@@ -123,6 +123,13 @@ class PlaneConfig:
         return (self.friction == 0 and self.dissipation == 0 and self.geometry == "half_space"
                 and self.contact_model == "point" and not self.links_collide)
 
+    def with_stiffness(self, k: float, push: float) -> "PlaneConfig":
+        """The plane at stiffness k (N/m): on a hydroelastic table the tip's modulus too, so that
+        its stiffness at the push |f_d| is k: 2 sqrt(pi E f) = k, E = k^2 / (4 pi f)."""
+        if self.contact_model != "hydroelastic":
+            return dataclasses.replace(self, stiffness=float(k))
+        return dataclasses.replace(self, stiffness=float(k), tip_modulus=float(k) ** 2 / (4.0 * np.pi * push))
+
     def validate(self) -> "PlaneConfig":
         check_ranges(self, "plane")
         for name in ("origin", "rotation"):
@@ -719,6 +726,11 @@ class Scenario:
     def run_key(self) -> str:
         """gsf, gsf_noise, ref17 or ref17_noise (the keys of Table 2's runs)."""
         return self.controller + ("_noise" if self.noise.kind != "none" else "")
+
+    @property
+    def f_d_normal(self) -> float:
+        """N: the push of f_d into the surface, f_d . (-n)."""
+        return float(np.dot(self.f_d, -self.plane.build().normal))
 
     @property
     def f_d_tangential(self) -> float:

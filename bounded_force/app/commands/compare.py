@@ -128,7 +128,7 @@ def plan(scenario: Scenario, *, seeds: int, stiffness, controllers) -> list[dict
         for k in stiffness:
             if k == scenario.plane.stiffness:
                 continue  # the noise-free run above
-            stiff = dataclasses.replace(clean, plane=dataclasses.replace(clean.plane, stiffness=float(k)))
+            stiff = dataclasses.replace(clean, plane=clean.plane.with_stiffness(k, push=clean.f_d_normal))
             jobs.append({"study": "stiffness", "controller": name, "seed": None, "stiffness": float(k),
                          "yaml": dump_scenario(stiff)})
     return jobs
