@@ -40,10 +40,14 @@ TOOL_FRAME = "tool"  # the default tool frame: the URDF link named "tool"
 
 class _DropDeformableHalfSpaceWarning(logging.Filter):
     """Drake warns that half-spaces do not take part in deformable contact; there is no
-    deformable body here, so the warning only hides real output."""
+    deformable body here, so the warning only hides real output. Also its warning that a
+    continuous plant does not enforce joint limits (when the reaction forces are evaluated, as
+    the F/T sensor does): the joint-limit reflex (bounded_force/reflexes.py) stands for them."""
 
     def filter(self, record):
-        return "half spaces are not currently supported for deformable" not in record.getMessage()
+        message = record.getMessage()
+        return ("half spaces are not currently supported for deformable" not in message
+                and "does not handle joint limits for continuous models" not in message)
 
 
 def quiet_drake_logging() -> None:
