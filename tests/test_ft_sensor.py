@@ -201,7 +201,7 @@ def make(scenario, robot):
 
 def test_a_controller_with_a_wrench_input_reads_the_sensor_and_without_one_is_refused(tmp_path):
     """A controller's optional input wrench_measured is the F/T sensor's reading (closed_loop
-    connects it by name); without a sensor, or over the robot link, one line says why."""
+    connects it by name), in the robot link's node too; without a sensor, one line says why."""
     from bounded_force.diagrams.closed_loop import build_closed_loop
 
     (tmp_path / "wrench_ctrl.py").write_text(WRENCH_CONTROLLER)
@@ -220,5 +220,6 @@ def test_a_controller_with_a_wrench_input_reads_the_sensor_and_without_one_is_re
         build_closed_loop(load_scenario("scenarios/panda_table.yaml", overrides=[f"controller={name}"]))
     from bounded_force.app.link.nodes import node_controller
 
-    with pytest.raises(InputError, match="the robot link carries the 3-D force only"):
-        node_controller(scenario)
+    assert node_controller(scenario).wrench_in is not None  # the link feeds it the robot's WRENCH
+    with pytest.raises(InputError, match="reads wrench_measured: the scenario needs its F/T sensor"):
+        node_controller(load_scenario("scenarios/panda_table.yaml", overrides=[f"controller={name}"]))

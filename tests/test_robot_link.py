@@ -639,3 +639,24 @@ def test_a_robot_that_falls_behind_real_time_says_how_far(hub, monkeypatch):
     text = pace({"realtime_factor": c["realtime_factor"], "behind_s": c["behind_s"], "max_behind_s": c["max_behind_s"],
                  "clock_s": c["clock_s"], "wall_s": log.wall_s, "period_s": log.period})
     assert "x real time; it fell" in text and "behind its 1 ms clock" in text
+
+
+def test_the_robot_publishes_the_f_t_sensors_six_fields_and_a_wrench_controller_reads_them(tmp_path):
+    """With an F/T sensor at the flange, robot-sim publishes its reading on WRENCH, all six
+    fields of lcmt_force_torque, and the node feeds it to a controller's wrench_measured input:
+    docs/controllers.md's tip guard, told that its tip is 10 cm to the side, reads the first
+    touch's moment and backs off (with zeros for the moments it would have pushed on), and the
+    link agrees with one process."""
+    import re as regex
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "controllers.md").read_text()
+    (tmp_path / "tip_guard.py").write_text(
+        regex.search(r"<!-- wrench-example -->\n```python\n(.*?)```", text, regex.S).group(1))
+    scenario = Path(__file__).resolve().parents[1] / "scenarios" / "panda_table.yaml"
+    r = cli_in_process("robot-link", "--scenario", scenario, "--controller", tmp_path / "tip_guard.py:make",
+                       "--set", "ft_sensor.kind=flange", "--set", "controller_config.tip=[0.1, 0.0, 0.1]",
+                       "--t-final", "0.7", "--lockstep", "--out", tmp_path / "link")
+    assert r.returncode == 0, r.stderr
+    assert "every index agrees within its tolerance" in r.stdout
+    indices = json.loads((tmp_path / "link" / "indices.json").read_text())
+    assert indices["peak_contact_force"] > 5.0 and indices["final_normal_force"] < 1.0, indices

@@ -150,13 +150,26 @@ class NodeMessages:
         return self._command_serializer.Serialize(self._command.get_output_port().EvalAbstract(c))
 
 
-def force_message(t_us: int, force) -> bytes:
+def force_message(t_us: int, force, moment=(0.0, 0.0, 0.0)) -> bytes:
+    """lcmt_force_torque of a force (N) and a moment (N m), stamped t_us."""
     from drake import lcmt_force_torque
 
     msg = lcmt_force_torque()
     msg.timestamp = t_us
     msg.fx, msg.fy, msg.fz = (float(f) for f in force)
+    msg.tx, msg.ty, msg.tz = (float(t) for t in moment)
     return msg.encode()
+
+
+def wrench_from(data: bytes):
+    """(timestamp in us, [fx, fy, fz, tx, ty, tz]) of an lcmt_force_torque, or None for a foreign message."""
+    from drake import lcmt_force_torque
+
+    msg = _checked(lcmt_force_torque, data)
+    if msg is None:
+        return None
+    wrench = np.array([msg.fx, msg.fy, msg.fz, msg.tx, msg.ty, msg.tz])
+    return (int(msg.timestamp), wrench) if np.all(np.isfinite(wrench)) else None
 
 
 def force_from(data: bytes):

@@ -31,7 +31,9 @@ robot-link saying so (its node or hub ended) or going away. The robot then holds
 FAULT_HOLD_CONSTANTS hold times (0.5 s by default: joint speeds fall by e^10) and ends, its
 record whole, naming the fault.
 
-Channels: <prefix>STATUS, <prefix>COMMAND, <prefix>FORCE.
+Channels: <prefix>STATUS, <prefix>COMMAND, <prefix>FORCE, and with an F/T sensor at the flange
+(ft_sensor.kind flange) <prefix>WRENCH: all six fields of lcmt_force_torque, the sensor's reading
+in its frame at its own rate.
 """
 
 from __future__ import annotations
@@ -47,7 +49,8 @@ import time
 
 import numpy as np
 
-from bounded_force.app.link.messages import NodeMessages, RobotMessages, force_from, force_message, set_fixed
+from bounded_force.app.link.messages import (NodeMessages, RobotMessages, force_from, force_message, set_fixed,
+                                             wrench_from)
 from bounded_force.errors import InputError, LinkError, SimulationStopped
 from bounded_force.signals import signals_held
 from bounded_force.user_code import exit_guarded, real_exit
@@ -70,7 +73,7 @@ WATCHDOG_S = 0.05  # s: how often the node's watchdog looks at the tick in progr
 
 
 def channels(prefix: str) -> dict:
-    return {name: prefix + name for name in ("STATUS", "COMMAND", "FORCE")}
+    return {name: prefix + name for name in ("STATUS", "COMMAND", "FORCE", "WRENCH")}
 
 
 def fault_hold_s(hold_time_s: float) -> float:
@@ -235,6 +238,10 @@ def check_link(scenario, t_final: float, stale_s: float = STALE_S, period: float
         raise InputError(f"noise.force_sample_period = {scenario.noise.force_sample_period:g} s: the node takes no "
                          f"force reading {stale_s * 1e3:g} ms old or older (--stale), so the force sensor must sample "
                          f"faster than {1 / stale_s:g} Hz (a period below {stale_s:g} s)")
+    if scenario.ft_sensor.kind == "flange" and scenario.ft_sensor.sample_period >= stale_s:
+        raise InputError(f"ft_sensor.sample_period = {scenario.ft_sensor.sample_period:g} s: the node takes no "
+                         f"reading {stale_s * 1e3:g} ms old or older (--stale), so the F/T sensor must sample faster "
+                         f"than {1 / stale_s:g} Hz (a period below {stale_s:g} s)")
     return steps
 
 
@@ -293,7 +300,8 @@ def robot_station(scenario, period: float = PERIOD_S) -> RobotStation:
     torque_in = station.GetInputPort("torque_commanded").FixValue(context, np.zeros(n))
     simulator.Initialize()
     ports = {name: station.GetOutputPort(name) for name in
-             ("state", "state_measured", "force_measured", "contact_force", "torque_applied")}
+             ("state", "state_measured", "force_measured", "contact_force", "torque_applied", "wrench_measured")
+             if station.HasOutputPort(name)}
     return RobotStation(station, simulator, context, torque_in, ports, station.GetSubsystemByName("torque_sampler"))
 
 
@@ -306,13 +314,16 @@ class NodeController:
     state_in: object  # its fixed inputs (messages.set_fixed)
     force_in: object
     torque_out: object
+    wrench_in: object = None  # a controller that reads wrench_measured
 
-    def command(self, state_measured, force_measured, t: float) -> np.ndarray:
+    def command(self, state_measured, force_measured, t: float, wrench_measured=None) -> np.ndarray:
         """One tick: the inputs of the status of time t, the controller's own state (e.g. phi)
         advanced to t on them (held back to the last status: docs/link.md, the closer hold), and
         torque_commanded evaluated once."""
         set_fixed(self.state_in, state_measured)
         set_fixed(self.force_in, force_measured)
+        if self.wrench_in is not None:
+            set_fixed(self.wrench_in, wrench_measured)
         if t > self.context.get_time():
             self.simulator.AdvanceTo(t)
         return self.torque_out.Eval(self.context)
@@ -326,16 +337,18 @@ def node_controller(scenario, period: float = PERIOD_S) -> NodeController:
     from bounded_force.diagrams.controllers import make_controller
 
     controller = make_controller(scenario, scenario.robot_model())
-    if controller.HasInputPort("wrench_measured"):
-        raise InputError(f"controller {scenario.controller!r} reads wrench_measured: the robot link carries the "
-                         f"3-D force only (lcmt_force_torque's moments are not sent yet); run it with `run`")
     at_rest = {"state_measured": np.concatenate([scenario.q0, scenario.qdot_initial]), "force_measured": np.zeros(3)}
+    if controller.HasInputPort("wrench_measured"):
+        if scenario.ft_sensor.kind != "flange":
+            raise InputError(f"controller {scenario.controller!r} reads wrench_measured: the scenario needs its F/T "
+                             f"sensor (ft_sensor.kind: flange), whose reading the robot publishes on WRENCH")
+        at_rest["wrench_measured"] = np.zeros(6)
     warm(controller, at_rest, period)
     simulator = Simulator(controller)
     context = simulator.get_mutable_context()
-    state_in, force_in = (controller.GetInputPort(name).FixValue(context, value) for name, value in at_rest.items())
-    return NodeController(controller, simulator, context, state_in, force_in,
-                          controller.GetOutputPort("torque_commanded"))
+    fixed = {name: controller.GetInputPort(name).FixValue(context, value) for name, value in at_rest.items()}
+    return NodeController(controller, simulator, context, fixed["state_measured"], fixed["force_measured"],
+                          controller.GetOutputPort("torque_commanded"), fixed.get("wrench_measured"))
 
 
 @dataclasses.dataclass
@@ -385,6 +398,10 @@ class _Robot:
         self.recent: collections.OrderedDict = collections.OrderedDict()  # our statuses: stamp -> bytes
         self.force_us = force_sample_us(scenario)
         self.last_force = -1
+        # the F/T sensor's reading, all six fields, at its own rate (held between its samples)
+        self.wrench_us = max(int(round(scenario.ft_sensor.sample_period * 1e6)), 1) \
+            if "wrench_measured" in self.rs.ports else 0
+        self.last_wrench = -1
         self.fault, self.end_k, self.bus_ok = None, None, True
         self.control = control
         self.record = None
@@ -448,6 +465,11 @@ class _Robot:
                 self.last_force = stamp
                 self.bus.publish(self.names["FORCE"], force_message(self.base_us + stamp,
                                                                     ports["force_measured"].Eval(context)))
+            wrench_stamp = max(t_us - 1, 0) // self.wrench_us * self.wrench_us if self.wrench_us else -1
+            if self.wrench_us and (wrench_stamp != self.last_wrench or waiting):
+                self.last_wrench = wrench_stamp
+                w = ports["wrench_measured"].Eval(context)
+                self.bus.publish(self.names["WRENCH"], force_message(self.base_us + wrench_stamp, w[:3], w[3:]))
             self.sent_wall[t_us] = time.perf_counter()
             self.bus.publish(self.names["STATUS"], data)
         except LinkError as err:
@@ -777,6 +799,7 @@ class _Node:
         self.names = channels(prefix)
         self.pending: list = []
         self.forces: collections.deque = collections.deque(maxlen=FORCE_HISTORY)  # (stamp, force), oldest first
+        self.wrenches: collections.deque = collections.deque(maxlen=FORCE_HISTORY)  # (stamp, wrench), the same
         self.counts = {"foreign": 0, "unforced": 0, "clock_jumps": 0, "duplicates": 0, "answered": 0}
         self.first_us = self.last_us = None
         self.jumps_since_answer = 0  # statuses off the robot's clock since the last one answered
@@ -786,6 +809,8 @@ class _Node:
         self.ended = "no_status"
         self.detail = ""
         bus.subscribe(self.names["FORCE"], self.on_force)
+        if self.nc.wrench_in is not None:
+            bus.subscribe(self.names["WRENCH"], self.on_wrench)
         bus.subscribe(self.names["STATUS"], self.on_status)
         if ready is not None:
             ready()
@@ -796,6 +821,13 @@ class _Node:
             self.counts["foreign"] += 1
         else:
             self.forces.append(got)
+
+    def on_wrench(self, channel, data):
+        got = wrench_from(data)
+        if got is None:
+            self.counts["foreign"] += 1
+        else:
+            self.wrenches.append(got)
 
     def on_status(self, channel, data):
         self.pending.append((time.perf_counter(), data))
@@ -859,7 +891,10 @@ class _Node:
                 # the force of this status's time: the newest reading not after it (a reading of
                 # the next step can arrive before that step's status)
                 reading = next((f for f in reversed(self.forces) if f[0] <= utime), None)
-                if reading is None or utime - reading[0] > self.stale_s * 1e6:
+                wrench = next((w for w in reversed(self.wrenches) if w[0] <= utime), None) \
+                    if self.nc.wrench_in is not None else (utime, None)
+                if reading is None or utime - reading[0] > self.stale_s * 1e6 or wrench is None \
+                        or utime - wrench[0] > self.stale_s * 1e6:
                     self.counts["unforced"] += 1  # no force reading of this status's time: no command
                     continue
                 if self.first_us is None:
@@ -870,7 +905,7 @@ class _Node:
                 watchdog.t, watchdog.since = t, begin
                 try:
                     with signals_held(), exit_guarded():  # a signal inside Drake's calls: raised after them
-                        torque = nc.command(np.concatenate([q, v]), reading[1], t)
+                        torque = nc.command(np.concatenate([q, v]), reading[1], t, wrench[1])
                 except Exception as err:  # a user's controller that raised: its file and line, in one line
                     mine = controller_raised(err, name, f" (at the status of t = {t:.3f} s)")
                     if mine is None:

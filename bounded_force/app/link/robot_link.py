@@ -403,8 +403,9 @@ def replay(scenario, log: nodes.RobotLog, ticks: dict) -> nodes.RobotLog:
     commands = {}
 
     def answer(t_us: int) -> None:  # the node's tick for the status at t_us
+        wrench = rs.ports["wrench_measured"].Eval(rs.context) if "wrench_measured" in rs.ports else None
         commands[t_us] = nc.command(rs.ports["state_measured"].Eval(rs.context),
-                                    rs.ports["force_measured"].Eval(rs.context), t_us * 1e-6).copy()
+                                    rs.ports["force_measured"].Eval(rs.context), t_us * 1e-6, wrench).copy()
     answer(0)
     a = log.arrays
     out = {k: [] for k in ("t", *nodes.LOGGED, "u")}
