@@ -121,12 +121,12 @@ def _compare(args) -> int:
                          f"(e.g. {','.join(CONTROLLERS)}); got {args.controllers!r}")
     check_arguments(args.seeds, STIFFNESS if args.stiffness is None else args.stiffness, controllers)
     scenario = _batch_scenario(args, "compare")
-    scenario, sources = with_gains(scenario, args.gains or (), controllers)
+    scenario, sources, configs = with_gains(scenario, args.gains or (), controllers)
     with progress_bar(args, 0, "runs", stage="starting the engine") as bar:
         result = compare(scenario=scenario, out=args.out, seeds=args.seeds,
                          stiffness=STIFFNESS if args.stiffness is None else args.stiffness, controllers=controllers,
                          workers=args.workers, scheduler=args.scheduler, progress=runs_progress(bar),
-                         gains_source=sources)
+                         gains_source=sources, configs=configs)
     print(result["line"])
     return 0
 
@@ -160,7 +160,7 @@ def _tune(args) -> int:
     scenario = scenario_from_args(args)  # tune() validates the settings and the controller before any run
     conditions, origin = tune_conditions(args, scenario)
     settings = TuneSettings(**conditions, seeds=args.seeds, trials=args.trials, time_limit_s=args.time_limit,
-                            seed=args.optimizer_seed, origin=origin, reflex=args.reflex,
+                            seed=args.optimizer_seed, origin=origin, reflex=args.reflex, pinned=pinned_keys(args),
                             stiffness_band=args.stiffness_band, start_refinement=not args.no_start_refinement,
                             margins=Margins(certificate=args.certificate_margin, period=args.period_margin,
                                             parameter=args.parameter_margin, stiffness=args.stiffness_margin))
@@ -177,6 +177,14 @@ def _tune(args) -> int:
                       scheduler=args.scheduler, progress=progress)
     print(result["line"])
     return result["exit_code"]
+
+
+def pinned_keys(args) -> tuple:
+    """The controller_config keys a --set gives: a user controller's tune leaves them out of its search."""
+    from bounded_force.diagrams.scenario import override_value
+
+    paths = (override_value(text)[0] for text in getattr(args, "set", None) or ())
+    return tuple(sorted({p.split(".")[1] for p in paths if p.startswith("controller_config.") and p.count(".") >= 1}))
 
 
 # tune's conditions: its flag, the scenario path it sets, tune's default

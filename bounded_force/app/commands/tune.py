@@ -26,6 +26,7 @@ import contextlib
 import dataclasses
 import json
 import math
+import sys
 import time
 from dataclasses import dataclass, field
 
@@ -73,6 +74,7 @@ class TuneSettings:
     stiffness_band: bool = False  # the seed runs in turn at k, k / (1 + rho_k'), k (1 + rho_k') (STIFFNESS_BAND)
     start_refinement: bool = True  # step 9 on the start trials (refine_starts); --no-start-refinement
     origin: dict = field(default_factory=dict)  # condition -> where it came from (a flag, --set, the scenario)
+    pinned: tuple = ()  # a user controller's controller_config keys given by --set: not searched
 
     def validate(self) -> TuneSettings:
         if not (isinstance(self.sample_period, (int, float)) and 0 < self.sample_period <= 0.1):
@@ -596,7 +598,9 @@ def tune(*, scenario: Scenario, out, settings: TuneSettings | None = None, worke
     settings = (settings or TuneSettings()).validate()
     engine.check_scheduler(scheduler)
     tuned_conditions = conditions(scenario, settings)
-    space = make_space(tuned_conditions, settings.margins)
+    space = make_space(tuned_conditions, settings.margins, settings.pinned)
+    for warning in getattr(space, "warnings", ()):  # a user's declaration the search cannot act on
+        print(f"bounded-force tune: warning: {warning}", file=sys.stderr, flush=True)
     start = time.perf_counter()
     # the engine first: a cluster or scheduler that fails leaves no folder
     with engine.open_client(client=client, workers=workers, tasks=4 * BATCH, scheduler=scheduler) as c, \

@@ -321,9 +321,99 @@ class BaselineSpace(_Space):
         return {"lhs_over_u_M": None, "others_hold": True, "checks": []}
 
 
-def make_space(scenario: Scenario, margins: Margins = Margins()):
+class UserSpace(_Space):
+    """A user's controller: the controller_config numbers its factory declares tunable
+    (bounded_force/tunable.py), pinned keys left out. It has no certificate: its trials are
+    judged by the measured constraints only."""
+
+    certificate_note = ("A user controller has no certificate: its trials are ranked by the measured constraints "
+                        "only (the torque bound is checked over the seeds, not proven).")
+    PROBE_S = 0.05  # s the controller runs on fixed inputs to tell whether a declared key moves its torque
+    PROBE_SPEED = 0.1  # rad/s every joint moves at in the probe, and the force reads half f_d: errors to act on
+
+    def __init__(self, scenario: Scenario, margins: Margins = Margins(), pinned=()):
+        from bounded_force.diagrams.controllers import resolve
+        from bounded_force.tunable import declared
+
+        self.scenario, self.margins = scenario, margins
+        self.params = declared(resolve(scenario.controller).factory, scenario.controller_config, pinned)
+        self._set_ranges({r.name: (r.low, r.high) for r in self.params if not r.log},
+                         {r.name: (r.low, r.high) for r in self.params if r.log})
+        self.warnings = self._unmoved()
+
+    def scenario_of(self, values: dict) -> Scenario:
+        from bounded_force.tunable import config_of
+
+        return dataclasses.replace(self.scenario, controller_config=config_of(self.params, values,
+                                                                              self.scenario.controller_config))
+
+    def suggest(self, trial) -> tuple[Scenario, dict]:
+        return self.scenario_of({r.name: self._suggest(trial, r.name) for r in self.params}), {}
+
+    def _given(self) -> dict | None:
+        """The scenario's own controller_config values of every searched number, or None."""
+        out = {}
+        for r in self.params:
+            v = self.scenario.controller_config.get(r.key)
+            v = v[r.index] if r.index is not None and isinstance(v, list) and r.index < len(v) else \
+                (v if r.index is None else None)
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                return None
+            out[r.name] = float(v)
+        return out
+
+    def initial(self) -> list[dict]:
+        given = self._given()
+        if given is None or any(r.log and given[r.name] <= 0 for r in self.params):
+            return []
+        return [self._clip({k: math.log10(v) if k in self.logs else v for k, v in given.items()})]
+
+    def certificate(self, scenario: Scenario) -> dict:
+        return {"lhs_over_u_M": None, "others_hold": True, "checks": []}
+
+    def _torque_after(self, values: dict):
+        """The controller alone, its inputs fixed (q0 moving at PROBE_SPEED, half of f_d measured), its
+        torque after PROBE_S."""
+        from pydrake.systems.analysis import Simulator
+
+        from bounded_force.diagrams.controllers import make_controller
+
+        scenario = self.scenario_of(values)
+        system = make_controller(scenario, scenario.robot_model())
+        simulator = Simulator(system)
+        context = simulator.get_mutable_context()
+        probe = {"state_measured": np.concatenate([scenario.q0, np.full(len(scenario.q0), self.PROBE_SPEED)]),
+                 "force_measured": 0.5 * np.asarray(scenario.f_d, dtype=float), "wrench_measured": np.zeros(6)}
+        for name, value in probe.items():
+            if system.HasInputPort(name):
+                system.GetInputPort(name).FixValue(context, value)
+        simulator.AdvanceTo(self.PROBE_S)
+        return np.array(system.GetOutputPort("torque_commanded").Eval(context), dtype=float)
+
+    def _unmoved(self) -> list[str]:
+        """A warning for each declared key whose whole range leaves the torque as it is (the factory
+        never reads it, or it acts only beyond what the probe sees): the search cannot move it."""
+        middle = {r.name: (math.sqrt(r.low * r.high) if r.log else 0.5 * (r.low + r.high)) for r in self.params}
+        out = []
+        for key in dict.fromkeys(r.key for r in self.params):
+            mine = [r for r in self.params if r.key == key]
+            lows = self._torque_after({**middle, **{r.name: r.low for r in mine}})
+            highs = self._torque_after({**middle, **{r.name: r.high for r in mine}})
+            if np.array_equal(lows, highs):
+                out.append(f"tunable key {key!r}: from its low to its high end it leaves the controller's torque "
+                           f"unchanged (moving at {self.PROBE_SPEED:g} rad/s, half of f_d measured, after "
+                           f"{self.PROBE_S:g} s): the factory may never read it, and then the search cannot move it")
+        return out
+
+
+def make_space(scenario: Scenario, margins: Margins = Margins(), pinned=()):
+    from bounded_force.diagrams.controllers import is_builtin
+
+    if not is_builtin(scenario.controller):
+        return UserSpace(scenario, margins, pinned)
     if scenario.controller not in TUNABLE:
-        raise InputError(f"--controller: tune knows the gains of {', '.join(TUNABLE)}; got {scenario.controller!r}")
+        raise InputError(f"--controller: tune knows the gains of {', '.join(TUNABLE)} and of a user's controller "
+                         f"that declares them (make.tunable); got {scenario.controller!r}")
     if scenario.controller == "gsf":
         return GsfSpace(scenario, margins)
     return BaselineSpace(scenario, scenario.controller, margins)

@@ -59,8 +59,14 @@ def _spread(rows, key) -> str:
 
 
 def section(scenario) -> dict:
-    part = getattr(scenario, scenario.controller)
-    return dataclasses.asdict(part)
+    """The tuned controller's gains: a built-in's section, a user controller's controller_config."""
+    part = getattr(scenario, scenario.controller, None)
+    return dataclasses.asdict(part) if dataclasses.is_dataclass(part) else dict(scenario.controller_config)
+
+
+def section_name(scenario) -> str:
+    part = getattr(scenario, scenario.controller, None)
+    return scenario.controller if dataclasses.is_dataclass(part) else "controller_config"
 
 
 def _flat(prefix: str, values: dict) -> dict:
@@ -96,7 +102,7 @@ def trial_rows(records, chosen, front) -> list[dict]:
                **{f"constraint_{k}": v for k, v in r["tested"].items()}}
         if r["scenario"] is not None:
             row["scenario_file"] = f"scenarios/{scenario_id(r['scenario'])}.yaml"
-            row.update(_flat(f"{r['scenario'].controller}.", section(r["scenario"])))
+            row.update(_flat(f"{section_name(r['scenario'])}.", section(r["scenario"])))
         rows.append(row)
     return rows
 
@@ -105,9 +111,9 @@ def _admissible(row, record) -> bool:
     return admissible(row, float(np.linalg.norm(record["scenario"].f_d)))
 
 
-def _certificate_lines(chosen_cert: dict, reference_cert: dict, label: str, margin: float) -> list[str]:
+def _certificate_lines(chosen_cert: dict, reference_cert: dict, label: str, margin: float, note: str = "") -> list[str]:
     if not chosen_cert.get("checks"):
-        return ["The controller has no certificate of its own (not the GSF law): the torque bound is checked "
+        return [note or "The controller has no certificate of its own (not the GSF law): the torque bound is checked "
                 "over the seeds only.", ""]
     ref = {c["name"]: c for c in reference_cert.get("checks", [])}
     lines = [f"| condition | {label}: left | right | margin | holds | scenario's gains: margin | holds |",
@@ -254,7 +260,9 @@ def report_markdown(space, settings, records, chosen, front, why, uncertified, w
              f"optimizer "
              f"seed {settings.seed}, optuna TPE with constraints; {runs['executed']} runs and linearizations "
              f"executed, {runs['reused']} reused from the folder; {wall_s:.0f} s.",
-             f"Margins: Eq. (38) LHS <= {1 - m.certificate:g} u_M; the loop stable up to {m.period:g} x the sample "
+             "Margins: " + ("" if getattr(space, "certificate_note", "")
+                           else f"Eq. (38) LHS <= {1 - m.certificate:g} u_M; ")
+             + f"the loop stable up to {m.period:g} x the sample "
              f"period; |u_i| < T_i, settling (2 % band on the force's trailing mean) and |mean f_e - f_d| over "
              f"the last 0.5 s <= 0.1 N in every seed"
              + "; no reflex the scenario models fires in any seed"
@@ -272,17 +280,20 @@ def report_markdown(space, settings, records, chosen, front, why, uncertified, w
         if uncertified is not None:
             lines += ["## Best UNCERTIFIED tuning (uncertified.yaml): not certified, do not rely on its torque bound",
                       "", f"Trial {uncertified['number']}: {why_uncertified}.", "",
-                      "```yaml", yaml.safe_dump({name: section(uncertified["scenario"])}, sort_keys=False).rstrip(),
+                      "```yaml", yaml.safe_dump({section_name(sc): section(uncertified["scenario"])},
+                                                sort_keys=False).rstrip(),
                       "```", ""]
         shown = uncertified
     else:
         lines += ["## Chosen", "", f"Trial {chosen['number']}: {why}.", "",
-                  "```yaml", yaml.safe_dump({name: section(chosen["scenario"])}, sort_keys=False).rstrip(), "```", ""]
+                  "```yaml", yaml.safe_dump({section_name(sc): section(chosen["scenario"])}, sort_keys=False).rstrip(),
+                  "```", ""]
         shown = chosen
     if shown is not None:
         label = "chosen" if shown is chosen else "uncertified"
         lines += ["## Certificate (check_tuning)", ""]
-        lines += _certificate_lines(shown["certificate"], reference["reference_certificate"], label, m.certificate)
+        lines += _certificate_lines(shown["certificate"], reference["reference_certificate"], label, m.certificate,
+                                    getattr(space, "certificate_note", ""))
         peaks = [number(r, "peak_u_over_T") for r in shown["rows"] if number(r, "peak_u_over_T") is not None]
         if shown["certificate"].get("checks") and shown["constraints"]["certificate"] <= 0 and peaks:
             worst = max(peaks)
