@@ -314,7 +314,7 @@ def test_compare_takes_tuned_gains_and_says_so(tmp_path):
 
     tuned = tmp_path / "tuned.yaml"
     tuned.write_text("controller: osc\nosc:\n  K_p: [200.0, 200.0, 200.0]\n")
-    scenario, sources = with_gains(load_scenario(), [tuned], ("gsf", "osc"))
+    scenario, sources, _ = with_gains(load_scenario(), [tuned], ("gsf", "osc"))
     assert scenario.osc.K_p == [200.0, 200.0, 200.0] and sources["osc"] == f"from {tuned}"
     assert sources["gsf"] == "the scenario's gains"
     with pytest.raises(ValueError, match="given twice"):

@@ -108,15 +108,17 @@ def check_arguments(seeds: int, stiffness, controllers) -> None:
         resolve(name)  # one line naming the allowed forms
 
 
-def plan(scenario: Scenario, *, seeds: int, stiffness, controllers) -> list[dict]:
+def plan(scenario: Scenario, *, seeds: int, stiffness, controllers, configs: dict | None = None) -> list[dict]:
     """Every run: {study, controller, seed, stiffness, yaml}. Noise seeds from the
     scenario's noise.seed on; the stiffness study is noise-free. Every controller meets the
-    same actuators (Eq. 2's sat_T unless the scenario says ideal)."""
+    same actuators (Eq. 2's sat_T unless the scenario says ideal); a user controller with its
+    own tuned controller_config (configs) runs with it."""
     jobs = []
     # the same limits for all: "paper" actuators would leave Ref. [17] unlimited, as the paper ran it
     actuators = "clipped" if scenario.actuators == "paper" else scenario.actuators
     for name in controllers:
-        base = dataclasses.replace(scenario, controller=name, actuators=actuators)
+        base = dataclasses.replace(scenario, controller=name, actuators=actuators,
+                                   controller_config=(configs or {}).get(name, scenario.controller_config))
         clean = dataclasses.replace(base, noise=dataclasses.replace(base.noise, kind="none"))
         jobs.append({"study": "noise_free", "controller": name, "seed": None, "stiffness": scenario.plane.stiffness,
                      "yaml": dump_scenario(clean)})
@@ -143,17 +145,35 @@ def gains_used(scenario: Scenario, name: str):
             else "its own (no controller_config given)")
 
 
-def with_gains(scenario: Scenario, files, controllers) -> tuple[Scenario, dict]:
+def same_controller(a: str, b: str) -> bool:
+    """Whether two controller names name one controller (a user's file by its resolved path)."""
+    from bounded_force.diagrams.controllers import user_file
+
+    if a == b:
+        return True
+    fa, fb = user_file(a), user_file(b)
+    return fa is not None and fa == fb and a.rpartition(":")[2] == b.rpartition(":")[2]
+
+
+def with_gains(scenario: Scenario, files, controllers) -> tuple[Scenario, dict, dict]:
     """The scenario with each file's controller section (a tuned.yaml names its controller),
-    and where each controller's gains come from."""
+    where each controller's gains come from, and a user controller's own controller_config
+    (its tuned.yaml's), by its name in `controllers`."""
     from bounded_force.diagrams.scenario import load_scenario, read_scenario_text
 
     sources = {name: DEFAULT_GAINS for name in controllers}
+    configs = {}
     for path in files:
         other = load_scenario(path)
-        name = other.controller
         text = read_scenario_text(path)
         named = re.search(r"^controller:", text, re.M) is not None
+        user = next((c for c in controllers if c not in REGISTRY and same_controller(c, other.controller)), None)
+        if named and user is not None:  # a user controller's tuned.yaml: its controller_config
+            if sources[user] != DEFAULT_GAINS:
+                raise InputError(f"--gains {path}: the gains of {user} are given twice")
+            configs[user], sources[user] = dict(other.controller_config), f"from {path}"
+            continue
+        name = other.controller
         if not named or name not in controllers or not dataclasses.is_dataclass(getattr(other, name, None)):
             baselines = "tune-baselines" in text[:200]
             raise InputError(
@@ -167,7 +187,7 @@ def with_gains(scenario: Scenario, files, controllers) -> tuple[Scenario, dict]:
             raise InputError(f"--gains {path}: the gains of {name} are given twice")
         scenario = dataclasses.replace(scenario, **{name: getattr(other, name)})
         sources[name] = f"from {path}"
-    return scenario, sources
+    return scenario, sources, configs
 
 
 def summarize(rows: list[dict], scenario: Scenario, controllers, seeds: int, stiffness) -> dict:
@@ -256,7 +276,7 @@ def markdown(summary: dict) -> str:
 
 def compare(*, scenario: Scenario, out, seeds: int = DEFAULT_SEEDS, stiffness=STIFFNESS,
             controllers=CONTROLLERS, workers: int | None = None, scheduler: str | None = None,
-            client=None, progress=None, gains_source: dict | None = None) -> dict:
+            client=None, progress=None, gains_source: dict | None = None, configs: dict | None = None) -> dict:
     """Runs the comparison on the Dask engine and writes `out` (checked before any run,
     written beside and moved into place at the end: see output_paths.OutputFolder).
     progress(done, total) after each run. Returns the summary and a text line."""
@@ -264,7 +284,7 @@ def compare(*, scenario: Scenario, out, seeds: int = DEFAULT_SEEDS, stiffness=ST
     controllers = tuple(controllers)
     check_arguments(seeds, stiffness, controllers)
     engine.check_scheduler(scheduler)
-    jobs = plan(scenario, seeds=seeds, stiffness=stiffness, controllers=controllers)
+    jobs = plan(scenario, seeds=seeds, stiffness=stiffness, controllers=controllers, configs=configs)
     start = time.perf_counter()
     columns = ("study", "controller", "seed", "stiffness")
     with batch(jobs, command="compare", out=out, task=lambda job: job["yaml"],
@@ -273,6 +293,8 @@ def compare(*, scenario: Scenario, out, seeds: int = DEFAULT_SEEDS, stiffness=ST
         if all(r["status"] != "ok" for r in rows):
             raise SimulationStopped(f"every run of the comparison failed; the first: {rows[0]['error']}")
         summary = summarize(rows, scenario, controllers, seeds, stiffness)
+        for name, config in (configs or {}).items():  # a user controller's own tuned gains
+            summary["gains"][name] = {"controller_config": config}
         summary["gains_source"] = {n: (gains_source or {}).get(n, DEFAULT_GAINS) for n in controllers}
         import pandas as pd
 
