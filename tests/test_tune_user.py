@@ -130,3 +130,27 @@ def test_a_list_valued_key_takes_one_range_per_element_or_one_for_all():
     assert config == {"other": 1, "kp": [5.0, 6.0, 7.0], "kv": [0.5, 1.5]}
     with pytest.raises(InputError, match="has 2 ranges, and controller_config.kv 3 numbers"):
         declared(factory, {"kv": [1.0, 2.0, 3.0]})
+
+
+def test_compare_runs_a_user_controller_at_its_own_tuned_gains(tmp_path):
+    """compare --controllers gsf,FILE.py:make --gains T/tuned.yaml: that controller's runs take the
+    file's controller_config, the others the scenario's, and compare.md says where each came from."""
+    from bounded_force.app.commands.compare import plan, with_gains
+    from bounded_force.diagrams.scenario import dump_scenario
+
+    name = _controller(tmp_path, '{"kd": (1.0, 100.0, "log")}')
+    tuned = tmp_path / "tuned.yaml"
+    tuned.write_text(dump_scenario(load_scenario(overrides=[f"controller={name}", "controller_config.kd=42.0"])))
+    relative = f"{(tmp_path / 'damped.py').relative_to(tmp_path)}:make"
+    import os
+
+    here = os.getcwd()
+    os.chdir(tmp_path)  # the comparison names the file as the user typed it
+    try:
+        scenario, sources, configs = with_gains(load_scenario(), [tuned], ("gsf", relative))
+        jobs = plan(scenario, seeds=0, stiffness=(), controllers=("gsf", relative), configs=configs)
+    finally:
+        os.chdir(here)
+    assert configs == {relative: {"kd": 42.0}} and sources[relative] == f"from {tuned}"
+    ran = {job["controller"]: yaml.safe_load(job["yaml"]).get("controller_config", {}) for job in jobs}
+    assert ran[relative] == {"kd": 42.0} and ran["gsf"] == {}
