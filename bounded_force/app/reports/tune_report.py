@@ -179,17 +179,20 @@ def first_failure(record: dict) -> tuple[str, str]:
     return "", ""
 
 
-def funnel_lines(records: list[dict], settings, wall_s: float) -> list[str]:
+def funnel_lines(records: list[dict], settings, wall_s: float, certified: bool = True) -> list[str]:
     """How far the trials got, each constraint counted over the trials that reached the stage
-    testing it, and what the budget was worth."""
+    testing it, and what the budget was worth (certified: the controller has a certificate)."""
     default_trials = next(f.default for f in dataclasses.fields(settings) if f.name == "trials")
     n = len(records)
     reached = {stage: sum(STAGE_ORDER[r["stage"]] >= STAGE_ORDER[stage] for r in records) for stage in STAGE_ORDER}
-    lines = [f"Stages reached by the {n} trials: {reached['certificate']} built (the other "
-             f"{n - reached['certificate']} left no room in Eq. (38)); {reached['linearization']} linearized through "
+    built = (f"{reached['certificate']} built (the other {n - reached['certificate']} left no room in Eq. (38)); "
+             if certified else "")
+    lines = [f"Stages reached by the {n} trials: {built}{reached['linearization']} linearized through "
              f"the link; {reached['raced seeds']} ran the raced seeds; {reached['all seeds']} ran every seed.", "",
              "Each constraint counted over the trials that reached the stage testing it:", ""]
     for key, stage in TESTED_AT.items():  # every one a constraint (the reflex: the scenario's, --reflex's too)
+        if key == "certificate" and not certified:
+            continue
         pool = [r for r in records if STAGE_ORDER[r["stage"]] >= STAGE_ORDER[stage]]
         tested = [r for r in pool if r["tested"].get(key) is not None]
         failed = sum(r["tested"][key] > 0 for r in tested)
@@ -276,7 +279,8 @@ def report_markdown(space, settings, records, chosen, front, why, uncertified, w
         lines += refinement_lines(refinement)
     lines += [f"{len(feasible)} of {len(records)} trials meet every constraint; the front has {len(front)}.", ""]
     if chosen is None:
-        lines += ["## No trial met every constraint", ""] + funnel_lines(records, settings, wall_s)
+        lines += ["## No trial met every constraint", ""] + funnel_lines(
+            records, settings, wall_s, certified=not getattr(space, "certificate_note", ""))
         if uncertified is not None:
             lines += ["## Best UNCERTIFIED tuning (uncertified.yaml): not certified, do not rely on its torque bound",
                       "", f"Trial {uncertified['number']}: {why_uncertified}.", "",
@@ -322,8 +326,10 @@ def report_markdown(space, settings, records, chosen, front, why, uncertified, w
                f"normal force "
                f"{fmt(number(mine, 'final_normal_force'), 4, fixed=False)} N), " if label else "Force settling time: ")
               + f"the scenario's gains {fmt(number(ref, 'force_settling_time'), 4, fixed=False)} s (final normal force "
-              f"{fmt(number(ref, 'final_normal_force'), 4, fixed=False)} N; the paper's Table 1 gains: 1.28 s). '-': "
-              f"never settles "
+              f"{fmt(number(ref, 'final_normal_force'), 4, fixed=False)} N"
+              + ("; the paper's Table 1 gains: 1.28 s" if sc.robot_model().is_paper_arm and name == "gsf" else "")
+              + "). '-': "
+              "never settles "
               "in t_final.", ""]
     lines += ["## Pareto front (feasible trials)", "",
               "| trial | " + " | ".join(_short(k) for k in OBJECTIVES) + " | LHS / u_M | period ratio |",
