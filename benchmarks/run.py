@@ -62,7 +62,9 @@ def time_run(scenario, repeat, state_only_logging=None):
         row = {"wall_s": wall, "sim_s": scenario.t_final, "real_time_factor": scenario.t_final / wall,
                "derivative_evaluations": integrator.get_num_derivative_evaluations(),
                "steps": integrator.get_num_steps_taken(), "build_s": build_s}
-        row["us_per_evaluation"] = 1e6 * wall / row["derivative_evaluations"]
+        # a diagram without continuous state (a discrete plant, a sampled law) takes no evaluation
+        row["us_per_evaluation"] = 1e6 * wall / row["derivative_evaluations"] if row["derivative_evaluations"] \
+            else None
         walls.append(wall)
         if best is None or wall < best["wall_s"]:
             best = row

@@ -80,7 +80,8 @@ def make_arm_station(scenario, meshcat=None, *, contact: str = "plant") -> Diagr
     robot = scenario.robot_model()
     friction = scenario.joint_friction.law(robot.num_joints)
     if friction is not None:  # the drive's friction, against the motion (the URDF's damping is the plant's own)
-        joints = builder.AddNamedSystem("joint_friction", make_joint_friction(friction, robot.num_joints))
+        joints = builder.AddNamedSystem("joint_friction", make_joint_friction(friction, robot.num_joints,
+                                                                               scenario.plant.time_step))
         builder.Connect(plant.get_state_output_port(), joints.get_input_port())
         builder.Connect(joints.get_output_port(), plant.get_applied_generalized_force_input_port())
     if config.ideal and not discrete:

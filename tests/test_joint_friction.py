@@ -172,3 +172,16 @@ def test_property_8_comes_from_the_friction_envelope():
     assert ours["f_m"] == pytest.approx(f_m, rel=1e-3) and ours["f_M"] == pytest.approx(f_M, rel=1e-3)
     without = plant_constants(points, robot, pose=True)  # the URDF's damping alone: 38x smaller f_m
     assert ours["f_m"] > 20 * without["f_m"]
+
+
+def test_a_discrete_plants_friction_is_the_same_law_without_any_state():
+    """On a discrete plant (plant.time_step > 0) the station's friction is a stateless system:
+    its output at sampled speeds is -tau_f of FrictionTorque.cpp, and it adds no state."""
+    scenario = load_scenario(PANDA, overrides=["plant.time_step=0.001"])
+    system = make_joint_friction(scenario.joint_friction.law(7), 7, scenario.plant.time_step)
+    context = system.CreateDefaultContext()
+    assert context.num_continuous_states() == 0 and context.num_discrete_state_groups() == 0
+    rng = np.random.default_rng(5)
+    for qdot in rng.uniform(-2.0, 2.0, (3, 7)):
+        system.get_input_port().FixValue(context, np.r_[scenario.q0, qdot])
+        np.testing.assert_allclose(system.get_output_port().Eval(context), -gaz_friction(qdot), rtol=1e-12)
