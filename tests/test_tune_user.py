@@ -154,3 +154,19 @@ def test_compare_runs_a_user_controller_at_its_own_tuned_gains(tmp_path):
     assert configs == {relative: {"kd": 42.0}} and sources[relative] == f"from {tuned}"
     ran = {job["controller"]: yaml.safe_load(job["yaml"]).get("controller_config", {}) for job in jobs}
     assert ran[relative] == {"kd": 42.0} and ran["gsf"] == {}
+
+
+def test_the_docs_tunable_example_declares_four_gains_the_search_can_move(tmp_path):
+    """docs/tune.md's Cartesian impedance with a force PI: its declaration is read as written, every
+    key moves its torque (no warning), and its file's own defaults start no trial (none is given)."""
+    import re
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "tune.md").read_text()
+    (tmp_path / "impedance_force_pi.py").write_text(
+        re.search(r"<!-- tunable-example -->\n```python\n(.*?)```", text, re.S).group(1))
+    scenario = load_scenario("scenarios/panda_table.yaml",
+                             overrides=[f"controller={tmp_path / 'impedance_force_pi.py'}:make"])
+    space = make_space(scenario)
+    assert set(space.ranges) == {"k_t", "k_r", "k_pf", "k_if"} and space.logs == {"k_t", "k_r"}
+    assert space.warnings == [] and space.initial() == []
