@@ -332,9 +332,12 @@ class UserSpace(_Space):
     PROBE_SPEED = 0.1  # rad/s every joint moves at in the probe, and the force reads half f_d: errors to act on
 
     def __init__(self, scenario: Scenario, margins: Margins = Margins(), pinned=()):
-        from bounded_force.diagrams.controllers import resolve
+        from bounded_force.diagrams.controllers import resolve, user_file
         from bounded_force.tunable import declared
 
+        path = user_file(scenario.controller)
+        if path is not None:  # tuned.yaml names the file wherever it is run from
+            scenario = dataclasses.replace(scenario, controller=f"{path}:{scenario.controller.rpartition(':')[2]}")
         self.scenario, self.margins = scenario, margins
         self.params = declared(resolve(scenario.controller).factory, scenario.controller_config, pinned)
         self._set_ranges({r.name: (r.low, r.high) for r in self.params if not r.log},

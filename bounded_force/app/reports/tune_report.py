@@ -246,7 +246,7 @@ def _cell(text: str) -> str:
 
 
 def report_markdown(space, settings, records, chosen, front, why, uncertified, why_uncertified, reference,
-                    wall_s, runs, refinement=()) -> str:
+                    wall_s, runs, refinement=(), out: str = "OUT") -> str:
     sc = space.scenario
     name = sc.controller
     S, k = settings.sample_period, settings.delay_samples
@@ -289,9 +289,12 @@ def report_markdown(space, settings, records, chosen, front, why, uncertified, w
                       "```", ""]
         shown = uncertified
     else:
+        first = sc.noise.seed + settings.seeds  # the first seed tune did not run
         lines += ["## Chosen", "", f"Trial {chosen['number']}: {why}.", "",
                   "```yaml", yaml.safe_dump({section_name(sc): section(chosen["scenario"])}, sort_keys=False).rstrip(),
-                  "```", ""]
+                  "```", "", "Validate it on 20 seeds tune never saw (tuned.yaml is a whole scenario):", "",
+                  f"    bounded-force sweep --scenario {out}/tuned.yaml --vary noise.seed={first}:{first + 20} --out V",
+                  ""]
         shown = chosen
     if shown is not None:
         label = "chosen" if shown is chosen else "uncertified"
@@ -444,7 +447,7 @@ def write_outputs(folder, *, space, settings, records, chosen, front, why, uncer
         folder.write("uncertified.yaml", header + "# UNCERTIFIED: regulates f_d in every seed but fails the "
                      "certificate (report.md). Not a tuned result.\n" + dump_scenario(uncertified["scenario"]))
     md = report_markdown(space, settings, records, chosen, front, why, uncertified, why_uncertified, reference,
-                         wall_s, runs, refinement)
+                         wall_s, runs, refinement, out=str(getattr(folder, "out", "OUT")))
     folder.write("report.md", md)
     rows = trial_rows(records, chosen, front)
     for r in records:  # each trial's scenario, named in trials.parquet's scenario_file
