@@ -49,7 +49,7 @@ def rows_of(folder: Path) -> list[list[str]]:
 def _row(condition, controller, ok, failed) -> list[str]:
     if ok.empty:
         return [condition, controller, "0", str(failed)] + ["-"] * (len(COLUMNS) - 4)
-    holds = ok["final_force_error"].fillna(np.inf) <= BAND_N
+    holds = ok["final_force_offset"].abs().fillna(np.inf) <= BAND_N  # along f_d: the push, not the friction
     bounce = ok["contact_losses"].fillna(0) > 0 if "contact_losses" in ok else pd.Series(False, index=ok.index)
     slip = ok["slide_stick_slip"].fillna(0) > 0 if "slide_stick_slip" in ok else pd.Series(False, index=ok.index)
     stuck = f"{ok['slide_stick_fraction'].mean():.2f}" if "slide_stick_fraction" in ok else "-"
@@ -62,7 +62,8 @@ def _row(condition, controller, ok, failed) -> list[str]:
 def markdown(folders) -> str:
     lines = [HEADING, "",
              "One `bounded-force compare` per condition (its folder's compare.md has every index). "
-             f"Holds: |mean f_e - f_d| over the last 0.5 s <= {BAND_N} N. Bounce: the contact lost after the first "
+             f"Holds: the mean push along f_d over the last 0.5 s within {BAND_N} N of |f_d| (friction's tangential "
+             "force apart). Bounce: the contact lost after the first "
              "touch. Stick-slip: the tip sticks again after it first slid. A reflex: any the scenario models "
              "(counted, the run not stopped). 'k/n' counts the runs that ran; failed runs are apart.", "",
              "| " + " | ".join(COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
