@@ -237,7 +237,8 @@ def evaluation_ladder(scenario, rounds=8, n_calls=4000):
 
 def print_row(key: str, row: dict) -> None:
     print(f"{key:12s} {row['wall_s']:7.3f} {row['sim_s']:6.2f} {row['real_time_factor']:6.1f} "
-          f"{row['derivative_evaluations']:7d} {row['steps']:6d} {row['us_per_evaluation']:8.1f} "
+          f"{row['derivative_evaluations']:7d} {row['steps']:6d} "
+          f"{'-' if row['us_per_evaluation'] is None else format(row['us_per_evaluation'], '.1f'):>8s} "
           f"{row['build_s']:8.3f} {row['median_wall_s']:9.3f} {row['median_real_time_factor']:8.1f}")
 
 
@@ -459,6 +460,10 @@ def main(argv=None):
         report["runs"][name] = row = time_run(load_scenario(
             scenarios / "panda_table.yaml", overrides=["plant.time_step=0.001", *extra]), args.repeat)
         print_row(name, row)
+    # issue 40: the rigid table (hydroelastic tip, links colliding, SAP at 1 ms), as shipped
+    report["runs"]["gsf_panda_rigid_table"] = row = time_run(load_scenario(scenarios / "panda_rigid_table.yaml"),
+                                                             args.repeat)
+    print_row("gsf_panda_rigid_table", row)
     runs = report["runs"]
     per_eval = {k: runs[k]["us_per_evaluation"] for k in runs}
     ratios = {
@@ -485,6 +490,10 @@ def main(argv=None):
         "panda_tamsi_over_panda_wall": runs["gsf_panda_tamsi"]["wall_s"] / runs["gsf_panda"]["wall_s"],
         "panda_sap_sampled_law_over_panda_wall": (runs["gsf_panda_sap_sampled_law"]["wall_s"]
                                                   / runs["gsf_panda"]["wall_s"]),
+        # issue 40's goal: the rigid table at most the paper arm's noise-free run per simulated second
+        "rigid_table_over_paper_arm_per_simulated_second": ((runs["gsf_panda_rigid_table"]["wall_s"]
+                                                             / runs["gsf_panda_rigid_table"]["sim_s"])
+                                                            / (runs["gsf"]["wall_s"] / runs["gsf"]["sim_s"])),
         "paper_gsf_run_over_compiled_loop_wall": runs["gsf"]["wall_s"] / report["compiled_loop"]["wall_s"],
     }
     report["ratios"] = ratios
