@@ -170,3 +170,12 @@ def test_the_docs_tunable_example_declares_four_gains_the_search_can_move(tmp_pa
     space = make_space(scenario)
     assert set(space.ranges) == {"k_t", "k_r", "k_pf", "k_if"} and space.logs == {"k_t", "k_r"}
     assert space.warnings == [] and space.initial() == []
+
+
+def test_a_module_factory_is_tuned_as_a_file_is(tmp_path, monkeypatch):
+    """tune --controller module:factory (on sys.path, as PYTHONPATH=. gives it) reads the same
+    declaration as FILE.py:make."""
+    _controller(tmp_path, '{"kd": (1.0, 100.0, "log")}', name="damped_module.py")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    space = make_space(load_scenario(overrides=["controller=damped_module:make"]))
+    assert isinstance(space, UserSpace) and space.ranges == {"kd": (0.0, 2.0)} and space.logs == {"kd"}
