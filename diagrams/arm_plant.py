@@ -228,6 +228,47 @@ def tip_properties(table: TableContact, props: ProximityProperties) -> Proximity
     return props
 
 
+def tip_contact_at(table: TableContact, force: float) -> dict:
+    """Drake's own normal force law of the table's compliant tip, at `force` (N): the depth of
+    the tool point under the top face (m), the secant stiffness force / depth (what a controller's
+    linear model k delta must use to be exact at that force) and the tangent d force / d depth,
+    from static contact queries of a free tip sphere (bisection to 1e-9 m). The tip's mesh puts
+    its facets inside the sphere, so the depth exceeds the exact sphere's sqrt(f / (pi E))."""
+    from pydrake.geometry import Sphere
+    from pydrake.multibody.tree import SpatialInertia
+    from pydrake.systems.framework import DiagramBuilder
+
+    builder = DiagramBuilder()
+    plant, _ = AddMultibodyPlant(MultibodyPlantConfig(time_step=0.0, contact_model="hydroelastic_with_fallback"),
+                                 builder)
+    flat = Plane(origin=np.zeros(3), rotation=np.eye(3), stiffness=1.0)
+    surface = register_surface(plant, flat, table, _contact_properties(1.0))
+    body = plant.AddRigidBody("tip", SpatialInertia.SolidSphereWithMass(0.1, TOOL_RADIUS))
+    plant.RegisterCollisionGeometry(body, RigidTransform(), Sphere(TOOL_RADIUS), "tip",
+                                    tip_properties(table, _contact_properties(1.0)))
+    plant.Finalize()
+    diagram = builder.Build()
+    context = plant.GetMyMutableContextFromRoot(diagram.CreateDefaultContext())
+
+    def pushed(depth: float) -> float:  # the tip's push on the table at a tool-point depth
+        plant.SetFreeBodyPose(context, body, RigidTransform([0.0013, 0.0007, -depth]))
+        results = plant.get_contact_results_output_port().Eval(context)
+        total = 0.0
+        for i in range(results.num_hydroelastic_contacts()):
+            info = results.hydroelastic_contact_info(i)
+            sign = 1.0 if info.contact_surface().id_M() == surface else -1.0  # F_Ac_W: on id_M's body
+            total -= sign * info.F_Ac_W().translational()[2]
+        return total
+
+    low, high = 0.0, TOOL_RADIUS
+    while high - low > 1e-9:
+        mid = 0.5 * (low + high)
+        low, high = (mid, high) if pushed(mid) < force else (low, mid)
+    depth, step = 0.5 * (low + high), 1e-6
+    return {"depth": depth, "secant": force / depth,
+            "tangent": (pushed(depth + step) - pushed(depth - step)) / (2 * step)}
+
+
 def _link_contact(plant, scene_graph, geometries, tool_geometry, collide: bool, props) -> list:
     """The arm's collision geometries other than the tool's sphere: with `collide`, point contact
     with the surface (the surface's properties; none with each other or the tool); without,

@@ -101,7 +101,8 @@ class PlaneConfig:
                                   metadata={"unit": "m: the box along the plane's x, y and its depth"})
     # point (k delta, the paper's) or hydroelastic: a rigid table under a compliant tip sphere
     # (Drake's hydroelastic_with_fallback; a discrete plant). plane.stiffness stays the
-    # controllers' nominal k; the tip's is 2 sqrt(pi E f) at the force f (docs/conditions.md).
+    # controllers' nominal k (and the links' point contact with the table); the tip's own
+    # stiffness is 2 sqrt(pi E f) at the force f (docs/conditions.md, "A rigid table").
     contact_model: str = field(default="point", metadata={"unit": " | ".join(PLANE_CONTACT_MODELS)})
     # Pa: the tip's hydroelastic modulus E; f_n = pi E x^2 for a sphere on a rigid face (Drake's
     # "Estimation of Hydroelastic Parameters"). 1e8 Pa: the top of the 1e7-1e8 Pa that guide
@@ -124,11 +125,19 @@ class PlaneConfig:
                 and self.contact_model == "point" and not self.links_collide)
 
     def with_stiffness(self, k: float, push: float) -> "PlaneConfig":
-        """The plane at stiffness k (N/m): on a hydroelastic table the tip's modulus too, so that
-        its stiffness at the push |f_d| is k: 2 sqrt(pi E f) = k, E = k^2 / (4 pi f)."""
+        """The plane at stiffness k (N/m). On a hydroelastic table k is the tip's stiffness at the
+        push |f_d|: its modulus E = k^2 / (4 pi f) (2 sqrt(pi E f) = k), and the controllers'
+        nominal plane.stiffness the secant f / delta of the tip's law on its mesh at f
+        (arm_plant.tip_contact_at), where their linear model k delta is exact."""
         if self.contact_model != "hydroelastic":
             return dataclasses.replace(self, stiffness=float(k))
-        return dataclasses.replace(self, stiffness=float(k), tip_modulus=float(k) ** 2 / (4.0 * np.pi * push))
+        from bounded_force.diagrams.arm_plant import TableContact, tip_contact_at
+
+        moved = dataclasses.replace(self, tip_modulus=float(k) ** 2 / (4.0 * np.pi * push))
+        secant = tip_contact_at(TableContact(geometry="box", contact_model="hydroelastic",
+                                             tip_modulus=moved.tip_modulus,
+                                             tip_resolution_hint=moved.tip_resolution_hint), push)["secant"]
+        return dataclasses.replace(moved, stiffness=float(secant))
 
     def validate(self) -> "PlaneConfig":
         check_ranges(self, "plane")

@@ -6,7 +6,7 @@
 # are panda_table.yaml's. docs/conditions.md ("A rigid table") says where each number comes from.
 robot_urdf: panda.urdf
 q0_deg: [0.0, -13.62, 0.0, -135.47, 0.0, 121.85, 45.0]  # the tool 2 cm above the pad, pointing down
-x_d: [0.4635, 0.0, 0.29975]  # 0.25 mm inside the table: the tip's 0.18 mm at 10 N and its mesh's inset
+x_d: [0.4635, 0.0, 0.29975]  # 0.25 mm inside the table: where the tip's mesh carries 10 N (0.246 mm)
 f_d: [0.0, 0.0, -10.0]
 t_final: 6.0  # 2 s to press, 2 s sliding, 2 s holding (1 s had left the force 0.11 N short once the drive was in)
 controller: gsf
@@ -27,8 +27,11 @@ plane:  # the table's top face: z = 0.30 m, normal +z; the box spans x 0.2-0.8 m
   tip_resolution_hint: 0.002
   friction: 0.3
   links_collide: true
-  # The controllers' nominal k: the tip's 2 sqrt(pi E f) at f = 10 N (f = pi E x^2).
-  stiffness: 112100.0
+  # The controllers' nominal k: the secant f_d / delta of the tip's law at 10 N on its mesh
+  # (arm_plant.tip_contact_at: 0.246 mm deep), where their linear model k delta is exact. The
+  # tip's own stiffness there, d f / d delta, is 1.15e5 N/m (2 sqrt(pi E f) = 1.12e5 for the exact
+  # sphere). The links touch the table at this k too (point contact).
+  stiffness: 40690.0
 plant:
   time_step: 0.001
 control:
@@ -77,13 +80,13 @@ gsf:
   M_P: [1.93983, 4.57148, 1.62599]
   M_F: [0.00194177, 0.00457606, 0.720278]
   M_D: [0.997219, 2.35009, 1.20495]
-  M_a: [0.0221466, 35.8249, 7.86529, 0.502841, 5.75005, 20.7494, 0.15971, 0.739716, 2.23393, 2.0234, 0.332011, 0.28179, 0.0, 0.0, 134520.0]
-  L_a: [0.0199319, 32.2424, 7.07876, 0.452554, 5.17504, 18.6744, 0.143739, 0.665744, 2.01053, 1.82105, 0.29881, 0.253609, 0.0, 0.0, 121068.0]
-  M_e: [0.0, 0.0, 0.000107047]
-  L_e: [0.0, 0.0, 7.49331e-05]
+  M_a: [0.0221466, 35.8249, 7.86529, 0.502841, 5.75005, 20.7494, 0.15971, 0.739716, 2.23393, 2.0234, 0.332011, 0.28179, 0.0, 0.0, 48828.0]
+  L_a: [0.0199319, 32.2424, 7.07876, 0.452554, 5.17504, 18.6744, 0.143739, 0.665744, 2.01053, 1.82105, 0.29881, 0.253609, 0.0, 0.0, 43945.2]
+  M_e: [0.0, 0.0, 0.000294913]
+  L_e: [0.0, 0.0, 0.000206439]
   Gamma: [0.0960544, 0.0960544, 0.0960544, 0.0960544, 0.0960544, 0.0960544, 0.0960544, 0.0960544, 0.0960544, 0.0960544, 0.0960544, 0.0960544, 1.26141, 1.26141, 65593200.0]
   epsilon: 7.2266e-10
-  theta_hat0: [-0.0199339, -30.4536, 6.71159, 0.276908, -4.80769, 16.8799, -0.143753, 0.665811, 1.61833, -0.675249, 0.0758851, -0.0306802, 0.0, 0.0, 112100.0]
+  theta_hat0: [-0.0199339, -30.4536, 6.71159, 0.276908, -4.80769, 16.8799, -0.143753, 0.665811, 1.61833, -0.675249, 0.0758851, -0.0306802, 0.0, 0.0, 40690.0]
   K_R: [20.0, 20.0, 20.0]
   M_R: [0.5, 0.5, 0.5]
   K_W: [2.0, 2.0, 2.0]

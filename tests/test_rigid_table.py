@@ -123,7 +123,9 @@ def test_the_rigid_table_scenarios_tip_is_stiffer_than_1e5_n_per_m_at_10_n():
     # d/dx of pi E x^2 at pi E x^2 = f: 2 sqrt(pi E f); the coarse mesh shifts x, not this slope
     assert k == pytest.approx(2.0 * np.sqrt(np.pi * E * 10.0), rel=0.05)
     assert k >= 1e5
-    assert scenario.plane.stiffness == pytest.approx(2.0 * np.sqrt(np.pi * E * 10.0), rel=1e-3)
+    # the controllers' nominal k is the secant f / delta there, where their k delta is exact
+    assert scenario.plane.stiffness == pytest.approx(10.0 / hi, rel=2e-3)
+    assert scenario.x_d[2] == pytest.approx(scenario.plane.origin[2] - hi, abs=1e-5)
 
 
 def _panda_over_a_table(links_collide: bool):
@@ -184,12 +186,16 @@ def test_bounce_counts_each_loss_of_contact_after_the_first_touch():
     assert bounce_indices(t, np.zeros_like(t)) == {"contact_losses": None, "contact_lost_s": None}
 
 
-def test_a_stiffness_on_the_hydroelastic_table_sets_the_tips_modulus_to_match():
+def test_a_stiffness_on_the_hydroelastic_table_sets_the_tips_modulus_and_the_nominal_secant():
     scenario = load_scenario("scenarios/panda_rigid_table.yaml")
     for k in (1e4, 1e6):
         plane = scenario.plane.with_stiffness(k, push=scenario.f_d_normal)
-        assert plane.stiffness == k
         assert 2.0 * np.sqrt(np.pi * plane.tip_modulus * 10.0) == pytest.approx(k, rel=1e-12)
+        # the nominal: the secant of the tip's mesh at 10 N, below the exact sphere's k / 2
+        depth = 10.0 / plane.stiffness
+        assert _tip_force(depth, modulus=plane.tip_modulus, hint=plane.tip_resolution_hint) == pytest.approx(10.0,
+                                                                                                            rel=1e-3)
+        assert plane.stiffness < k / 2
 
 
 def test_analyze_linearizes_a_frictional_contact_without_its_friction_and_says_so():
