@@ -815,19 +815,19 @@ class _Node:
         if ready is not None:
             ready()
 
-    def on_force(self, channel, data):
-        got = force_from(data)
+    def _reading(self, parse, readings, data) -> None:
+        """A sensor message kept as (stamp, values), or counted as foreign."""
+        got = parse(data)
         if got is None:
             self.counts["foreign"] += 1
         else:
-            self.forces.append(got)
+            readings.append(got)
+
+    def on_force(self, channel, data):
+        self._reading(force_from, self.forces, data)
 
     def on_wrench(self, channel, data):
-        got = wrench_from(data)
-        if got is None:
-            self.counts["foreign"] += 1
-        else:
-            self.wrenches.append(got)
+        self._reading(wrench_from, self.wrenches, data)
 
     def on_status(self, channel, data):
         self.pending.append((time.perf_counter(), data))
