@@ -204,3 +204,13 @@ def test_analyze_linearizes_a_frictional_contact_without_its_friction_and_says_s
     r = cli_in_process("analyze", "--set", "plane.friction=0.3", "--set", "t_final=1.5")
     assert r.returncode == 0, r.stderr
     assert "note: the contact is linearized without its friction 0.3" in r.stdout
+
+
+def test_the_rigid_tables_gains_pass_check_tuning_strict():
+    """The shipped GSF gains, their stiffness terms at the table's nominal (the tip's secant), meet
+    the paper's certificate for the file's uncertainty set (docs/arms.md says what tune adds)."""
+    from conftest import cli_in_process
+
+    r = cli_in_process("check-tuning", "--scenario", "scenarios/panda_rigid_table.yaml", "--strict", "--quiet")
+    assert r.returncode == 0, r.stdout[-400:]
+    assert "all conditions hold" in r.stdout
