@@ -33,6 +33,7 @@ from bounded_force import default_urdf
 from bounded_force.arm_model import GRAVITY, Plane
 from bounded_force.robot_model import CONTACT_RADIUS, parse_arm
 from bounded_force.systems.contact_force_sensor import ContactForceSensor
+from bounded_force.systems.contact_results_sensor import force_on_surface
 from bounded_force.systems.contact_spring import ContactSpring
 
 TOOL_FRAME = "tool"  # the default tool frame: the URDF link named "tool"
@@ -242,23 +243,17 @@ def tip_contact_at(table: TableContact, force: float) -> dict:
     plant, _ = AddMultibodyPlant(MultibodyPlantConfig(time_step=0.0, contact_model="hydroelastic_with_fallback"),
                                  builder)
     flat = Plane(origin=np.zeros(3), rotation=np.eye(3), stiffness=1.0)
-    surface = register_surface(plant, flat, table, _contact_properties(1.0))
+    register_surface(plant, flat, table, _contact_properties(1.0))
     body = plant.AddRigidBody("tip", SpatialInertia.SolidSphereWithMass(0.1, TOOL_RADIUS))
-    plant.RegisterCollisionGeometry(body, RigidTransform(), Sphere(TOOL_RADIUS), "tip",
-                                    tip_properties(table, _contact_properties(1.0)))
+    tip = plant.RegisterCollisionGeometry(body, RigidTransform(), Sphere(TOOL_RADIUS), "tip",
+                                          tip_properties(table, _contact_properties(1.0)))
     plant.Finalize()
     diagram = builder.Build()
     context = plant.GetMyMutableContextFromRoot(diagram.CreateDefaultContext())
 
-    def pushed(depth: float) -> float:  # the tip's push on the table at a tool-point depth
+    def pushed(depth: float) -> float:  # the tip's push on the table (along -z) at a tool-point depth
         plant.SetFreeBodyPose(context, body, RigidTransform([0.0013, 0.0007, -depth]))
-        results = plant.get_contact_results_output_port().Eval(context)
-        total = 0.0
-        for i in range(results.num_hydroelastic_contacts()):
-            info = results.hydroelastic_contact_info(i)
-            sign = 1.0 if info.contact_surface().id_M() == surface else -1.0  # F_Ac_W: on id_M's body
-            total -= sign * info.F_Ac_W().translational()[2]
-        return total
+        return -force_on_surface(plant.get_contact_results_output_port().Eval(context), tip)[2]
 
     low, high = 0.0, TOOL_RADIUS
     while high - low > 1e-9:

@@ -14,6 +14,30 @@ from pydrake.multibody.plant import ContactResults
 from pydrake.systems.framework import LeafSystem
 
 
+def force_on_surface(results: ContactResults, tool_geometry) -> np.ndarray:
+    """f_e (3, N, world): the force the tool geometry exerts on what it touches, summed over its
+    point and hydroelastic contacts in `results` (a plant's ContactResults)."""
+    f = np.zeros(3)
+    for i in range(results.num_point_pair_contacts()):
+        info = results.point_pair_contact_info(i)
+        # contact_force(): the force on body B (geometry id_B), world frame; the robot
+        # pushes the surface with the opposite of what the surface applies to the tool
+        pair = info.point_pair()
+        if pair.id_B == tool_geometry:
+            f -= info.contact_force()
+        elif pair.id_A == tool_geometry:
+            f += info.contact_force()
+    for i in range(results.num_hydroelastic_contacts()):
+        info = results.hydroelastic_contact_info(i)
+        # F_Ac_W: the force on the body of geometry id_M, at the surface's centroid
+        surface = info.contact_surface()
+        if surface.id_M() == tool_geometry:
+            f -= info.F_Ac_W().translational()
+        elif surface.id_N() == tool_geometry:
+            f += info.F_Ac_W().translational()
+    return f
+
+
 class ContactResultsSensor(LeafSystem):
     """Input "contact_results" (the plant's); output "contact_force" (3, N, world)."""
 
@@ -24,23 +48,4 @@ class ContactResultsSensor(LeafSystem):
         self.DeclareVectorOutputPort("contact_force", 3, self._calc, prerequisites_of_calc={self._results.ticket()})
 
     def _calc(self, context, output):
-        results = self._results.Eval(context)
-        f = np.zeros(3)
-        for i in range(results.num_point_pair_contacts()):
-            info = results.point_pair_contact_info(i)
-            # contact_force(): the force on body B (geometry id_B), world frame; the robot
-            # pushes the surface with the opposite of what the surface applies to the tool
-            pair = info.point_pair()
-            if pair.id_B == self._tool:
-                f -= info.contact_force()
-            elif pair.id_A == self._tool:
-                f += info.contact_force()
-        for i in range(results.num_hydroelastic_contacts()):
-            info = results.hydroelastic_contact_info(i)
-            # F_Ac_W: the force on the body of geometry id_M, at the surface's centroid
-            surface = info.contact_surface()
-            if surface.id_M() == self._tool:
-                f -= info.F_Ac_W().translational()
-            elif surface.id_N() == self._tool:
-                f += info.F_Ac_W().translational()
-        output.SetFromVector(f)
+        output.SetFromVector(force_on_surface(self._results.Eval(context), self._tool))
