@@ -210,6 +210,12 @@ def _say(text: str) -> None:
     print(text, file=sys.stderr, flush=True)
 
 
+def sample_stamp(t_us: int, period_us: int) -> int:
+    """The stamp of a held sensor's reading published with the status of t_us: its last sample
+    before t (period_us > 0), or t itself for a sensor that changes continuously (0)."""
+    return max(t_us - 1, 0) // period_us * period_us if period_us else t_us
+
+
 def force_sample_us(scenario) -> int:
     """The force sensor's sample period in us; 0 where its value changes continuously. The
     station holds its force between samples of noise.force_sample_period with noise or a
@@ -455,7 +461,7 @@ class _Robot:
         # the force sensor at its own rate, stamped with its sample's time: a held sensor's value
         # at t is its last sample before t (the one at t is the next step's event); while the
         # clock waits, its sample at t = 0 is repeated with the status
-        stamp = max(t_us - 1, 0) // self.force_us * self.force_us if self.force_us else t_us
+        stamp = sample_stamp(t_us, self.force_us)
         data = self.messages.status(self.base_us + t_us, measured[:self.n], measured[self.n:], u, tau)
         self.recent[t_us] = data
         while len(self.recent) > RECENT_STATUSES:
@@ -465,7 +471,7 @@ class _Robot:
                 self.last_force = stamp
                 self.bus.publish(self.names["FORCE"], force_message(self.base_us + stamp,
                                                                     ports["force_measured"].Eval(context)))
-            wrench_stamp = max(t_us - 1, 0) // self.wrench_us * self.wrench_us if self.wrench_us else -1
+            wrench_stamp = sample_stamp(t_us, self.wrench_us)
             if self.wrench_us and (wrench_stamp != self.last_wrench or waiting):
                 self.last_wrench = wrench_stamp
                 w = ports["wrench_measured"].Eval(context)
@@ -823,6 +829,11 @@ class _Node:
         else:
             readings.append(got)
 
+    def _reading_at(self, readings, utime: int):
+        """The newest (stamp, values) not after utime, or None: none, or older than stale_s."""
+        reading = next((r for r in reversed(readings) if r[0] <= utime), None)
+        return None if reading is None or utime - reading[0] > self.stale_s * 1e6 else reading
+
     def on_force(self, channel, data):
         self._reading(force_from, self.forces, data)
 
@@ -890,11 +901,9 @@ class _Node:
                 heard, timeout = arrival, self.robot_timeout_s
                 # the force of this status's time: the newest reading not after it (a reading of
                 # the next step can arrive before that step's status)
-                reading = next((f for f in reversed(self.forces) if f[0] <= utime), None)
-                wrench = next((w for w in reversed(self.wrenches) if w[0] <= utime), None) \
-                    if self.nc.wrench_in is not None else (utime, None)
-                if reading is None or utime - reading[0] > self.stale_s * 1e6 or wrench is None \
-                        or utime - wrench[0] > self.stale_s * 1e6:
+                reading = self._reading_at(self.forces, utime)
+                wrench = self._reading_at(self.wrenches, utime) if self.nc.wrench_in is not None else (utime, None)
+                if reading is None or wrench is None:
                     self.counts["unforced"] += 1  # no force reading of this status's time: no command
                     continue
                 if self.first_us is None:
