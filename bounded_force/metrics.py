@@ -55,13 +55,16 @@ def torque_rates(t, u) -> np.ndarray:
     return np.diff(np.asarray(u, dtype=float), axis=0) / np.diff(np.asarray(t, dtype=float))[:, None]
 
 
-def first_contact_time(t, f_normal, threshold: float = 1e-9) -> float | None:
+CONTACT_N = 1e-9  # N: a normal force above it is contact (first contact, bounce)
+
+
+def first_contact_time(t, f_normal, threshold: float = CONTACT_N) -> float | None:
     """The first sample at which the normal force exceeds `threshold` N (None if never)."""
     idx = np.flatnonzero(np.asarray(f_normal) > threshold)
     return float(np.asarray(t)[idx[0]]) if idx.size else None
 
 
-def bounce_indices(t, f_normal, threshold: float = 1e-9) -> dict:
+def bounce_indices(t, f_normal, threshold: float = CONTACT_N) -> dict:
     """Bounce: after the first contact, how many times the contact is lost (the normal force
     falls to `threshold` N or below) and for how long in all (s); None where it never touched."""
     t, on = np.asarray(t), np.asarray(f_normal) > threshold
@@ -138,22 +141,20 @@ SLIDE_KEYS = ("slide_force_error_mean", "slide_force_error_max", "slide_friction
               "slide_friction_ratio", "slide_stick_fraction", "slide_stick_slip")
 
 
-def slide_indices(t, f_e, f_d, normal, start: float, end: float, x=None) -> dict:
+def slide_indices(t, f_e, f_d, normal, start: float, end: float, *, x) -> dict:
     """The force while a moving target slides along the surface, over [start, end] (s): the
-    mean and the largest |f_n - |f_d|| (N), f_n the normal push; None where the run does not
-    reach the slide. With the tool's positions x: the friction, the mean |f_t| (N, f_t the
-    tangential part of f_e) and its ratio to the mean f_n (mu while it slides); the fraction
-    of the slide's samples at which the tip sticks (its speed along the surface, from x,
-    under STICK_SPEED) and stick-slip, how many times it sticks again after it first slid."""
+    mean and the largest |f_n - |f_d|| (N), f_n the normal push; the friction, the mean |f_t|
+    (N, f_t the tangential part of f_e) and its ratio to the mean f_n (mu while it slides); the
+    fraction of the slide's samples at which the tip sticks (its speed along the surface, from
+    the tool's positions x, under STICK_SPEED) and stick-slip, how many times it sticks again
+    after it first slid. None where the run does not reach the slide."""
     t, f_e, n = np.asarray(t), np.asarray(f_e), np.asarray(normal, dtype=float)
     f_n = f_e @ -n
     during = (t >= start - 1e-12) & (t <= end + 1e-12)
     if during.sum() < 2:
-        return dict.fromkeys(SLIDE_KEYS if x is not None else SLIDE_KEYS[:2])
+        return dict.fromkeys(SLIDE_KEYS)
     error = np.abs(f_n[during] - float(np.linalg.norm(f_d)))
     out = {"slide_force_error_mean": float(error.mean()), "slide_force_error_max": float(error.max())}
-    if x is None:
-        return out
     along = np.eye(3) - np.outer(n, n)  # the projection onto the surface
     f_t = np.linalg.norm(f_e[during] @ along, axis=1)
     speed = np.linalg.norm(np.gradient(np.asarray(x), t, axis=0)[during] @ along, axis=1)
