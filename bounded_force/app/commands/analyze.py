@@ -230,8 +230,8 @@ MAX_LINEARIZED_DELAY = 50
 def without_noise_or_link(scenario: Scenario) -> Scenario:
     """The paper's own setting: no noise, no digital link (so no rate limit), the continuous plant
     (a discrete plant's physics, without SAP's contact dissipation), and the paper's point contact
-    on the surface's half-space at plane.stiffness (a hydroelastic table's nearest linear model,
-    its tip's slope at |f_d|; the links not colliding)."""
+    on the surface's half-space at plane.stiffness (a hydroelastic table's controllers' nominal,
+    the tip's secant at |f_d|; the links not colliding)."""
     return dataclasses.replace(scenario, noise=dataclasses.replace(scenario.noise, kind="none"),
                                control=dataclasses.replace(scenario.control, sample_period=0.0, delay_samples=0),
                                plant=dataclasses.replace(scenario.plant, time_step=0.0),
