@@ -184,7 +184,7 @@ def pinned_keys(args) -> tuple:
     from bounded_force.diagrams.scenario import override_value
 
     paths = (override_value(text)[0] for text in getattr(args, "set", None) or ())
-    return tuple(sorted({p.split(".")[1] for p in paths if p.startswith("controller_config.") and p.count(".") >= 1}))
+    return tuple(sorted({p.split(".")[1] for p in paths if p.startswith("controller_config.")}))
 
 
 # tune's conditions: its flag, the scenario path it sets, tune's default
