@@ -36,6 +36,14 @@ class FrictionLaw:
         `tanh` are numpy's, or pydrake.symbolic's for the plant's symbolic system."""
         return [self.joint_torque(i, v, exp=exp, tanh=tanh) for i, v in enumerate(qdot)]
 
+    def torques(self, qdot: np.ndarray) -> np.ndarray:
+        """tau_f(qdot) of every joint at once, numerically: the same law as joint_torque, as
+        arrays (a discrete plant's per-step call; docs/speed.md). An absent term's zero
+        coefficients make it zero."""
+        A, a, p = self.amplitude, self.steepness, self.offset
+        sigmoid = A / (1 + np.exp(-a * (qdot + p))) - A / (1 + np.exp(-a * p))
+        return self.scale * (sigmoid + self.viscous * qdot + self.coulomb * np.tanh(qdot / self.coulomb_speed))
+
     def joint_torque(self, i: int, qdot, *, exp=np.exp, tanh=np.tanh):
         """Joint i's tau_f at qdot (a number, an array of speeds or a symbolic variable)."""
         A, a, p = self.amplitude[i], self.steepness[i], self.offset[i]

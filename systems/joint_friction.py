@@ -23,7 +23,7 @@ class SteppedJointFriction(LeafSystem):
 
     def _calc(self, context, output):
         qdot = self._state.Eval(context)[self._n:]
-        output.SetFromVector(-np.asarray(self._law.torque(qdot), dtype=float))
+        output.SetFromVector(-self._law.torques(qdot))
 
 
 def make_joint_friction(law, num_joints: int, time_step: float = 0.0):
