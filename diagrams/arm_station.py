@@ -139,11 +139,9 @@ def make_arm_station(scenario, meshcat=None, *, contact: str = "plant") -> Diagr
         actuation = actuators.get_input_port()
     control = scenario.control
     if control.sample_period > 0:
-        rates = np.asarray(scenario.actuator_rate_limit, dtype=float) if scenario.actuator_rate_limit else None
         sampler = builder.AddNamedSystem("torque_sampler", TorqueSampler(
             period=control.sample_period, delay_samples=link_delay_line(scenario), size=robot.num_joints,
-            rate_limit=None if rates is None else np.where(rates > 0, rates, np.inf),
-            reflex_rate=scenario.reflex_torque_rate))
+            rate_limit=link_rate_limit(scenario), reflex_rate=scenario.reflex_torque_rate))
         builder.Connect(sampler.get_output_port(), actuation)
         actuation = sampler.get_input_port()
     if control.robot_gravity:  # the robot's own gravity model added after the link (FCI; the driver's default)
@@ -214,6 +212,14 @@ def add_joint_torque_estimate(builder, plant, scenario, robot):
         else builder.AddNamedSystem("no_joint_friction", ConstantVectorSource(np.zeros(n)))
     builder.Connect(friction.get_output_port(), estimate.GetInputPort("friction_torque"))
     return estimate
+
+
+def link_rate_limit(scenario):
+    """The link's rate limit per joint (N m/s; inf where a joint has none), or None."""
+    if not scenario.actuator_rate_limit:
+        return None
+    rates = np.asarray(scenario.actuator_rate_limit, dtype=float)
+    return np.where(rates > 0, rates, np.inf)
 
 
 def link_delay_line(scenario) -> int:

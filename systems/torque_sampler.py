@@ -38,9 +38,7 @@ class TorqueSampler(LeafSystem):
         if not period > 0:
             raise ValueError(f"the torque sampler's period must be > 0 s, got {period!r}")
         self._T, self._k, self._n = float(period), int(delay_samples), int(size)
-        limit = np.full(size, np.inf) if rate_limit is None else np.asarray(rate_limit, dtype=float)
-        self._step = limit * self._T  # the largest change per sample, N m
-        self._limited = bool(np.any(np.isfinite(limit)))
+        self._step, self._limited = largest_change(rate_limit, size, self._T)
         self._in = self.DeclareVectorInputPort("torque_in", size)
         # [started, the k delayed samples] and the held torque h, a group of its own: the
         # output is a state output port (no Python call to read it)
@@ -61,9 +59,41 @@ class TorqueSampler(LeafSystem):
     def rates(self, context) -> dict:
         """The reflexes' account so far: command_rate and sent_rate (per joint, N m/s, the
         largest over one sample) and reflex_time (s; None: no sent rate above reflex_rate)."""
-        n, account = self._n, context.get_discrete_state(self._account).value()
-        return {"command_rate": account[n:2 * n].copy(), "sent_rate": account[2 * n:3 * n].copy(),
-                "reflex_time": None if account[-1] < 0 else float(account[-1]), "reflex_rate": self._reflex_rate}
+        return account_rates(context.get_discrete_state(self._account).value(), self._n, self._reflex_rate)
+
+
+class LinkSample:
+    """The link's sample without a diagram and without delay (k = 0), for a loop that picks
+    each period's command itself: the simulated robot, whose transport supplies the delay.
+    Called once per period with the command, it returns the torque held over that period
+    (the rate limit applied) and keeps the reflexes' account (rates(), as TorqueSampler's). Held
+    on the station's input, the torque reaches a discrete plant at the step it is sent."""
+
+    def __init__(self, *, period: float, size: int, rate_limit=None, reflex_rate: float = 0.0):
+        self._T, self._n, self._reflex_rate = float(period), int(size), float(reflex_rate)
+        self._step, self._limited = largest_change(rate_limit, size, self._T)
+        self._line, self._held = np.zeros(1), np.zeros(size)
+        self._account = np.concatenate([np.zeros(3 * size), [-1.0]])
+
+    def __call__(self, u, t: float) -> np.ndarray:
+        sample(np.ascontiguousarray(u, dtype=float), self._line, self._held, self._account, 0, self._step,
+               self._limited, self._T, reflex_limit(self._reflex_rate), float(t))
+        return self._held.copy()
+
+    def rates(self) -> dict:
+        return account_rates(self._account, self._n, self._reflex_rate)
+
+
+def largest_change(rate_limit, size: int, period: float) -> tuple[np.ndarray, bool]:
+    """The largest change per sample (N m; inf without a limit) and whether any joint has one."""
+    limit = np.full(size, np.inf) if rate_limit is None else np.asarray(rate_limit, dtype=float)
+    return limit * period, bool(np.any(np.isfinite(limit)))
+
+
+def account_rates(account, n: int, reflex_rate: float) -> dict:
+    """The reflexes' account as rates() reports it (its layout: TorqueSampler's state)."""
+    return {"command_rate": account[n:2 * n].copy(), "sent_rate": account[2 * n:3 * n].copy(),
+            "reflex_time": None if account[-1] < 0 else float(account[-1]), "reflex_rate": reflex_rate}
 
 
 @njit(cache=True)

@@ -94,11 +94,57 @@ def test_analyze_says_how_it_linearizes_a_discrete_plant():
     assert report["max_stable_control_period"] > T  # the baseline's 15x margin at 1 kHz
 
 
-def test_the_robot_link_refuses_a_discrete_plant_in_one_line(tmp_path):
-    """Not modelled yet (issue 40, item 4): one line, exit 2, no folder, never an internal error."""
+def test_the_robots_loop_reaches_a_discrete_plant_at_the_step_it_sends():
+    """robot-sim's station (nodes.robot_station) on a discrete plant at the link's 1 ms: a torque
+    pulse sent for step k alone changes nothing before t_(k+1) and changes the velocity at
+    t_(k+1) by h (M(q_k) + h D)^-1 delta (free space, the paper's arm; D its URDF's joint damping,
+    which SAP takes implicitly): the plant steps with it at once,
+    as the continuous plant integrates it (a sampler inside the station had applied it a step
+    later: the link's delay would have been one sample more than its transport's)."""
+    from bounded_force.app.link import nodes
+
+    scenario = load_scenario(overrides=[f"plant.time_step={T}"])
+    delta, pulse_k = np.array([2.0, -1.0, 0.5]), 5
+
+    def velocities(pulse):
+        rs = nodes.robot_station(scenario, T)
+        plant = station_plant(rs.station)
+        v, masses = [], []
+        damping = np.array([plant.get_joint(j).default_damping() for j in plant.GetJointIndices()
+                            if plant.get_joint(j).num_velocities() == 1])
+        for k in range(8):
+            plant_context = plant.GetMyContextFromRoot(rs.context)
+            masses.append(plant.CalcMassMatrix(plant_context) + T * np.diag(damping))
+            rs.step(delta if pulse and k == pulse_k else np.zeros(3), (k + 1) * T)
+            v.append(plant.GetVelocities(plant.GetMyContextFromRoot(rs.context)).copy())
+        return np.array(v), masses
+
+    base, _ = velocities(False)
+    pulsed, masses = velocities(True)
+    np.testing.assert_array_equal(pulsed[:pulse_k], base[:pulse_k])  # v at t_1 .. t_5: untouched
+    expected = T * np.linalg.solve(masses[pulse_k], delta)
+    np.testing.assert_allclose(pulsed[pulse_k] - base[pulse_k], expected, rtol=1e-6)
+
+
+def test_the_robot_link_runs_the_rigid_table_on_its_discrete_plant(tmp_path):
+    """robot-link in lockstep on the rigid table (SAP at 1 ms, hydroelastic): it runs, its replay in
+    one process equals it, and it says in one line why no `run` compares (run's link reaches a
+    discrete plant at its period a sample late, so it has no delay 0 there)."""
     from conftest import cli_in_process
 
-    r = cli_in_process("robot-link", "--scenario", "scenarios/panda_table.yaml", "--set", f"plant.time_step={T}",
-                       "--t-final", "0.1", "--lockstep", "--out", tmp_path / "link")
-    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
-    assert "the robot link simulates the continuous plant only" in r.stderr and not (tmp_path / "link").exists()
+    r = cli_in_process("robot-link", "--scenario", "scenarios/panda_rigid_table.yaml", "--t-final", "0.1",
+                       "--lockstep", "--out", tmp_path / "link")
+    assert r.returncode == 0, r.stderr
+    assert "against one process: none to compare (`run` has no discrete plant stepped at the link's period" in r.stdout
+    report = (tmp_path / "link" / "agreement.md").read_text()
+    assert "No one-process run to compare" in report and "Every index equals the link's within" in report
+
+
+def test_the_robot_link_refuses_a_plant_step_that_does_not_divide_its_period_in_one_line(tmp_path):
+    from conftest import cli_in_process
+
+    r = cli_in_process("robot-link", "--set", "plant.time_step=0.0003", "--t-final", "0.1", "--lockstep",
+                       "--out", tmp_path / "link")
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert "plant.time_step must be the link's period (0.001 s) or a whole divisor of it" in r.stderr
+    assert not (tmp_path / "link").exists()

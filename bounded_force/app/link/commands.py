@@ -161,9 +161,12 @@ def robot_link_command(args) -> int:
           f"{result['indices']['final_normal_force']:.3f} N")
     print(pace(t))
     disagree = [r["index"] for r in agree["rows"] if not r["agree"]]
-    print(f"against one process (delay_samples = {agree['delay_samples']}): "
-          + ("every index agrees within its tolerance" if not disagree else f"{', '.join(disagree)} disagree "
-             f"(agreement.md says by how much, and timing.md why)"))
+    if agree["agree"] is None:
+        print(f"against one process: none to compare ({agree['missing']})")
+    else:
+        print(f"against one process (delay_samples = {agree['delay_samples']}): "
+              + ("every index agrees within its tolerance" if not disagree else f"{', '.join(disagree)} disagree "
+                 f"(agreement.md says by how much, and timing.md why)"))
     print(f"wrote {args.out}/ (timeseries.csv, steps.csv, ticks.csv, ticks.json, indices.json, timing.json, "
           f"timing.md, agreement.json, agreement.md, robot.json, scenario.yaml)")
     if result.get("reflex_line"):

@@ -225,14 +225,15 @@ def force_sample_us(scenario) -> int:
 
 
 def check_link(scenario, t_final: float, stale_s: float = STALE_S, period: float = PERIOD_S) -> int:
-    """What the link refuses before any work, in one line (InputError): a discrete plant; more robot steps than
+    """What the link refuses before any work, in one line (InputError): a discrete plant whose step does not
+    divide the link's period; more robot steps than
     budget.max_log_samples (each is logged); a force sensor that samples no faster than the
     node takes a reading (a reading older than stale_s gets no command: every status between
     two samples would be held). Returns the robot's steps."""
-    if scenario.plant.discrete:  # its link has no delay of its own: the transport supplies it
-        raise InputError(f"plant.time_step = {scenario.plant.time_step:g} s: the robot link simulates the continuous "
-                         f"plant only (a discrete plant applies a command one step late, which the link's own "
-                         f"delay accounting does not model yet); use plant.time_step=0")
+    h = scenario.plant.time_step
+    if h > 0 and (round(period / h) < 1 or abs(period / h - round(period / h)) > 1e-6 * period / h):
+        raise InputError(f"plant.time_step must be the link's period ({period:g} s) or a whole divisor of it "
+                         f"({period / 2:g}, {period / 3:g}, ... s), got {h:g} s")
     steps = int(round(t_final / period))
     limit = scenario.budget.max_log_samples
     if steps + 1 > limit:
@@ -269,11 +270,11 @@ class RobotStation:
     context: object
     torque_in: object  # its fixed torque input (messages.set_fixed)
     ports: dict
-    sampler: object
+    link: object  # the link's sample (LinkSample): the rate limit and the reflexes' account
 
     def step(self, u, t_end: float) -> None:
-        """u held to t_end (through the station's link and Eq. 2)."""
-        set_fixed(self.torque_in, u)
+        """u through the link's sample, held to t_end (and through Eq. 2)."""
+        set_fixed(self.torque_in, self.link(u, self.context.get_time()))
         self.simulator.AdvanceTo(t_end)
 
     def signals(self) -> dict:
@@ -281,20 +282,24 @@ class RobotStation:
         return {name: self.ports[port].Eval(self.context).copy() for name, port in LOGGED.items()}
 
     def rates(self) -> dict:
-        return self.sampler.rates(self.sampler.GetMyContextFromRoot(self.context))
+        return self.link.rates()
 
 
 def robot_station(scenario, period: float = PERIOD_S) -> RobotStation:
-    """The scenario's station with its own digital link at `period` and no delay (the rate limit
-    and the reflex account as in `run`; the real link supplies the delay), warmed, at q0, and
-    initialized (the sensors' first samples: the first status is theirs)."""
+    """The scenario's station, its digital link sampled by the robot's loop at `period` with no
+    delay (LinkSample: the rate limit and the reflex account as in `run`; the real link supplies
+    the delay), warmed, at q0, and initialized (the sensors' first samples: the first status is
+    theirs). The loop holds each period's torque on the station's input, so a discrete plant
+    steps with it from the instant it is sent, as a continuous one integrates it (a sampler in
+    the station would reach a discrete plant one step late: docs/link.md)."""
     from pydrake.systems.analysis import Simulator
 
-    from bounded_force.diagrams.arm_station import make_arm_station, station_plant
+    from bounded_force.diagrams.arm_station import link_rate_limit, make_arm_station, station_plant
+    from bounded_force.systems.torque_sampler import LinkSample
 
-    linked = dataclasses.replace(scenario, control=dataclasses.replace(scenario.control, sample_period=period,
-                                                                       delay_samples=0))
-    station = make_arm_station(linked)
+    unlinked = dataclasses.replace(scenario, control=dataclasses.replace(scenario.control, sample_period=0.0,
+                                                                         delay_samples=0))
+    station = make_arm_station(unlinked)
     n = scenario.robot_model().num_joints
     warm(station, {"torque_commanded": np.zeros(n)}, period)
     simulator = Simulator(station)
@@ -308,7 +313,11 @@ def robot_station(scenario, period: float = PERIOD_S) -> RobotStation:
     ports = {name: station.GetOutputPort(name) for name in
              ("state", "state_measured", "force_measured", "contact_force", "torque_applied", "wrench_measured")
              if station.HasOutputPort(name)}
-    return RobotStation(station, simulator, context, torque_in, ports, station.GetSubsystemByName("torque_sampler"))
+    def link():
+        return LinkSample(period=period, size=n, rate_limit=link_rate_limit(scenario),
+                          reflex_rate=scenario.reflex_torque_rate)
+    link()(np.zeros(n), 0.0)  # warmed (numba) on a copy: the first step must not wait
+    return RobotStation(station, simulator, context, torque_in, ports, link())
 
 
 @dataclasses.dataclass

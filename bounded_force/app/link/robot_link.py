@@ -380,6 +380,14 @@ def agreement(scenario, link: dict, delay_samples: int, period: float) -> dict:
     from bounded_force.app.experiment import run
 
     t_final = round(link["sim_s"], 9)
+    plant = scenario.plant
+    if plant.discrete and delay_samples < 1 and round(period / plant.time_step) == 1:
+        # run's own link reaches a discrete plant stepped at its period a sample late (its line is one
+        # shorter: arm_station.link_delay_line), so it has no run without delay there
+        return {"delay_samples": delay_samples, "period_s": period, "t_final": t_final, "rows": [], "agree": None,
+                "missing": f"`run` has no discrete plant stepped at the link's period without delay (its own link "
+                           f"reaches such a plant a sample late, so control.delay_samples >= 1 there), and this "
+                           f"link's median command age is {delay_samples}"}
     local = dataclasses.replace(scenario, t_final=t_final,
                                 control=dataclasses.replace(scenario.control, sample_period=period,
                                                             delay_samples=delay_samples))
@@ -455,6 +463,9 @@ def agreement_markdown(report: dict, t: dict) -> str:
         if v is None:
             return "-"
         return ", ".join(f"{x:.4g}" for x in v) if isinstance(v, list) else f"{v:.4g}"
+    if report["agree"] is None:
+        lines = ["# The link against one process", "", f"No one-process run to compare: {report['missing']}.", ""]
+        return "\n".join(lines + replay_markdown(report))
     lines = ["# The link against one process", "",
              f"The same scenario in one process: `run` with control.sample_period = {report['period_s'] * 1e3:g} ms "
              f"and delay_samples = {report['delay_samples']} (the link's median command age), "
@@ -468,6 +479,12 @@ def agreement_markdown(report: dict, t: dict) -> str:
               f"{t['held_steps']} held steps and its spread of command ages "
               f"({', '.join(f'{k}: {v}' for k, v in t['command_age_steps'].items())}; the one-process run uses "
               f"{report['delay_samples']} at every step).", ""]
+    return "\n".join(lines + replay_markdown(report))
+
+
+def replay_markdown(report: dict) -> list:
+    """agreement.md's section on the link replayed in one process with its own timing."""
+    lines = []
     replayed = report.get("replay")
     if report.get("replay_missing"):
         lines += ["## The link's own timing, replayed in one process", "",
@@ -484,7 +501,7 @@ def agreement_markdown(report: dict, t: dict) -> str:
                      f"{worst:.1e}): what differs above is the timing, and only the timing."
                      if same else f"Some indices differ from the link's by more than {REPLAY_RTOL:g} (the largest "
                      f"{worst:.1e}): the link did something its timing report does not say."), ""]
-    return "\n".join(lines)
+    return lines
 
 
 
