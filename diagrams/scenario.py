@@ -563,7 +563,7 @@ class Scenario:
             robot.inverse_kinematics(self.x_d, self.q0, rotation=self.target.orientation)
         except ValueError as err:
             raise InputError(f"x_d: {err}") from None
-        push = float(np.dot(self.f_d, -plane.normal))
+        push = self.f_d_normal
         if not push > 0:
             raise InputError(f"f_d = {self.f_d} N must push into the surface (f_d . (-n) > 0, "
                              f"n = {np.round(plane.normal, 4).tolist()}); it is {push:.4g} N")
