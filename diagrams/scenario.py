@@ -355,7 +355,8 @@ class PlantConfig:
     time_step: float = number(0.0, "s; 0 = continuous (the paper's); > 0 = a discrete plant, stepped at the "
                               "control period or a whole divisor of it", Range(0, 0.1, unit="s"))
     discrete_contact_approximation: str = field(default="sap", metadata={
-        "unit": " | ".join(DISCRETE_CONTACT_APPROXIMATIONS) + " (Drake's; a discrete plant's contact solver)"})
+        "unit": " | ".join(DISCRETE_CONTACT_APPROXIMATIONS)
+        + " (Drake's; a discrete plant's contact solver; TAMSI deprecated by Drake)"})
 
     @property
     def discrete(self) -> bool:
