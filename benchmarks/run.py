@@ -73,10 +73,11 @@ def time_run(scenario, repeat, state_only_logging=None):
     return best
 
 
-def station_alone(scenario, repeat, extra=None):
+def station_alone(scenario, repeat, extra=None, station_scenario=None):
     """Drake's floor: the scenario's station alone, its torque_commanded driven by the torque
     the closed loop applied at every integrator step (a C++ TrajectorySource, first-order
-    hold), on the same integrator: wall, evaluations and us per evaluation (best of repeat)."""
+    hold), on the same integrator: wall, evaluations and us per evaluation (best of repeat).
+    station_scenario: build the station from it instead (e.g. without its Python blocks)."""
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.primitives import TrajectorySource
     from pydrake.trajectories import PiecewisePolynomial
@@ -90,7 +91,7 @@ def station_alone(scenario, repeat, extra=None):
     best = None
     for _ in range(repeat):
         builder = DiagramBuilder()
-        station = builder.AddNamedSystem("station", make_arm_station(scenario))
+        station = builder.AddNamedSystem("station", make_arm_station(station_scenario or scenario))
         source = builder.AddSystem(TrajectorySource(torque))
         builder.Connect(source.get_output_port(), station.GetInputPort("torque_commanded"))
         if extra is not None:
@@ -108,7 +109,7 @@ def station_alone(scenario, repeat, extra=None):
         evaluations = simulator.get_integrator().get_num_derivative_evaluations()
         row = {"wall_s": wall, "sim_s": scenario.t_final, "real_time_factor": scenario.t_final / wall,
                "derivative_evaluations": evaluations, "steps": simulator.get_integrator().get_num_steps_taken(),
-               "build_s": 0.0, "us_per_evaluation": 1e6 * wall / evaluations}
+               "build_s": 0.0, "us_per_evaluation": 1e6 * wall / evaluations if evaluations else None}
         if best is None or wall < best["wall_s"]:
             best = row
     best["median_wall_s"], best["median_real_time_factor"] = best["wall_s"], best["real_time_factor"]
@@ -464,6 +465,18 @@ def main(argv=None):
     report["runs"]["gsf_panda_rigid_table"] = row = time_run(load_scenario(scenarios / "panda_rigid_table.yaml"),
                                                              args.repeat)
     print_row("gsf_panda_rigid_table", row)
+    # issue 40: Drake's floor on those plants, the plant and its contact alone (no Python block: no
+    # noise, no friction system, no link), driven by the torque the shipped closed loop applied
+    no_python = ["noise.kind=none", "joint_friction.kind=none", "control.sample_period=0", "control.delay_samples=0",
+                 "actuator_rate_limit=[]"]
+    for name, path, extra in (("station_alone_panda_sap", "panda_table.yaml", ["plant.time_step=0.001"]),
+                              ("station_alone_panda_tamsi", "panda_table.yaml",
+                               ["plant.time_step=0.001", "plant.discrete_contact_approximation=tamsi"]),
+                              ("station_alone_rigid_table", "panda_rigid_table.yaml", [])):
+        report["runs"][name] = row = station_alone(
+            load_scenario(scenarios / path, overrides=extra), args.repeat,
+            station_scenario=load_scenario(scenarios / path, overrides=[*extra, *no_python]))
+        print_row(name, row)
     runs = report["runs"]
     per_eval = {k: runs[k]["us_per_evaluation"] for k in runs}
     ratios = {
@@ -494,6 +507,14 @@ def main(argv=None):
         "rigid_table_over_paper_arm_per_simulated_second": ((runs["gsf_panda_rigid_table"]["wall_s"]
                                                              / runs["gsf_panda_rigid_table"]["sim_s"])
                                                             / (runs["gsf"]["wall_s"] / runs["gsf"]["sim_s"])),
+        # Drake's floor against those goals: the discrete plant alone, no Python block
+        "panda_sap_station_alone_over_panda_wall": (runs["station_alone_panda_sap"]["wall_s"]
+                                                    / runs["gsf_panda"]["wall_s"]),
+        "panda_tamsi_station_alone_over_panda_wall": (runs["station_alone_panda_tamsi"]["wall_s"]
+                                                      / runs["gsf_panda"]["wall_s"]),
+        "rigid_table_station_alone_over_paper_arm_per_simulated_second": (
+            (runs["station_alone_rigid_table"]["wall_s"] / runs["station_alone_rigid_table"]["sim_s"])
+            / (runs["gsf"]["wall_s"] / runs["gsf"]["sim_s"])),
         "paper_gsf_run_over_compiled_loop_wall": runs["gsf"]["wall_s"] / report["compiled_loop"]["wall_s"],
     }
     report["ratios"] = ratios
