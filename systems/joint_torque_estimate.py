@@ -8,8 +8,12 @@ then O_F_ext_hat_K), sampled every period and held:
               M_l its link-side inertia, M less the drives' I_r; held still,
               g = tau_J + J^T F for the surface's push F, so tau_ext = J^T (-F): what the robot
               exerts on its surroundings, libfranka's sign, as franka_ros's force example uses it)
-    f_e     = (J_v(q)^T)^+ tau_ext                   (the robot's force on the surface, at the tool
-                                                      point, world frame)
+    [m; f_e] = (J(q)^T)^+ tau_ext                   (J the tool point's 6 x n spatial Jacobian, world
+                                                      frame: the wrench at the tool point, as FCI's
+                                                      O_F_ext_hat_K at its K frame; f_e the robot's
+                                                      force on the surface, wherever it acts)
+    f_e      = (J_v(q)^T)^+ tau_ext                  (n < 6: an arm that cannot tell a force from a
+                                                      moment; the force at the tool point)
 
 qddot is the plant's own (decided: an observer of unlimited bandwidth; a robot's momentum
 observer filters it, and a quasi-static estimate without M qddot was 0.6 N off the Panda's
@@ -57,6 +61,10 @@ class JointTorqueForceEstimate(LeafSystem):
         M_link = plant.CalcMassMatrix(context) - np.diag(self._robot.reflected_inertia)  # Drake's M holds I_r
         model = M_link @ qddot + plant.CalcBiasTerm(context) - plant.CalcGravityGeneralizedForces(context)
         tau_ext = tau_J - model
+        if self._n >= 6:  # the wrench [m; f] at the tool point, FCI's O_F_ext_hat_K: its force part
+            J = plant.CalcJacobianSpatialVelocity(context, JacobianWrtVariable.kV, tool, np.zeros(3),
+                                                  plant.world_frame(), plant.world_frame())
+            return (np.linalg.pinv(J.T) @ tau_ext)[3:], tau_ext
         J = plant.CalcJacobianTranslationalVelocity(context, JacobianWrtVariable.kV, tool, np.zeros(3),
                                                     plant.world_frame(), plant.world_frame())
         return np.linalg.pinv(J.T) @ tau_ext, tau_ext

@@ -32,9 +32,10 @@ def _tool_offset() -> np.ndarray:
     return np.array([float(v) for v in joint.find("origin").get("xyz").split()])
 
 
-def _held_station(extra=(), external=None):
+def _held_station(extra=(), external=None, at=(0.0, 0.0, 0.0)):
     """The Panda's station at q0, its actuation the torque that holds it still (the plant's own
-    gravity, and J^T of an external force at the tool point): every acceleration 0."""
+    gravity, and J^T of an external force at the point `at` of the tool, in its frame; the tool
+    point by default): every acceleration 0."""
     scenario = load_scenario("scenarios/panda_table.yaml", overrides=["ft_sensor.kind=flange", *STILL, *extra])
     station = make_arm_station(scenario)
     context = station.CreateDefaultContext()
@@ -45,10 +46,10 @@ def _held_station(extra=(), external=None):
     if external is not None:
         tool = plant.GetBodyByName("tool")
         applied = ExternallyAppliedSpatialForce()
-        applied.body_index, applied.p_BoBq_B = tool.index(), np.zeros(3)
+        applied.body_index, applied.p_BoBq_B = tool.index(), np.asarray(at, dtype=float)
         applied.F_Bq_W = SpatialForce(np.zeros(3), external)
         plant.get_applied_spatial_force_input_port().FixValue(pc, [applied])
-        J = plant.CalcJacobianTranslationalVelocity(pc, JacobianWrtVariable.kV, tool.body_frame(), np.zeros(3),
+        J = plant.CalcJacobianTranslationalVelocity(pc, JacobianWrtVariable.kV, tool.body_frame(), applied.p_BoBq_B,
                                                     plant.world_frame(), plant.world_frame())
         tau = tau - J.T @ external
     station.GetInputPort("torque_commanded").FixValue(context, tau)
@@ -145,6 +146,19 @@ def test_the_joint_torque_estimate_returns_a_known_force(payload):
     Simulator(station, context).AdvanceTo(1e-6)  # the sample of t = 0
     np.testing.assert_allclose(station.GetOutputPort("force_measured").Eval(context),
                                -F + np.array([0.0, 0.0, payload * GRAVITY]), atol=1e-6)
+
+
+def test_the_joint_torque_estimate_returns_a_force_that_acts_off_the_tool_point():
+    """A contact acts where the tip touches, 1 cm from the tool point (the sphere's centre): about
+    the tool point the force F there is the wrench (r x F, F). FCI estimates the 6-D wrench at
+    its K frame, O_F_ext_hat_K = (J^T)^+ tau_ext with the full 6 x 7 Jacobian, whose force part is
+    F wherever F acts; the force alone, (J_v^T)^+ tau_ext, would take the moment in as force (the
+    baselines read 0.03 to 0.07 N too much on the rigid table's slide, from friction's moment)."""
+    F = np.array([3.0, -2.0, 10.0])  # a push with friction's share along the table
+    _, station, context, _, _ = _held_station(["force_source=joint_torque", "plant_model.payload_mass=0"],
+                                              external=F, at=[0.0, 0.0, 0.01])
+    Simulator(station, context).AdvanceTo(1e-6)  # the sample of t = 0
+    np.testing.assert_allclose(station.GetOutputPort("force_measured").Eval(context), -F, atol=1e-6)
 
 
 def test_the_joint_torque_estimate_is_exact_on_a_moving_arm_with_its_drive():
