@@ -374,16 +374,21 @@ class PlantConfig:
                              f"{short(self.discrete_contact_approximation)}")
         h, S = self.time_step, control.sample_period
         if h > 0 and S > 0:
-            m = S / h
-            if round(m) < 1 or abs(m - round(m)) > 1e-6 * m:
+            if not whole_divisor(h, S):
                 raise InputError(f"plant.time_step must be control.sample_period ({S:g} s) or a whole divisor of "
                                  f"it ({S / 2:g}, {S / 3:g}, ... s), got {h:g} s")
-            if round(m) == 1 and control.delay_samples < 1:
+            if self.steps_per_sample(control) == 1 and control.delay_samples < 1:
                 raise InputError(f"plant.time_step = control.sample_period ({S:g} s): the discrete plant applies "
                                  f"a command from its next step, one sample after it is sent, so "
                                  f"control.delay_samples must be in [1, {MAX_DELAY_SAMPLES}] (the link's last "
                                  f"sample of delay is the plant's), or plant.time_step a divisor of the period")
         return self
+
+
+def whole_divisor(h: float, period: float) -> bool:
+    """Whether a step h is `period` or a whole divisor of it (period / h whole, to 1e-6)."""
+    m = period / h
+    return round(m) >= 1 and abs(m - round(m)) <= 1e-6 * m
 
 
 def default_simulator_config() -> SimulatorConfig:

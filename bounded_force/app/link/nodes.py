@@ -230,8 +230,10 @@ def check_link(scenario, t_final: float, stale_s: float = STALE_S, period: float
     budget.max_log_samples (each is logged); a force sensor that samples no faster than the
     node takes a reading (a reading older than stale_s gets no command: every status between
     two samples would be held). Returns the robot's steps."""
+    from bounded_force.diagrams.scenario import whole_divisor
+
     h = scenario.plant.time_step
-    if h > 0 and (round(period / h) < 1 or abs(period / h - round(period / h)) > 1e-6 * period / h):
+    if h > 0 and not whole_divisor(h, period):
         raise InputError(f"plant.time_step must be the link's period ({period:g} s) or a whole divisor of it "
                          f"({period / 2:g}, {period / 3:g}, ... s), got {h:g} s")
     steps = int(round(t_final / period))
