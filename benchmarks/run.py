@@ -380,7 +380,7 @@ def link_costs(scenario, n_ticks: int = 2000) -> dict:
         clock.append(time.perf_counter())
         robot_messages.command(node_messages.command(stamp, u))
         clock.append(time.perf_counter())
-        set_fixed(torque_in, u)
+        set_fixed(torque_in, rs.link(u, robot_context.get_time()))  # the robot's own step (RobotStation.step)
         for name, a, b in zip(parts, clock, clock[1:]):
             parts[name].append(b - a)
     out = {f"{name}_us": float(np.median(v) * 1e6) for name, v in parts.items()}
